@@ -56,6 +56,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from assistant.detect.extract import label_regions, pieces_to_segments, region_pieces, unstride
+from assistant.settings import EdgeThresholds
+from assistant.types import CameraModel, LineSegment3D
+
 
 def _column_cumsum(x: np.ndarray) -> np.ndarray:
     h, w = x.shape
@@ -254,3 +258,59 @@ def _height_steps(cs: np.ndarray, hgt: np.ndarray, valid: np.ndarray, half: np.n
 
     kk = int(max(3, 2 * int(np.median(k[ok])) + 1))
     return out & (d >= maximum_filter1d(d, size=kk, axis=0, mode="nearest"))
+
+
+def drop_segments(depth_m: np.ndarray, height_m: np.ndarray, i_delta: np.ndarray,
+                  s_px: np.ndarray, points3d: np.ndarray, gravity_unit: np.ndarray,
+                  floor_h: float | None, th: EdgeThresholds, camera: CameraModel, stride: int,
+                  near: np.ndarray) -> tuple[list[LineSegment3D], np.ndarray]:
+    """Drop edges of one frame as 3D segments (camera frame), through the Sec. III C chain.
+
+    Parameters
+    ----------
+    depth_m, height_m, i_delta, s_px : ndarray, shape (H, W / stride)
+        Depth (m), height along -gravity (m), orientation image I_δ and window s_p (px), on
+        every ``stride``-th column.
+    points3d : ndarray, shape (H, W, 3)
+        Full-resolution back-projected points (m, camera frame).
+    gravity_unit : ndarray, shape (3,)
+        Unit gravity (down) in the camera frame.
+    floor_h : float or None
+        Floor height along -gravity (m, negative below the camera), if known.
+    th : EdgeThresholds
+    camera : CameraModel
+    stride : int
+        Column stride of the strided images.
+    near : ndarray of bool, shape (H, W / stride)
+        Pixels within ``th.max_depth_m``.
+
+    Returns
+    -------
+    segments : list of LineSegment3D
+        Segments with ``kind == "drop"``.
+    mask : ndarray of bool, shape (H, W / stride)
+        The drop-pixel mask (for the debug view).
+    """
+    st = stride
+    dmask, dstep = drop_mask(depth_m, height_m, i_delta, s_px, min_step_m=th.drop_min_step_m,
+                             min_jump_m=th.drop_min_jump_m, rel_jump=th.drop_rel_jump,
+                             flat_max=th.drop_near_flat_max,
+                             far_flat_max=th.drop_far_flat_max, jump_z2=th.drop_jump_z2,
+                             span_px=th.drop_span_px,
+                             max_gap_px=th.drop_max_gap_px,
+                             unseen_max_depth_m=th.drop_unseen_max_depth_m,
+                             smooth_step=th.drop_smooth_step)
+    # connect the one-pixel boundary across small breaks (up to 6 px along u; not along v,
+    # where the nosings of a flight seen from above lie only a few rows apart)
+    # before following borders
+    dmask &= near
+    kw = max(3, 7 // st)
+    dm = cv2.dilate(dmask.astype(np.uint8), np.ones((1, kw), np.uint8)).astype(bool)
+    labels, n = label_regions(dm, max(1, th.min_region_px // (2 * st)))
+    labels[~dmask] = 0
+    dcost = np.where(dmask, 1.0 / (1.0 + np.nan_to_num(dstep, nan=0.0)), np.nan)
+    pieces = unstride(region_pieces(labels, n, dcost, th.rdp_epsilon_px, th.min_piece_px,
+                                    subpixel=False), st)
+    segments = pieces_to_segments(pieces, "drop", points3d, gravity_unit, floor_h, th, camera,
+                                  s_px, st)
+    return segments, dmask

@@ -30,10 +30,23 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
-from assistant.detect.drops import drop_mask
+from assistant.detect.drops import drop_segments
+from assistant.detect.extract import (
+    Piece2D,
+    estimate_floor_height,
+    fit_line_2d,
+    fit_line_3d,
+    label_regions,
+    otsu_threshold,
+    pieces_to_segments,
+    rdp_indices,
+    refine_with_planes,
+    region_pieces,
+    sample_points,
+    unstride,
+)
 from assistant.detect.matched_filter import matched_filter_costs, window_px
 from assistant.detect.normals import (
     backproject,
@@ -43,7 +56,13 @@ from assistant.detect.normals import (
 from assistant.detect.orientation import orientation_from_components, unit_gravity
 from assistant.sensing.stereo import depth_from_disparity
 from assistant.settings import EdgeThresholds
-from assistant.types import CameraModel, EdgeKind, LineSegment3D
+from assistant.types import CameraModel, LineSegment3D
+
+__all__ = [
+    "EdgeResult", "Piece2D", "detect_edges", "estimate_floor_height", "fit_line_2d",
+    "fit_line_3d", "label_regions", "otsu_threshold", "rdp_indices", "refine_with_planes",
+    "region_pieces", "sample_points",
+]
 
 
 @dataclass(frozen=True)
@@ -59,483 +78,6 @@ class EdgeResult:
     timings_ms: dict[str, float]
     debug: dict[str, np.ndarray] | None = None
     floor_height_m: float | None = None
-
-
-@dataclass(frozen=True)
-class Piece2D:
-    """One straight piece of an edge chain in the image.
-
-    ``points_uv`` (N, 2) float: the column-minimum points (u, v) of the piece; ``uv0``/``uv1``
-    the end points of the least-squares line; ``residual_px`` its RMS orthogonal residual.
-    """
-
-    points_uv: np.ndarray
-    uv0: tuple[float, float]
-    uv1: tuple[float, float]
-    residual_px: float
-
-
-# --------------------------------------------------------------------------------------------
-# Sec. III C building blocks
-# --------------------------------------------------------------------------------------------
-
-
-def otsu_threshold(values: np.ndarray, n_bins: int = 256, lo: float = 0.0,
-                   hi: float = 1.0) -> float:
-    """Otsu's threshold (maximum between-class variance) of the finite values in ``values``.
-
-    Returns the threshold in the units of ``values`` (between bin centres); ``lo`` if there are
-    fewer than two distinct populated bins.
-    """
-    v = values[np.isfinite(values)]
-    if v.size == 0:
-        return lo
-    idx = np.clip(((v - lo) / (hi - lo) * n_bins).astype(np.int64), 0, n_bins - 1)
-    hist = np.bincount(idx, minlength=n_bins).astype(np.float64)
-    p = hist / hist.sum()
-    centres = lo + (np.arange(n_bins) + 0.5) * (hi - lo) / n_bins
-    w0 = np.cumsum(p)
-    m0 = np.cumsum(p * centres)
-    mt = m0[-1]
-    w1 = 1.0 - w0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        between = (mt * w0 - m0) ** 2 / (w0 * w1)
-    between[~np.isfinite(between)] = -1.0
-    k = int(np.argmax(between))
-    if between[k] <= 0:
-        return lo
-    return float(lo + (k + 1) * (hi - lo) / n_bins)
-
-
-def label_regions(mask: np.ndarray, min_region_px: int) -> tuple[np.ndarray, int]:
-    """Connected regions of a binary mask by border following (``cv2.findContours``).
-
-    Each outer contour is filled (holes are then cut out again by the mask) and regions with
-    fewer than ``min_region_px`` pixels (S_e) are removed.
-
-    Returns
-    -------
-    labels : ndarray, shape (H, W), int32
-        0 = background, 1..n = regions.
-    n : int
-    """
-    m8 = mask.astype(np.uint8)
-    contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    labels = np.zeros(mask.shape, dtype=np.int32)
-    n = 0
-    for c in contours:
-        x, y, w, h = cv2.boundingRect(c)
-        if w * h < min_region_px and max(w, h) * 2 < min_region_px:
-            continue
-        n += 1
-        cv2.drawContours(labels, [c], -1, n, thickness=cv2.FILLED)
-    labels[~mask] = 0
-    if n == 0:
-        return labels, 0
-    counts = np.bincount(labels.ravel(), minlength=n + 1)
-    keep = counts >= min_region_px
-    keep[0] = False
-    remap = np.zeros(n + 1, dtype=np.int32)
-    remap[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
-    return remap[labels], int(keep.sum())
-
-
-def rdp_indices(points: np.ndarray, epsilon: float) -> list[int]:
-    """Iterative end-point fit (Ramer-Douglas-Peucker) of an open polyline.
-
-    Parameters
-    ----------
-    points : ndarray, shape (N, 2)
-    epsilon : float
-        Maximum orthogonal distance (same units as ``points``) of a point from its chord.
-
-    Returns
-    -------
-    list of int
-        Sorted indices of the kept vertices (always including 0 and N - 1).
-    """
-    n = len(points)
-    if n <= 2:
-        return list(range(n))
-    keep = np.zeros(n, dtype=bool)
-    keep[0] = keep[-1] = True
-    stack = [(0, n - 1)]
-    while stack:
-        i0, i1 = stack.pop()
-        if i1 - i0 < 2:
-            continue
-        a, b = points[i0], points[i1]
-        d = b - a
-        seg = points[i0 + 1:i1] - a
-        nrm = float(np.hypot(d[0], d[1]))
-        if nrm < 1e-12:
-            dist = np.hypot(seg[:, 0], seg[:, 1])
-        else:
-            dist = np.abs(d[0] * seg[:, 1] - d[1] * seg[:, 0]) / nrm
-        k = int(np.argmax(dist))
-        if dist[k] > epsilon:
-            j = i0 + 1 + k
-            keep[j] = True
-            stack.append((i0, j))
-            stack.append((j, i1))
-    return [int(i) for i in np.flatnonzero(keep)]
-
-
-def fit_line_2d(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Total-least-squares line through 2D points: (centre, unit direction, RMS residual)."""
-    c = points.mean(axis=0)
-    x = points - c
-    cov = x.T @ x
-    evals, evecs = np.linalg.eigh(cov)
-    d = evecs[:, 1]
-    resid = float(np.sqrt(max(evals[0], 0.0) / len(points)))
-    return c, d, resid
-
-
-def region_pieces(labels: np.ndarray, n_regions: int, cost: np.ndarray, rdp_epsilon_px: float,
-                  min_piece_px: int, subpixel: bool = True,
-                  outlier_px: float = 1.5) -> list[Piece2D]:
-    """Column-wise minima along each region's principal axis, split by RDP, refined by LSQ.
-
-    Parameters
-    ----------
-    labels : ndarray, shape (H, W), int
-        Region labels from :func:`label_regions`.
-    n_regions : int
-    cost : ndarray, shape (H, W)
-        Cost image (lower = better edge evidence); NaN counts as +inf.
-    rdp_epsilon_px : float
-    min_piece_px : int
-        Pieces with fewer points are dropped.
-    subpixel : bool
-        Refine each minimum by a parabola through the costs of its two neighbours across the
-        edge (along v for edges closer to horizontal, along u otherwise).
-    outlier_px : float
-        Chain points further than this from the running median (5 points) of their offset
-        across the axis are dropped before RDP (isolated noisy minima would split the chain).
-    """
-    if n_regions == 0:
-        return []
-    h, w = cost.shape
-    vv, uu = np.nonzero(labels)
-    lab = labels[vv, uu]
-    cst = np.nan_to_num(cost[vv, uu], nan=np.inf)
-    order = np.argsort(lab, kind="stable")
-    vv, uu, lab, cst = vv[order], uu[order], lab[order], cst[order]
-    bounds = np.searchsorted(lab, np.arange(1, n_regions + 2))
-    cpad = np.pad(np.nan_to_num(cost, nan=1.0), 1, mode="edge")
-    pieces: list[Piece2D] = []
-    for r in range(n_regions):
-        a, b = bounds[r], bounds[r + 1]
-        if b - a < min_piece_px:
-            continue
-        pu = uu[a:b]
-        pv = vv[a:b]
-        if max(int(pu.max() - pu.min()), int(pv.max() - pv.min())) + 1 < min_piece_px:
-            continue
-        pc = cst[a:b]
-        pts = np.stack([pu, pv], axis=1).astype(np.float64)
-        c, d, _ = fit_line_2d(pts)
-        # rotate to the principal axis: s along the axis, t across it
-        s = (pts - c) @ d
-        sb = np.rint(s).astype(np.int64)
-        o = np.lexsort((pc, sb))
-        sb_sorted = sb[o]
-        first = np.ones(len(o), dtype=bool)
-        first[1:] = sb_sorted[1:] != sb_sorted[:-1]
-        sel = o[first]
-        sel = sel[np.isfinite(pc[sel])]
-        if len(sel) < min_piece_px:
-            continue
-        chain = pts[sel].copy()
-        if subpixel:
-            cu, cv = pu[sel] + 1, pv[sel] + 1  # indices into the padded cost
-            if abs(d[0]) >= abs(d[1]):  # closer to horizontal: refine along v
-                cm, c0, cp = cpad[cv - 1, cu], cpad[cv, cu], cpad[cv + 1, cu]
-                axis = 1
-            else:
-                cm, c0, cp = cpad[cv, cu - 1], cpad[cv, cu], cpad[cv, cu + 1]
-                axis = 0
-            den = cm - 2.0 * c0 + cp
-            with np.errstate(divide="ignore", invalid="ignore"):
-                off = np.where(den > 1e-9, 0.5 * (cm - cp) / den, 0.0)
-            chain[:, axis] += np.clip(off, -0.5, 0.5)
-        # drop isolated minima that leave the chain (noise), then split with RDP
-        tt = (chain - c) @ np.array([-d[1], d[0]])
-        if len(tt) >= 5:
-            tp = np.pad(tt, 2, mode="edge")
-            med = np.median(np.lib.stride_tricks.sliding_window_view(tp, 5), axis=1)
-            chain = chain[np.abs(tt - med) <= outlier_px]
-        if len(chain) < min_piece_px:
-            continue
-        verts = rdp_indices(chain, rdp_epsilon_px)
-        # RDP splits at single noisy points too: merge neighbouring pieces again while their
-        # union is still one line (RMS residual within half the RDP tolerance)
-        spans: list[list[int]] = []
-        for i0, i1 in zip(verts[:-1], verts[1:], strict=True):
-            if spans and fit_line_2d(chain[spans[-1][0]:i1 + 1])[2] <= 0.5 * rdp_epsilon_px:
-                spans[-1][1] = i1
-            else:
-                spans.append([i0, i1])
-        for i0, i1 in spans:
-            seg_pts = chain[i0:i1 + 1]
-            if len(seg_pts) < min_piece_px:
-                continue
-            lc, ld, res = fit_line_2d(seg_pts)
-            tt = (seg_pts - lc) @ ld
-            e0 = lc + ld * tt.min()
-            e1 = lc + ld * tt.max()
-            pieces.append(Piece2D(points_uv=seg_pts, uv0=(float(e0[0]), float(e0[1])),
-                                  uv1=(float(e1[0]), float(e1[1])), residual_px=res))
-    return pieces
-
-
-def sample_points(points3d: np.ndarray, uv: np.ndarray, interpolate: bool = True) -> np.ndarray:
-    """3D points at sub-pixel image positions (N, 2) (u, v): linear interpolation along v
-    between the two nearest rows (a convex or concave edge is continuous in depth), the nearest
-    valid row if one of them is invalid; nearest pixel if ``interpolate`` is False."""
-    h, w = points3d.shape[:2]
-    u = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, w - 1)
-    if not interpolate:
-        v = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, h - 1)
-        return points3d[v, u].astype(np.float64)
-    vf = np.clip(uv[:, 1], 0, h - 1)
-    v0 = np.floor(vf).astype(np.int64)
-    v1 = np.minimum(v0 + 1, h - 1)
-    f = (vf - v0)[:, None]
-    p0 = points3d[v0, u].astype(np.float64)
-    p1 = points3d[v1, u].astype(np.float64)
-    out = (1.0 - f) * p0 + f * p1
-    bad0 = ~np.all(np.isfinite(p0), axis=1)
-    bad1 = ~np.all(np.isfinite(p1), axis=1)
-    out[bad0] = p1[bad0]
-    out[bad1 & ~bad0] = p0[bad1 & ~bad0]
-    return out
-
-
-def fit_line_3d(points: np.ndarray, inlier_m: float = 0.03) -> tuple[np.ndarray, np.ndarray,
-                                                                     np.ndarray] | None:
-    """Robust 3D line fit: PCA, drop points further than max(3 median, inlier_m), refit.
-
-    Returns (p0, p1, inlier mask) with p0/p1 the extreme inlier projections, or None if fewer
-    than 3 points survive.
-    """
-    if len(points) < 3:
-        return None
-    keep = np.ones(len(points), dtype=bool)
-    for _ in range(2):
-        q = points[keep]
-        if len(q) < 3:
-            return None
-        c = q.mean(axis=0)
-        y = q - c
-        _, evecs = np.linalg.eigh(y.T @ y)  # principal direction of the 3x3 scatter matrix
-        d = evecs[:, 2]
-        x = points - c
-        t = x @ d
-        r = x - np.outer(t, d)
-        dist = np.sqrt(np.einsum("ij,ij->i", r, r))
-        dk = dist[keep]
-        med = float(np.partition(dk, len(dk) // 2)[len(dk) // 2])
-        keep = dist <= max(3.0 * med, inlier_m)
-    if keep.sum() < 3:
-        return None
-    t_in = t[keep]
-    return c + d * t_in.min(), c + d * t_in.max(), keep
-
-
-def estimate_floor_height(height_m: np.ndarray, i_delta: np.ndarray, depth_m: np.ndarray,
-                          flat_max: float = 0.15, max_depth_m: float = 5.0,
-                          bin_m: float = 0.02, stride: int = 2) -> float | None:
-    """Height of the floor relative to the camera along gravity (negative = below), metres.
-
-    The floor is taken as the most populated 2 cm height bin among horizontal pixels (I_δ below
-    ``flat_max``) nearer than ``max_depth_m``, refined by the mean within ±2 bins. None if there
-    are too few horizontal pixels.
-    """
-    hh = height_m[::stride, ::stride]
-    ok = ((i_delta[::stride, ::stride] < flat_max) & (depth_m[::stride, ::stride] < max_depth_m)
-          & np.isfinite(hh))
-    v = hh[ok]
-    v = v[v < 0]
-    if v.size < 50:
-        return None
-    lo = float(v.min())
-    idx = ((v - lo) / bin_m).astype(np.int64)
-    k = int(np.argmax(np.bincount(idx)))
-    centre = lo + (k + 0.5) * bin_m
-    near = v[np.abs(v - centre) <= 2 * bin_m]
-    return float(near.mean())
-
-
-# --------------------------------------------------------------------------------------------
-# The whole chain
-# --------------------------------------------------------------------------------------------
-
-
-def _unstride(pieces: list[Piece2D], st: int) -> list[Piece2D]:
-    """Pieces found on every ``st``-th column, in full-resolution pixel coordinates."""
-    if st == 1:
-        return pieces
-    out = []
-    for p in pieces:
-        pts = p.points_uv.copy()
-        pts[:, 0] *= st
-        out.append(Piece2D(points_uv=pts, uv0=(p.uv0[0] * st, p.uv0[1]),
-                           uv1=(p.uv1[0] * st, p.uv1[1]), residual_px=p.residual_px))
-    return out
-
-
-def _band_points(points3d: np.ndarray, uv: np.ndarray, normal_uv: np.ndarray, t0: float,
-                 t1: float, ref_z: np.ndarray | None = None, max_rel: float = 0.05,
-                 step: float = 1.0) -> np.ndarray:
-    """Valid 3D points at image offsets t0..t1 px along ``normal_uv`` from the points ``uv``.
-
-    With ``ref_z`` (depth at each of the points ``uv``), only band points whose depth is within
-    ``max_rel`` of their origin's depth are kept (the band must not jump to another surface).
-    """
-    h, w = points3d.shape[:2]
-    offs = np.arange(t0, t1 + 1e-9, step)
-    q = uv[None, :, :] + offs[:, None, None] * normal_uv[None, None, :]
-    qu = np.rint(q[..., 0]).astype(np.int64).ravel()
-    qv = np.rint(q[..., 1]).astype(np.int64).ravel()
-    ok = (qu >= 0) & (qu < w) & (qv >= 0) & (qv < h)
-    pts = np.full((len(qu), 3), np.nan)
-    pts[ok] = points3d[qv[ok], qu[ok]]
-    good = np.all(np.isfinite(pts), axis=1)
-    if ref_z is not None:
-        rz = np.tile(ref_z, len(offs))
-        with np.errstate(invalid="ignore"):
-            good &= np.abs(pts[:, 2] - rz) <= max_rel * rz
-    return pts[good]
-
-
-def refine_with_planes(p0: np.ndarray, p1: np.ndarray, kind: str, piece: Piece2D,
-                       points3d: np.ndarray, g: np.ndarray, camera: CameraModel,
-                       band_px: tuple[float, float]) -> tuple[np.ndarray, np.ndarray] | None:
-    """Re-place a 3D edge where its horizontal and vertical sides meet (gravity frame).
-
-    A step edge is the intersection of a horizontal surface (tread, floor) and a vertical one
-    (riser). The column-minimum points only locate the edge to about a pixel, which on a
-    foreshortened tread at 3-4 m is several centimetres; the surfaces on both sides are measured
-    by many more pixels. In bands ``band_px`` = (from, to) pixels away from the image line on both
-    sides, the horizontal side gives the edge height (median of -g · X) and the vertical side
-    its horizontal offset (median of n_r · X, n_r the horizontal normal of the edge). Which side
-    is which follows from the kind: convex = tread above / riser below in the image, concave =
-    riser above / tread below. A drop has only its near (lower in the image) side: the edge is
-    where the ray half a pixel beyond the boundary meets that side's plane.
-
-    Returns the new end points, or None if a side has too few points (the fit is then kept).
-    """
-    d = p1 - p0
-    d_h = d - (d @ g) * g
-    nrm = float(np.linalg.norm(d_h))
-    if nrm < 1e-9:
-        return None
-    d_h /= nrm
-    n_r = np.cross(g, d_h)
-    (u0, v0), (u1, v1) = piece.uv0, piece.uv1
-    tu = np.array([u1 - u0, v1 - v0])
-    tn = float(np.linalg.norm(tu))
-    if tn < 1e-9:
-        return None
-    up = np.array([tu[1], -tu[0]]) / tn  # image normal of the line ...
-    if up[1] > 0:
-        up = -up  # ... pointing up in the image (towards smaller v)
-    uv = piece.points_uv
-    ref_z = sample_points(points3d, uv, interpolate=kind != "drop")[:, 2]
-    if kind == "drop":
-        # only the near side, right at the boundary: a short tread sliver may lie below it
-        below = _band_points(points3d, uv, -up, 1.0, band_px[1] - 1.0, ref_z, 0.04)
-        if len(below) < 10:
-            return None
-        h = float(np.median(-(below @ g)))
-        # rays half a pixel beyond the boundary pixels, cut with the plane -g . X = h
-        q = uv + 0.5 * up[None, :]
-        rays = np.stack([(q[:, 0] - camera.cx) / camera.fx, (q[:, 1] - camera.cy) / camera.fy,
-                         np.ones(len(q))], axis=1)
-        den = -(rays @ g)
-        ok = den < -1e-6  # rays going down
-        if ok.sum() < 3:
-            return None
-        x = rays[ok] * (h / den[ok])[:, None]
-        c = x.mean(axis=0)
-        _, _, vt = np.linalg.svd(x - c, full_matrices=False)
-        dd = vt[0] - (vt[0] @ g) * g
-        dd /= np.linalg.norm(dd)
-        t = (x - c) @ dd
-        return c + dd * t.min(), c + dd * t.max()
-    if kind == "convex":
-        # tread above; the vertical side only right below the edge: with a nosing overhang
-        # the riser is recessed and the walker's edge is the overhang's front face
-        horiz = _band_points(points3d, uv, up, *band_px, ref_z=ref_z, max_rel=0.06)
-        vert = _band_points(points3d, uv, -up, 1.0, 3.0, ref_z=ref_z, max_rel=0.06)
-    else:
-        horiz = _band_points(points3d, uv, -up, *band_px, ref_z=ref_z, max_rel=0.06)
-        vert = _band_points(points3d, uv, up, *band_px, ref_z=ref_z, max_rel=0.06)
-    if len(horiz) < 10 or len(vert) < 10:
-        return None
-    h = float(np.median(-(horiz @ g)))
-    c = float(np.median(vert @ n_r))
-    mid = 0.5 * (p0 + p1)
-    x0 = mid + (h - float(-(mid @ g))) * (-g)
-    x0 = x0 + (c - float(x0 @ n_r)) * n_r
-    return x0 + d_h * float((p0 - x0) @ d_h), x0 + d_h * float((p1 - x0) @ d_h)
-
-
-def _pieces_to_segments(pieces: list[Piece2D], kind: EdgeKind, points3d: np.ndarray,
-                        g: np.ndarray, floor_h: float | None, th: EdgeThresholds,
-                        camera: CameraModel, s_px: np.ndarray,
-                        stride: int = 1) -> list[LineSegment3D]:
-    out: list[LineSegment3D] = []
-    sin_tilt = np.sin(np.radians(th.max_tilt_deg))
-    for pc in pieces:
-        # cheap early test on the end points: far too short pieces never reach the 3D fits
-        ends = sample_points(points3d, np.concatenate([pc.points_uv[:3], pc.points_uv[-3:]]),
-                             interpolate=False)
-        e0 = ends[:3][np.all(np.isfinite(ends[:3]), axis=1)]
-        e1 = ends[3:][np.all(np.isfinite(ends[3:]), axis=1)]
-        if len(e0) and len(e1) and float(np.linalg.norm(e1.mean(axis=0) - e0.mean(
-                axis=0))) < 0.6 * th.min_segment_length_m:
-            continue
-        p = sample_points(points3d, pc.points_uv, interpolate=kind != "drop")
-        p = p[np.all(np.isfinite(p), axis=1)]
-        if len(p) < th.min_piece_px:
-            continue
-        fit = fit_line_3d(p)
-        if fit is None:
-            continue
-        p0, p1, keep = fit
-        if int(keep.sum()) < max(th.min_piece_px, 0.6 * len(p)):
-            continue  # the image line is not one straight line in 3D
-        d_in = np.linalg.norm(np.cross(p[keep] - p0, p1 - p0), axis=1) / max(
-            float(np.linalg.norm(p1 - p0)), 1e-9)
-        zmid = float(np.median(p[keep][:, 2]))
-        if float(np.median(d_in)) > th.max_line_residual_m + th.max_line_residual_rel * zmid**2:
-            continue  # more spread than stereo depth noise (grows with Z^2) explains
-        length = float(np.linalg.norm(p1 - p0))
-        if length < th.min_segment_length_m:
-            continue
-        d = (p1 - p0) / length
-        if abs(float(d @ g)) > sin_tilt:
-            continue  # stair edges are horizontal in the gravity frame
-        if th.refine_with_planes:
-            vi = int(np.clip(np.rint(np.median(pc.points_uv[:, 1])), 0, s_px.shape[0] - 1))
-            ui = int(np.clip(np.rint(np.median(pc.points_uv[:, 0]) / stride), 0,
-                             s_px.shape[1] - 1))
-            b1 = float(np.clip(s_px[vi, ui] / 4.0, 3.0, 10.0))
-            ref = refine_with_planes(p0, p1, kind, pc, points3d, g, camera, (2.0, 2.0 + b1))
-            if ref is not None:
-                p0, p1 = ref
-        mid = 0.5 * (p0 + p1)
-        if mid[2] > th.max_depth_m:
-            continue
-        h_cam = -float(mid @ g)
-        height = None if floor_h is None else h_cam - floor_h
-        out.append(LineSegment3D(p0=p0, p1=p1, kind=kind, frame="camera",
-                                 support=int(keep.sum()), residual=pc.residual_px,
-                                 height_m=height, uv0=pc.uv0, uv1=pc.uv1))
-    return out
 
 
 def detect_edges(depth_m: np.ndarray, gravity_cam: np.ndarray, camera: CameraModel,
@@ -621,33 +163,15 @@ def detect_edges(depth_m: np.ndarray, gravity_cam: np.ndarray, camera: CameraMod
             mask = (cost < thr) & near
         masks[name] = mask
         labels, n = label_regions(mask, max(1, th.min_region_px // st))
-        pieces = _unstride(region_pieces(labels, n, cost, th.rdp_epsilon_px, th.min_piece_px,
+        pieces = unstride(region_pieces(labels, n, cost, th.rdp_epsilon_px, th.min_piece_px,
                                          subpixel=True), st)
-        segments += _pieces_to_segments(pieces, kind, pts3d, g, floor_h, th,  # type: ignore[arg-type]
+        segments += pieces_to_segments(pieces, kind, pts3d, g, floor_h, th,  # type: ignore[arg-type]
                                         camera, s_px, st)
     timings["extract"] = (time.perf_counter() - t) * 1e3
 
     t = time.perf_counter()
-    dmask, dstep = drop_mask(zs, hs, i_delta, s_px, min_step_m=th.drop_min_step_m,
-                             min_jump_m=th.drop_min_jump_m, rel_jump=th.drop_rel_jump,
-                             flat_max=th.drop_near_flat_max,
-                             far_flat_max=th.drop_far_flat_max, jump_z2=th.drop_jump_z2,
-                             span_px=th.drop_span_px,
-                             max_gap_px=th.drop_max_gap_px,
-                             unseen_max_depth_m=th.drop_unseen_max_depth_m,
-                             smooth_step=th.drop_smooth_step)
-    # connect the one-pixel boundary across small breaks (up to 6 px along u; not along v,
-    # where the nosings of a flight seen from above lie only a few rows apart)
-    # before following borders
-    dmask &= near
-    kw = max(3, 7 // st)
-    dm = cv2.dilate(dmask.astype(np.uint8), np.ones((1, kw), np.uint8)).astype(bool)
-    labels, n = label_regions(dm, max(1, th.min_region_px // (2 * st)))
-    labels[~dmask] = 0
-    dcost = np.where(dmask, 1.0 / (1.0 + np.nan_to_num(dstep, nan=0.0)), np.nan)
-    pieces = _unstride(region_pieces(labels, n, dcost, th.rdp_epsilon_px, th.min_piece_px,
-                                     subpixel=False), st)
-    segments += _pieces_to_segments(pieces, "drop", pts3d, g, floor_h, th, camera, s_px, st)
+    dsegs, dmask = drop_segments(zs, hs, i_delta, s_px, pts3d, g, floor_h, th, camera, st, near)
+    segments += dsegs
     timings["drops"] = (time.perf_counter() - t) * 1e3
     timings["total"] = (time.perf_counter() - t_start) * 1e3
 

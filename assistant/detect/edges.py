@@ -122,17 +122,14 @@ def detect_edges(depth_m: np.ndarray, gravity_cam: np.ndarray, camera: CameraMod
                          f"model is {camera.width}x{camera.height}; scale the camera model")
     g = unit_gravity(gravity_cam)
 
-    t = time.perf_counter()
-    nx, ny, nz = normal_components(z, camera, (th.normal_window_u_px, th.normal_window_px),
-                                   th.max_rel_jump, disparity_px=disparity_px)
-    timings["normals"] = (time.perf_counter() - t) * 1e3
-
     # I_δ, the costs and the masks on every ``st``-th column: the normals are already averaged
     # over ``normal_window_u_px`` columns, so this loses nothing and halves the work (st = 2)
     st = max(1, int(th.column_stride))
-    if st > 1:
-        nx, ny, nz = nx[:, ::st], ny[:, ::st], nz[:, ::st]
-    zs = z[:, ::st] if st > 1 else z
+    t = time.perf_counter()
+    nx, ny, nz = normal_components(z, camera, (th.normal_window_u_px, th.normal_window_px),
+                                   th.max_rel_jump, disparity_px=disparity_px, stride=st)
+    timings["normals"] = (time.perf_counter() - t) * 1e3
+    zs = np.ascontiguousarray(z[:, ::st]) if st > 1 else z
     ds = disparity_px[:, ::st] if (disparity_px is not None and st > 1) else disparity_px
 
     t = time.perf_counter()

@@ -22,13 +22,16 @@ depth adaptive so that the whole template always spans the same metric height h_
 
 Vectorised with column-wise cumulative sums of I_δ, I_δ² and the valid count: each half-window
 sum is one difference of two gathered cumulative sums, so the cost is O(1) per pixel for any s_p
-and there is no Python loop over pixels.
+and there is no Python loop over pixels. The sums and the per-pixel gather are one compiled pass
+(numba, :func:`_costs_kernel`), in float32 in the order of the array expressions it replaced;
+the window of eq. 4 is computed in the same way (:func:`_window_kernel`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from assistant.types import CameraModel
@@ -43,6 +46,30 @@ class MatchedFilterCosts:
     s_px: np.ndarray  # half window s_p in pixels (int32, 0 where depth invalid)
 
 
+@numba.njit(cache=True, nogil=True)
+def _window_kernel(x: np.ndarray, k: np.float32, inverse: bool, s_min: int,
+                   s_max: int) -> np.ndarray:
+    """``rint(clip(k * x))`` (disparity) or ``rint(clip(k / x))`` (depth), clipped to
+    [s_min, s_max], int32 (H, W); 0 where x is not finite or <= 0."""
+    h, w = x.shape
+    out = np.zeros((h, w), dtype=np.int32)
+    lo = np.float32(s_min)
+    hi = np.float32(s_max)
+    for v in range(h):
+        for u in range(w):
+            d = x[v, u]
+            if not (np.isfinite(d) and d > 0.0):
+                continue
+            s = k / d if inverse else d * k
+            r = np.rint(s)
+            if r < lo:
+                r = lo
+            elif r > hi:
+                r = hi
+            out[v, u] = np.int32(r)
+    return out
+
+
 def window_px(camera: CameraModel, h_m: float, *, depth_m: np.ndarray | None = None,
               disparity_px: np.ndarray | None = None, s_min: int = 2,
               s_max: int = 120) -> np.ndarray:
@@ -52,18 +79,83 @@ def window_px(camera: CameraModel, h_m: float, *, depth_m: np.ndarray | None = N
     ``s_p = f_y h_m / Z``. Returns int32 (H, W); 0 where the input is invalid.
     """
     if disparity_px is not None and camera.baseline_m > 0:
-        d = np.asarray(disparity_px, dtype=np.float32)
-        s = d * np.float32(h_m / camera.baseline_m)
-        ok = np.isfinite(d) & (d > 0)
-    elif depth_m is not None:
-        z = np.asarray(depth_m, dtype=np.float32)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = np.float32(camera.fy * h_m) / z
-        ok = np.isfinite(z) & (z > 0)
-    else:
-        raise ValueError("window_px needs depth_m, or disparity_px with camera.baseline_m > 0")
-    s = np.where(ok, np.clip(np.rint(s), s_min, s_max), 0).astype(np.int32)
-    return s
+        return _window_kernel(np.asarray(disparity_px, dtype=np.float32),
+                              np.float32(h_m / camera.baseline_m), False, s_min, s_max)
+    if depth_m is not None:
+        return _window_kernel(np.asarray(depth_m, dtype=np.float32),
+                              np.float32(camera.fy * h_m), True, s_min, s_max)
+    raise ValueError("window_px needs depth_m, or disparity_px with camera.baseline_m > 0")
+
+
+@numba.njit(cache=True, nogil=True)
+def _costs_kernel(i_delta: np.ndarray, s_px: np.ndarray,
+                  min_valid_fraction: np.float32) -> tuple[np.ndarray, np.ndarray]:
+    """C1 and C2 (eqs. 2-3) from column cumulative sums of I_δ, I_δ² and the valid count.
+
+    Parameters
+    ----------
+    i_delta : ndarray, shape (H, W), float32
+        I_δ in [0, 1], NaN invalid.
+    s_px : ndarray, shape (H, W), int32
+        Template length per pixel; half window ``max(1, (s + 1) // 2)``, 0 = skip.
+    min_valid_fraction : float32
+
+    Returns
+    -------
+    c1, c2 : ndarray, shape (H, W), float32; NaN where a half window has too few valid pixels.
+    """
+    h, w = i_delta.shape
+    cs1 = np.zeros((h + 1, w), dtype=np.float32)
+    cs2 = np.zeros((h + 1, w), dtype=np.float32)
+    csn = np.zeros((h + 1, w), dtype=np.float32)
+    for v in range(h):
+        for u in range(w):
+            x = i_delta[v, u]
+            if np.isfinite(x):
+                cs1[v + 1, u] = cs1[v, u] + x
+                cs2[v + 1, u] = cs2[v, u] + x * x
+                csn[v + 1, u] = csn[v, u] + np.float32(1.0)
+            else:
+                cs1[v + 1, u] = cs1[v, u]
+                cs2[v + 1, u] = cs2[v, u]
+                csn[v + 1, u] = csn[v, u]
+    c1 = np.empty((h, w), dtype=np.float32)
+    c2 = np.empty((h, w), dtype=np.float32)
+    nan = np.float32(np.nan)
+    one = np.float32(1.0)
+    two = np.float32(2.0)
+    half_f = np.float32(0.5)
+    for v in range(h):
+        for u in range(w):
+            s = s_px[v, u]
+            if s <= 0:
+                c1[v, u] = nan
+                c2[v, u] = nan
+                continue
+            half = max((s + 1) // 2, 1)
+            need = max(np.float64(min_valid_fraction) * half, 1.0)
+            a = max(v - half, 0)  # above: rows [v - half, v)
+            b = min(v + 1 + half, h)  # below: rows (v, v + half]
+            na = csn[v, u] - csn[a, u]
+            nb = csn[b, u] - csn[v + 1, u]
+            if na < need or nb < need:
+                c1[v, u] = nan
+                c2[v, u] = nan
+                continue
+            ma = (cs1[v, u] - cs1[a, u]) / na
+            qa = (cs2[v, u] - cs2[a, u]) / na
+            mb = (cs1[b, u] - cs1[v + 1, u]) / nb
+            qb = (cs2[b, u] - cs2[v + 1, u]) / nb
+            # C1 = 1/2 [mean_below(I^2) + mean_above((1 - I)^2)], (1 - I)^2 = 1 - 2 I + I^2
+            x1 = one - two * ma
+            x1 += qa
+            x1 += qb
+            c1[v, u] = x1 * half_f
+            x2 = one - two * mb
+            x2 += qb
+            x2 += qa
+            c2[v, u] = x2 * half_f
+    return c1, c2
 
 
 def matched_filter_costs(i_delta: np.ndarray, s_px: np.ndarray,
@@ -84,46 +176,7 @@ def matched_filter_costs(i_delta: np.ndarray, s_px: np.ndarray,
     -------
     MatchedFilterCosts
     """
-    h, w = i_delta.shape
-    valid = np.isfinite(i_delta)
-    x = i_delta.astype(np.float32, copy=True)
-    x[~valid] = 0.0
-    # column cumulative sums with a leading zero row: cs[k] = sum of rows < k
-    cs1 = np.zeros((h + 1, w), dtype=np.float32)
-    cs2 = np.zeros((h + 1, w), dtype=np.float32)
-    csn = np.zeros((h + 1, w), dtype=np.float32)
-    np.cumsum(x, axis=0, out=cs1[1:])
-    np.multiply(x, x, out=x)
-    np.cumsum(x, axis=0, out=cs2[1:])
-    np.cumsum(valid.view(np.uint8), axis=0, out=csn[1:], dtype=np.float32)
-
     s = np.asarray(s_px, dtype=np.int32)
-    half = np.where(s > 0, np.maximum((s + 1) // 2, 1), 0).astype(np.int32)
-    rows = np.arange(h, dtype=np.int32)[:, None]
-    cols = np.arange(w, dtype=np.int32)[None, :]
-    ia = (np.maximum(rows - half, 0) * w + cols).ravel()  # above: rows [v - half, v)
-    ib = (np.minimum(rows + 1 + half, h) * w + cols).ravel()  # below: rows (v, v + half]
-    out = {}
-    for name, cs in (("m", cs1), ("q", cs2), ("n", csn)):
-        flat = cs.ravel()
-        out["a" + name] = cs[:-1] - np.take(flat, ia).reshape(h, w)  # rows < v minus rows < v-s
-        out["b" + name] = np.take(flat, ib).reshape(h, w) - cs[1:]  # rows <= v+s minus rows <= v
-    na, nb = out["an"], out["bn"]
-    need = np.maximum(np.float32(min_valid_fraction) * half, 1.0)
-    bad = (half == 0) | (na < need) | (nb < need)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ma, qa = out["am"] / na, out["aq"] / na
-        mb, qb = out["bm"] / nb, out["bq"] / nb
-    # C1 = 1/2 [mean_below(I^2) + mean_above((1 - I)^2)], (1 - I)^2 = 1 - 2 I + I^2
-    c1 = 1.0 - 2.0 * ma
-    c1 += qa
-    c1 += qb
-    c1 *= 0.5
-    c2 = 1.0 - 2.0 * mb
-    c2 += qb
-    c2 += qa
-    c2 *= 0.5
-    c1[bad] = np.nan
-    c2[bad] = np.nan
-    return MatchedFilterCosts(c1=c1.astype(np.float32, copy=False),
-                              c2=c2.astype(np.float32, copy=False), s_px=s)
+    c1, c2 = _costs_kernel(np.asarray(i_delta, dtype=np.float32), s,
+                           np.float32(min_valid_fraction))
+    return MatchedFilterCosts(c1=c1, c2=c2, s_px=s)

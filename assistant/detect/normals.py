@@ -18,11 +18,18 @@ filter, O(1) per pixel). A difference is used only where both neighbours are val
 between them is smaller than ``max_rel_jump`` of the value (per pixel): invalid pixels stay
 invalid and depth discontinuities (occlusion boundaries, drop edges) do not smear normals into
 their neighbours.
+
+Implementation: the differences and their validity are one compiled pass (numba,
+:func:`_difference_terms`), the four box sums are ``cv2.boxFilter`` calls (separable running
+sums, accumulated in double precision), and the box means, the validity test and the normal
+components are a second compiled pass (:func:`_normals_from_sums`) that can evaluate only every
+``stride``-th column (the costs of Sec. III B run on such a column subset).
 """
 
 from __future__ import annotations
 
 import cv2
+import numba
 import numpy as np
 
 from assistant.types import CameraModel
@@ -35,18 +42,119 @@ def sanitize_depth(depth_m: np.ndarray) -> np.ndarray:
     return z
 
 
-def _box_mean(values: np.ndarray, weight: np.ndarray, window_px: int | tuple[int, int],
-              min_count: float) -> np.ndarray:
-    """Mean of ``values`` over the valid (``weight`` = 1) pixels of a box; NaN if too few.
+@numba.njit(cache=True, nogil=True)
+def _difference_terms(x: np.ndarray, lim_factor: np.float32) -> np.ndarray:
+    """Central differences and their validity, the inputs of the box sums (compiled).
 
-    ``window_px`` is the box side, or (width along u, height along v)."""
-    k = (window_px, window_px) if isinstance(window_px, int) else tuple(window_px)
-    s = cv2.boxFilter(values, cv2.CV_32F, k, normalize=False, borderType=cv2.BORDER_CONSTANT)
-    n = cv2.boxFilter(weight, cv2.CV_32F, k, normalize=False, borderType=cv2.BORDER_CONSTANT)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        m = s / n
-    m[n < min_count] = np.nan
-    return m
+    Parameters
+    ----------
+    x : ndarray, shape (H, W), float32
+        Positive values; NaN or <= 0 invalid.
+    lim_factor : float32
+        ``2 * max_rel_jump``: a difference ``|x(+1) - x(-1)|`` of at least ``lim_factor * x`` is
+        a discontinuity.
+
+    Returns
+    -------
+    ndarray, shape (4, H, W), float32
+        ``x(u+1) - x(u-1)``, its validity (1 / 0), ``x(v+1) - x(v-1)``, its validity. A
+        difference is valid where the centre and both neighbours are valid and the jump is
+        below the limit; invalid differences are 0. The border columns / rows have none.
+    """
+    h, w = x.shape
+    out = np.zeros((4, h, w), dtype=np.float32)
+    one = np.float32(1.0)
+    for v in range(h):
+        for u in range(w):
+            c = x[v, u]
+            if not (c > 0.0 and np.isfinite(c)):
+                continue
+            lim = lim_factor * c
+            if 0 < u < w - 1:
+                a = x[v, u + 1]
+                b = x[v, u - 1]
+                if a > 0.0 and np.isfinite(a) and b > 0.0 and np.isfinite(b):
+                    d = a - b
+                    if abs(d) < lim:
+                        out[0, v, u] = d
+                        out[1, v, u] = one
+            if 0 < v < h - 1:
+                a = x[v + 1, u]
+                b = x[v - 1, u]
+                if a > 0.0 and np.isfinite(a) and b > 0.0 and np.isfinite(b):
+                    d = a - b
+                    if abs(d) < lim:
+                        out[2, v, u] = d
+                        out[3, v, u] = one
+    return out
+
+
+def _box_sums(terms: np.ndarray, window_px: tuple[int, int]) -> list[np.ndarray]:
+    """``cv2.boxFilter`` sums (zero outside the image) of each (H, W) plane of ``terms``."""
+    return [cv2.boxFilter(terms[i], cv2.CV_32F, window_px, normalize=False,
+                          borderType=cv2.BORDER_CONSTANT) for i in range(terms.shape[0])]
+
+
+@numba.njit(cache=True, nogil=True)
+def _normals_from_sums(x: np.ndarray, su: np.ndarray, nu: np.ndarray, sv: np.ndarray,
+                       nv: np.ndarray, min_count: float, stride: int, cx: np.float32,
+                       cy: np.float32, fx: np.float32, fy: np.float32, components: bool
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Box-mean gradients and (optionally) normal components on every ``stride``-th column.
+
+    Parameters
+    ----------
+    x : ndarray, shape (H, W), float32
+        The image the differences were taken of (NaN / <= 0 invalid).
+    su, nu, sv, nv : ndarray, shape (H, W), float32
+        Box sums of the u and v differences and of their validity.
+    min_count : float
+        Fewer valid differences in the box give NaN.
+    stride : int
+        Output columns 0, stride, 2 stride, ...
+    cx, cy, fx, fy : float32
+        Intrinsics (px).
+    components : bool
+        If True return ``(-fx w_u, -fy w_v, u' w_u + v' w_v - w)`` (u' = u - cx,
+        v' = v - cy), else ``(w_u, w_v, empty)``.
+
+    Returns
+    -------
+    three ndarrays, shape (H, ceil(W / stride)), float32; NaN where invalid.
+    """
+    h, w = x.shape
+    ws = (w + stride - 1) // stride
+    a = np.empty((h, ws), dtype=np.float32)
+    b = np.empty((h, ws), dtype=np.float32)
+    c = np.empty((h, ws) if components else (0, 0), dtype=np.float32)
+    half = np.float32(0.5)
+    nan = np.float32(np.nan)
+    for v in range(h):
+        vv = np.float32(v) - cy
+        for j in range(ws):
+            u = j * stride
+            xc = x[v, u]
+            n1 = nu[v, u]
+            n2 = nv[v, u]
+            ok = xc > 0.0 and np.isfinite(xc)
+            gu = (su[v, u] / n1) * half if (ok and n1 >= min_count) else nan
+            gv = (sv[v, u] / n2) * half if (ok and n2 >= min_count) else nan
+            if components:
+                nz = (np.float32(u) - cx) * gu
+                nz += vv * gv
+                nz -= xc
+                a[v, j] = gu * -fx
+                b[v, j] = gv * -fy
+                c[v, j] = nz
+            else:
+                a[v, j] = gu
+                b[v, j] = gv
+    return a, b, c
+
+
+def _window(window_px: int | tuple[int, int]) -> tuple[int, int]:
+    return (window_px, window_px) if isinstance(window_px, int) else (int(window_px[0]),
+                                                                     int(window_px[1]))
 
 
 def image_gradients(img: np.ndarray, window_px: int | tuple[int, int] = 5,
@@ -74,34 +182,12 @@ def image_gradients(img: np.ndarray, window_px: int | tuple[int, int] = 5,
         Derivatives along u and v (units of ``img`` per pixel); NaN wherever the input pixel is
         invalid or too few usable differences are in its box.
     """
-    x = sanitize_depth(img)
-    h, w = x.shape
-    valid = np.isfinite(x)
-    kw, kh = (window_px, window_px) if isinstance(window_px, int) else window_px
-    min_count = max(1.0, min_valid_fraction * kw * kh)
-    x0 = x.copy()
-    x0[~valid] = 0.0
-    lim = np.float32(2.0 * max_rel_jump) * x0
-
-    du = np.zeros((h, w), dtype=np.float32)
-    np.subtract(x0[:, 2:], x0[:, :-2], out=du[:, 1:-1])
-    ok_u = np.zeros((h, w), dtype=bool)
-    ok_u[:, 1:-1] = valid[:, 2:] & valid[:, :-2]
-    ok_u &= np.abs(du) < lim
-    du[~ok_u] = 0.0
-    dv = np.zeros((h, w), dtype=np.float32)
-    np.subtract(x0[2:, :], x0[:-2, :], out=dv[1:-1, :])
-    ok_v = np.zeros((h, w), dtype=bool)
-    ok_v[1:-1, :] = valid[2:, :] & valid[:-2, :]
-    ok_v &= np.abs(dv) < lim
-    dv[~ok_v] = 0.0
-    gu = _box_mean(du, ok_u.view(np.uint8).astype(np.float32), window_px, min_count)
-    gv = _box_mean(dv, ok_v.view(np.uint8).astype(np.float32), window_px, min_count)
-    gu *= 0.5
-    gv *= 0.5
-    inval = ~valid
-    gu[inval] = np.nan
-    gv[inval] = np.nan
+    x = np.ascontiguousarray(img, dtype=np.float32)
+    k = _window(window_px)
+    min_count = max(1.0, min_valid_fraction * k[0] * k[1])
+    su, nu, sv, nv = _box_sums(_difference_terms(x, np.float32(2.0 * max_rel_jump)), k)
+    z32 = np.float32(0.0)
+    gu, gv, _ = _normals_from_sums(x, su, nu, sv, nv, min_count, 1, z32, z32, z32, z32, False)
     return gu, gv
 
 
@@ -115,27 +201,39 @@ def inverse_depth(depth_m: np.ndarray) -> np.ndarray:
 def normal_components(depth_m: np.ndarray | None, camera: CameraModel,
                       window_px: int | tuple[int, int] = 5,
                       max_rel_jump: float = 0.02, min_valid_fraction: float = 0.4, *,
-                      disparity_px: np.ndarray | None = None
+                      disparity_px: np.ndarray | None = None, stride: int = 1
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Un-normalised normal components (nx, ny, nz), each (H, W) float32, NaN invalid.
+    """Un-normalised normal components (nx, ny, nz), NaN invalid.
 
     ``n = -(fx w_u, fy w_v, w - (u - cx) w_u - (v - cy) w_v)`` with ``w`` the disparity if
     given, else the inverse depth; n points towards the camera.
+
+    Parameters
+    ----------
+    depth_m : ndarray, shape (H, W), or None
+        Depth (m), NaN or <= 0 invalid; used when ``disparity_px`` is None.
+    camera : CameraModel
+    window_px, max_rel_jump, min_valid_fraction
+        See :func:`image_gradients`.
+    disparity_px : ndarray, shape (H, W), optional
+        Disparity (px), NaN or <= 0 invalid.
+    stride : int
+        Return only the columns 0, stride, 2 stride, ... (the box sums still use every column).
+
+    Returns
+    -------
+    nx, ny, nz : ndarray, shape (H, ceil(W / stride)), float32
     """
     if disparity_px is not None:
-        wimg = sanitize_depth(disparity_px)
+        wimg = np.ascontiguousarray(disparity_px, dtype=np.float32)
     else:
         wimg = inverse_depth(depth_m)
-    h, w = wimg.shape
-    wu, wv = image_gradients(wimg, window_px, max_rel_jump, min_valid_fraction)
-    uu = (np.arange(w, dtype=np.float32) - np.float32(camera.cx))[None, :]
-    vv = (np.arange(h, dtype=np.float32) - np.float32(camera.cy))[:, None]
-    nz = uu * wu
-    nz += vv * wv
-    nz -= wimg  # nz = -(w - u' w_u - v' w_v)
-    wu *= np.float32(-camera.fx)
-    wv *= np.float32(-camera.fy)
-    return wu, wv, nz
+    k = _window(window_px)
+    min_count = max(1.0, min_valid_fraction * k[0] * k[1])
+    su, nu, sv, nv = _box_sums(_difference_terms(wimg, np.float32(2.0 * max_rel_jump)), k)
+    return _normals_from_sums(wimg, su, nu, sv, nv, min_count, max(1, int(stride)),
+                              np.float32(camera.cx), np.float32(camera.cy),
+                              np.float32(camera.fx), np.float32(camera.fy), True)
 
 
 def normals_from_depth(depth_m: np.ndarray | None, camera: CameraModel,

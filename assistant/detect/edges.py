@@ -48,11 +48,7 @@ from assistant.detect.extract import (
     unstride,
 )
 from assistant.detect.matched_filter import matched_filter_costs, window_px
-from assistant.detect.normals import (
-    backproject,
-    normal_components,
-    sanitize_depth,
-)
+from assistant.detect.normals import normal_components, points_and_height, sanitize_depth
 from assistant.detect.orientation import orientation_from_components, unit_gravity
 from assistant.sensing.stereo import depth_from_disparity
 from assistant.settings import EdgeThresholds
@@ -143,9 +139,7 @@ def detect_edges(depth_m: np.ndarray, gravity_cam: np.ndarray, camera: CameraMod
     timings["costs"] = (time.perf_counter() - t) * 1e3
 
     t = time.perf_counter()
-    pts3d = backproject(z, camera)
-    height = -(pts3d @ g.astype(np.float32))
-    hs = height[:, ::st] if st > 1 else height
+    pts3d, hs = points_and_height(z, camera, g, st)
     if floor_height_m is not None:
         floor_h: float | None = -float(floor_height_m)
     else:
@@ -181,7 +175,8 @@ def detect_edges(depth_m: np.ndarray, gravity_cam: np.ndarray, camera: CameraMod
 
         debug = {"i_delta": full(i_delta), "c1": full(costs.c1), "c2": full(costs.c2),
                  "mask1": full(masks["mask1"]), "mask2": full(masks["mask2"]),
-                 "mask_drop": full(dmask), "s_px": full(s_px), "height": height,
+                 "mask_drop": full(dmask), "s_px": full(s_px),
+                 "height": -(pts3d @ g.astype(np.float32)),
                  "normals": full(np.stack([nx, ny, nz], axis=-1))}
     floor_out = None if floor_h is None else -floor_h
     return EdgeResult(segments=tuple(segments), timings_ms=timings, debug=debug,

@@ -287,3 +287,52 @@ def backproject(depth_m: np.ndarray, camera: CameraModel) -> np.ndarray:
     p[..., 1] = z * y[:, None]
     p[..., 2] = z
     return p
+
+
+@numba.njit(cache=True, nogil=True)
+def _points_height_kernel(z: np.ndarray, x: np.ndarray, y: np.ndarray, g: np.ndarray,
+                          stride: int) -> tuple[np.ndarray, np.ndarray]:
+    h, w = z.shape
+    ws = (w + stride - 1) // stride
+    p = np.empty((h, w, 3), dtype=np.float32)
+    hs = np.empty((h, ws), dtype=np.float32)
+    for v in range(h):
+        yv = y[v]
+        for u in range(w):
+            zz = z[v, u]
+            px = zz * x[u]
+            py = zz * yv
+            p[v, u, 0] = px
+            p[v, u, 1] = py
+            p[v, u, 2] = zz
+            if u % stride == 0:
+                hs[v, u // stride] = -(px * g[0] + py * g[1] + zz * g[2])
+    return p, hs
+
+
+def points_and_height(z: np.ndarray, camera: CameraModel, gravity_unit: np.ndarray,
+                      stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Back-projected points and their height along -gravity, in one pass.
+
+    Parameters
+    ----------
+    z : ndarray, shape (H, W), float32
+        Sanitised depth (m; NaN invalid, see :func:`sanitize_depth`).
+    camera : CameraModel
+    gravity_unit : ndarray, shape (3,)
+        Unit gravity (down) in the camera frame.
+    stride : int
+        The heights are returned for the columns 0, stride, 2 stride, ... only.
+
+    Returns
+    -------
+    points : ndarray, shape (H, W, 3), float32
+        As :func:`backproject` (m, camera frame).
+    height : ndarray, shape (H, ceil(W / stride)), float32
+        ``-g · P`` (m; up is positive), NaN where the depth is invalid.
+    """
+    h, w = z.shape
+    x = (np.arange(w, dtype=np.float32) - np.float32(camera.cx)) / np.float32(camera.fx)
+    y = (np.arange(h, dtype=np.float32) - np.float32(camera.cy)) / np.float32(camera.fy)
+    return _points_height_kernel(np.ascontiguousarray(z, dtype=np.float32), x, y,
+                                 np.asarray(gravity_unit, dtype=np.float32), max(1, int(stride)))

@@ -11,6 +11,11 @@ Threads and queues (all bounded)
   never queued. With a non-live source (``replay --fast``) capture waits for the slot, so nothing
   is dropped. The frame is also offered to the recorder's queue without blocking: when the disk
   cannot keep up the frame is dropped from the recording and counted in its metadata.
+- **stereo** (only with ``stereo="sgbm"``: host matching of the raw rectified pair) matches
+  frame n+1 while processing runs frame n (OpenCV releases the GIL, so on two cores the two
+  overlap), through a second one-slot mailbox with the same latest-wins rule; the pipeline then
+  receives the disparity as if the camera had sent it (exactly what its own host matching would
+  compute, :func:`assistant.pipeline.host_stereo`).
 - **processing** takes the newest frame, runs :meth:`Pipeline.process` and hands the
   announcements to speech. Voice commands and runtime events reach the pipeline through a queue
   drained by this thread only (the pipeline is single-threaded). An exception on one frame is
@@ -514,6 +519,11 @@ class App:
         False runs capture and recording only (``assistant record --no-assist``).
     visualize : callable, optional
         Called from its own thread with (frame, result) of the latest processed frame.
+    stereo : {"auto", "given", "sgbm"}
+        Depth source of the pipeline the app builds; ``"sgbm"`` runs host stereo matching in
+        the app's own stereo thread, pipelined with processing.
+    stereo_method : {"bm", "sgbm"}
+        Matcher of that stereo thread (:func:`assistant.pipeline.host_stereo`).
     """
 
     def __init__(self, settings: Settings, source: FrameSource, sink: Any, *,
@@ -526,15 +536,22 @@ class App:
                  visualize: Callable[[FrameBundle, FrameResult], None] | None = None,
                  on_result: Callable[[FrameBundle, FrameResult], None] | None = None,
                  settings_from_source: bool = False,
-                 rss_every_s: float = 10.0) -> None:
+                 rss_every_s: float = 10.0, stereo_method: str = "bm") -> None:
         self.settings = settings
         self.rt = settings.thresholds.runtime
         self.source = source
         self.sink = sink
         self._say = _sink_say(sink)
         self.assist = assist
+        # host stereo pipelined with processing: the app's own stereo thread matches the pair
+        # and the pipeline takes the disparity as given
+        self._stereo_ahead = assist and pipeline is None and stereo == "sgbm"
+        if stereo_method not in ("bm", "sgbm"):
+            raise ValueError(f"stereo_method must be 'bm' or 'sgbm', got {stereo_method!r}")
+        self._stereo_method = stereo_method
+        self._matcher: Any = None
         self.pipeline = pipeline if pipeline is not None or not assist else Pipeline(
-            settings, stereo=stereo)  # type: ignore[arg-type]
+            settings, stereo="given" if self._stereo_ahead else stereo)  # type: ignore[arg-type]
         self.commands = commands
         self.visualize = visualize
         self.on_result = on_result
@@ -550,7 +567,9 @@ class App:
 
         self.stop_event = threading.Event()
         self._capture_done = threading.Event()
+        self._feed_done = threading.Event()  # no more frames will reach the processing slot
         self.slot = LatestSlot(self.stop_event)
+        self._stereo_slot = LatestSlot(self.stop_event) if self._stereo_ahead else None
         self._vis_slot = LatestSlot(self.stop_event)
         self.speech_q = AnnouncementQueue()
         self._events: queue.Queue[tuple[str, str, bool]] = queue.Queue(maxsize=256)
@@ -572,7 +591,7 @@ class App:
         self.frames_in = 0
         self.frames_processed = 0
         self._latency = array("d")
-        self._stage: dict[str, array] = {}
+        self._stage: dict[str, array] = {"stereo": array("d")} if self._stereo_ahead else {}
         self._rss: list[tuple[float, float]] = []
         self.announcements: list[tuple[float, int, str, str]] = []
         self.stopped_by = ""
@@ -676,7 +695,7 @@ class App:
                     self.recorder.offer(item)
                 if self.assist:
                     self._capture_blocked = wait
-                    self.slot.put((item, now), wait=wait)
+                    (self._stereo_slot or self.slot).put((item, now), wait=wait)
                     self._capture_blocked = False
                     self._last_frame_wall = time.monotonic()
         except Exception as exc:  # noqa: BLE001 - the source died: report and shut down cleanly
@@ -685,6 +704,51 @@ class App:
             self.stopped_by = self.stopped_by or f"source failed: {exc}"
         finally:
             self._capture_done.set()
+            if self._stereo_slot is None:
+                self._feed_done.set()
+
+    def _stereo_loop(self) -> None:
+        """Host stereo for the newest captured frame while processing runs the previous one."""
+        assert self._stereo_slot is not None
+        wait = not getattr(self.source, "live", True)
+        try:
+            while True:
+                got, item = self._stereo_slot.get(0.05)
+                if not got:
+                    if self.stop_event.is_set() or (self._capture_done.is_set()
+                                                    and not self._stereo_slot.pending()):
+                        break
+                    continue
+                frame, t_arrival = item
+                frame = self._match(frame)
+                if not self.slot.put((frame, t_arrival), wait=wait):
+                    break
+        finally:
+            self._feed_done.set()
+
+    def _match(self, frame: FrameBundle) -> FrameBundle:
+        """The frame with the host-matched disparity of its pair in place of any given depth
+        (``depth_missing`` from the pipeline when there is no pair; a matcher error is a
+        ``stage_failed`` fault and the frame goes on without depth)."""
+        import dataclasses
+
+        from assistant.pipeline import host_stereo
+
+        if frame.left is None or frame.right is None:
+            return dataclasses.replace(frame, depth_m=None, disparity_px=None)
+        t0 = time.perf_counter()
+        try:
+            rig = self.settings.rig
+            if self._matcher is None or self._matcher.camera is not rig.camera:
+                self._matcher = host_stereo(rig.camera, rig.depth_min_m, self._stereo_method)
+            disp = self._matcher.disparity(frame.left, frame.right)
+        except Exception as exc:  # noqa: BLE001 - one frame must not stop the run
+            log.exception("host stereo failed on frame %d", frame.index)
+            self._fault("stage_failed", f"stereo failed on frame {frame.index}: "
+                        f"{type(exc).__name__}: {exc}", frame.index)
+            disp = None
+        _append_bounded(self._stage["stereo"], (time.perf_counter() - t0) * 1e3)
+        return dataclasses.replace(frame, depth_m=None, disparity_px=disp)
 
     def _event_from_source(self, f: SourceFault) -> None:
         say = f.kind in ("camera_lost", "camera_back", "camera_failed")
@@ -777,7 +841,7 @@ class App:
                 self._fault("processing_error", f"event handling: {type(exc).__name__}: {exc}")
             got, item = self.slot.get(0.05)
             if not got:
-                if self.stop_event.is_set() or (self._capture_done.is_set()
+                if self.stop_event.is_set() or (self._feed_done.is_set()
                                                 and not self.slot.pending()):
                     break
                 continue
@@ -825,7 +889,8 @@ class App:
         rig = self.source.rig
         log.info("using the device calibration: %s", rig.notes)
         self.settings = dataclasses.replace(self.settings, rig=rig)
-        self.pipeline = Pipeline(self.settings, stereo=self._stereo)  # type: ignore[arg-type]
+        mode = "given" if self._stereo_ahead else self._stereo
+        self.pipeline = Pipeline(self.settings, stereo=mode)  # type: ignore[arg-type]
         return self.pipeline
 
     def _warnings(self, frame: FrameBundle, result: FrameResult) -> None:
@@ -934,6 +999,8 @@ class App:
             ("watchdog", self._watchdog_loop)]
         if self.assist:
             targets.insert(1, ("processing", self._processing_loop))
+        if self._stereo_slot is not None:
+            targets.insert(1, ("stereo", self._stereo_loop))
         if self.visualize is not None:
             targets.append(("visualize", self._vis_loop))
         self._threads = [threading.Thread(target=fn, name=name, daemon=True)
@@ -996,12 +1063,28 @@ class App:
         self._wall = time.monotonic() - self._t0
         self._rss.append((round(self._wall, 1), _rss_mb()))
 
+    def snapshot(self) -> dict:
+        """A cheap progress snapshot while running (thread-safe): frame counts, fault counts,
+        the memory curve so far, wall seconds."""
+        with self._lock:
+            counts = dict(self.fault_counts)
+            n_faults = len(self.faults)
+        return {"wall_s": round(time.monotonic() - self._t0, 1), "frames_in": self.frames_in,
+                "frames_processed": self.frames_processed,
+                "frames_dropped": self.slot.dropped + (self._stereo_slot.dropped
+                                                       if self._stereo_slot is not None else 0),
+                "record_frames": self.recorder.written if self.recorder else 0,
+                "record_dropped": self.recorder.dropped if self.recorder else 0,
+                "fault_counts": counts, "n_faults": n_faults, "rss_mb": list(self._rss)}
+
     def report(self) -> RunReport:
         stage = {k: {"n": float(len(v)), **percentiles(v)} for k, v in self._stage.items()}
         rec = self.recorder
         return RunReport(
             frames_in=self.frames_in, frames_processed=self.frames_processed,
-            frames_dropped=self.slot.dropped, record_frames=rec.written if rec else 0,
+            frames_dropped=self.slot.dropped + (self._stereo_slot.dropped
+                                                if self._stereo_slot is not None else 0),
+            record_frames=rec.written if rec else 0,
             record_dropped=rec.dropped if rec else 0, record_path=rec.path if rec else None,
             record_stopped=rec.stopped if rec else None,
             wall_s=getattr(self, "_wall", time.monotonic() - self._t0),

@@ -50,7 +50,7 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
-from assistant.sensing.stereo import SgbmMatcher, depth_from_disparity
+from assistant.sensing.stereo import BlockMatcher, SgbmMatcher, depth_from_disparity
 from assistant.settings import Settings
 from assistant.types import (
     Announcement,
@@ -245,12 +245,25 @@ def sanitize_depth(depth_m: np.ndarray, min_m: float, max_m: float) -> tuple[np.
     return d, frac
 
 
-def host_stereo(camera: CameraModel, depth_min_m: float) -> SgbmMatcher:
-    """The pipeline's host SGBM matcher (Hirschmueller 2008): 5x5 blocks, 3-way aggregation,
-    speckle window 50, at most 256 disparities, searching down to the rig's nearest depth."""
-    return SgbmMatcher(camera, min_depth_m=max(depth_min_m, 0.1), block_size=5, uniqueness=10,
-                       speckle_window=50, speckle_range=2, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY,
-                       max_disparities=256)
+def host_stereo(camera: CameraModel, depth_min_m: float, method: str = "bm"
+                ) -> SgbmMatcher | BlockMatcher:
+    """The pipeline's host stereo matcher, searching down to the rig's nearest depth (at most
+    256 disparities, speckle window 50 px / range 2 px, left-right check 1 px).
+
+    ``method="bm"`` (default): block matching (Konolige 1997), 15x15 SAD window -- on the
+    simulator's exact depth it has half SGBM's median error and no pixel locking, which keeps
+    spurious step edges out of the detector (``benchmarks/bench_stereo.py``); ``"sgbm"``:
+    semi-global matching (Hirschmueller 2008), 5x5 blocks, 3-way aggregation.
+    """
+    if method == "bm":
+        return BlockMatcher(camera, min_depth_m=max(depth_min_m, 0.1), block_size=15,
+                            uniqueness=10, texture_threshold=10, speckle_window=50,
+                            speckle_range=2, max_disparities=256)
+    if method == "sgbm":
+        return SgbmMatcher(camera, min_depth_m=max(depth_min_m, 0.1), block_size=5,
+                           uniqueness=10, speckle_window=50, speckle_range=2,
+                           mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY, max_disparities=256)
+    raise ValueError(f"host_stereo: method must be 'bm' or 'sgbm', got {method!r}")
 
 
 class Pipeline:

@@ -1,29 +1,40 @@
 """Soak test: a long simulated mixed walk at full speed through the real runtime, with faults.
 
-The walk (simulator ``mixed-walk``, looped with shifted timestamps to reach ``--minutes`` of walk
-time) is replayed through :class:`assistant.app.App` -- capture, processing, speech, watchdog,
-and recording of what it received -- with these faults injected:
+The walk is ``--minutes`` of simulated walking made of consecutive simulator ``mixed-walk``
+segments (seeds ``--seed``, ``--seed``+1, ...; each about 76 s: corridor, stairs up and down,
+landings, an escalator), chained with continuous timestamps and frame indices. Segments are
+*chunks on disk*: a niced subprocess renders the next chunk into ``--work`` with the project's
+:class:`~assistant.sensing.walk.WalkWriter` (depth, left, IMU) while the runtime replays the
+current one through :class:`~assistant.sensing.sources.WalkSource`, and a chunk is deleted once
+played, so disk (at most ``--keep`` chunks, about 0.3 GB each) and memory stay bounded however
+long the run. When the generator falls behind (a busy machine), the last chunk is replayed again
+(shifted in time and index) rather than waiting -- the runtime never idles on the benchmark.
 
-- **corrupt recorded frames**: ``--corrupt`` frame PNGs of the walk on disk get garbage bytes
-  (the reader must skip them and the runtime report each one, ``corrupt_frame``);
+Everything runs through :class:`assistant.app.App` -- capture, processing, speech, watchdog, and
+recording of what it received (``--record``, default on) -- with these faults injected:
+
+- **corrupt recorded frames**: ``--corrupt`` depth PNGs per chunk get 64 garbage bytes (the
+  reader must skip each and the runtime report it, ``corrupt_frame``, with its frame index);
 - **NaN depth**: every ``--nan-every``-th frame has all-NaN depth (``depth_invalid``);
-- **missing IMU samples**: runs of ``--imu-gap`` frames without IMU samples, every
+- **missing IMU samples**: runs of ``--imu-gap`` frames without IMU samples every
   ``--imu-every`` frames (``imu_missing``, said once per outage);
-- **camera outage**: after ``--outage-at`` of the walk time the "camera" raises DeviceError and
-  stays unavailable for ``--outage-s`` seconds of wall time before coming back
+- **camera outage**: after ``--outage-at`` seconds of walk time the "camera" raises
+  DeviceError and stays unavailable for ``--outage-s`` seconds of wall time before coming back
   (``camera_lost`` / ``frames_stopped`` / ``camera_back``, through the same
   :class:`~assistant.sensing.sources.ReconnectingSource` the OAK-D uses).
 
-At the end it checks that every injected fault was reported, that nothing crashed, that the
-recording opens and decodes cleanly, and prints the memory curve (RSS every 30 s). Writes
-``benchmarks/results/soak.json``.
+The run ends after ``--minutes`` of walk time or ``--max-wall-min`` of wall time, whichever
+comes first (the runtime is then stopped as by "stop": the recording is closed and valid). While
+it runs, ``benchmarks/results/soak.json`` is rewritten every ``--progress-s`` seconds (status
+``running``: frames so far, fault counts, the memory curve), so an interrupted run is still
+evidence. At the end it checks that every injected fault was reported, that nothing crashed,
+that the recording opens and decodes cleanly, and that the resident set stays <= ``--rss-max``
+MB without growth over the second half (RSS sampled every ``--rss-every`` seconds).
 
 Usage::
 
-    .venv/bin/python benchmarks/soak.py [--minutes 30] [--walk DIR]
-
-The issue asks for 30 minutes; on a shared 2-core machine run fewer (``--minutes 5``) and say so:
-the JSON records the minutes actually run.
+    nice -n 10 .venv/bin/python benchmarks/soak.py --minutes 30 [--max-wall-min 60]
+    .venv/bin/python benchmarks/soak.py --minutes 3          # the short check
 """
 
 from __future__ import annotations
@@ -32,91 +43,263 @@ import argparse
 import dataclasses
 import json
 import logging
+import os
+import queue
 import shutil
+import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "benchmarks"))
 
 from assistant.app import App, system_text  # noqa: E402
 from assistant.errors import DeviceError  # noqa: E402
 from assistant.sensing.sources import ReconnectingSource, SourceFault, WalkSource  # noqa: E402
 from assistant.sensing.walk import WalkReader  # noqa: E402
 from assistant.settings import load_settings  # noqa: E402
-from assistant.types import FrameBundle  # noqa: E402
+from assistant.types import FrameBundle, ImuSample  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results"
-DEFAULT_WALK = REPO / "out" / "bench" / "mixed-walk-1"
+SCENARIO = "mixed-walk"
+SYSTEM_KINDS = ("camera_lost", "camera_back", "frames_stopped", "imu_missing", "disk_full")
 
 
 class CountingSink:
+    """Speech sink that keeps (seconds since start, text) of what was said."""
+
     def __init__(self) -> None:
         self.said: list[tuple[float, str]] = []
         self.t0 = time.monotonic()
+        self.n = 0
 
     def say(self, a: object) -> None:
-        self.said.append((round(time.monotonic() - self.t0, 2), a.text))  # type: ignore[attr-defined]
+        self.n += 1
+        text = a.text  # type: ignore[attr-defined]
+        if len(self.said) < 5000:
+            self.said.append((round(time.monotonic() - self.t0, 2), text))
 
 
-def corrupt_copy(src: Path, dst: Path, n_corrupt: int, seed: int = 7) -> list[int]:
-    """Copy a walk (frames hard-linked where possible) and corrupt ``n_corrupt`` frames' depth
-    PNGs in the copy; returns the recorded indices of the corrupted frames."""
-    if dst.exists():
-        shutil.rmtree(dst)
-    dst.mkdir(parents=True)
-    for f in src.iterdir():
-        if f.is_file():
-            shutil.copy2(f, dst / f.name)
-    (dst / "frames").mkdir()
-    for f in (src / "frames").iterdir():
-        try:
-            (dst / "frames" / f.name).hardlink_to(f)
-        except OSError:
-            shutil.copy2(f, dst / "frames" / f.name)
-    reader = WalkReader(dst)
-    idx = reader.frame_indices
-    rng = np.random.default_rng(seed)
-    picks = sorted(int(i) for i in rng.choice(np.asarray(idx[5:-5]), n_corrupt, replace=False))
+# ------------------------------------------------------------------------------------------
+# chunks
+# ------------------------------------------------------------------------------------------
+
+
+def make_chunk(out: Path, seed: int, duration_s: float | None = None) -> None:
+    """Render simulator ``mixed-walk`` seed ``seed`` (depth, left, IMU, truth; no right / RGB
+    image; cut to ``duration_s`` when given) into the walk directory ``out`` (written under
+    ``out.tmp``, then renamed)."""
+    from assistant.sensing.simulate import SimOptions, make_walk
+    from assistant.sensing.walk import WalkWriter
+
+    walk = make_walk(SCENARIO, seed, options=SimOptions(render_right=False, render_rgb=False,
+                                                        duration_s=duration_s))
+    tmp = out.with_name(out.name + ".tmp")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    with WalkWriter(tmp, walk.rig, source=f"simulate:{SCENARIO}:{seed}",
+                    streams=("depth", "left"), extra={"scenario": SCENARIO, "seed": seed}) as w:
+        for fb, ft in walk.frames():
+            w.add_frame(fb, ft)
+        w.set_walk_truth(walk.truth)
+    tmp.rename(out)
+
+
+def corrupt_frames(walk: Path, n: int, rng: np.random.Generator) -> list[int]:
+    """Overwrite 64 bytes in the middle of ``n`` frames' depth PNGs (not the first or last 5
+    frames); returns their recorded indices, sorted."""
+    idx = np.asarray(WalkReader(walk).frame_indices)
+    if n <= 0 or len(idx) <= 10:
+        return []
+    picks = sorted(int(i) for i in rng.choice(idx[5:-5], min(n, len(idx) - 10), replace=False))
     for i in picks:
-        p = dst / "frames" / f"{i:06d}_depth.png"
+        p = walk / "frames" / f"{i:06d}_depth.png"
         data = bytearray(p.read_bytes())
-        p.unlink()  # break the hard link: never touch the original walk
         mid = len(data) // 2
         data[mid:mid + 64] = rng.integers(0, 256, 64, dtype=np.uint8).tobytes()
         p.write_bytes(bytes(data))
     return picks
 
 
-class InjectedFaults:
-    """Wraps a walk source: NaN depth, IMU gaps, and a camera outage (via ReconnectingSource)."""
+@dataclass
+class Chunk:
+    path: Path
+    seed: int
+    corrupted: list[int]
+    n_frames: int
+    plays: int = 0
 
-    def __init__(self, walk: WalkSource, *, nan_every: int, imu_every: int, imu_gap: int,
-                 outage_at_s: float, outage_s: float, backoff_s: list[float]) -> None:
-        self.walk = walk
-        self.rig = walk.rig
+
+class ChunkFeeder:
+    """Renders chunks ahead in a niced subprocess; at most ``keep`` chunks on disk.
+
+    ``take()`` returns a new chunk when one is ready, else None (the caller replays the one it
+    has); ``release(chunk)`` deletes a played chunk.
+    """
+
+    def __init__(self, work: Path, first_seed: int, corrupt: int, *, keep: int = 3,
+                 nice: int = 5, rng_seed: int = 7, chunk_s: float | None = None) -> None:
+        self.work = work
+        self.chunk_s = chunk_s
+        self.next_seed = first_seed
+        self.corrupt = corrupt
+        self.keep = max(2, keep)
+        self.nice = nice
+        self.rng = np.random.default_rng(rng_seed)
+        self._ready: queue.Queue[Chunk] = queue.Queue()
+        self._on_disk = 0
+        self._cv = threading.Condition()
+        self._stop = threading.Event()
+        self.generated: list[dict] = []
+        self.errors: list[str] = []
+        self._proc: subprocess.Popen | None = None
+        self._thread = threading.Thread(target=self._loop, name="chunk-feeder", daemon=True)
+        work.mkdir(parents=True, exist_ok=True)
+        for old in work.glob("chunk-*"):
+            shutil.rmtree(old, ignore_errors=True)
+        self._thread.start()
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            with self._cv:
+                while self._on_disk >= self.keep and not self._stop.is_set():
+                    self._cv.wait(0.5)
+                if self._stop.is_set():
+                    return
+                self._on_disk += 1
+            seed = self.next_seed
+            self.next_seed += 1
+            path = self.work / f"chunk-{seed:04d}"
+            t0 = time.monotonic()
+            cmd = [sys.executable, str(Path(__file__).resolve()), "--make-chunk", str(path),
+                   "--seed", str(seed)] + (["--chunk-s", str(self.chunk_s)]
+                                           if self.chunk_s else [])
+            try:
+                self._proc = subprocess.Popen(
+                    cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                    preexec_fn=(lambda: os.nice(self.nice)) if self.nice else None)
+                _out, err = self._proc.communicate()
+                rc = self._proc.returncode
+            except OSError as exc:
+                rc, err = -1, str(exc).encode()
+            if self._stop.is_set():
+                shutil.rmtree(path, ignore_errors=True)
+                return
+            if rc != 0 or not (path / "meta.json").exists():
+                msg = f"chunk seed {seed}: generator exited {rc}: {err.decode()[-500:]}"
+                logging.error(msg)
+                self.errors.append(msg)
+                with self._cv:
+                    self._on_disk -= 1
+                if len(self.errors) > 3:
+                    return
+                continue
+            bad = corrupt_frames(path, self.corrupt, self.rng)
+            n = len(WalkReader(path))
+            self.generated.append({"seed": seed, "frames": n, "corrupted": bad,
+                                   "gen_wall_s": round(time.monotonic() - t0, 1)})
+            self._ready.put(Chunk(path, seed, bad, n))
+
+    def take(self, wait_s: float = 0.0) -> Chunk | None:
+        try:
+            return self._ready.get(timeout=wait_s) if wait_s > 0 else self._ready.get_nowait()
+        except queue.Empty:
+            return None
+
+    def release(self, chunk: Chunk) -> None:
+        shutil.rmtree(chunk.path, ignore_errors=True)
+        with self._cv:
+            self._on_disk -= 1
+            self._cv.notify_all()
+
+    def close(self) -> None:
+        self._stop.set()
+        with self._cv:
+            self._cv.notify_all()
+        if self._proc is not None and self._proc.poll() is None:
+            self._proc.terminate()
+        self._thread.join(5.0)
+
+
+# ------------------------------------------------------------------------------------------
+# the faulty "camera"
+# ------------------------------------------------------------------------------------------
+
+
+def shifted(fb: FrameBundle, di: int, dt_ns: int) -> FrameBundle:
+    """The same frame ``di`` indices and ``dt_ns`` later (chunks chained into one walk)."""
+    imu = tuple(ImuSample(s.timestamp_ns + dt_ns, s.accel_mps2, s.gyro_radps) for s in fb.imu)
+    return dataclasses.replace(fb, index=fb.index + di, timestamp_ns=fb.timestamp_ns + dt_ns,
+                               imu=imu)
+
+
+class SoakCamera:
+    """Chained chunks as one walk, with NaN depth, IMU gaps and a camera outage injected; a
+    :class:`ReconnectingSource` around it turns the outage into camera lost / back."""
+
+    def __init__(self, feeder: ChunkFeeder, first: Chunk, *, total_frames: int, nan_every: int,
+                 imu_every: int, imu_gap: int, outage_at_s: float, outage_s: float,
+                 backoff_s: list[float]) -> None:
+        self.feeder = feeder
+        self.first = first
+        self.total_frames = total_frames
         self.nan_every, self.imu_every, self.imu_gap = nan_every, imu_every, imu_gap
         self.outage_at_ns = int(outage_at_s * 1e9)
         self.outage_s = outage_s
+        self.rig = WalkReader(first.path).rig
         self.nan_frames: list[int] = []
         self.imu_missing_frames: list[int] = []
+        self.corrupt_expected: list[int] = []  # global indices of corrupted frames played past
+        self.chunks_played: list[dict] = []
         self.outage_started: float | None = None
         self.outage_done = False
-        self._it: Iterator | None = None
+        self.n_delivered = 0
+        self.last_index = -1
+        self._pending_corrupt: list[int] = []
         self._t_first: int | None = None
-        self._pending_faults: list[SourceFault] = []
-        self.recon = ReconnectingSource(self._open, walk.rig, backoff_s=backoff_s)
-        self.recon.live = False  # full speed: the runtime takes frames as fast as it can
-        self.live = False
+        self._it: Iterator | None = None
+        self._walk: WalkSource | None = None
+        self.recon = ReconnectingSource(self._open, self.rig, backoff_s=backoff_s)
 
-    def close(self) -> None:
-        self.walk.close()
-        self.recon.close()
+    # the chained walk, faults of the reader included
+    def _chained(self) -> Iterator[FrameBundle | SourceFault]:
+        chunk, off_i, off_t = self.first, 0, 0
+        while True:
+            chunk.plays += 1
+            self._walk = WalkSource(chunk.path, streams="given", prefetch=2)
+            reader = self._walk.reader
+            ts = reader.timestamps_ns
+            dur = int(ts[-1]) - int(ts[0])
+            span_t = dur + dur // max(len(ts) - 1, 1)  # next chunk: one frame period later
+            span_i = max(reader.frame_indices) + 1
+            self.chunks_played.append({"seed": chunk.seed, "play": chunk.plays,
+                                       "first_index": off_i, "frames": len(reader)})
+            self._pending_corrupt = [off_i + i for i in chunk.corrupted]
+            for item in self._walk:
+                if isinstance(item, SourceFault):
+                    if item.frame_index is not None:
+                        item = SourceFault(item.kind, item.detail, item.frame_index + off_i,
+                                           item.wall_s)
+                    yield item
+                    continue
+                fb = shifted(item, off_i, off_t) if (off_i or off_t) else item
+                while self._pending_corrupt and self._pending_corrupt[0] < fb.index:
+                    self.corrupt_expected.append(self._pending_corrupt.pop(0))
+                yield fb
+            self.corrupt_expected.extend(self._pending_corrupt)
+            self._pending_corrupt = []
+            off_i += span_i
+            off_t += span_t
+            new = self.feeder.take()
+            if new is not None:
+                self.feeder.release(chunk)
+                chunk = new
 
     def _open(self) -> Iterator:
         if self.outage_started is not None and not self.outage_done:
@@ -124,16 +307,14 @@ class InjectedFaults:
                 raise DeviceError("soak: camera unplugged (injected outage)")
             self.outage_done = True
         if self._it is None:
-            self._it = iter(self.walk)
+            self._it = self._chained()
         return self._frames()
 
-    def _frames(self) -> Iterator[FrameBundle]:
+    def _frames(self) -> Iterator[FrameBundle | SourceFault]:
         assert self._it is not None
         for item in self._it:
             if isinstance(item, SourceFault):
-                # the reconnecting wrapper passes only frames; keep faults for the app
-                self._pending_faults.append(item)
-                yield item  # type: ignore[misc]
+                yield item
                 continue
             fb: FrameBundle = item
             if self._t_first is None:
@@ -151,152 +332,257 @@ class InjectedFaults:
                 self.imu_missing_frames.append(k)
             yield fb
 
+    def close(self) -> None:
+        if self._walk is not None:
+            self._walk.close()
+        self.recon.close()
+
+
+class Limited:
+    """The soak camera as the app's source: non-live (full speed), ends after the frames asked
+    for."""
+
+    live = False
+    name = "soak"
+
+    def __init__(self, cam: SoakCamera) -> None:
+        self.cam = cam
+        self.rig = cam.rig
+
+    def close(self) -> None:
+        self.cam.close()
+
     def __iter__(self) -> Iterator:
-        return iter(self.recon)
+        self.cam.recon.live = False
+        for item in self.cam.recon:
+            if isinstance(item, FrameBundle):
+                self.cam.n_delivered += 1
+                self.cam.last_index = item.index
+            yield item
+            if isinstance(item, FrameBundle) and self.cam.n_delivered >= self.cam.total_frames:
+                return
+
+
+# ------------------------------------------------------------------------------------------
+# checks and the JSON
+# ------------------------------------------------------------------------------------------
+
+
+def growth_mb_per_min(rss: list[tuple[float, float]], wall_s: float) -> float:
+    """Least-squares slope of RSS over the second half of the run, MB per minute."""
+    pts = [(t, r) for t, r in rss if t >= wall_s / 2 and np.isfinite(r)]
+    if len(pts) < 3:
+        return float("nan")
+    t, r = np.asarray(pts).T
+    return float(np.polyfit(t, r, 1)[0]) * 60.0
+
+
+def fault_check(cam: SoakCamera, faults: list[dict], counts: dict[str, int]) -> dict[str, bool]:
+    by_kind: dict[str, list] = {}
+    for f in faults:
+        by_kind.setdefault(f["kind"], []).append(f["frame"])
+    corrupt_reported = {x for x in by_kind.get("corrupt_frame", []) if x is not None}
+    nan_reported = set(by_kind.get("depth_invalid", []))
+    outage = cam.outage_started is not None
+    return {
+        "every corrupt frame reported": set(cam.corrupt_expected) <= corrupt_reported,
+        "every NaN-depth frame reported": set(cam.nan_frames) <= nan_reported,
+        "IMU gaps reported": (counts.get("imu_missing", 0) >= len(cam.imu_missing_frames) > 0)
+        if cam.imu_missing_frames else True,
+        "camera outage: lost + back reported": ("camera_lost" in by_kind
+                                                and "camera_back" in by_kind) if outage else True,
+        "frames stopped during the outage reported": ("frames_stopped" in by_kind)
+        if outage else True,
+    }
+
+
+def fault_summary(cam: SoakCamera, faults: list[dict], counts: dict[str, int],
+                  said: list[tuple[float, str]]) -> dict:
+    by_kind: dict[str, list] = {}
+    for f in faults:
+        by_kind.setdefault(f["kind"], []).append(f)
+    texts = {system_text(k): k for k in SYSTEM_KINDS}
+    return {
+        "injected": {"corrupt_frames": sorted(cam.corrupt_expected),
+                     "nan_depth_frames": len(cam.nan_frames),
+                     "frames_without_imu": len(cam.imu_missing_frames),
+                     "imu_gaps": len({k // max(cam.imu_every, 1) for k in cam.imu_missing_frames}),
+                     "outage": cam.outage_started is not None, "outage_s": cam.outage_s},
+        "reported_counts": counts,
+        "corrupt_frames_reported": sorted({f["frame"] for f in by_kind.get("corrupt_frame", [])
+                                           if f["frame"] is not None}),
+        "camera_events": [f for f in faults if f["kind"] in
+                          ("camera_lost", "camera_back", "frames_stopped", "camera_failed")],
+        "other_faults": [f for f in faults if f["kind"] not in
+                         ("corrupt_frame", "depth_invalid", "imu_missing", "camera_lost",
+                          "camera_back", "frames_stopped")][:50],
+        "spoken_system": [s for s in said if s[1] in texts],
+        "imu_missing_said": sum(t == system_text("imu_missing") for _, t in said),
+    }
+
+
+def write_json(path: Path, data: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(data, indent=1, default=str) + "\n")
+    tmp.replace(path)
+
+
+# ------------------------------------------------------------------------------------------
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--minutes", type=float, default=30.0, help="walk time to replay")
-    ap.add_argument("--walk", type=Path, default=DEFAULT_WALK)
+    ap.add_argument("--max-wall-min", type=float, default=None,
+                    help="stop (cleanly) after this much wall time even if the walk is not over")
+    ap.add_argument("--seed", type=int, default=1, help="first mixed-walk seed")
     ap.add_argument("--work", type=Path, default=REPO / "out" / "soak")
-    ap.add_argument("--corrupt", type=int, default=5)
+    ap.add_argument("--keep", type=int, default=3, help="chunks on disk at most")
+    ap.add_argument("--corrupt", type=int, default=2, help="corrupt frames per chunk")
     ap.add_argument("--nan-every", type=int, default=200)
     ap.add_argument("--imu-every", type=int, default=450)
     ap.add_argument("--imu-gap", type=int, default=8)
     ap.add_argument("--outage-at", type=float, default=None,
                     help="walk seconds before the camera outage (default: a third of the run)")
     ap.add_argument("--outage-s", type=float, default=3.0)
+    ap.add_argument("--no-record", action="store_true", help="do not record while assisting")
+    ap.add_argument("--rss-every", type=float, default=60.0, help="RSS sample period, s")
+    ap.add_argument("--rss-max", type=float, default=600.0, help="RSS limit, MB")
+    ap.add_argument("--growth-max", type=float, default=0.5,
+                    help="largest RSS slope over the second half counted as no growth, MB/min")
+    ap.add_argument("--progress-s", type=float, default=60.0)
     ap.add_argument("--json", type=Path, default=RESULTS / "soak.json")
+    ap.add_argument("--chunk-s", type=float, default=None,
+                    help="cut each mixed-walk chunk to this many seconds (tests; default whole)")
+    ap.add_argument("--make-chunk", type=Path, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.make_chunk is not None:  # the generator subprocess
+        make_chunk(args.make_chunk, args.seed, args.chunk_s)
+        return 0
     logging.basicConfig(level=logging.ERROR, format="%(asctime)s %(levelname)s %(message)s")
 
-    if not (args.walk / "meta.json").exists():
-        from bench_pipeline import generate_walk
-
-        print(f"generating {args.walk} (simulator mixed-walk, seed 1) ...", flush=True)
-        generate_walk(args.walk, "mixed-walk", 1)
-    faulty = args.work / "input"
-    corrupted = corrupt_copy(args.walk, faulty, args.corrupt)
-    walk_src = WalkSource(faulty)
-    walk_s = len(walk_src.reader) / walk_src.rig.fps
-    loops = max(1, int(np.ceil(args.minutes * 60 / walk_s)))
-    walk_src = WalkSource(faulty, loop=loops, streams="given")
-    total_frames = int(args.minutes * 60 * walk_src.rig.fps)
+    t_start = time.monotonic()
+    feeder = ChunkFeeder(args.work / "chunks", args.seed, args.corrupt, keep=args.keep,
+                         chunk_s=args.chunk_s)
+    print(f"soak: rendering the first chunk (mixed-walk seed {args.seed}) ...", flush=True)
+    first = feeder.take(wait_s=1800.0)
+    if first is None:
+        print(f"soak: no chunk could be made: {feeder.errors}", file=sys.stderr)
+        feeder.close()
+        return 2
+    rig = WalkReader(first.path).rig
+    settings = load_settings(rig, "default")
+    total_frames = int(round(args.minutes * 60 * rig.fps))
     outage_at = args.outage_at if args.outage_at is not None else args.minutes * 60 / 3
-    settings = load_settings(walk_src.rig, "default")
-    inj = InjectedFaults(walk_src, nan_every=args.nan_every, imu_every=args.imu_every,
-                         imu_gap=args.imu_gap, outage_at_s=outage_at, outage_s=args.outage_s,
-                         backoff_s=settings.thresholds.runtime.reconnect_backoff_s)
-
-    class Limited:
-        """Stop after the requested walk time (frames), whatever the loops hold."""
-
-        rig, live = inj.rig, False
-
-        def __init__(self) -> None:
-            self.n = 0
-            self.last_index = -1
-
-        def close(self) -> None:
-            inj.close()
-
-        def __iter__(self) -> Iterator:
-            for item in inj:
-                yield item
-                if isinstance(item, FrameBundle):
-                    self.n += 1
-                    self.last_index = item.index
-                    if self.n >= total_frames:
-                        return
-
+    cam = SoakCamera(feeder, first, total_frames=total_frames, nan_every=args.nan_every,
+                     imu_every=args.imu_every, imu_gap=args.imu_gap, outage_at_s=outage_at,
+                     outage_s=args.outage_s,
+                     backoff_s=list(settings.thresholds.runtime.reconnect_backoff_s))
     rec_path = args.work / "recording"
     if rec_path.exists():
         shutil.rmtree(rec_path)
     sink = CountingSink()
-    print(f"soak: {args.minutes:g} min of walk time = {total_frames} frames ({loops} loop(s) of "
-          f"{walk_s:.0f} s), corrupted frames {corrupted}, outage at {outage_at:.0f} s walk time "
-          f"for {args.outage_s:g} s", flush=True)
-    limited = Limited()
-    app = App(settings, limited, sink, record_to=rec_path, record_streams=("depth", "left"),
-              rss_every_s=30.0)
-    t0 = time.monotonic()
+    app = App(settings, Limited(cam), sink, record_to=None if args.no_record else rec_path,
+              record_streams=("depth", "left"), rss_every_s=args.rss_every)
+    print(f"soak: {args.minutes:g} min of walk = {total_frames} frames, chunks of "
+          f"{first.n_frames} frames, {args.corrupt} corrupt per chunk, outage at "
+          f"{outage_at:.0f} s walk time for {args.outage_s:g} s"
+          + (f", wall limit {args.max_wall_min:g} min" if args.max_wall_min else ""), flush=True)
+
+    base = {"minutes_requested": args.minutes, "max_wall_min": args.max_wall_min,
+            "scenario": SCENARIO, "first_seed": args.seed,
+            "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "params": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+            "loadavg_start": list(os.getloadavg())}
+    done = threading.Event()
+
+    def progress() -> None:
+        while not done.wait(args.progress_s):
+            snap = app.snapshot()
+            walk_min = snap["frames_in"] / rig.fps / 60
+            with app._lock:
+                faults = list(app.faults)
+            write_json(args.json, {**base, "status": "running", "progress": snap,
+                                   "walk_minutes_so_far": walk_min,
+                                   "chunks_generated": list(feeder.generated),
+                                   "chunks_played": list(cam.chunks_played),
+                                   "faults": fault_summary(cam, faults, snap["fault_counts"],
+                                                           list(sink.said)),
+                                   "loadavg": list(os.getloadavg())})
+            rss_now = snap["rss_mb"][-1][1] if snap["rss_mb"] else float("nan")
+            print(f"  [{snap['wall_s'] / 60:5.1f} min wall] {snap['frames_in']} frames "
+                  f"({walk_min:.2f} min walk), RSS {rss_now:.0f} MB, "
+                  f"faults {snap['fault_counts']}", flush=True)
+            if args.max_wall_min and time.monotonic() - t_start > args.max_wall_min * 60:
+                app.request_stop(f"wall limit {args.max_wall_min:g} min")
+
+    prog = threading.Thread(target=progress, name="soak-progress", daemon=True)
+    prog.start()
     crashed = ""
     try:
         rep = app.run()
     except Exception as exc:  # noqa: BLE001 - the soak reports a crash instead of dying
         crashed = f"{type(exc).__name__}: {exc}"
+        logging.exception("the runtime crashed")
         rep = app.report()
-    wall = time.monotonic() - t0
+    done.set()
+    feeder.close()
+    wall = rep.wall_s
 
-    # ---- what was reported, against what was injected
-    by_kind: dict[str, list] = {}
-    for f in rep.faults:
-        by_kind.setdefault(f["kind"], []).append(f["frame"])
-    idx_span = max(walk_src.reader.frame_indices) + 1
-    corrupt_expected = sorted(i + k * idx_span for k in range(loops) for i in corrupted
-                              if i + k * idx_span < limited.last_index)
-    corrupt_reported = sorted(x for x in by_kind.get("corrupt_frame", []) if x is not None)
-    nan_reported = set(by_kind.get("depth_invalid", []))
-    checks = {
-        "no crash": not crashed,
-        "every corrupt frame reported": set(corrupt_reported) >= set(corrupt_expected),
-        "every NaN-depth frame reported": set(inj.nan_frames) <= nan_reported,
-        "IMU gap reported (said once per outage)":
-            rep.fault_counts.get("imu_missing", 0) >= len(inj.imu_missing_frames) > 0
-            if inj.imu_missing_frames else True,
-        "camera outage: lost + back reported": (by_kind.get("camera_lost") is not None
-                                                and by_kind.get("camera_back") is not None)
-        if inj.outage_started is not None else True,
-        "frames stopped during the outage reported": "frames_stopped" in by_kind
-        if inj.outage_started is not None else True,
-    }
-    rec_ok, rec_detail = False, ""
-    try:
-        r = WalkReader(rec_path)
-        vr = r.validate()
-        rec_ok = r.meta.closed and vr.n_skipped == 0 and not vr.truncated_tail
-        rec_detail = (f"{len(r)} frames, dropped_frames={r.meta.dropped_frames}, "
-                      f"closed={r.meta.closed}, {vr.summary()}")
-    except Exception as exc:  # noqa: BLE001
-        rec_detail = f"{type(exc).__name__}: {exc}"
-    checks["recording opens and decodes cleanly"] = rec_ok
+    checks = {"no crash": not crashed and not any(
+        f["kind"] in ("processing_died", "source_failed") for f in rep.faults)}
+    checks.update(fault_check(cam, rep.faults, rep.fault_counts))
+    rec_detail = "not recorded"
+    if not args.no_record:
+        rec_ok = False
+        try:
+            r = WalkReader(rec_path)
+            vr = r.validate()
+            rec_ok = (r.meta.closed and vr.n_skipped == 0 and not vr.truncated_tail
+                      and len(r) == rep.record_frames)
+            rec_detail = (f"{len(r)} frames ({rep.record_frames} written), dropped_frames="
+                          f"{r.meta.dropped_frames}, closed={r.meta.closed}, {vr.summary()}")
+        except Exception as exc:  # noqa: BLE001
+            rec_detail = f"{type(exc).__name__}: {exc}"
+        checks["recording opens and decodes cleanly"] = rec_ok
     rss = rep.rss_mb
-    half = [r for t, r in rss if t >= wall / 2]
-    growth = (float(np.polyfit([t for t, _ in rss if t >= wall / 2], half, 1)[0]) * 60
-              if len(half) >= 3 else float("nan"))
+    growth = growth_mb_per_min(rss, wall)
+    rss_end = rss[-1][1] if rss else float("nan")
+    checks[f"RSS <= {args.rss_max:g} MB at the end"] = bool(rss_end <= args.rss_max)
+    checks[f"no RSS growth over the second half (<= {args.growth_max:g} MB/min)"] = bool(
+        np.isfinite(growth) and growth <= args.growth_max)
+    walk_min = rep.frames_in / rig.fps / 60
+    complete = rep.frames_in >= total_frames
 
     print()
     print(rep.format())
-    print(f"\nwall {wall:.0f} s for {rep.frames_in / walk_src.rig.fps / 60:.2f} min of walk time "
-          f"({rep.fps:.1f} frames/s)")
-    print(f"injected: {len(corrupted)} corrupt frames/loop, {len(inj.nan_frames)} NaN-depth "
-          f"frames, {len(inj.imu_missing_frames)} frames without IMU, outage "
-          f"{'yes' if inj.outage_started else 'no (run shorter than --outage-at)'}")
-    print(f"reported: corrupt_frame {len(corrupt_reported)}, depth_invalid {len(nan_reported)}, "
-          f"imu_missing {rep.fault_counts.get('imu_missing', 0)} "
-          f"(said {sum(t == system_text('imu_missing') for _, t in sink.said)}x), "
-          f"camera_lost {len(by_kind.get('camera_lost', []))}, "
-          f"camera_back {len(by_kind.get('camera_back', []))}, "
-          f"frames_stopped {len(by_kind.get('frames_stopped', []))}")
+    print(f"\nwall {wall / 60:.1f} min for {walk_min:.2f} min of walk time "
+          f"({rep.fps:.1f} frames/s)" + ("" if complete else
+                                         f" -- stopped early: {rep.stopped_by}"))
+    summ = fault_summary(cam, rep.faults, rep.fault_counts, sink.said)
+    inj = summ["injected"]
+    print(f"chunks: {len(feeder.generated)} generated, {len(cam.chunks_played)} played "
+          f"(seeds {[c['seed'] for c in cam.chunks_played]})")
+    print(f"injected: {len(inj['corrupt_frames'])} corrupt frames, {inj['nan_depth_frames']} "
+          f"NaN-depth frames, {inj['frames_without_imu']} frames without IMU in "
+          f"{inj['imu_gaps']} gaps, outage {'yes' if inj['outage'] else 'no'}")
+    print(f"reported: {rep.fault_counts}; 'IMU missing' said {summ['imu_missing_said']}x")
+    print("camera events: " + "; ".join(f"{f['t_s']:.1f} s {f['kind']}"
+                                        for f in summ["camera_events"]))
     print(f"recording: {rec_detail}")
     print("memory curve (t s, RSS MB): " + ", ".join(f"({t:.0f}, {r:.0f})" for t, r in rss))
-    print(f"RSS growth over the second half: {growth:+.1f} MB/min")
+    print(f"RSS growth over the second half: {growth:+.2f} MB/min")
     for name, ok in checks.items():
         print(f"  [{'ok' if ok else 'FAIL'}] {name}")
-    out = {"minutes_requested": args.minutes,
-           "walk_minutes_run": rep.frames_in / walk_src.rig.fps / 60, "wall_s": wall,
-           "walk": str(args.walk), "crashed": crashed, "checks": checks,
-           "injected": {"corrupt_frames": corrupted, "nan_frames": len(inj.nan_frames),
-                        "imu_missing_frames": len(inj.imu_missing_frames),
-                        "outage": inj.outage_started is not None, "outage_s": args.outage_s},
-           "recording": rec_detail, "rss_growth_mb_per_min": growth,
-           "spoken_system": [s for s in sink.said if s[1] in {
-               system_text(k) for k in ("camera_lost", "camera_back", "frames_stopped",
-                                        "imu_missing", "disk_full")}],
-           "report": rep.to_json()}
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(out, indent=1, default=str) + "\n")
+    out = {**base, "status": "finished" if complete else f"stopped early: {rep.stopped_by}",
+           "walk_minutes_run": walk_min, "wall_s": wall, "crashed": crashed, "checks": checks,
+           "all_ok": all(checks.values()), "rss_mb_end": rss_end,
+           "rss_growth_mb_per_min": growth, "memory_curve": rss, "recording": rec_detail,
+           "chunks_generated": feeder.generated, "chunks_played": cam.chunks_played,
+           "chunk_errors": feeder.errors, "faults": summ, "report": rep.to_json(),
+           "loadavg_end": list(os.getloadavg())}
+    write_json(args.json, out)
     print(f"wrote {args.json}")
     return 0 if all(checks.values()) else 1
 

@@ -494,24 +494,6 @@ def test_replay_command_end_to_end(settings: Settings, tmp_path) -> None:
     assert said.exists()
 
 
-def test_developer_view_renders_edges_and_writes_png(settings: Settings, tmp_path) -> None:
-    from assistant.commands.run import Viewer, render_view
-    from assistant.types import LineSegment3D
-
-    cam = settings.rig.camera.scaled(320, 200)
-    fb = small_frame(0, h=200, w=320)
-    seg = LineSegment3D(np.array([-0.5, 0.3, 2.0]), np.array([0.5, 0.3, 2.0]), "convex")
-    res = FrameResult(0, fb.timestamp_ns, None, (seg,), (), None, (), (), {"total": 3.0}, 1.0, ())
-    img = render_view(fb, res, cam)
-    assert img.shape == (200, 640, 3)  # left image and depth side by side
-    v = int(round(cam.fy * 0.3 / 2.0 + cam.cy))
-    u0, u1 = (int(round(cam.fx * x / 2.0 + cam.cx)) for x in (-0.5, 0.5))
-    green = (img[v - 1:v + 2, u0:u1] == (0, 255, 0)).all(axis=2).any(axis=0)
-    assert green.mean() > 0.9  # the convex edge, drawn in green where it projects
-    Viewer(cam, out_dir=tmp_path / "view", every=1)(fb, res)
-    assert (tmp_path / "view" / "view_000000.png").exists()
-
-
 def test_sinks_from_specs(tmp_path, capsys) -> None:
     from assistant.commands.run import make_sink
 

@@ -1,8 +1,8 @@
 """``assistant run``: assist live with the OAK-D camera (what a user starts in the morning).
 
 Also holds what ``replay`` and ``record`` share: the common options, the speech sink choice,
-the voice-command listener, and the optional developer view (an OpenCV window or PNG files with
-depth, detected edges and the stair model drawn on the left image).
+the voice-command listener, and the optional live view (``--view``: an OpenCV window or a
+rerun.io stream, and ``--view-dir`` PNG files; :mod:`assistant.view`).
 """
 
 from __future__ import annotations
@@ -17,8 +17,6 @@ import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from assistant.app import App, RunReport, default_sink
 from assistant.errors import SpeechError
@@ -55,10 +53,14 @@ def add_common_args(p: argparse.ArgumentParser, *, profile_default: str | None,
                    f"profile enables them; default {voice_default})")
     p.add_argument("--stdin-commands", action="store_true",
                    help="read commands (pause, resume, stop, repeat, status...) from stdin lines")
-    p.add_argument("--show", action="store_true",
-                   help="developer view in an OpenCV window (needs OpenCV with GUI support)")
+    p.add_argument("--view", nargs="?", const="auto", default=None,
+                   choices=("auto", "window", "rerun"),
+                   help="live view for sighted helpers (depth, edges, stair model): an OpenCV "
+                   "window or a rerun.io stream (when the rerun package is installed); "
+                   "auto = rerun if installed, else a window; off by default")
+    p.add_argument("--show", action="store_true", help="same as --view window")
     p.add_argument("--view-dir", metavar="DIR", default=None,
-                   help="write the developer view of every 15th frame as PNG into DIR")
+                   help="write the view of every 15th frame as PNG into DIR")
     p.add_argument("--json", metavar="PATH", default=None,
                    help="write the run report (timings, faults, memory) as JSON")
 
@@ -195,99 +197,19 @@ def make_commands(args: argparse.Namespace, settings: Settings, sink: Any = None
 
 
 # ------------------------------------------------------------------------------------------
-# developer view
+# developer view (assistant/view.py)
 # ------------------------------------------------------------------------------------------
 
-_KIND_BGR = {"convex": (0, 255, 0), "concave": (255, 128, 0), "drop": (0, 0, 255)}
 
+def make_viewer(args: argparse.Namespace, camera: CameraModel
+                ) -> Callable[[FrameBundle, FrameResult], None] | None:
+    """The live view the options ask for (``--view``, ``--show``, ``--view-dir``), or None."""
+    from assistant.view import make_view
 
-def _project(p: np.ndarray, cam: CameraModel) -> tuple[int, int] | None:
-    p = np.asarray(p, dtype=np.float64)
-    if p[2] <= 0.05:
-        return None
-    return int(round(cam.fx * p[0] / p[2] + cam.cx)), int(round(cam.fy * p[1] / p[2] + cam.cy))
-
-
-def render_view(frame: FrameBundle, result: FrameResult, camera: CameraModel,
-                max_depth_m: float = 8.0) -> np.ndarray:
-    """The developer view: left image (or colour-mapped depth) with the camera-frame edges
-    (green convex, orange concave, red drop), candidate boxes, and a text line per staircase.
-    Returns a BGR uint8 image, twice the width when depth is shown beside the left image."""
-    import cv2
-
-    panels = []
-    if frame.left is not None:
-        panels.append(cv2.cvtColor(np.asarray(frame.left, dtype=np.uint8), cv2.COLOR_GRAY2BGR))
-    if frame.depth_m is not None:
-        d = np.nan_to_num(np.asarray(frame.depth_m, dtype=np.float32), nan=0.0)
-        d8 = np.clip(255 - d / max_depth_m * 255, 0, 255).astype(np.uint8)
-        d8[d <= 0] = 0
-        panels.append(cv2.applyColorMap(d8, cv2.COLORMAP_TURBO))
-    if not panels:
-        panels.append(np.zeros((camera.height, camera.width, 3), np.uint8))
-    h = panels[0].shape[0]
-    panels = [cv2.resize(p, (int(p.shape[1] * h / p.shape[0]), h)) if p.shape[0] != h else p
-              for p in panels]
-    base = panels[0]
-    for seg in result.edges:
-        a, b = _project(seg.p0, camera), _project(seg.p1, camera)
-        if a is not None and b is not None:
-            cv2.line(base, a, b, _KIND_BGR.get(seg.kind, (255, 255, 255)), 2)
-    for c in result.candidates:
-        u0, v0, u1, v1 = (int(x) for x in c.bbox_px)
-        cv2.rectangle(base, (u0, v0), (u1, v1), (0, 255, 255), 1)
-        cv2.putText(base, f"{c.label or '?'} {c.score:.2f}", (u0, max(12, v0 - 3)),
-                    cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 255, 255), 1)
-    y = 16
-    for s in result.staircases[:4]:
-        txt = (f"#{s.id} {s.kind} {s.direction} {s.n_steps} steps {s.first_step_distance_m:.1f} m"
-               f" {s.bearing_deg:+.0f} deg conf {s.confidence:.2f}")
-        cv2.putText(base, txt, (6, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1)
-        y += 16
-    cv2.putText(base, f"frame {result.index}  {result.timings_ms.get('total', 0):.0f} ms  "
-                f"depth {result.depth_valid_fraction:.0%}", (6, h - 8),
-                cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1)
-    return np.hstack(panels) if len(panels) > 1 else base
-
-
-class Viewer:
-    """Shows (``window=True``) or writes (``out_dir``) the developer view; runs in the App's
-    visualisation thread, so it never slows the pipeline down."""
-
-    def __init__(self, camera: CameraModel, *, window: bool = False,
-                 out_dir: str | Path | None = None, every: int = 15) -> None:
-        import cv2
-
-        self.camera = camera
-        self.window = window
-        self.out_dir = Path(out_dir) if out_dir else None
-        self.every = max(1, every)
-        if self.out_dir is not None:
-            self.out_dir.mkdir(parents=True, exist_ok=True)
-        if window:
-            try:
-                cv2.namedWindow("assistant", cv2.WINDOW_NORMAL)
-            except cv2.error as exc:
-                raise RuntimeError("this OpenCV has no window support (opencv-python-headless);"
-                                   " use --view-dir DIR, or pip install opencv-python") from exc
-
-    def __call__(self, frame: FrameBundle, result: FrameResult) -> None:
-        import cv2
-
-        img = None
-        if self.out_dir is not None and result.index % self.every == 0:
-            img = render_view(frame, result, self.camera)
-            cv2.imwrite(str(self.out_dir / f"view_{result.index:06d}.png"), img)
-        if self.window:
-            img = img if img is not None else render_view(frame, result, self.camera)
-            cv2.imshow("assistant", img)
-            cv2.waitKey(1)
-
-
-def make_viewer(args: argparse.Namespace, camera: CameraModel) -> Viewer | None:
-    if not args.show and not args.view_dir:
-        return None
-    return Viewer(camera, window=args.show, out_dir=args.view_dir)
+    kind = getattr(args, "view", None)
+    if getattr(args, "show", False) and kind is None:
+        kind = "window"
+    return make_view(kind, camera, out_dir=getattr(args, "view_dir", None))
 
 
 # ------------------------------------------------------------------------------------------

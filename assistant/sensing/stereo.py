@@ -1,4 +1,5 @@
-"""Host stereo matching on a rectified pair: semi-global matching (OpenCV's StereoSGBM).
+"""Host stereo matching on a rectified pair: semi-global matching (OpenCV's StereoSGBM) and
+local block matching (OpenCV's StereoBM).
 
 Semi-global matching (Hirschmueller 2008, "Stereo processing by semiglobal matching and mutual
 information", IEEE TPAMI 30(2)): a per-pixel matching cost (here Birchfield-Tomasi on a block,
@@ -7,6 +8,20 @@ penalties P1 (disparity change of 1) and P2 (larger jumps), Eq. 11-13; sub-pixel
 parabola fit, a left-right consistency check (Sec. 3.5 "disp12MaxDiff") and speckle filtering
 (Sec. 3.4.1) remove mismatches. Depth from disparity is the rectified-pair relation
 ``Z = f B / d`` (Hartley and Zisserman, *Multiple View Geometry*, 2nd ed., Sec. 11.6).
+
+Block matching (Konolige 1997, "Small vision systems: hardware and implementation", Proc. 8th
+Int. Symp. on Robotics Research, Sec. 3 "Area correlation"): the images are normalised by a
+prefilter (x-Sobel or normalised response), the sum of absolute differences over a square window
+is minimised along the epipolar line, and a match is rejected when the window has too little
+texture (Sec. 3.2 "interest operator"), when the best cost is not unique, or when the
+left-right check fails (Sec. 3.3); sub-pixel disparity by fitting a parabola through the three
+costs around the minimum. Scharstein and Szeliski (2002, "A taxonomy and evaluation of dense
+two-frame stereo correspondence algorithms", IJCV 47, Sec. 5.2) describe the trade-off measured
+here: SGM's smoothness term fills weakly textured areas, but OpenCV's SGBM sub-pixel estimate is
+pulled towards integer disparities ("pixel locking", Shimizu and Okutomi 2005), which on a
+walked floor turns a smooth ground plane into terraces that look like step edges; the local SAD
+parabola is not biased that way (``benchmarks/bench_stereo.py`` measures both against the
+simulator's exact depth).
 """
 
 from __future__ import annotations
@@ -57,6 +72,59 @@ class SgbmMatcher:
             raise ValueError(f"left {left.shape} and right {right.shape} must be equal 2-D "
                              "gray images")
         raw = self.matcher.compute(np.ascontiguousarray(left), np.ascontiguousarray(right))
+        disp = raw.astype(np.float32) / np.float32(16.0)  # 4 fractional bits
+        disp[raw <= 0] = np.nan
+        return disp
+
+
+class BlockMatcher:
+    """An OpenCV ``StereoBM`` block matcher (Konolige 1997) for one rectified camera, built once.
+
+    Parameters
+    ----------
+    camera : CameraModel
+        The rectified left camera; ``fx`` and ``baseline_m`` (> 0) set the disparity range.
+    min_depth_m : float
+        Nearest depth to search: ``numDisparities = f B / min_depth_m`` rounded up to a multiple of
+        16, capped at ``max_disparities``.
+    block_size : int
+        SAD window side (odd, 5..255 px).
+    uniqueness : int
+        Percent margin by which the best SAD must beat the second best (Konolige 1997, Sec. 3.3).
+    texture_threshold : int
+        Minimum sum of prefiltered absolute gradient in the window (Konolige 1997, Sec. 3.2).
+    speckle_window, speckle_range : int
+        Speckle filter: connected regions smaller than ``speckle_window`` px whose disparity varies
+        by at most ``speckle_range`` px are removed (as in :class:`SgbmMatcher`).
+    max_disparities : int
+        Upper bound on ``numDisparities``.
+    """
+
+    def __init__(self, camera: CameraModel, *, min_depth_m: float = 0.35, block_size: int = 15,
+                 uniqueness: int = 10, texture_threshold: int = 10, speckle_window: int = 50,
+                 speckle_range: int = 2, max_disparities: int = 256) -> None:
+        if camera.baseline_m <= 0:
+            raise ValueError("camera.baseline_m must be > 0 for stereo matching")
+        if block_size % 2 == 0 or not 5 <= block_size <= 255:
+            raise ValueError(f"block_size must be odd and in 5..255, got {block_size}")
+        max_d = camera.fx * camera.baseline_m / max(min_depth_m, 1e-3)
+        num = min(max(int(np.ceil(max_d / 16.0)) * 16, 16), max(16, max_disparities // 16 * 16))
+        self.camera = camera
+        m = cv2.StereoBM_create(numDisparities=num, blockSize=block_size)
+        m.setUniquenessRatio(uniqueness)
+        m.setTextureThreshold(texture_threshold)
+        m.setSpeckleWindowSize(speckle_window)
+        m.setSpeckleRange(speckle_range)
+        m.setDisp12MaxDiff(1)
+        self.matcher = m
+
+    def disparity(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """Disparity of the left image (px, float32 H x W, NaN invalid)."""
+        if left.shape != right.shape or left.ndim != 2:
+            raise ValueError(f"left {left.shape} and right {right.shape} must be equal 2-D "
+                             "gray images")
+        raw = self.matcher.compute(np.ascontiguousarray(left, dtype=np.uint8),
+                                   np.ascontiguousarray(right, dtype=np.uint8))
         disp = raw.astype(np.float32) / np.float32(16.0)  # 4 fractional bits
         disp[raw <= 0] = np.nan
         return disp

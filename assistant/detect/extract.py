@@ -12,7 +12,9 @@ its length, orientation and height above the floor in the gravity frame
 where the horizontal and vertical surfaces on its two sides meet.
 
 Used by :mod:`assistant.detect.edges` (convex / concave) and :mod:`assistant.detect.drops`
-(drop edges). All functions are stateless.
+(drop edges). All functions are stateless. The per-pixel passes (the histogram of Otsu's
+method, the region sizes and relabelling after border following, the grouping of region pixels)
+are compiled (numba) loops that give the same results as the array expressions they replaced.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 
 from assistant.settings import EdgeThresholds
@@ -45,6 +48,25 @@ class Piece2D:
 # --------------------------------------------------------------------------------------------
 
 
+@numba.njit(cache=True, nogil=True)
+def _histogram(values: np.ndarray, lo: float, span: float, scale: float,
+               n_bins: int) -> np.ndarray:
+    """Counts of the finite ``values`` (1-D) in ``n_bins`` bins: bin ``int((v - lo) / span *
+    scale)`` clipped to [0, n_bins - 1], computed in the dtype of ``values``."""
+    hist = np.zeros(n_bins, dtype=np.int64)
+    for i in range(values.size):
+        v = values[i]
+        if not np.isfinite(v):
+            continue
+        k = int((v - lo) / span * scale)
+        if k < 0:
+            k = 0
+        elif k > n_bins - 1:
+            k = n_bins - 1
+        hist[k] += 1
+    return hist
+
+
 def otsu_threshold(values: np.ndarray, n_bins: int = 256, lo: float = 0.0,
                    hi: float = 1.0) -> float:
     """Otsu's threshold (maximum between-class variance) of the finite values in ``values``.
@@ -52,11 +74,14 @@ def otsu_threshold(values: np.ndarray, n_bins: int = 256, lo: float = 0.0,
     Returns the threshold in the units of ``values`` (between bin centres); ``lo`` if there are
     fewer than two distinct populated bins.
     """
-    v = values[np.isfinite(values)]
-    if v.size == 0:
+    vals = np.ascontiguousarray(values)
+    if vals.dtype not in (np.float32, np.float64):
+        vals = vals.astype(np.float64)
+    t = vals.dtype.type
+    hist_i = _histogram(vals.reshape(-1), t(lo), t(hi - lo), t(n_bins), n_bins)
+    if hist_i.sum() == 0:
         return lo
-    idx = np.clip(((v - lo) / (hi - lo) * n_bins).astype(np.int64), 0, n_bins - 1)
-    hist = np.bincount(idx, minlength=n_bins).astype(np.float64)
+    hist = hist_i.astype(np.float64)
     p = hist / hist.sum()
     centres = lo + (np.arange(n_bins) + 0.5) * (hi - lo) / n_bins
     w0 = np.cumsum(p)
@@ -70,6 +95,30 @@ def otsu_threshold(values: np.ndarray, n_bins: int = 256, lo: float = 0.0,
     if between[k] <= 0:
         return lo
     return float(lo + (k + 1) * (hi - lo) / n_bins)
+
+
+@numba.njit(cache=True, nogil=True)
+def _mask_and_relabel(labels: np.ndarray, mask: np.ndarray, n: int, min_region_px: int) -> int:
+    """In place: 0 outside ``mask``, regions under ``min_region_px`` pixels to 0, the others
+    renumbered 1..k in label order. ``labels`` (H, W) int32 holds 0..n. Returns k."""
+    h, w = labels.shape
+    counts = np.zeros(n + 1, dtype=np.int64)
+    for v in range(h):
+        for u in range(w):
+            if not mask[v, u]:
+                labels[v, u] = 0
+            else:
+                counts[labels[v, u]] += 1
+    remap = np.zeros(n + 1, dtype=np.int32)
+    k = 0
+    for r in range(1, n + 1):
+        if counts[r] >= min_region_px:
+            k += 1
+            remap[r] = k
+    for v in range(h):
+        for u in range(w):
+            labels[v, u] = remap[labels[v, u]]
+    return k
 
 
 def label_regions(mask: np.ndarray, min_region_px: int) -> tuple[np.ndarray, int]:
@@ -94,15 +143,44 @@ def label_regions(mask: np.ndarray, min_region_px: int) -> tuple[np.ndarray, int
             continue
         n += 1
         cv2.drawContours(labels, [c], -1, n, thickness=cv2.FILLED)
-    labels[~mask] = 0
     if n == 0:
         return labels, 0
-    counts = np.bincount(labels.ravel(), minlength=n + 1)
-    keep = counts >= min_region_px
-    keep[0] = False
-    remap = np.zeros(n + 1, dtype=np.int32)
-    remap[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
-    return remap[labels], int(keep.sum())
+    n_kept = _mask_and_relabel(labels, np.ascontiguousarray(mask, dtype=np.bool_), n,
+                               min_region_px)
+    return labels, n_kept
+
+
+@numba.njit(cache=True, nogil=True)
+def _rdp_keep(points: np.ndarray, epsilon: float) -> np.ndarray:
+    """Boolean mask of the vertices kept by the iterative end-point fit (compiled)."""
+    n = points.shape[0]
+    keep = np.zeros(n, dtype=np.bool_)
+    keep[0] = True
+    keep[n - 1] = True
+    stack = [(0, n - 1)]
+    while len(stack) > 0:
+        i0, i1 = stack.pop()
+        if i1 - i0 < 2:
+            continue
+        ax, ay = points[i0, 0], points[i0, 1]
+        dx, dy = points[i1, 0] - ax, points[i1, 1] - ay
+        nrm = np.hypot(dx, dy)
+        best = -1.0
+        k = -1
+        for m in range(i0 + 1, i1):
+            sx, sy = points[m, 0] - ax, points[m, 1] - ay
+            if nrm < 1e-12:
+                dist = np.hypot(sx, sy)
+            else:
+                dist = np.abs(dx * sy - dy * sx) / nrm
+            if dist > best:  # first maximum, as np.argmax
+                best = dist
+                k = m
+        if best > epsilon:
+            keep[k] = True
+            stack.append((i0, k))
+            stack.append((k, i1))
+    return keep
 
 
 def rdp_indices(points: np.ndarray, epsilon: float) -> list[int]:
@@ -122,27 +200,7 @@ def rdp_indices(points: np.ndarray, epsilon: float) -> list[int]:
     n = len(points)
     if n <= 2:
         return list(range(n))
-    keep = np.zeros(n, dtype=bool)
-    keep[0] = keep[-1] = True
-    stack = [(0, n - 1)]
-    while stack:
-        i0, i1 = stack.pop()
-        if i1 - i0 < 2:
-            continue
-        a, b = points[i0], points[i1]
-        d = b - a
-        seg = points[i0 + 1:i1] - a
-        nrm = float(np.hypot(d[0], d[1]))
-        if nrm < 1e-12:
-            dist = np.hypot(seg[:, 0], seg[:, 1])
-        else:
-            dist = np.abs(d[0] * seg[:, 1] - d[1] * seg[:, 0]) / nrm
-        k = int(np.argmax(dist))
-        if dist[k] > epsilon:
-            j = i0 + 1 + k
-            keep[j] = True
-            stack.append((i0, j))
-            stack.append((j, i1))
+    keep = _rdp_keep(np.ascontiguousarray(points, dtype=np.float64), float(epsilon))
     return [int(i) for i in np.flatnonzero(keep)]
 
 
@@ -155,6 +213,71 @@ def fit_line_2d(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     d = evecs[:, 1]
     resid = float(np.sqrt(max(evals[0], 0.0) / len(points)))
     return c, d, resid
+
+
+@numba.njit(cache=True, nogil=True)
+def _group_by_label(labels: np.ndarray, n_regions: int, cost: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Pixels of regions 1..n grouped by label, raster order within a region (counting sort).
+
+    Returns rows, columns (int64), cost (float64, NaN as +inf) of the labelled pixels and
+    ``bounds`` (n + 1,): region r (1-based) is ``bounds[r - 1]:bounds[r]``.
+    """
+    h, w = labels.shape
+    counts = np.zeros(n_regions + 1, dtype=np.int64)
+    for v in range(h):
+        for u in range(w):
+            counts[labels[v, u]] += 1
+    bounds = np.zeros(n_regions + 1, dtype=np.int64)
+    for r in range(1, n_regions + 1):
+        bounds[r] = bounds[r - 1] + counts[r]
+    pos = bounds[:-1].copy()
+    total = bounds[n_regions]
+    vv = np.empty(total, dtype=np.int64)
+    uu = np.empty(total, dtype=np.int64)
+    cst = np.empty(total, dtype=np.float64)
+    for v in range(h):
+        for u in range(w):
+            r = labels[v, u]
+            if r > 0:
+                k = pos[r - 1]
+                vv[k] = v
+                uu[k] = u
+                c = cost[v, u]
+                cst[k] = np.inf if np.isnan(c) else c
+                pos[r - 1] = k + 1
+    return vv, uu, cst, bounds
+
+
+def _neighbour_costs(cost: np.ndarray, v: np.ndarray, u: np.ndarray,
+                     axis: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cost at (v, u) and its two neighbours along v (``axis`` 1) or u (0), the border pixel
+    repeated outside the image, NaN as 1."""
+    h, w = cost.shape
+    if axis == 1:
+        rows = (np.maximum(v - 1, 0), v, np.minimum(v + 1, h - 1))
+        vals = [cost[r, u] for r in rows]
+    else:
+        cols = (np.maximum(u - 1, 0), u, np.minimum(u + 1, w - 1))
+        vals = [cost[v, c] for c in cols]
+    one = vals[0].dtype.type(1.0)
+    cm, c0, cp = (np.where(np.isnan(x), one, x) for x in vals)
+    return cm, c0, cp
+
+
+@numba.njit(cache=True, nogil=True)
+def _running_median5(t: np.ndarray) -> np.ndarray:
+    """Median of each 5-sample window of ``t`` (N,), centred, the end samples repeated."""
+    n = t.shape[0]
+    out = np.empty(n, dtype=np.float64)
+    win = np.empty(5, dtype=np.float64)
+    for i in range(n):
+        for k in range(5):
+            j = min(max(i + k - 2, 0), n - 1)
+            win[k] = t[j]
+        win.sort()
+        out[i] = win[2]
+    return out
 
 
 def region_pieces(labels: np.ndarray, n_regions: int, cost: np.ndarray, rdp_epsilon_px: float,
@@ -182,13 +305,8 @@ def region_pieces(labels: np.ndarray, n_regions: int, cost: np.ndarray, rdp_epsi
     if n_regions == 0:
         return []
     h, w = cost.shape
-    vv, uu = np.nonzero(labels)
-    lab = labels[vv, uu]
-    cst = np.nan_to_num(cost[vv, uu], nan=np.inf)
-    order = np.argsort(lab, kind="stable")
-    vv, uu, lab, cst = vv[order], uu[order], lab[order], cst[order]
-    bounds = np.searchsorted(lab, np.arange(1, n_regions + 2))
-    cpad = np.pad(np.nan_to_num(cost, nan=1.0), 1, mode="edge")
+    vv, uu, cst, bounds = _group_by_label(np.ascontiguousarray(labels, dtype=np.int32),
+                                          n_regions, np.ascontiguousarray(cost))
     pieces: list[Piece2D] = []
     for r in range(n_regions):
         a, b = bounds[r], bounds[r + 1]
@@ -214,13 +332,9 @@ def region_pieces(labels: np.ndarray, n_regions: int, cost: np.ndarray, rdp_epsi
             continue
         chain = pts[sel].copy()
         if subpixel:
-            cu, cv = pu[sel] + 1, pv[sel] + 1  # indices into the padded cost
-            if abs(d[0]) >= abs(d[1]):  # closer to horizontal: refine along v
-                cm, c0, cp = cpad[cv - 1, cu], cpad[cv, cu], cpad[cv + 1, cu]
-                axis = 1
-            else:
-                cm, c0, cp = cpad[cv, cu - 1], cpad[cv, cu], cpad[cv, cu + 1]
-                axis = 0
+            cu, cv = pu[sel], pv[sel]
+            axis = 1 if abs(d[0]) >= abs(d[1]) else 0  # closer to horizontal: refine along v
+            cm, c0, cp = _neighbour_costs(cost, cv, cu, axis)
             den = cm - 2.0 * c0 + cp
             with np.errstate(divide="ignore", invalid="ignore"):
                 off = np.where(den > 1e-9, 0.5 * (cm - cp) / den, 0.0)
@@ -228,8 +342,7 @@ def region_pieces(labels: np.ndarray, n_regions: int, cost: np.ndarray, rdp_epsi
         # drop isolated minima that leave the chain (noise), then split with RDP
         tt = (chain - c) @ np.array([-d[1], d[0]])
         if len(tt) >= 5:
-            tp = np.pad(tt, 2, mode="edge")
-            med = np.median(np.lib.stride_tricks.sliding_window_view(tp, 5), axis=1)
+            med = _running_median5(tt)
             chain = chain[np.abs(tt - med) <= outlier_px]
         if len(chain) < min_piece_px:
             continue

@@ -368,16 +368,38 @@ def region_pieces(labels: np.ndarray, n_regions: int, cost: np.ndarray, rdp_epsi
     return pieces
 
 
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a finite 1-D array (same value; a partition without its overhead)."""
+    n = len(x)
+    k = n // 2
+    if n % 2:
+        return float(np.partition(x, k)[k])
+    q = np.partition(x, (k - 1, k))
+    return float((q[k - 1] + q[k]) / 2.0)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of (..., 3) vectors (same formula), without its axis handling."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _row_norms(x: np.ndarray) -> np.ndarray:
+    """Euclidean norm of each row of (N, 3), as ``np.linalg.norm(x, axis=1)``."""
+    return np.sqrt(np.add.reduce(x * x, axis=1))
+
+
 def sample_points(points3d: np.ndarray, uv: np.ndarray, interpolate: bool = True) -> np.ndarray:
     """3D points at sub-pixel image positions (N, 2) (u, v): linear interpolation along v
     between the two nearest rows (a convex or concave edge is continuous in depth), the nearest
     valid row if one of them is invalid; nearest pixel if ``interpolate`` is False."""
     h, w = points3d.shape[:2]
-    u = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, w - 1)
+    u = np.minimum(np.maximum(np.rint(uv[:, 0]).astype(np.int64), 0), w - 1)
     if not interpolate:
-        v = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, h - 1)
+        v = np.minimum(np.maximum(np.rint(uv[:, 1]).astype(np.int64), 0), h - 1)
         return points3d[v, u].astype(np.float64)
-    vf = np.clip(uv[:, 1], 0, h - 1)
+    vf = np.minimum(np.maximum(uv[:, 1], 0), h - 1)
     v0 = np.floor(vf).astype(np.int64)
     v1 = np.minimum(v0 + 1, h - 1)
     f = (vf - v0)[:, None]
@@ -482,7 +504,7 @@ def _band_points(points3d: np.ndarray, uv: np.ndarray, normal_uv: np.ndarray, t0
     pts[ok] = points3d[qv[ok], qu[ok]]
     good = np.all(np.isfinite(pts), axis=1)
     if ref_z is not None:
-        rz = np.tile(ref_z, len(offs))
+        rz = np.broadcast_to(ref_z, (len(offs), len(ref_z))).ravel()
         with np.errstate(invalid="ignore"):
             good &= np.abs(pts[:, 2] - rz) <= max_rel * rz
     return pts[good]
@@ -511,7 +533,7 @@ def refine_with_planes(p0: np.ndarray, p1: np.ndarray, kind: str, piece: Piece2D
     if nrm < 1e-9:
         return None
     d_h /= nrm
-    n_r = np.cross(g, d_h)
+    n_r = _cross(g, d_h)
     (u0, v0), (u1, v1) = piece.uv0, piece.uv1
     tu = np.array([u1 - u0, v1 - v0])
     tn = float(np.linalg.norm(tu))
@@ -527,7 +549,7 @@ def refine_with_planes(p0: np.ndarray, p1: np.ndarray, kind: str, piece: Piece2D
         below = _band_points(points3d, uv, -up, 1.0, band_px[1] - 1.0, ref_z, 0.04)
         if len(below) < 10:
             return None
-        h = float(np.median(-(below @ g)))
+        h = _median(-(below @ g))
         # rays half a pixel beyond the boundary pixels, cut with the plane -g . X = h
         q = uv + 0.5 * up[None, :]
         rays = np.stack([(q[:, 0] - camera.cx) / camera.fx, (q[:, 1] - camera.cy) / camera.fy,
@@ -553,8 +575,8 @@ def refine_with_planes(p0: np.ndarray, p1: np.ndarray, kind: str, piece: Piece2D
         vert = _band_points(points3d, uv, up, *band_px, ref_z=ref_z, max_rel=0.06)
     if len(horiz) < 10 or len(vert) < 10:
         return None
-    h = float(np.median(-(horiz @ g)))
-    c = float(np.median(vert @ n_r))
+    h = _median(-(horiz @ g))
+    c = _median(vert @ n_r)
     mid = 0.5 * (p0 + p1)
     x0 = mid + (h - float(-(mid @ g))) * (-g)
     x0 = x0 + (c - float(x0 @ n_r)) * n_r
@@ -586,10 +608,10 @@ def pieces_to_segments(pieces: list[Piece2D], kind: EdgeKind, points3d: np.ndarr
         p0, p1, keep = fit
         if int(keep.sum()) < max(th.min_piece_px, 0.6 * len(p)):
             continue  # the image line is not one straight line in 3D
-        d_in = np.linalg.norm(np.cross(p[keep] - p0, p1 - p0), axis=1) / max(
+        d_in = _row_norms(_cross(p[keep] - p0, p1 - p0)) / max(
             float(np.linalg.norm(p1 - p0)), 1e-9)
-        zmid = float(np.median(p[keep][:, 2]))
-        if float(np.median(d_in)) > th.max_line_residual_m + th.max_line_residual_rel * zmid**2:
+        zmid = _median(p[keep][:, 2])
+        if _median(d_in) > th.max_line_residual_m + th.max_line_residual_rel * zmid**2:
             continue  # more spread than stereo depth noise (grows with Z^2) explains
         length = float(np.linalg.norm(p1 - p0))
         if length < th.min_segment_length_m:
@@ -598,8 +620,8 @@ def pieces_to_segments(pieces: list[Piece2D], kind: EdgeKind, points3d: np.ndarr
         if abs(float(d @ g)) > sin_tilt:
             continue  # stair edges are horizontal in the gravity frame
         if th.refine_with_planes:
-            vi = int(np.clip(np.rint(np.median(pc.points_uv[:, 1])), 0, s_px.shape[0] - 1))
-            ui = int(np.clip(np.rint(np.median(pc.points_uv[:, 0]) / stride), 0,
+            vi = int(np.clip(np.rint(_median(pc.points_uv[:, 1])), 0, s_px.shape[0] - 1))
+            ui = int(np.clip(np.rint(_median(pc.points_uv[:, 0]) / stride), 0,
                              s_px.shape[1] - 1))
             b1 = float(np.clip(s_px[vi, ui] / 4.0, 3.0, 10.0))
             ref = refine_with_planes(p0, p1, kind, pc, points3d, g, camera, (2.0, 2.0 + b1))

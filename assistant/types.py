@@ -176,6 +176,10 @@ class LineSegment3D:
         Height above the floor in the gravity frame, where known.
     uv0, uv1 : tuple or None
         Image end points in pixels (u, v), where the segment came from an image.
+    drop_height_m : float or None
+        For ``kind == "drop"``: how far (m, > 0) the surface beyond the edge lies below its
+        near side, the median over the segment; None where unknown (the far side unseen) and
+        for the other kinds.
     """
 
     p0: np.ndarray
@@ -187,6 +191,7 @@ class LineSegment3D:
     height_m: float | None = None
     uv0: tuple[float, float] | None = None
     uv1: tuple[float, float] | None = None
+    drop_height_m: float | None = None
 
     @property
     def length_m(self) -> float:

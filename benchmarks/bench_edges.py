@@ -2,18 +2,24 @@
 
 Times :func:`assistant.detect.edges.detect_edges` (the function the pipeline calls) on
 simulated OAK-D frames (oakd-helmet rig, 640x400, stereo noise model) of an approaching
-staircase (up and down) and of a corridor, with the disparity image as the pipeline passes it.
-Stages as timed inside ``detect_edges``: normals, orientation (δ, eq. 1), costs (C1/C2,
-eqs. 2-4), extract (Otsu, regions, RDP, fits, 3D) and drops (drop edges, beyond the paper).
+staircase (up and down), a descent and a corridor, with the disparity image as the pipeline
+passes it. Stages as timed inside ``detect_edges``: normals, orientation (δ, eq. 1), costs
+(C1/C2, eqs. 2-4), extract (Otsu, regions, RDP, fits, 3D) and drops (drop edges, beyond the
+paper); each as wall time and as CPU time of the calling thread (``EdgeResult.cpu_ms``).
 
 Harms et al. 2015 report 40 + 5 + 5.5 + 20 = 70.5 ms for normals + δ + both costs + edge
 extraction (C++, 2.67 GHz dual core); the target here is <= 20 ms for the same four stages.
-The machine is shared: rerun when it is quiet and quote medians. The process CPU time is printed
-too; under contention it is closer to what the code costs on an idle machine than wall time.
+The machine is shared: rerun when it is quiet and quote medians; the CPU times are less
+sensitive to other processes than the wall times.
+
+A/B: with ``--baseline DIR`` (a checkout of an older version, e.g.
+``git archive <commit> | tar -x -C DIR``) the same frames also run through that version's
+``detect_edges`` in a worker process, interleaved call by call with the current one, so both
+see the same machine load. The baseline's per-stage CPU times are shown where it reports them.
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_edges.py [--repeats 30]
+    .venv/bin/python benchmarks/bench_edges.py [--repeats 30] [--baseline DIR]
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import argparse
 import json
 import os
 import platform
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -31,91 +38,175 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from assistant.detect.edges import detect_edges  # noqa: E402
-from assistant.sensing.simulate import make_walk  # noqa: E402
-from assistant.settings import load_settings  # noqa: E402
-
 PAPER_MS = {"normals": 40.0, "orientation": 5.0, "costs": 5.5, "extract": 20.0}
 FRAMES = (("approach-up", 100), ("approach-down", 100), ("descend", 104), ("corridor", 60))
+STAGES = ("normals", "orientation", "costs", "extract", "drops", "total")
+
+# The worker: builds the same frames with the tree on its sys.path, then runs one call of
+# detect_edges per input line (a frame index) and answers with one JSON line of timings.
+WORKER = r"""
+import json, sys, time
+sys.path.insert(0, sys.argv[1])
+from assistant.detect.edges import detect_edges
+from assistant.sensing.simulate import make_walk
+from assistant.settings import load_settings
+th = load_settings("oakd-helmet", user=None).thresholds.edges
+frames = json.loads(sys.argv[2])
+inputs = []
+for sc, k in frames:
+    walk = make_walk(sc, 0)
+    fb, ft = walk.frame(min(k, walk.n_frames - 1))
+    inputs.append((fb.depth_m, fb.disparity_px, ft.gravity_cam, walk.rig.camera))
+for depth, disp, g, cam in inputs:
+    detect_edges(depth, g, cam, th, disparity_px=disp)
+print("ready", flush=True)
+for line in sys.stdin:
+    depth, disp, g, cam = inputs[int(line)]
+    c0 = time.thread_time()
+    r = detect_edges(depth, g, cam, th, disparity_px=disp)
+    cpu = (time.thread_time() - c0) * 1e3
+    print(json.dumps({"wall": r.timings_ms, "cpu": getattr(r, "cpu_ms", None) or {},
+                      "cpu_call": cpu, "segments": len(r.segments)}), flush=True)
+"""
+
+
+class Runner:
+    """One version of ``detect_edges``: in this process (``tree`` None) or in a worker."""
+
+    def __init__(self, tree: Path | None) -> None:
+        self.proc = None
+        if tree is None:
+            from assistant.detect.edges import detect_edges
+            from assistant.sensing.simulate import make_walk
+            from assistant.settings import load_settings
+            self.detect = detect_edges
+            self.th = load_settings("oakd-helmet", user=None).thresholds.edges
+            self.inputs = []
+            for sc, k in FRAMES:
+                walk = make_walk(sc, 0)
+                fb, ft = walk.frame(min(k, walk.n_frames - 1))
+                self.inputs.append((fb.depth_m, fb.disparity_px, ft.gravity_cam,
+                                    walk.rig.camera))
+            for i in range(len(self.inputs)):
+                self.run(i)  # warm-up (compiles / loads the numba kernels)
+            return
+        env = dict(os.environ, PYTHONPATH=str(tree))
+        self.proc = subprocess.Popen([sys.executable, "-c", WORKER, str(tree), json.dumps(FRAMES)],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                     cwd=str(tree), env=env)
+        if self.proc.stdout is None or self.proc.stdout.readline().strip() != "ready":
+            raise RuntimeError(f"baseline worker in {tree} did not start")
+
+    def run(self, i: int) -> dict:
+        if self.proc is None:
+            depth, disp, g, cam = self.inputs[i]
+            c0 = time.thread_time()
+            r = self.detect(depth, g, cam, self.th, disparity_px=disp)
+            cpu = (time.thread_time() - c0) * 1e3
+            return {"wall": r.timings_ms, "cpu": r.cpu_ms, "cpu_call": cpu,
+                    "segments": len(r.segments)}
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self.proc.stdin.write(f"{i}\n")
+        self.proc.stdin.flush()
+        return json.loads(self.proc.stdout.readline())
+
+    def close(self) -> None:
+        if self.proc is not None and self.proc.stdin is not None:
+            self.proc.stdin.close()
+            self.proc.wait(timeout=30)
+
+
+def summarise(samples: list[dict]) -> dict:
+    """Medians over all calls: wall and CPU per stage, the four paper stages, the whole call."""
+    out: dict = {"wall_ms": {}, "cpu_ms": {}}
+    for s in STAGES:
+        out["wall_ms"][s] = float(np.median([x["wall"][s] for x in samples]))
+        if all(s in x["cpu"] for x in samples):
+            out["cpu_ms"][s] = float(np.median([x["cpu"][s] for x in samples]))
+    out["wall_ms"]["core4"] = float(np.median([sum(x["wall"][s] for s in PAPER_MS)
+                                               for x in samples]))
+    if all(all(s in x["cpu"] for s in PAPER_MS) for x in samples):
+        out["cpu_ms"]["core4"] = float(np.median([sum(x["cpu"][s] for s in PAPER_MS)
+                                                  for x in samples]))
+    out["cpu_ms"]["call"] = float(np.median([x["cpu_call"] for x in samples]))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=30)
-    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "edges.json")
+    ap.add_argument("--baseline", type=Path, default=None,
+                    help="checkout of an older version to run interleaved (A/B)")
+    ap.add_argument("--out", type=Path,
+                    default=ROOT / "benchmarks" / "results" / "bench_edges.json")
     args = ap.parse_args(argv)
-    settings = load_settings("oakd-helmet", user=None)
-    th = settings.thresholds.edges
-    inputs = []
-    for sc, k in FRAMES:
-        walk = make_walk(sc, 0)
-        k = min(k, walk.n_frames - 1)
-        fb, ft = walk.frame(k)
-        inputs.append((f"{sc}#{k}", fb.depth_m, fb.disparity_px, ft.gravity_cam,
-                       walk.rig.camera))
+    runners = {"current": Runner(None)}
+    if args.baseline is not None:
+        runners["baseline"] = Runner(args.baseline.resolve())
     load0 = os.getloadavg()[0]
-    stages = ("normals", "orientation", "costs", "extract", "drops", "total")
-    per_frame = {}
-    all_t: dict[str, list[float]] = {s: [] for s in stages}
-    core4: list[float] = []
-    cpu_core4: list[float] = []
-    cpu_total: list[float] = []
-    for name, depth, disp, g, cam in inputs:
-        detect_edges(depth, g, cam, th, disparity_px=disp)  # warm-up
-        rows: dict[str, list[float]] = {s: [] for s in stages}
-        c4 = []
-        n_seg = 0
-        for _ in range(args.repeats):
-            c0 = time.process_time()
-            r = detect_edges(depth, g, cam, th, disparity_px=disp)
-            cpu = (time.process_time() - c0) * 1e3
-            wall4 = sum(r.timings_ms[s] for s in PAPER_MS)
-            cpu_core4.append(cpu * wall4 / max(r.timings_ms["total"], 1e-9))
-            cpu_total.append(cpu)
-            for s in stages:
-                rows[s].append(r.timings_ms[s])
-            c4.append(sum(r.timings_ms[s] for s in PAPER_MS))
-            n_seg = len(r.segments)
-        per_frame[name] = {s: float(np.median(v)) for s, v in rows.items()}
-        per_frame[name]["core4"] = float(np.median(c4))
-        per_frame[name]["segments"] = n_seg
-        for s in stages:
-            all_t[s] += rows[s]
-        core4 += c4
+    samples: dict[str, list[dict]] = {k: [] for k in runners}
+    per_frame: dict[str, dict[str, list[dict]]] = {k: {} for k in runners}
+    names = [f"{sc}#{k}" for sc, k in FRAMES]
+    for _ in range(args.repeats):
+        for i, name in enumerate(names):
+            for key, runner in runners.items():  # interleaved: A, B, A, B, ...
+                r = runner.run(i)
+                samples[key].append(r)
+                per_frame[key].setdefault(name, []).append(r)
     load1 = os.getloadavg()[0]
-    med = {s: float(np.median(v)) for s, v in all_t.items()}
-    core_med = float(np.median(core4))
-    print(f"detect_edges at {inputs[0][1].shape[1]}x{inputs[0][1].shape[0]}, "
-          f"{args.repeats} runs per frame, load average {load0:.1f} -> {load1:.1f} "
-          f"on {os.cpu_count()} cores")
-    hdr = f"{'frame':22s}" + "".join(f"{s:>12s}" for s in stages) + f"{'4 stages':>10s}{'segs':>6s}"
-    print(hdr)
-    for name, row in per_frame.items():
-        print(f"{name:22s}" + "".join(f"{row[s]:12.2f}" for s in stages)
-              + f"{row['core4']:10.2f}{row['segments']:6d}")
-    print(f"{'median (all frames)':22s}" + "".join(f"{med[s]:12.2f}" for s in stages)
-          + f"{core_med:10.2f}")
-    cpu4 = float(np.median(cpu_core4))
-    cput = float(np.median(cpu_total))
+    for runner in runners.values():
+        runner.close()
     paper = sum(PAPER_MS.values())
+    print(f"detect_edges at 640x400, {args.repeats} runs per frame and version, "
+          f"{len(names)} frames, load average {load0:.1f} -> {load1:.1f} on "
+          f"{os.cpu_count()} cores")
+    cols = list(STAGES[:-1]) + ["core4", "total"]
+    print(f"{'version / frame':34s}" + "".join(f"{c:>12s}" for c in cols) + f"{'segs':>6s}")
+    result: dict = {}
+    for key in runners:
+        summ = summarise(samples[key])
+        result[key] = summ
+        for name in names:
+            fs = summarise(per_frame[key][name])
+            print(f"{key + ' ' + name:34s}" + "".join(
+                f"{fs['wall_ms'][c]:12.2f}" for c in cols)
+                + f"{per_frame[key][name][-1]['segments']:6d}")
+        print(f"{key + ' median wall':34s}" + "".join(f"{summ['wall_ms'][c]:12.2f}" for c in cols))
+        if summ["cpu_ms"].get("core4") is not None:
+            print(f"{key + ' median CPU':34s}" + "".join(
+                f"{summ['cpu_ms'][c]:12.2f}" for c in cols))
+        else:
+            print(f"{key + ' median CPU (whole call)':34s}" + " " * 12 * (len(cols) - 1)
+                  + f"{summ['cpu_ms']['call']:12.2f}")
+    cur = result["current"]
+    core_wall = cur["wall_ms"]["core4"]
+    core_cpu = cur["cpu_ms"]["core4"]
     print("Harms et al. 2015 (C++, 2.67 GHz dual core): " + " + ".join(
         f"{k} {v}" for k, v in PAPER_MS.items()) + f" = {paper} ms")
-    print(f"normals + δ + costs + extraction here: {core_med:.2f} ms median "
-          f"(target <= 20 ms: {'met' if core_med <= 20 else 'NOT met'}); "
-          f"paper / here = {paper / core_med:.2f}x; with drops: {med['total']:.2f} ms")
-    print(f"process CPU time (less sensitive to other processes on the shared cores): whole call "
-          f"{cput:.2f} ms, the four stages {cpu4:.2f} ms (CPU time x their share of the wall "
-          f"time; target <= 20 ms: {'met' if cpu4 <= 20 else 'NOT met'}; paper / here = "
-          f"{paper / cpu4:.2f}x)")
+    print(f"normals + δ + costs + extraction, current: {core_wall:.2f} ms wall median, "
+          f"{core_cpu:.2f} ms CPU (target <= 20 ms: "
+          f"{'met' if core_wall <= 20 else 'NOT met'} wall, "
+          f"{'met' if core_cpu <= 20 else 'NOT met'} CPU); paper / here = "
+          f"{paper / core_wall:.2f}x wall, {paper / core_cpu:.2f}x CPU; whole call with drops "
+          f"{cur['wall_ms']['total']:.2f} ms wall, {cur['cpu_ms']['total']:.2f} ms CPU")
+    if "baseline" in result:
+        base = result["baseline"]
+        print(f"baseline {args.baseline}: four stages {base['wall_ms']['core4']:.2f} ms wall, "
+              f"whole call {base['wall_ms']['total']:.2f} ms wall, "
+              f"{base['cpu_ms']['call']:.2f} ms CPU; speed-up of the four stages "
+              f"{base['wall_ms']['core4'] / core_wall:.2f}x, of the whole call "
+              f"{base['wall_ms']['total'] / cur['wall_ms']['total']:.2f}x (wall)")
     out = {"command": "benchmarks/bench_edges.py " + " ".join(argv or sys.argv[1:]),
            "machine": {"cpu_count": os.cpu_count(), "processor": platform.processor(),
                        "load_average_before": load0, "load_average_after": load1},
-           "repeats": args.repeats, "per_frame_median_ms": per_frame,
-           "median_ms": med, "core4_median_ms": core_med, "paper_ms": PAPER_MS,
-           "cpu_total_median_ms": cput, "cpu_core4_median_ms": cpu4,
-           "ratio_paper_over_here_cpu": paper / cpu4,
-           "paper_total_ms": paper, "ratio_paper_over_here": paper / core_med,
-           "target_ms": 20.0, "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+           "repeats": args.repeats, "frames": names, "stages": list(STAGES),
+           "median": result, "paper_ms": PAPER_MS, "paper_total_ms": paper,
+           "core4_median_ms": core_wall, "core4_cpu_median_ms": core_cpu,
+           "total_median_ms": cur["wall_ms"]["total"],
+           "ratio_paper_over_here": paper / core_wall,
+           "ratio_paper_over_here_cpu": paper / core_cpu, "target_ms": 20.0,
+           "baseline": None if args.baseline is None else str(args.baseline),
+           "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=1))
     print(f"wrote {args.out}")

@@ -28,7 +28,7 @@ All functions are stateless; segments are returned in the camera frame.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -66,14 +66,17 @@ class EdgeResult:
     """Output of :func:`detect_edges`.
 
     ``segments`` are in the camera frame. ``timings_ms`` has one entry per stage ("normals",
-    "orientation", "costs", "extract", "drops", "total"). ``debug`` (when asked for) holds the
-    intermediate images: "i_delta", "c1", "c2", "mask1", "mask2", "mask_drop", "s_px", "height".
+    "orientation", "costs", "extract", "drops", "total"): wall time; ``cpu_ms`` the same stages
+    as CPU time of the calling thread (``time.thread_time``; less sensitive to other processes).
+    ``debug`` (when asked for) holds the intermediate images: "i_delta", "c1", "c2", "mask1",
+    "mask2", "mask_drop", "s_px", "height", "normals".
     """
 
     segments: tuple[LineSegment3D, ...]
     timings_ms: dict[str, float]
     debug: dict[str, np.ndarray] | None = None
     floor_height_m: float | None = None
+    cpu_ms: dict[str, float] = field(default_factory=dict)
 
 
 def detect_edges(depth_m: np.ndarray, gravity_cam: np.ndarray, camera: CameraModel,
@@ -107,6 +110,8 @@ def detect_edges(depth_m: np.ndarray, gravity_cam: np.ndarray, camera: CameraMod
         image-line residual, px).
     """
     t_start = time.perf_counter()
+    c_start = time.thread_time()
+    cpu: dict[str, float] = {}
     timings: dict[str, float] = {}
     if depth_m is None:
         if disparity_px is None:
@@ -121,24 +126,27 @@ def detect_edges(depth_m: np.ndarray, gravity_cam: np.ndarray, camera: CameraMod
     # I_δ, the costs and the masks on every ``st``-th column: the normals are already averaged
     # over ``normal_window_u_px`` columns, so this loses nothing and halves the work (st = 2)
     st = max(1, int(th.column_stride))
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.thread_time()
     nx, ny, nz = normal_components(z, camera, (th.normal_window_u_px, th.normal_window_px),
                                    th.max_rel_jump, disparity_px=disparity_px, stride=st)
     timings["normals"] = (time.perf_counter() - t) * 1e3
+    cpu["normals"] = (time.thread_time() - c) * 1e3
     zs = np.ascontiguousarray(z[:, ::st]) if st > 1 else z
     ds = disparity_px[:, ::st] if (disparity_px is not None and st > 1) else disparity_px
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.thread_time()
     i_delta = orientation_from_components(nx, ny, nz, g)
     timings["orientation"] = (time.perf_counter() - t) * 1e3
+    cpu["orientation"] = (time.thread_time() - c) * 1e3
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.thread_time()
     s_px = window_px(camera, th.h_m, depth_m=zs, disparity_px=ds,
                      s_min=th.window_min_px, s_max=th.window_max_px)
     costs = matched_filter_costs(i_delta, s_px, th.min_valid_fraction)
     timings["costs"] = (time.perf_counter() - t) * 1e3
+    cpu["costs"] = (time.thread_time() - c) * 1e3
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.thread_time()
     pts3d, hs = points_and_height(z, camera, g, st)
     if floor_height_m is not None:
         floor_h: float | None = -float(floor_height_m)
@@ -159,12 +167,15 @@ def detect_edges(depth_m: np.ndarray, gravity_cam: np.ndarray, camera: CameraMod
         segments += pieces_to_segments(pieces, kind, pts3d, g, floor_h, th,  # type: ignore[arg-type]
                                         camera, s_px, st)
     timings["extract"] = (time.perf_counter() - t) * 1e3
+    cpu["extract"] = (time.thread_time() - c) * 1e3
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.thread_time()
     dsegs, dmask = drop_segments(zs, hs, i_delta, s_px, pts3d, g, floor_h, th, camera, st, near)
     segments += dsegs
     timings["drops"] = (time.perf_counter() - t) * 1e3
+    cpu["drops"] = (time.thread_time() - c) * 1e3
     timings["total"] = (time.perf_counter() - t_start) * 1e3
+    cpu["total"] = (time.thread_time() - c_start) * 1e3
 
     debug = None
     if want_debug:
@@ -180,4 +191,4 @@ def detect_edges(depth_m: np.ndarray, gravity_cam: np.ndarray, camera: CameraMod
                  "normals": full(np.stack([nx, ny, nz], axis=-1))}
     floor_out = None if floor_h is None else -floor_h
     return EdgeResult(segments=tuple(segments), timings_ms=timings, debug=debug,
-                      floor_height_m=floor_out)
+                      floor_height_m=floor_out, cpu_ms=cpu)

@@ -6,6 +6,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from assistant.detect.edges import (
     detect_edges,
@@ -221,3 +223,82 @@ def test_kit_negatives_no_staircase() -> None:
         if floor_chain:
             floor_chains.append(f.name)
     assert floor_chains == []
+
+
+def _rdp_python(points: np.ndarray, epsilon: float) -> list[int]:
+    """Recursive textbook RDP (reference of the compiled iterative one)."""
+    def rec(i0: int, i1: int) -> list[int]:
+        if i1 - i0 < 2:
+            return [i0, i1]
+        a, b = points[i0], points[i1]
+        d = b - a
+        nrm = float(np.hypot(*d))
+        seg = points[i0 + 1:i1] - a
+        dist = (np.hypot(seg[:, 0], seg[:, 1]) if nrm < 1e-12
+                else np.abs(d[0] * seg[:, 1] - d[1] * seg[:, 0]) / nrm)
+        k = int(np.argmax(dist))
+        if dist[k] <= epsilon:
+            return [i0, i1]
+        j = i0 + 1 + k
+        return rec(i0, j)[:-1] + rec(j, i1)
+    return rec(0, len(points) - 1) if len(points) > 2 else list(range(len(points)))
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(0, 80), eps=st.floats(0.05, 5.0))
+def test_compiled_rdp_equals_recursive_reference(seed: int, n: int, eps: float) -> None:
+    rng = np.random.default_rng(seed)
+    pts = np.cumsum(rng.standard_normal((n, 2)), axis=0)
+    if n > 4:
+        pts[3] = pts[2]  # a repeated point (zero-length chord somewhere)
+    assert rdp_indices(pts, eps) == _rdp_python(pts, eps)
+
+
+def test_compiled_helpers_equal_numpy() -> None:
+    from assistant.detect.extract import (
+        _group_by_label,
+        _histogram,
+        _mask_and_relabel,
+        _median,
+        _running_median5,
+    )
+    rng = np.random.default_rng(5)
+    # Otsu's histogram: the bincount of the clipped bin indices of the finite values
+    v = rng.random(5000).astype(np.float32) * 1.2 - 0.1
+    v[::17] = np.nan
+    v[::29] = np.inf
+    f = v[np.isfinite(v)]
+    ref = np.bincount(np.clip((f * 256).astype(np.int64), 0, 255), minlength=256)
+    t = np.float32
+    np.testing.assert_array_equal(_histogram(v, t(0.0), t(1.0), t(256), 256), ref)
+    # relabelling: outside the mask 0, small regions dropped, the rest renumbered in order
+    labels = rng.integers(0, 7, size=(30, 40)).astype(np.int32)
+    mask = rng.random(labels.shape) < 0.7
+    want = labels.copy()
+    want[~mask] = 0
+    counts = np.bincount(want.ravel(), minlength=7)
+    keep = counts >= 120
+    keep[0] = False
+    remap = np.zeros(7, np.int32)
+    remap[keep] = np.arange(1, keep.sum() + 1)
+    got = labels.copy()
+    assert _mask_and_relabel(got, mask, 6, 120) == int(keep.sum())
+    np.testing.assert_array_equal(got, remap[want])
+    # grouping: as nonzero + stable argsort by label
+    cost = rng.random(labels.shape).astype(np.float32)
+    cost[::3, ::4] = np.nan
+    vv, uu, cst, bounds = _group_by_label(labels, 6, cost)
+    rv, ru = np.nonzero(labels)
+    order = np.argsort(labels[rv, ru], kind="stable")
+    np.testing.assert_array_equal(vv, rv[order])
+    np.testing.assert_array_equal(uu, ru[order])
+    np.testing.assert_array_equal(cst, np.nan_to_num(cost[rv, ru], nan=np.inf)[order])
+    np.testing.assert_array_equal(bounds, np.searchsorted(labels[rv, ru][order],
+                                                          np.arange(1, 8)))
+    # running median of 5 (ends repeated) and the partition median
+    x = rng.standard_normal(23)
+    ref5 = np.median(np.lib.stride_tricks.sliding_window_view(np.pad(x, 2, mode="edge"), 5),
+                     axis=1)
+    np.testing.assert_array_equal(_running_median5(x), ref5)
+    for m in (1, 2, 7, 10):
+        assert _median(x[:m]) == float(np.median(x[:m]))

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from assistant.detect.matched_filter import matched_filter_costs, window_px
 from tests.detect.stair_scene import CAMERA
@@ -80,3 +82,67 @@ def test_window_eq4_depth_and_disparity_agree() -> None:
     np.testing.assert_array_equal(clipped, [[50, 40, 30, 0]])
     with pytest.raises(ValueError):
         window_px(CAMERA, 0.2)
+
+
+def _array_reference(i_delta: np.ndarray, s_px: np.ndarray,
+                     frac: float) -> tuple[np.ndarray, np.ndarray]:
+    """The plain-numpy cumulative-sum version the compiled kernel replaced (float32 cumsums,
+    one gather per half window), kept here as the reference of the kernel."""
+    h, w = i_delta.shape
+    valid = np.isfinite(i_delta)
+    x = np.where(valid, i_delta, 0).astype(np.float32)
+    cs = [np.zeros((h + 1, w), np.float32) for _ in range(3)]
+    np.cumsum(x, axis=0, out=cs[0][1:])
+    np.cumsum(x * x, axis=0, out=cs[1][1:])
+    np.cumsum(valid.view(np.uint8), axis=0, out=cs[2][1:], dtype=np.float32)
+    half = np.where(s_px > 0, np.maximum((s_px + 1) // 2, 1), 0)
+    rows = np.arange(h)[:, None]
+    cols = np.arange(w)[None, :]
+    a = np.maximum(rows - half, 0)
+    b = np.minimum(rows + 1 + half, h)
+    am, aq, an = (c[:-1] - c[a, cols] for c in cs)
+    bm, bq, bn = (c[b, cols] - c[1:] for c in cs)
+    need = np.maximum(np.float32(frac) * half, 1.0)
+    bad = (half == 0) | (an < need) | (bn < need)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c1 = (np.float32(1.0) - np.float32(2.0) * (am / an) + aq / an + bq / bn) * np.float32(0.5)
+        c2 = (np.float32(1.0) - np.float32(2.0) * (bm / bn) + bq / bn + aq / an) * np.float32(0.5)
+    c1[bad] = np.nan
+    c2[bad] = np.nan
+    return c1, c2
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), hole=st.floats(0.0, 0.9), frac=st.floats(0.0, 1.0),
+       h=st.integers(1, 60), w=st.integers(1, 9))
+def test_kernel_equals_numpy_cumsums(seed: int, hole: float, frac: float, h: int, w: int) -> None:
+    rng = np.random.default_rng(seed)
+    i = rng.random((h, w)).astype(np.float32)
+    i[rng.random(i.shape) < hole] = np.nan
+    s = rng.integers(0, 30, size=i.shape).astype(np.int32)
+    out = matched_filter_costs(i, s, frac)
+    r1, r2 = _array_reference(i, s, frac)
+    np.testing.assert_array_equal(np.isnan(out.c1), np.isnan(r1))
+    np.testing.assert_array_equal(np.isnan(out.c2), np.isnan(r2))
+    ok = np.isfinite(r1)
+    np.testing.assert_allclose(out.c1[ok], r1[ok], rtol=0, atol=2e-6)
+    np.testing.assert_allclose(out.c2[ok], r2[ok], rtol=0, atol=2e-6)
+
+
+def test_window_kernel_equals_formula() -> None:
+    rng = np.random.default_rng(3)
+    d = (rng.random((30, 40)) * 90).astype(np.float32)
+    d[rng.random(d.shape) < 0.2] = np.nan
+    d[0, :5] = [0.0, -1.0, np.inf, 1e-6, 1e6]
+    s = window_px(CAMERA, 0.2, disparity_px=d, s_min=2, s_max=120)
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(d) & (d > 0)
+        ref = np.where(ok, np.clip(np.rint(d * np.float32(0.2 / CAMERA.baseline_m)), 2, 120), 0)
+    np.testing.assert_array_equal(s, ref.astype(np.int32))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = np.float32(CAMERA.fx * CAMERA.baseline_m) / d
+    s = window_px(CAMERA, 0.2, depth_m=z, s_min=3, s_max=50)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ok = np.isfinite(z) & (z > 0)
+        ref = np.where(ok, np.clip(np.rint(np.float32(CAMERA.fy * 0.2) / z), 3, 50), 0)
+    np.testing.assert_array_equal(s, ref.astype(np.int32))

@@ -279,6 +279,12 @@ class StairModelThresholds:
     tread_min_m: float = _c(0.15, lo=0.0, hi=2.0, doc="shortest tread of a step")
     tread_tol_m: float = _c(0.06, lo=0.0, hi=2.0, doc="tread deviation allowed within a flight")
     min_overlap_m: float = _c(0.2, lo=0.0, hi=10.0, doc="lateral overlap of consecutive edges")
+    merge_max_gap_m: float = _c(0.5, lo=0.0, hi=10.0,
+                                doc="collinear tracks this close along the line are merged")
+    extent: Literal["union", "median"] = _c(
+        "union", doc="track extent: union of the observed ends, or their median (session 1)")
+    extent_support: int = _c(2, lo=1, hi=8,
+                             doc="union: an end is the k-th most extreme observed end")
     pair_max_offset_m: float = _c(0.08, lo=0.0, hi=1.0,
                                   doc="horizontal offset of a concave edge below its nosing")
     max_edge_tilt_deg: float = _c(10.0, lo=0.0, hi=90.0, doc="edges must be this horizontal")
@@ -332,6 +338,8 @@ class SpeechThresholds:
     uncertainty_hold_s: float = _c(0.5, lo=0.0, hi=60.0,
                                    doc="depth must stay unreliable this long before it is said")
     distance_hysteresis_m: float = _c(0.25, lo=0.0, hi=5.0,
+    width_support: int = _c(2, lo=0, hi=100, doc="width: lateral extent spanned by the nosings, "
+                            "each side the k-th most extreme end (0: median nosing length)")
                                       doc="back-off past a mark needed before it is said again")
     bearing_slight_deg: float = _c(10.0, lo=0.0, hi=90.0, doc="from here: 'slightly left'")
     bearing_side_deg: float = _c(35.0, lo=0.0, hi=180.0, doc="from here: 'on your left'")

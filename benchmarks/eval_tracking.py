@@ -197,7 +197,8 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
         T = np.asarray(fr["T_vo"] if poses == "vo" else fr["T_true"])
         t0 = time.perf_counter()
         tracks = lm.update(segs[f], T, f)
-        scs = model.update(tracks, T)
+        # the walker's floor from the rig's mount height, as the pipeline passes it
+        scs = model.update(tracks, T, floor_z=float(T[2, 3]) - float(rig.mount.height_m))
         rec["ms_track"].append((time.perf_counter() - t0) * 1e3)
         T_true_est = np.asarray(fr["T_true"]) @ np.linalg.inv(T)
         for sc in scs:
@@ -217,13 +218,15 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
                 continue
             if sid not in rec["first_valid"]:
                 rec["first_valid"][sid] = d_true
-            if d_true <= 6.0:
+            if d_true <= 6.0 and sc.n_steps >= 2 and st["n_steps"] >= 2:
+                # Table I is flight geometry: one-step staircases (kerbs) have no tread / pitch
                 rec["table"].append({
                     "d": d_true, "riser": sc.riser_m - st["riser_m"],
                     "tread": sc.tread_m - st["tread_m"], "width": sc.width_m - st["width_m"],
                     "pitch": sc.pitch_deg - st["pitch_deg"], "riser_true": st["riser_m"],
                     "tread_true": st["tread_m"], "width_true": st["width_m"],
-                    "pitch_true": st["pitch_deg"]})
+                    "pitch_true": st["pitch_deg"], "frame": f, "n_est": sc.n_steps,
+                    "n_true": st["n_steps"], "width_est": sc.width_m, "sid": sid})
                 for step in sc.steps:
                     if np.isfinite(step.riser_m):
                         rec["steps"].append(("riser", step.riser_m - st["riser_m"]))

@@ -32,15 +32,23 @@ Two additions over the paper, both for the geometry a walker needs:
   tracks; concave edges (tread / riser corners) are kept apart, and ``d_min`` only applies within
   a compatible kind -- a nosing and the concave corner below it are only one riser (~0.17 m)
   apart, less than d_min.
-- *Clipped ends.* An end point that lies at the image border (or at the far depth limit) is
-  where the *view* ends, not the edge; it may only lengthen the track's extent, never shorten it.
-  Each end is the median of its unclipped observations (robust to an end wrongly taken as
-  unclipped), pushed out to the outermost clipped one. This keeps the measured stair width
-  unbiased when the walker is close.
+- *Extent as the union of the observations.* An edge is rarely detected over its whole length
+  in one frame (a part is occluded, out of range, or the detector's test fails along it), so an
+  average of the observed end points underestimates the length. A track's extent along its
+  direction is the union of its observations: each end is the ``extent_support``-th most
+  extreme observed end (2 by default: one observation alone cannot stretch a track), pushed out
+  to the outermost *clipped* end (an end at the image border or at the far depth limit is where
+  the view ends, not the edge; it may only lengthen the extent). ``extent="median"`` keeps the
+  earlier rule (median of the unclipped ends) for comparison.
+- *Pieces of one edge.* Collinear tracks of one kind group whose extents are separated by at
+  most ``associate_max_gap_m`` (the association gate for a new detection) are one edge seen in
+  pieces and are merged.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -54,12 +62,33 @@ __all__ = ["LineMap", "LineTrack", "kind_group", "segment_to_world", "line_dista
 
 
 _MAX_END_OBS = 64  # end observations kept per track end (median of these)
+_MAX_EXTREMES = 8  # most extreme end observations kept per track end (union extent)
 
 
 def _median(x: list) -> float:
     y = sorted(x)
     n = len(y)
     return float(y[n // 2] if n % 2 else 0.5 * (y[n // 2 - 1] + y[n // 2]))
+
+
+def _keep_extreme(vals: list, v: float, low: bool) -> None:
+    """Insert ``v`` into ``vals``, the ``_MAX_EXTREMES`` smallest (``low``, ascending) or
+    largest (descending) end observations so far."""
+    key = v if low else -v
+    k = 0
+    while k < len(vals) and (vals[k] if low else -vals[k]) <= key:
+        k += 1
+    if k < _MAX_EXTREMES:
+        vals.insert(k, v)
+        if len(vals) > _MAX_EXTREMES:
+            vals.pop()
+
+
+def _add_drop(s: _TrackState, drop_m: float | None) -> None:
+    """Accumulate a detection's drop height (``LineSegment3D.drop_height_m``), where given."""
+    if drop_m is not None and math.isfinite(drop_m):
+        s.drop_sum += float(drop_m)
+        s.drop_n += 1
 
 
 def kind_group(kind: EdgeKind) -> str:
@@ -94,6 +123,11 @@ class LineTrack:
         Whether the (p0, p1) extent is only a lower bound (never seen unclipped).
     in_view : bool
         The track centre projected into the current image within the depth range.
+    drop_height_m : float or None
+        Mean height (m) of the drop beyond the edge over the detections that carried one
+        (``LineSegment3D.drop_height_m``, from the drop detector); None when none did.
+    n_drop_heights : int
+        How many detections carried a drop height.
     """
 
     id: int
@@ -106,6 +140,8 @@ class LineTrack:
     kind_counts: tuple[tuple[str, int], ...] = ()
     clipped: tuple[bool, bool] = (False, False)
     in_view: bool = False
+    drop_height_m: float | None = None
+    n_drop_heights: int = 0
 
 
 def segment_to_world(seg: LineSegment3D, T_world_cam: np.ndarray) -> LineSegment3D:
@@ -115,8 +151,7 @@ def segment_to_world(seg: LineSegment3D, T_world_cam: np.ndarray) -> LineSegment
     R, t = T_world_cam[:3, :3], T_world_cam[:3, 3]
     p0 = R @ np.asarray(seg.p0, dtype=np.float64) + t
     p1 = R @ np.asarray(seg.p1, dtype=np.float64) + t
-    return LineSegment3D(p0, p1, seg.kind, "world", seg.support, seg.residual, seg.height_m,
-                         seg.uv0, seg.uv1)
+    return dataclasses.replace(seg, p0=p0, p1=p1, frame="world")
 
 
 def line_distance_m(c: np.ndarray, d: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -152,6 +187,11 @@ class _TrackState:
     ext_off: float = 0.0
     lo_clip: float = np.inf
     hi_clip: float = -np.inf
+    lo_ext: list = field(default_factory=list)  # smallest unclipped lo ends, ascending
+    hi_ext: list = field(default_factory=list)  # largest unclipped hi ends, descending
+    drop_sum: float = 0.0  # drop heights beyond the edge (sum, count) where the detector gave one
+    drop_n: int = 0
+    support: int = 0  # LineMapThresholds.extent_support, 0 for the median rule
     resid_sq: float = 0.0
     missed_in_view: int = 0
     in_view: bool = False
@@ -163,14 +203,22 @@ class _TrackState:
         return max(self.kind_counts.items(), key=lambda kv: (kv[1], kv[0] != "drop"))[0]
 
     def extent(self) -> tuple[float, float, bool, bool]:
+        """(lo, hi, lo_clipped, hi_clipped) along ``d`` from ``c``: the union of the
+        observations (``support``-th most extreme unclipped end) or, with ``support`` 0, the
+        median of the unclipped ends; both pushed out to the outermost clipped end."""
         if self.ext_cache is not None:
             return self.ext_cache
+        support = self.support
         lo_clipped = not self.lo_vals
         hi_clipped = not self.hi_vals
-        lo = self.lo_clip if lo_clipped else min(_median(self.lo_vals) + self.ext_off,
-                                                 self.lo_clip)
-        hi = self.hi_clip if hi_clipped else max(_median(self.hi_vals) + self.ext_off,
-                                                 self.hi_clip)
+        if support > 0:
+            lo_u = self.lo_ext[min(support, len(self.lo_ext)) - 1] if self.lo_ext else np.inf
+            hi_u = self.hi_ext[min(support, len(self.hi_ext)) - 1] if self.hi_ext else -np.inf
+        else:
+            lo_u = _median(self.lo_vals) if self.lo_vals else np.inf
+            hi_u = _median(self.hi_vals) if self.hi_vals else -np.inf
+        lo = self.lo_clip if lo_clipped else min(lo_u + self.ext_off, self.lo_clip)
+        hi = self.hi_clip if hi_clipped else max(hi_u + self.ext_off, self.hi_clip)
         self.ext_cache = (float(lo), float(hi), lo_clipped, hi_clipped)
         return self.ext_cache
 
@@ -193,6 +241,7 @@ class LineMap:
         self._tracks: list[_TrackState] = []
         self._next_id = 0
         self._cos_gate = float(np.cos(np.radians(th.associate_max_deg)))
+        self._support = th.extent_support if th.extent == "union" else 0
         self.frame_index = -1
 
     # ----------------------------------------------------------------------------------------
@@ -249,12 +298,14 @@ class LineMap:
 
     # ----------------------------------------------------------------------------------------
     def _new_track(self, kind: EdgeKind, p0: np.ndarray, p1: np.ndarray, clip0: bool,
-                   clip1: bool, w: float, sigma: float, frame: int) -> None:
+                   clip1: bool, w: float, sigma: float, frame: int,
+                   drop_m: float | None = None) -> None:
         d = p1 - p0
         d = d / np.linalg.norm(d)
         c = 0.5 * (p0 + p1)
         s = _TrackState(self._next_id, {kind: 1}, kind_group(kind), c.copy(), d.copy(),
                         frame, frame)
+        s.support = self._support
         self._next_id += 1
         if self.th.filter == "kalman":
             # imported here: filterpy pulls in scipy.stats, seconds of start-up for the
@@ -275,6 +326,7 @@ class LineMap:
         self._add_extent(s, float((p0 - s.c) @ s.d), float((p1 - s.c) @ s.d), clip0, clip1)
         s.hits.append(frame)
         s.n_det = 1
+        _add_drop(s, drop_m)
         self._tracks.append(s)
 
     @staticmethod
@@ -293,15 +345,18 @@ class LineMap:
             s.lo_vals.append(t0 - s.ext_off)
             if len(s.lo_vals) > _MAX_END_OBS:
                 del s.lo_vals[0]
+            _keep_extreme(s.lo_ext, t0 - s.ext_off, low=True)
         if clip1:
             s.hi_clip = max(s.hi_clip, t1)
         else:
             s.hi_vals.append(t1 - s.ext_off)
             if len(s.hi_vals) > _MAX_END_OBS:
                 del s.hi_vals[0]
+            _keep_extreme(s.hi_ext, t1 - s.ext_off, low=False)
 
     def _associate(self, s: _TrackState, kind: EdgeKind, p0: np.ndarray, p1: np.ndarray,
-                   clip0: bool, clip1: bool, w: float, sigma: float, frame: int) -> None:
+                   clip0: bool, clip1: bool, w: float, sigma: float, frame: int,
+                   drop_m: float | None = None) -> None:
         d_obs = p1 - p0
         d_obs = d_obs / np.sqrt(d_obs @ d_obs)
         if d_obs @ s.d < 0:
@@ -335,6 +390,7 @@ class LineMap:
         s.c, s.d = new_c, new_d
         self._add_extent(s, float((p0 - s.c) @ s.d), float((p1 - s.c) @ s.d), clip0, clip1)
         s.kind_counts[kind] = s.kind_counts.get(kind, 0) + 1
+        _add_drop(s, drop_m)
         if not s.hits or s.hits[-1] != frame:
             s.hits.append(frame)
         s.n_det += 1
@@ -406,6 +462,7 @@ class LineMap:
             sigma = float(sigma_all[i])
             w = 1.0 if th.filter == "mean" else 1.0 / sigma**2
             group = 1 if seg.kind == "concave" else 0
+            drop_m = seg.drop_height_m
             mid = 0.5 * (p0 + p1)
             d_obs = (p1 - p0) / lengths[i]
             best_k = -1
@@ -429,12 +486,13 @@ class LineMap:
                     best_k = int(np.argmin(np.where(ok, dist, np.inf)))
             if best_k >= 0:
                 best = self._tracks[best_k]
-                self._associate(best, seg.kind, p0, p1, clip0, clip1, w, sigma, frame_index)
+                self._associate(best, seg.kind, p0, p1, clip0, clip1, w, sigma, frame_index,
+                                drop_m)
                 matched.add(best.id)
                 C[best_k], D[best_k] = best.c, best.d
                 LO[best_k], HI[best_k] = best.extent()[:2]
             elif min_dist >= th.d_min_m:
-                self._new_track(seg.kind, p0, p1, clip0, clip1, w, sigma, frame_index)
+                self._new_track(seg.kind, p0, p1, clip0, clip1, w, sigma, frame_index, drop_m)
                 s_new = self._tracks[-1]
                 matched.add(s_new.id)
                 lo, hi = s_new.extent()[:2]
@@ -469,8 +527,9 @@ class LineMap:
 
         Two tracks may start further apart than d_min (early, noisy detections) and converge
         as their averages improve; once the younger one lies within ``merge_m`` of the older
-        (and overlaps it), it is folded into the older one. Not in the paper; it keeps one
-        track per physical edge.
+        (and overlaps it, or is at most ``merge_max_gap_m`` beside it along the line: pieces
+        of one edge), it is folded into the older one. Not in the paper; it keeps one track
+        per physical edge.
         """
         th = self.th
         if len(tracks) < 2 or th.merge_m <= 0:
@@ -501,8 +560,9 @@ class LineMap:
                 lo_y, hi_y = younger.extent()[:2]
                 ty = sorted(((younger.c + younger.d * lo_y - older.c) @ older.d,
                              (younger.c + younger.d * hi_y - older.c) @ older.d))
-                if np.isfinite(lo_o + hi_o) and (ty[0] > hi_o or ty[1] < lo_o):
-                    continue  # collinear but side by side: not the same piece
+                if np.isfinite(lo_o + hi_o) and (ty[0] > hi_o + th.merge_max_gap_m
+                                                 or ty[1] < lo_o - th.merge_max_gap_m):
+                    continue  # collinear but apart: not pieces of one edge
                 self._fold(older, younger)
                 gone.add(j if younger is b else i)
                 if i in gone:
@@ -517,8 +577,14 @@ class LineMap:
         into.c_sum = into.c_sum + other.c_sum
         into.d_sum = into.d_sum + sign * other.d_sum
         if into.kf is None:
-            into.c = into.c_sum / into.w_sum
-            into.d = into.d_sum / np.sqrt(into.d_sum @ into.d_sum)
+            new_c = into.c_sum / into.w_sum
+            new_d = into.d_sum / np.sqrt(into.d_sum @ into.d_sum)
+            # re-express the extents of ``into`` in its updated line parameters
+            shift = float((new_c - into.c) @ new_d)
+            into.ext_off -= shift
+            into.lo_clip -= shift
+            into.hi_clip -= shift
+            into.c, into.d = new_c, new_d
         for vals, off, name in ((other.lo_vals, other.ext_off, "lo"),
                                 (other.hi_vals, other.ext_off, "hi")):
             for v in vals:
@@ -526,6 +592,14 @@ class LineMap:
                 t = float((p - into.c) @ into.d)
                 (into.lo_vals if (name == "lo") == (sign > 0) else into.hi_vals).append(
                     t - into.ext_off)
+        for vals, name in ((other.lo_ext, "lo"), (other.hi_ext, "hi")):
+            for v in vals:
+                p = other.c + other.d * (v + other.ext_off)
+                t = float((p - into.c) @ into.d) - into.ext_off
+                low = (name == "lo") == (sign > 0)
+                _keep_extreme(into.lo_ext if low else into.hi_ext, t, low=low)
+        into.drop_sum += other.drop_sum
+        into.drop_n += other.drop_n
         for bound, lo_side in ((other.lo_clip, True), (other.hi_clip, False)):
             if np.isfinite(bound):
                 t = float((other.c + other.d * bound - into.c) @ into.d)
@@ -553,7 +627,11 @@ class LineMap:
             resid = float(np.sqrt(s.resid_sq / max(s.n_det - 1, 1)))
             seg = LineSegment3D(p0, p1, s.kind, "world", s.n_det, resid,  # type: ignore[arg-type]
                                 float(0.5 * (p0[2] + p1[2])))
-            s.pub = (s.n_det, seg, tuple(sorted(s.kind_counts.items())))
+            drop = s.drop_sum / s.drop_n if s.drop_n else None
+            if drop is not None:
+                seg = dataclasses.replace(seg, drop_height_m=drop)
+            s.pub = (s.n_det, seg, tuple(sorted(s.kind_counts.items())), drop)
         hits = len(s.hits)
         return LineTrack(s.id, s.pub[1], s.n_det, s.last_seen, hits >= self.th.n_min, hits,
-                         s.first_seen, s.pub[2], (lo_clipped, hi_clipped), s.in_view)
+                         s.first_seen, s.pub[2], (lo_clipped, hi_clipped), s.in_view,
+                         s.pub[3], s.drop_n)

@@ -291,6 +291,26 @@ def _trailing_concave(top: _Edge, axis: np.ndarray, concave: list[_Edge], tread_
     return best
 
 
+def _flight_width(flight: list[_Edge], support: int) -> float:
+    """Width (m) of a flight: the lateral extent spanned by its nosings.
+
+    Each nosing is usually seen only in part (occlusion, range, the detector's test failing
+    along it), so one nosing's length underestimates the width. All nosings of a flight have
+    the same lateral extent; projected onto the first nosing's direction, their union covers
+    it. Each side is the ``support``-th most extreme nosing end (at most the number of
+    nosings), so that a single overlong track cannot widen the flight. ``support`` 0: the
+    median length of the nosings whose ends were seen (session-1 rule).
+    """
+    if support <= 0:
+        unclipped = [e.length for e in flight if not any(e.track.clipped)]
+        return float(np.median(unclipped if unclipped else [e.length for e in flight]))
+    d = flight[0].d_h
+    lo = sorted(min(float(e.p0[:2] @ d), float(e.p1[:2] @ d)) for e in flight)
+    hi = sorted((max(float(e.p0[:2] @ d), float(e.p1[:2] @ d)) for e in flight), reverse=True)
+    k = min(support, len(flight)) - 1
+    return float(hi[k] - lo[k])
+
+
 def _slope(y: np.ndarray) -> tuple[float, float]:
     """Least-squares slope of y against 0..n-1 and its standard error (nan-safe)."""
     n = y.size
@@ -381,9 +401,8 @@ def _build(flight: list[_Edge], concave: list[_Edge], T_world_cam: np.ndarray,
     approach = float(np.degrees(np.arctan2(float(u @ right), float(u @ fwd))))
     s_steps = list(s) + ([s_top] if extra is not None else [])
     ahead = int(sum(1 for sk in s_steps if sign * (sk - s_cam) > th.step_passed_m))
-    lengths = np.array([e.length for e in flight])
     unclipped = [e.length for e in flight if not any(e.track.clipped)]
-    width = float(np.median(unclipped)) if unclipped else float(np.median(lengths))
+    width = _flight_width(flight + [p for p in pairs if p is not None], th.width_support)
     pitch = float(np.degrees(np.arctan2(riser, tread))) if np.isfinite(tread) else float("nan")
     # confidences
     n = len(flight)

@@ -40,7 +40,11 @@ def test_validity_after_n_min_detections_and_filtering() -> None:
     truth = (np.array([-0.5, 3.0, 0.17]), np.array([0.5, 3.0, 0.17]))
     valid_at = None
     for f in range(10):
-        s = _cam_seg(T, truth[0] + rng.normal(0, 0.01, 3), truth[1] + rng.normal(0, 0.01, 3))
+        # position noise (the whole edge), and each end falling short of the true end (as the
+        # edge detector's ends do, see observe())
+        off = rng.normal(0, 0.01, 3)
+        short = np.abs(rng.normal(0, 0.03, 2))
+        s = _cam_seg(T, truth[0] + off + [short[0], 0, 0], truth[1] + off - [short[1], 0, 0])
         tracks = lm.update([s], T, f)
         assert len(tracks) == 1
         if tracks[0].valid and valid_at is None:
@@ -105,6 +109,64 @@ def test_clipped_ends_do_not_shorten_the_track() -> None:
     assert t.clipped == (False, False)
 
 
+def test_extent_is_the_union_of_partial_observations() -> None:
+    # a 3 m nosing seen in alternating halves (the detector's test failing along it): the
+    # track spans the whole edge, not the average piece
+    lm = LineMap(TH, CAM)
+    T = camera_pose(0.0, pitch_deg=20.0)
+    for f in range(12):
+        x0, x1 = ((-1.5, 0.3), (-0.3, 1.5))[f % 2]
+        lm.update([_cam_seg(T, (x0, 3.0, 0.17), (x1, 3.0, 0.17))], T, f)
+    (t,) = lm.tracks
+    assert t.segment.length_m == pytest.approx(3.0, abs=0.01)
+    # the session-1 rule (median of each end) gives the average piece instead
+    med = LineMap(dataclasses.replace(TH, extent="median"), CAM)
+    for f in range(12):
+        x0, x1 = ((-1.5, 0.3), (-0.3, 1.5))[f % 2]
+        med.update([_cam_seg(T, (x0, 3.0, 0.17), (x1, 3.0, 0.17))], T, f)
+    assert med.tracks[0].segment.length_m < 2.5
+
+
+def test_one_observation_cannot_stretch_a_track() -> None:
+    lm = LineMap(TH, CAM)
+    T = camera_pose(0.0, pitch_deg=20.0)
+    for f in range(10):
+        x1 = 1.4 if f == 4 else 0.5  # one detection runs on along a wall base
+        lm.update([_cam_seg(T, (-0.5, 3.0, 0.17), (x1, 3.0, 0.17))], T, f)
+    assert lm.tracks[0].segment.length_m == pytest.approx(1.0, abs=0.01)
+
+
+def test_collinear_pieces_of_one_edge_merge() -> None:
+    lm = LineMap(TH, CAM)
+    T = camera_pose(0.0, pitch_deg=20.0)
+    # first two pieces 0.9 m apart (two tracks), later seen with a 0.3 m gap between them
+    for f in range(12):
+        a, b = ((-1.5, -0.6), (0.3, 1.5)) if f < 4 else ((-1.5, 0.0), (0.3, 1.5))
+        segs = [_cam_seg(T, (a[0], 3.0, 0.17), (a[1], 3.0, 0.17)),
+                _cam_seg(T, (b[0], 3.0, 0.17), (b[1], 3.0, 0.17))]
+        tracks = lm.update(segs, T, f)
+        if f == 3:
+            assert len(tracks) == 2
+    assert len(tracks) == 1
+    assert tracks[0].segment.length_m == pytest.approx(3.0, abs=0.01)
+    assert tracks[0].n_detections == 24
+
+
+def test_drop_heights_are_averaged_per_track() -> None:
+    lm = LineMap(TH, CAM)
+    T = camera_pose(0.0, pitch_deg=20.0)
+    base = _cam_seg(T, (-0.5, 3.0, 0.0), (0.5, 3.0, 0.0), "drop")
+    for f, h in enumerate((0.15, None, 0.17, float("nan"), 0.16)):
+        lm.update([dataclasses.replace(base, drop_height_m=h)], T, f)
+    (t,) = lm.tracks
+    assert t.drop_height_m == pytest.approx(0.16) and t.n_drop_heights == 3
+    assert t.segment.drop_height_m == pytest.approx(0.16)
+    assert t.n_detections == 5
+    plain = LineMap(TH, CAM)
+    plain.update([base], T, 0)
+    assert plain.tracks[0].drop_height_m is None and plain.tracks[0].n_drop_heights == 0
+
+
 def _edge(e):
     from tests.track.test_stair_model import SynthEdge
 
@@ -118,10 +180,12 @@ def test_walk_toward_stairs_one_track_per_edge(filt: str) -> None:
     rng = np.random.default_rng(7)
     lm = LineMap(th, CAM)
     ids_per_frame = []
+    by_id: list[dict] = []
     for f, y in enumerate(np.linspace(0.0, 2.5, 40)):
         T = camera_pose(y, z=1.75 + 0.02 * np.sin(f), roll_deg=np.sin(0.3 * f))
         tracks = lm.update(observe(edges, T, rng), T, f)
         ids_per_frame.append({t.id for t in tracks})
+        by_id.append({t.id: t for t in tracks})
     valid = [t for t in tracks if t.valid]
     # every true edge is tracked exactly once, and there are no spurious valid tracks
     assert len(valid) == len(edges)
@@ -132,9 +196,17 @@ def test_walk_toward_stairs_one_track_per_edge(filt: str) -> None:
         best = valid[int(np.argmin(d))]
         assert best.segment.kind == e.kind
         assert abs(best.segment.midpoint[2] - mid[2]) < 0.012
-    # ids are stable: the set of ids only grows while walking up to the stairs
-    for a, b in zip(ids_per_frame, ids_per_frame[1:], strict=False):
-        assert a <= b
+    # ids are stable while walking up to the stairs: a track only disappears when it is a
+    # duplicate folded into an older track of the same edge (same kind, within merge_m; the
+    # survivor may move a little with the folded detections)
+    for k, (a, b) in enumerate(zip(ids_per_frame, ids_per_frame[1:], strict=False)):
+        for lost in a - b:
+            gone = by_id[k][lost]
+            older = [t for t in by_id[k + 1].values() if t.id < lost
+                     and t.segment.kind == gone.segment.kind
+                     and line_distance_m(np.asarray(t.segment.p0), t.segment.direction,
+                                         gone.segment.midpoint) < 2 * th.merge_m]
+            assert older, f"track {lost} vanished at frame {k + 1} without a duplicate"
 
 
 def test_bad_pose_message() -> None:

@@ -129,9 +129,14 @@ def _visible_down(e: SynthEdge, cam_w: np.ndarray, clearance_deg: float = 1.0) -
 
 def observe(edges: list[SynthEdge], T_world_cam: np.ndarray, rng: np.random.Generator | None,
             cam: CameraModel = CAM, p_miss: float = 0.1, sigma0: float = 0.004,
-            sigma_quad: float = 0.002, far: float = 6.0, min_len: float = 0.25
-            ) -> list[LineSegment3D]:
-    """Camera-frame detections of ``edges`` from ``T_world_cam`` (noise-free if rng is None)."""
+            sigma_quad: float = 0.002, far: float = 6.0, min_len: float = 0.25,
+            end_short_m: float = 0.045, end_sigma_m: float = 0.005) -> list[LineSegment3D]:
+    """Camera-frame detections of ``edges`` from ``T_world_cam`` (noise-free if rng is None).
+
+    Each end falls short of the true end by |N(0, ``end_short_m``)| plus N(0, ``end_sigma_m``):
+    the real edge detector on simulated walks (benchmarks/eval_tracking.py cache, approach-up
+    seeds 1-6, true poses) ends its nosings 3.7 cm short on average (std 4.7 cm, p90 +0.4 cm
+    beyond the true end): ends are cut, rarely overshoot."""
     R, t = T_world_cam[:3, :3], T_world_cam[:3, 3]
     out: list[LineSegment3D] = []
     for e in edges:
@@ -154,8 +159,8 @@ def observe(edges: list[SynthEdge], T_world_cam: np.ndarray, rng: np.random.Gene
             ray = mid / np.linalg.norm(mid)
             off = ray * rng.normal(0, sig) + rng.normal(0, 0.3 * sig, 3)
             dirn = (b - a) / np.linalg.norm(b - a)
-            a = a + off + dirn * rng.normal(0, 0.015)
-            b = b + off + dirn * rng.normal(0, 0.015)
+            a = a + off + dirn * (abs(rng.normal(0, end_short_m)) + rng.normal(0, end_sigma_m))
+            b = b + off - dirn * (abs(rng.normal(0, end_short_m)) + rng.normal(0, end_sigma_m))
         uv = [(cam.fx * p[0] / p[2] + cam.cx, cam.fy * p[1] / p[2] + cam.cy) for p in (a, b)]
         out.append(LineSegment3D(a, b, e.kind, "camera", 100, 0.0, None, uv[0], uv[1]))  # type: ignore[arg-type]
     return out

@@ -260,6 +260,12 @@ class LineMapThresholds:
     max_tracks: int = _c(200, lo=0, hi=100000, doc="oldest tracks dropped above this (0 = no cap)")
     merge_m: float = _c(0.1, lo=0.0, hi=10.0,
                         doc="tracks that converge closer than this are merged (0 = never)")
+    merge_max_gap_m: float = _c(0.5, lo=0.0, hi=10.0,
+                                doc="collinear tracks this close along the line are merged")
+    extent: Literal["union", "median"] = _c(
+        "union", doc="track extent: union of the observed ends, or their median (session 1)")
+    extent_support: int = _c(2, lo=1, hi=8,
+                             doc="union: an end is the k-th most extreme observed end")
 
 
 @dataclass(frozen=True)
@@ -279,12 +285,6 @@ class StairModelThresholds:
     tread_min_m: float = _c(0.15, lo=0.0, hi=2.0, doc="shortest tread of a step")
     tread_tol_m: float = _c(0.06, lo=0.0, hi=2.0, doc="tread deviation allowed within a flight")
     min_overlap_m: float = _c(0.2, lo=0.0, hi=10.0, doc="lateral overlap of consecutive edges")
-    merge_max_gap_m: float = _c(0.5, lo=0.0, hi=10.0,
-                                doc="collinear tracks this close along the line are merged")
-    extent: Literal["union", "median"] = _c(
-        "union", doc="track extent: union of the observed ends, or their median (session 1)")
-    extent_support: int = _c(2, lo=1, hi=8,
-                             doc="union: an end is the k-th most extreme observed end")
     pair_max_offset_m: float = _c(0.08, lo=0.0, hi=1.0,
                                   doc="horizontal offset of a concave edge below its nosing")
     max_edge_tilt_deg: float = _c(10.0, lo=0.0, hi=90.0, doc="edges must be this horizontal")
@@ -319,6 +319,8 @@ class StairModelThresholds:
     kerb_min_length_m: float = _c(0.8, lo=0.0, hi=100.0, doc="shortest edge taken as a kerb")
     kerb_min_detections: int = _c(8, lo=1, hi=1000, doc="detections a kerb's edge track needs")
     kerb_max_distance_m: float = _c(6.0, lo=0.5, hi=50.0, doc="kerbs further away are not said")
+    width_support: int = _c(2, lo=0, hi=100, doc="width: lateral extent spanned by the nosings, "
+                            "each side the k-th most extreme end (0: median nosing length)")
     kerb_drop_alone: bool = _c(False, doc="a lone drop edge at the floor is a kerb down (the "
                                "drop height is not measured: false reports at wall bases)")
 
@@ -338,8 +340,6 @@ class SpeechThresholds:
     uncertainty_hold_s: float = _c(0.5, lo=0.0, hi=60.0,
                                    doc="depth must stay unreliable this long before it is said")
     distance_hysteresis_m: float = _c(0.25, lo=0.0, hi=5.0,
-    width_support: int = _c(2, lo=0, hi=100, doc="width: lateral extent spanned by the nosings, "
-                            "each side the k-th most extreme end (0: median nosing length)")
                                       doc="back-off past a mark needed before it is said again")
     bearing_slight_deg: float = _c(10.0, lo=0.0, hi=90.0, doc="from here: 'slightly left'")
     bearing_side_deg: float = _c(35.0, lo=0.0, hi=180.0, doc="from here: 'on your left'")

@@ -195,6 +195,18 @@ class EscalatorThresholds:
     use_flow: bool = True
     max_regions: int = _c(3, lo=1, hi=100,
                           doc="regions tested per frame (most often recognised flights first)")
+    incline_min_deg: float = _c(18.0, lo=0.0, hi=89.0,
+                                doc="region surface (gravity frame) at least this steep is a "
+                                    "flight that may move; tuned")
+    incline_max_deg: float = _c(50.0, lo=1.0, hi=90.0,
+                                doc="and at most this steep (escalators 27-35 deg); tuned")
+    background_corners: int = _c(80, lo=8, hi=5000,
+                                 doc="static corners tracked over the frame for the walker's "
+                                     "motion (re-detected when half are lost)")
+    background_min_dist_px: float = _c(24.0, lo=1.0, hi=500.0,
+                                       doc="min distance between static corners")
+    max_step_px: float = _c(12.0, lo=1.0, hi=200.0,
+                            doc="largest own motion of the steps per frame (KLT crop margin)")
 
 
 @dataclass(frozen=True)

@@ -80,7 +80,9 @@ def windows(scenario: str, seed: int, n: int, cache: Path | None) -> dict[str, d
             "labels": np.array([t.label for _, t in fr]),
             "ts": np.array([f.timestamp_ns for f, _ in fr]),
             "gyro": np.stack([np.mean([s.gyro_radps for s in f.imu], axis=0) if f.imu
-                              else np.zeros(3) for f, _ in fr]),
+                              else np.zeros(3) for f, _ in fr]) @ w.rig.R_cam_imu.T,
+            # true camera poses (diagnostics only: the tracker never sees them)
+            "pose": np.stack([t.pose_world_cam for _, t in fr]),
         }
         if cache is not None:
             cache.mkdir(parents=True, exist_ok=True)
@@ -137,7 +139,7 @@ def main() -> int:
                                          roll_rad=roll)]
                 t1 = time.perf_counter()
                 states = tr.update(gray, cands, int(z["ts"][k]), z["gyro"][k], roll_rad=roll,
-                                   depth_m=depth)
+                                   depth_m=depth, gravity_cam=grav)
                 upd_ms.append((time.perf_counter() - t1) * 1e3)
                 el = float((z["ts"][k] - z["ts"][0]) * 1e-9)
                 moving = [s for s in states if s.moving]

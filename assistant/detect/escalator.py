@@ -89,14 +89,15 @@ def shi_tomasi(gray: np.ndarray, box: Box, max_corners: int, quality: float,
 
 
 def klt(prev: np.ndarray, cur: np.ndarray, pts: np.ndarray, th: EscalatorThresholds,
-        guess: np.ndarray | None = None, levels: int | None = None, roi: Box | None = None
-        ) -> tuple[np.ndarray, np.ndarray]:
+        guess: np.ndarray | None = None, levels: int | None = None, roi: Box | None = None,
+        fb: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Pyramidal Lucas-Kanade from ``prev`` to ``cur`` with a forward-backward check.
 
     ``guess`` (N, 2) are predicted positions in ``cur`` (e.g. from the walker's motion): with it,
     the search starts there, which keeps the tracker from slipping by one step period on the
     repetitive texture of a flight. ``levels`` overrides ``th.klt_levels``; ``roi`` restricts
-    the tracking to a crop of both images (points must stay well inside it).
+    the tracking to a crop of both images (points must stay well inside it). ``fb=False`` skips
+    the backward pass (half the cost; for points a RANSAC fit screens anyway).
 
     Returns the tracked points (N, 2) and a boolean mask of good tracks (N,).
     """
@@ -108,7 +109,7 @@ def klt(prev: np.ndarray, cur: np.ndarray, pts: np.ndarray, th: EscalatorThresho
         u0, v0, u1, v1 = roi
         off = np.array([u0, v0], np.float32)
         p1, ok = klt(prev[v0:v1, u0:u1], cur[v0:v1, u0:u1], pts - off, th,
-                     None if guess is None else guess - off, levels)
+                     None if guess is None else guess - off, levels, fb=fb)
         return p1 + off, ok
     p0 = pts.reshape(-1, 1, 2).astype(np.float32)
     win = (int(th.klt_window_px), int(th.klt_window_px))
@@ -118,17 +119,19 @@ def klt(prev: np.ndarray, cur: np.ndarray, pts: np.ndarray, th: EscalatorThresho
         g = guess.reshape(-1, 1, 2).astype(np.float32)
         p1, st, _ = cv2.calcOpticalFlowPyrLK(prev, cur, p0, g.copy(), winSize=win, maxLevel=lv,
                                              criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
-        p0r, st2, _ = cv2.calcOpticalFlowPyrLK(cur, prev, p1, p0.copy(), winSize=win,
-                                               maxLevel=lv, criteria=crit,
-                                               flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
     else:
         p1, st, _ = cv2.calcOpticalFlowPyrLK(prev, cur, p0, None, winSize=win, maxLevel=lv,
                                              criteria=crit)
-        p0r, st2, _ = cv2.calcOpticalFlowPyrLK(cur, prev, p1, None, winSize=win, maxLevel=lv,
-                                               criteria=crit)
-    fb = np.linalg.norm((p0r - p0).reshape(-1, 2), axis=1)
-    ok = (st.ravel() == 1) & (st2.ravel() == 1) & (fb < th.fb_max_px)
-    return p1.reshape(-1, 2), ok
+    h, w = cur.shape[:2]
+    q = p1.reshape(-1, 2)
+    inside = (q[:, 0] >= 0) & (q[:, 0] <= w - 1) & (q[:, 1] >= 0) & (q[:, 1] <= h - 1)
+    if not fb:
+        return q, (st.ravel() == 1) & inside
+    p0r, st2, _ = cv2.calcOpticalFlowPyrLK(cur, prev, p1, p0.copy(), winSize=win, maxLevel=lv,
+                                           criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+    err = np.linalg.norm((p0r - p0).reshape(-1, 2), axis=1)
+    ok = (st.ravel() == 1) & (st2.ravel() == 1) & (err < th.fb_max_px) & inside
+    return q, ok
 
 
 def ego_affine(p_prev: np.ndarray, p_cur: np.ndarray, reproj_px: float, min_points: int
@@ -158,11 +161,11 @@ def backproject(pts: np.ndarray, depth_m: np.ndarray, K: np.ndarray) -> np.ndarr
 
 
 def ego_pnp(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np.ndarray, K: np.ndarray,
-            reproj_px: float, min_points: int) -> tuple[np.ndarray, np.ndarray] | None:
+            reproj_px: float, min_points: int) -> tuple[np.ndarray, np.ndarray, int] | None:
     """The walker's rigid motion between frames from static background corners with depth:
     RANSAC PnP of their 3D points (previous frame) against their tracked positions. Unlike an
-    image-plane model it also explains the parallax of walking forward. Returns (rvec, tvec)
-    mapping previous-camera points into the current camera, or None."""
+    image-plane model it also explains the parallax of walking forward. Returns (rvec, tvec,
+    number of inliers) mapping previous-camera points into the current camera, or None."""
     X = backproject(bg_prev, depth_prev, K)
     ok = np.isfinite(X).all(axis=1)
     if ok.sum() < max(min_points, 6):
@@ -173,7 +176,7 @@ def ego_pnp(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np.ndarray, K: 
         flags=cv2.SOLVEPNP_EPNP)
     if not found or inl is None or len(inl) < min_points:
         return None
-    return rvec, tvec
+    return rvec, tvec, len(inl)
 
 
 def gyro_homography(K: np.ndarray, gyro_radps: np.ndarray, dt_s: float) -> np.ndarray:
@@ -194,6 +197,77 @@ def apply_motion(pts: np.ndarray, M: np.ndarray) -> np.ndarray:
         return p @ M[:, :2].T + M[:, 2]
     q = np.hstack([p, np.ones((len(p), 1))]) @ M.T
     return q[:, :2] / q[:, 2:3]
+
+
+def flight_slope(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np.ndarray,
+                 stride_px: int = 3) -> tuple[float, int]:
+    """Incline of the surface seen in ``region``: slope of height over horizontal distance in the
+    gravity frame (depth-aware, in the spirit of Munoz et al.'s depth profile, Sec. 3.3).
+
+    The valid depth pixels of the central half of the region (every ``stride_px``-th row and
+    column) are back-projected; their height ``h = -X . g`` and horizontal distance along the
+    viewing direction ``d = X . f_h`` (``f_h`` = optical axis with its gravity part removed) are
+    fitted by a line ``h = a + b d``, by least squares after a median/MAD cut. A flight going up
+    away from the walker has b > 0 (about tan 25-40 deg for stairs and escalators), a flight
+    going down b < 0, a floor b ~ 0 and a wall |b| -> infinity.
+
+    Parameters
+    ----------
+    depth_m : (H, W) float depth, metres, NaN / <= 0 invalid
+    region : (u0, v0, u1, v1) pixels
+    K : (3, 3) camera matrix
+    gravity_cam : (3,) gravity (down) in the camera frame, any length > 0
+
+    Returns
+    -------
+    (slope b (dimensionless, NaN when undetermined), number of pixels used)
+    """
+    g = np.asarray(gravity_cam, dtype=np.float64).reshape(3)
+    ng = float(np.linalg.norm(g))
+    if not math.isfinite(ng) or ng <= 0:
+        return float("nan"), 0
+    g = g / ng
+    fh = np.array([0.0, 0.0, 1.0]) - g[2] * g
+    nf = float(np.linalg.norm(fh))
+    if nf < 1e-6:  # looking straight down: no horizontal viewing direction
+        return float("nan"), 0
+    fh /= nf
+    u0, v0, u1, v1 = region
+    q = (u1 - u0) // 4
+    us = np.arange(u0 + q, max(u0 + q + 1, u1 - q), stride_px)
+    vs = np.arange(v0, v1, stride_px)
+    if len(us) == 0 or len(vs) == 0:
+        return float("nan"), 0
+    uu, vv = np.meshgrid(us, vs)
+    z = depth_m[vv, uu].astype(np.float64).ravel()
+    ok = np.isfinite(z) & (z > 0)
+    if ok.sum() < 8:
+        return float("nan"), int(ok.sum())
+    z = z[ok]
+    x = (uu.ravel()[ok] - K[0, 2]) / K[0, 0] * z
+    y = (vv.ravel()[ok] - K[1, 2]) / K[1, 1] * z
+    X = np.stack([x, y, z], axis=1)
+    h = -(X @ g)
+    d = X @ fh
+    if float(np.ptp(d)) < 0.05:
+        return float("nan"), int(ok.sum())
+    b = float(np.polyfit(d, h, 1)[0])
+    r = h - (np.median(h) + b * (d - np.median(d)))
+    mad = float(np.median(np.abs(r - np.median(r)))) * 1.4826 + 1e-3
+    keep = np.abs(r - np.median(r)) <= 3.0 * mad
+    if keep.sum() >= 8 and float(np.ptp(d[keep])) >= 0.05:
+        b = float(np.polyfit(d[keep], h[keep], 1)[0])
+    return b, int(keep.sum())
+
+
+def slope_class(slope: float, th: EscalatorThresholds) -> str | None:
+    """"up" / "down" for an incline within the escalator / stair range of ``th``, else None."""
+    if not math.isfinite(slope):
+        return None
+    lo, hi = math.tan(math.radians(th.incline_min_deg)), math.tan(math.radians(th.incline_max_deg))
+    if lo <= abs(slope) <= hi:
+        return "up" if slope > 0 else "down"
+    return None
 
 
 def gravity_vertical(roll_rad: float) -> np.ndarray:
@@ -278,7 +352,7 @@ def region_motion(prev: np.ndarray, cur: np.ndarray, region: Box, th: EscalatorT
     h, w = prev.shape[:2]
     s = pixel_scale(w, h)
     M: np.ndarray | None = None
-    rigid: tuple[np.ndarray, np.ndarray] | None = None
+    rigid: tuple[np.ndarray, np.ndarray, int] | None = None
     ego = "none"
     boxes = [region, *background_boxes(region, w, h)]
     margin = int(2 * th.klt_window_px * (2 ** th.klt_levels) // 2 + 8)
@@ -322,6 +396,112 @@ def region_motion(prev: np.ndarray, cur: np.ndarray, region: Box, th: EscalatorT
     return FrameMotion(disp, n, ego)
 
 
+@dataclass(frozen=True)
+class WalkerMotion:
+    """The walker's own motion between two frames, as seen by static points.
+
+    ``kind`` is "pnp" (rigid 3D motion ``rvec`` / ``tvec`` mapping previous-camera points into
+    the current camera: rotation and the parallax of walking), "affine" / "gyro" (a 2x3 affine
+    or a 3x3 rotation homography ``M`` of the image) or "none" (static camera, the paper's case).
+    ``n_inliers`` static points support it (0 for "gyro" / "none").
+    """
+
+    kind: str
+    rvec: np.ndarray | None = None
+    tvec: np.ndarray | None = None
+    M: np.ndarray | None = None
+    n_inliers: int = 0
+
+
+def flight_corridor(region: Box, width: int, height: int, min_half_px: float = 0.0) -> Box:
+    """Columns that may hold a moving flight around ``region``: the region widened by its own
+    width (at least ``min_half_px``) on each side, over the whole image height (a flight recedes
+    up and down the image from the region)."""
+    u0, _, u1, _ = region
+    m = max(u1 - u0, min_half_px)
+    return (int(max(0, u0 - m)), 0, int(min(width, u1 + m)), int(height))
+
+
+def static_corners(gray: np.ndarray, exclude: list[Box], th: EscalatorThresholds) -> np.ndarray:
+    """Shi-Tomasi corners on the whole frame outside the ``exclude`` boxes (the flights being
+    tested), found at half resolution (cheaper; KLT refines them at full resolution):
+    at most ``th.background_corners`` corners, (N, 2) float32 (u, v)."""
+    h, w = gray.shape[:2]
+    small = cv2.resize(gray, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+    mask = np.full(small.shape, 255, np.uint8)
+    for u0, v0, u1, v1 in exclude:
+        mask[v0 // 2:(v1 + 1) // 2, u0 // 2:(u1 + 1) // 2] = 0
+    s = pixel_scale(w, h)
+    pts = cv2.goodFeaturesToTrack(small, maxCorners=int(th.background_corners),
+                                  qualityLevel=th.corner_quality,
+                                  minDistance=max(1.0, th.background_min_dist_px * s / 2),
+                                  blockSize=3, mask=mask)
+    if pts is None:
+        return np.zeros((0, 2), np.float32)
+    return (pts.reshape(-1, 2) * 2.0 + 0.5).astype(np.float32)
+
+
+def walker_motion(bg_prev: np.ndarray, bg_cur: np.ndarray, th: EscalatorThresholds, *,
+                  K: np.ndarray | None = None, depth_prev: np.ndarray | None = None,
+                  gyro_radps: np.ndarray | None = None, dt_s: float = 0.0,
+                  scale: float = 1.0) -> WalkerMotion:
+    """The walker's motion from static points tracked from ``bg_prev`` to ``bg_cur`` ((N, 2)
+    each): RANSAC PnP with the previous depth (:func:`ego_pnp`), else a RANSAC affine image
+    motion, else the gyro rotation homography, else none. ``scale`` maps the 640x480 pixel
+    tolerances to the image."""
+    if len(bg_prev) >= th.min_background_points:
+        if depth_prev is not None and K is not None:
+            rigid = ego_pnp(bg_prev, bg_cur, depth_prev, K, th.ego_reproj_px * scale,
+                            th.min_background_points)
+            if rigid is not None:
+                return WalkerMotion("pnp", rigid[0], rigid[1], n_inliers=int(rigid[2]))
+        M = ego_affine(bg_prev, bg_cur, th.ego_reproj_px * scale, th.min_background_points)
+        if M is not None:
+            return WalkerMotion("affine", M=M)
+    if gyro_radps is not None and K is not None and dt_s > 0:
+        return WalkerMotion("gyro", M=gyro_homography(K, np.asarray(gyro_radps, float), dt_s))
+    return WalkerMotion("none")
+
+
+def step_motion(prev: np.ndarray, cur: np.ndarray, region: Box, motion: WalkerMotion,
+                th: EscalatorThresholds, *, roll_rad: float = 0.0, K: np.ndarray | None = None,
+                depth_prev: np.ndarray | None = None) -> FrameMotion:
+    """Eq. 4 on the step features of ``region`` after removing the walker's ``motion``.
+
+    Shi-Tomasi corners of ``region`` in ``prev`` are predicted into ``cur`` where a *static*
+    point would go (rigid motion with each corner's own depth for "pnp", the image motion
+    otherwise), tracked from there with one-level KLT inside a crop around the region
+    (forward-backward checked), and the mean gravity-vertical residual (tracked - predicted)
+    is eq. 4: zero for fixed steps, the steps' own image motion on a running escalator.
+    """
+    h, w = prev.shape[:2]
+    s = pixel_scale(w, h)
+    u0, v0, u1, v1 = region
+    m = int(3 * th.klt_window_px + th.max_step_px * s)
+    roi = (max(0, u0 - m), max(0, v0 - m), min(w, u1 + m), min(h, v1 + m))
+    pts = shi_tomasi(prev, region, th.max_corners, th.corner_quality, th.corner_min_dist_px * s)
+    if motion.kind == "pnp" and K is not None and depth_prev is not None:
+        X = backproject(pts, depth_prev, K)
+        have = np.isfinite(X).all(axis=1)
+        pts, X = pts[have], X[have]
+        if len(pts) == 0:
+            return FrameMotion(float("nan"), 0, motion.kind)
+        proj, _ = cv2.projectPoints(X, motion.rvec, motion.tvec, K, None)
+        guess = proj.reshape(-1, 2)
+    elif motion.M is not None:
+        guess = apply_motion(pts, motion.M)
+    else:
+        guess = pts.astype(np.float64)
+    inside = ((guess[:, 0] >= roi[0] + 2) & (guess[:, 0] < roi[2] - 2)
+              & (guess[:, 1] >= roi[1] + 2) & (guess[:, 1] < roi[3] - 2))
+    pts, guess = pts[inside], guess[inside]
+    p1, ok = klt(prev, cur, pts, th, guess=guess, levels=1, roi=roi)
+    disp, n = mean_vertical_displacement(guess[ok], p1[ok], None, roll_rad)
+    if n < th.min_step_points:
+        disp = float("nan")
+    return FrameMotion(disp, n, motion.kind)
+
+
 def midline_flow(prev: np.ndarray, cur: np.ndarray, region: Box, roll_rad: float = 0.0,
                  strip_px: int = 8) -> float:
     """Second opinion (Sec. 3.2): Farnebäck dense flow (half resolution) over the region and the
@@ -346,6 +526,47 @@ def midline_flow(prev: np.ndarray, cur: np.ndarray, region: Box, roll_rad: float
         return float("nan")
     base = float(np.median(side)) if side.size else 0.0
     return float(np.median(steps)) - base
+
+
+def midline_flow_residual(prev: np.ndarray, cur: np.ndarray, region: Box, motion: WalkerMotion,
+                          K: np.ndarray | None, depth_prev: np.ndarray | None,
+                          roll_rad: float = 0.0, strip_px: int = 8) -> float:
+    """Second opinion (Sec. 3.2) with the walker's motion removed point by point: Farnebäck
+    dense flow (half resolution) over ``region``; at every pixel of a vertical strip on the
+    candidate's midpoint line the flow a *static* point would have (the rigid ``motion`` applied
+    to the pixel's own depth, or the image motion ``motion.M``) is subtracted; the median
+    gravity-vertical residual, pixels (+ = down the image). NaN without enough valid pixels.
+    """
+    h, w = prev.shape[:2]
+    u0, v0, u1, v1 = region
+    if u1 - u0 < 8 or v1 - v0 < 8:
+        return float("nan")
+    p_s = cv2.resize(prev[v0:v1, u0:u1], None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+    c_s = cv2.resize(cur[v0:v1, u0:u1], None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+    if min(p_s.shape) < 4:
+        return float("nan")
+    flow = cv2.calcOpticalFlowFarneback(p_s, c_s, None, 0.5, 2, 9, 2, 5, 1.1, 0) * 2.0
+    uc = (u1 - u0) // 4
+    half = max(1, strip_px // 4)
+    cols = np.arange(max(0, uc - half), min(flow.shape[1], uc + half + 1))
+    rows = np.arange(flow.shape[0])
+    cc, rr = np.meshgrid(cols, rows)
+    pts = np.stack([u0 + 2.0 * cc.ravel() + 0.5, v0 + 2.0 * rr.ravel() + 0.5], axis=1)
+    f = flow[rr.ravel(), cc.ravel()].astype(np.float64)
+    if motion.kind == "pnp" and K is not None and depth_prev is not None:
+        X = backproject(pts, depth_prev, K)
+        have = np.isfinite(X).all(axis=1)
+        if have.sum() < 4:
+            return float("nan")
+        proj, _ = cv2.projectPoints(X[have], motion.rvec, motion.tvec, K, None)
+        static = proj.reshape(-1, 2) - pts[have]
+        f = f[have]
+    elif motion.M is not None:
+        static = apply_motion(pts, motion.M) - pts
+    else:
+        static = np.zeros_like(pts)
+    res = (f - static) @ gravity_vertical(roll_rad)
+    return float(np.median(res)) if res.size else float("nan")
 
 
 def travel_direction(rate_px_s: float, stair_label: str | None) -> tuple[str, str | None]:

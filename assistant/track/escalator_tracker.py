@@ -28,10 +28,18 @@ import numpy as np
 
 from assistant.detect.escalator import (
     Box,
-    midline_flow,
-    region_motion,
+    apply_motion,
+    flight_corridor,
+    flight_slope,
+    gyro_homography,
+    klt,
+    midline_flow_residual,
+    slope_class,
+    static_corners,
+    step_motion,
     steps_region,
     travel_direction,
+    walker_motion,
 )
 from assistant.detect.hough import pixel_scale
 from assistant.settings import EscalatorThresholds
@@ -65,6 +73,12 @@ class EscalatorState:
     candidate : StairCandidate or None
         This frame's candidate for the region, with ``moving`` / ``motion`` set (``motion`` is the
         travel direction "up" / "down", as the stair model expects).
+    flight : {"up", "down"} or None
+        Class of the flight from the incline of the region's surface in the gravity frame
+        (:func:`~assistant.detect.escalator.flight_slope`); None without depth and gravity, or
+        when the surface is not inclined like a flight.
+    slope : float
+        That incline, height over horizontal distance (NaN when not measured).
     """
 
     track_id: int
@@ -78,6 +92,8 @@ class EscalatorState:
     n_pairs: int
     label: str | None = None
     candidate: StairCandidate | None = None
+    flight: str | None = None
+    slope: float = float("nan")
 
 
 @dataclass
@@ -89,6 +105,13 @@ class RegionTrack:
     last_seen_ns: int
     rates: deque = field(default_factory=deque)  # (timestamp_ns, rate_px_s, flow_px_s)
     labels: Counter = field(default_factory=Counter)
+    slopes: deque = field(default_factory=deque)  # (timestamp_ns, incline slope of the surface)
+
+    def slope(self) -> float:
+        """Median incline slope (height / horizontal distance) over the kept frames, NaN when
+        none was measured (no depth or no gravity)."""
+        vals = [b for _, b in self.slopes if math.isfinite(b)]
+        return float(np.median(vals)) if vals else float("nan")
 
     @property
     def center(self) -> tuple[float, float]:
@@ -131,12 +154,16 @@ class EscalatorTracker:
         self.prev_depth: np.ndarray | None = None
         self.prev_ns: int | None = None
         self.tracks: list[RegionTrack] = []
+        # static corners of the previous frame (walker's motion), (N, 2) float32 or None
+        self.bg_pts: np.ndarray | None = None
+        self.last_ego = "none"
         self._next_id = 0
 
     # ------------------------------------------------------------------ one frame
     def update(self, gray: np.ndarray, candidates: Sequence[StairCandidate], timestamp_ns: int,
                /, gyro_radps: object = None, *, roll_rad: float = 0.0,
-               depth_m: np.ndarray | None = None, **also: object) -> list[EscalatorState]:
+               depth_m: np.ndarray | None = None, gravity_cam: np.ndarray | None = None,
+               **also: object) -> list[EscalatorState]:
         """Advance by one frame.
 
         Parameters
@@ -152,6 +179,10 @@ class EscalatorTracker:
         depth_m : ndarray (H, W), optional
             Depth of this frame (metres, NaN invalid). With the previous frame's depth the
             walker's motion is removed as a rigid 3D motion (PnP), parallax included.
+        gravity_cam : (3,), optional
+            Gravity (down) in the camera frame. With ``depth_m`` it gives each region's incline,
+            which decides which regions are flights (and their class) independently of the
+            classifier label; without it only regions the classifier calls up / down are tested.
 
         also
             Only ``timestamp_ns`` (the same value again, as the pipeline passes it) is accepted.
@@ -179,17 +210,24 @@ class EscalatorTracker:
         gyro = _mean_rate(gyro_radps)
         # 1. measure every live region between the previous frame and this one
         if self.prev_gray is not None and self.prev_gray.shape == gray.shape and dt > 0:
-            # Only recognised flights are tested (and can be escalators); at most
-            # th.max_regions of them per frame, those recognised most often first.
-            flights = [t for t in self.tracks if t.labels["up"] + t.labels["down"] > 0]
-            flights.sort(key=lambda t: -(t.labels["up"] + t.labels["down"]))
-            for tr in flights[:th.max_regions]:
-                fm = region_motion(self.prev_gray, gray, tr.region, th, roll_rad=roll_rad, K=K,
-                                   gyro_radps=gyro, dt_s=dt, depth_prev=self.prev_depth)
-                flow = (midline_flow(self.prev_gray, gray, tr.region, roll_rad) if th.use_flow
-                        else float("nan"))
-                if math.isfinite(fm.displacement_px):
-                    tr.rates.append((ts, fm.displacement_px / dt / s, flow / dt / s))
+            # Only flights are tested (and can be escalators): regions whose surface is inclined
+            # like a flight (depth + gravity), or else that the classifier calls up / down; at
+            # most th.max_regions of them per frame, the steadiest flights first.
+            flights = [t for t in self.tracks if self._flight_of(t) is not None]
+            flights.sort(key=lambda t: -self._support(t))
+            flights = flights[:th.max_regions]
+            if flights:
+                motion = self._walker_motion(gray, flights, K, gyro, dt)
+                for tr in flights:
+                    fm = step_motion(self.prev_gray, gray, tr.region, motion, th,
+                                     roll_rad=roll_rad, K=K, depth_prev=self.prev_depth)
+                    flow = (midline_flow_residual(self.prev_gray, gray, tr.region, motion, K,
+                                                  self.prev_depth, roll_rad)
+                            if th.use_flow else float("nan"))
+                    if math.isfinite(fm.displacement_px):
+                        tr.rates.append((ts, fm.displacement_px / dt / s, flow / dt / s))
+            else:
+                self.bg_pts = None
         # 2. associate this frame's candidates with regions
         regions = [steps_region(c, th, w, h) for c in candidates]
         matched: dict[int, int] = {}
@@ -218,6 +256,9 @@ class EscalatorTracker:
             tr.last_seen_ns = ts
             if c.label is not None:
                 tr.labels[c.label] += 1
+            if depth_m is not None and gravity_cam is not None and K is not None \
+                    and depth_m.shape == gray.shape:
+                tr.slopes.append((ts, flight_slope(depth_m, tr.region, K, gravity_cam)[0]))
             cand_of_track[tr.track_id] = c
         # 3. forget old regions and old rates
         keep_ns = int(th.keep_s * 1e9)
@@ -226,23 +267,69 @@ class EscalatorTracker:
         for t in self.tracks:
             while t.rates and ts - t.rates[0][0] > win_ns:
                 t.rates.popleft()
+            while t.slopes and ts - t.slopes[0][0] > win_ns:
+                t.slopes.popleft()
         self.prev_gray = gray.copy()
         self.prev_depth = None if depth_m is None or depth_m.shape != gray.shape else depth_m
         self.prev_ns = ts
         return [self._state(t, cand_of_track.get(t.track_id)) for t in self.tracks]
 
+    def _walker_motion(self, gray: np.ndarray, flights: list[RegionTrack],
+                       K: np.ndarray | None, gyro: np.ndarray | None, dt: float):
+        """Track the static corners (outside the flights' corridors) from the previous frame
+        into ``gray`` and fit the walker's motion to them; keeps the tracked corners for the
+        next frame and re-detects them when fewer than half are left."""
+        th = self.th
+        prev = self.prev_gray
+        assert prev is not None
+        h, w = gray.shape
+        s = pixel_scale(w, h)
+        exclude = [flight_corridor(t.region, w, h, th.region_h_px * s) for t in flights]
+        bg = self.bg_pts
+        if bg is not None and len(bg):
+            keep = np.ones(len(bg), bool)
+            for u0, v0, u1, v1 in exclude:
+                keep &= ~((bg[:, 0] >= u0) & (bg[:, 0] < u1) & (bg[:, 1] >= v0) & (bg[:, 1] < v1))
+            bg = bg[keep]
+        if bg is None or len(bg) < th.background_corners // 2:
+            bg = static_corners(prev, exclude, th)
+        guess = None
+        if gyro is not None and K is not None and dt > 0 and len(bg):
+            guess = apply_motion(bg, gyro_homography(K, gyro, dt))
+        b1, ok = klt(prev, gray, bg, th, guess=guess, fb=False,
+                     levels=None if guess is None else min(2, th.klt_levels))
+        motion = walker_motion(bg[ok], b1[ok], th, K=K, depth_prev=self.prev_depth,
+                               gyro_radps=gyro, dt_s=dt, scale=s)
+        self.bg_pts = b1[ok].astype(np.float32)
+        self.last_ego = motion.kind
+        return motion
+
     # ------------------------------------------------------------------ verdict
+    def _flight_of(self, t: RegionTrack) -> str | None:
+        """The region's flight class: from its incline when measured, else the classifier's."""
+        if t.slopes:
+            return slope_class(t.slope(), self.th)
+        stairs = {k: v for k, v in t.labels.items() if k in ("up", "down")}
+        return max(stairs, key=stairs.__getitem__) if stairs else None
+
+    def _support(self, t: RegionTrack) -> int:
+        """How often the region looked like a flight (inclined surface, or classifier up/down)."""
+        if t.slopes:
+            return sum(slope_class(b, self.th) is not None for _, b in t.slopes)
+        return t.labels["up"] + t.labels["down"]
+
     def _state(self, t: RegionTrack, cand: StairCandidate | None) -> EscalatorState:
         th = self.th
         label = None
         stairs = {k: v for k, v in t.labels.items() if k in ("up", "down")}
         if stairs:
             label = max(stairs, key=stairs.__getitem__)
+        flight = self._flight_of(t)
+        slope = t.slope()
         n = len(t.rates)
         if n == 0:
-            st = EscalatorState(t.track_id, t.region, False, None, None, 0.0, float("nan"),
-                                float("nan"), 0, label, cand)
-            return st
+            return EscalatorState(t.track_id, t.region, False, None, None, 0.0, float("nan"),
+                                  float("nan"), 0, label, cand, flight, slope)
         r = np.array([x[1] for x in t.rates])
         f = np.array([x[2] for x in t.rates])
         # Eq. 4 per frame pair; over the window the median, so that a single KLT slip (a jump
@@ -254,18 +341,18 @@ class EscalatorTracker:
                    or np.sign(flow) == np.sign(mean) or abs(flow) < th.motion_threshold_px_s / 2)
         # Only regions the classifier calls a flight (up / down) can be escalators: the paper
         # runs the motion test on recognised staircases, and the direction needs the class.
-        moving = (label is not None and n >= th.min_window_frames
+        moving = (flight is not None and n >= th.min_window_frames
                   and abs(mean) > th.motion_threshold_px_s
                   and frac >= th.sign_consistency and flow_ok)
         strength = 1.0 - math.exp(-abs(mean) / max(th.motion_threshold_px_s, 1e-9))
         coverage = min(1.0, n / max(th.min_window_frames, 1))
         conf = float(strength * frac * coverage) if moving else float(
             (1.0 - strength) * coverage)
-        motion, direction = travel_direction(mean, label) if moving else (None, None)
+        motion, direction = travel_direction(mean, flight) if moving else (None, None)
         if cand is not None:
             cand = dataclasses.replace(cand, moving=bool(moving), motion=direction)
         return EscalatorState(t.track_id, t.region, bool(moving), direction, motion, conf, mean,
-                              flow, n, label, cand)
+                              flow, n, label, cand, flight, slope)
 
 
 def annotate(candidates: Sequence[StairCandidate], states: Sequence[EscalatorState]

@@ -1,0 +1,154 @@
+"""Speed of the escalator check (Munoz et al. 2016, Sec. 3.2): ``EscalatorTracker.update``.
+
+Frames of simulated escalator walks (oakd-helmet rig, 640x400) go through the pipeline's image
+stages once (``find_candidates`` + the shipped SVM); then every tracker under test gets the same
+frames with ``update(gray, candidates, ts, gyro, roll_rad=, depth_m=, gravity_cam=)``, the
+trackers interleaved frame by frame (A, B, then B, A on the next frame) so that the load of the
+shared machine hits both alike. Per call: wall time (``perf_counter``) and the CPU time of the
+calling thread (``thread_time``). Medians are over all calls and over the calls that tested at
+least one region (the cost that matters when an escalator is in view).
+
+``--ab REV`` adds the tracker as it was at git revision REV (its ``detect/escalator.py`` and
+``track/escalator_tracker.py`` are loaded from git into private modules) as the A side.
+
+Target (issue 5): KLT update <= 5 ms per frame median.
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_escalator.py [--ab 7e10caf] [--frames 30] [--repeats 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import inspect
+import json
+import os
+import subprocess
+import sys
+import time
+import types
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from assistant.detect.classifier import DEFAULT_MODEL_PATH, StairClassifier  # noqa: E402
+from assistant.detect.hough import find_candidates  # noqa: E402
+from assistant.pipeline import roll_from_gravity  # noqa: E402
+from assistant.sensing.simulate import SimOptions, make_walk  # noqa: E402
+from assistant.settings import load_settings  # noqa: E402
+from assistant.track.escalator_tracker import EscalatorTracker  # noqa: E402
+
+
+def tracker_at(rev: str) -> type:
+    """``EscalatorTracker`` as it was at git revision ``rev`` (modules loaded from git)."""
+    def module(path: str, name: str, replace: tuple[str, str] | None = None) -> types.ModuleType:
+        src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{path}"], check=True,
+                             capture_output=True, text=True).stdout
+        if replace:
+            src = src.replace(*replace)
+        spec = importlib.util.spec_from_loader(name, loader=None)
+        assert spec is not None
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod
+        exec(compile(src, f"{rev}:{path}", "exec"), mod.__dict__)  # noqa: S102 - our own code
+        return mod
+
+    module("assistant/detect/escalator.py", "_bench_old_escalator")
+    tr = module("assistant/track/escalator_tracker.py", "_bench_old_tracker",
+                ("from assistant.detect.escalator import", "from _bench_old_escalator import"))
+    return tr.EscalatorTracker
+
+
+def sequence(scenario: str, seed: int, n: int, standing: bool) -> list:
+    """``n`` frames of a walk from the first frame with a staircase in range (walking) or the
+    first such frame where the walker stands still (standing)."""
+    w = make_walk(scenario, seed, options=SimOptions(render_right=False, render_rgb=False))
+    truths = w.truths()
+    inview = [k for k, t in enumerate(truths) if t.label != "none"]
+    k0 = inview[0]
+    if standing:
+        pos = np.array([w.pose(k)[:3, 3] for k in range(w.n_frames)])
+        speed = np.r_[0, np.linalg.norm(np.diff(pos, axis=0), axis=1)] * w.options.fps
+        k0 = next(k for k in inview if speed[k] < 0.1 and k + n < w.n_frames)
+    return [w.frame(k) for k in range(k0, min(k0 + n, w.n_frames))]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--ab", default=None, help="git revision of the A side (baseline)")
+    ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" /
+                    "escalator_speed.json")
+    args = ap.parse_args()
+    st = load_settings()
+    cam, th = st.rig.camera, st.thresholds
+    clf = StairClassifier.load(DEFAULT_MODEL_PATH)
+    sides: dict[str, type] = {}
+    if args.ab:
+        sides[f"A {args.ab}"] = tracker_at(args.ab)
+    sides["B working tree"] = EscalatorTracker
+    frames = []
+    for scen, seed, standing in (("escalator-up", 4, False), ("escalator-up", 1, True),
+                                 ("escalator-down", 2, False), ("approach-up", 1, False)):
+        seq = sequence(scen, seed, args.frames, standing)
+        items = []
+        for fb, ft in seq:
+            roll = roll_from_gravity(ft.gravity_cam)
+            cs = [clf.classify(c, cam, ft.gravity_cam)
+                  for c in find_candidates(fb.left, fb.depth_m, cam, th.candidates, roll_rad=roll)]
+            gyro = (np.asarray([s.gyro_radps for s in fb.imu]) @ st.rig.R_cam_imu.T
+                    if fb.imu else None)
+            items.append((fb.left, cs, fb.timestamp_ns, gyro, roll, fb.depth_m, ft.gravity_cam))
+        frames.append((f"{scen}-{seed}-{'standing' if standing else 'walking'}", items))
+    wall: dict[str, list[float]] = {k: [] for k in sides}
+    cpu: dict[str, list[float]] = {k: [] for k in sides}
+    busy: dict[str, list[bool]] = {k: [] for k in sides}
+    names = list(sides)
+    # a tracker from before the gravity argument existed rejects it
+    takes_gravity = {k: "gravity_cam" in inspect.signature(cls.update).parameters
+                     for k, cls in sides.items()}
+    for _rep in range(args.repeats):
+        for _name, items in frames:
+            trackers = {k: cls(th.escalator, cam, st.rig.fps) for k, cls in sides.items()}
+            for i, (gray, cs, ts, gyro, roll, depth, grav) in enumerate(items):
+                order = names if i % 2 == 0 else names[::-1]
+                for k in order:
+                    t0, c0 = time.perf_counter(), time.thread_time()
+                    extra = {"gravity_cam": grav} if takes_gravity[k] else {}
+                    states = trackers[k].update(gray, cs, ts, gyro, roll_rad=roll, depth_m=depth,
+                                                **extra)
+                    if i > 0:
+                        wall[k].append((time.perf_counter() - t0) * 1e3)
+                        cpu[k].append((time.thread_time() - c0) * 1e3)
+                        busy[k].append(any(s.n_pairs > 0 for s in states))
+    res: dict = {"image": f"{cam.width}x{cam.height}", "target_median_ms": 5.0,
+                 "sequences": [n for n, _ in frames], "load_average": list(os.getloadavg()),
+                 "cpu_count": os.cpu_count(), "sides": {}}
+    print(f"{'tracker':<22}{'wall med':>9}{'cpu med':>9}{'wall p90':>9}"
+          f"{'busy wall':>10}{'busy cpu':>9}{'n':>5}{'busy':>5}")
+    for k in names:
+        w, c, b = np.asarray(wall[k]), np.asarray(cpu[k]), np.asarray(busy[k])
+        r = {"wall_median_ms": float(np.median(w)), "cpu_median_ms": float(np.median(c)),
+             "wall_p90_ms": float(np.percentile(w, 90)),
+             "busy_wall_median_ms": float(np.median(w[b])) if b.any() else None,
+             "busy_cpu_median_ms": float(np.median(c[b])) if b.any() else None,
+             "n": int(w.size), "n_busy": int(b.sum())}
+        res["sides"][k] = r
+        print(f"{k:<22}{r['wall_median_ms']:>9.2f}{r['cpu_median_ms']:>9.2f}"
+              f"{r['wall_p90_ms']:>9.2f}{r['busy_wall_median_ms'] or float('nan'):>10.2f}"
+              f"{r['busy_cpu_median_ms'] or float('nan'):>9.2f}{r['n']:>5}{r['n_busy']:>5}")
+    print(f"load average {res['load_average']}")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(res, indent=2) + "\n")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -123,8 +123,26 @@ def corrupt_frames(walk: Path, n: int, rng: np.random.Generator) -> list[int]:
         data = bytearray(p.read_bytes())
         mid = len(data) // 2
         data[mid:mid + 64] = rng.integers(0, 256, 64, dtype=np.uint8).tobytes()
+        p.unlink()  # break a hard link: never touch an adopted walk's original frame
         p.write_bytes(bytes(data))
     return picks
+
+
+def adopt_walk(src: Path, dst: Path) -> None:
+    """Use an existing walk as a chunk: ``dst`` gets its files, frames hard-linked where possible
+    (a corrupted frame is rewritten as a new file, so the original is never touched)."""
+    if dst.exists():
+        shutil.rmtree(dst)
+    dst.mkdir(parents=True)
+    for f in src.iterdir():
+        if f.is_file():
+            shutil.copy2(f, dst / f.name)
+    (dst / "frames").mkdir()
+    for f in (src / "frames").iterdir():
+        try:
+            (dst / "frames" / f.name).hardlink_to(f)
+        except OSError:
+            shutil.copy2(f, dst / "frames" / f.name)
 
 
 @dataclass
@@ -144,9 +162,11 @@ class ChunkFeeder:
     """
 
     def __init__(self, work: Path, first_seed: int, corrupt: int, *, keep: int = 3,
-                 nice: int = 5, rng_seed: int = 7, chunk_s: float | None = None) -> None:
+                 nice: int = 5, rng_seed: int = 7, chunk_s: float | None = None,
+                 first_walk: Path | None = None) -> None:
         self.work = work
         self.chunk_s = chunk_s
+        self.first_walk = first_walk
         self.next_seed = first_seed
         self.corrupt = corrupt
         self.keep = max(2, keep)
@@ -177,13 +197,22 @@ class ChunkFeeder:
             self.next_seed += 1
             path = self.work / f"chunk-{seed:04d}"
             t0 = time.monotonic()
+            if self.first_walk is not None and not self.generated:
+                adopt_walk(self.first_walk, path)  # an existing mixed walk: no wait at start
+                bad = corrupt_frames(path, self.corrupt, self.rng)
+                self.generated.append({"seed": seed, "frames": len(WalkReader(path)),
+                                       "corrupted": bad, "adopted_from": str(self.first_walk)})
+                self._ready.put(Chunk(path, seed, bad, self.generated[-1]["frames"]))
+                continue
             cmd = [sys.executable, str(Path(__file__).resolve()), "--make-chunk", str(path),
                    "--seed", str(seed)] + (["--chunk-s", str(self.chunk_s)]
                                            if self.chunk_s else [])
             try:
                 self._proc = subprocess.Popen(
                     cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                    preexec_fn=(lambda: os.nice(self.nice)) if self.nice else None)
+                    # the first chunk is waited for: not niced; later ones render ahead
+                    preexec_fn=(lambda: os.nice(self.nice))
+                    if self.nice and self.generated else None)
                 _out, err = self._proc.communicate()
                 rc = self._proc.returncode
             except OSError as exc:
@@ -421,6 +450,27 @@ def fault_summary(cam: SoakCamera, faults: list[dict], counts: dict[str, int],
     }
 
 
+def validate_recording(path: Path, n_written: int, budget_s: float) -> tuple[bool, str]:
+    """Open the recording (closed, index complete, every written frame listed) and decode its
+    frames in order within ``budget_s`` (all of them when time allows). Returns (ok, detail)."""
+    try:
+        r = WalkReader(path)
+        t0 = time.monotonic()
+        n_dec = 0
+        for _fb in r:
+            n_dec += 1
+            if time.monotonic() - t0 > budget_s:
+                break
+        vr = r.report
+        ok = (r.meta.closed and vr.n_skipped == 0 and not vr.truncated_tail
+              and len(r) == n_written)
+        return ok, (f"{len(r)} frames ({n_written} written), dropped_frames="
+                    f"{r.meta.dropped_frames}, closed={r.meta.closed}, decoded {n_dec} of "
+                    f"{len(r)} in {time.monotonic() - t0:.0f} s, {vr.summary()}")
+    except Exception as exc:  # noqa: BLE001 - the check reports it
+        return False, f"{type(exc).__name__}: {exc}"
+
+
 def write_json(path: Path, data: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".json.tmp")
@@ -453,6 +503,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="largest RSS slope over the second half counted as no growth, MB/min")
     ap.add_argument("--progress-s", type=float, default=60.0)
     ap.add_argument("--json", type=Path, default=RESULTS / "soak.json")
+    ap.add_argument("--first-walk", type=Path, default=None,
+                    help="use this existing mixed-walk (of seed --seed) as the first chunk "
+                    "instead of rendering it (frames hard-linked, corrupted ones copied)")
+    ap.add_argument("--validate-s", type=float, default=600.0,
+                    help="time budget for decoding the recording's frames at the end")
     ap.add_argument("--chunk-s", type=float, default=None,
                     help="cut each mixed-walk chunk to this many seconds (tests; default whole)")
     ap.add_argument("--make-chunk", type=Path, default=None, help=argparse.SUPPRESS)
@@ -464,7 +519,7 @@ def main(argv: list[str] | None = None) -> int:
 
     t_start = time.monotonic()
     feeder = ChunkFeeder(args.work / "chunks", args.seed, args.corrupt, keep=args.keep,
-                         chunk_s=args.chunk_s)
+                         chunk_s=args.chunk_s, first_walk=args.first_walk)
     print(f"soak: rendering the first chunk (mixed-walk seed {args.seed}) ...", flush=True)
     first = feeder.take(wait_s=1800.0)
     if first is None:
@@ -535,16 +590,7 @@ def main(argv: list[str] | None = None) -> int:
     checks.update(fault_check(cam, rep.faults, rep.fault_counts))
     rec_detail = "not recorded"
     if not args.no_record:
-        rec_ok = False
-        try:
-            r = WalkReader(rec_path)
-            vr = r.validate()
-            rec_ok = (r.meta.closed and vr.n_skipped == 0 and not vr.truncated_tail
-                      and len(r) == rep.record_frames)
-            rec_detail = (f"{len(r)} frames ({rep.record_frames} written), dropped_frames="
-                          f"{r.meta.dropped_frames}, closed={r.meta.closed}, {vr.summary()}")
-        except Exception as exc:  # noqa: BLE001
-            rec_detail = f"{type(exc).__name__}: {exc}"
+        rec_ok, rec_detail = validate_recording(rec_path, rep.record_frames, args.validate_s)
         checks["recording opens and decodes cleanly"] = rec_ok
     rss = rep.rss_mb
     growth = growth_mb_per_min(rss, wall)

@@ -606,3 +606,88 @@ def test_replay_announcements_share_the_walk_clock(settings: Settings, tmp_path)
     started = next(a for a in sink.said if a.text == T("started"))
     stairs = next(a for a in sink.said if a.topic == "stairs")
     assert 0 <= stairs.timestamp_ns - started.timestamp_ns <= 5 * PERIOD_NS
+
+
+class _SlowMatcher:
+    """Stands in for the host matcher: sleeps, returns a constant disparity."""
+
+    def __init__(self, camera, work_s: float) -> None:
+        self.camera = camera
+        self.work_s = work_s
+        self.calls = 0
+
+    def disparity(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        self.calls += 1
+        time.sleep(self.work_s)
+        return np.full(left.shape, 16.0, np.float32)
+
+
+def test_host_stereo_runs_in_its_own_thread_pipelined_with_processing(settings: Settings
+                                                                        ) -> None:
+    cam = settings.rig.camera
+    rng = np.random.default_rng(5)
+    tex = rng.integers(0, 255, (cam.height, cam.width + 40), dtype=np.uint8)
+    import cv2
+
+    tex = cv2.GaussianBlur(tex, (3, 3), 0)
+    left = np.ascontiguousarray(tex[:, :cam.width])
+    right = np.ascontiguousarray(tex[:, 20:20 + cam.width])  # disparity 20 px everywhere
+    frames = [FrameBundle(i, 1_000_000_000 + i * PERIOD_NS, depth_m=np.full(left.shape, 9.0,
+                                                                            np.float32),
+                          left=left, right=right) for i in range(3)]
+    frames.append(FrameBundle(3, 1_000_000_000 + 3 * PERIOD_NS, left=left))  # no pair
+    seen: list[FrameBundle] = []
+
+    class Recording(FakePipeline):
+        def process(self, frame: FrameBundle) -> FrameResult:
+            seen.append(frame)
+            return super().process(frame)
+
+    app = App(settings, IterableSource(frames, settings.rig, live=False), ListSink(),
+              stereo="sgbm")
+    assert app.pipeline.stereo_mode == "given"  # the app's stereo thread does the matching
+    app.pipeline = Recording()
+    rep = app.run()
+    assert [f.index for f in seen] == [0, 1, 2, 3]
+    for f in seen[:3]:
+        assert f.depth_m is None  # host stereo replaces the given depth
+        assert np.nanmedian(f.disparity_px[:, 120:]) == pytest.approx(20.0, abs=0.3)
+    assert seen[3].disparity_px is None and seen[3].depth_m is None
+    assert rep.stage_ms["stereo"]["n"] == 3
+
+    # stereo for frame n+1 overlaps processing of frame n: 10 frames x (60 + 60 ms) take about
+    # 0.66 s pipelined, 1.2 s one after the other
+    frames = [FrameBundle(i, 1_000_000_000 + i * PERIOD_NS, left=left, right=right)
+              for i in range(10)]
+    app = App(settings, IterableSource(frames, settings.rig, live=False), ListSink(),
+              stereo="sgbm")
+    app.pipeline = FakePipeline(work_s=0.06)
+    app._matcher = _SlowMatcher(settings.rig.camera, 0.06)
+    t0 = time.monotonic()
+    rep = app.run()
+    wall = time.monotonic() - t0
+    assert rep.frames_processed == 10 and app._matcher.calls == 10
+    assert wall < 1.0, wall
+
+
+def test_host_stereo_failure_on_one_frame_is_a_fault_and_the_run_continues(
+        settings: Settings) -> None:
+    class Broken(_SlowMatcher):
+        def disparity(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+            if self.calls == 1:
+                self.calls += 1
+                raise RuntimeError("matcher bug")
+            return super().disparity(left, right)
+
+    h, w = settings.rig.camera.height, settings.rig.camera.width
+    img = np.zeros((h, w), np.uint8)
+    frames = [FrameBundle(i, 1_000_000_000 + i * PERIOD_NS, left=img, right=img)
+              for i in range(4)]
+    app = App(settings, IterableSource(frames, settings.rig, live=False), ListSink(),
+              stereo="sgbm")
+    app.pipeline = FakePipeline()
+    app._matcher = Broken(settings.rig.camera, 0.0)
+    rep = app.run()
+    assert rep.frames_processed == 4
+    assert rep.fault_counts.get("stage_failed") == 1
+    assert any(f["frame"] == 1 and "matcher bug" in f["detail"] for f in rep.faults)

@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     src = OakdSource(settings.rig, backoff_s=settings.thresholds.runtime.reconnect_backoff_s,
                      right="right" in streams, rgb="rgb" in streams)
     sink = make_sink(args.speech, settings)
-    app = App(settings, src, sink, stereo=args.stereo,
+    app = App(settings, src, sink, stereo=args.stereo, stereo_method=args.stereo_method,
               record_to=args.out,
               record_streams=streams, record_overwrite=args.overwrite,
               commands=make_commands(args, settings, sink), assist=not args.no_assist,

@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
           + (f"; {src.reader.report.summary()}" if src.reader.report.n_skipped
              or src.reader.report.truncated_tail else ""))
     sink = make_sink(args.speech, settings)
-    app = App(settings, src, sink, stereo=args.stereo,
+    app = App(settings, src, sink, stereo=args.stereo, stereo_method=args.stereo_method,
               record_to=args.record, record_streams=parse_streams(args.record_streams),
               commands=make_commands(args, settings, sink),
               visualize=make_viewer(args, settings.rig.camera))

@@ -46,8 +46,12 @@ def add_common_args(p: argparse.ArgumentParser, *, profile_default: str | None,
                    help="console | file:PATH | tts | auto (tts when an engine is present, "
                    "always also printed); default console")
     p.add_argument("--stereo", choices=("auto", "given", "sgbm"), default="auto",
-                   help="depth source: given depth/disparity, host SGBM on the stereo pair, "
-                   "or auto (given, else SGBM)")
+                   help="depth source: given depth/disparity, host stereo matching of the "
+                   "rectified pair ('sgbm': in its own thread, pipelined with processing), "
+                   "or auto (given, else host matching)")
+    p.add_argument("--stereo-method", choices=("bm", "sgbm"), default="bm",
+                   help="host matcher for --stereo sgbm: bm = StereoBM (default; more accurate "
+                   "and faster on the benchmarks), sgbm = StereoSGBM 3-way")
     p.add_argument("--voice-commands", choices=("auto", "on", "off"), default=voice_default,
                    help="listen for voice commands on the microphone (auto: when the user "
                    f"profile enables them; default {voice_default})")
@@ -258,7 +262,8 @@ def run(args: argparse.Namespace) -> int:
                      right="right" in streams or args.stereo == "sgbm",
                      rgb="rgb" in streams or settings.rig.has_rgb)
     sink = make_sink(args.speech, settings)
-    app = App(settings, src, sink, stereo=args.stereo, record_to=args.record,
+    app = App(settings, src, sink, stereo=args.stereo, stereo_method=args.stereo_method,
+              record_to=args.record,
               record_streams=streams, commands=make_commands(args, settings, sink),
               visualize=make_viewer(args, settings.rig.camera), settings_from_source=True)
     report = run_app(app, args)

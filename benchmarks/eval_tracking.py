@@ -54,7 +54,7 @@ from assistant.track.odometry import VisualOdometry, rotation_angle_deg  # noqa:
 from assistant.track.stair_model import StairModel  # noqa: E402
 from assistant.types import LineSegment3D, Staircase  # noqa: E402
 
-CACHE = REPO / "out" / "track_eval"
+CACHE = REPO / "out" / "track_eval"  # --cache changes it
 KINDS = ("convex", "concave", "drop")
 POSITIVE = ("approach-up", "approach-down", "climb-up", "descend", "two-flights-landing")
 NEGATIVE = ("corridor", "shelving", "tiles", "crossing", "ramp", "ladder", "benches",
@@ -68,6 +68,9 @@ SETS = {
     "more": [(s, k) for k in range(7, 13) for s in ("approach-up", "approach-down")]
     + [(s, 2) for s in ("climb-up", "descend", "two-flights-landing")],
     "small": [("approach-up", 1), ("approach-down", 1), ("corridor", 1)],
+    # the walks where drop heights matter: down flights, the kerb, the negatives
+    "drops": [(s, k) for k in range(1, 13) for s in ("approach-down",)]
+    + [(s, 1) for s in NEGATIVE] + [("kerb", 1), ("descend", 1), ("descend", 2)],
 }
 SETS["main"] = SETS["main-a"] + SETS["main-b"]
 
@@ -108,8 +111,9 @@ def extract(scenario: str, seed: int, out: Path) -> None:
         for s in er.segments:
             uv0 = s.uv0 if s.uv0 is not None else (np.nan, np.nan)
             uv1 = s.uv1 if s.uv1 is not None else (np.nan, np.nan)
+            drop = s.drop_height_m if s.drop_height_m is not None else np.nan
             segs.append([k, KINDS.index(s.kind), *s.p0, *s.p1, *uv0, *uv1, s.support,
-                         s.residual])
+                         s.residual, drop])
         frames.append({
             "index": k, "timestamp_ns": fb.timestamp_ns, "vo_ok": bool(r.ok),
             "vo_inliers": r.n_inliers,
@@ -131,7 +135,7 @@ def extract(scenario: str, seed: int, out: Path) -> None:
     }
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".tmp.npz")
-    np.savez_compressed(tmp, segs=np.asarray(segs, dtype=np.float64).reshape(-1, 14),
+    np.savez_compressed(tmp, segs=np.asarray(segs, dtype=np.float64).reshape(-1, 15),
                         meta=json.dumps({"truth": truth, "frames": frames}))
     tmp.replace(out)
 
@@ -145,8 +149,11 @@ def load_cached(path: Path) -> tuple[dict, list[dict], list[list[LineSegment3D]]
         k = int(row[0])
         uv0 = None if np.isnan(row[8]) else (float(row[8]), float(row[9]))
         uv1 = None if np.isnan(row[10]) else (float(row[10]), float(row[11]))
+        # column 14 (drop height, m; NaN unknown) exists in caches extracted since session 2
+        drop = float(row[14]) if row.size > 14 and np.isfinite(row[14]) else None
         per[k].append(LineSegment3D(row[2:5].copy(), row[5:8].copy(), KINDS[int(row[1])],
-                                    "camera", int(row[12]), float(row[13]), None, uv0, uv1))
+                                    "camera", int(row[12]), float(row[13]), None, uv0, uv1,
+                                    drop))
     return meta["truth"], frames, per
 
 
@@ -696,6 +703,7 @@ def run_synthetic(args: argparse.Namespace) -> int:
 
 
 def main() -> int:
+    global CACHE
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     e = sub.add_parser("extract")
@@ -709,7 +717,12 @@ def main() -> int:
     sub.add_parser("real")
     sy = sub.add_parser("synthetic")
     sy.add_argument("--walks", type=int, default=40)
+    for p in (e, v):
+        p.add_argument("--cache", type=Path, default=None,
+                       help=f"cache directory (default {CACHE.relative_to(REPO)})")
     args = ap.parse_args()
+    if getattr(args, "cache", None) is not None:
+        CACHE = args.cache.resolve()
     if args.cmd == "synthetic":
         return run_synthetic(args)
     if args.cmd == "extract":

@@ -152,7 +152,7 @@ def _chains(nos: list[_Edge], th: StairModelThresholds) -> list[list[tuple[int, 
         ds = np.einsum("ijk,ik->ij", M[None, :, :] - M[:, None, :], axis)
         cos = np.abs(Dh @ Dh.T)
         a0, a1 = np.einsum("ik,ik->i", P0, Dh), np.einsum("ik,ik->i", P1, Dh)
-        b0, b1 = P0 @ Dh.T, P1 @ Dh.T  # [i, j] = end of j along i's direction
+        b0, b1 = Dh @ P0.T, Dh @ P1.T  # [i, j] = end of j along i's direction
         overlap = (np.minimum(np.maximum(a0, a1)[:, None], np.maximum(b0, b1))
                    - np.maximum(np.minimum(a0, a1)[:, None], np.minimum(b0, b1)))
         run = np.abs(ds)

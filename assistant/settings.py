@@ -111,6 +111,13 @@ class EdgeThresholds:
     drop_unseen_max_depth_m: float = _c(6.0, lo=0.0, hi=50.0,
                                         doc="floor ending in no data nearer than this is a drop "
                                             "(0 = off)")
+    drop_split_across_px: float = _c(1.5, lo=0.0, hi=50.0,
+                                     doc="drop pixels further than this across their line "
+                                         "belong to another edge (0 = plain regions)")
+    drop_group_radius_px: int = _c(6, lo=1, hi=100, doc="drop pixels this close (px) form one "
+                                   "region before it is split into lines")
+    drop_line_reach_px: float = _c(12.0, lo=1.0, hi=200.0,
+                                   doc="largest gap (px) along one drop-edge line")
 
 
 @dataclass(frozen=True)

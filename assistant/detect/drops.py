@@ -53,19 +53,15 @@ of tests 1-2, and column cumulative sums with per-pixel windows for the smoothed
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
+import numba
 import numpy as np
 
 from assistant.detect.extract import label_regions, pieces_to_segments, region_pieces, unstride
 from assistant.settings import EdgeThresholds
 from assistant.types import CameraModel, LineSegment3D
-
-
-def _column_cumsum(x: np.ndarray) -> np.ndarray:
-    h, w = x.shape
-    cs = np.zeros((h + 1, w), dtype=np.float32)
-    np.cumsum(x, axis=0, out=cs[1:])
-    return cs
 
 
 def drop_mask(depth_m: np.ndarray, height_m: np.ndarray, i_delta: np.ndarray,
@@ -102,162 +98,338 @@ def drop_mask(depth_m: np.ndarray, height_m: np.ndarray, i_delta: np.ndarray,
     mask : ndarray, shape (H, W), bool
         Drop pixels (at most one per run, on the near side of the boundary).
     drop_m : ndarray, shape (H, W), float32
-        ``height_p - height_q`` where ``mask`` is set (NaN for unseen drops), NaN elsewhere.
+        The drop height (m) where ``mask`` is set: ``height_p - height_q`` for a depth
+        discontinuity, the difference of the two window means for a smoothed step, NaN for an
+        unseen far side; NaN elsewhere.
     """
-    z = np.asarray(depth_m, dtype=np.float32)
-    hgt = np.asarray(height_m, dtype=np.float32)
+    z = np.ascontiguousarray(depth_m, dtype=np.float32)
+    hgt = np.where(np.isfinite(z), np.asarray(height_m, dtype=np.float32), np.float32(np.nan))
+    idl = np.ascontiguousarray(i_delta, dtype=np.float32)
     h, w = z.shape
-    valid = np.isfinite(z) & np.isfinite(hgt)
-    dvalid = np.isfinite(i_delta)
-    rows = np.arange(h, dtype=np.int32)[:, None]
-    cols = np.arange(w, dtype=np.int32)[None, :]
-    # last valid row at or above each row (-1 if none), then q for every row v >= span_px
-    last_valid = np.where(valid, rows, np.int32(-1)).astype(np.int32)
-    np.maximum.accumulate(last_valid, axis=0, out=last_valid)
     mask = np.zeros((h, w), dtype=bool)
     drop_out = np.full((h, w), np.nan, dtype=np.float32)
     if h <= span_px:
         return mask, drop_out
-    # one stacked column cumulative sum (leading zero row) serves every window mean below:
-    # channels I_δ sum, I_δ count, height sum, depth count
-    cs = _stacked_cumsum(i_delta, dvalid, hgt, valid)
-    q = last_valid[:-span_px]  # q for rows span_px .. h-1
-    zp = z[span_px:]
-    hp = hgt[span_px:]
-    qi = (np.maximum(q, 0) * w + cols).ravel()
-    zq = np.take(z.ravel(), qi).reshape(q.shape)
-    hq = np.take(hgt.ravel(), qi).reshape(q.shape)
-    rr = rows[span_px:]
-    with np.errstate(invalid="ignore"):
-        jump_lim = np.maximum(np.maximum(np.float32(rel_jump) * zp, np.float32(min_jump_m)),
-                              np.float32(jump_z2) * zp * zp)
-        cand = ((q >= 0) & ((rr - q) <= max_gap_px + span_px)
-                & (zq - zp > jump_lim) & (hp - hq >= min_step_m))
-        if unseen_max_depth_m > 0:
-            # the floor ends and nothing is seen beyond although the floor's continuation would
-            # be well inside the sensor range: a drop whose far side is unseen
-            # (up to 10 % of the max_gap_px rows above may hold stray stereo speckles)
-            cnv = cs[3]
-            lo = np.maximum(rr - max_gap_px, 0)
-            n_above = cnv[rr, cols] - cnv[lo, cols]
-            unseen = (np.isfinite(zp) & (n_above <= 0.1 * max_gap_px)
-                      & (rr > max_gap_px + span_px) & (zp <= unseen_max_depth_m))
-            cand |= unseen
-        else:
-            unseen = np.zeros_like(cand)
-    cv, cu = np.nonzero(cand)
-    # flatness tests only at the (few) candidates
-    cunseen = unseen[cv, cu]
-    cq = np.where(cunseen, 0, q[cv, cu])
-    pv = cv + span_px
-    s = np.maximum(np.asarray(s_px, dtype=np.int32), 2) // 2
-    sp = s[pv, cu]
-    b1 = np.minimum(pv + 1 + sp, h)
-    below = cs[:, b1, cu] - cs[:, pv + 1, cu]  # (4, n) sums over rows pv+1 .. pv+sp
-    sq = s[cq, cu]
-    a0 = np.maximum(cq - sq, 0)
-    above = cs[:, cq, cu] - cs[:, a0, cu]  # (4, n) sums over rows cq-sq .. cq-1
-    nb, na = below[1], above[1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        mean_below = below[0] / nb
-        mean_above_q = above[0] / na
-        far_ok = (na >= 0.5 * sq) & (mean_above_q < far_flat_max)
-        if far_unmeasured:
-            # test 4': the far side has depth but no usable orientation (a stack of tread
-            # slivers, each a depth discontinuity); accept it if it keeps falling away
-            nh = above[3]
-            mean_h_above = above[2] / nh
-            far_ok |= ((na < 0.5 * sq) & (nh >= 0.5 * sq)
-                       & (mean_h_above <= hgt[cq, cu] - 0.5 * min_step_m))
-        # near side measured over half its window; at the bottom of the image (the walker's
-        # next step) over half of the rows that are left, and at least 3
-        avail = b1 - pv - 1
-        near_ok = (nb >= 0.5 * avail) & (nb >= np.minimum(sp, 3))
-        ok = near_ok & (mean_below < flat_max) & (cunseen | far_ok)
-    cond = np.zeros((h, w), dtype=bool)
-    cond[pv[ok], cu[ok]] = True
+    half = (np.maximum(np.asarray(s_px, dtype=np.int32), 2) // 2).astype(np.int32)
+    f32 = np.float32
+    cond, unseen, dq, cs = _discontinuities(
+        z, hgt, idl, half, f32(min_step_m), f32(min_jump_m), f32(rel_jump), f32(flat_max),
+        f32(far_flat_max), f32(jump_z2), int(span_px), int(max_gap_px),
+        f32(unseen_max_depth_m), bool(far_unmeasured))
+    smooth = np.zeros((h, w), dtype=bool)
+    diff = np.full((h, w), -np.inf, dtype=np.float32)
     if smooth_step:
-        cond |= _height_steps(cs, hgt, valid, s, min_step_m, flat_max, far_flat_max)
-    mask[0] = cond[0]
-    mask[1:] = cond[1:] & ~cond[:-1]
-    # the bottom of a run longer than one discontinuity's (span_px + 1 rows): seen from the top
-    # of a steep flight the nosings below project a few rows apart, every row of the stack is
-    # "behind and lower" than the one below it, and the top of the run is the far-most nosing;
-    # the nearest one -- the first drop the walker meets -- is the bottom of the run
-    long_run = cond.copy()
-    for k in range(1, span_px + 2):
-        long_run[k:] &= cond[:-k]
-        long_run[:k] = False
-    mask[:-1] |= long_run[:-1] & ~cond[1:]
-    mask[-1] |= long_run[-1]
-    mv, mu = np.nonzero(mask)
-    known = ~unseen[mv - span_px, mu]
-    drop_out[mv[known], mu[known]] = hgt[mv[known], mu[known]] - hq[mv[known] - span_px,
-                                                                      mu[known]]
+        smooth, diff = _height_steps(cs, hgt, half, min_step_m, flat_max, far_flat_max)
+    _runs(cond, smooth, unseen, dq, diff, int(span_px), mask, drop_out)
     return mask, drop_out
 
 
-def _stacked_cumsum(i_delta: np.ndarray, dvalid: np.ndarray, hgt: np.ndarray,
-                    valid: np.ndarray) -> np.ndarray:
-    """(4, H + 1, W) float32 column cumulative sums with a leading zero row of I_δ, its valid
-    count, the height and the depth-valid count (invalid values count as 0)."""
-    h, w = hgt.shape
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _discontinuities(z: np.ndarray, hgt: np.ndarray, idl: np.ndarray, half: np.ndarray,
+                     min_step: np.float32, min_jump: np.float32, rel_jump: np.float32,
+                     flat_max: np.float32, far_flat_max: np.float32, jump_z2: np.float32,
+                     span: int, max_gap: int, unseen_max: np.float32,
+                     far_unmeasured: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                    np.ndarray]:
+    """Tests 1-4, 4' and the unseen kind at every pixel p (row v >= span).
+
+    Returns ``cond`` (bool, the pixel passes), ``unseen`` (bool, it passes as an unseen drop),
+    ``drop`` (float32, ``height_p - height_q`` where q exists, else NaN) and the stacked
+    column cumulative sums ``cs`` (4, H + 1, W) float32 with a leading zero row: I_δ, its valid
+    count, the height and the depth-valid count (invalid values count as 0). All arithmetic is
+    float32, as in the array expressions of the method."""
+    h, w = z.shape
     cs = np.zeros((4, h + 1, w), dtype=np.float32)
-    x = np.where(dvalid, i_delta, np.float32(0.0))
-    np.cumsum(x, axis=0, out=cs[0, 1:])
-    np.cumsum(dvalid, axis=0, out=cs[1, 1:], dtype=np.float32)
-    np.copyto(x, hgt, casting="unsafe")
-    x[~valid] = 0.0
-    np.cumsum(x, axis=0, out=cs[2, 1:])
-    np.cumsum(valid, axis=0, out=cs[3, 1:], dtype=np.float32)
-    return cs
+    last = np.full(w, -1, dtype=np.int64)
+    qrow = np.full((h, w), -1, dtype=np.int64)  # last valid row at or above each row
+    for v in range(h):
+        for u in range(w):
+            x = idl[v, u]
+            dv = np.isfinite(x)
+            zz = z[v, u]
+            hh = hgt[v, u]
+            ok = np.isfinite(zz) and np.isfinite(hh)
+            cs[0, v + 1, u] = cs[0, v, u] + (x if dv else np.float32(0.0))
+            cs[1, v + 1, u] = cs[1, v, u] + (np.float32(1.0) if dv else np.float32(0.0))
+            cs[2, v + 1, u] = cs[2, v, u] + (hh if ok else np.float32(0.0))
+            cs[3, v + 1, u] = cs[3, v, u] + (np.float32(1.0) if ok else np.float32(0.0))
+            if ok:
+                last[u] = v
+            qrow[v, u] = last[u]
+    cond = np.zeros((h, w), dtype=np.bool_)
+    unseen = np.zeros((h, w), dtype=np.bool_)
+    drop = np.full((h, w), np.nan, dtype=np.float32)
+    half_step = np.float32(0.5) * min_step
+    for p in range(span, h):
+        for u in range(w):
+            zp = z[p, u]
+            hp = hgt[p, u]
+            q = qrow[p - span, u]
+            cand = False
+            if q >= 0:
+                drop[p, u] = hp - hgt[q, u]
+                zq = z[q, u]
+                lim = max(max(rel_jump * zp, min_jump), jump_z2 * zp * zp)
+                cand = ((p - q) <= max_gap + span and zq - zp > lim
+                        and hp - hgt[q, u] >= min_step)
+            is_unseen = False
+            if unseen_max > 0:
+                lo = max(p - max_gap, 0)
+                n_above = cs[3, p, u] - cs[3, lo, u]
+                is_unseen = (np.isfinite(zp) and n_above <= 0.1 * max_gap
+                             and p > max_gap + span and zp <= unseen_max)
+            if not (cand or is_unseen):
+                continue
+            cq = 0 if is_unseen else q
+            sp = half[p, u]
+            b1 = min(p + 1 + sp, h)
+            nb = cs[1, b1, u] - cs[1, p + 1, u]
+            mean_below = (cs[0, b1, u] - cs[0, p + 1, u]) / nb
+            sq = half[cq, u]
+            a0 = max(cq - sq, 0)
+            na = cs[1, cq, u] - cs[1, a0, u]
+            mean_above = (cs[0, cq, u] - cs[0, a0, u]) / na
+            far_ok = na >= 0.5 * sq and mean_above < far_flat_max
+            if far_unmeasured and not far_ok:
+                nh = cs[3, cq, u] - cs[3, a0, u]
+                mean_h = (cs[2, cq, u] - cs[2, a0, u]) / nh
+                far_ok = (na < 0.5 * sq and nh >= 0.5 * sq
+                          and mean_h <= hgt[cq, u] - half_step)
+            avail = b1 - p - 1
+            near_ok = nb >= 0.5 * avail and nb >= min(sp, 3)
+            if near_ok and mean_below < flat_max and (is_unseen or far_ok):
+                cond[p, u] = True
+                unseen[p, u] = is_unseen
+    return cond, unseen, drop, cs
 
 
-def _height_steps(cs: np.ndarray, hgt: np.ndarray, valid: np.ndarray, half: np.ndarray,
-                  min_step_m: float, flat_max: float, far_flat_max: float) -> np.ndarray:
+def _height_steps(cs: np.ndarray, hgt: np.ndarray, half: np.ndarray, min_step_m: float,
+                  flat_max: float, far_flat_max: float) -> tuple[np.ndarray, np.ndarray]:
     """Steps down in the column height profile (mean below - mean above >= min_step_m).
 
-    ``cs`` is the stacked cumulative sum of :func:`_stacked_cumsum`. The window means are
+    ``cs`` is the stacked cumulative sum of :func:`_discontinuities`. The window means are
     evaluated only where the height range over the largest window (±max k rows) reaches
     ``min_step_m``, a necessary condition (a mean difference never exceeds the range), which
-    leaves out the floor and every other flat surface."""
+    leaves out the floor and every other flat surface. Returns the step pixels after
+    non-maximum suppression along the column and the mean difference (-inf elsewhere)."""
     h, w = hgt.shape
     k_img = np.maximum(half, 2)
     kmax = int(k_img.max()) if k_img.size else 2
+    valid = np.isfinite(hgt)
     hi = np.where(valid, hgt, np.float32(-np.inf)).astype(np.float32)
     lo = np.where(valid, hgt, np.float32(np.inf)).astype(np.float32)
     ker = np.ones((2 * kmax + 1, 1), np.uint8)
     rng = cv2.dilate(hi, ker, borderType=cv2.BORDER_CONSTANT, borderValue=-np.inf)
     rng -= cv2.erode(lo, ker, borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
-    with np.errstate(invalid="ignore"):
-        pv, pu = np.nonzero(valid & (rng >= min_step_m))
-    out = np.zeros((h, w), dtype=bool)
-    if pv.size == 0:
-        return out
-    k = k_img[pv, pu]
-    a0 = np.maximum(pv - k, 0)
-    b1 = np.minimum(pv + 1 + k, h)
-    above = cs[:, pv, pu] - cs[:, a0, pu]
-    below = cs[:, b1, pu] - cs[:, pv + 1, pu]
-    ia_, ina, ha, na = above
-    ib_, inb, hb, nb = below
-    with np.errstate(divide="ignore", invalid="ignore"):
-        mb, ma = hb / nb, ha / na
-        diff = mb - ma
-        # p itself must lie on the ramp (half-way in height): at a sharp discontinuity no pixel
-        # does, and the discontinuity tests above locate that edge exactly
-        ok = ((na >= 0.5 * k) & (nb >= 0.5 * k) & (inb >= 0.5 * k) & (ina >= 0.5 * k)
-              & (ib_ / inb < flat_max) & (ia_ / ina < far_flat_max) & (diff >= min_step_m)
-              & (np.abs(hgt[pv, pu] - 0.5 * (ma + mb)) <= 0.25 * diff))
-    if not ok.any():
-        return out
-    d = np.full((h, w), -np.inf, dtype=np.float32)
-    d[pv[ok], pu[ok]] = diff[ok]
-    out[pv[ok], pu[ok]] = True
-    from scipy.ndimage import maximum_filter1d
+    f32 = np.float32
+    out, d, ks, n = _smooth_kernel(cs, hgt, k_img, rng, f32(min_step_m), f32(flat_max),
+                                   f32(far_flat_max))
+    if n == 0:
+        return out, d
+    kk = int(max(3, 2 * int(np.median(ks[:n])) + 1))
+    return out & (d >= cv2.dilate(d, np.ones((kk, 1), np.uint8),
+                                  borderType=cv2.BORDER_REPLICATE)), d
 
-    kk = int(max(3, 2 * int(np.median(k[ok])) + 1))
-    return out & (d >= maximum_filter1d(d, size=kk, axis=0, mode="nearest"))
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _smooth_kernel(cs: np.ndarray, hgt: np.ndarray, k_img: np.ndarray, rng: np.ndarray,
+                   min_step: np.float32, flat_max: np.float32,
+                   far_flat_max: np.float32) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """The window tests of the smoothed-step kind at every pixel whose height range reaches
+    ``min_step`` (float32). Returns the passing pixels, their mean difference (-inf
+    elsewhere), the window half sizes of the passing pixels (first ``n``) and ``n``."""
+    h, w = hgt.shape
+    out = np.zeros((h, w), dtype=np.bool_)
+    d = np.full((h, w), -np.inf, dtype=np.float32)
+    ks = np.empty(h * w, dtype=np.int64)
+    n = 0
+    for p in range(h):
+        for u in range(w):
+            hp = hgt[p, u]
+            if not (np.isfinite(hp) and rng[p, u] >= min_step):
+                continue
+            k = k_img[p, u]
+            a0 = max(p - k, 0)
+            b1 = min(p + 1 + k, h)
+            ia = cs[0, p, u] - cs[0, a0, u]
+            ina = cs[1, p, u] - cs[1, a0, u]
+            ha = cs[2, p, u] - cs[2, a0, u]
+            na = cs[3, p, u] - cs[3, a0, u]
+            ib = cs[0, b1, u] - cs[0, p + 1, u]
+            inb = cs[1, b1, u] - cs[1, p + 1, u]
+            hb = cs[2, b1, u] - cs[2, p + 1, u]
+            nb = cs[3, b1, u] - cs[3, p + 1, u]
+            if not (na >= 0.5 * k and nb >= 0.5 * k and inb >= 0.5 * k and ina >= 0.5 * k):
+                continue
+            mb = hb / nb
+            ma = ha / na
+            diff = mb - ma
+            if (ib / inb < flat_max and ia / ina < far_flat_max and diff >= min_step
+                    and abs(hp - np.float32(0.5) * (ma + mb)) <= np.float32(0.25) * diff):
+                out[p, u] = True
+                d[p, u] = diff
+                ks[n] = k
+                n += 1
+    return out, d, ks, n
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _runs(cond: np.ndarray, smooth: np.ndarray, unseen: np.ndarray, dq: np.ndarray,
+          diff: np.ndarray, span: int, mask: np.ndarray, drop_out: np.ndarray) -> None:
+    """Top pixel of every run of ``cond | smooth`` in a column, and the bottom pixel of a run
+    longer than ``span + 1`` rows (in place), with their drop heights."""
+    h, w = cond.shape
+    for u in range(w):
+        run = 0
+        for v in range(h):
+            c = cond[v, u] or smooth[v, u]
+            if not c:
+                run = 0
+                continue
+            run += 1
+            last = v == h - 1 or not (cond[v + 1, u] or smooth[v + 1, u])
+            if run == 1 or (last and run > span + 1):
+                mask[v, u] = True
+                if cond[v, u]:
+                    if not unseen[v, u]:
+                        drop_out[v, u] = dq[v, u]
+                else:
+                    drop_out[v, u] = diff[v, u]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _line_chains(x: np.ndarray, y: np.ndarray, reach_px: float, across_px: float, min_px: int,
+                 angle_step_deg: float, out: np.ndarray) -> int:
+    """Label the points (x, y) of one region by the parallel lines they lie on (in place).
+
+    The direction of the lines is the one whose projection profile across it -- the histogram
+    of t = -x sin θ + y cos θ in 1 px bins -- is the most peaked (largest sum of squared bin
+    counts; the projection-profile criterion of document skew estimation). Each point climbs
+    the 3-bin smoothed profile to its local maximum; points within ``across_px`` of that
+    maximum form one line, which is cut where consecutive points along it are more than
+    ``reach_px`` apart. Chains with at least ``min_px`` points get labels 1, 2, ... in
+    ``out``; the others stay 0. Returns the number of chains."""
+    k = x.shape[0]
+    best_score = -1.0
+    best_th = 0.0
+    n_ang = int(170.0 / angle_step_deg) + 1
+    tmin0 = 1e18
+    for i in range(k):
+        tmin0 = min(tmin0, x[i])
+    for ia in range(n_ang):
+        th = np.deg2rad(-85.0 + ia * angle_step_deg)
+        sn, cs = np.sin(th), np.cos(th)
+        tmin = 1e18
+        tmax = -1e18
+        for i in range(k):
+            t = -x[i] * sn + y[i] * cs
+            tmin = min(tmin, t)
+            tmax = max(tmax, t)
+        nb = int(tmax - tmin) + 1
+        hist = np.zeros(nb, dtype=np.int64)
+        for i in range(k):
+            hist[int(-x[i] * sn + y[i] * cs - tmin)] += 1
+        score = 0.0
+        for j in range(nb):
+            score += float(hist[j]) * float(hist[j])
+        if score > best_score:
+            best_score = score
+            best_th = th
+    sn, cs = np.sin(best_th), np.cos(best_th)
+    t = -x * sn + y * cs
+    s = x * cs + y * sn
+    tmin = t.min()
+    nb = int(t.max() - tmin) + 1
+    hist = np.zeros(nb + 2, dtype=np.int64)
+    for i in range(k):
+        hist[int(t[i] - tmin) + 1] += 1
+    sm = np.zeros(nb + 2, dtype=np.int64)
+    for j in range(1, nb + 1):
+        sm[j] = hist[j - 1] + hist[j] + hist[j + 1]
+    peak = np.empty(k, dtype=np.int64)
+    for i in range(k):
+        j = int(t[i] - tmin) + 1
+        while True:
+            if sm[j + 1] > sm[j]:
+                j += 1
+            elif sm[j - 1] > sm[j]:
+                j -= 1
+            else:
+                break
+        peak[i] = j
+    n = 0
+    order = np.argsort(s)
+    # per peak, the points in order along the line, cut at gaps
+    last_s = np.full(nb + 2, -1e18)
+    cur = np.zeros(nb + 2, dtype=np.int64)
+    tmp = np.zeros(k, dtype=np.int64)
+    nchain = 0
+    for idx in range(k):
+        i = order[idx]
+        j = peak[i]
+        # centre of the peak: the mean t of its 3 bins
+        c = tmin + (j - 1) + 0.5
+        if abs(t[i] - c) > across_px + 0.5:
+            continue
+        if s[i] - last_s[j] > reach_px or cur[j] == 0:
+            nchain += 1
+            cur[j] = nchain
+        last_s[j] = s[i]
+        tmp[i] = cur[j]
+    size = np.zeros(nchain + 1, dtype=np.int64)
+    for i in range(k):
+        size[tmp[i]] += 1
+    ids = np.zeros(nchain + 1, dtype=np.int64)
+    for i in range(k):
+        c = tmp[i]
+        if c > 0 and size[c] >= min_px:
+            if ids[c] == 0:
+                n += 1
+                ids[c] = n
+            out[i] = ids[c]
+    return n
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _split_lines(labels: np.ndarray, n: int, stride: int, reach_px: float, across_px: float,
+                 min_px: int, angle_step_deg: float) -> tuple[np.ndarray, int]:
+    """Split every region of ``labels`` into the line chains of :func:`_line_chains`, in
+    full-resolution pixel coordinates (columns ``stride`` apart). Returns int32 labels and
+    their count (renumbered in order of the old labels)."""
+    h, w = labels.shape
+    cnt = np.zeros(n + 2, dtype=np.int64)
+    for v in range(h):
+        for u in range(w):
+            cnt[labels[v, u] + 1] += 1
+    start = np.zeros(n + 2, dtype=np.int64)
+    for r in range(1, n + 1):
+        start[r + 1] = start[r] + cnt[r + 1]
+    m = start[n + 1]
+    pv = np.empty(m, dtype=np.int64)
+    pu = np.empty(m, dtype=np.int64)
+    fill = start.copy()
+    for v in range(h):
+        for u in range(w):
+            r = labels[v, u]
+            if r > 0:
+                pv[fill[r]] = v
+                pu[fill[r]] = u
+                fill[r] += 1
+    out = np.zeros((h, w), dtype=np.int32)
+    n_out = 0
+    for r in range(1, n + 1):
+        a, b = start[r], start[r + 1]
+        if b - a < min_px:
+            continue
+        x = pu[a:b].astype(np.float64) * stride
+        y = pv[a:b].astype(np.float64)
+        lab = np.zeros(b - a, dtype=np.int64)
+        nc = _line_chains(x, y, reach_px, across_px, min_px, angle_step_deg, lab)
+        for i in range(b - a):
+            if lab[i] > 0:
+                out[pv[a + i], pu[a + i]] = n_out + lab[i]
+        n_out += nc
+    return out, n_out
 
 
 def drop_segments(depth_m: np.ndarray, height_m: np.ndarray, i_delta: np.ndarray,
@@ -305,12 +477,69 @@ def drop_segments(depth_m: np.ndarray, height_m: np.ndarray, i_delta: np.ndarray
     # before following borders
     dmask &= near
     kw = max(3, 7 // st)
-    dm = cv2.dilate(dmask.astype(np.uint8), np.ones((1, kw), np.uint8)).astype(bool)
-    labels, n = label_regions(dm, max(1, th.min_region_px // (2 * st)))
-    labels[~dmask] = 0
+    min_px = max(1, th.min_region_px // (2 * st))
+    if th.drop_split_across_px > 0:
+        r = max(1, int(th.drop_group_radius_px) // st)
+        dm = cv2.dilate(dmask.astype(np.uint8), np.ones((3, 2 * r + 1), np.uint8)).astype(bool)
+        labels, n = label_regions(dm, min_px)
+        labels[~dmask] = 0
+        if n:
+            labels, n = _split_lines(labels, n, st, float(th.drop_line_reach_px),
+                                     float(th.drop_split_across_px), min_px, 0.5)
+    else:
+        dm = cv2.dilate(dmask.astype(np.uint8), np.ones((1, kw), np.uint8)).astype(bool)
+        labels, n = label_regions(dm, min_px)
+        labels[~dmask] = 0
     dcost = np.where(dmask, 1.0 / (1.0 + np.nan_to_num(dstep, nan=0.0)), np.nan)
     pieces = unstride(region_pieces(labels, n, dcost, th.rdp_epsilon_px, th.min_piece_px,
                                     subpixel=False), st)
     segments = pieces_to_segments(pieces, "drop", points3d, gravity_unit, floor_h, th, camera,
                                   s_px, st)
-    return segments, dmask
+    by_ends = {(pc.uv0, pc.uv1): pc for pc in pieces}
+    out = []
+    for seg in segments:
+        pc = by_ends.get((seg.uv0, seg.uv1))
+        out.append(replace(seg, drop_height_m=None if pc is None else
+                           segment_drop_height(pc.points_uv, dstep, st)))
+    return out, dmask
+
+
+def segment_drop_height(points_uv: np.ndarray, drop_m: np.ndarray, stride: int,
+                        window_m: float = 0.06) -> float | None:
+    """Drop height (m) of one drop segment: the mode of the heights at its chain points.
+
+    The per-pixel heights along a nosing are mostly one riser, but where the far side is a
+    stack of tread slivers (a steep flight seen from its top) some pixels measure down to the
+    tread after the next. The estimate is therefore the median of the densest ``window_m``-wide
+    interval of the values (a shorth-style mode), which equals the median for the unimodal
+    heights of a kerb.
+
+    Parameters
+    ----------
+    points_uv : ndarray, shape (N, 2)
+        Chain points (u, v) in full-resolution pixels (the mask pixels the segment was fitted
+        to).
+    drop_m : ndarray, shape (H, W / stride)
+        Per-pixel drop height from :func:`drop_mask` (NaN where unknown).
+    stride : int
+        Column stride of ``drop_m``.
+    window_m : float
+        Width of the densest interval (m).
+
+    Returns
+    -------
+    float or None
+        The estimate (m, > 0); None if no chain point has a finite, positive height (a drop
+        whose far side is unseen).
+    """
+    h, w = drop_m.shape
+    v = np.clip(np.rint(points_uv[:, 1]).astype(np.int64), 0, h - 1)
+    u = np.clip(np.rint(points_uv[:, 0] / stride).astype(np.int64), 0, w - 1)
+    d = drop_m[v, u]
+    d = np.sort(d[np.isfinite(d) & (d > 0)])
+    if d.size == 0:
+        return None
+    # for each value, how many values lie in [d_i, d_i + window_m]; the first densest interval
+    end = np.searchsorted(d, d + window_m, side="right")
+    i = int(np.argmax(end - np.arange(d.size)))
+    return float(np.median(d[i:end[i]]))

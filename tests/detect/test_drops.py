@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
-from assistant.detect.drops import drop_mask
+from assistant.detect.drops import drop_mask, segment_drop_height
 from assistant.detect.edges import detect_edges
 from assistant.settings import EdgeThresholds
 from tests.detect.stair_scene import (
@@ -191,3 +192,289 @@ def test_drop_at_the_bottom_of_the_image_is_found() -> None:
                        floor_height_m=1.6)
     errs = [match_edge(s.p0, s.p1, tc) for s in res.segments if s.kind == "drop"]
     assert errs and min(errs)[0] < 0.02 and min(errs)[1] < 3.0
+
+
+@pytest.mark.parametrize("riser", [0.10, 0.15])
+def test_kerb_down_drop_height(riser: float) -> None:
+    """A kerb down 3 m ahead, seen with 0.3 % depth noise: the drop segment carries the kerb's
+    height to within 2 cm."""
+    T = camera_pose(1.6, 25.0)
+    kerb = [(2, 0.0, (-20.0, 20.0), (-20.0, 3.0)), (1, 3.0, (-20.0, 20.0), (-riser, 0.0)),
+            (2, -riser, (-20.0, 20.0), (3.0, 40.0))]
+    res = detect_edges(render(kerb, T, noise_rel=0.003, seed=11), gravity_cam(T), CAMERA, TH,
+                       floor_height_m=1.6)
+    tc = to_camera(np.array([[-1.0, 3.0, 0.0], [1.0, 3.0, 0.0]]), T)
+    d = [s for s in res.segments if s.kind == "drop" and match_edge(s.p0, s.p1, tc)[0] < 0.03]
+    assert d
+    for s in d:
+        assert s.drop_height_m is not None and s.drop_height_m == pytest.approx(riser, abs=0.02)
+    # the other kinds carry no drop height
+    assert all(s.drop_height_m is None for s in res.segments if s.kind != "drop")
+
+
+def test_oblique_flight_from_its_top_nosings_are_separate_lines() -> None:
+    """A down flight (riser 0.18 m, tread 0.26 m) seen 1.2 m before its top, yawed 45 degrees:
+    the nosings are parallel diagonal lines about 5 rows apart, which one connected region
+    would merge. Every nosing within 4 m must be its own drop segment (within 3 cm and
+    3 degrees), with a drop height of one riser (± 3 cm)."""
+    rects, edges = stairs("down", n=10, riser=0.18, tread=0.26, y0=1.2, width=2.0)
+    T = camera_pose(1.75, 40.0, yaw_deg=45.0)
+    res = detect_edges(render(rects, T, noise_rel=0.004, seed=3), gravity_cam(T), CAMERA, TH,
+                       floor_height_m=1.75)
+    drops = [s for s in res.segments if s.kind == "drop"]
+    n = 0
+    for e, _ in edges:
+        tc = to_camera(e, T)
+        if tc[:, 2].mean() > 4.0:
+            continue
+        n += 1
+        pos, ang = min(match_edge(s.p0, s.p1, tc) for s in drops)
+        assert pos < 0.03 and ang < 3.0
+    assert n >= 6
+    heights = [s.drop_height_m for s in drops if s.drop_height_m is not None]
+    assert len(heights) >= n
+    assert np.median(heights) == pytest.approx(0.18, abs=0.02)
+    assert np.all(np.abs(np.array(heights) - 0.18) < 0.03)
+
+
+def test_segment_drop_height_is_the_mode() -> None:
+    """Most chain points measure one riser (0.17 m); a third measure two (a stack of slivers
+    beyond): the estimate is the riser, not the median of all points. No finite height: None."""
+    rng = np.random.default_rng(0)
+    drop = np.full((50, 40), np.nan, np.float32)
+    drop[20, :] = 0.17 + rng.normal(0.0, 0.01, 40)
+    drop[20, ::3] = 0.34 + rng.normal(0.0, 0.01, 14)
+    pts = np.stack([np.arange(40) * 2.0, np.full(40, 20.0)], axis=1)
+    assert segment_drop_height(pts, drop, 2) == pytest.approx(0.17, abs=0.01)
+    drop[20, :] = 0.34
+    drop[20, :30] = 0.17
+    assert segment_drop_height(pts, drop, 2) == pytest.approx(0.17, abs=1e-6)
+    assert segment_drop_height(pts + [[0.0, 5.0]], drop, 2) is None
+
+
+# --------------------------------------------------------------------------------------------
+# The compiled drop_mask must equal the vectorised numpy implementation it replaced.
+
+def _reference_drop_mask(depth_m: np.ndarray, height_m: np.ndarray, i_delta: np.ndarray,
+              s_px: np.ndarray, *, min_step_m: float = 0.08, min_jump_m: float = 0.05,
+              rel_jump: float = 0.03, flat_max: float = 0.25, far_flat_max: float = 0.6,
+              jump_z2: float = 0.0, span_px: int = 2,
+              max_gap_px: int = 40, unseen_max_depth_m: float = 0.0,
+              smooth_step: bool = False,
+              far_unmeasured: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """The vectorised numpy implementation that the compiled kernels replaced (same
+    arithmetic, float32)."""
+    z = np.asarray(depth_m, dtype=np.float32)
+    hgt = np.asarray(height_m, dtype=np.float32)
+    h, w = z.shape
+    valid = np.isfinite(z) & np.isfinite(hgt)
+    dvalid = np.isfinite(i_delta)
+    rows = np.arange(h, dtype=np.int32)[:, None]
+    cols = np.arange(w, dtype=np.int32)[None, :]
+    # last valid row at or above each row (-1 if none), then q for every row v >= span_px
+    last_valid = np.where(valid, rows, np.int32(-1)).astype(np.int32)
+    np.maximum.accumulate(last_valid, axis=0, out=last_valid)
+    mask = np.zeros((h, w), dtype=bool)
+    drop_out = np.full((h, w), np.nan, dtype=np.float32)
+    if h <= span_px:
+        return mask, drop_out
+    # one stacked column cumulative sum (leading zero row) serves every window mean below:
+    # channels I_δ sum, I_δ count, height sum, depth count
+    cs = _reference_stacked_cumsum(i_delta, dvalid, hgt, valid)
+    q = last_valid[:-span_px]  # q for rows span_px .. h-1
+    zp = z[span_px:]
+    hp = hgt[span_px:]
+    qi = (np.maximum(q, 0) * w + cols).ravel()
+    zq = np.take(z.ravel(), qi).reshape(q.shape)
+    hq = np.take(hgt.ravel(), qi).reshape(q.shape)
+    rr = rows[span_px:]
+    with np.errstate(invalid="ignore"):
+        jump_lim = np.maximum(np.maximum(np.float32(rel_jump) * zp, np.float32(min_jump_m)),
+                              np.float32(jump_z2) * zp * zp)
+        cand = ((q >= 0) & ((rr - q) <= max_gap_px + span_px)
+                & (zq - zp > jump_lim) & (hp - hq >= min_step_m))
+        if unseen_max_depth_m > 0:
+            # the floor ends and nothing is seen beyond although the floor's continuation would
+            # be well inside the sensor range: a drop whose far side is unseen
+            # (up to 10 % of the max_gap_px rows above may hold stray stereo speckles)
+            cnv = cs[3]
+            lo = np.maximum(rr - max_gap_px, 0)
+            n_above = cnv[rr, cols] - cnv[lo, cols]
+            unseen = (np.isfinite(zp) & (n_above <= 0.1 * max_gap_px)
+                      & (rr > max_gap_px + span_px) & (zp <= unseen_max_depth_m))
+            cand |= unseen
+        else:
+            unseen = np.zeros_like(cand)
+    cv, cu = np.nonzero(cand)
+    # flatness tests only at the (few) candidates
+    cunseen = unseen[cv, cu]
+    cq = np.where(cunseen, 0, q[cv, cu])
+    pv = cv + span_px
+    s = np.maximum(np.asarray(s_px, dtype=np.int32), 2) // 2
+    sp = s[pv, cu]
+    b1 = np.minimum(pv + 1 + sp, h)
+    below = cs[:, b1, cu] - cs[:, pv + 1, cu]  # (4, n) sums over rows pv+1 .. pv+sp
+    sq = s[cq, cu]
+    a0 = np.maximum(cq - sq, 0)
+    above = cs[:, cq, cu] - cs[:, a0, cu]  # (4, n) sums over rows cq-sq .. cq-1
+    nb, na = below[1], above[1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean_below = below[0] / nb
+        mean_above_q = above[0] / na
+        far_ok = (na >= 0.5 * sq) & (mean_above_q < far_flat_max)
+        if far_unmeasured:
+            # test 4': the far side has depth but no usable orientation (a stack of tread
+            # slivers, each a depth discontinuity); accept it if it keeps falling away
+            nh = above[3]
+            mean_h_above = above[2] / nh
+            far_ok |= ((na < 0.5 * sq) & (nh >= 0.5 * sq)
+                       & (mean_h_above <= hgt[cq, cu] - 0.5 * min_step_m))
+        # near side measured over half its window; at the bottom of the image (the walker's
+        # next step) over half of the rows that are left, and at least 3
+        avail = b1 - pv - 1
+        near_ok = (nb >= 0.5 * avail) & (nb >= np.minimum(sp, 3))
+        ok = near_ok & (mean_below < flat_max) & (cunseen | far_ok)
+    cond = np.zeros((h, w), dtype=bool)
+    cond[pv[ok], cu[ok]] = True
+    jump = cond.copy()
+    unseen_ok = np.zeros((h, w), dtype=bool)
+    unseen_ok[pv[ok], cu[ok]] = cunseen[ok]
+    diff = np.full((h, w), -np.inf, dtype=np.float32)
+    if smooth_step:
+        sm, diff = _reference_height_steps(cs, hgt, valid, s, min_step_m, flat_max,
+                                           far_flat_max)
+        cond |= sm
+    mask[0] = cond[0]
+    mask[1:] = cond[1:] & ~cond[:-1]
+    # the bottom of a run longer than one discontinuity's (span_px + 1 rows): seen from the top
+    # of a steep flight the nosings below project a few rows apart, every row of the stack is
+    # "behind and lower" than the one below it, and the top of the run is the far-most nosing;
+    # the nearest one -- the first drop the walker meets -- is the bottom of the run
+    long_run = cond.copy()
+    for k in range(1, span_px + 2):
+        long_run[k:] &= cond[:-k]
+        long_run[:k] = False
+    mask[:-1] |= long_run[:-1] & ~cond[1:]
+    mask[-1] |= long_run[-1]
+    dq = np.full((h, w), np.nan, dtype=np.float32)
+    dq[span_px:] = np.where(q >= 0, hp - hq, np.nan)
+    mv, mu = np.nonzero(mask)
+    j = jump[mv, mu]
+    known = j & ~unseen_ok[mv, mu]
+    drop_out[mv[known], mu[known]] = dq[mv[known], mu[known]]
+    drop_out[mv[~j], mu[~j]] = diff[mv[~j], mu[~j]]
+    return mask, drop_out
+
+
+def _reference_stacked_cumsum(i_delta: np.ndarray, dvalid: np.ndarray, hgt: np.ndarray,
+                    valid: np.ndarray) -> np.ndarray:
+    """(4, H + 1, W) float32 column cumulative sums with a leading zero row of I_δ, its valid
+    count, the height and the depth-valid count (invalid values count as 0)."""
+    h, w = hgt.shape
+    cs = np.zeros((4, h + 1, w), dtype=np.float32)
+    x = np.where(dvalid, i_delta, np.float32(0.0))
+    np.cumsum(x, axis=0, out=cs[0, 1:])
+    np.cumsum(dvalid, axis=0, out=cs[1, 1:], dtype=np.float32)
+    np.copyto(x, hgt, casting="unsafe")
+    x[~valid] = 0.0
+    np.cumsum(x, axis=0, out=cs[2, 1:])
+    np.cumsum(valid, axis=0, out=cs[3, 1:], dtype=np.float32)
+    return cs
+
+
+def _reference_height_steps(cs: np.ndarray, hgt: np.ndarray, valid: np.ndarray, half: np.ndarray,
+                            min_step_m: float, flat_max: float,
+                            far_flat_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """Steps down in the column height profile (mean below - mean above >= min_step_m).
+
+    ``cs`` is the stacked cumulative sum of :func:`_stacked_cumsum`. The window means are
+    evaluated only where the height range over the largest window (±max k rows) reaches
+    ``min_step_m``, a necessary condition (a mean difference never exceeds the range), which
+    leaves out the floor and every other flat surface."""
+    h, w = hgt.shape
+    k_img = np.maximum(half, 2)
+    kmax = int(k_img.max()) if k_img.size else 2
+    hi = np.where(valid, hgt, np.float32(-np.inf)).astype(np.float32)
+    lo = np.where(valid, hgt, np.float32(np.inf)).astype(np.float32)
+    ker = np.ones((2 * kmax + 1, 1), np.uint8)
+    rng = cv2.dilate(hi, ker, borderType=cv2.BORDER_CONSTANT, borderValue=-np.inf)
+    rng -= cv2.erode(lo, ker, borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
+    with np.errstate(invalid="ignore"):
+        pv, pu = np.nonzero(valid & (rng >= min_step_m))
+    out = np.zeros((h, w), dtype=bool)
+    if pv.size == 0:
+        return out, np.full((h, w), -np.inf, dtype=np.float32)
+    k = k_img[pv, pu]
+    a0 = np.maximum(pv - k, 0)
+    b1 = np.minimum(pv + 1 + k, h)
+    above = cs[:, pv, pu] - cs[:, a0, pu]
+    below = cs[:, b1, pu] - cs[:, pv + 1, pu]
+    ia_, ina, ha, na = above
+    ib_, inb, hb, nb = below
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mb, ma = hb / nb, ha / na
+        diff = mb - ma
+        # p itself must lie on the ramp (half-way in height): at a sharp discontinuity no pixel
+        # does, and the discontinuity tests above locate that edge exactly
+        ok = ((na >= 0.5 * k) & (nb >= 0.5 * k) & (inb >= 0.5 * k) & (ina >= 0.5 * k)
+              & (ib_ / inb < flat_max) & (ia_ / ina < far_flat_max) & (diff >= min_step_m)
+              & (np.abs(hgt[pv, pu] - 0.5 * (ma + mb)) <= 0.25 * diff))
+    d = np.full((h, w), -np.inf, dtype=np.float32)
+    if not ok.any():
+        return out, d
+    d[pv[ok], pu[ok]] = diff[ok]
+    out[pv[ok], pu[ok]] = True
+    from scipy.ndimage import maximum_filter1d
+
+    kk = int(max(3, 2 * int(np.median(k[ok])) + 1))
+    return out & (d >= maximum_filter1d(d, size=kk, axis=0, mode="nearest")), d
+
+
+
+def _inputs(z: np.ndarray, pitch: float = 30.0) -> tuple[np.ndarray, ...]:
+    from assistant.detect.matched_filter import window_px
+    from assistant.detect.normals import backproject, normals_from_depth
+    from assistant.detect.orientation import orientation_image
+
+    g = gravity_cam(camera_pose(1.6, pitch))
+    i = orientation_image(normals_from_depth(z, CAMERA), g)
+    hgt = -(backproject(z, CAMERA) @ g.astype(np.float32))
+    return z, hgt, i, window_px(CAMERA, 0.2, depth_m=z)
+
+
+def _equal_cases() -> list[tuple[np.ndarray, ...]]:
+    T = camera_pose(1.6, 30.0)
+    rects, _ = stairs("down", n=6)
+    flight = render(rects, T, noise_rel=0.004, seed=2)
+    kerb = [(2, 0.0, (-20.0, 20.0), (-20.0, 3.0)), (1, 3.0, (-20.0, 20.0), (-0.15, 0.0)),
+            (2, -0.15, (-20.0, 20.0), (3.0, 40.0))]
+    zk = render(kerb, T, noise_rel=0.002, seed=4)
+    smooth = cv2.GaussianBlur(np.nan_to_num(zk, nan=0.0), (1, 31), 0, sigmaY=6.0)
+    smooth[~np.isfinite(zk)] = np.nan
+    holes = flight.copy()
+    rng = np.random.default_rng(7)
+    holes[rng.random(holes.shape) < 0.2] = np.nan
+    holes[120:170, 100:200] = np.nan
+    return [_inputs(flight), _inputs(zk), _inputs(smooth), _inputs(holes)]
+
+
+def test_compiled_drop_mask_equals_numpy_reference() -> None:
+    kw = dict(min_step_m=TH.drop_min_step_m, min_jump_m=TH.drop_min_jump_m,
+              rel_jump=TH.drop_rel_jump, flat_max=TH.drop_near_flat_max,
+              far_flat_max=TH.drop_far_flat_max, jump_z2=TH.drop_jump_z2,
+              span_px=TH.drop_span_px, max_gap_px=TH.drop_max_gap_px,
+              unseen_max_depth_m=TH.drop_unseen_max_depth_m, smooth_step=True)
+    n_smooth = 0
+    for args in _equal_cases():
+        for far_unmeasured in (True, False):
+            m0, d0 = _reference_drop_mask(*args, **kw, far_unmeasured=far_unmeasured)
+            m1, d1 = drop_mask(*args, **kw, far_unmeasured=far_unmeasured)
+            assert m0.sum() > 20
+            np.testing.assert_array_equal(m1, m0)
+            np.testing.assert_array_equal(d1, d0)  # NaN where NaN, bit-equal elsewhere
+        n_smooth += int(_reference_height_steps(
+            _reference_stacked_cumsum(args[2], np.isfinite(args[2]), args[1],
+                                      np.isfinite(args[0])),
+            args[1], np.isfinite(args[0]), np.maximum(args[3], 2) // 2, TH.drop_min_step_m,
+            TH.drop_near_flat_max, TH.drop_far_flat_max)[0].sum())
+    assert n_smooth > 0  # the smoothed-step kind was exercised

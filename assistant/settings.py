@@ -214,6 +214,14 @@ class EscalatorThresholds:
                                        doc="min distance between static corners")
     max_step_px: float = _c(12.0, lo=1.0, hi=200.0,
                             doc="largest own motion of the steps per frame (KLT crop margin)")
+    slope_window_s: float = _c(3.0, lo=0.1, hi=30.0,
+                               doc="a region's inclines are remembered this long")
+    flight_share: float = _c(0.3, lo=0.0, hi=1.0,
+                             doc="share of those frames that must be inclined for a flight")
+    min_t: float = _c(3.0, lo=0.0, hi=100.0,
+                      doc="t statistic of the window's mean rate needed to call steps moving")
+    flow_veto: bool = _c(False, doc="the Farneback second opinion may veto a moving verdict "
+                         "(off: on repetitive step texture it is unreliable, see issue 5)")
 
 
 @dataclass(frozen=True)

@@ -179,6 +179,70 @@ def ego_pnp(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np.ndarray, K: 
     return rvec, tvec, len(inl)
 
 
+def ego_gyro_translation(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np.ndarray,
+                         K: np.ndarray, gyro_radps: np.ndarray, dt_s: float, reproj_px: float,
+                         min_points: int = 4, iterations: int = 40, seed: int = 0
+                         ) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """The walker's rigid motion with the rotation from the gyro and only the translation
+    fitted to static corners with depth (3 unknowns, linear): works with far fewer static
+    points than a full PnP, e.g. at the foot of an escalator where the steps fill the view.
+
+    A static point X (previous camera) is seen at ``X' = R^T X + t`` with ``R = exp([w dt]x)``;
+    with the tracked normalised position (x, y) of X', ``t_x - x t_z = x (R^T X)_z - (R^T X)_x``
+    and the same for y. RANSAC over pairs of points (``iterations``, inliers within
+    ``reproj_px``), then least squares on the inliers.
+
+    Returns (rvec, tvec, number of inliers) like :func:`ego_pnp`, or None.
+    """
+    X = backproject(bg_prev, depth_prev, K)
+    ok = np.isfinite(X).all(axis=1)
+    if ok.sum() < min_points:
+        return None
+    rvec = np.asarray(gyro_radps, dtype=np.float64).reshape(3) * float(dt_s)
+    R, _ = cv2.Rodrigues(rvec)
+    Rt = R.T
+    Y = X[ok] @ Rt.T  # R^T X for every point
+    q = bg_cur[ok].astype(np.float64)
+    xn = (q[:, 0] - K[0, 2]) / K[0, 0]
+    yn = (q[:, 1] - K[1, 2]) / K[1, 1]
+    n = len(q)
+    A = np.zeros((2 * n, 3))
+    A[0::2, 0] = 1.0
+    A[0::2, 2] = -xn
+    A[1::2, 1] = 1.0
+    A[1::2, 2] = -yn
+    b = np.empty(2 * n)
+    b[0::2] = xn * Y[:, 2] - Y[:, 0]
+    b[1::2] = yn * Y[:, 2] - Y[:, 1]
+
+    def residual_px(t: np.ndarray) -> np.ndarray:
+        Z = Y + t
+        z = np.where(Z[:, 2] > 1e-6, Z[:, 2], np.nan)
+        du = K[0, 0] * (Z[:, 0] / z - xn)
+        dv = K[1, 1] * (Z[:, 1] / z - yn)
+        return np.hypot(du, dv)
+
+    rng = np.random.default_rng(seed)
+    best: np.ndarray | None = None
+    best_n = -1
+    for _ in range(iterations):
+        i, j = rng.choice(n, 2, replace=False)
+        rows = [2 * i, 2 * i + 1, 2 * j, 2 * j + 1]
+        t, *_ = np.linalg.lstsq(A[rows], b[rows], rcond=None)
+        inl = residual_px(t) < reproj_px
+        if int(inl.sum()) > best_n:
+            best_n, best = int(inl.sum()), inl
+    if best is None or best_n < min_points:
+        return None
+    rows = np.repeat(np.flatnonzero(best) * 2, 2) + np.tile([0, 1], best_n)
+    t, *_ = np.linalg.lstsq(A[rows], b[rows], rcond=None)
+    inl = residual_px(t) < reproj_px
+    if int(inl.sum()) < min_points:
+        return None
+    rv, _ = cv2.Rodrigues(Rt)
+    return rv.reshape(3, 1), t.reshape(3, 1), int(inl.sum())
+
+
 def gyro_homography(K: np.ndarray, gyro_radps: np.ndarray, dt_s: float) -> np.ndarray:
     """Image motion of static far points when the camera turns by ``gyro_radps * dt_s``.
 
@@ -401,7 +465,8 @@ class WalkerMotion:
     """The walker's own motion between two frames, as seen by static points.
 
     ``kind`` is "pnp" (rigid 3D motion ``rvec`` / ``tvec`` mapping previous-camera points into
-    the current camera: rotation and the parallax of walking), "affine" / "gyro" (a 2x3 affine
+    the current camera: rotation and the parallax of walking), "gyro_t" (the same, rotation from
+    the gyro, translation fitted), "affine" / "gyro" (a 2x3 affine
     or a 3x3 rotation homography ``M`` of the image) or "none" (static camera, the paper's case).
     ``n_inliers`` static points support it (0 for "gyro" / "none").
     """
@@ -411,6 +476,11 @@ class WalkerMotion:
     tvec: np.ndarray | None = None
     M: np.ndarray | None = None
     n_inliers: int = 0
+
+    @property
+    def rigid(self) -> bool:
+        """True for a rigid 3D motion (``rvec`` / ``tvec``): "pnp" or "gyro_t"."""
+        return self.kind in ("pnp", "gyro_t") and self.rvec is not None
 
 
 def flight_corridor(region: Box, width: int, height: int, min_half_px: float = 0.0) -> Box:
@@ -446,21 +516,48 @@ def walker_motion(bg_prev: np.ndarray, bg_cur: np.ndarray, th: EscalatorThreshol
                   gyro_radps: np.ndarray | None = None, dt_s: float = 0.0,
                   scale: float = 1.0) -> WalkerMotion:
     """The walker's motion from static points tracked from ``bg_prev`` to ``bg_cur`` ((N, 2)
-    each): RANSAC PnP with the previous depth (:func:`ego_pnp`), else a RANSAC affine image
-    motion, else the gyro rotation homography, else none. ``scale`` maps the 640x480 pixel
-    tolerances to the image."""
+    each): RANSAC PnP with the previous depth (:func:`ego_pnp`), else the gyro rotation with a
+    translation fitted to the points with depth (:func:`ego_gyro_translation`, "gyro_t"),
+    else a RANSAC affine image motion, else the gyro rotation homography, else none.
+    ``scale`` maps the 640x480 pixel tolerances to the image."""
     if len(bg_prev) >= th.min_background_points:
         if depth_prev is not None and K is not None:
             rigid = ego_pnp(bg_prev, bg_cur, depth_prev, K, th.ego_reproj_px * scale,
                             th.min_background_points)
             if rigid is not None:
                 return WalkerMotion("pnp", rigid[0], rigid[1], n_inliers=int(rigid[2]))
+    if depth_prev is not None and K is not None and gyro_radps is not None and dt_s > 0:
+        rigid = ego_gyro_translation(bg_prev, bg_cur, depth_prev, K, gyro_radps, dt_s,
+                                     2.0 * th.ego_reproj_px * scale)
+        if rigid is not None:
+            return WalkerMotion("gyro_t", rigid[0], rigid[1], n_inliers=int(rigid[2]))
+    if len(bg_prev) >= th.min_background_points:
         M = ego_affine(bg_prev, bg_cur, th.ego_reproj_px * scale, th.min_background_points)
         if M is not None:
             return WalkerMotion("affine", M=M)
     if gyro_radps is not None and K is not None and dt_s > 0:
         return WalkerMotion("gyro", M=gyro_homography(K, np.asarray(gyro_radps, float), dt_s))
     return WalkerMotion("none")
+
+
+def static_residual_px(p_prev: np.ndarray, p_cur: np.ndarray, motion: WalkerMotion,
+                       K: np.ndarray | None = None, depth_prev: np.ndarray | None = None
+                       ) -> np.ndarray:
+    """Distance (pixels, (N,)) between where ``motion`` puts each point of ``p_prev`` and where
+    it was tracked (``p_cur``): small for static points, large for points on moving steps or
+    mis-tracked ones; NaN where a "pnp" prediction has no depth."""
+    if len(p_prev) == 0:
+        return np.zeros(0)
+    if motion.rigid and K is not None and depth_prev is not None:
+        X = backproject(p_prev, depth_prev, K)
+        have = np.isfinite(X).all(axis=1)
+        out = np.full(len(p_prev), np.nan)
+        if have.any():
+            proj, _ = cv2.projectPoints(X[have], motion.rvec, motion.tvec, K, None)
+            out[have] = np.linalg.norm(proj.reshape(-1, 2) - p_cur[have], axis=1)
+        return out
+    pred = p_prev.astype(np.float64) if motion.M is None else apply_motion(p_prev, motion.M)
+    return np.linalg.norm(pred - p_cur, axis=1)
 
 
 def step_motion(prev: np.ndarray, cur: np.ndarray, region: Box, motion: WalkerMotion,
@@ -480,7 +577,7 @@ def step_motion(prev: np.ndarray, cur: np.ndarray, region: Box, motion: WalkerMo
     m = int(3 * th.klt_window_px + th.max_step_px * s)
     roi = (max(0, u0 - m), max(0, v0 - m), min(w, u1 + m), min(h, v1 + m))
     pts = shi_tomasi(prev, region, th.max_corners, th.corner_quality, th.corner_min_dist_px * s)
-    if motion.kind == "pnp" and K is not None and depth_prev is not None:
+    if motion.rigid and K is not None and depth_prev is not None:
         X = backproject(pts, depth_prev, K)
         have = np.isfinite(X).all(axis=1)
         pts, X = pts[have], X[have]
@@ -553,7 +650,7 @@ def midline_flow_residual(prev: np.ndarray, cur: np.ndarray, region: Box, motion
     cc, rr = np.meshgrid(cols, rows)
     pts = np.stack([u0 + 2.0 * cc.ravel() + 0.5, v0 + 2.0 * rr.ravel() + 0.5], axis=1)
     f = flow[rr.ravel(), cc.ravel()].astype(np.float64)
-    if motion.kind == "pnp" and K is not None and depth_prev is not None:
+    if motion.rigid and K is not None and depth_prev is not None:
         X = backproject(pts, depth_prev, K)
         have = np.isfinite(X).all(axis=1)
         if have.sum() < 4:
@@ -567,6 +664,40 @@ def midline_flow_residual(prev: np.ndarray, cur: np.ndarray, region: Box, motion
         static = np.zeros_like(pts)
     res = (f - static) @ gravity_vertical(roll_rad)
     return float(np.median(res)) if res.size else float("nan")
+
+
+@dataclass(frozen=True)
+class MotionTest:
+    """Evidence over a window of eq. 4 rates (pixels/s, + = down the image).
+
+    ``rate_px_s`` is the mean after gross outliers (KLT slips by one step period) are cut at
+    3 MAD of the median, ``t`` its t statistic (mean / standard error), ``agree`` the share of
+    all rates with the sign of the mean, ``n`` the rates kept.
+    """
+
+    rate_px_s: float
+    t: float
+    agree: float
+    n: int
+
+
+def motion_test(rates_px_s: np.ndarray) -> MotionTest:
+    """Sequential test of eq. 4 over the frame pairs so far (:class:`MotionTest`): a running
+    escalator gives rates of one sign well away from zero, fixed steps zero-mean noise, so the
+    t statistic grows like sqrt(n) for the first and stays O(1) for the second."""
+    r = np.asarray(rates_px_s, dtype=np.float64)
+    r = r[np.isfinite(r)]
+    if r.size == 0:
+        return MotionTest(float("nan"), 0.0, 0.0, 0)
+    med = float(np.median(r))
+    mad = float(np.median(np.abs(r - med))) * 1.4826
+    keep = np.abs(r - med) <= 3.0 * mad + 1.0
+    k = r[keep]
+    mean = float(k.mean())
+    se = float(k.std(ddof=1)) / math.sqrt(k.size) if k.size > 1 else float("inf")
+    t = mean / se if se > 0 else math.copysign(float("inf"), mean) if mean else 0.0
+    agree = float(np.mean(np.sign(r) == np.sign(mean))) if mean != 0 else 0.0
+    return MotionTest(mean, float(t), agree, int(k.size))
 
 
 def travel_direction(rate_px_s: float, stair_label: str | None) -> tuple[str, str | None]:

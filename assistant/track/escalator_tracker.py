@@ -34,8 +34,10 @@ from assistant.detect.escalator import (
     gyro_homography,
     klt,
     midline_flow_residual,
+    motion_test,
     slope_class,
     static_corners,
+    static_residual_px,
     step_motion,
     steps_region,
     travel_direction,
@@ -106,6 +108,8 @@ class RegionTrack:
     rates: deque = field(default_factory=deque)  # (timestamp_ns, rate_px_s, flow_px_s)
     labels: Counter = field(default_factory=Counter)
     slopes: deque = field(default_factory=deque)  # (timestamp_ns, incline slope of the surface)
+    moving: bool = False  # last verdict (hysteresis)
+    bbox: Box | None = None  # last associated candidate's box (the flight's extent)
 
     def slope(self) -> float:
         """Median incline slope (height / horizontal distance) over the kept frames, NaN when
@@ -117,6 +121,13 @@ class RegionTrack:
     def center(self) -> tuple[float, float]:
         u0, v0, u1, v1 = self.region
         return (u0 + u1) / 2.0, (v0 + v1) / 2.0
+
+
+def _widen(box: Box, frac: float, width: int, height: int) -> Box:
+    """Columns of ``box`` widened by ``frac`` of its width on each side, whole image height."""
+    u0, _, u1, _ = box
+    m = frac * (u1 - u0)
+    return (int(max(0, u0 - m)), 0, int(min(width, u1 + m)), int(height))
 
 
 def _mean_rate(gyro: object) -> np.ndarray | None:
@@ -224,7 +235,12 @@ class EscalatorTracker:
                     flow = (midline_flow_residual(self.prev_gray, gray, tr.region, motion, K,
                                                   self.prev_depth, roll_rad)
                             if th.use_flow else float("nan"))
-                    if math.isfinite(fm.displacement_px):
+                    # With depth the walker's motion must be the rigid one: an image-plane
+                    # fallback (affine / gyro) ignores the parallax of walking, so such a frame
+                    # pair is not evidence either way.
+                    rigid_needed = self.prev_depth is not None and K is not None
+                    if math.isfinite(fm.displacement_px) and (motion.rigid
+                                                              or not rigid_needed):
                         tr.rates.append((ts, fm.displacement_px / dt / s, flow / dt / s))
             else:
                 self.bg_pts = None
@@ -254,6 +270,7 @@ class EscalatorTracker:
                 self._next_id += 1
                 self.tracks.append(tr)
             tr.last_seen_ns = ts
+            tr.bbox = tuple(int(x) for x in c.bbox_px)  # type: ignore[assignment]
             if c.label is not None:
                 tr.labels[c.label] += 1
             if depth_m is not None and gravity_cam is not None and K is not None \
@@ -267,7 +284,7 @@ class EscalatorTracker:
         for t in self.tracks:
             while t.rates and ts - t.rates[0][0] > win_ns:
                 t.rates.popleft()
-            while t.slopes and ts - t.slopes[0][0] > win_ns:
+            while t.slopes and ts - t.slopes[0][0] > int(th.slope_window_s * 1e9):
                 t.slopes.popleft()
         self.prev_gray = gray.copy()
         self.prev_depth = None if depth_m is None or depth_m.shape != gray.shape else depth_m
@@ -284,7 +301,11 @@ class EscalatorTracker:
         assert prev is not None
         h, w = gray.shape
         s = pixel_scale(w, h)
+        # the columns of each tested flight (its region widened, and its step lines' extent)
         exclude = [flight_corridor(t.region, w, h, th.region_h_px * s) for t in flights]
+        for t in flights:
+            if t.bbox is not None:
+                exclude.append(_widen(t.bbox, 0.25, w, h))
         bg = self.bg_pts
         if bg is not None and len(bg):
             keep = np.ones(len(bg), bool)
@@ -300,15 +321,28 @@ class EscalatorTracker:
                      levels=None if guess is None else min(2, th.klt_levels))
         motion = walker_motion(bg[ok], b1[ok], th, K=K, depth_prev=self.prev_depth,
                                gyro_radps=gyro, dt_s=dt, scale=s)
-        self.bg_pts = b1[ok].astype(np.float32)
+        keep = ok.copy()
+        if motion.rigid or motion.kind == "affine":
+            # corners that do not follow the walker's motion (on moving steps, or mis-tracked)
+            # are not static: drop them from the set carried to the next frame
+            err = static_residual_px(bg[ok], b1[ok], motion, K, self.prev_depth)
+            keep[np.flatnonzero(ok)[err > 3.0 * th.ego_reproj_px * s]] = False
+        self.bg_pts = b1[keep].astype(np.float32)
         self.last_ego = motion.kind
         return motion
 
     # ------------------------------------------------------------------ verdict
     def _flight_of(self, t: RegionTrack) -> str | None:
-        """The region's flight class: from its incline when measured, else the classifier's."""
+        """The region's flight class: from its incline when measured (the majority class of the
+        inclined frames, when at least ``flight_share`` of the frames were inclined: a region
+        that slides onto the flat steps at an escalator's ends stays the flight it was), else
+        the classifier's."""
         if t.slopes:
-            return slope_class(t.slope(), self.th)
+            cls = Counter(slope_class(b, self.th) for _, b in t.slopes)
+            n_incl = cls["up"] + cls["down"]
+            if n_incl == 0 or n_incl < self.th.flight_share * len(t.slopes):
+                return None
+            return "up" if cls["up"] >= cls["down"] else "down"
         stairs = {k: v for k, v in t.labels.items() if k in ("up", "down")}
         return max(stairs, key=stairs.__getitem__) if stairs else None
 
@@ -332,18 +366,26 @@ class EscalatorTracker:
                                   float("nan"), 0, label, cand, flight, slope)
         r = np.array([x[1] for x in t.rates])
         f = np.array([x[2] for x in t.rates])
-        # Eq. 4 per frame pair; over the window the median, so that a single KLT slip (a jump
-        # by one step period on the repetitive steps) cannot make fixed stairs "move".
-        mean = float(np.median(r))
-        frac = float(np.mean(np.sign(r) == np.sign(mean))) if mean != 0 else 0.0
+        # Eq. 4 per frame pair, accumulated over the window as a sequential test: the mean rate
+        # (KLT slips by one step period cut as outliers) must exceed the threshold with a t
+        # statistic of at least th.min_t and a consistent sign; once moving, the verdict holds
+        # while the mean stays above half the threshold (hysteresis).
+        mt = motion_test(r)
+        mean = mt.rate_px_s
+        frac = mt.agree
         flow = float(np.nanmedian(f)) if np.isfinite(f).any() else float("nan")
-        flow_ok = (not th.use_flow or not math.isfinite(flow)
+        flow_ok = (not th.use_flow or not th.flow_veto or not math.isfinite(flow)
                    or np.sign(flow) == np.sign(mean) or abs(flow) < th.motion_threshold_px_s / 2)
-        # Only regions the classifier calls a flight (up / down) can be escalators: the paper
-        # runs the motion test on recognised staircases, and the direction needs the class.
-        moving = (flight is not None and n >= th.min_window_frames
-                  and abs(mean) > th.motion_threshold_px_s
-                  and frac >= th.sign_consistency and flow_ok)
+        # Only flights can be escalators (the paper runs the motion test on recognised
+        # staircases), and the travel direction needs the flight's class.
+        if t.moving:
+            moving = (flight is not None and math.isfinite(mean)
+                      and abs(mean) > th.motion_threshold_px_s / 2 and frac >= 0.5)
+        else:
+            moving = (flight is not None and mt.n >= th.min_window_frames
+                      and abs(mean) > th.motion_threshold_px_s and abs(mt.t) >= th.min_t
+                      and frac >= th.sign_consistency and flow_ok)
+        t.moving = bool(moving)
         strength = 1.0 - math.exp(-abs(mean) / max(th.motion_threshold_px_s, 1e-9))
         coverage = min(1.0, n / max(th.min_window_frames, 1))
         conf = float(strength * frac * coverage) if moving else float(

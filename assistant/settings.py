@@ -214,6 +214,14 @@ class EscalatorThresholds:
                                        doc="min distance between static corners")
     max_step_px: float = _c(12.0, lo=1.0, hi=200.0,
                             doc="largest own motion of the steps per frame (KLT crop margin)")
+    min_pnp_inliers: int = _c(16, lo=4, hi=1000,
+                              doc="PnP inliers needed; fewer: gyro rotation + fitted translation")
+    translation_prior_m: float = _c(0.02, lo=1e-4, hi=1.0,
+                                    doc="prior sigma of the walker's translation per frame "
+                                        "around the previous one (gyro_t)")
+    prior_decay: float = _c(0.7, lo=0.0, hi=1.0,
+                            doc="the translation prior is the previous translation times this "
+                                "(without enough static points the walker is slowing down)")
     slope_window_s: float = _c(3.0, lo=0.1, hi=30.0,
                                doc="a region's inclines are remembered this long")
     flight_share: float = _c(0.3, lo=0.0, hi=1.0,

@@ -181,8 +181,9 @@ def ego_pnp(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np.ndarray, K: 
 
 def ego_gyro_translation(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np.ndarray,
                          K: np.ndarray, gyro_radps: np.ndarray, dt_s: float, reproj_px: float,
-                         min_points: int = 4, iterations: int = 40, seed: int = 0
-                         ) -> tuple[np.ndarray, np.ndarray, int] | None:
+                         t_prior: np.ndarray | None = None, sigma_t_m: float = 0.02,
+                         min_points: int = 6, iterations: int = 40, seed: int = 0
+                         ) -> tuple[np.ndarray, np.ndarray, int]:
     """The walker's rigid motion with the rotation from the gyro and only the translation
     fitted to static corners with depth (3 unknowns, linear): works with far fewer static
     points than a full PnP, e.g. at the foot of an escalator where the steps fill the view.
@@ -190,17 +191,24 @@ def ego_gyro_translation(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np
     A static point X (previous camera) is seen at ``X' = R^T X + t`` with ``R = exp([w dt]x)``;
     with the tracked normalised position (x, y) of X', ``t_x - x t_z = x (R^T X)_z - (R^T X)_x``
     and the same for y. RANSAC over pairs of points (``iterations``, inliers within
-    ``reproj_px``), then least squares on the inliers.
+    ``reproj_px``; the prior is one more hypothesis), then the MAP translation on the inliers
+    with the Gaussian prior ``t ~ N(t_prior, sigma_t_m^2)`` (``t_prior`` = the previous frame's
+    translation, zero by default: a walker's velocity changes little between frames, and with
+    few static points the prior keeps a handful of badly placed ones from inventing motion).
 
-    Returns (rvec, tvec, number of inliers) like :func:`ego_pnp`, or None.
+    Returns (rvec, tvec, number of inliers) like :func:`ego_pnp`; with fewer than
+    ``min_points`` inliers the translation is the prior (a few points at depth edges or on
+    moving steps would otherwise invent a motion).
     """
-    X = backproject(bg_prev, depth_prev, K)
-    ok = np.isfinite(X).all(axis=1)
-    if ok.sum() < min_points:
-        return None
     rvec = np.asarray(gyro_radps, dtype=np.float64).reshape(3) * float(dt_s)
     R, _ = cv2.Rodrigues(rvec)
     Rt = R.T
+    rv, _ = cv2.Rodrigues(Rt)
+    t0 = np.zeros(3) if t_prior is None else np.asarray(t_prior, dtype=np.float64).reshape(3)
+    X = backproject(bg_prev, depth_prev, K)
+    ok = np.isfinite(X).all(axis=1)
+    if ok.sum() < max(2, min_points):
+        return rv.reshape(3, 1), t0.reshape(3, 1), 0
     Y = X[ok] @ Rt.T  # R^T X for every point
     q = bg_cur[ok].astype(np.float64)
     xn = (q[:, 0] - K[0, 2]) / K[0, 0]
@@ -223,8 +231,8 @@ def ego_gyro_translation(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np
         return np.hypot(du, dv)
 
     rng = np.random.default_rng(seed)
-    best: np.ndarray | None = None
-    best_n = -1
+    best = residual_px(t0) < reproj_px
+    best_n = int(best.sum())
     for _ in range(iterations):
         i, j = rng.choice(n, 2, replace=False)
         rows = [2 * i, 2 * i + 1, 2 * j, 2 * j + 1]
@@ -232,15 +240,15 @@ def ego_gyro_translation(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np
         inl = residual_px(t) < reproj_px
         if int(inl.sum()) > best_n:
             best_n, best = int(inl.sum()), inl
-    if best is None or best_n < min_points:
-        return None
+    if best_n < min_points:
+        return rv.reshape(3, 1), t0.reshape(3, 1), best_n
     rows = np.repeat(np.flatnonzero(best) * 2, 2) + np.tile([0, 1], best_n)
-    t, *_ = np.linalg.lstsq(A[rows], b[rows], rcond=None)
-    inl = residual_px(t) < reproj_px
-    if int(inl.sum()) < min_points:
-        return None
-    rv, _ = cv2.Rodrigues(Rt)
-    return rv.reshape(3, 1), t.reshape(3, 1), int(inl.sum())
+    # MAP: pixel noise reproj_px / 2 on the normalised equations, prior sigma_t_m on t
+    w_data = (K[0, 0] / (0.5 * reproj_px)) ** 2
+    w_prior = 1.0 / sigma_t_m ** 2
+    Ai, bi = A[rows], b[rows]
+    t = np.linalg.solve(w_data * Ai.T @ Ai + w_prior * np.eye(3), w_data * Ai.T @ bi + w_prior * t0)
+    return rv.reshape(3, 1), t.reshape(3, 1), int((residual_px(t) < reproj_px).sum())
 
 
 def gyro_homography(K: np.ndarray, gyro_radps: np.ndarray, dt_s: float) -> np.ndarray:
@@ -514,23 +522,25 @@ def static_corners(gray: np.ndarray, exclude: list[Box], th: EscalatorThresholds
 def walker_motion(bg_prev: np.ndarray, bg_cur: np.ndarray, th: EscalatorThresholds, *,
                   K: np.ndarray | None = None, depth_prev: np.ndarray | None = None,
                   gyro_radps: np.ndarray | None = None, dt_s: float = 0.0,
-                  scale: float = 1.0) -> WalkerMotion:
+                  scale: float = 1.0, t_prior: np.ndarray | None = None) -> WalkerMotion:
     """The walker's motion from static points tracked from ``bg_prev`` to ``bg_cur`` ((N, 2)
-    each): RANSAC PnP with the previous depth (:func:`ego_pnp`), else the gyro rotation with a
-    translation fitted to the points with depth (:func:`ego_gyro_translation`, "gyro_t"),
-    else a RANSAC affine image motion, else the gyro rotation homography, else none.
+    each): RANSAC PnP with the previous depth (:func:`ego_pnp`, at least
+    ``th.min_pnp_inliers`` inliers), else the gyro rotation with a translation fitted to the
+    points with depth around ``t_prior`` (:func:`ego_gyro_translation`, "gyro_t"), else (no
+    depth or no gyro) a RANSAC affine image motion, else the gyro rotation homography, else
+    none.
     ``scale`` maps the 640x480 pixel tolerances to the image."""
     if len(bg_prev) >= th.min_background_points:
         if depth_prev is not None and K is not None:
             rigid = ego_pnp(bg_prev, bg_cur, depth_prev, K, th.ego_reproj_px * scale,
-                            th.min_background_points)
+                            th.min_pnp_inliers)
             if rigid is not None:
                 return WalkerMotion("pnp", rigid[0], rigid[1], n_inliers=int(rigid[2]))
     if depth_prev is not None and K is not None and gyro_radps is not None and dt_s > 0:
-        rigid = ego_gyro_translation(bg_prev, bg_cur, depth_prev, K, gyro_radps, dt_s,
-                                     2.0 * th.ego_reproj_px * scale)
-        if rigid is not None:
-            return WalkerMotion("gyro_t", rigid[0], rigid[1], n_inliers=int(rigid[2]))
+        rv, tv, n = ego_gyro_translation(bg_prev, bg_cur, depth_prev, K, gyro_radps, dt_s,
+                                         2.0 * th.ego_reproj_px * scale, t_prior,
+                                         th.translation_prior_m, th.min_background_points)
+        return WalkerMotion("gyro_t", rv, tv, n_inliers=n)
     if len(bg_prev) >= th.min_background_points:
         M = ego_affine(bg_prev, bg_cur, th.ego_reproj_px * scale, th.min_background_points)
         if M is not None:

@@ -168,6 +168,7 @@ class EscalatorTracker:
         # static corners of the previous frame (walker's motion), (N, 2) float32 or None
         self.bg_pts: np.ndarray | None = None
         self.last_ego = "none"
+        self.last_t: np.ndarray | None = None  # last rigid translation of the walker, m/frame
         self._next_id = 0
 
     # ------------------------------------------------------------------ one frame
@@ -244,6 +245,7 @@ class EscalatorTracker:
                         tr.rates.append((ts, fm.displacement_px / dt / s, flow / dt / s))
             else:
                 self.bg_pts = None
+                self.last_t = None
         # 2. associate this frame's candidates with regions
         regions = [steps_region(c, th, w, h) for c in candidates]
         matched: dict[int, int] = {}
@@ -319,8 +321,10 @@ class EscalatorTracker:
             guess = apply_motion(bg, gyro_homography(K, gyro, dt))
         b1, ok = klt(prev, gray, bg, th, guess=guess, fb=False,
                      levels=None if guess is None else min(2, th.klt_levels))
+        prior = None if self.last_t is None else th.prior_decay * self.last_t
         motion = walker_motion(bg[ok], b1[ok], th, K=K, depth_prev=self.prev_depth,
-                               gyro_radps=gyro, dt_s=dt, scale=s)
+                               gyro_radps=gyro, dt_s=dt, scale=s, t_prior=prior)
+        self.last_t = None if not motion.rigid else np.asarray(motion.tvec, float).reshape(3)
         keep = ok.copy()
         if motion.rigid or motion.kind == "affine":
             # corners that do not follow the walker's motion (on moving steps, or mis-tracked)

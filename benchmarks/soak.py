@@ -410,6 +410,10 @@ def fault_check(cam: SoakCamera, faults: list[dict], counts: dict[str, int]) -> 
     by_kind: dict[str, list] = {}
     for f in faults:
         by_kind.setdefault(f["kind"], []).append(f["frame"])
+    lost = [f["t_s"] for f in faults if f["kind"] == "camera_lost"]
+    back = [f["t_s"] for f in faults if f["kind"] == "camera_back"]
+    stopped_in_outage = any(lost[0] <= f["t_s"] <= back[-1] for f in faults
+                            if f["kind"] == "frames_stopped") if lost and back else False
     corrupt_reported = {x for x in by_kind.get("corrupt_frame", []) if x is not None}
     nan_reported = set(by_kind.get("depth_invalid", []))
     outage = cam.outage_started is not None
@@ -420,8 +424,7 @@ def fault_check(cam: SoakCamera, faults: list[dict], counts: dict[str, int]) -> 
         if cam.imu_missing_frames else True,
         "camera outage: lost + back reported": ("camera_lost" in by_kind
                                                 and "camera_back" in by_kind) if outage else True,
-        "frames stopped during the outage reported": ("frames_stopped" in by_kind)
-        if outage else True,
+        "frames stopped during the outage reported": stopped_in_outage if outage else True,
     }
 
 
@@ -537,6 +540,15 @@ def main(argv: list[str] | None = None) -> int:
     rec_path = args.work / "recording"
     if rec_path.exists():
         shutil.rmtree(rec_path)
+    # compile the edge detector's kernels before the clock starts (numba compiles on the first
+    # frame holding the GIL, which would stall capture and look like a camera fault)
+    from assistant.pipeline import Pipeline
+
+    warm = Pipeline(settings)
+    for fb in WalkReader(first.path, streams=("depth", "left")):
+        warm.process(fb)
+        break
+    warm.close()
     sink = CountingSink()
     app = App(settings, Limited(cam), sink, record_to=None if args.no_record else rec_path,
               record_streams=("depth", "left"), rss_every_s=args.rss_every)
@@ -574,6 +586,10 @@ def main(argv: list[str] | None = None) -> int:
 
     prog = threading.Thread(target=progress, name="soak-progress", daemon=True)
     prog.start()
+    import signal
+
+    # SIGTERM (e.g. a time limit outside) ends the run like "stop": checks and JSON still written
+    signal.signal(signal.SIGTERM, lambda signum, _f: app.request_stop(f"signal {signum}"))
     crashed = ""
     try:
         rep = app.run()

@@ -445,10 +445,18 @@ def _build_single(e: _Edge, concave: list[_Edge], T_world_cam: np.ndarray,
     - *up*: a convex nosing paired (:func:`_pair_concave`) with a concave corner within
       ``kerb_floor_tol_m`` of the floor, the riser (nosing minus corner height) within
       ``kerb_riser_m``;
-    - *down*: a drop edge (the floor ends; the edge detector's drop test already demands a
-      height drop of at least its ``drop_min_step_m`` to the far side) within
-      ``kerb_floor_tol_m`` of the floor. The far side is no track, so the riser is not
-      measured: NaN, with ``confidences["riser"] = 0``.
+    - *down*: a drop edge (the floor ends) within ``kerb_floor_tol_m`` of the floor whose
+      track carries the drop detector's height of the far side below it
+      (``LineTrack.drop_height_m``, from ``LineSegment3D.drop_height_m``, on at least
+      ``kerb_min_drop_heights`` detections) within ``kerb_riser_m`` (a kerb) or up to
+      ``drop_flight_max_m`` (the top of a flight whose lower nosings are not tracked yet: a
+      step down is said now, the flight when its nosings chain). The riser is that height.
+      Without heights a lone drop is used only with ``kerb_drop_alone`` (riser NaN,
+      ``confidences["riser"] = 0``): wall bases misdetected as drops would be said too.
+
+    Either way the walker must be heading for the edge: the walking axis across it within
+    ``kerb_max_approach_deg`` of the heading (an edge the walker walks along -- a stairwell's
+    side, a stringer -- is not a step in their way).
 
     The tread behind a lone step is unknown (NaN). Confidence is that of a flight of one
     (count term 0.5) times the track's detections and residual, lowered when the riser is not
@@ -471,15 +479,28 @@ def _build_single(e: _Edge, concave: list[_Edge], T_world_cam: np.ndarray,
     c0, c1 = float((e.p0[:2] - cam[:2]) @ axis), float((e.p1[:2] - cam[:2]) @ axis)
     if min(c0, c1) <= th.step_passed_m:
         return None
+    if math.degrees(math.acos(min(1.0, abs(float(fwd @ axis))))) > th.kerb_max_approach_deg:
+        return None  # the walker walks along this edge, not onto it
     lo, hi = th.kerb_riser_m
     pair = None
+    measured_drop = False
     if kind == "drop":
-        # the far side's height is no track: a lone drop cannot be told from a drop-off of any
-        # height (a terrace edge) or a misdetected wall base, so it is only used when enabled
-        if not th.kerb_drop_alone or abs(e.z - floor) > th.kerb_floor_tol_m:
+        if abs(e.z - floor) > th.kerb_floor_tol_m:
             return None
         direction: StairDirection = "down"
-        riser = float("nan")
+        h = e.track.drop_height_m
+        if h is not None and e.track.n_drop_heights >= th.kerb_min_drop_heights:
+            # the drop detector measured the far side: a kerb, or the top of a flight down
+            if not lo <= h <= th.drop_flight_max_m:
+                return None
+            riser = float(h)
+            measured_drop = True
+        elif th.kerb_drop_alone:
+            # the far side's height is unknown: a lone drop cannot be told from a drop-off of
+            # any height (a terrace edge) or a misdetected wall base
+            riser = float("nan")
+        else:
+            return None
     elif kind == "convex":
         pair = _pair_concave(e, axis, concave, float("nan"),
                              dataclasses.replace(th, riser_min_m=lo, dh_step_m=hi))
@@ -493,7 +514,12 @@ def _build_single(e: _Edge, concave: list[_Edge], T_world_cam: np.ndarray,
         return None
     det = min(1.0, e.track.n_detections / th.confident_detections)
     c_res = float(np.exp(-0.5 * (e.track.segment.residual / 0.05) ** 2))
-    c_riser = 1.0 if pair is not None else 0.0
+    if pair is not None:
+        c_riser = 1.0
+    elif measured_drop:  # the detector's median drop, over this many detections
+        c_riser = min(1.0, e.track.n_drop_heights / th.confident_detections)
+    else:
+        c_riser = 0.0
     conf = float(np.clip(0.5 * det * c_res * (0.6 + 0.4 * c_riser), 0.0, 1.0))
     v = e.mid[:2] - cam[:2]
     bearing = float(np.degrees(np.arctan2(float(v @ right), float(v @ fwd))))
@@ -688,6 +714,50 @@ def recognition_from_candidates(candidates: Sequence[StairCandidate]) -> dict | 
     return {"label": c.label, "score": float(c.score), "moving": c.moving, "motion": c.motion}
 
 
+@dataclass
+class _KindEvidence:
+    """Escalator evidence gathered for one staircase over frames (weights, decaying)."""
+
+    fixed: float = 0.0
+    escalator_up: float = 0.0
+    escalator_down: float = 0.0
+    label_votes: float = 0.0  # the SVM said escalator (no motion seen)
+
+    def add(self, recognition: dict, decay: float) -> None:
+        for k in ("fixed", "escalator_up", "escalator_down", "label_votes"):
+            setattr(self, k, getattr(self, k) * decay)
+        score = float(np.clip(float(recognition.get("score", 1.0)), 0.0, 1.0))
+        moving, motion = recognition.get("moving"), recognition.get("motion")
+        label = recognition.get("label")
+        if moving is True and motion in ("up", "down"):
+            if motion == "up":
+                self.escalator_up += 1.0
+            else:
+                self.escalator_down += 1.0
+        elif moving is False:
+            self.fixed += 1.0
+        if label in ("escalator_up", "escalator_down"):
+            self.label_votes += score
+            if moving is None:  # the class alone, weaker than seen motion
+                if label == "escalator_up":
+                    self.escalator_up += 0.5 * score
+                else:
+                    self.escalator_down += 0.5 * score
+
+    def verdict(self, min_evidence: float) -> tuple[StairKind, float] | None:
+        """(kind, confidence) once the evidence is strong enough, else None."""
+        esc = max(("escalator_up", "escalator_down"), key=lambda k: getattr(self, k))
+        w_esc = getattr(self, esc)
+        other = getattr(self, "escalator_down" if esc == "escalator_up" else "escalator_up")
+        total = self.fixed + self.escalator_up + self.escalator_down
+        if total < min_evidence:
+            return None
+        if w_esc > self.fixed and w_esc >= min_evidence:
+            # disagreement (the other direction, or frames without motion) lowers confidence
+            return esc, float(np.clip((w_esc - other) / (total + 1.0), 0.0, 1.0))  # type: ignore[return-value]
+        return "fixed", float(np.clip(self.fixed / (total + 1.0), 0.0, 1.0))
+
+
 class StairModel:
     """Stateful stair model: stable staircase ids and steps-ahead while climbing.
 
@@ -695,6 +765,22 @@ class StairModel:
     (:func:`fit_staircases`), carries ids over from the previous frame and attaches the
     recognition verdict. Steps already passed while climbing stay in the model because the line
     map keeps tracks outside the field of view, so ``steps_ahead`` counts down.
+
+    State kept across frames (beyond Harms et al., for what a walker is told):
+
+    - *Recognition evidence per staircase.* The recognition stage (the SVM class and the
+      escalator motion check, Munoz et al. 2016) speaks on some frames only. Its verdicts are
+      accumulated per staircase id with decay ``kind_decay`` per verdict; once the evidence
+      reaches ``kind_min_evidence`` and moving-escalator evidence outweighs "not moving", the
+      staircase is reported as ``escalator_up`` / ``escalator_down``, with
+      ``confidences["kind"]`` from the balance of the evidence (the other direction and
+      frames without motion lower it). The SVM direction (up / down / none) still adjusts
+      the direction confidence frame by frame (:func:`apply_recognition`).
+    - *Flights left behind.* A flight the walker was on and has left at its end (its steps
+      all passed, or its direction flipped: the one just climbed now lies "down" behind them)
+      is not reported until the walker faces into it again with steps ahead
+      (``left_face_deg``: turned round to go back), or is ``left_forget_m`` away. Flights
+      the walker walks away from (``|approach_deg| > behind_deg``) are not reported either.
 
     Parameters
     ----------
@@ -704,11 +790,19 @@ class StairModel:
     def __init__(self, th: StairModelThresholds) -> None:
         self.th = th
         self.staircases: list[Staircase] = []
+        self._fitted: list[Staircase] = []  # every staircase found (published or not)
         self._next_id = 0
         self.timestamp_ns: int | None = None
+        self._on: dict[int, StairDirection] = {}  # flights the walker is / was on
+        self._left: set[int] = set()  # flights the walker left at their end
+        self._kinds: dict[int, _KindEvidence] = {}
 
     def reset(self) -> None:
         self.staircases = []
+        self._fitted = []
+        self._on.clear()
+        self._left.clear()
+        self._kinds.clear()
 
     def update(self, tracks: Sequence[LineTrack], T_world_cam: np.ndarray, *,
                recognition: dict | Sequence[StairCandidate] | None = None,
@@ -723,8 +817,8 @@ class StairModel:
         T_world_cam : ndarray, shape (4, 4)
         recognition : dict or sequence of StairCandidate, optional
             See :func:`apply_recognition`; an optional ``staircase_id`` key targets one
-            staircase, otherwise the verdict goes to the nearest one. Classified candidates
-            (``label`` set) are accepted too: the best-scoring one is used.
+            staircase, otherwise the verdict goes to the nearest one reported. Classified
+            candidates (``label`` set) are accepted too: the best-scoring one is used.
         timestamp_ns : int, optional
             Frame time (kept as ``self.timestamp_ns``; the model itself is time-free).
         floor_z : float, optional
@@ -733,20 +827,62 @@ class StairModel:
         Returns
         -------
         list of Staircase
-            Nearest first.
+            Nearest first; flights left behind and flights walked away from are not included.
         """
+        th = self.th
         self.timestamp_ns = timestamp_ns
-        found = fit_staircases(tracks, T_world_cam, self.th, previous=self.staircases,
+        found = fit_staircases(tracks, T_world_cam, th, previous=self._fitted,
                                next_id=self._next_id, floor_z=floor_z)
         if found:
             self._next_id = max(self._next_id, max(sc.id for sc in found) + 1)
-        out = list(found)
+        self._fitted = list(found)
+        out: list[Staircase] = []
+        present = {sc.id for sc in found}
+        for sc in found:
+            if sc.on_stairs:
+                self._on[sc.id] = sc.direction
+                self._left.discard(sc.id)
+            elif sc.id in self._on and (sc.direction != self._on[sc.id]
+                                        or sc.steps_ahead == 0):
+                self._left.add(sc.id)  # walked off its end
+                del self._on[sc.id]
+            if sc.id in self._left:
+                if sc.steps_ahead > 0 and abs(sc.approach_deg) <= th.left_face_deg:
+                    self._left.discard(sc.id)  # turned to face it, steps ahead: said again
+                elif sc.first_step_distance_m > th.left_forget_m:
+                    self._left.discard(sc.id)
+                    continue
+                else:
+                    continue
+            if not sc.on_stairs and abs(sc.approach_deg) > th.behind_deg:
+                continue  # the walker walks away from it
+            out.append(sc)
+        for d in (self._on, self._kinds):
+            for k in [k for k in d if k not in present]:
+                del d[k]  # type: ignore[attr-defined]
+        self._left &= present
         if recognition is not None and not isinstance(recognition, dict):
             recognition = recognition_from_candidates(recognition)
+        target_idx = None
         if recognition:
             target = recognition.get("staircase_id")
-            idx = next((i for i, sc in enumerate(out) if sc.id == target), 0 if out else None)
-            if idx is not None:
-                out[idx] = apply_recognition(out[idx], recognition)
+            target_idx = next((i for i, sc in enumerate(out) if sc.id == target),
+                              0 if out else None)
+            if target_idx is not None:
+                ev = self._kinds.setdefault(out[target_idx].id, _KindEvidence())
+                ev.add(recognition, th.kind_decay)
+        for i, sc in enumerate(out):
+            if i == target_idx:
+                sc = apply_recognition(sc, recognition)  # type: ignore[arg-type]
+            ev = self._kinds.get(sc.id)
+            v = ev.verdict(th.kind_min_evidence) if ev is not None else None
+            if v is not None:
+                conf = dict(sc.confidences)
+                conf["kind"] = v[1]
+                sc = dataclasses.replace(sc, kind=v[0], confidences=conf)
+            elif sc.kind != "fixed":
+                # one frame's verdict is not enough to call it an escalator
+                sc = dataclasses.replace(sc, kind="fixed")
+            out[i] = sc
         self.staircases = out
         return out

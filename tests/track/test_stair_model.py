@@ -8,6 +8,7 @@ detections, depth-dependent noise) and is also used by ``tests/track/test_line_m
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -347,6 +348,104 @@ def test_lone_drop_is_a_kerb_down_only_when_enabled() -> None:
     # a drop-off well below the floor edge's height, or a drop on a table, is not one
     lifted = make_stair(n=1, direction="down", y0=2.5, z0=0.7)
     assert fit_staircases(perfect_tracks(lifted), camera_pose(0.0), on, floor_z=0.0) == []
+
+
+def _with_drop(tracks: list[LineTrack], h: float | None, n: int = 6) -> list[LineTrack]:
+    """Tracks whose drop edges carry the drop detector's height (``drop_height_m``)."""
+    return [dataclasses.replace(t, drop_height_m=h, n_drop_heights=n)
+            if t.segment.kind == "drop" else t for t in tracks]
+
+
+def test_kerb_down_from_the_measured_drop_height() -> None:
+    drop = make_stair(n=1, direction="down", y0=2.5)
+    out = fit_staircases(_with_drop(perfect_tracks(drop), 0.12), camera_pose(0.0), TH,
+                         floor_z=0.0)
+    assert len(out) == 1
+    sc = out[0]
+    assert sc.n_steps == 1 and sc.direction == "down" and sc.steps_ahead == 1
+    assert sc.riser_m == pytest.approx(0.12) and sc.confidences["riser"] > 0.0
+    assert sc.first_step_distance_m == pytest.approx(2.5) and 0.0 < sc.confidence <= 0.5
+    # the top of a flight whose lower nosings are not tracked yet: a step down is said now
+    deep = fit_staircases(_with_drop(perfect_tracks(drop), 0.45), camera_pose(0.0), TH,
+                          floor_z=0.0)
+    assert len(deep) == 1 and deep[0].direction == "down"
+    # a 4 cm lip, a ledge deeper than drop_flight_max_m, too few heights, no heights: nothing
+    for h, n in ((0.04, 6), (1.5, 6), (0.12, 1), (None, 0)):
+        got = fit_staircases(_with_drop(perfect_tracks(drop), h, n), camera_pose(0.0), TH,
+                             floor_z=0.0)
+        assert got == [], (h, n)
+    # a drop with a height but on a table (not at the walker's floor) is no kerb
+    lifted = make_stair(n=1, direction="down", y0=2.5, z0=0.7)
+    assert fit_staircases(_with_drop(perfect_tracks(lifted), 0.12), camera_pose(0.0), TH,
+                          floor_z=0.0) == []
+
+
+def test_lone_step_walked_along_is_not_said() -> None:
+    # a kerb-like edge running along the walking direction (a stairwell side, a stringer)
+    along = make_stair(n=1, riser=0.12, y0=2.0, yaw_deg=80.0, x0=1.0)
+    assert fit_staircases(perfect_tracks(along), camera_pose(0.0), TH, floor_z=0.0) == []
+    # the same edge 30 degrees off square is still a kerb to step onto
+    oblique = make_stair(n=1, riser=0.12, y0=2.0, yaw_deg=30.0)
+    assert len(fit_staircases(perfect_tracks(oblique), camera_pose(0.0), TH, floor_z=0.0)) == 1
+
+
+def test_flight_just_climbed_is_not_reported_behind() -> None:
+    edges = make_stair(n=6, y0=1.0, riser=0.17, tread=0.3)
+    model = StairModel(TH)
+    top_z = 1.75 + 6 * 0.17
+    # climb: on the flight, steps counting down
+    for k in range(5):
+        T = camera_pose(1.0 + k * 0.3 + 0.15, z=1.75 + (k + 1) * 0.17)
+        tr = [track(t.segment, t.id, in_view=False) for t in perfect_tracks(edges)]
+        got = model.update(tr, T, floor_z=(k + 1) * 0.17)
+        assert got and got[0].on_stairs and got[0].direction == "up"
+    # off the top, walking on and turning right: the flight now lies down behind -> not said
+    tr = [track(t.segment, t.id, in_view=False) for t in perfect_tracks(edges)]
+    for y, yaw in ((2.9, 0.0), (3.2, 40.0), (3.4, 80.0)):
+        got = model.update(tr, camera_pose(y, z=top_z, yaw_deg=yaw), floor_z=6 * 0.17)
+        assert got == [], (y, yaw)
+    # the stateless fit still sees it (as a flight down): only the model suppresses it
+    assert fit_staircases(tr, camera_pose(3.4, z=top_z, yaw_deg=80.0), TH,
+                          floor_z=6 * 0.17)[0].direction == "down"
+    # turning round to face it again (to go back down): said again, as a flight down
+    got = model.update(tr, camera_pose(3.4, z=top_z, yaw_deg=180.0), floor_z=6 * 0.17)
+    assert len(got) == 1 and got[0].direction == "down"
+
+
+def test_flight_walked_away_from_is_not_reported() -> None:
+    edges = make_stair(n=4, y0=3.0)
+    model = StairModel(TH)
+    ahead = model.update(perfect_tracks(edges), camera_pose(0.0))
+    assert len(ahead) == 1
+    assert model.update(perfect_tracks(edges), camera_pose(0.0, yaw_deg=170.0)) == []
+
+
+def test_escalator_kind_from_accumulated_recognition() -> None:
+    edges = make_stair(n=6, y0=3.0)
+    moving_up = {"label": "escalator_up", "score": 0.8, "moving": True, "motion": "up"}
+    model = StairModel(TH)
+    kinds = []
+    for f in range(6):
+        rec = moving_up if f % 2 == 0 else None  # the check speaks on some frames only
+        got = model.update(perfect_tracks(edges), camera_pose(0.1 * f), recognition=rec)
+        kinds.append(got[0].kind)
+    # one verdict is not enough; after two it is an escalator, and it stays one in between
+    assert kinds == ["fixed", "fixed", "escalator_up", "escalator_up", "escalator_up",
+                     "escalator_up"]
+    clean = got[0].confidences["kind"]
+    assert 0.5 < clean <= 1.0
+    # disagreement (motion the other way on some frames) lowers the kind confidence
+    mixed = StairModel(TH)
+    for f in range(6):
+        rec = dict(moving_up, motion="down") if f == 3 else moving_up
+        got = mixed.update(perfect_tracks(edges), camera_pose(0.1 * f), recognition=rec)
+    assert got[0].kind == "escalator_up" and got[0].confidences["kind"] < clean
+    # "not moving" verdicts keep a flight fixed
+    still = StairModel(TH)
+    for f in range(6):
+        got = still.update(perfect_tracks(edges), camera_pose(0.1 * f),
+                           recognition={"label": "up", "score": 0.9, "moving": False})
+    assert got[0].kind == "fixed" and got[0].confidences["kind"] > 0.5
 
 
 def test_invalid_tracks_in_view_are_ignored() -> None:

@@ -512,7 +512,8 @@ def _band_points(points3d: np.ndarray, uv: np.ndarray, normal_uv: np.ndarray, t0
 
 def refine_with_planes(p0: np.ndarray, p1: np.ndarray, kind: str, piece: Piece2D,
                        points3d: np.ndarray, g: np.ndarray, camera: CameraModel,
-                       band_px: tuple[float, float]) -> tuple[np.ndarray, np.ndarray] | None:
+                       band_px: tuple[float, float], *, piece_points3d: np.ndarray | None = None
+                       ) -> tuple[np.ndarray, np.ndarray] | None:
     """Re-place a 3D edge where its horizontal and vertical sides meet (gravity frame).
 
     A step edge is the intersection of a horizontal surface (tread, floor) and a vertical one
@@ -524,6 +525,9 @@ def refine_with_planes(p0: np.ndarray, p1: np.ndarray, kind: str, piece: Piece2D
     is which follows from the kind: convex = tread above / riser below in the image, concave =
     riser above / tread below. A drop has only its near (lower in the image) side: the edge is
     where the ray half a pixel beyond the boundary meets that side's plane.
+
+    ``piece_points3d`` (N, 3), if given, are the points of ``piece.points_uv`` already sampled by
+    :func:`sample_points` (saves sampling them again).
 
     Returns the new end points, or None if a side has too few points (the fit is then kept).
     """
@@ -543,7 +547,9 @@ def refine_with_planes(p0: np.ndarray, p1: np.ndarray, kind: str, piece: Piece2D
     if up[1] > 0:
         up = -up  # ... pointing up in the image (towards smaller v)
     uv = piece.points_uv
-    ref_z = sample_points(points3d, uv, interpolate=kind != "drop")[:, 2]
+    if piece_points3d is None:
+        piece_points3d = sample_points(points3d, uv, interpolate=kind != "drop")
+    ref_z = piece_points3d[:, 2]
     if kind == "drop":
         # only the near side, right at the boundary: a short tread sliver may lie below it
         below = _band_points(points3d, uv, -up, 1.0, band_px[1] - 1.0, ref_z, 0.04)
@@ -598,7 +604,8 @@ def pieces_to_segments(pieces: list[Piece2D], kind: EdgeKind, points3d: np.ndarr
         if len(e0) and len(e1) and float(np.linalg.norm(e1.mean(axis=0) - e0.mean(
                 axis=0))) < 0.6 * th.min_segment_length_m:
             continue
-        p = sample_points(points3d, pc.points_uv, interpolate=kind != "drop")
+        p_all = sample_points(points3d, pc.points_uv, interpolate=kind != "drop")
+        p = p_all
         p = p[np.all(np.isfinite(p), axis=1)]
         if len(p) < th.min_piece_px:
             continue
@@ -624,7 +631,8 @@ def pieces_to_segments(pieces: list[Piece2D], kind: EdgeKind, points3d: np.ndarr
             ui = int(np.clip(np.rint(_median(pc.points_uv[:, 0]) / stride), 0,
                              s_px.shape[1] - 1))
             b1 = float(np.clip(s_px[vi, ui] / 4.0, 3.0, 10.0))
-            ref = refine_with_planes(p0, p1, kind, pc, points3d, g, camera, (2.0, 2.0 + b1))
+            ref = refine_with_planes(p0, p1, kind, pc, points3d, g, camera, (2.0, 2.0 + b1),
+                                     piece_points3d=p_all)
             if ref is not None:
                 p0, p1 = ref
         mid = 0.5 * (p0 + p1)

@@ -940,8 +940,8 @@ class App:
             if now >= next_rss:
                 self._rss.append((round(now - self._t0, 1), _rss_mb()))
                 next_rss = now + self.rss_every_s
-            if self._capture_done.is_set():
-                continue
+            if self._capture_done.is_set() or self.frames_in == 0:
+                continue  # frames cannot "stop" before the first one (a camera booting)
             idle = now - self._last_frame_wall
             if not self._capture_blocked and idle > timeout and not self._frames_stopped:
                 self._frames_stopped = True

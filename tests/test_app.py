@@ -277,6 +277,20 @@ def test_frames_stop_for_a_while_is_said_once(settings: Settings) -> None:
     assert rep.frames_processed == 8
 
 
+def test_slow_start_is_not_frames_stopped(settings: Settings) -> None:
+    def gen():
+        time.sleep(0.8)  # a camera booting: longer than frame_timeout_s (0.3) before frame 0
+        for i in range(3):
+            yield small_frame(i)
+
+    sink = ListSink()
+    rep = App(settings, IterableSource(gen(), settings.rig, live=True, period_s=0.02), sink,
+              pipeline=FakePipeline()).run()
+    assert "frames_stopped" not in rep.fault_counts
+    assert T("frames_stopped") not in sink.texts()
+    assert rep.frames_processed == 3
+
+
 def test_imu_missing_said_once_per_outage(settings: Settings) -> None:
     warn = {i: "imu_missing: no IMU samples" for i in range(5, 15)}
     sink = ListSink()

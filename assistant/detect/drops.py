@@ -40,15 +40,44 @@ inside the sensor range, where the floor, had it continued, would have been meas
 height is unknown (NaN).
 
 A third kind is for heavily smoothed depth (block-matching maps that blur the discontinuity
-into a ramp): along each column, the mean height over the s_p / 2 rows below p exceeds the mean
-height over the s_p / 2 rows above p by at least ``min_step_m``, both sides are horizontal
-(tests 3-4 on I_δ), p's own height lies half-way (within a quarter of the step; so a sharp
-discontinuity, handled exactly above, never fires here) and the difference is the largest within
-±s_p / 2 rows (non-maximum suppression). A 6° ramp changes the height over such a window by
-only 2-4 cm at 3-5 m, a kerb or step by its full height.
+into a ramp): along each column, the mean height over the k = max(s_p / 2, 2) rows below p
+exceeds the mean height over the k rows above p by at least ``min_step_m``, both sides are
+horizontal (tests 3-4 on I_δ, each window at least half valid), p's own height lies half-way
+(within a quarter of the step; so a sharp discontinuity, handled exactly above, never fires
+here) and the difference is the largest within ±median(k) rows of the column (non-maximum
+suppression). A 6° ramp changes the height over such a window by only 2-4 cm at 3-5 m, a kerb
+or step by its full height.
 
-Everything is vectorised: running maxima for q, cumulative sums evaluated only at the candidates
-of tests 1-2, and column cumulative sums with per-pixel windows for the smoothed steps.
+Drop height. Each drop pixel carries the height by which the far side lies below it:
+``height_p - height_q`` for the first kind, the difference of the two window means for the
+smoothed kind, unknown (NaN) for the unseen kind. A segment's ``drop_height_m`` is the mode of
+these values at its chain points: the median of the densest 6 cm wide interval
+(:func:`segment_drop_height`). Along a nosing most pixels measure one riser, but where the far
+side is a stack of tread slivers some measure down to the tread after the next, which would
+pull a plain median up.
+
+From pixels to segments. Seen obliquely from the top of a flight, the nosings are parallel
+image lines only a few rows apart; connected regions of the mask (the chain of Sec. III C)
+join neighbouring nosings, and the column minima of such a region zig-zag between them. The
+mask is therefore first grouped into coarse regions (a (3, 2 r + 1) box dilation with
+r = ``drop_group_radius_px``, border following), and each region is split into lines: the
+line direction θ is the one whose projection profile -- the histogram of
+t = -x sin θ + y cos θ in 1 px bins, θ in 0.5° steps over ±85° -- is most peaked (largest sum
+of squared bin counts: the projection-profile criterion of Baird 1987, "The skew angle of
+printed documents", for document skew). Each
+pixel climbs the 3-bin smoothed profile to its local maximum; the pixels within
+``drop_split_across_px`` of it form one line, cut where consecutive pixels along the line are
+more than ``drop_line_reach_px`` apart. The pixels left over are split again with their own
+dominant direction (up to three directions per region). Every line with at least S_e / 2
+pixels then goes through the Sec. III C chain (column minima of 1 / (1 + drop), RDP,
+least-squares and 3D fits) like the convex and concave edges.
+
+Implementation: the per-pixel tests run in compiled loops (numba) over stacked column
+cumulative sums of I_δ, its valid count, the height and the depth-valid count, so that every
+window mean is one difference of two sums (O(1) per pixel for any s_p); the arithmetic is
+float32 in the order of the vectorised numpy expressions they replaced, and the two give
+identical masks and heights (``tests/detect/test_drops.py`` keeps the numpy version as the
+reference).
 """
 
 from __future__ import annotations
@@ -207,37 +236,43 @@ def _height_steps(cs: np.ndarray, hgt: np.ndarray, half: np.ndarray, min_step_m:
                   flat_max: float, far_flat_max: float) -> tuple[np.ndarray, np.ndarray]:
     """Steps down in the column height profile (mean below - mean above >= min_step_m).
 
-    ``cs`` is the stacked cumulative sum of :func:`_discontinuities`. The window means are
-    evaluated only where the height range over the largest window (±max k rows) reaches
-    ``min_step_m``, a necessary condition (a mean difference never exceeds the range), which
-    leaves out the floor and every other flat surface. Returns the step pixels after
-    non-maximum suppression along the column and the mean difference (-inf elsewhere)."""
-    h, w = hgt.shape
+    ``cs`` is the stacked cumulative sum of :func:`_discontinuities`; each window mean is one
+    difference of two of its rows, O(1) per pixel. Returns the step pixels after non-maximum
+    suppression along the column (a pixel is kept if no pixel within ±``kk // 2`` rows has a
+    larger difference, ``kk = 2 median(k) + 1``) and the mean difference (-inf elsewhere)."""
     k_img = np.maximum(half, 2)
-    kmax = int(k_img.max()) if k_img.size else 2
-    valid = np.isfinite(hgt)
-    hi = np.where(valid, hgt, np.float32(-np.inf)).astype(np.float32)
-    lo = np.where(valid, hgt, np.float32(np.inf)).astype(np.float32)
-    ker = np.ones((2 * kmax + 1, 1), np.uint8)
-    rng = cv2.dilate(hi, ker, borderType=cv2.BORDER_CONSTANT, borderValue=-np.inf)
-    rng -= cv2.erode(lo, ker, borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
     f32 = np.float32
-    out, d, ks, n = _smooth_kernel(cs, hgt, k_img, rng, f32(min_step_m), f32(flat_max),
+    out, d, ks, n = _smooth_kernel(cs, hgt, k_img, f32(min_step_m), f32(flat_max),
                                    f32(far_flat_max))
     if n == 0:
         return out, d
     kk = int(max(3, 2 * int(np.median(ks[:n])) + 1))
-    return out & (d >= cv2.dilate(d, np.ones((kk, 1), np.uint8),
-                                  borderType=cv2.BORDER_REPLICATE)), d
+    _column_nms(out, d, kk // 2)
+    return out, d
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _smooth_kernel(cs: np.ndarray, hgt: np.ndarray, k_img: np.ndarray, rng: np.ndarray,
+def _column_nms(out: np.ndarray, d: np.ndarray, r: int) -> None:
+    """Clear the pixels of ``out`` whose ``d`` is below the maximum of ``d`` over rows
+    v - r .. v + r of their column (in place)."""
+    h, w = out.shape
+    for v in range(h):
+        for u in range(w):
+            if out[v, u]:
+                x = d[v, u]
+                for vv in range(max(v - r, 0), min(v + r + 1, h)):
+                    if d[vv, u] > x:
+                        out[v, u] = False
+                        break
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _smooth_kernel(cs: np.ndarray, hgt: np.ndarray, k_img: np.ndarray,
                    min_step: np.float32, flat_max: np.float32,
                    far_flat_max: np.float32) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """The window tests of the smoothed-step kind at every pixel whose height range reaches
-    ``min_step`` (float32). Returns the passing pixels, their mean difference (-inf
-    elsewhere), the window half sizes of the passing pixels (first ``n``) and ``n``."""
+    """The window tests of the smoothed-step kind at every valid pixel (float32). Returns
+    the passing pixels, their mean difference (-inf elsewhere), the window half sizes of the
+    passing pixels (first ``n``) and ``n``."""
     h, w = hgt.shape
     out = np.zeros((h, w), dtype=np.bool_)
     d = np.full((h, w), -np.inf, dtype=np.float32)
@@ -246,7 +281,7 @@ def _smooth_kernel(cs: np.ndarray, hgt: np.ndarray, k_img: np.ndarray, rng: np.n
     for p in range(h):
         for u in range(w):
             hp = hgt[p, u]
-            if not (np.isfinite(hp) and rng[p, u] >= min_step):
+            if not np.isfinite(hp):
                 continue
             k = k_img[p, u]
             a0 = max(p - k, 0)
@@ -392,7 +427,7 @@ def _line_chains(x: np.ndarray, y: np.ndarray, reach_px: float, across_px: float
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _split_lines(labels: np.ndarray, n: int, stride: int, reach_px: float, across_px: float,
-                 min_px: int, angle_step_deg: float) -> tuple[np.ndarray, int]:
+                 min_px: int, angle_step_deg: float, passes: int) -> tuple[np.ndarray, int]:
     """Split every region of ``labels`` into the line chains of :func:`_line_chains`, in
     full-resolution pixel coordinates (columns ``stride`` apart). Returns int32 labels and
     their count (renumbered in order of the old labels)."""
@@ -421,14 +456,23 @@ def _split_lines(labels: np.ndarray, n: int, stride: int, reach_px: float, acros
         a, b = start[r], start[r + 1]
         if b - a < min_px:
             continue
-        x = pu[a:b].astype(np.float64) * stride
-        y = pv[a:b].astype(np.float64)
-        lab = np.zeros(b - a, dtype=np.int64)
-        nc = _line_chains(x, y, reach_px, across_px, min_px, angle_step_deg, lab)
-        for i in range(b - a):
-            if lab[i] > 0:
-                out[pv[a + i], pu[a + i]] = n_out + lab[i]
-        n_out += nc
+        # the lines of the dominant direction first, then those of the next one among the
+        # pixels left over, up to ``passes`` directions per region
+        left = np.arange(a, b)
+        for _ in range(passes):
+            if left.size < min_px:
+                break
+            x = pu[left].astype(np.float64) * stride
+            y = pv[left].astype(np.float64)
+            lab = np.zeros(left.size, dtype=np.int64)
+            nc = _line_chains(x, y, reach_px, across_px, min_px, angle_step_deg, lab)
+            if nc == 0:
+                break
+            for i in range(left.size):
+                if lab[i] > 0:
+                    out[pv[left[i]], pu[left[i]]] = n_out + lab[i]
+            n_out += nc
+            left = left[lab == 0]
     return out, n_out
 
 
@@ -485,7 +529,7 @@ def drop_segments(depth_m: np.ndarray, height_m: np.ndarray, i_delta: np.ndarray
         labels[~dmask] = 0
         if n:
             labels, n = _split_lines(labels, n, st, float(th.drop_line_reach_px),
-                                     float(th.drop_split_across_px), min_px, 0.5)
+                                     float(th.drop_split_across_px), min_px, 0.5, 3)
     else:
         dm = cv2.dilate(dmask.astype(np.uint8), np.ones((1, kw), np.uint8)).astype(bool)
         labels, n = label_regions(dm, min_px)

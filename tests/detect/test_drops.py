@@ -87,7 +87,9 @@ def test_drop_mask_one_pixel_per_column_and_far_side_lower() -> None:
 @pytest.mark.xfail(strict=True, reason=(
     "known failure (issue 4): the SurDis maps are smoothed to an exact ground plane; under the "
     "assumed calibration (profiles/rigs/surdis-assumed.toml) the height profile across the "
-    "down_steps box is flat to about 2 cm, so no depth-based drop detector can see the kerb"))
+    "down_steps box is flat to about 2 cm, so no depth-based drop detector can see the kerb. "
+    "Host SGBM on the raw pair (order swapped, right image shifted 1.1 px vertically) gives "
+    "100 % valid disparity in the box but only a +-3.5 cm pixel-locking sawtooth, no step"))
 def test_surdis_down_step_in_box() -> None:
     """surdis-21: a drop edge inside the annotated down_steps box in >= 80 % of the frames.
 
@@ -222,17 +224,16 @@ def test_oblique_flight_from_its_top_nosings_are_separate_lines() -> None:
     res = detect_edges(render(rects, T, noise_rel=0.004, seed=3), gravity_cam(T), CAMERA, TH,
                        floor_height_m=1.75)
     drops = [s for s in res.segments if s.kind == "drop"]
-    n = 0
+    heights = []
     for e, _ in edges:
         tc = to_camera(e, T)
         if tc[:, 2].mean() > 4.0:
             continue
-        n += 1
-        pos, ang = min(match_edge(s.p0, s.p1, tc) for s in drops)
+        (pos, ang), best = min((match_edge(s.p0, s.p1, tc), i) for i, s in enumerate(drops))
         assert pos < 0.03 and ang < 3.0
-    assert n >= 6
-    heights = [s.drop_height_m for s in drops if s.drop_height_m is not None]
-    assert len(heights) >= n
+        heights.append(drops[best].drop_height_m)
+    assert len(heights) >= 6
+    assert None not in heights
     assert np.median(heights) == pytest.approx(0.18, abs=0.02)
     assert np.all(np.abs(np.array(heights) - 0.18) < 0.03)
 

@@ -19,16 +19,15 @@ between them is smaller than ``max_rel_jump`` of the value (per pixel): invalid 
 invalid and depth discontinuities (occlusion boundaries, drop edges) do not smear normals into
 their neighbours.
 
-Implementation: the differences and their validity are one compiled pass (numba,
-:func:`_difference_terms`), the four box sums are ``cv2.boxFilter`` calls (separable running
-sums, accumulated in double precision), and the box means, the validity test and the normal
-components are a second compiled pass (:func:`_normals_from_sums`) that can evaluate only every
-``stride``-th column (the costs of Sec. III B run on such a column subset).
+Implementation: one compiled pass (numba, :func:`_normals_fused`) computes the differences and
+their validity row by row, the box sums (running sums over rows and prefix sums along the row,
+in double precision, equal to ``cv2.boxFilter`` with a zero border), the box means, the validity
+test and the normal components, only on every ``stride``-th column (the costs of Sec. III B run
+on such a column subset); no full-size temporary images.
 """
 
 from __future__ import annotations
 
-import cv2
 import numba
 import numpy as np
 
@@ -43,71 +42,61 @@ def sanitize_depth(depth_m: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _difference_terms(x: np.ndarray, lim_factor: np.float32) -> np.ndarray:
-    """Central differences and their validity, the inputs of the box sums (compiled).
-
-    Parameters
-    ----------
-    x : ndarray, shape (H, W), float32
-        Positive values; NaN or <= 0 invalid.
-    lim_factor : float32
-        ``2 * max_rel_jump``: a difference ``|x(+1) - x(-1)|`` of at least ``lim_factor * x`` is
-        a discontinuity.
-
-    Returns
-    -------
-    ndarray, shape (4, H, W), float32
-        ``x(u+1) - x(u-1)``, its validity (1 / 0), ``x(v+1) - x(v-1)``, its validity. A
-        difference is valid where the centre and both neighbours are valid and the jump is
-        below the limit; invalid differences are 0. The border columns / rows have none.
-    """
+def _row_terms(x: np.ndarray, v: int, lim_factor: np.float32, out: np.ndarray) -> None:
+    """Central differences of row ``v`` of ``x`` and their validity into ``out`` (4, W) float32:
+    ``x(u+1) - x(u-1)``, its validity (1 / 0), ``x(v+1) - x(v-1)``, its validity. A difference
+    is valid where the centre and both neighbours are valid (finite, > 0) and its magnitude is
+    below ``lim_factor`` (= 2 max_rel_jump) times the centre value; invalid ones are 0. The
+    border columns / rows have none."""
     h, w = x.shape
-    out = np.zeros((4, h, w), dtype=np.float32)
     one = np.float32(1.0)
-    for v in range(h):
-        for u in range(w):
-            c = x[v, u]
-            if not (c > 0.0 and np.isfinite(c)):
-                continue
-            lim = lim_factor * c
-            if 0 < u < w - 1:
-                a = x[v, u + 1]
-                b = x[v, u - 1]
-                if a > 0.0 and np.isfinite(a) and b > 0.0 and np.isfinite(b):
-                    d = a - b
-                    if abs(d) < lim:
-                        out[0, v, u] = d
-                        out[1, v, u] = one
-            if 0 < v < h - 1:
-                a = x[v + 1, u]
-                b = x[v - 1, u]
-                if a > 0.0 and np.isfinite(a) and b > 0.0 and np.isfinite(b):
-                    d = a - b
-                    if abs(d) < lim:
-                        out[2, v, u] = d
-                        out[3, v, u] = one
-    return out
-
-
-def _box_sums(terms: np.ndarray, window_px: tuple[int, int]) -> list[np.ndarray]:
-    """``cv2.boxFilter`` sums (zero outside the image) of each (H, W) plane of ``terms``."""
-    return [cv2.boxFilter(terms[i], cv2.CV_32F, window_px, normalize=False,
-                          borderType=cv2.BORDER_CONSTANT) for i in range(terms.shape[0])]
+    for u in range(w):
+        out[0, u] = 0.0
+        out[1, u] = 0.0
+        out[2, u] = 0.0
+        out[3, u] = 0.0
+        c = x[v, u]
+        if not (c > 0.0 and np.isfinite(c)):
+            continue
+        lim = lim_factor * c
+        if 0 < u < w - 1:
+            a = x[v, u + 1]
+            b = x[v, u - 1]
+            if a > 0.0 and np.isfinite(a) and b > 0.0 and np.isfinite(b):
+                d = a - b
+                if abs(d) < lim:
+                    out[0, u] = d
+                    out[1, u] = one
+        if 0 < v < h - 1:
+            a = x[v + 1, u]
+            b = x[v - 1, u]
+            if a > 0.0 and np.isfinite(a) and b > 0.0 and np.isfinite(b):
+                d = a - b
+                if abs(d) < lim:
+                    out[2, u] = d
+                    out[3, u] = one
 
 
 @numba.njit(cache=True, nogil=True)
-def _normals_from_sums(x: np.ndarray, su: np.ndarray, nu: np.ndarray, sv: np.ndarray,
-                       nv: np.ndarray, min_count: float, stride: int, cx: np.float32,
-                       cy: np.float32, fx: np.float32, fy: np.float32, components: bool
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Box-mean gradients and (optionally) normal components on every ``stride``-th column.
+def _normals_fused(x: np.ndarray, lim_factor: np.float32, kw: int, kh: int, min_count: float,
+                   stride: int, cx: np.float32, cy: np.float32, fx: np.float32,
+                   fy: np.float32, components: bool
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Differences, box sums and box means / normal components in one pass (compiled).
+
+    The box sums (``kw`` wide, ``kh`` high, zero outside the image, anchored at the centre as
+    ``cv2.boxFilter``) are running sums over rows in double precision (a ring buffer of the
+    last ``kh`` rows of differences) and, per row, prefix sums along u evaluated only at the
+    output columns 0, stride, 2 stride, ...
 
     Parameters
     ----------
     x : ndarray, shape (H, W), float32
-        The image the differences were taken of (NaN / <= 0 invalid).
-    su, nu, sv, nv : ndarray, shape (H, W), float32
-        Box sums of the u and v differences and of their validity.
+        Disparity or inverse depth; NaN or <= 0 invalid.
+    lim_factor : float32
+        ``2 * max_rel_jump``.
+    kw, kh : int
+        Box width (along u) and height (along v), px.
     min_count : float
         Fewer valid differences in the box give NaN.
     stride : int
@@ -120,25 +109,57 @@ def _normals_from_sums(x: np.ndarray, su: np.ndarray, nu: np.ndarray, sv: np.nda
 
     Returns
     -------
-    three ndarrays, shape (H, ceil(W / stride)), float32; NaN where invalid.
+    three ndarrays, shape (H, ceil(W / stride)), float32; NaN where the centre pixel is
+    invalid or its box holds fewer than ``min_count`` valid differences (per direction).
     """
     h, w = x.shape
     ws = (w + stride - 1) // stride
     a = np.empty((h, ws), dtype=np.float32)
     b = np.empty((h, ws), dtype=np.float32)
     c = np.empty((h, ws) if components else (0, 0), dtype=np.float32)
+    ring = np.zeros((kh, 4, w), dtype=np.float32)
+    acc = np.zeros((4, w), dtype=np.float64)
+    pre = np.zeros((4, w + 1), dtype=np.float64)
     half = np.float32(0.5)
     nan = np.float32(np.nan)
+    ah = kh // 2
+    aw = kw // 2
+    # rows of the window of output row v: v - ah .. v - ah + kh - 1
+    for r in range(-ah, kh - ah - 1):
+        if 0 <= r < h:
+            slot = ring[r % kh]
+            _row_terms(x, r, lim_factor, slot)
+            for k in range(4):
+                for u in range(w):
+                    acc[k, u] += slot[k, u]
     for v in range(h):
+        r = v - ah + kh - 1
+        if 0 <= r < h:
+            slot = ring[r % kh]
+            _row_terms(x, r, lim_factor, slot)
+            for k in range(4):
+                for u in range(w):
+                    acc[k, u] += slot[k, u]
+        for k in range(4):
+            s = 0.0
+            for u in range(w):
+                s += acc[k, u]
+                pre[k, u + 1] = s
         vv = np.float32(v) - cy
         for j in range(ws):
             u = j * stride
+            lo = max(u - aw, 0)
+            hi = min(u - aw + kw, w)
             xc = x[v, u]
-            n1 = nu[v, u]
-            n2 = nv[v, u]
             ok = xc > 0.0 and np.isfinite(xc)
-            gu = (su[v, u] / n1) * half if (ok and n1 >= min_count) else nan
-            gv = (sv[v, u] / n2) * half if (ok and n2 >= min_count) else nan
+            n1 = np.float32(pre[1, hi] - pre[1, lo])
+            n2 = np.float32(pre[3, hi] - pre[3, lo])
+            gu = nan
+            gv = nan
+            if ok and n1 >= min_count:
+                gu = (np.float32(pre[0, hi] - pre[0, lo]) / n1) * half
+            if ok and n2 >= min_count:
+                gv = (np.float32(pre[2, hi] - pre[2, lo]) / n2) * half
             if components:
                 nz = (np.float32(u) - cx) * gu
                 nz += vv * gv
@@ -149,6 +170,12 @@ def _normals_from_sums(x: np.ndarray, su: np.ndarray, nu: np.ndarray, sv: np.nda
             else:
                 a[v, j] = gu
                 b[v, j] = gv
+        r = v - ah
+        if 0 <= r < h:
+            slot = ring[r % kh]
+            for k in range(4):
+                for u in range(w):
+                    acc[k, u] -= slot[k, u]
     return a, b, c
 
 
@@ -185,9 +212,9 @@ def image_gradients(img: np.ndarray, window_px: int | tuple[int, int] = 5,
     x = np.ascontiguousarray(img, dtype=np.float32)
     k = _window(window_px)
     min_count = max(1.0, min_valid_fraction * k[0] * k[1])
-    su, nu, sv, nv = _box_sums(_difference_terms(x, np.float32(2.0 * max_rel_jump)), k)
     z32 = np.float32(0.0)
-    gu, gv, _ = _normals_from_sums(x, su, nu, sv, nv, min_count, 1, z32, z32, z32, z32, False)
+    gu, gv, _ = _normals_fused(x, np.float32(2.0 * max_rel_jump), k[0], k[1], min_count, 1,
+                               z32, z32, z32, z32, False)
     return gu, gv
 
 
@@ -230,10 +257,9 @@ def normal_components(depth_m: np.ndarray | None, camera: CameraModel,
         wimg = inverse_depth(depth_m)
     k = _window(window_px)
     min_count = max(1.0, min_valid_fraction * k[0] * k[1])
-    su, nu, sv, nv = _box_sums(_difference_terms(wimg, np.float32(2.0 * max_rel_jump)), k)
-    return _normals_from_sums(wimg, su, nu, sv, nv, min_count, max(1, int(stride)),
-                              np.float32(camera.cx), np.float32(camera.cy),
-                              np.float32(camera.fx), np.float32(camera.fy), True)
+    return _normals_fused(wimg, np.float32(2.0 * max_rel_jump), k[0], k[1], min_count,
+                          max(1, int(stride)), np.float32(camera.cx), np.float32(camera.cy),
+                          np.float32(camera.fx), np.float32(camera.fy), True)
 
 
 def normals_from_depth(depth_m: np.ndarray | None, camera: CameraModel,

@@ -398,6 +398,9 @@ class SpeechThresholds:
     bearing_side_deg: float = _c(35.0, lo=0.0, hi=180.0, doc="from here: 'on your left'")
     steps_left_marks: list = _c([5, 3, 2], doc="steps left that are said (normal verbosity)")
     min_confidence: float = _c(0.0, lo=0.0, hi=1.0, doc="staircases below this are not said")
+    left_flight_guard_s: float = _c(10.0, lo=0.0, hi=600.0,
+                                    doc="a flight the walker just left is not announced again "
+                                        "for this long")
     landing_lookahead_m: float = _c(4.0, lo=0.0, hi=20.0,
                                     doc="a next flight this close makes the end a landing")
     forget_after_s: float = _c(5.0, lo=0.0, hi=600.0,
@@ -406,6 +409,14 @@ class SpeechThresholds:
                               doc="routine messages waiting longer than this are dropped")
     command_min_s: float = _c(0.15, lo=0.0, hi=5.0, doc="shortest utterance taken as a command")
     command_max_s: float = _c(2.0, lo=0.1, hi=10.0, doc="longest utterance taken as a command")
+    command_vote_weight: float = _c(2.0, lo=0.0, hi=50.0,
+                                    doc="template distance bonus of the decoder's word (fusion)")
+    command_vote_min_confidence: float = _c(0.3, lo=0.0, hi=1.0,
+                                            doc="decoder posterior needed for its vote to count")
+    command_max_distance: float = _c(10.0, lo=0.0, hi=1000.0,
+                                     doc="fused template distance above which nothing fires")
+    command_min_margin: float = _c(0.75, lo=0.0, hi=100.0,
+                                   doc="fused distance lead over the next command needed to fire")
     command_min_confidence: float = _c(0.4, lo=0.0, hi=1.0,
                                        doc="recogniser posterior needed to act on a command")
     echo_guard_s: float = _c(0.4, lo=0.0, hi=5.0,

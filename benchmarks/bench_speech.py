@@ -57,57 +57,87 @@ def _stats(x: list[float]) -> dict[str, float]:
             "max_ms": float(a.max())}
 
 
+STAIR_TOPICS = ("stairs", "escalator", "kerb", "landing")
+
+
 def walk_latency(scenarios: list[str], seed: int) -> dict:
+    """Valid frame -> audio ready, with its breakdown (see the module docstring)."""
     from assistant.pipeline import Pipeline
     from assistant.sensing.simulate import make_walk
 
     settings = load_settings("oakd-helmet", "default")
-    out: dict = {"per_scenario": {}, "first_announcement_ms": [], "synth_start_ms": []}
+    th = settings.thresholds.speech
+    out: dict = {"per_scenario": {}, "first_announcement_ms": [], "synth_start_ms": [],
+                 "breakdown": []}
     for sc in scenarios:
         walk = make_walk(sc, seed, settings.rig)
         pipe = Pipeline(settings)
         with tempfile.TemporaryDirectory(prefix="bench-speech-") as tmp:
-            sp = TtsSpeaker(settings.user, settings.thresholds.speech, wav_dir=tmp, play=False)
+            sp = TtsSpeaker(settings.user, th, wav_dir=tmp, play=False)
             said = FileSink(Path(tmp) / "said.jsonl", rate_wpm=settings.user.speech_rate_wpm)
             t0_walk: int | None = None
-            handed: dict[str, int] = {}
-            seen: set[int] = set()
-            firsts: list[tuple[str, int]] = []
+            valid_seen: set[int] = set()
+            # staircase id -> (frame index, t_frame, pipeline wall ms, pipeline CPU ms, ts_ns)
+            pending: dict[int, tuple[int, int, float, float, int]] = {}
+            firsts: list[tuple[str, int, int, float, float, int, int]] = []
             n = 0
             for fb, _truth in walk.frames():
                 t_frame = time.perf_counter_ns()
-                t0_walk = fb.timestamp_ns if t0_walk is None else t0_walk
+                c0 = time.thread_time()
                 res = pipe.process(fb)
-                n += 1
-                new = [s.id for s in res.staircases if s.id not in seen]
-                seen.update(s.id for s in res.staircases)
+                proc_ms = (time.perf_counter_ns() - t_frame) / 1e6
+                cpu_ms = (time.thread_time() - c0) * 1e3
+                t0_walk = fb.timestamp_ns if t0_walk is None else t0_walk
+                for s in res.staircases:  # valid = what the policy would announce
+                    if (s.id not in valid_seen and s.confidence >= th.min_confidence
+                            and np.isfinite(s.first_step_distance_m)):
+                        valid_seen.add(s.id)
+                        pending[s.id] = (n, t_frame, proc_ms, cpu_ms, fb.timestamp_ns)
+                for sid in [k for k, v in pending.items() if fb.timestamp_ns - v[4] > 2e9]:
+                    del pending[sid]  # not announced within 2 s of walk time: not a first
                 for a in res.announcements:
                     sp.say(a)
                     said.say(a)
-                    if new and a.topic in ("stairs", "escalator", "kerb"):
-                        handed[a.text + f"@{a.timestamp_ns}"] = t_frame
-                        firsts.append((a.text, t_frame))
-                        new = []
+                    if a.topic in STAIR_TOPICS and pending:
+                        sid = min(pending, key=lambda k: pending[k][0])
+                        f_idx, t_valid, p_ms, c_ms, _ = pending.pop(sid)
+                        firsts.append((a.text, t_valid, time.perf_counter_ns(), p_ms, c_ms,
+                                       n - f_idx, f_idx))
+                n += 1
             sp.wait_idle(30.0)
             sp.close()
             pipe.close()
             said.close()
             out.setdefault("timelines", {})[sc] = timeline(said.records, t0_walk)
             lat, syn, texts = [], [], []
-            for text, t_frame in firsts:
-                rec = next((r for r in sp.spoken if r.text == text and r.handed_ns >= t_frame),
+            for text, t_valid, t_handed, p_ms, c_ms, frames_later, f_idx in firsts:
+                rec = next((r for r in sp.spoken if r.text == text and r.handed_ns >= t_valid),
                            None)
                 if rec is None:
                     continue  # replaced by a newer message before it was said
-                lat.append((rec.audio_ready_ns - t_frame) / 1e6)
-                syn.append((rec.synth_start_ns - t_frame) / 1e6)
+                lat.append((rec.audio_ready_ns - t_valid) / 1e6)
+                syn.append((rec.synth_start_ns - t_valid) / 1e6)
                 texts.append(text)
+                out["breakdown"].append({
+                    "scenario": sc, "text": text, "valid_frame": f_idx,
+                    "announced_frames_later": frames_later,
+                    "pipeline_valid_frame_ms": round(p_ms, 1),
+                    "pipeline_valid_frame_cpu_ms": round(c_ms, 1),
+                    "valid_to_handed_ms": round((t_handed - t_valid) / 1e6, 1),
+                    "queue_wait_ms": round((rec.synth_start_ns - t_handed) / 1e6, 1),
+                    "synthesis_ms": round((rec.audio_ready_ns - rec.synth_start_ns) / 1e6, 1),
+                    "total_ms": round((rec.audio_ready_ns - t_valid) / 1e6, 1)})
+            out.setdefault("warmup_ms", []).append(round(sp.warmup_ms, 1))
         out["per_scenario"][sc] = {"frames": n, "staircase_announcements": texts,
                                    "latency_ms": [round(v, 1) for v in lat]}
         out["first_announcement_ms"] += lat
         out["synth_start_ms"] += syn
     out["summary"] = _stats(out["first_announcement_ms"])
     out["synth_start_summary"] = _stats(out["synth_start_ms"])
+    bd = out["breakdown"]
+    out["breakdown_median_ms"] = {k: float(np.median([r[k] for r in bd])) for k in (
+        "pipeline_valid_frame_ms", "pipeline_valid_frame_cpu_ms", "valid_to_handed_ms",
+        "queue_wait_ms", "synthesis_ms", "total_ms")} if bd else {}
     return out
 
 
@@ -178,6 +208,9 @@ def main(argv: list[str] | None = None) -> int:
         w = res["walk"]
         row("walk: valid frame -> audio ready (WAV written)", w["summary"], "<= 300 median")
         row("walk: valid frame -> synthesis starts", w["synth_start_summary"], "")
+        print(f"    breakdown (medians, ms): {w['breakdown_median_ms']}")
+        for r in w["breakdown"]:
+            print(f"    {r}")
         for sc, d in w["per_scenario"].items():
             print(f"    {sc}: {d['frames']} frames, first announcements "
                   f"{list(zip(d['staircase_announcements'], d['latency_ms'], strict=True))}")

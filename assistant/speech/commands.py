@@ -36,6 +36,7 @@ to ``assistant doctor``.
 from __future__ import annotations
 
 import collections
+import hashlib
 import inspect
 import json
 import logging
@@ -53,6 +54,7 @@ import numpy as np
 
 from assistant.errors import RecognizerError
 from assistant.settings import SpeechThresholds, UserSettings
+from assistant.speech import denoise, wordmatch
 
 log = logging.getLogger(__name__)
 
@@ -351,6 +353,88 @@ def make_engine(user: UserSettings, engine: str | None = None) -> tuple[Any, str
     return eng, f"{why}; using pocketsphinx with its bundled en-us model and a command grammar"
 
 
+#: espeak-ng voices and rates of the built-in command templates (disjoint from the voices the
+#: evaluation tunes on, ``benchmarks/eval_commands.py`` TRAIN_VOICES, and tests on, TEST_VOICES)
+TEMPLATE_VOICES = ("en-us+m2", "en-us+f1", "en-gb+m4", "en+f3", "en-gb-x-rp+m6", "en-us+f5")
+TEMPLATE_RATES = (150, 185)
+TEMPLATE_CONDITIONS: tuple[tuple[str, float], ...] = (("clean", 0.0), ("babble", 10.0),
+                                                       ("street", 10.0))
+TEMPLATE_CACHE = "~/.cache/assistant"
+
+
+def active_part(samples: np.ndarray, range_db: float = 35.0) -> np.ndarray:
+    """``samples`` cut to the frames within ``range_db`` of the loudest (a template's word)."""
+    x = np.asarray(samples, dtype=np.float64)
+    e = 10.0 * np.log10(wordmatch.power_frames(x).sum(axis=1) + 1.0)
+    act = np.nonzero(e > e.max() - range_db)[0]
+    if not len(act):
+        return x
+    return x[act[0] * wordmatch.HOP: act[-1] * wordmatch.HOP + wordmatch.FRAME]
+
+
+def espeak_templates(voices: tuple[str, ...] = TEMPLATE_VOICES,
+                     rates: tuple[int, ...] = TEMPLATE_RATES,
+                     conditions: tuple[tuple[str, float], ...] = TEMPLATE_CONDITIONS,
+                     cache_dir: str | Path | None = TEMPLATE_CACHE) -> wordmatch.TemplateMatcher:
+    """Command templates spoken by espeak-ng (cached as NPZ in ``cache_dir``).
+
+    ``conditions`` are ``(noise, snr_db)`` pairs (``"clean"``, ``"street"``, ``"babble"``): each
+    template is also made in that noise, processed as an utterance is (lead-in noise estimate,
+    Wiener filter, cut to the word) -- multi-condition training of the templates (Hirsch & Pearce
+    2000, "The AURORA experimental framework", ISCA ITRW ASR2000, Sec. 4). The noise is made with
+    its own seed, so it is never the noise of an evaluation. RecognizerError when espeak-ng is
+    missing and no cache exists.
+    """
+    from assistant.speech import synth_audio as sa
+
+    key = (f"{'_'.join(voices)}-{'_'.join(map(str, rates))}-{'_'.join(COMMANDS)}"
+           f"-{conditions}-v1")
+    digest = hashlib.sha1(key.encode()).hexdigest()[:12]
+    path = (Path(cache_dir).expanduser() / f"command-templates-{digest}.npz"
+            if cache_dir is not None else None)
+    if path is not None and path.exists():
+        return wordmatch.TemplateMatcher.load(path)
+    if not sa.have_espeak():
+        raise RecognizerError("espeak-ng is not installed, so the built-in command templates "
+                              "cannot be made (apt-get install espeak-ng)")
+    rng = np.random.default_rng(7)
+    noises = {"street": sa.street_noise(20.0, rng) if any(c == "street" for c, _ in conditions)
+              else None,
+              "babble": sa.babble(20.0, rng) if any(c == "babble" for c, _ in conditions)
+              else None}
+    lead = int(0.3 * SAMPLE_RATE)
+    items, groups = [], []
+    for v in voices:
+        for r in rates:
+            for phrase, cmd in COMMANDS.items():
+                x = active_part(sa.espeak(phrase, v, r))
+                for cond, snr_db in conditions:
+                    if cond == "clean":
+                        y = x + rng.normal(0.0, 3.0, len(x))
+                    else:
+                        nz = noises[cond]
+                        if nz is None:
+                            raise RecognizerError(f"unknown template noise {cond!r}")
+                        padded = np.concatenate([np.zeros(lead), x, np.zeros(lead // 2)])
+                        off = int(rng.integers(0, len(nz) - len(padded)))
+                        seg = nz[off: off + len(padded)]
+                        a = np.sqrt(sa.active_power(x) / (np.mean(seg ** 2) * 10 ** (snr_db / 10)))
+                        mixed = np.clip(np.round(padded + a * seg), -32768, 32767)
+                        enh = denoise.wiener_enhance(mixed, denoise.noise_spectrum(
+                            mixed[: lead - 3 * 160]))
+                        y = enh[lead: lead + len(x)].astype(np.float64)
+                    items.append((cmd, wordmatch.mfcc(y)))
+                    groups.append(cond)
+    m = wordmatch.TemplateMatcher(items, groups=groups)
+    if path is not None:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            m.save(path)
+        except OSError as exc:
+            log.warning("command templates not cached in %s: %s", path, exc)
+    return m
+
+
 # ------------------------------------------------------------------------------------------
 # the recogniser (audio in, commands out; no device)
 # ------------------------------------------------------------------------------------------
@@ -364,17 +448,38 @@ class CommandRecognizer:
     """
 
     def __init__(self, user: UserSettings | None = None, th: SpeechThresholds | None = None, *,
-                 engine: str | None = None, min_coverage: float = 0.35) -> None:
+                 engine: str | None = None, min_coverage: float = 0.35,
+                 matcher: wordmatch.TemplateMatcher | None | str = "auto",
+                 enhance: bool = True, query_lead_frames: int = 5) -> None:
         self.user = user or UserSettings()
         self.th = th or SpeechThresholds()
         self.engine, self.reason = make_engine(self.user, engine)
         self.engine_name = self.engine.name
         self.min_coverage = float(min_coverage)
         self.segmenter = EnergySegmenter(SAMPLE_RATE)
-        self.rejections: list[Rejection] = []
-        self.decode_s: list[float] = []
+        # bounded: a listener runs for hours
+        self.rejections: collections.deque[Rejection] = collections.deque(maxlen=1000)
+        self.decode_s: collections.deque[float] = collections.deque(maxlen=1000)
         self.self_noise_lsb = 3.0
         self._rng = np.random.default_rng(0)
+        if matcher == "auto":
+            try:
+                matcher = espeak_templates()
+            except RecognizerError as exc:
+                matcher = None
+                self.reason += f"; without command templates ({exc})"
+                log.warning("voice commands without templates: %s", exc)
+        elif isinstance(matcher, str):
+            raise RecognizerError(f"CommandRecognizer: matcher must be 'auto', None or a "
+                                  f"TemplateMatcher, got {matcher!r}")
+        self.matcher = matcher
+        if self.matcher is not None:
+            self.reason += (f"; fused with {len(self.matcher.templates)} command templates "
+                            f"(MFCC + DTW)")
+        #: per decoded utterance: decoder text/posterior, template distances (for tuning)
+        self.trace: collections.deque[dict[str, Any]] = collections.deque(maxlen=1000)
+        self.enhance = bool(enhance)
+        self.query_lead_frames = int(query_lead_frames)
 
     def feed(self, pcm: np.ndarray, *, muted: bool = False,
              speaking_text: str | None = None) -> list[Recognition]:
@@ -413,26 +518,86 @@ class CommandRecognizer:
         noisy = samples.astype(np.float64) + self._rng.normal(0.0, self.self_noise_lsb,
                                                               len(samples))
         samples = np.clip(np.round(noisy), -32768, 32767).astype(np.int16)
+        pad = self.segmenter.pre.maxlen or 0
+        lead = samples[: max(pad - 3, 1) * self.segmenter.n]
         text, conf, span = self.engine.decode(samples)
+        clean = (denoise.wiener_enhance(samples, denoise.noise_spectrum(lead)) if self.enhance
+                 else samples)
+        m = self._match(clean, start_s, end_s)
         self.decode_s.append(time.perf_counter() - t0)
-        cmd = COMMANDS.get(text) or PARTIAL.get(text)
-        if cmd is None:
-            self.rejections.append(Rejection("not a command", start_s, end_s, text, conf))
+        self.trace.append({"start_s": start_s, "end_s": end_s, "dur": dur, "text": text,
+                           "conf": conf, "span": span, "frames": speech_frames,
+                           "dtw": m.command if m else None, "dist": m.distance if m else None,
+                           "margin": m.margin if m else None,
+                           "dists": m.distances if m else None})
+        if m is not None:
+            got = self._fuse(text, conf, m, start_s, end_s)
+            if got is None:
+                return None
+            cmd, conf = got
+            engine = f"{self.engine_name}+templates"
+        else:
+            cmd = COMMANDS.get(text) or PARTIAL.get(text)
+            engine = self.engine_name
+            if cmd is None:
+                self.rejections.append(Rejection("not a command", start_s, end_s, text, conf))
+                return None
+            coverage = span / max(1, speech_frames)
+            if self.engine_name == "pocketsphinx" and coverage < self.min_coverage:
+                self.rejections.append(Rejection(f"word covers {coverage:.0%} of the utterance",
+                                                 start_s, end_s, text, conf))
+                return None
+            if conf < self.th.command_min_confidence:
+                self.rejections.append(Rejection(f"low confidence {conf:.2f}", start_s, end_s,
+                                                 text, conf))
+                return None
+        phrase = next(p for p, c in COMMANDS.items() if c == cmd)
+        if speaking_text and phrase.split()[0] in speaking_text.lower():
+            self.rejections.append(Rejection("matches the app's own speech", start_s, end_s,
+                                             phrase, conf))
             return None
-        coverage = span / max(1, speech_frames)
-        if self.engine_name == "pocketsphinx" and coverage < self.min_coverage:
-            self.rejections.append(Rejection(f"word covers {coverage:.0%} of the utterance",
+        return Recognition(cmd, conf, end_s, start_s, engine, phrase)
+
+    def _fuse(self, text: str, conf: float, m: wordmatch.Match, start_s: float, end_s: float
+              ) -> tuple[str, float] | None:
+        """Late fusion of the grammar decoder and the template matcher (module doc, step 3b):
+        the decoder's word, when its posterior reaches ``command_vote_min_confidence``, has its
+        template distance lowered by ``command_vote_weight``; the command of the smallest fused
+        distance is taken if that distance is at most ``command_max_distance`` and leads the
+        next command by ``command_min_margin``. Returns (command, confidence in [0, 1]) or None
+        (the rejection is recorded)."""
+        th = self.th
+        voted = COMMANDS.get(text) or PARTIAL.get(text)
+        if conf < th.command_vote_min_confidence:
+            voted = None
+        fused = {c: d - (th.command_vote_weight if c == voted else 0.0)
+                 for c, d in m.distances.items()}
+        order = sorted(fused, key=fused.__getitem__)
+        best = order[0]
+        margin = fused[order[1]] - fused[best] if len(order) > 1 else math.inf
+        if fused[best] > th.command_max_distance:
+            self.rejections.append(Rejection(f"unlike every command (distance "
+                                             f"{fused[best]:.1f})", start_s, end_s, text, conf))
+            return None
+        if margin < th.command_min_margin:
+            self.rejections.append(Rejection(f"{best} or {order[1]}? (margin {margin:.2f})",
                                              start_s, end_s, text, conf))
             return None
-        if conf < self.th.command_min_confidence:
-            self.rejections.append(Rejection(f"low confidence {conf:.2f}", start_s, end_s,
-                                             text, conf))
+        # a confidence for display: the margin mapped to [0, 1] (1 = twice the required margin)
+        return best, float(min(1.0, margin / (2.0 * max(th.command_min_margin, 1e-6))))
+
+
+    def _match(self, samples: np.ndarray, start_s: float, end_s: float
+               ) -> wordmatch.Match | None:
+        """Template match of the segment's speech part, noise subtracted (wordmatch)."""
+        if self.matcher is None:
             return None
-        if speaking_text and text.split()[0] in speaking_text.lower():
-            self.rejections.append(Rejection("matches the app's own speech", start_s, end_s,
-                                             text, conf))
-            return None
-        return Recognition(cmd, conf, end_s, start_s, self.engine_name, text)
+        pad = self.segmenter.pre.maxlen or 0
+        hop = self.segmenter.n
+        on = max(0, pad - self.query_lead_frames) * hop
+        off = min(len(samples), int(round((end_s - start_s) / EnergySegmenter.frame_s) + 5) * hop)
+        q = wordmatch.mfcc(samples[on:off])
+        return self.matcher.match(q)
 
 
 def read_wav_16k(path: str | Path) -> np.ndarray:

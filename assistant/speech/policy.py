@@ -28,6 +28,9 @@ system news.
 - On the stairs: steps left at the marks of ``steps_left_marks`` (every step up to 10 in detailed
   verbosity), ``"last step"`` (WARNING) at one, then ``"end of stairs"`` -- or ``"landing, then
   stairs up, 8 steps"`` when another flight starts within ``landing_lookahead_m``.
+- A flight the walker has just left (landing or end of stairs said) is not announced again for
+  ``left_flight_guard_s``: it is behind them. Going back onto it, or the guard running out (the
+  walker turned round), re-arms it.
 - Depth unreliable: when the valid-depth fraction stays below ``1 - invalid_depth_fraction`` for
   ``uncertainty_hold_s``; repeated every ``repeat_interval_s`` while it lasts.
 - Paused: nothing is announced except the confirmation and replies to commands; resuming forgets
@@ -117,6 +120,7 @@ class StairMemory:
     last_seen_ns: int = 0
     on_stairs: bool = False
     steps_left_said: int | None = None
+    left_ns: int | None = None
 
 
 @dataclass
@@ -340,6 +344,10 @@ class SpeechPolicy:
                 if self.user.verbosity == "detailed" and self._may_say("uncertainty", INFO, now):
                     self._emit(out, now, "uncertainty", INFO, tpl.phrase(lang, "depth_back"))
 
+    def _just_left(self, m: StairMemory, now: int) -> bool:
+        return (m.left_ns is not None
+                and now - m.left_ns < self.th.left_flight_guard_s * 1e9)
+
     def _stairs(self, visible: list[Staircase], now: int, out: list[Announcement]) -> None:
         mem = self.memory
         th = self.th
@@ -367,12 +375,12 @@ class SpeechPolicy:
                 am = mem.stairs[a.id]
                 am.announced, am.last_said_ns, am.n_steps = True, now, a.n_steps
                 am.band = distance_band(a.first_step_distance_m, self.marks_m)
-                m.on_stairs = False
+                m.on_stairs, m.left_ns = False, now
             elif not nxt and self._may_say("end_of_stairs", ROUTINE, now):
                 self._emit(out, now, "end_of_stairs", ROUTINE, tpl.phrase(lang, "end_of_stairs"))
-                m.on_stairs = False
+                m.on_stairs, m.left_ns = False, now
             elif not (self._enabled("landing") or self._enabled("end_of_stairs")):
-                m.on_stairs = False
+                m.on_stairs, m.left_ns = False, now
 
         # 2. the flight the walker is on: steps left
         on = [s for s in visible if s.on_stairs and s.steps_ahead > 0]
@@ -381,6 +389,7 @@ class SpeechPolicy:
             m = mem.stairs[s.id]
             m.on_stairs = True
             m.announced = True
+            m.left_ns = None
             n = s.steps_ahead
             if n != m.steps_left_said:
                 v = self.user.verbosity
@@ -392,6 +401,10 @@ class SpeechPolicy:
                     m.steps_left_said = n
                 elif not wanted:
                     m.steps_left_said = n
+
+        # a flight the walker has just left is behind them, not ahead: never announced again
+        # within left_flight_guard_s (the walker turning back to it after that is news)
+        ahead = [s for s in ahead if not self._just_left(mem.stairs[s.id], now)]
 
         # 3. danger: any descending flight or escalator within reach
         for s in ahead:

@@ -151,6 +151,7 @@ class TtsSpeaker:
         self.player_error: str | None = None
         self.speaking = threading.Event()
         self.last_end_ns = 0
+        self.warmup_ms = 0.0
         self._current: Spoken | None = None
         self._cut = threading.Event()
         self._stop = threading.Event()
@@ -232,6 +233,15 @@ class TtsSpeaker:
             self.engine_error = str(exc)
             print(f"speech output unavailable: {exc}. Announcements are printed here instead.",
                   file=sys.stderr, flush=True)
+        if engine is not None:
+            # pre-warm: the first synthesis loads the voice and phoneme tables (~100-170 ms);
+            # pay it now, not on the first staircase
+            t0 = time.perf_counter_ns()
+            try:
+                synthesize(engine, "ready", Path(self._tmp.name) / "warm.wav")
+            except SpeechError as exc:
+                log.warning("speech engine pre-warm failed: %s", exc)
+            self.warmup_ms = (time.perf_counter_ns() - t0) / 1e6
         self._ready.set()
         player = find_player() if self.play else None
         if self.play and player is None:

@@ -143,6 +143,34 @@ def test_kerb() -> None:
     assert {a.topic for a in out} == {"kerb"} and all(a.priority == ROUTINE for a in out)
 
 
+def test_single_step_up_and_escalator_down() -> None:
+    out = run(policy(), [(0.0, (stair(2.0, n=1, direction="up"),))])
+    assert [(a.topic, a.text) for a in out] == [("kerb", "step up, 2 metres")]
+    out = run(policy(), approach(3.4, 0.8, kind="escalator_down", direction="down"))
+    assert out[0].text == "escalator going down, 3 metres" and out[0].topic == "escalator"
+    assert out[-1].priority == DANGER and out[-1].interrupt
+    assert out[-1].text.startswith("careful, escalator going down")
+
+
+def test_a_flight_just_left_is_not_announced_again() -> None:
+    p = policy(left_flight_guard_s=10.0)
+    frames = [(1.0 * i, (stair(0.0, n=4, on=True, ahead=4 - i),)) for i in range(4)]
+    # off the bottom: the stair model still reports the flight (now behind, 'up', 1 m away)
+    frames += [(4.0 + 0.1 * i, (stair(1.0 + 0.05 * i, n=4, direction="up"),)) for i in range(30)]
+    out = run(p, frames)
+    assert [a.text for a in out] == ["3 steps left", "2 steps left", "last step",
+                                     "end of stairs"]
+    # after the guard it is news again (the walker turned round towards it)
+    later = run(p, [(15.0, (stair(2.5, n=4, direction="up"),))])
+    assert [a.text for a in later] == ["stairs up, 3 metres, 4 steps"]
+    # the same for a down flight left at the top: no danger message for it
+    p2 = policy()
+    frames = [(1.0 * i, (stair(0.0, n=4, direction="up", on=True, ahead=2 - i),))
+              for i in range(2)]
+    frames += [(2.0 + 0.1 * i, (stair(0.8, n=4, direction="down"),)) for i in range(20)]
+    assert all(a.priority != DANGER for a in run(p2, frames))
+
+
 def test_on_stairs_steps_left_last_step_end() -> None:
     p = policy()
     frames = [(1.0 * i, (stair(0.0, n=8, on=True, ahead=8 - i),)) for i in range(8)]

@@ -182,10 +182,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
                    help="weight the samples so every --data directory has the same total weight")
     t.add_argument("--out", type=Path, default=DEFAULT_MODEL_PATH,
                    help="model path (.json; the .npz is written beside it)")
-    t.add_argument("--features", choices=("shape", "raw"), default="shape",
+    t.add_argument("--features", choices=("steps", "shape", "raw"), default="steps",
                    help="feature kind (see assistant/detect/profile.py)")
     t.add_argument("--heldout", action="store_true",
                    help="also run the nested leave-one-sequence-out evaluation and store it")
+    t.add_argument("--stride", type=int, default=3,
+                   help="train on every N-th row of each file (consecutive frames are near "
+                        "duplicates; default 3)")
     x = sub.add_parser("export-sim", help="write profiles of Hough candidates on simulated walks")
     x.add_argument("--out", type=Path, required=True, help="directory to write profile files to")
     x.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5])
@@ -195,11 +198,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     e.add_argument("--json", type=Path, required=True, help="write the result here")
     e.add_argument("--model", type=Path, default=None,
                    help="evaluate this model unchanged; without it, leave-one-sequence-out")
-    e.add_argument("--features", choices=("shape", "raw"), default="shape",
+    e.add_argument("--features", choices=("steps", "shape", "raw"), default="steps",
                    help="feature kind for the leave-one-sequence-out evaluation")
     e.add_argument("--also-train", type=Path, action="append", default=None,
                    help="profile directory always added to the training side of every fold "
                         "(e.g. simulated profiles); sources balanced as in train --balance")
+    e.add_argument("--stride", type=int, default=3,
+                   help="training rows of every fold: every N-th row of each file (default 3); "
+                        "every row of the held-out file is predicted")
 
 
 def _print_cm(title: str, rep: dict) -> None:
@@ -212,18 +218,27 @@ def _print_cm(title: str, rep: dict) -> None:
     print(f"overall accuracy {rep['accuracy']:.3f}")
 
 
-def _heldout(seqs: list, kind: str) -> dict:
+def _heldout(seqs: list, kind: str, stride: int = 1) -> dict:
     f, y, g = featurize(seqs, kind)
-    res = leave_one_sequence_out(f, y, g, feature_kind=kind)  # type: ignore[arg-type]
+    res = leave_one_sequence_out(f, y, g, feature_kind=kind,  # type: ignore[arg-type]
+                                 train_stride=stride)
     rep = report(res["confusion"], NAMES)
     rep["mode"] = "leave-one-sequence-out (nested grouped CV for C, gamma)"
     rep["feature_kind"] = kind
     rep["balanced_accuracy"] = res["balanced_accuracy"]
-    rep["per_sequence"] = [dict(fd, file=seqs[fd["group"]][0]) for fd in res["folds"]]
+    rep["train_stride"] = stride
+    rep["per_sequence"] = [dict(fd, file=seqs[fd["group"]][0],
+                                confusion_row=_row(res["pred"][g == fd["group"]], 3))
+                           for fd in res["folds"]]
     return rep
 
 
-def _heldout_with_extra(seqs: list, extras: list[list], kind: str) -> dict:
+def _row(pred: np.ndarray, n: int) -> list[int]:
+    """Counts of each predicted class index (one confusion row of a single-class file)."""
+    return np.bincount(np.asarray(pred, int), minlength=n).tolist()
+
+
+def _heldout_with_extra(seqs: list, extras: list[list], kind: str, stride: int = 1) -> dict:
     """Leave one file of ``seqs`` out at a time; the other files plus every ``extras`` source
     train (sources balanced to equal total weight); (C, gamma) by grouped CV on the training
     side only."""
@@ -243,8 +258,12 @@ def _heldout_with_extra(seqs: list, extras: list[list], kind: str) -> dict:
                           np.concatenate(es))
     pred = np.full(len(y), -1)
     folds = []
+    keep = np.zeros(len(y), bool)
+    for gi in np.unique(g):
+        keep[np.flatnonzero(g == gi)[::max(1, stride)]] = True
     for held in np.unique(g):
-        tr = g != held
+        tr = (g != held) & keep
+        te = g == held
         F = np.vstack([f[tr], ef_])
         Y = np.concatenate([y[tr], ey_])
         G = np.concatenate([g[tr], eg_])
@@ -254,13 +273,15 @@ def _heldout_with_extra(seqs: list, extras: list[list], kind: str) -> dict:
         c, gamma, _ = select_hyperparameters(F, Y, G, feature_kind=kind)  # type: ignore[arg-type]
         clf = StairClassifier.fit(F, Y, C=c, gamma=gamma, feature_kind=kind,  # type: ignore[arg-type]
                                   sample_weight=w)
-        pred[~tr] = np.argmax(clf.decision_function(f[~tr]), axis=1)
+        pred[te] = np.argmax(clf.decision_function(f[te]), axis=1)
         folds.append({"file": seqs[int(held)][0], "C": c, "gamma": gamma,
-                      "accuracy": float(np.mean(pred[~tr] == y[~tr])), "n": int((~tr).sum())})
+                      "accuracy": float(np.mean(pred[te] == y[te])), "n": int(te.sum()),
+                      "confusion_row": _row(pred[te], 3)})
     rep = report(confusion_matrix(y, pred), NAMES)
     rep["mode"] = ("leave-one-sequence-out with extra training sources "
                    "(nested grouped CV for C, gamma)")
     rep["feature_kind"] = kind
+    rep["train_stride"] = stride
     rep["per_sequence"] = folds
     return rep
 
@@ -278,6 +299,7 @@ def run(args: argparse.Namespace) -> int:
             seqs += [(str(Path(d) / n), x, yy) for n, x, yy in got]
             source += [di] * len(got)
         t0 = time.time()
+        seqs = [(n, x[::max(1, args.stride)], yy[::max(1, args.stride)]) for n, x, yy in seqs]
         f, y, g = featurize(seqs, args.features)
         weights = None
         if args.balance and len(dirs) > 1:
@@ -293,14 +315,15 @@ def run(args: argparse.Namespace) -> int:
             "data_dir": [str(d) for d in dirs],
             "data_manifests": manifests,
             "balanced_sources": bool(weights is not None),
-            "data_files": [{"file": n, "rows": int(len(yy)),
+            "row_stride": int(args.stride),
+            "data_files": [{"file": n, "rows_used": int(len(yy)),
                             "sha256": _sha256(Path(n))} for n, _, yy in seqs],
             "labels_in_data": list(NAMES),
             "grouped_cv": {"splits": "GroupKFold(3) by file", "table": table},
             "trained_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         }
         if args.heldout:
-            meta["heldout"] = _heldout(seqs, args.features)
+            meta["heldout"] = _heldout(seqs, args.features)  # rows already strided
         clf = StairClassifier.fit(f, y, C=c, gamma=gamma, feature_kind=args.features, meta=meta,
                                   sample_weight=weights)
         jpath, npath = clf.save(args.out)
@@ -327,10 +350,10 @@ def run(args: argparse.Namespace) -> int:
         rep["feature_kind"] = clf.feature_kind
     elif args.also_train:
         rep = _heldout_with_extra(seqs, [load_profile_dir(d) for d in args.also_train],
-                                  args.features)
+                                  args.features, args.stride)
         rep["also_train"] = [str(d) for d in args.also_train]
     else:
-        rep = _heldout(seqs, args.features)
+        rep = _heldout(seqs, args.features, args.stride)
     rep["data_dir"] = str(args.data)
     rep["files"] = [n for n, _, _ in seqs]
     args.json.parent.mkdir(parents=True, exist_ok=True)

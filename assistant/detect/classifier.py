@@ -45,6 +45,13 @@ DEFAULT_MODEL_PATH = MODELS_DIR / "stair_svm.json"
 FORMAT = "stair-svm/1"
 
 
+#: Hyper-parameter grid of the grouped CV: C, and gamma as a factor of 1 / n_features. It
+#: reaches down to strong regularisation (small C, wide kernels): with only three or four
+#: sequences per class, smooth boundaries generalise to unseen sequences far better.
+DEFAULT_CS: tuple[float, ...] = (0.01, 0.03, 0.1, 0.3, 1.0, 10.0)
+DEFAULT_GAMMA_FACTORS: tuple[float, ...] = (0.03, 0.1, 0.3, 1.0, 3.0)
+
+
 def rbf_kernel(a: np.ndarray, b: np.ndarray, gamma: float) -> np.ndarray:
     """exp(-gamma * ||a_i - b_j||^2) for rows of ``a`` (n, d) and ``b`` (m, d): (n, m)."""
     aa = np.sum(a * a, axis=1)[:, None]
@@ -68,7 +75,7 @@ class StairClassifier:
 
     Attributes
     ----------
-    feature_kind : {"raw", "shape", "geometry"}
+    feature_kind : {"raw", "shape", "steps", "geometry"}
         Which :func:`~assistant.detect.profile.profile_features` the model expects.
     scaler_mean, scaler_scale : ndarray (d,)
         Standardisation applied before the kernel.
@@ -267,9 +274,9 @@ def _predict_idx(clf: StairClassifier, f: np.ndarray) -> np.ndarray:
 
 
 def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarray, *,
-                           Cs: Sequence[float] = (0.1, 1.0, 10.0),
-                           gamma_factors: Sequence[float] = (0.3, 1.0, 3.0),
-                           n_splits: int = 3, feature_kind: FeatureKind = "shape"
+                           Cs: Sequence[float] = DEFAULT_CS,
+                           gamma_factors: Sequence[float] = DEFAULT_GAMMA_FACTORS,
+                           n_splits: int = 3, feature_kind: FeatureKind = "steps"
                            ) -> tuple[float, float, list[dict]]:
     """Choose (C, gamma) by cross-validation grouped by sequence, maximising balanced accuracy.
 
@@ -309,12 +316,16 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
 
 
 def leave_one_sequence_out(features: np.ndarray, y: np.ndarray, groups: np.ndarray, *,
-                           feature_kind: FeatureKind = "shape",
-                           Cs: Sequence[float] = (0.1, 1.0, 10.0),
-                           gamma_factors: Sequence[float] = (0.3, 1.0, 3.0),
-                           inner_splits: int = 3) -> dict:
+                           feature_kind: FeatureKind = "steps",
+                           Cs: Sequence[float] = DEFAULT_CS,
+                           gamma_factors: Sequence[float] = DEFAULT_GAMMA_FACTORS,
+                           inner_splits: int = 3, train_stride: int = 1) -> dict:
     """Nested, grouped evaluation: each sequence is held out in turn; (C, gamma) are chosen by
     grouped CV on the remaining sequences only; the held-out sequence is then predicted.
+
+    ``train_stride`` keeps every k-th training row (consecutive frames are near duplicates, so
+    this loses little and makes the nested search k^2 times cheaper); every row of the held-out
+    sequence is predicted.
 
     Returns a dict with ``pred`` (n,), ``confusion`` (3x3), ``accuracy``, per-sequence accuracy and
     the chosen hyper-parameters per fold.
@@ -322,7 +333,7 @@ def leave_one_sequence_out(features: np.ndarray, y: np.ndarray, groups: np.ndarr
     pred = np.full(len(y), -1)
     folds = []
     for g in np.unique(groups):
-        tr, te = groups != g, groups == g
+        tr, te = np.flatnonzero(groups != g)[::max(1, train_stride)], groups == g
         c, gam, _ = select_hyperparameters(features[tr], y[tr], groups[tr], Cs=Cs,
                                            gamma_factors=gamma_factors, n_splits=inner_splits,
                                            feature_kind=feature_kind)

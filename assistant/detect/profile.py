@@ -11,7 +11,7 @@ provides both:
     The paper's feature: depth along the midpoint line, resampled to a fixed length, invalid
     samples (inf, 0, negative, NaN) filled from their valid neighbours, then divided by the far
     limit so the values lie in [0, 1].
-``shape`` (the default)
+``shape``
     Scale-free shape descriptors of the log-depth profile relative to its bottom (nearest-floor)
     value: the largest depth discontinuity going up the image and where it is, the number of
     discontinuities, how linear the inverse depth is over the lower and upper halves (a plane is
@@ -19,6 +19,16 @@ provides both:
     length), and quantiles of the relative log depth. A change of camera height multiplies all
     depths and leaves these unchanged; they need no camera model, so they can be computed from a
     profile alone.
+``steps`` (the default of the shipped model)
+    ``shape`` plus three step-edge descriptors (:func:`step_features`) computed at the full
+    resolution of the profile: a staircase seen along its fall line alternates treads (depth
+    grows quickly with the image row) and risers (depth nearly constant), so the derivative of
+    log depth carries a train of sharp, regularly spaced spikes, while a floor, a wall or a ramp
+    gives a smooth derivative. The descriptors are the rate of such spikes per 100 near rows,
+    the fraction of the log-depth variation carried by them, and the log ratio of the high-pass
+    derivative's 90th percentile to its median absolute value. They are ratios of log-depth
+    differences, so they too survive a change of camera height; spike rates are counted on the
+    profile resampled to :data:`RAW_LENGTH` rows, so they do not depend on its sampling.
 ``geometry``
     The profile lifted to 3D with the camera model and rotated into the gravity frame: for each
     sample, its horizontal distance from the camera and its height above the nearest (bottom)
@@ -39,7 +49,7 @@ from typing import Literal
 
 import numpy as np
 
-FeatureKind = Literal["raw", "shape", "geometry"]
+FeatureKind = Literal["raw", "shape", "steps", "geometry"]
 
 #: Number of samples of the raw profile in the real data set (a 376-row depth column).
 RAW_LENGTH = 376
@@ -159,6 +169,71 @@ def shape_features(profile_m: np.ndarray, max_m: float = 20.0, far_m: float = 10
         float((-up).max()), s_lo, e_lo, s_hi, e_hi, float(r.max()), float(r.min()),
         float(np.percentile(r, 75)), float(np.median(r)),
     ])
+
+
+#: Number of step-edge descriptors (:func:`step_features`).
+STEP_LENGTH = 3
+
+
+def running_median(values: np.ndarray, window: int) -> np.ndarray:
+    """Median over a centred window of ``window`` samples (odd), edges padded with the end
+    values (like ``scipy.ndimage.median_filter(..., mode="nearest")``)."""
+    v = np.asarray(values, dtype=np.float64)
+    half = window // 2
+    padded = np.pad(v, half, mode="edge")
+    win = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)
+    return np.partition(win, half, axis=1)[:, half]  # the middle of 2 * half + 1 values
+
+
+def step_features(profile_m: np.ndarray, *, max_m: float = 20.0, near_m: float = 6.0,
+                  window: int = 31, spike_log: float = 0.006) -> np.ndarray:
+    """Step-edge descriptors of a depth profile (3 values), see the module docstring.
+
+    Parameters
+    ----------
+    profile_m : ndarray (N,)
+        Depth in metres along the midpoint line, top first; inf / 0 / NaN invalid (N >= 16).
+        Resampled (linearly in log depth) to :data:`RAW_LENGTH` samples first.
+    max_m : float
+        Far limit; invalid samples are interpolated from valid neighbours.
+    near_m : float
+        Only rows nearer than this count (stereo noise grows with depth squared; far rows are
+        spiky whatever the scene).
+    window : int
+        Rows of the running median that is the smooth part of the log-depth derivative.
+    spike_log : float
+        A local maximum of the high-passed derivative above this (log depth per row; 0.006 is
+        a 0.6 % depth step between neighbouring rows) is a spike.
+
+    Returns
+    -------
+    ndarray (3,): spikes per 100 near rows; positive high-pass variation over the total
+    absolute variation of log depth (0..1); log(90th percentile of |high-pass| / its median).
+    All three are 0 when fewer than 8 rows are near.
+    """
+    raw = clean_profile(profile_m, max_m=max_m)
+    if raw.size < 16:
+        raise ValueError(f"profile has {raw.size} samples; step features need at least 16")
+    r = np.log(np.minimum(fill_invalid(raw, max_m), max_m))
+    r = resample(r, RAW_LENGTH)
+    d = r[:-1] - r[1:]  # > 0 where depth grows going up the image
+    near = np.exp(np.minimum(r[:-1], r[1:])) < near_m
+    n_near = int(near.sum())
+    if n_near < 8:
+        return np.zeros(STEP_LENGTH)
+    hp = np.where(near, d - running_median(d, window), 0.0)
+    peak = (hp[1:-1] > hp[:-2]) & (hp[1:-1] >= hp[2:]) & (hp[1:-1] > spike_log)
+    rate = 100.0 * float(peak.sum()) / n_near
+    carried = float(np.clip(hp[near], 0.0, None).sum() / (np.abs(d[near]).sum() + 1e-9))
+    mag = np.abs(hp[near])
+    contrast = float(np.log((np.percentile(mag, 90) + 1e-6) / (np.median(mag) + 1e-6)))
+    return np.array([rate, carried, contrast])
+
+
+def steps_features(profile_m: np.ndarray, max_m: float = 20.0) -> np.ndarray:
+    """:func:`shape_features` followed by :func:`step_features` (16 values)."""
+    return np.concatenate([shape_features(profile_m, max_m=max_m),
+                           step_features(profile_m, max_m=max_m)])
 
 
 def profile_points(profile_m: np.ndarray, rows_px: np.ndarray, cols_px: np.ndarray,
@@ -359,9 +434,10 @@ def profile_features(profile_m: np.ndarray, kind: FeatureKind = "shape", *,
     ----------
     profile_m : ndarray (N,)
         Depth along the midpoint line in metres, top of the image first; inf / 0 / NaN invalid.
-    kind : {"raw", "shape", "geometry"}
+    kind : {"raw", "shape", "steps", "geometry"}
         ``raw`` is the paper's feature (:func:`raw_features`), ``shape`` the scale-free
-        descriptors (:func:`shape_features`), ``geometry`` the gravity-frame one
+        descriptors (:func:`shape_features`), ``steps`` those plus the step-edge descriptors
+        (:func:`steps_features`), ``geometry`` the gravity-frame one
         (:func:`geometry_features`).
     rows_px, cols_px : ndarray (N,), optional
         Image coordinates of the samples (default: a full column 0..N-1 at ``cx``).
@@ -382,9 +458,12 @@ def profile_features(profile_m: np.ndarray, kind: FeatureKind = "shape", *,
         return raw_features(profile_m, max_m=max_m)
     if kind == "shape":
         return shape_features(profile_m, max_m=max_m)
+    if kind == "steps":
+        return steps_features(profile_m, max_m=max_m)
     if kind == "geometry":
         d, h = geometry_curves(profile_m, rows_px=rows_px, cols_px=cols_px, fx=fx, fy=fy, cx=cx,
                                cy=cy, gravity_cam=gravity_cam, prior_pitch_rad=prior_pitch_rad,
                                max_m=max_m)
         return geometry_features(d, h)
-    raise ValueError(f"unknown feature kind {kind!r}; use 'raw', 'shape' or 'geometry'")
+    raise ValueError(f"unknown feature kind {kind!r}; use 'raw', 'shape', 'steps' or "
+                     "'geometry'")

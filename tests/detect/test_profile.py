@@ -11,6 +11,7 @@ from assistant.detect.profile import (
     GEOM_SAMPLES,
     RAW_LENGTH,
     SHAPE_LENGTH,
+    STEP_LENGTH,
     clean_profile,
     estimate_pitch_manhattan,
     fill_invalid,
@@ -19,7 +20,10 @@ from assistant.detect.profile import (
     profile_features,
     raw_features,
     resample,
+    running_median,
     shape_features,
+    step_features,
+    steps_features,
 )
 
 FY, CY, N = 400.0, 200.0, 400
@@ -139,3 +143,46 @@ def test_manhattan_pitch_estimate_recovers_the_pitch_of_a_stair_profile() -> Non
 def test_unknown_feature_kind_is_an_error() -> None:
     with pytest.raises(ValueError, match="unknown feature kind"):
         profile_features(np.ones(50), "wavelet")  # type: ignore[arg-type]
+
+
+def test_running_median_matches_numpy_median_per_window() -> None:
+    rng = np.random.default_rng(3)
+    v = rng.normal(size=60)
+    got = running_median(v, 7)
+    padded = np.pad(v, 3, mode="edge")
+    want = np.array([np.median(padded[i:i + 7]) for i in range(v.size)])
+    assert np.allclose(got, want)
+
+
+def test_step_features_see_the_treads_of_a_flight_and_not_a_floor_or_wall() -> None:
+    up = column_profile(1.5, 25.0, "up", start_m=2.0)  # steps fill most of the column
+    floor = column_profile(1.5, 30.0)
+    wall = np.full(N, 2.0) + np.linspace(0.0, 0.2, N)  # near-constant depth: a wall ahead
+    su, sf, sw = step_features(up), step_features(floor), step_features(wall)
+    assert su.shape == (STEP_LENGTH,)
+    # Treads and risers alternate: many spikes, and they carry much of the depth variation.
+    assert su[0] > 1.0 and sf[0] < 0.5 and sw[0] < 0.5
+    assert su[1] > 0.3 > max(sf[1], sw[1])
+    f = profile_features(up, "steps")
+    assert f.shape == (SHAPE_LENGTH + STEP_LENGTH,) and np.isfinite(f).all()
+    assert np.allclose(f, steps_features(up))
+
+
+def test_step_features_survive_a_change_of_camera_height_and_sampling() -> None:
+    a = column_profile(1.6, 25.0, "up")
+    k = 1.25
+    b = column_profile(1.6 * k, 25.0, "up", riser=0.17 * k, tread=0.29 * k, start_m=2.0 * k,
+                       max_m=15.0 * k)
+    # near_m scaled too, so the same rows count as near
+    assert np.allclose(step_features(a), step_features(b, near_m=6.0 * k, max_m=20.0 * k),
+                       atol=1e-6)
+    # a profile of 752 samples reads like its 376-sample version
+    c = column_profile(1.6, 25.0, "up", fy=2 * FY, cy=2 * CY, n=2 * N)
+    assert np.allclose(step_features(c), step_features(a), atol=0.6)
+
+
+def test_step_features_of_far_or_empty_profiles_are_zero() -> None:
+    assert np.allclose(step_features(np.full(100, np.inf)), 0.0)
+    assert np.allclose(step_features(np.full(100, 12.0)), 0.0)
+    with pytest.raises(ValueError, match="at least 16"):
+        step_features(np.ones(5))

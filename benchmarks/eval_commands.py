@@ -1,5 +1,11 @@
 """Voice-command recognition rates on synthetic speech in noise, and false triggers.
 
+Three disjoint sets of espeak-ng voices: the recogniser's built-in templates
+(``commands.TEMPLATE_VOICES``, noise seed 7), the TRAINING set on which the fusion thresholds of
+``SpeechThresholds`` were chosen (``--split train``: ``TRAIN_VOICES`` x ``TRAIN_RATES``, noise
+seed 101; ``--tune`` prints the threshold grid), and the TEST set reported (default:
+``TEST_VOICES`` x ``TEST_RATES``, noise seed 1), never used for tuning.
+
 Each command is synthesised with espeak-ng at several voices and rates, the commands are laid out
 in a stream 1.5 s apart and mixed with noise at 10 dB SNR (street noise, babble), and the stream
 is fed through :class:`assistant.speech.commands.CommandRecognizer` in 100 ms chunks, exactly as
@@ -11,6 +17,7 @@ trigger.
 Usage::
 
     .venv/bin/python benchmarks/eval_commands.py [--quick] [--engine pocketsphinx]
+    .venv/bin/python benchmarks/eval_commands.py --split train --tune
 
 Prints a table per command and condition and writes ``benchmarks/results/eval_commands.json``.
 """
@@ -31,12 +38,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from assistant.speech import synth_audio as sa  # noqa: E402
 from assistant.speech.commands import (  # noqa: E402
     COMMANDS,
+    PARTIAL,
     CommandRecognizer,
     Recognition,
     recognize_samples,
 )
 
 RESULTS = Path(__file__).resolve().parent / "results"
+TEST_VOICES = sa.VOICES[:4]
+TEST_RATES = sa.RATES_WPM
+TRAIN_VOICES = ("en+m7", "en-us+m5", "en-gb-x-rp+f3", "en-gb-scotland+m2")
+TRAIN_RATES = (140, 175, 205)
 
 
 def score(got: list[Recognition], truth: list[tuple[str, float, float]]
@@ -50,11 +62,12 @@ def score(got: list[Recognition], truth: list[tuple[str, float, float]]
     return ok, len(got) - len(used)
 
 
-def negative_stream(duration_s: float, rng: np.random.Generator) -> np.ndarray:
+def negative_stream(duration_s: float, rng: np.random.Generator,
+                    voices: tuple[str, ...] = TEST_VOICES) -> np.ndarray:
     parts, n = [], 0
     while n < duration_s * sa.SAMPLE_RATE:
         sent = sa.SENTENCES[int(rng.integers(len(sa.SENTENCES)))]
-        v = sa.VOICES[int(rng.integers(4))]
+        v = voices[int(rng.integers(len(voices)))]
         x = sa.espeak(sent, v, int(rng.integers(130, 191))).astype(np.float64)
         gap = np.zeros(int(rng.uniform(0.3, 1.5) * sa.SAMPLE_RATE))
         parts += [x, gap]
@@ -62,19 +75,71 @@ def negative_stream(duration_s: float, rng: np.random.Generator) -> np.ndarray:
     return np.concatenate(parts)[: int(duration_s * sa.SAMPLE_RATE)]
 
 
+def _fused(t: dict, w: float, margin: float, dmax: float, vote_conf: float) -> str | None:
+    """The decision of ``CommandRecognizer._fuse`` on one traced utterance."""
+    if not t["dists"]:
+        return None
+    voted = COMMANDS.get(t["text"]) or PARTIAL.get(t["text"])
+    if t["conf"] < vote_conf:
+        voted = None
+    f = {c: d - (w if c == voted else 0.0) for c, d in t["dists"].items()}
+    o = sorted(f, key=f.__getitem__)
+    if f[o[0]] > dmax or f[o[1]] - f[o[0]] < margin:
+        return None
+    return o[0]
+
+
+def tune(traces: dict[str, tuple[list, list]]) -> None:
+    """Grid over the fusion thresholds on these (training) traces; objective: mean recognition
+    rate over the conditions minus 0.03 per false trigger."""
+    rows = []
+    for w in (0.0, 0.5, 1.0, 1.5, 2.0, 3.0):
+        for margin in (0.25, 0.5, 0.75, 1.0, 1.5):
+            for dmax in (9.0, 10.0, 11.0, 12.0, 13.0, 1e9):
+                for vc in (0.0, 0.3, 0.5):
+                    res: dict[str, float] = {}
+                    for cond, (truth, tr) in traces.items():
+                        if cond.startswith("neg_"):
+                            res[cond] = sum(1 for t in tr if _fused(t, w, margin, dmax, vc))
+                            continue
+                        ok = 0
+                        for name, s0, s1 in truth:
+                            m = [t for t in tr if t["start_s"] < s1 + 0.3 and t["end_s"] > s0 - 0.3]
+                            fired = [f for f in (_fused(t, w, margin, dmax, vc) for t in m) if f]
+                            ok += len(fired) == 1 and fired[0] == name
+                        res[cond] = ok / max(1, len(truth))
+                    rates = [v for k, v in res.items() if not k.startswith("neg_")]
+                    ft = sum(v for k, v in res.items() if k.startswith("neg_"))
+                    rows.append((float(np.mean(rates)) - 0.03 * ft, w, margin, dmax, vc, res))
+    rows.sort(key=lambda r: -r[0])
+    print("\nfusion grid on this split (objective, vote weight, margin, max distance, vote "
+          "confidence, results):")
+    for r in rows[:8]:
+        print(f"  {r[0]:.3f}  w={r[1]} margin={r[2]} dmax={r[3]:g} vote_conf={r[4]}  "
+              + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}"
+                          for k, v in r[5].items()))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="2 voices x 2 rates")
     ap.add_argument("--engine", default=None, help="vosk | pocketsphinx (default: auto)")
     ap.add_argument("--snr-db", type=float, default=10.0)
-    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=None, help="noise seed (test 1, train 101)")
+    ap.add_argument("--split", choices=("test", "train"), default="test")
+    ap.add_argument("--tune", action="store_true",
+                    help="(train split) print the fusion-threshold grid and the best settings")
     args = ap.parse_args(argv)
+    if args.seed is None:
+        args.seed = 1 if args.split == "test" else 101
     if not sa.have_espeak():
         print("eval_commands: espeak-ng is not installed; nothing to evaluate")
         return 1
     rng = np.random.default_rng(args.seed)
-    voices = sa.VOICES[:2] if args.quick else sa.VOICES[:4]
-    rates = (130, 190) if args.quick else sa.RATES_WPM
+    all_voices = TEST_VOICES if args.split == "test" else TRAIN_VOICES
+    all_rates = TEST_RATES if args.split == "test" else TRAIN_RATES
+    voices = all_voices[:2] if args.quick else all_voices
+    rates = (all_rates[0], all_rates[-1]) if args.quick else all_rates
     t0 = time.time()
     items = [(c, sa.espeak(sa.command_phrase(c), v, r))
              for v in voices for r in rates for c in COMMANDS.values()]
@@ -83,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     per: dict[str, dict[str, list[bool]]] = defaultdict(lambda: defaultdict(list))
     summary: dict[str, dict] = {}
     engine_name = reason = ""
+    traces: dict[str, tuple[list, list]] = {}
     for cond, nz in noises.items():
         order = list(items)
         rng.shuffle(order)
@@ -90,6 +156,7 @@ def main(argv: list[str] | None = None) -> int:
         rec = CommandRecognizer(engine=args.engine)
         engine_name, reason = rec.engine_name, rec.reason
         got = recognize_samples(x, rec)
+        traces[cond] = (truth, list(rec.trace))
         ok, extra = score(got, truth)
         for (name, _, _), k in zip(truth, ok, strict=True):
             per[name][cond].append(k)
@@ -97,13 +164,14 @@ def main(argv: list[str] | None = None) -> int:
                          "rate": float(np.mean(ok)),
                          "decode_ms_median": float(np.median(rec.decode_s) * 1e3)}
     neg: dict[str, dict] = {}
-    speech = negative_stream(60.0, rng)
+    speech = negative_stream(60.0, rng, tuple(all_voices))
     for cond in ("babble", "street"):
         nz = noises[cond]
         assert nz is not None
         y = sa.mix_at_snr(speech, nz, args.snr_db)
         rec = CommandRecognizer(engine=args.engine)
         got = recognize_samples(y, rec)
+        traces["neg_" + cond] = ([], list(rec.trace))
         neg[cond] = {"seconds": 60.0, "false_triggers": len(got),
                      "fired": [(g.command, round(g.confidence, 2), round(g.time_s, 2))
                                for g in got]}
@@ -127,11 +195,16 @@ def main(argv: list[str] | None = None) -> int:
     print("false triggers on 60 s of non-command speech: "
           + ", ".join(f"{c} noise {neg[c]['false_triggers']} {neg[c]['fired']}" for c in neg))
     print(f"(took {time.time() - t0:.0f} s)")
+    if args.tune:
+        tune(traces)
     RESULTS.mkdir(exist_ok=True)
-    out = {"engine": engine_name, "reason": reason, "voices": list(voices), "rates": list(rates),
+    out = {"split": args.split, "engine": engine_name, "reason": reason,
+           "voices": list(voices), "rates": list(rates),
            "snr_db": args.snr_db, "per_command": table, "conditions": summary,
            "overall_rate": float(np.mean(tot)), "false_triggers": neg}
-    (RESULTS / "eval_commands.json").write_text(json.dumps(out, indent=2))
+    name = "eval_commands.json" if args.split == "test" and not args.quick else \
+        f"eval_commands_{args.split}{'_quick' if args.quick else ''}.json"
+    (RESULTS / name).write_text(json.dumps(out, indent=2))
     return 0
 
 

@@ -181,7 +181,7 @@ class EscalatorThresholds:
     max_corners: int = _c(60, lo=4, hi=5000, doc="Shi-Tomasi corners per region")
     corner_quality: float = _c(0.01, lo=1e-4, hi=1.0, doc="Shi-Tomasi quality level")
     corner_min_dist_px: float = _c(4.0, lo=1.0, hi=100.0, doc="min distance between corners")
-    klt_window_px: int = _c(15, lo=5, hi=101, doc="pyramidal LK window")
+    klt_window_px: int = _c(11, lo=5, hi=101, doc="pyramidal LK window")
     klt_levels: int = _c(3, lo=0, hi=8, doc="pyramidal LK levels (background)")
     fb_max_px: float = _c(1.0, lo=0.05, hi=20.0, doc="forward-backward KLT error limit")
     ego_reproj_px: float = _c(1.0, lo=0.05, hi=20.0,
@@ -193,15 +193,15 @@ class EscalatorThresholds:
                                       doc="|mean vertical rate| of the steps (eq. 4 / dt) above "
                                           "which they move")
     window_s: float = _c(1.0, lo=0.1, hi=10.0, doc="window the rate is averaged over")
-    min_window_frames: int = _c(6, lo=2, hi=1000, doc="frame pairs needed before a decision")
+    min_window_frames: int = _c(4, lo=2, hi=1000, doc="frame pairs needed before a decision")
     sign_consistency: float = _c(0.7, lo=0.5, hi=1.0,
                                  doc="fraction of frame pairs that must agree in sign")
     keep_s: float = _c(1.0, lo=0.0, hi=30.0, doc="a region survives this long without detection")
     match_px: float = _c(80.0, lo=1.0, hi=5000.0,
                          doc="candidate-to-track association distance (region centres)")
     use_flow: bool = True
-    max_regions: int = _c(3, lo=1, hi=100,
-                          doc="regions tested per frame (most often recognised flights first)")
+    max_regions: int = _c(2, lo=1, hi=100,
+                          doc="regions tested per frame (steadiest flights first)")
     incline_min_deg: float = _c(18.0, lo=0.0, hi=89.0,
                                 doc="region surface (gravity frame) at least this steep is a "
                                     "flight that may move; tuned")

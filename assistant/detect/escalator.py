@@ -233,13 +233,24 @@ def ego_gyro_translation(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np
     rng = np.random.default_rng(seed)
     best = residual_px(t0) < reproj_px
     best_n = int(best.sum())
-    for _ in range(iterations):
-        i, j = rng.choice(n, 2, replace=False)
-        rows = [2 * i, 2 * i + 1, 2 * j, 2 * j + 1]
-        t, *_ = np.linalg.lstsq(A[rows], b[rows], rcond=None)
-        inl = residual_px(t) < reproj_px
-        if int(inl.sum()) > best_n:
-            best_n, best = int(inl.sum()), inl
+    # all RANSAC hypotheses at once: the 4x3 system of each pair of points, solved by its
+    # normal equations (batched)
+    first = rng.integers(0, n, iterations)
+    ij = np.stack([first, (first + 1 + rng.integers(0, n - 1, iterations)) % n], axis=1)
+    rows = np.stack([2 * ij[:, 0], 2 * ij[:, 0] + 1, 2 * ij[:, 1], 2 * ij[:, 1] + 1], axis=1)
+    As, bs = A[rows], b[rows]  # (iterations, 4, 3), (iterations, 4)
+    AtA = np.einsum("kij,kil->kjl", As, As) + 1e-9 * np.eye(3)
+    Atb = np.einsum("kij,ki->kj", As, bs)
+    good = np.abs(np.linalg.det(AtA)) > 1e-12
+    if good.any():
+        ts = np.linalg.solve(AtA[good], Atb[good][..., None])[..., 0]  # (m, 3)
+        Z = Y[None, :, :] + ts[:, None, :]
+        z = np.where(Z[..., 2] > 1e-6, Z[..., 2], np.nan)
+        res = np.hypot(K[0, 0] * (Z[..., 0] / z - xn), K[1, 1] * (Z[..., 1] / z - yn))
+        counts = (res < reproj_px).sum(axis=1)
+        k = int(np.argmax(counts))
+        if int(counts[k]) > best_n:
+            best_n, best = int(counts[k]), res[k] < reproj_px
     if best_n < min_points:
         return rv.reshape(3, 1), t0.reshape(3, 1), best_n
     rows = np.repeat(np.flatnonzero(best) * 2, 2) + np.tile([0, 1], best_n)
@@ -272,14 +283,15 @@ def apply_motion(pts: np.ndarray, M: np.ndarray) -> np.ndarray:
 
 
 def flight_slope(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np.ndarray,
-                 stride_px: int = 3) -> tuple[float, int]:
+                 stride_px: int = 4) -> tuple[float, int]:
     """Incline of the surface seen in ``region``: slope of height over horizontal distance in the
     gravity frame (depth-aware, in the spirit of Munoz et al.'s depth profile, Sec. 3.3).
 
     The valid depth pixels of the central half of the region (every ``stride_px``-th row and
     column) are back-projected; their height ``h = -X . g`` and horizontal distance along the
     viewing direction ``d = X . f_h`` (``f_h`` = optical axis with its gravity part removed) are
-    fitted by a line ``h = a + b d``, by least squares after a median/MAD cut. A flight going up
+    fitted by a line ``h = a + b d`` by least squares, refitted once without the points beyond
+    2.5 RMS of the line. A flight going up
     away from the walker has b > 0 (about tan 25-40 deg for stairs and escalators), a flight
     going down b < 0, a floor b ~ 0 and a wall |b| -> infinity.
 
@@ -321,14 +333,23 @@ def flight_slope(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: n
     X = np.stack([x, y, z], axis=1)
     h = -(X @ g)
     d = X @ fh
-    if float(np.ptp(d)) < 0.05:
+
+    def fit(dd: np.ndarray, hh: np.ndarray) -> float:
+        dc = dd - dd.mean()
+        var = float(dc @ dc)
+        return float(dc @ (hh - hh.mean())) / var if var > 1e-9 else float("nan")
+
+    if float(d.max() - d.min()) < 0.05:
         return float("nan"), int(ok.sum())
-    b = float(np.polyfit(d, h, 1)[0])
-    r = h - (np.median(h) + b * (d - np.median(d)))
-    mad = float(np.median(np.abs(r - np.median(r)))) * 1.4826 + 1e-3
-    keep = np.abs(r - np.median(r)) <= 3.0 * mad
-    if keep.sum() >= 8 and float(np.ptp(d[keep])) >= 0.05:
-        b = float(np.polyfit(d[keep], h[keep], 1)[0])
+    b = fit(d, h)
+    if not math.isfinite(b):
+        return float("nan"), int(ok.sum())
+    # one trimming pass: points off the line by more than 2.5 RMS (depth edges, a wall or the
+    # floor at the region's border) are dropped and the line refitted
+    r = h - h.mean() - b * (d - d.mean())
+    keep = np.abs(r) <= 2.5 * math.sqrt(float(r @ r) / len(r)) + 1e-3
+    if keep.sum() >= 8 and float(d[keep].max() - d[keep].min()) >= 0.05:
+        b = fit(d[keep], h[keep])
     return b, int(keep.sum())
 
 

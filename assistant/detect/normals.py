@@ -34,10 +34,30 @@ import numpy as np
 from assistant.types import CameraModel
 
 
+@numba.njit(cache=True, nogil=True)
+def _sanitize_kernel(z: np.ndarray) -> None:
+    """In place on a 1-D float32 array: 0, negative and non-finite values to NaN."""
+    nan = np.float32(np.nan)
+    for i in range(z.size):
+        x = z[i]
+        if not (np.isfinite(x) and x > 0.0):
+            z[i] = nan
+
+
 def sanitize_depth(depth_m: np.ndarray) -> np.ndarray:
-    """Float32 copy of a depth image with 0, negative and non-finite values set to NaN."""
-    z = np.array(depth_m, dtype=np.float32, copy=True)
-    z[~(np.isfinite(z) & (z > 0))] = np.nan
+    """Float32 copy of a depth image with 0, negative and non-finite values set to NaN.
+
+    Parameters
+    ----------
+    depth_m : ndarray, any shape
+        Depth (m) or any positive-valued image.
+
+    Returns
+    -------
+    ndarray, same shape, float32 (C-contiguous, a new array).
+    """
+    z = np.array(depth_m, dtype=np.float32, copy=True, order="C")
+    _sanitize_kernel(z.reshape(-1))
     return z
 
 

@@ -15,6 +15,7 @@ from assistant.detect.normals import (
     normals_from_depth,
     normals_from_disparity,
     points_and_height,
+    sanitize_depth,
 )
 from assistant.sensing.stereo import depth_from_disparity
 from tests.detect.stair_scene import CAMERA, camera_pose, gravity_cam, render
@@ -186,3 +187,18 @@ def test_points_and_height_match_backprojection() -> None:
     ok = np.isfinite(href)
     np.testing.assert_allclose(hs[ok], href[ok], atol=2e-6)
     np.testing.assert_allclose(hs[ok], -1.6, atol=1e-4)  # the floor, 1.6 m below the camera
+
+
+def test_sanitize_depth_equals_mask_expression() -> None:
+    rng = np.random.default_rng(2)
+    a = rng.random((40, 64)) * 5
+    a[::3, ::7] = np.nan
+    a[::5, ::3] = 0.0
+    a[1, ::9] = -1.0
+    a[2, ::11] = np.inf
+    ref = a.astype(np.float32)
+    ref[~(np.isfinite(ref) & (ref > 0))] = np.nan
+    out = sanitize_depth(a[:, ::2])  # a strided float64 view: copied, converted, contiguous
+    np.testing.assert_array_equal(out, ref[:, ::2])
+    assert out.dtype == np.float32 and out.flags.c_contiguous
+    assert not np.isnan(a).all()  # the input is not modified

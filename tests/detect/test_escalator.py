@@ -203,3 +203,112 @@ def test_update_accepts_the_pipelines_call_and_annotate_marks_candidates() -> No
     assert out[0].moving is True and out[0].motion == "up"
     with pytest.raises(TypeError, match="unexpected"):
         tr.update(frame(0.0), [cand], 10**10, speed=1)
+
+
+# ---------------------------------------------------------------------------------------------
+# Depth-aware parts: incline of the region, walker's motion from gyro + depth, sequential test
+# ---------------------------------------------------------------------------------------------
+
+def _plane_depth(slope: float, cam_h: float = 1.6, pitch_deg: float = 20.0) -> tuple:
+    """Depth map of a surface h = slope * d (height over horizontal distance from the camera's
+    foot, metres, ground at -cam_h) seen by CAM pitched down by ``pitch_deg``; and gravity."""
+    p = math.radians(pitch_deg)
+    g = np.array([0.0, math.cos(p), math.sin(p)])  # down, camera frame
+    fh = np.array([0.0, -math.sin(p), math.cos(p)])  # horizontal forward, camera frame
+    u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
+    ray = np.stack([(u - CAM.cx) / CAM.fx, (v - CAM.cy) / CAM.fy, np.ones_like(u)], axis=-1)
+    # a point z * ray has height -(z ray . g) and distance z ray . fh above the camera; the
+    # surface is at height slope * d - cam_h
+    rg, rf = ray @ g, ray @ fh
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = -cam_h / (-rg - slope * rf)
+    z[(z <= 0) | ~np.isfinite(z) | (z > 20)] = np.nan
+    return z.astype(np.float32), g
+
+
+@pytest.mark.parametrize("slope,cls,pitch", [(0.6, "up", 20.0), (-0.6, "down", 45.0),
+                                             (0.0, None, 20.0)])
+def test_flight_slope_measures_the_incline_in_the_gravity_frame(slope: float, cls: str | None,
+                                                                pitch: float) -> None:
+    from assistant.detect.escalator import flight_slope, slope_class
+
+    # (a flight going down is seen from above: the camera looks down more steeply)
+    depth, g = _plane_depth(slope, pitch_deg=pitch)
+    region = (270, 250, 370, 300)  # below the horizon: the surface is seen there
+    b, n = flight_slope(depth, region, CAM.K, g)
+    assert n > 20
+    assert b == pytest.approx(slope, abs=0.03)
+    assert slope_class(b, TH) == cls
+    # no gravity, no incline
+    assert math.isnan(flight_slope(depth, region, CAM.K, np.zeros(3))[0])
+
+
+def test_gyro_translation_recovers_the_walkers_step_and_falls_back_to_the_prior() -> None:
+    from assistant.detect.escalator import backproject, ego_gyro_translation
+
+    rng = np.random.default_rng(5)
+    pts = np.stack([rng.uniform(20, W - 20, 40), rng.uniform(20, H - 20, 40)], axis=1)
+    depth = np.full((H, W), 4.0, np.float32)
+    depth[: H // 2] = 7.0  # two depths: translation and rotation are separable
+    X = backproject(pts, depth, CAM.K)
+    w, dt = np.array([0.05, -0.2, 0.02]), 1 / 15
+    R, _ = cv2.Rodrigues(w * dt)
+    t = np.array([0.01, -0.005, -0.08])  # walking forward 8 cm (static points come nearer)
+    Xc = X @ R + t  # R^T X + t for every row
+    cur = Xc[:, :2] / Xc[:, 2:3] * [CAM.fx, CAM.fy] + [CAM.cx, CAM.cy]
+    cur[:5] += 25.0  # five points on moving steps
+    _, tv, n = ego_gyro_translation(pts, cur, depth, CAM.K, w, dt, 1.0)
+    assert n >= 30
+    assert np.allclose(tv.ravel(), t, atol=0.005)
+    # too few static points: the prior is returned unchanged
+    prior = np.array([0.0, 0.0, -0.05])
+    _, tp, n2 = ego_gyro_translation(pts[:3], cur[:3], depth, CAM.K, w, dt, 1.0, t_prior=prior)
+    assert n2 < 6 and np.allclose(tp.ravel(), prior)
+
+
+def test_step_motion_removes_a_rigid_walker_motion_point_by_point() -> None:
+    from assistant.detect.escalator import WalkerMotion, step_motion
+
+    # A fronto-parallel scene 5 m away; the walker moves so the image shifts by (3, 4) px;
+    # the steps also scroll up by 1.5 px.
+    depth = np.full((H, W), 5.0, np.float32)
+    tvec = np.array([[3.0 * 5.0 / CAM.fx], [4.0 * 5.0 / CAM.fy], [0.0]])
+    motion = WalkerMotion("pnp", np.zeros((3, 1)), tvec)
+    a = frame(0.0)
+    r = steps_region(candidate(), TH, W, H)
+    fm = step_motion(a, frame(-1.5, ego=(3.0, 4.0)), r, motion, TH, K=CAM.K, depth_prev=depth)
+    assert fm.displacement_px == pytest.approx(-1.5, abs=0.3)
+    fixed = step_motion(a, frame(0.0, ego=(3.0, 4.0)), r, motion, TH, K=CAM.K,
+                        depth_prev=depth)
+    assert abs(fixed.displacement_px) < 0.3
+
+
+def test_motion_test_grows_with_consistent_evidence_only() -> None:
+    from assistant.detect.escalator import motion_test
+
+    rng = np.random.default_rng(0)
+    moving = motion_test(-20.0 + rng.normal(0, 5, 6))
+    assert moving.rate_px_s == pytest.approx(-20.0, abs=5) and moving.t < -5
+    assert moving.agree == 1.0
+    still = motion_test(rng.normal(0, 5, 6))
+    assert abs(still.t) < 3
+    slip = motion_test(np.r_[np.zeros(5) + 0.5, 300.0])  # one KLT slip by a step period
+    assert slip.n == 5 and slip.rate_px_s == pytest.approx(0.5)
+
+
+def test_tracker_with_depth_and_gravity_tests_inclined_regions_only() -> None:
+    # The steps scroll up (an escalator); the label is "none" (the SVM missed it): with depth
+    # and gravity the region's incline makes it a flight all the same, and gives the class.
+    up_depth, g = _plane_depth(0.6, pitch_deg=10.0)
+    flat_depth, _ = _plane_depth(0.0, pitch_deg=10.0)
+    for depth, expect in ((up_depth, "up"), (flat_depth, None)):
+        tr = EscalatorTracker(TH, CAM)
+        st = []
+        for k in range(20):
+            t = k / 15
+            st = tr.update(frame(-30.0 * t), [candidate("none")], int(t * 1e9),
+                           np.zeros(3), depth_m=depth, gravity_cam=g)
+        assert st[0].flight == expect
+        assert st[0].moving is (expect is not None)
+        if expect:
+            assert st[0].direction == "up" and st[0].motion == "away"

@@ -196,9 +196,10 @@ def test_sanitize_depth_equals_mask_expression() -> None:
     a[::5, ::3] = 0.0
     a[1, ::9] = -1.0
     a[2, ::11] = np.inf
+    a0 = a.copy()
     ref = a.astype(np.float32)
     ref[~(np.isfinite(ref) & (ref > 0))] = np.nan
     out = sanitize_depth(a[:, ::2])  # a strided float64 view: copied, converted, contiguous
     np.testing.assert_array_equal(out, ref[:, ::2])
     assert out.dtype == np.float32 and out.flags.c_contiguous
-    assert not np.isnan(a).all()  # the input is not modified
+    np.testing.assert_array_equal(a, a0)  # the input is not modified

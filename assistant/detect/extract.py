@@ -280,6 +280,58 @@ def _running_median5(t: np.ndarray) -> np.ndarray:
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def _axis_minima(pts: np.ndarray, cost: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """One point per whole-pixel step along a region's principal axis: its minimum cost.
+
+    Parameters
+    ----------
+    pts : ndarray, shape (N, 2), float64
+        Region pixels (u, v).
+    cost : ndarray, shape (N,), float64
+        Their cost (+inf for invalid).
+    c, d : ndarray, shape (2,)
+        Centre and unit direction of the principal axis.
+
+    Returns
+    -------
+    ndarray of int64
+        Indices into ``pts`` ordered by ``rint((p - c) · d)``: in each such bin the point of
+        least cost (ties: the first), bins whose least cost is not finite left out.
+    """
+    n = pts.shape[0]
+    sb = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        sb[i] = np.int64(np.rint((pts[i, 0] - c[0]) * d[0] + (pts[i, 1] - c[1]) * d[1]))
+    lo = sb.min()
+    best = np.full(sb.max() - lo + 1, -1, dtype=np.int64)
+    for i in range(n):
+        k = sb[i] - lo
+        j = best[k]
+        if j < 0 or cost[i] < cost[j]:
+            best[k] = i
+    out = np.empty(best.size, dtype=np.int64)
+    m = 0
+    for k in range(best.size):
+        j = best[k]
+        if j >= 0 and np.isfinite(cost[j]):
+            out[m] = j
+            m += 1
+    return out[:m]
+
+
+@numba.njit(cache=True, nogil=True)
+def _on_chain(chain: np.ndarray, c: np.ndarray, d: np.ndarray, outlier_px: float) -> np.ndarray:
+    """Mask of the chain points (N, 2) whose offset across the axis (centre ``c``, direction
+    ``d``) is within ``outlier_px`` of the running median of 5 offsets."""
+    n = chain.shape[0]
+    tt = np.empty(n, dtype=np.float64)
+    for i in range(n):
+        tt[i] = (chain[i, 0] - c[0]) * -d[1] + (chain[i, 1] - c[1]) * d[0]
+    med = _running_median5(tt)
+    return np.abs(tt - med) <= outlier_px
+
+
 def region_pieces(labels: np.ndarray, n_regions: int, cost: np.ndarray, rdp_epsilon_px: float,
                   min_piece_px: int, subpixel: bool = True,
                   outlier_px: float = 1.5) -> list[Piece2D]:
@@ -320,14 +372,7 @@ def region_pieces(labels: np.ndarray, n_regions: int, cost: np.ndarray, rdp_epsi
         pts = np.stack([pu, pv], axis=1).astype(np.float64)
         c, d, _ = fit_line_2d(pts)
         # rotate to the principal axis: s along the axis, t across it
-        s = (pts - c) @ d
-        sb = np.rint(s).astype(np.int64)
-        o = np.lexsort((pc, sb))
-        sb_sorted = sb[o]
-        first = np.ones(len(o), dtype=bool)
-        first[1:] = sb_sorted[1:] != sb_sorted[:-1]
-        sel = o[first]
-        sel = sel[np.isfinite(pc[sel])]
+        sel = _axis_minima(pts, pc, c, d)
         if len(sel) < min_piece_px:
             continue
         chain = pts[sel].copy()
@@ -340,10 +385,8 @@ def region_pieces(labels: np.ndarray, n_regions: int, cost: np.ndarray, rdp_epsi
                 off = np.where(den > 1e-9, 0.5 * (cm - cp) / den, 0.0)
             chain[:, axis] += np.clip(off, -0.5, 0.5)
         # drop isolated minima that leave the chain (noise), then split with RDP
-        tt = (chain - c) @ np.array([-d[1], d[0]])
-        if len(tt) >= 5:
-            med = _running_median5(tt)
-            chain = chain[np.abs(tt - med) <= outlier_px]
+        if len(chain) >= 5:
+            chain = chain[_on_chain(chain, c, d, outlier_px)]
         if len(chain) < min_piece_px:
             continue
         verts = rdp_indices(chain, rdp_epsilon_px)

@@ -68,10 +68,25 @@ def test_commands_in_a_quiet_room(clips) -> None:  # noqa: ANN001
 
 @pytest.mark.slow
 def test_commands_in_babble_regression_guard(clips) -> None:  # noqa: ANN001
-    """Espeak babble at 10 dB SNR is the hard case: about 60-65 % (the issue's 95 % target is
-    not reached, see benchmarks/eval_commands.py); this guards against getting worse."""
+    """Espeak babble at 10 dB SNR is the hard case: about 80 % with the fused recogniser, 65 %
+    with the grammar decoder alone (the issue's 95 % target is not reached, see
+    benchmarks/eval_commands.py); this guards against getting worse."""
     x, truth = sa.command_stream(clips, sa.babble(20.0, np.random.default_rng(4)), 10.0)
-    assert rate(recognize_samples(x, CommandRecognizer()), truth) >= 0.45
+    r = rate(recognize_samples(x, CommandRecognizer()), truth)
+    print(f"babble rate {r:.3f}")
+    assert r >= 0.7
+
+
+def test_grammar_decoder_alone_still_works(clips) -> None:  # noqa: ANN001
+    """Without templates (no espeak-ng to make them) the grammar decoder decides alone."""
+    x, truth = sa.command_stream(clips, None, 0.0)
+    x = sa.mix_at_snr(x, np.random.default_rng(0).standard_normal(len(x)), 40.0)
+    rec = CommandRecognizer(matcher=None)
+    got = recognize_samples(x, rec)
+    assert rec.matcher is None and rate(got, truth) >= 0.85
+    assert {g.engine for g in got} == {"pocketsphinx"}
+    fused = recognize_samples(x, CommandRecognizer())
+    assert {g.engine for g in fused} == {"pocketsphinx+templates"}
 
 
 def test_running_speech_never_fires(street) -> None:  # noqa: ANN001

@@ -178,7 +178,7 @@ class EscalatorThresholds:
 
     region_w_px: int = _c(150, lo=8, hi=4000, doc="steps region width (paper: 150 px)")
     region_h_px: int = _c(50, lo=8, hi=4000, doc="steps region height (paper: 50 px)")
-    max_corners: int = _c(60, lo=4, hi=5000, doc="Shi-Tomasi corners per region")
+    max_corners: int = _c(30, lo=4, hi=5000, doc="Shi-Tomasi corners per region")
     corner_quality: float = _c(0.01, lo=1e-4, hi=1.0, doc="Shi-Tomasi quality level")
     corner_min_dist_px: float = _c(4.0, lo=1.0, hi=100.0, doc="min distance between corners")
     klt_window_px: int = _c(11, lo=5, hi=101, doc="pyramidal LK window")

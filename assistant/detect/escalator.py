@@ -10,15 +10,33 @@ Lucas-Kanade (KLT) tracker, and the mean vertical displacement of the tracked fe
 is compared with a threshold: a moving escalator's steps drift consistently up or down the image,
 fixed steps do not. The paper adds dense optical flow along the midpoint line as a second
 opinion. The paper's camera is static; a wearer's is not, so here the walker's own motion is
-removed first: a RANSAC affine motion is fitted to corners tracked on the static surroundings
-(left and right of the steps and below the lowest step: balustrades, walls, floor plates), or,
-without enough of them, the rotation measured by the gyro is removed with the homography
-``K R K^-1``. Displacements are measured along gravity-vertical (rotated by the camera roll).
+removed first, point by point with depth ("depth-aware"):
 
-Direction: steps moving away from the walker rise in the image whether the flight is seen from
-its foot or its top (further points along the flight project higher). With the flight's class
-from the depth-profile SVM that gives the travel direction: an up flight moving away is an
-up escalator, a down flight moving away is a down escalator, and the reverse.
+1. Static corners over the whole frame, outside the columns of the flights being tested
+   (:func:`static_corners`, :func:`flight_corridor`), are tracked with KLT (started where the
+   gyro rotation puts them) and the walker's rigid motion is fitted to them with their depth
+   (:func:`walker_motion`): RANSAC PnP (:func:`ego_pnp`), or, with too few inliers (at the foot
+   of an escalator the steps fill the view), the gyro rotation with only the translation fitted
+   around a prior (:func:`ego_gyro_translation`). Without depth: a RANSAC affine image motion or
+   the gyro rotation homography ``K R^T K^-1``.
+2. Each step corner of the region is predicted where a *static* point at its own depth would
+   go, tracked from there (:func:`step_motion`), and eq. 4 is the mean gravity-vertical residual
+   (tracked - predicted; rotated by the camera roll): zero for fixed steps whatever the walker
+   does, the steps' own image motion on a running escalator. The Farnebäck second opinion
+   (:func:`midline_flow_residual`) removes the same predicted motion pixel by pixel.
+3. Over frames, :func:`motion_test` is a sequential test of the rates (mean after a 3-MAD
+   cut, t statistic, sign agreement).
+
+Which regions are flights, and their class, comes from the incline of the region's surface in
+the gravity frame (:func:`flight_slope`: height over horizontal distance from the depth map,
+as in the paper's depth profile, Sec. 3.3), so an escalator the SVM does not recognise is
+still tested. Direction: steps moving away from the walker rise in the image whether the
+flight is seen from its foot or its top (further points along the flight project higher).
+With the flight's class that gives the travel direction: an up flight moving away is an up
+escalator, a down flight moving away is a down escalator, and the reverse.
+
+:func:`region_motion` is the single-call variant with the background taken beside and below
+the region only (the session-1 method, kept for callers without state).
 
 The stateful part (keeping corners and results across frames) is
 ``assistant/track/escalator_tracker.py``; everything here is a function of its arguments.

@@ -3,14 +3,19 @@
 Munoz, Rong, Tian, "Depth-aware indoor staircase detection and recognition for the visually
 impaired", ICME Workshops 2016, Sec. 3.2: features in a region around a staircase candidate are
 tracked across frames (Shi-Tomasi + pyramidal KLT); the mean vertical displacement (eq. 4)
-tells a moving escalator from fixed steps, its sign the direction. The per-frame measurement is
-:func:`assistant.detect.escalator.region_motion` (pure); this module keeps what must persist:
-the previous frame, one region per staircase candidate (associated across frames by distance,
-kept ``keep_s`` after the candidate was last seen), and each region's recent displacement rates,
-summarised over ``window_s`` by their median. A region is called moving when that rate exceeds
-``motion_threshold_px_s`` (pixels per second at 640x480, scaled with the image), at least
-``sign_consistency`` of the frame pairs agree in sign, and the Farnebäck second opinion along the
-midpoint line (when enabled) does not disagree.
+tells a moving escalator from fixed steps, its sign the direction. The per-frame measurements
+are pure functions of :mod:`assistant.detect.escalator`; this module keeps what must persist:
+the previous frame and depth, the static corners tracked for the walker's motion (re-detected
+when half are lost) and the walker's last translation (the prior of the gyro + translation
+fit), one region per staircase candidate (associated across frames by distance, kept
+``keep_s`` after the candidate was last seen) with the inclines of its surface (over
+``slope_window_s``: which regions are flights, and their class) and its eq. 4 rates over
+``window_s``. A region is called moving by a sequential test on those rates: at least
+``min_window_frames`` frame pairs, a mean rate above ``motion_threshold_px_s`` (pixels per
+second at 640x480, scaled with the image) with a t statistic of at least ``min_t`` and a
+sign agreement of ``sign_consistency``; once moving, it stays so while the mean rate stays
+above half the threshold (hysteresis). With depth, frame pairs whose walker motion is not
+rigid (an image-plane fallback that ignores the parallax of walking) are not evidence.
 
 State is explicit (filterpy style): ``tracks`` and ``prev_gray`` are plain attributes; ``reset()``
 forgets them.

@@ -152,6 +152,7 @@ class Chunk:
     corrupted: list[int]
     n_frames: int
     plays: int = 0
+    source: WalkSource | None = None  # opened ahead (index parsed) by the feeder thread
 
 
 class ChunkFeeder:
@@ -202,7 +203,8 @@ class ChunkFeeder:
                 bad = corrupt_frames(path, self.corrupt, self.rng)
                 self.generated.append({"seed": seed, "frames": len(WalkReader(path)),
                                        "corrupted": bad, "adopted_from": str(self.first_walk)})
-                self._ready.put(Chunk(path, seed, bad, self.generated[-1]["frames"]))
+                self._ready.put(Chunk(path, seed, bad, self.generated[-1]["frames"],
+                                      source=WalkSource(path, streams="given", prefetch=2)))
                 continue
             cmd = [sys.executable, str(Path(__file__).resolve()), "--make-chunk", str(path),
                    "--seed", str(seed)] + (["--chunk-s", str(self.chunk_s)]
@@ -233,7 +235,10 @@ class ChunkFeeder:
             n = len(WalkReader(path))
             self.generated.append({"seed": seed, "frames": n, "corrupted": bad,
                                    "gen_wall_s": round(time.monotonic() - t0, 1)})
-            self._ready.put(Chunk(path, seed, bad, n))
+            # open it here, not at the switch: parsing a walk's index under load can take
+            # longer than the runtime's frame timeout
+            self._ready.put(Chunk(path, seed, bad, n, source=WalkSource(path, streams="given",
+                                                                         prefetch=2)))
 
     def take(self, wait_s: float = 0.0) -> Chunk | None:
         try:
@@ -301,7 +306,9 @@ class SoakCamera:
         chunk, off_i, off_t = self.first, 0, 0
         while True:
             chunk.plays += 1
-            self._walk = WalkSource(chunk.path, streams="given", prefetch=2)
+            if chunk.source is None:
+                chunk.source = WalkSource(chunk.path, streams="given", prefetch=2)
+            self._walk = chunk.source  # replayed again when no new chunk is ready
             reader = self._walk.reader
             ts = reader.timestamps_ns
             dur = int(ts[-1]) - int(ts[0])

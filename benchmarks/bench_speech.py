@@ -3,10 +3,16 @@
 1. **Announcement latency, replayed walk** -- a simulated walk (default ``approach-down`` and
    ``escalator-up``, seed 1) frame by frame through :meth:`assistant.pipeline.Pipeline.process`
    (the app's pipeline: detection, tracking, speech policy), each frame's announcements handed to
-   the real :class:`assistant.speech.tts.TtsSpeaker` (pyttsx3 + espeak-ng) writing WAV files.
-   For the first announcement of each staircase: time from handing its frame to the pipeline to
-   the moment its audio is ready to play (WAV written = playback would start). Also the time to
-   the engine's start of synthesis.
+   the real :class:`assistant.speech.tts.TtsSpeaker` (pyttsx3 + espeak-ng, pre-warmed) writing
+   WAV files. A staircase becomes *valid* on the first frame the policy could say it (confidence
+   at least ``min_confidence``, finite distance). Latency: from handing that frame to the
+   pipeline to the moment its announcement's audio is ready to play (the WAV file is written:
+   pyttsx3's espeak driver hands over the audio only when the whole message is synthesised, so
+   this is also when its first sample exists). Breakdown per announcement: pipeline wall time of
+   that frame (and the main thread's CPU time; the edge branch runs in a worker thread), valid
+   frame -> handed to the speaker, queue wait in the speaker, synthesis. Announcements the
+   policy deferred to a later frame (rate limit) are listed apart with their walk-time delay: on
+   a replay slower than real time their wall-clock delay means nothing.
 2. **Announcement latency, speech stage alone** -- 30 scripted staircases appearing (policy ->
    queue -> engine thread -> WAV written), so that the speech part is measured on many samples
    even when the walk yields few staircases.
@@ -94,15 +100,21 @@ def walk_latency(scenarios: list[str], seed: int) -> dict:
                         valid_seen.add(s.id)
                         pending[s.id] = (n, t_frame, proc_ms, cpu_ms, fb.timestamp_ns)
                 for sid in [k for k, v in pending.items() if fb.timestamp_ns - v[4] > 2e9]:
-                    del pending[sid]  # not announced within 2 s of walk time: not a first
+                    del pending[sid]  # not said within 2 s of walk time: a re-identified flight
                 for a in res.announcements:
                     sp.say(a)
                     said.say(a)
                     if a.topic in STAIR_TOPICS and pending:
                         sid = min(pending, key=lambda k: pending[k][0])
-                        f_idx, t_valid, p_ms, c_ms, _ = pending.pop(sid)
-                        firsts.append((a.text, t_valid, time.perf_counter_ns(), p_ms, c_ms,
-                                       n - f_idx, f_idx))
+                        f_idx, t_valid, p_ms, c_ms, ts_valid = pending.pop(sid)
+                        if f_idx == n:  # said on the frame that made it valid
+                            firsts.append((a.text, t_valid, time.perf_counter_ns(), p_ms, c_ms,
+                                           0, f_idx))
+                        else:  # the policy deferred it (rate limit) or another id was said
+                            out.setdefault("deferred", []).append({
+                                "scenario": sc, "text": a.text, "valid_frame": f_idx,
+                                "frames_later": n - f_idx,
+                                "walk_delay_s": round((fb.timestamp_ns - ts_valid) / 1e9, 2)})
                 n += 1
             sp.wait_idle(30.0)
             sp.close()
@@ -211,6 +223,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"    breakdown (medians, ms): {w['breakdown_median_ms']}")
         for r in w["breakdown"]:
             print(f"    {r}")
+        for r in w.get("deferred", []):
+            print(f"    deferred (walk time, not counted above): {r}")
         for sc, d in w["per_scenario"].items():
             print(f"    {sc}: {d['frames']} frames, first announcements "
                   f"{list(zip(d['staircase_announcements'], d['latency_ms'], strict=True))}")

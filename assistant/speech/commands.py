@@ -25,6 +25,19 @@ How an utterance becomes a command
      en-us model and a JSGF grammar of the commands; confidence is the hypothesis posterior
      from the word lattice, and the command must cover ``command_min_coverage`` of the segment's
      speech (a command word matched on a fraction of a longer utterance is a false alarm).
+3b. **Templates, fused with the decoder** (pocketsphinx path; :mod:`assistant.speech.wordmatch`):
+   the segment is Wiener-filtered with the noise spectrum of its own lead-in
+   (:mod:`assistant.speech.denoise`), cut to the segmenter's speech span, and matched by
+   MFCC + subsequence DTW against command templates -- built in: espeak-ng voices disjoint from
+   the evaluation's, each made clean, in babble and in street noise at 10 dB
+   (:func:`espeak_templates`, multi-condition templates). Late fusion (:meth:`CommandRecognizer.
+   _fuse`): the decoder's word, when its posterior is at least ``command_vote_min_confidence``,
+   gets ``command_vote_weight`` off its template distance; the nearest command fires if its
+   fused distance is at most ``command_max_distance`` and it leads the next by
+   ``command_min_margin``. The thresholds were chosen on a training set of voices and noises
+   (``benchmarks/eval_commands.py --split train --tune``), never on the test set. Without
+   espeak-ng (no templates) the decoder decides alone, with the coverage and confidence rules
+   of step 3.
 4. **Echo guard**: while the app itself speaks (``speaking()`` true) and ``echo_guard_s`` after,
    audio is ignored; a match of a word the app is saying (``current_text()``) is ignored too.
 

@@ -809,6 +809,13 @@ def probe(user: UserSettings | None = None) -> list[tuple[str, bool, str]]:
     except RecognizerError as exc:
         rows.append(("speech recognition", False, str(exc)))
     try:
+        m = espeak_templates()
+        rows.append(("command templates", True,
+                     f"{len(m.templates)} templates of {len(m.commands)} commands "
+                     f"(espeak-ng voices {', '.join(TEMPLATE_VOICES)}), fused with the decoder"))
+    except RecognizerError as exc:
+        rows.append(("command templates", False, f"{exc}; the grammar decoder decides alone"))
+    try:
         import sounddevice as sd
 
         dev = sd.query_devices(kind="input")

@@ -292,6 +292,9 @@ class LineMapThresholds:
     view_max_depth_m: float = _c(6.0, lo=0.5, hi=50.0,
                                  doc="field of view: furthest depth (the edge detector's range)")
     view_margin_px: float = _c(10.0, lo=0.0, hi=500.0, doc="field of view: border margin")
+    view_context_m: float = _c(0.3, lo=0.0, hi=5.0,
+                               doc="field of view: an edge needs this much below it in the "
+                                   "image (a riser and the filter support) to be seen")
     max_tracks: int = _c(200, lo=0, hi=100000, doc="oldest tracks dropped above this (0 = no cap)")
     merge_m: float = _c(0.1, lo=0.0, hi=10.0,
                         doc="tracks that converge closer than this are merged (0 = never)")
@@ -356,6 +359,24 @@ class StairModelThresholds:
     kerb_max_distance_m: float = _c(6.0, lo=0.5, hi=50.0, doc="kerbs further away are not said")
     width_support: int = _c(2, lo=0, hi=100, doc="width: lateral extent spanned by the nosings, "
                             "each side the k-th most extreme end (0: median nosing length)")
+    kerb_max_approach_deg: float = _c(45.0, lo=0.0, hi=90.0,
+                                      doc="a lone step must be this square to the heading")
+    kerb_min_drop_heights: int = _c(3, lo=1, hi=1000,
+                                    doc="detections with a drop height a lone drop needs")
+    drop_flight_max_m: float = _c(1.0, lo=0.0, hi=10.0,
+                                  doc="a lone drop up to this deep is a step down (a kerb or "
+                                      "the top of a flight)")
+    behind_deg: float = _c(110.0, lo=0.0, hi=180.0,
+                           doc="flights whose walking axis is further than this from the "
+                               "heading are behind the walker and not reported")
+    left_face_deg: float = _c(45.0, lo=0.0, hi=180.0,
+                              doc="a flight just left is reported again once faced this well")
+    left_forget_m: float = _c(4.0, lo=0.0, hi=50.0,
+                              doc="a flight just left is forgotten this far away")
+    kind_decay: float = _c(0.9, lo=0.0, hi=1.0,
+                           doc="escalator evidence decays by this per recognition verdict")
+    kind_min_evidence: float = _c(1.5, lo=0.0, hi=100.0,
+                                  doc="recognition evidence needed to set a staircase's kind")
     kerb_max_approach_deg: float = _c(45.0, lo=0.0, hi=90.0,
                                       doc="a lone step must be this square to the heading")
     kerb_min_drop_heights: int = _c(3, lo=1, hi=1000,

@@ -240,7 +240,7 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
                     if np.isfinite(step.tread_m):
                         rec["steps"].append(("tread", step.tread_m - st["tread_m"]))
                 if fr["ahead"].get(sid, 0) == st["n_steps"]:  # approaching (not on it)
-                    rec["dist"].append((d_true, sc.first_step_distance_m - d_true))
+                    rec["dist"].append((d_true, sc.first_step_distance_m - d_true, f))
             ahead = fr["ahead"].get(sid, 0)
             if 0.5 <= d_true <= 3.0 and ahead == st["n_steps"]:
                 rec["count"].append((sid, st["n_steps"], sc.n_steps))

@@ -14,7 +14,12 @@ visual odometry:
 4. a track is *valid* when it got at least ``n_min`` detections within the last ``T_p`` frames;
 5. tracks outside the field of view are kept (they are behind or beside the walker: the model
    still needs the steps already passed); tracks in the field of view that were not detected for
-   ``T_p`` frames are erased.
+   ``T_p`` frames are erased. "In the field of view" means where the detector can see the
+   edge: the track centre in the image, inside ``view_margin_px`` of the border and, at the
+   bottom, by the image height of ``view_context_m`` (a riser and the filter support) more --
+   the detector needs the surface under a nosing too, so a nosing at the bottom border (the
+   first steps, when the walker stands at the foot of a flight) is not erased for going
+   undetected.
 
 Paper defaults: n_min = 3, T_p = 15, d_min = 0.2 m (``LineMapThresholds``).
 
@@ -293,8 +298,12 @@ class LineMap:
         with np.errstate(divide="ignore", invalid="ignore"):
             u = cam.fx * P[:, 0] / z + cam.cx
             v = cam.fy * P[:, 1] / z + cam.cy
+            # the detector needs the surface below an edge in the image too (the riser under a
+            # nosing): an edge closer to the bottom border than that is not expected to be seen
+            m_bottom = m + cam.fy * self.th.view_context_m / np.maximum(z, 1e-6)
         return ((z > self.th.view_min_depth_m) & (z < self.th.view_max_depth_m)
-                & (u >= m) & (u <= cam.width - 1 - m) & (v >= m) & (v <= cam.height - 1 - m))
+                & (u >= m) & (u <= cam.width - 1 - m) & (v >= m)
+                & (v <= cam.height - 1 - m_bottom))
 
     # ----------------------------------------------------------------------------------------
     def _new_track(self, kind: EdgeKind, p0: np.ndarray, p1: np.ndarray, clip0: bool,

@@ -377,24 +377,6 @@ class StairModelThresholds:
                            doc="escalator evidence decays by this per recognition verdict")
     kind_min_evidence: float = _c(1.5, lo=0.0, hi=100.0,
                                   doc="recognition evidence needed to set a staircase's kind")
-    kerb_max_approach_deg: float = _c(45.0, lo=0.0, hi=90.0,
-                                      doc="a lone step must be this square to the heading")
-    kerb_min_drop_heights: int = _c(3, lo=1, hi=1000,
-                                    doc="detections with a drop height a lone drop needs")
-    drop_flight_max_m: float = _c(1.0, lo=0.0, hi=10.0,
-                                  doc="a lone drop up to this deep is a step down (a kerb or "
-                                      "the top of a flight)")
-    behind_deg: float = _c(110.0, lo=0.0, hi=180.0,
-                           doc="flights whose walking axis is further than this from the "
-                               "heading are behind the walker and not reported")
-    left_face_deg: float = _c(45.0, lo=0.0, hi=180.0,
-                              doc="a flight just left is reported again once faced this well")
-    left_forget_m: float = _c(4.0, lo=0.0, hi=50.0,
-                              doc="a flight just left is forgotten this far away")
-    kind_decay: float = _c(0.9, lo=0.0, hi=1.0,
-                           doc="escalator evidence decays by this per recognition verdict")
-    kind_min_evidence: float = _c(1.5, lo=0.0, hi=100.0,
-                                  doc="recognition evidence needed to set a staircase's kind")
     kerb_drop_alone: bool = _c(False, doc="a lone drop edge at the floor is a kerb down (the "
                                "drop height is not measured: false reports at wall bases)")
 

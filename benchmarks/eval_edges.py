@@ -19,17 +19,24 @@ pipeline) is compared with the simulator's true step edges:
   the two labels of one physical edge that the line map merges), is within 10 degrees of it, its
   midpoint is at most 8 cm from the true line and projects onto the edge (±10 cm);
 - position error = distance of the matched segment's midpoint from the true line; orientation
-  error = angle between them.
+  error = angle between them;
+- drop height error (nosings of descending flights and kerbs down): ``drop_height_m`` of the
+  matched ``drop`` segment minus the true riser of the step below the nosing, for every match
+  within 4 m whose height is known (the share of matches without a height is reported too).
+  A kerb (scenario ``kerb``; its edge is tens of metres long and never "visible" as defined
+  above) counts only here: every ``drop`` segment within 4 m of the camera that matches it.
 
 Targets: >= 95 % of the (edge, walk) pairs that are visible and within 4 m are detected in >= 80 %
 of the frames where they are; position error median <= 2 cm within 3 m; orientation error median
 <= 2 degrees.
 
-Negative scenarios: segments per frame, "spurious pairs" per frame (two parallel edges that
-look like one step: horizontal spacing 0.15-0.5 m and height difference 0.08-0.25 m) and frames
-with a chain of three edges a stair model could link (consecutive spacing and height differences
-in those ranges, same direction of climb), and of those the chains that start at the floor (one
-edge within 0.3 m of the floor height: a flight one could walk onto).
+Negative scenarios (corridor, shelving, tiles, crossing, ramp, ladder, benches, furniture;
+session 1 used the first five): segments per frame, "spurious pairs" per frame (two parallel
+edges that look like one step: horizontal spacing 0.15-0.5 m and height difference
+0.08-0.25 m) and frames with a chain of three edges a stair model could link (consecutive
+spacing and height differences in those ranges, same direction of climb), and of those the
+chains that start at the floor (one edge within 0.3 m of the floor height: a flight one could
+walk onto).
 
 Usage::
 
@@ -56,10 +63,11 @@ from assistant.sensing.simulate import make_walk, render_depth  # noqa: E402
 from assistant.settings import load_settings  # noqa: E402
 
 POSITIVE = ("approach-up", "approach-down", "climb-up", "descend")
-NEGATIVE = ("corridor", "shelving", "tiles", "crossing", "ramp")
+NEGATIVE = ("corridor", "shelving", "tiles", "crossing", "ramp", "ladder", "benches", "furniture")
 
 
 NOSING_KINDS = ("convex", "drop")  # one physical edge; the line map merges the two kinds
+KERB_MIN_LENGTH_M = 10.0  # a true drop edge this long is a kerb (scenario "kerb")
 
 
 def true_edges(walk_truth) -> list[tuple[str, str, np.ndarray, np.ndarray | None]]:  # noqa: ANN001
@@ -235,6 +243,10 @@ def evaluate(scenario: str, seed: int, stride: int, settings,  # noqa: ANN001
     seen_legacy: dict[str, int] = defaultdict(int)
     hit_legacy: dict[str, int] = defaultdict(int)
     pos_err, ang_err, pos_err_kind = [], [], defaultdict(list)
+    riser = {f"{st.id}:{i}:drop": float(step.riser_m) for st in walk.truth.staircases
+             if st.direction == "down" for i, step in enumerate(st.steps)}
+    dh_err: list[float] = []
+    dh_unknown = 0
     n_segs, n_pairs, n_chain, n_floor_chain, g_err = [], [], 0, 0, []
     times = []
     frames = list(range(0, walk.n_frames, stride))
@@ -256,6 +268,17 @@ def evaluate(scenario: str, seed: int, stride: int, settings,  # noqa: ANN001
         for key, kind, e, near in edges:
             a = (e[0] - T[:3, 3]) @ T[:3, :3]
             b = (e[1] - T[:3, 3]) @ T[:3, :3]
+            if kind == "drop" and float(np.linalg.norm(e[1] - e[0])) > KERB_MIN_LENGTH_M:
+                # a kerb (tens of metres long, never "visible" as a whole): its drop height
+                # from every matching drop segment within 4 m; no detection statistics
+                for s in res.segments:
+                    if (s.kind == "drop" and float(np.hypot(s.midpoint[0], s.midpoint[2])) <= 4.0
+                            and match(s, a, b) is not None):
+                        if s.drop_height_m is None:
+                            dh_unknown += 1
+                        else:
+                            dh_err.append(float(s.drop_height_m) - riser[key])
+                continue
             # first definition (kept for comparison): no near-side test, exact kind
             vis0 = visible_part(e, T, exact, cam)
             if vis0 is not None and float(np.hypot(*(vis0.mean(axis=0) - T[:3, 3])[:2])) <= 4.0:
@@ -272,12 +295,21 @@ def evaluate(scenario: str, seed: int, stride: int, settings,  # noqa: ANN001
             seen[key] += 1
             ok_kinds = NOSING_KINDS if kind in NOSING_KINDS else (kind,)
             best = None
+            best_drop = None
             for s in res.segments:
                 if s.kind not in ok_kinds:
                     continue
                 m = match(s, a, b)
                 if m is not None and (best is None or m[0] < best[0]):
                     best = m
+                if m is not None and s.kind == "drop" and kind == "drop" and (
+                        best_drop is None or m[0] < best_drop[0]):
+                    best_drop = (m[0], s)
+            if best_drop is not None:
+                if best_drop[1].drop_height_m is None:
+                    dh_unknown += 1
+                else:
+                    dh_err.append(float(best_drop[1].drop_height_m) - riser[key])
             if best is not None:
                 hit[key] += 1
                 if dist <= 3.0:
@@ -301,6 +333,7 @@ def evaluate(scenario: str, seed: int, stride: int, settings,  # noqa: ANN001
                     "edges_detected_80pct_legacy": int(sum(
                         hit_legacy[k] >= 0.8 * seen_legacy[k] for k in seen_legacy)),
                     "pos_err_m": pos_err, "ang_err_deg": ang_err,
+                    "drop_height_err_m": dh_err, "drop_height_unknown": dh_unknown,
                     "pos_err_by_kind": {k: v for k, v in pos_err_kind.items()}})
     return out
 
@@ -362,6 +395,16 @@ def main(argv: list[str] | None = None) -> int:
             "pos_err_median_m_by_kind": {k: float(np.median(v)) for k, v in by_kind.items()},
             "ang_err_median_deg_within_3m": float(np.median(ae)) if ae else None,
             "n_matches_within_3m": len(pe)})
+        dh = np.array([x for r in pos for x in r["drop_height_err_m"]])
+        n_unk = sum(r["drop_height_unknown"] for r in pos)
+        if dh.size or n_unk:
+            summary.update({
+                "drop_height_matches": int(dh.size), "drop_height_unknown": int(n_unk),
+                "drop_height_err_median_m": float(np.median(dh)) if dh.size else None,
+                "drop_height_abs_err_median_m": float(np.median(np.abs(dh))) if dh.size
+                else None,
+                "drop_height_abs_err_p90_m": float(np.percentile(np.abs(dh), 90)) if dh.size
+                else None})
     if neg:
         fr = sum(r["frames"] for r in neg)
         summary.update({

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import sys
 import time
@@ -122,8 +123,13 @@ def main() -> int:
             + [("escalator-down", s) for s in args.down_seeds]
             + [("approach-up", s) for s in args.fixed_seeds]
             + [("approach-down", s) for s in args.fixed_seeds])
-    results, upd_ms = [], []
+    results, upd_ms, upd_cpu = [], [], []
+    speed_of: dict[tuple[str, int], float] = {}
     for scen, seed in jobs:
+        if scen.startswith("escalator"):
+            # the escalator's speed (truth; for the report only)
+            w = make_walk(scen, seed, options=OPT)
+            speed_of[(scen, seed)] = float(w.scene.escalators[0].speed_mps)
         t0 = time.time()
         truth = {"escalator-up": "up", "escalator-down": "down"}.get(scen)
         for kind, z in windows(scen, seed, args.frames, args.cache).items():
@@ -137,10 +143,11 @@ def main() -> int:
                 cands = [clf.classify(cc, cam, grav) for cc in
                          find_candidates(gray, depth, cam, st.thresholds.candidates,
                                          roll_rad=roll)]
-                t1 = time.perf_counter()
+                t1, c1 = time.perf_counter(), time.thread_time()
                 states = tr.update(gray, cands, int(z["ts"][k]), z["gyro"][k], roll_rad=roll,
                                    depth_m=depth, gravity_cam=grav)
                 upd_ms.append((time.perf_counter() - t1) * 1e3)
+                upd_cpu.append((time.thread_time() - c1) * 1e3)
                 el = float((z["ts"][k] - z["ts"][0]) * 1e-9)
                 moving = [s for s in states if s.moving]
                 if moving:
@@ -151,6 +158,7 @@ def main() -> int:
                     if best.direction != truth and first_wrong is None:
                         first_wrong = [el, best.direction]
             r = {"scenario": scen, "seed": seed, "window": kind, "truth": truth,
+                 "speed_mps": speed_of.get((scen, seed)),
                  "first_correct_s": first_ok, "first_wrong": first_wrong,
                  "moving_frames": moving_frames, "frames": int(len(z["ts"])),
                  "in_view_frames": int(np.sum(z["labels"] != "none"))}
@@ -168,6 +176,8 @@ def main() -> int:
     summary = {"escalator_recognised_1_5s": [len(ok), len(esc)], "by_window": by,
                "fixed_called_escalator": [len(fa), len(fixed)],
                "tracker_update_median_ms": float(np.median(upd_ms)) if upd_ms else None,
+               "tracker_update_cpu_median_ms": float(np.median(upd_cpu)) if upd_cpu else None,
+               "load_average": list(os.getloadavg()),
                "targets": {"recognised": ">= 0.90", "fixed_false": "<= 0.05"}}
     print(json.dumps(summary, indent=1))
     args.out.parent.mkdir(parents=True, exist_ok=True)

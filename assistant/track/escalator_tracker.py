@@ -344,22 +344,24 @@ class EscalatorTracker:
     def _flight_of(self, t: RegionTrack) -> str | None:
         """The region's flight class: from its incline when measured (the majority class of the
         inclined frames, when at least ``flight_share`` of the frames were inclined: a region
-        that slides onto the flat steps at an escalator's ends stays the flight it was), else
-        the classifier's."""
+        that slides onto the flat steps at an escalator's ends stays the flight it was); else,
+        with ``label_flights`` or without any incline measured, the classifier's majority
+        up / down label (the flat steps at an escalator's top are not inclined)."""
         if t.slopes:
             cls = Counter(slope_class(b, self.th) for _, b in t.slopes)
             n_incl = cls["up"] + cls["down"]
-            if n_incl == 0 or n_incl < self.th.flight_share * len(t.slopes):
+            if n_incl > 0 and n_incl >= self.th.flight_share * len(t.slopes):
+                return "up" if cls["up"] >= cls["down"] else "down"
+            if not self.th.label_flights:
                 return None
-            return "up" if cls["up"] >= cls["down"] else "down"
         stairs = {k: v for k, v in t.labels.items() if k in ("up", "down")}
         return max(stairs, key=stairs.__getitem__) if stairs else None
 
     def _support(self, t: RegionTrack) -> int:
-        """How often the region looked like a flight (inclined surface, or classifier up/down)."""
-        if t.slopes:
-            return sum(slope_class(b, self.th) is not None for _, b in t.slopes)
-        return t.labels["up"] + t.labels["down"]
+        """How strongly the region looks like a flight: inclined frames first (x 1000), then
+        classifier up / down labels."""
+        n_incl = sum(slope_class(b, self.th) is not None for _, b in t.slopes)
+        return 1000 * n_incl + t.labels["up"] + t.labels["down"]
 
     def _state(self, t: RegionTrack, cand: StairCandidate | None) -> EscalatorState:
         th = self.th

@@ -118,6 +118,8 @@ class EdgeThresholds:
                                    "region before it is split into lines")
     drop_line_reach_px: float = _c(12.0, lo=1.0, hi=200.0,
                                    doc="largest gap (px) along one drop-edge line")
+    drop_on_near_plane: bool = _c(True, doc="fit drop edges to points on their near side's "
+                                  "plane (off: the boundary pixels' own depth)")
 
 
 @dataclass(frozen=True)

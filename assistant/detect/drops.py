@@ -537,6 +537,13 @@ def drop_segments(depth_m: np.ndarray, height_m: np.ndarray, i_delta: np.ndarray
     dcost = np.where(dmask, 1.0 / (1.0 + np.nan_to_num(dstep, nan=0.0)), np.nan)
     pieces = unstride(region_pieces(labels, n, dcost, th.rdp_epsilon_px, th.min_piece_px,
                                     subpixel=False), st)
+    if th.drop_on_near_plane and pieces:
+        # each drop pixel's 3D point on its near side's plane: the ray through the pixel cut
+        # with the horizontal plane at the mean height of the s_p / 2 rows below it (the flat
+        # near side of test 3), instead of the pixel's own depth, which at a discontinuity
+        # is the noisiest of the image
+        points3d = _points_on_near_plane(points3d, dmask, height_m, s_px, gravity_unit,
+                                         camera, st)
     segments = pieces_to_segments(pieces, "drop", points3d, gravity_unit, floor_h, th, camera,
                                   s_px, st)
     by_ends = {(pc.uv0, pc.uv1): pc for pc in pieces}
@@ -546,6 +553,56 @@ def drop_segments(depth_m: np.ndarray, height_m: np.ndarray, i_delta: np.ndarray
         out.append(replace(seg, drop_height_m=None if pc is None else
                            segment_drop_height(pc.points_uv, dstep, st)))
     return out, dmask
+
+
+def _points_on_near_plane(points3d: np.ndarray, mask: np.ndarray, height_m: np.ndarray,
+                          s_px: np.ndarray, g: np.ndarray, camera: CameraModel,
+                          stride: int) -> np.ndarray:
+    """A copy of ``points3d`` (H, W, 3) in which the point of every ``mask`` pixel (strided
+    (H, W / stride) images) lies on the horizontal plane of its near side (m, camera frame).
+
+    The plane height is the mean of the valid heights over the max(s_p, 2) // 2 rows below
+    the pixel (at least 3 rows; pixels without a valid row or whose ray does not go down keep
+    their point)."""
+    out = points3d.copy()
+    _near_plane_kernel(out, mask, np.ascontiguousarray(height_m, dtype=np.float32),
+                       np.ascontiguousarray(s_px, dtype=np.int32), np.asarray(g, np.float64),
+                       float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy),
+                       int(stride))
+    return out
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _near_plane_kernel(out: np.ndarray, mask: np.ndarray, hgt: np.ndarray, s_px: np.ndarray,
+                       g: np.ndarray, fx: float, fy: float, cx: float, cy: float,
+                       stride: int) -> None:
+    """In-place core of :func:`_points_on_near_plane`."""
+    h, w = mask.shape
+    for v in range(h):
+        for u in range(w):
+            if not mask[v, u]:
+                continue
+            k = max(max(s_px[v, u], 2) // 2, 3)
+            acc = 0.0
+            n = 0
+            for vv in range(v + 1, min(v + 1 + k, h)):
+                x = hgt[vv, u]
+                if np.isfinite(x):
+                    acc += x
+                    n += 1
+            if n == 0:
+                continue
+            hn = acc / n
+            uf = u * stride
+            rx = (uf - cx) / fx
+            ry = (v - cy) / fy
+            den = -(g[0] * rx + g[1] * ry + g[2])
+            if den > -1e-6 or hn >= 0.0:
+                continue
+            t = hn / den
+            out[v, uf, 0] = rx * t
+            out[v, uf, 1] = ry * t
+            out[v, uf, 2] = t
 
 
 def segment_drop_height(points_uv: np.ndarray, drop_m: np.ndarray, stride: int,

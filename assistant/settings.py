@@ -381,6 +381,8 @@ class StairModelThresholds:
                            doc="escalator evidence decays by this per recognition verdict")
     kind_min_evidence: float = _c(1.5, lo=0.0, hi=100.0,
                                   doc="recognition evidence needed to set a staircase's kind")
+    drop_risers: bool = _c(True, doc="riser from local heights where they agree with the chain: "
+                           "drop heights (down), nosing-corner pairs (up)")
     kerb_drop_alone: bool = _c(False, doc="a lone drop edge at the floor is a kerb down (the "
                                "drop height is not measured: false reports at wall bases)")
 

@@ -13,7 +13,14 @@ Times the functions the pipeline calls (``VisualOdometry.update``, ``LineMap.upd
 Prints a table (wall-clock median / p90 ms, and the median process CPU time, which a shared
 machine disturbs less) and writes ``benchmarks/results/tracking.json``.
 
-Usage: ``.venv/bin/python benchmarks/bench_tracking.py [--frames 120] [--source auto|synthetic]``
+``--segments CACHE.npz`` takes the line map's input from a walk cached by
+``benchmarks/eval_tracking.py extract`` (edge segments and odometry poses; no simulator, no
+odometry timing). ``--ab COMMIT`` also times ``line_map.py`` + ``stair_model.py`` as of
+``COMMIT`` on the same frames, call by call interleaved with the current code (a shared machine
+disturbs both alike), and reports both, with thread CPU time per call.
+
+Usage: ``.venv/bin/python benchmarks/bench_tracking.py [--frames 120] [--source auto|synthetic]
+[--segments out/track_eval/approach-up-1.npz] [--ab a7d3f1e]``
 """
 
 from __future__ import annotations
@@ -54,6 +61,55 @@ def _sim_frames(n: int) -> tuple[list, str] | None:
     return out, "simulator approach-up seed 1"
 
 
+def _old_modules(commit: str) -> tuple[type, type]:
+    """``LineMap`` and ``StairModel`` as of ``commit`` (imported from ``git show`` copies)."""
+    import importlib.util
+    import subprocess
+    import tempfile
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench_tracking_ab_"))
+    classes = []
+    for name in ("line_map", "stair_model"):
+        src = subprocess.run(["git", "show", f"{commit}:assistant/track/{name}.py"], cwd=REPO,
+                             capture_output=True, text=True, check=True).stdout
+        src = src.replace("from assistant.track.line_map import", "from ab_line_map import")
+        path = tmp / f"ab_{name}.py"
+        path.write_text(src)
+        spec = importlib.util.spec_from_file_location(f"ab_{name}", path)
+        assert spec is not None and spec.loader is not None
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[f"ab_{name}"] = mod
+        spec.loader.exec_module(mod)
+        classes.append(getattr(mod, "LineMap" if name == "line_map" else "StairModel"))
+    return classes[0], classes[1]
+
+
+def _ab(seg_frames: list, th: Thresholds, cam, commit: str, floor_h: float) -> dict:
+    """Line map + stair model, current vs ``commit``, interleaved frame by frame."""
+    OldLM, OldSM = _old_modules(commit)
+    runs = {"current": (LineMap(th.line_map, cam), StairModel(th.stair_model)),
+            commit: (OldLM(th.line_map, cam), OldSM(th.stair_model))}
+    wall: dict[str, list[float]] = {k: [] for k in runs}
+    cpu: dict[str, list[float]] = {k: [] for k in runs}
+    for f, (segs, T) in enumerate(seg_frames):
+        order = list(runs) if f % 2 == 0 else list(runs)[::-1]
+        for k in order:
+            lm, sm = runs[k]
+            t0, c0 = time.perf_counter(), time.thread_time()
+            sm.update(lm.update(segs, T, f), T, floor_z=float(T[2, 3]) - floor_h)
+            cpu[k].append((time.thread_time() - c0) * 1e3)
+            wall[k].append((time.perf_counter() - t0) * 1e3)
+    return {k: _stats(wall[k]) | {"cpu_median_ms": float(np.median(cpu[k]))} for k in runs}
+
+
+def _cached_segments(path: Path, n: int) -> list:
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    from eval_tracking import load_cached
+
+    _truth, frames, per = load_cached(path)
+    return [(per[k], np.asarray(frames[k]["T_vo"])) for k in range(min(n, len(frames)))]
+
+
 def _stats(ms: list[float]) -> dict:
     a = np.asarray(ms)
     return {"median_ms": float(np.median(a)), "p90_ms": float(np.percentile(a, 90)),
@@ -64,15 +120,34 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=120)
     ap.add_argument("--source", choices=["auto", "synthetic"], default="auto")
+    ap.add_argument("--segments", type=Path, default=None,
+                    help="an eval_tracking cache (.npz): its segments and poses, no odometry")
+    ap.add_argument("--ab", default=None, help="also time line map + stair model at COMMIT")
     args = ap.parse_args()
     th = Thresholds()
     rig = load_rig("oakd-helmet")
     cam = rig.camera
     results: dict[str, dict] = {}
-    sim = None if args.source == "synthetic" else _sim_frames(args.frames)
+    if args.segments is not None:
+        seg_frames = _cached_segments(args.segments, args.frames)
+        src = f"cached segments of {args.segments.name}"
+        if args.ab:
+            ab = _ab(seg_frames, th, cam, args.ab, float(rig.mount.height_m))
+            print(f"line map + stair model on {src}, {len(seg_frames)} frames, interleaved:")
+            print(f"{'code':12s} {'median ms':>10s} {'p90 ms':>8s} {'cpu median ms':>14s}")
+            for k, v in ab.items():
+                print(f"{k:12s} {v['median_ms']:10.2f} {v['p90_ms']:8.2f} "
+                      f"{v['cpu_median_ms']:14.2f}")
+            out = REPO / "benchmarks" / "results" / "tracking_ab.json"
+            out.write_text(json.dumps({"source": src, "results": ab}, indent=2))
+            print(f"wrote {out}")
+            return 0
+    sim = None if args.source == "synthetic" or args.segments else _sim_frames(args.frames)
 
     # ---------------- odometry
-    if sim is not None:
+    if args.segments is not None:
+        pass  # no images in the cache: line map + stair model only
+    elif sim is not None:
         frames, vo_src = sim
         imgs = [(fb.left, fb.depth_m, fb.timestamp_ns, fb.imu,
                  None if tr.gravity_cam is None else tr.gravity_cam) for fb, tr in frames]
@@ -86,19 +161,22 @@ def main() -> int:
             g, d = render(T, cam)
             imgs.append((g, d, ts, (), T[:3, :3].T @ np.array([0.0, 0.0, -1.0])))
         T0 = walk[0][1]
-    vo = VisualOdometry(cam, th.odometry, initial_T_world_cam=T0)
-    ms, cpu = [], []
-    for g, d, ts, imu, grav in imgs:
-        t0, c0 = time.perf_counter(), time.process_time()
-        vo.update(g, d, ts, imu=imu, gravity_cam=grav, R_cam_imu=rig.R_cam_imu)
-        ms.append((time.perf_counter() - t0) * 1e3)
-        cpu.append((time.process_time() - c0) * 1e3)
-    results["odometry"] = _stats(ms[1:]) | {"source": vo_src,
-                                            "cpu_median_ms": float(np.median(cpu[1:]))}
+    if args.segments is None:
+        vo = VisualOdometry(cam, th.odometry, initial_T_world_cam=T0)
+        ms, cpu = [], []
+        for g, d, ts, imu, grav in imgs:
+            t0, c0 = time.perf_counter(), time.process_time()
+            vo.update(g, d, ts, imu=imu, gravity_cam=grav, R_cam_imu=rig.R_cam_imu)
+            ms.append((time.perf_counter() - t0) * 1e3)
+            cpu.append((time.process_time() - c0) * 1e3)
+        results["odometry"] = _stats(ms[1:]) | {"source": vo_src,
+                                                "cpu_median_ms": float(np.median(cpu[1:]))}
 
     # ---------------- line map + stair model
-    seg_frames = []
-    if sim is not None:
+    if args.segments is not None:
+        lm_src = src
+    elif sim is not None:
+        seg_frames = []
         from assistant.detect.edges import detect_edges
         for fb, tr in sim[0]:
             er = detect_edges(fb.depth_m, tr.gravity_cam, cam, th.edges)
@@ -106,6 +184,7 @@ def main() -> int:
         lm_src = "edge detector on " + sim[1]
     else:
         from tests.track.test_stair_model import camera_pose, make_stair, observe
+        seg_frames = []
         rng = np.random.default_rng(0)
         edges = make_stair(n=10, y0=8.0)
         for f, y in enumerate(np.linspace(0.0, 7.0, args.frames)):
@@ -119,7 +198,7 @@ def main() -> int:
         t0, c0 = time.perf_counter(), time.process_time()
         tracks = lm.update(segs, T, f)
         t1 = time.perf_counter()
-        model.update(tracks, T)
+        model.update(tracks, T, floor_z=float(T[2, 3]) - float(rig.mount.height_m))
         t2 = time.perf_counter()
         cpu_t.append((time.process_time() - c0) * 1e3)
         ms_lm.append((t1 - t0) * 1e3)

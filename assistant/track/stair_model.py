@@ -363,10 +363,26 @@ def _build(flight: list[_Edge], concave: list[_Edge], T_world_cam: np.ndarray,
         direction = "down"
     else:
         direction = "up" if float(fwd @ axis) >= 0 else "down"
+    drops = [e.track.drop_height_m for e in flight if e.track.drop_height_m is not None
+             and e.track.n_drop_heights >= th.kerb_min_drop_heights]
     if direction == "down":
         extra = None
+        # the drop detector's heights (the far side below each nosing, measured in the camera
+        # frame along gravity) are risers free of the odometry's tilt; where they agree with
+        # the chain's slope they replace it (a height seeing two steps down does not agree)
+        if th.drop_risers and np.isfinite(riser):
+            ok = [h for h in drops if abs(h - riser) <= th.dh_stair_m]
+            if len(ok) >= 2:
+                riser, riser_se = _median(ok), min(riser_se, 0.01)
     elif sum(p is not None for p in pairs) < min(th.up_min_pairs, len(flight)):
         return None  # seen from below, the steps of a real flight show their concave corners
+    elif th.drop_risers and np.isfinite(riser) and len(flight) >= 2:
+        # Harms' step pairs: nosing minus its concave corner, a local height difference (a
+        # few cm apart horizontally), free of the odometry's tilt along the flight
+        ok = [e.z - c.z for e, c in zip(flight, pairs, strict=True)
+              if c is not None and abs(e.z - c.z - riser) <= th.dh_stair_m]
+        if len(ok) >= 2:
+            riser, riser_se = _median(ok), min(riser_se, 0.01)
 
     on_stairs = bool(s[0] - margin <= s_cam <= s[-1] + margin and len(flight) >= 2)
     walk = list(range(len(flight))) if direction == "up" else list(range(len(flight)))[::-1]

@@ -448,6 +448,33 @@ def test_escalator_kind_from_accumulated_recognition() -> None:
     assert got[0].kind == "fixed" and got[0].confidences["kind"] > 0.5
 
 
+def _tilted(edges: list[SynthEdge], deg: float) -> list[SynthEdge]:
+    """The edges in a world frame tilted forward by ``deg`` (odometry tilt): z += y tan."""
+    k = np.tan(np.radians(deg))
+    return [SynthEdge(e.kind, e.p0 + [0, 0, k * e.p0[1]], e.p1 + [0, 0, k * e.p1[1]], e.step)
+            for e in edges]
+
+
+def test_local_risers_resist_the_odometry_tilt() -> None:
+    # a world tilted 1.5 degrees forward biases the riser from nosing heights by tread * tilt
+    down = _tilted(make_stair(n=6, direction="down", y0=2.0, riser=0.17, tread=0.29), 1.5)
+    cam = camera_pose(0.0)
+    plain = fit_staircases(perfect_tracks(down), cam, TH)[0]
+    assert abs(plain.riser_m - 0.17) > 0.005
+    # the drop detector's heights are measured along gravity at each nosing: the true riser
+    fixed = fit_staircases(_with_drop(perfect_tracks(down), 0.17), cam, TH)[0]
+    assert fixed.riser_m == pytest.approx(0.17, abs=1e-6)
+    assert abs(fixed.pitch_deg - np.degrees(np.arctan2(0.17, 0.29))) < 0.1
+    off = StairModelThresholds(drop_risers=False)
+    assert fit_staircases(_with_drop(perfect_tracks(down), 0.17), cam, off)[0].riser_m == \
+        pytest.approx(plain.riser_m)
+    # up: Harms' step pairs (nosing minus its concave corner) are local heights too
+    up = _tilted(make_stair(n=6, y0=2.0, riser=0.17, tread=0.29), 1.5)
+    sc = fit_staircases(perfect_tracks(up), cam, TH)[0]
+    assert abs(sc.riser_m - 0.17) < 0.002
+    assert abs(fit_staircases(perfect_tracks(up), cam, off)[0].riser_m - 0.17) > 0.005
+
+
 def test_invalid_tracks_in_view_are_ignored() -> None:
     tr = [LineTrack(t.id, t.segment, 2, 0, False, 2, 0, (), (False, False), True)
           for t in perfect_tracks(make_stair(n=5, y0=3.0))]

@@ -539,11 +539,11 @@ def drop_segments(depth_m: np.ndarray, height_m: np.ndarray, i_delta: np.ndarray
                                     subpixel=False), st)
     if th.drop_on_near_plane and pieces:
         # each drop pixel's 3D point on its near side's plane: the ray through the pixel cut
-        # with the horizontal plane at the mean height of the s_p / 2 rows below it (the flat
-        # near side of test 3), instead of the pixel's own depth, which at a discontinuity
-        # is the noisiest of the image
+        # with the horizontal plane at the mean height of the rows below it up to the next
+        # nosing (the flat near side of test 3), instead of the pixel's own depth, which at a
+        # discontinuity is the noisiest of the image
         points3d = _points_on_near_plane(points3d, dmask, height_m, s_px, gravity_unit,
-                                         camera, st)
+                                         camera, st, th.drop_min_step_m)
     segments = pieces_to_segments(pieces, "drop", points3d, gravity_unit, floor_h, th, camera,
                                   s_px, st)
     by_ends = {(pc.uv0, pc.uv1): pc for pc in pieces}
@@ -557,25 +557,26 @@ def drop_segments(depth_m: np.ndarray, height_m: np.ndarray, i_delta: np.ndarray
 
 def _points_on_near_plane(points3d: np.ndarray, mask: np.ndarray, height_m: np.ndarray,
                           s_px: np.ndarray, g: np.ndarray, camera: CameraModel,
-                          stride: int) -> np.ndarray:
+                          stride: int, min_step_m: float) -> np.ndarray:
     """A copy of ``points3d`` (H, W, 3) in which the point of every ``mask`` pixel (strided
     (H, W / stride) images) lies on the horizontal plane of its near side (m, camera frame).
 
     The plane height is the mean of the valid heights over the max(s_p, 2) // 2 rows below
-    the pixel (at least 3 rows; pixels without a valid row or whose ray does not go down keep
-    their point)."""
+    the pixel (at least 3 rows), stopping early at the next mask pixel below (the next
+    nosing) or where a height departs from the running mean by more than ``min_step_m / 2``;
+    pixels without a valid row or whose ray does not go down keep their point."""
     out = points3d.copy()
     _near_plane_kernel(out, mask, np.ascontiguousarray(height_m, dtype=np.float32),
                        np.ascontiguousarray(s_px, dtype=np.int32), np.asarray(g, np.float64),
                        float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy),
-                       int(stride))
+                       int(stride), 0.5 * float(min_step_m))
     return out
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _near_plane_kernel(out: np.ndarray, mask: np.ndarray, hgt: np.ndarray, s_px: np.ndarray,
                        g: np.ndarray, fx: float, fy: float, cx: float, cy: float,
-                       stride: int) -> None:
+                       stride: int, tol_m: float) -> None:
     """In-place core of :func:`_points_on_near_plane`."""
     h, w = mask.shape
     for v in range(h):
@@ -586,8 +587,12 @@ def _near_plane_kernel(out: np.ndarray, mask: np.ndarray, hgt: np.ndarray, s_px:
             acc = 0.0
             n = 0
             for vv in range(v + 1, min(v + 1 + k, h)):
+                if mask[vv, u]:
+                    break  # the next nosing: its tread is not this one's near side
                 x = hgt[vv, u]
                 if np.isfinite(x):
+                    if n >= 2 and abs(x - acc / n) > tol_m:
+                        break  # a step in the heights (a nosing the mask missed)
                     acc += x
                     n += 1
             if n == 0:

@@ -228,8 +228,9 @@ class EscalatorThresholds:
                                doc="a region's inclines are remembered this long")
     flight_share: float = _c(0.3, lo=0.0, hi=1.0,
                              doc="share of those frames that must be inclined for a flight")
-    label_flights: bool = _c(True, doc="regions not inclined but labelled up / down by the "
-                             "classifier are tested too")
+    label_flights: bool = _c(False, doc="regions not inclined but labelled up / down by the "
+                             "classifier are tested too (on: 23/32 escalator windows but wrong "
+                             "directions on 5 down escalators, issue 5)")
     min_t: float = _c(3.0, lo=0.0, hi=100.0,
                       doc="t statistic of the window's mean rate needed to call steps moving")
     flow_veto: bool = _c(False, doc="the Farneback second opinion may veto a moving verdict "

@@ -101,10 +101,12 @@ def main() -> int:
     ap.add_argument("--down-seeds", type=int, nargs="+", default=list(range(6)))
     ap.add_argument("--fixed-seeds", type=int, nargs="+", default=list(range(8)))
     ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--override", type=Path, action="append", default=None,
+                    help="settings override TOML ([thresholds.escalator] ...), repeatable")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" /
                     "escalator.json")
     args = ap.parse_args()
-    st = load_settings()
+    st = load_settings(overrides=args.override)
     cam = st.rig.camera
     seqs = load_profile_dir(args.profiles)
     feats, y, g = featurize(seqs, "shape")

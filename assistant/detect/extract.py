@@ -537,20 +537,42 @@ def _band_points(points3d: np.ndarray, uv: np.ndarray, normal_uv: np.ndarray, t0
     With ``ref_z`` (depth at each of the points ``uv``), only band points whose depth is within
     ``max_rel`` of their origin's depth are kept (the band must not jump to another surface).
     """
-    h, w = points3d.shape[:2]
-    offs = np.arange(t0, t1 + 1e-9, step)
-    q = uv[None, :, :] + offs[:, None, None] * normal_uv[None, None, :]
-    qu = np.rint(q[..., 0]).astype(np.int64).ravel()
-    qv = np.rint(q[..., 1]).astype(np.int64).ravel()
-    ok = (qu >= 0) & (qu < w) & (qv >= 0) & (qv < h)
-    pts = np.full((len(qu), 3), np.nan)
-    pts[ok] = points3d[qv[ok], qu[ok]]
-    good = np.all(np.isfinite(pts), axis=1)
-    if ref_z is not None:
-        rz = np.broadcast_to(ref_z, (len(offs), len(ref_z))).ravel()
-        with np.errstate(invalid="ignore"):
-            good &= np.abs(pts[:, 2] - rz) <= max_rel * rz
-    return pts[good]
+    offs = np.arange(t0, t1 + 1e-9, step, dtype=np.float64)
+    uvf = np.ascontiguousarray(uv, dtype=np.float64)
+    nrm = np.asarray(normal_uv, dtype=np.float64)
+    if ref_z is None:
+        return _band_kernel(points3d, uvf, nrm[0], nrm[1], offs, np.empty(0), False, max_rel)
+    return _band_kernel(points3d, uvf, nrm[0], nrm[1], offs,
+                        np.ascontiguousarray(ref_z, dtype=np.float64), True, float(max_rel))
+
+
+@numba.njit(cache=True, nogil=True)
+def _band_kernel(points3d: np.ndarray, uv: np.ndarray, nu: float, nv: float, offs: np.ndarray,
+                 ref_z: np.ndarray, use_ref: bool, max_rel: float) -> np.ndarray:
+    """The loop of :func:`_band_points`: offset-major order, (M, 3) float64 valid points."""
+    h, w = points3d.shape[0], points3d.shape[1]
+    n = uv.shape[0]
+    out = np.empty((offs.size * n, 3), dtype=np.float64)
+    m = 0
+    for k in range(offs.size):
+        o = offs[k]
+        for i in range(n):
+            qu = np.int64(np.rint(uv[i, 0] + o * nu))
+            qv = np.int64(np.rint(uv[i, 1] + o * nv))
+            if qu < 0 or qu >= w or qv < 0 or qv >= h:
+                continue
+            x = np.float64(points3d[qv, qu, 0])
+            y = np.float64(points3d[qv, qu, 1])
+            z = np.float64(points3d[qv, qu, 2])
+            if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
+                continue
+            if use_ref and not (abs(z - ref_z[i]) <= max_rel * ref_z[i]):
+                continue
+            out[m, 0] = x
+            out[m, 1] = y
+            out[m, 2] = z
+            m += 1
+    return out[:m]
 
 
 def refine_with_planes(p0: np.ndarray, p1: np.ndarray, kind: str, piece: Piece2D,

@@ -302,3 +302,31 @@ def test_compiled_helpers_equal_numpy() -> None:
     np.testing.assert_array_equal(_running_median5(x), ref5)
     for m in (1, 2, 7, 10):
         assert _median(x[:m]) == float(np.median(x[:m]))
+
+
+def test_band_points_equal_numpy_gather() -> None:
+    from assistant.detect.extract import _band_points
+    rng = np.random.default_rng(9)
+    h, w = 30, 40
+    pts3d = rng.random((h, w, 3)).astype(np.float32) + 1.0
+    pts3d[rng.random((h, w)) < 0.2] = np.nan
+    uv = np.stack([rng.uniform(-3, w + 3, 25), rng.uniform(-3, h + 3, 25)], axis=1)
+    nrm = np.array([0.6, -0.8])
+    ref_z = rng.random(25) + 1.0
+    ref_z[3] = np.nan
+    for rz in (None, ref_z):
+        offs = np.arange(1.0, 6.0 + 1e-9, 1.0)
+        q = uv[None] + offs[:, None, None] * nrm[None, None]
+        qu = np.rint(q[..., 0]).astype(np.int64).ravel()
+        qv = np.rint(q[..., 1]).astype(np.int64).ravel()
+        ok = (qu >= 0) & (qu < w) & (qv >= 0) & (qv < h)
+        want = np.full((len(qu), 3), np.nan)
+        want[ok] = pts3d[qv[ok], qu[ok]]
+        good = np.all(np.isfinite(want), axis=1)
+        if rz is not None:
+            r = np.tile(rz, len(offs))
+            with np.errstate(invalid="ignore"):
+                good &= np.abs(want[:, 2] - r) <= 0.05 * r
+        got = _band_points(pts3d, uv, nrm, 1.0, 6.0, rz, 0.05)
+        np.testing.assert_array_equal(got, want[good])
+        assert len(got) > 0

@@ -241,13 +241,15 @@ def _row(pred: np.ndarray, n: int) -> list[int]:
 def _heldout_with_extra(seqs: list, extras: list[list], kind: str, stride: int = 1) -> dict:
     """Leave one file of ``seqs`` out at a time; the other files plus every ``extras`` source
     train (sources balanced to equal total weight); (C, gamma) by grouped CV on the training
-    side only."""
+    side only. Training rows: every ``stride``-th row of each file (extras included), as in
+    ``train --stride``; every row of the held-out file is predicted."""
     from assistant.detect.classifier import confusion_matrix
 
     f, y, g = featurize(seqs, kind)
     ef, ey, eg, es = [], [], [], []
     offset = int(g.max()) + 1
     for si, ex in enumerate(extras):
+        ex = [(n, x[::max(1, stride)], yy[::max(1, stride)]) for n, x, yy in ex]
         xf, xy, xg = featurize(ex, kind)
         ef.append(xf)
         ey.append(xy)

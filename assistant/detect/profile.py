@@ -20,13 +20,12 @@ provides both:
     depths and leaves these unchanged; they need no camera model, so they can be computed from a
     profile alone.
 ``steps`` (the default of the shipped model)
-    ``shape`` plus three step-edge descriptors (:func:`step_features`) computed at the full
+    ``shape`` plus two step-edge descriptors (:func:`step_features`) computed at the full
     resolution of the profile: a staircase seen along its fall line alternates treads (depth
     grows quickly with the image row) and risers (depth nearly constant), so the derivative of
     log depth carries a train of sharp, regularly spaced spikes, while a floor, a wall or a ramp
-    gives a smooth derivative. The descriptors are the rate of such spikes per 100 near rows,
-    the fraction of the log-depth variation carried by them, and the log ratio of the high-pass
-    derivative's 90th percentile to its median absolute value. They are ratios of log-depth
+    gives a smooth derivative. The descriptors are the rate of such spikes per 100 near rows
+    and the fraction of the log-depth variation carried by them. They are ratios of log-depth
     differences, so they too survive a change of camera height; spike rates are counted on the
     profile resampled to :data:`RAW_LENGTH` rows, so they do not depend on its sampling.
 ``geometry``
@@ -172,7 +171,7 @@ def shape_features(profile_m: np.ndarray, max_m: float = 20.0, far_m: float = 10
 
 
 #: Number of step-edge descriptors (:func:`step_features`).
-STEP_LENGTH = 3
+STEP_LENGTH = 2
 
 
 def running_median(values: np.ndarray, window: int) -> np.ndarray:
@@ -187,7 +186,7 @@ def running_median(values: np.ndarray, window: int) -> np.ndarray:
 
 def step_features(profile_m: np.ndarray, *, max_m: float = 20.0, near_m: float = 6.0,
                   window: int = 31, spike_log: float = 0.006) -> np.ndarray:
-    """Step-edge descriptors of a depth profile (3 values), see the module docstring.
+    """Step-edge descriptors of a depth profile (2 values), see the module docstring.
 
     Parameters
     ----------
@@ -207,9 +206,8 @@ def step_features(profile_m: np.ndarray, *, max_m: float = 20.0, near_m: float =
 
     Returns
     -------
-    ndarray (3,): spikes per 100 near rows; positive high-pass variation over the total
-    absolute variation of log depth (0..1); log(90th percentile of |high-pass| / its median).
-    All three are 0 when fewer than 8 rows are near.
+    ndarray (2,): spikes per 100 near rows; positive high-pass variation over the total
+    absolute variation of log depth (0..1). Both are 0 when fewer than 8 rows are near.
     """
     raw = clean_profile(profile_m, max_m=max_m)
     if raw.size < 16:
@@ -225,13 +223,11 @@ def step_features(profile_m: np.ndarray, *, max_m: float = 20.0, near_m: float =
     peak = (hp[1:-1] > hp[:-2]) & (hp[1:-1] >= hp[2:]) & (hp[1:-1] > spike_log)
     rate = 100.0 * float(peak.sum()) / n_near
     carried = float(np.clip(hp[near], 0.0, None).sum() / (np.abs(d[near]).sum() + 1e-9))
-    mag = np.abs(hp[near])
-    contrast = float(np.log((np.percentile(mag, 90) + 1e-6) / (np.median(mag) + 1e-6)))
-    return np.array([rate, carried, contrast])
+    return np.array([rate, carried])
 
 
 def steps_features(profile_m: np.ndarray, max_m: float = 20.0) -> np.ndarray:
-    """:func:`shape_features` followed by :func:`step_features` (16 values)."""
+    """:func:`shape_features` followed by :func:`step_features` (15 values)."""
     return np.concatenate([shape_features(profile_m, max_m=max_m),
                            step_features(profile_m, max_m=max_m)])
 

@@ -88,6 +88,10 @@ def test_grouped_evaluation_holds_whole_groups_out() -> None:
     res = leave_one_sequence_out(x, y, groups, Cs=(1.0,), gamma_factors=(1.0,), inner_splits=2)
     assert res["confusion"].sum() == len(y)
     assert res["accuracy"] > 0.8 and len(res["folds"]) == 4
+    # Training on every 2nd row still predicts every row of each held-out group.
+    res2 = leave_one_sequence_out(x, y, groups, Cs=(1.0,), gamma_factors=(1.0,), inner_splits=2,
+                                  train_stride=2)
+    assert res2["confusion"].sum() == len(y) and res2["accuracy"] > 0.8
     rep = report(confusion_matrix(y, y), ("up", "down", "flat"))
     assert rep["accuracy"] == 1.0 and rep["per_class"]["flat"]["accuracy"] == 1.0
 
@@ -161,9 +165,13 @@ def test_bad_profile_files_are_reported(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_real_profiles_held_out_by_sequence_beat_the_raw_baseline() -> None:
-    """Nested leave-one-sequence-out on the 10 real sequences (about 1.5 min)."""
+    """Nested leave-one-sequence-out on the 10 real sequences, shape + step-edge features,
+    training on every 4th row (about 2 min on a quiet machine)."""
     seqs = cmd.load_profile_dir(real_data("stair-profiles"))
-    f, y, g = cmd.featurize(seqs, "shape")
-    res = leave_one_sequence_out(f, y, g, feature_kind="shape")
-    # The plain RBF SVM on the raw 376 values reaches about 0.60 with whole files held out.
-    assert res["accuracy"] > 0.62
+    f, y, g = cmd.featurize(seqs, "steps")
+    res = leave_one_sequence_out(f, y, g, feature_kind="steps", train_stride=4)
+    # The plain RBF SVM on the raw 376 values reaches about 0.60 with whole files held out;
+    # these features reach about 0.77 (issue 5 target 0.90, not met).
+    assert res["accuracy"] > 0.70
+    per_class = np.diag(res["confusion"]) / res["confusion"].sum(axis=1)
+    assert per_class.min() > 0.6

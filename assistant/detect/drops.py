@@ -57,20 +57,24 @@ side is a stack of tread slivers some measure down to the tread after the next, 
 pull a plain median up.
 
 From pixels to segments. Seen obliquely from the top of a flight, the nosings are parallel
-image lines only a few rows apart; connected regions of the mask (the chain of Sec. III C)
-join neighbouring nosings, and the column minima of such a region zig-zag between them. The
-mask is therefore first grouped into coarse regions (a (3, 2 r + 1) box dilation with
-r = ``drop_group_radius_px``, border following), and each region is split into lines: the
-line direction θ is the one whose projection profile -- the histogram of
-t = -x sin θ + y cos θ in 1 px bins, θ in 0.5° steps over ±85° -- is most peaked (largest sum
-of squared bin counts: the projection-profile criterion of Baird 1987, "The skew angle of
-printed documents", for document skew). Each
-pixel climbs the 3-bin smoothed profile to its local maximum; the pixels within
-``drop_split_across_px`` of it form one line, cut where consecutive pixels along the line are
-more than ``drop_line_reach_px`` apart. The pixels left over are split again with their own
-dominant direction (up to three directions per region). Every line with at least S_e / 2
-pixels then goes through the Sec. III C chain (column minima of 1 / (1 + drop), RDP,
-least-squares and 3D fits) like the convex and concave edges.
+image lines only a few rows apart; connected regions of the mask (the chain of Sec. III C) join
+neighbouring nosings, and the column minima of such a region zig-zag between them. The mask is
+therefore first grouped into coarse regions (dilated by ±1 row and ±``drop_group_radius_px``
+pixels along u, then border following), and each region is split into lines: the line direction
+θ is the one whose projection profile -- the histogram of t = -x sin θ + y cos θ in 1 px bins,
+θ in 0.5° steps over ±85° -- is most peaked (largest sum of squared bin counts: the
+projection-profile criterion of Baird 1987, "The skew angle of printed documents", for document
+skew). Each pixel climbs the 3-bin smoothed profile to its local maximum; the pixels within
+``drop_split_across_px`` + 0.5 px of the centre of that maximum's bin form one line, cut where
+consecutive pixels along the line are more than ``drop_line_reach_px`` apart. The pixels left
+over are split again with their own dominant direction (up to three directions per region).
+Every line with at least S_e / (2 stride) pixels of the column-strided mask then goes through
+the Sec. III C chain (column minima of 1 / (1 + drop), RDP, least-squares and 3D fits) like the
+convex and concave edges, with one change: the 3D point of each drop pixel is the ray through
+it cut with the horizontal plane of its near side (the mean height of the up to max(s_p / 2, 3)
+valid rows below it, stopping at the next drop pixel below or at a height more than
+``min_step_m / 2`` from the running mean), not the pixel's own depth, which at a discontinuity
+is the noisiest of the image (``drop_on_near_plane``).
 
 Implementation: the per-pixel tests run in compiled loops (numba) over stacked column
 cumulative sums of I_δ, its valid count, the height and the depth-valid count, so that every

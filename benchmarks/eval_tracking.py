@@ -151,9 +151,12 @@ def load_cached(path: Path) -> tuple[dict, list[dict], list[list[LineSegment3D]]
         uv1 = None if np.isnan(row[10]) else (float(row[10]), float(row[11]))
         # column 14 (drop height, m; NaN unknown) exists in caches extracted since session 2
         drop = float(row[14]) if row.size > 14 and np.isfinite(row[14]) else None
+        # (an older checkout's LineSegment3D has no drop height: ``bench``/A-B runs skip it)
+        extra = ({"drop_height_m": drop} if drop is not None
+                 and "drop_height_m" in LineSegment3D.__dataclass_fields__ else {})
         per[k].append(LineSegment3D(row[2:5].copy(), row[5:8].copy(), KINDS[int(row[1])],
                                     "camera", int(row[12]), float(row[13]), None, uv0, uv1,
-                                    drop))
+                                    **extra))
     return meta["truth"], frames, per
 
 
@@ -312,6 +315,16 @@ def summarize(results: dict[str, tuple[dict, dict]], label: str) -> dict:
     print(f"step count exact (<= 15 steps, 0.5-3 m): {sum(exact_sc)}/{len(exact_sc)} staircases "
           f"exact on >= 90 % of frames; {np.mean(frames_exact) * 100 if frames_exact else 0:.1f}"
           " % of frames")
+    # the same on the flights whose every nosing is within the detector's range (6 m) from 3 m
+    # in front of the first step: the top of a longer flight cannot be seen from there
+    runs = {(name, str(st["id"])): (st["n_steps"] - 1) * st["tread_m"]
+            for name, (t, _rec) in results.items() for st in t["staircases"]}
+    obs = [np.mean([a == b for a, b in v]) >= 0.9 for k, v in per_sc.items()
+           if v[0][0] <= 15 and runs.get(k, np.inf) + 3.0 <= 6.0]
+    out["count"]["observable_staircases"] = len(obs)
+    out["count"]["observable_share_exact"] = float(np.mean(obs)) if obs else None
+    print(f"  of these, flights fully within 6 m from 3 m: {sum(obs)}/{len(obs)} exact on >= 90 %"
+          " of frames")
     # distances
     dist = np.array([d for _, (_t, rec) in results.items() for d in rec["dist"]])
     out["distance"] = {}
@@ -416,6 +429,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
     print(f"\n(timings while extracting, machine shared: odometry median {np.median(ms_vo):.1f}"
           f" ms, edge detector median {np.median(ms_e):.1f} ms)")
     tag = "_filters" if args.compare_filters else ""
+    if CACHE.name != "track_eval":  # another cache: its own results file
+        tag += "_" + CACHE.name.removeprefix("track_eval_")
     out = REPO / "benchmarks" / "results" / f"eval_tracking_{args.poses}{tag}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(summary, indent=2, default=str))

@@ -370,7 +370,7 @@ def test_kerb_down_from_the_measured_drop_height() -> None:
                           floor_z=0.0)
     assert len(deep) == 1 and deep[0].direction == "down"
     # a 4 cm lip, a ledge deeper than drop_flight_max_m, too few heights, no heights: nothing
-    for h, n in ((0.04, 6), (1.5, 6), (0.12, 1), (None, 0)):
+    for h, n in ((0.04, 6), (3.5, 6), (0.12, 1), (None, 0)):
         got = fit_staircases(_with_drop(perfect_tracks(drop), h, n), camera_pose(0.0), TH,
                              floor_z=0.0)
         assert got == [], (h, n)

@@ -15,7 +15,8 @@ sensitive to other processes than the wall times.
 A/B: with ``--baseline DIR`` (a checkout of an older version, e.g.
 ``git archive <commit> | tar -x -C DIR``) the same frames also run through that version's
 ``detect_edges`` in a worker process, interleaved call by call with the current one, so both
-see the same machine load. The baseline's per-stage CPU times are shown where it reports them.
+see the same machine load. A baseline without ``EdgeResult.cpu_ms`` gets its per-stage CPU
+times from a second call per request with its module clock switched to ``time.thread_time``.
 
 Usage::
 
@@ -60,13 +61,21 @@ for sc, k in frames:
 for depth, disp, g, cam in inputs:
     detect_edges(depth, g, cam, th, disparity_px=disp)
 print("ready", flush=True)
+import types
+import assistant.detect.edges as edges_mod
+thread_clock = types.SimpleNamespace(perf_counter=time.thread_time, thread_time=time.thread_time)
 for line in sys.stdin:
     depth, disp, g, cam = inputs[int(line)]
     c0 = time.thread_time()
     r = detect_edges(depth, g, cam, th, disparity_px=disp)
-    cpu = (time.thread_time() - c0) * 1e3
-    print(json.dumps({"wall": r.timings_ms, "cpu": getattr(r, "cpu_ms", None) or {},
-                      "cpu_call": cpu, "segments": len(r.segments)}), flush=True)
+    cpu_call = (time.thread_time() - c0) * 1e3
+    cpu = getattr(r, "cpu_ms", None) or {}
+    if not cpu:  # an older version without cpu_ms: a second call with its clock on CPU time
+        edges_mod.time = thread_clock
+        cpu = detect_edges(depth, g, cam, th, disparity_px=disp).timings_ms
+        edges_mod.time = time
+    print(json.dumps({"wall": r.timings_ms, "cpu": cpu, "cpu_call": cpu_call,
+                      "segments": len(r.segments)}), flush=True)
 """
 
 

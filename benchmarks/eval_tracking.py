@@ -335,11 +335,13 @@ def summarize(results: dict[str, tuple[dict, dict]], label: str) -> dict:
         if e.size == 0:
             continue
         out["distance"][f"within_{lim:g}m"] = {
-            "mean_cm": float(e.mean() * 100), "p90_cm": float(np.percentile(e, 90) * 100),
+            "mean_cm": float(e.mean() * 100), "median_cm": float(np.median(e) * 100),
+            "p90_cm": float(np.percentile(e, 90) * 100),
             "p95_cm": float(np.percentile(e, 95) * 100), "max_cm": float(e.max() * 100),
             "n": int(e.size)}
         print(f"distance to first step within {lim:g} m: |err| mean {e.mean() * 100:.1f} cm, "
-              f"p90 {np.percentile(e, 90) * 100:.1f}, p95 {np.percentile(e, 95) * 100:.1f}, "
+              f"median {np.median(e) * 100:.1f}, p90 {np.percentile(e, 90) * 100:.1f}, "
+              f"p95 {np.percentile(e, 95) * 100:.1f}, "
               f"max {e.max() * 100:.1f} (n = {e.size})")
     # detection distances
     det = {"up": [], "down": []}

@@ -21,8 +21,13 @@ Implementation notes (where this goes beyond the paper, and why):
 - A link whose run exceeds ``landing_min_m`` (but rises by a riser) is a landing: the chain is
   split into flights (``Staircase.flight`` = 0, 1, ... from the walker).
 - Geometry: riser and tread of the flight are least-squares slopes of nosing height and
-  position against the step index (they average the per-track noise); each ``Step`` keeps its
-  own differences. Width is the median nosing length. Pitch = atan(riser / tread).
+  position against the step index (they average the per-track noise); where local heights
+  agree with that riser (``drop_risers``: Harms' step pairs, nosing minus its concave corner,
+  on up flights; the drop detector's drop heights on down flights) their median is the riser,
+  as they are free of the odometry's tilt along the flight. Each ``Step`` keeps its own
+  differences. Width is the lateral extent spanned by the flight's nosings and their corners
+  (:func:`_flight_width`: each nosing is usually seen only in part). Pitch = atan(riser /
+  tread).
 - Walker-relative quantities: direction (the walker is below the lowest nosing along the stair
   axis: up; above the highest: down; on the flight or within ``direction_band_m`` of its ends:
   the side the camera faces), horizontal distance and bearing to the first step's edge (the
@@ -33,13 +38,18 @@ Implementation notes (where this goes beyond the paper, and why):
   (convex nosing + concave corner at the walker's floor, riser in ``kerb_riser_m``), seen now
   and ahead, becomes a one-step Staircase (``n_steps == 1``; the speech policy's topic
   "kerb") with at most half confidence; multi-step flights still need ``min_steps``. A lone
-  drop edge (kerb down) is only used with ``kerb_drop_alone``: its far side is no track, so
-  its height cannot be checked here and wall bases misdetected as drops would be said too.
+  drop edge at the floor is a step down when the drop detector measured the far side below it
+  (``LineTrack.drop_height_m``): a kerb, or the top of a flight whose lower nosings are not
+  tracked yet (said as a step down first, as a flight once they chain). Without a height it
+  is only used with ``kerb_drop_alone`` (wall bases misdetected as drops would be said too).
+  A lone step must lie across the walker's heading (``kerb_max_approach_deg``).
   Evaluation counts a one-step report like any other staircase (on a negative walk it is a
   false staircase), so kerb reports on sidewalk negatives stay visible.
 - Every estimate carries a confidence in ``Staircase.confidences`` and an overall
   ``confidence``; the recognition stage (SVM class, escalator check) attaches through
-  :func:`apply_recognition` and disagreements lower the confidence.
+  :func:`apply_recognition` and disagreements lower the confidence; :class:`StairModel`
+  accumulates it per staircase to set ``escalator_up`` / ``escalator_down``, and does not
+  report a flight the walker has just left or walks away from.
 """
 
 from __future__ import annotations

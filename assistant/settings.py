@@ -368,9 +368,9 @@ class StairModelThresholds:
                                       doc="a lone step must be this square to the heading")
     kerb_min_drop_heights: int = _c(3, lo=1, hi=1000,
                                     doc="detections with a drop height a lone drop needs")
-    drop_flight_max_m: float = _c(1.0, lo=0.0, hi=10.0,
-                                  doc="a lone drop up to this deep is a step down (a kerb or "
-                                      "the top of a flight)")
+    drop_flight_max_m: float = _c(3.0, lo=0.0, hi=10.0,
+                                  doc="a lone drop up to this deep is a step down (a kerb, "
+                                      "the top of a flight seen to its foot)")
     behind_deg: float = _c(110.0, lo=0.0, hi=180.0,
                            doc="flights whose walking axis is further than this from the "
                                "heading are behind the walker and not reported")

@@ -265,6 +265,8 @@ class OdometryThresholds:
                               doc="new keyframe when fewer than this share of features remain")
     keyframe_max_m: float = _c(1.0, lo=0.01, hi=100.0, doc="new keyframe after this motion")
     keyframe_max_deg: float = _c(20.0, lo=0.1, hi=180.0, doc="new keyframe after this rotation")
+    keyframe_depth_window_px: int = _c(7, lo=1, hi=31,
+                                       doc="keyframe depth averaged in 1/Z over this window")
 
 
 @dataclass(frozen=True)

@@ -186,3 +186,29 @@ def test_bad_input_messages() -> None:
     vo.update(gray, depth, 100)
     with pytest.raises(ValueError, match="time order"):
         vo.update(gray, depth, 50)
+
+
+def test_smoothed_depth_is_exact_on_a_plane_and_averages_disparity_noise() -> None:
+    """Inverse depth of a plane is affine in (u, v), so its window mean is the centre value;
+    white disparity noise shrinks by about the window side; invalid pixels stay invalid."""
+    from assistant.track.odometry import smoothed_depth
+
+    h, w = 60, 80
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    inv = 0.25 + 0.002 * u + 0.004 * v  # a tilted plane, 1/Z affine in the image
+    z = (1.0 / inv).astype(np.float32)
+    zs = smoothed_depth(z, 7)
+    inner = (slice(3, h - 3), slice(3, w - 3))
+    np.testing.assert_allclose(zs[inner], z[inner], rtol=1e-5)
+    rng = np.random.default_rng(0)
+    noisy = (1.0 / (inv + rng.normal(0.0, 0.01, inv.shape))).astype(np.float32)
+    err_raw = np.std(1.0 / noisy[inner] - inv[inner])
+    err_s = np.std(1.0 / smoothed_depth(noisy, 7)[inner] - inv[inner])
+    assert err_s < err_raw / 5.0
+    holes = z.copy()
+    holes[10, 10] = np.nan
+    holes[20, 20] = 0.0
+    out = smoothed_depth(holes, 7)
+    assert np.isnan(out[10, 10]) and np.isnan(out[20, 20])
+    assert np.isfinite(out[10, 12])
+    np.testing.assert_allclose(smoothed_depth(z, 1), z)

@@ -206,9 +206,19 @@ def roll_from_gravity(gravity_cam: np.ndarray) -> float:
 
 def recognition_from(candidates: list[StairCandidate] | tuple[StairCandidate, ...]
                      ) -> dict | None:
-    """The stair model's ``recognition`` verdict from this frame's labelled candidates: the
-    best-scoring labelled candidate's ``label`` / ``score`` and its escalator ``moving`` /
-    ``motion`` (None when no candidate carries a label)."""
+    """The stair model's ``recognition`` verdict from this frame's candidates.
+
+    A candidate the escalator check found moving wins (its steps move against the static
+    scene: Munoz et al. 2016, Sec. 3.2), whatever its SVM class, since the SVM often calls an
+    escalator's steps "none"; otherwise the best-scoring labelled candidate. The verdict holds
+    ``label`` / ``score`` and, where the escalator check ran, ``moving`` / ``motion``. None when
+    no candidate is labelled or moving.
+    """
+    moving = [c for c in candidates if c.moving is True]
+    if moving:
+        best = max(moving, key=lambda c: c.score)
+        return {"label": best.label, "score": float(best.score), "moving": True,
+                "motion": best.motion}
     labelled = [c for c in candidates if c.label is not None]
     if not labelled:
         return None
@@ -634,7 +644,8 @@ class Pipeline:
                         @ self.rig.R_cam_imu.T) if frame.imu else None
             roll = roll_from_gravity(gravity.gravity_cam) if gravity is not None else 0.0
             states = self._run("escalator", timings, warnings, idx, _call, esc.obj.update,
-                               gray, candidates, ts, gyro_cam, roll_rad=roll)
+                               gray, candidates, ts, gyro_cam, roll_rad=roll, depth_m=depth,
+                               gravity_cam=None if gravity is None else gravity.gravity_cam)
             if states:
                 moved = {tuple(st.candidate.bbox_px): st.candidate for st in states
                          if getattr(st, "candidate", None) is not None}

@@ -250,6 +250,13 @@ def test_recognition_verdict_from_candidates() -> None:
     assert pl.recognition_from([cand(None, 0.0)]) is None
     r = pl.recognition_from([cand("up", 0.6), cand("down", 0.9, True, "down")])
     assert r == {"label": "down", "score": 0.9, "moving": True, "motion": "down"}
+    # a moving region wins over a better-scored static one, even when the SVM said "none"
+    r = pl.recognition_from([cand("up", 0.95, False), cand("none", 0.4, True, "up")])
+    assert r == {"label": "none", "score": 0.4, "moving": True, "motion": "up"}
+    r = pl.recognition_from([cand(None, 0.0, True, "down")])
+    assert r is not None and r["moving"] is True and r["motion"] == "down"
+    assert pl.recognition_from([cand("up", 0.7, False)]) == {
+        "label": "up", "score": 0.7, "moving": False, "motion": None}
 
 
 def test_sanitize_and_gravity_helpers() -> None:

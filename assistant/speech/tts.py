@@ -93,9 +93,18 @@ def make_engine(user: UserSettings) -> Any:
     return engine
 
 
+#: pyttsx3.init() hands every caller the same engine per driver (a process-wide cache), and
+#: engines are not thread safe: every synthesis in the process goes through this lock
+_ENGINE_LOCK = threading.Lock()
+
+
 def synthesize(engine: Any, text: str, path: str | Path) -> None:
     """Write ``text`` spoken by ``engine`` to the WAV file ``path`` (blocks until written)."""
-    path = Path(path)
+    with _ENGINE_LOCK:
+        _synthesize(engine, text, Path(path))
+
+
+def _synthesize(engine: Any, text: str, path: Path) -> None:
     for _attempt in range(2):  # pyttsx3's espeak driver now and then ends a run with no file
         if path.exists():
             path.unlink()

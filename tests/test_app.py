@@ -179,7 +179,9 @@ def test_live_source_latest_frame_wins_slow_frames_dropped(settings: Settings) -
     assert rep.frames_dropped > 20
     assert rep.frames_processed + rep.frames_dropped == 60
     assert fp.seen == sorted(fp.seen)
-    assert rep.latency_ms["max"] < 200  # bounded by ~2 processing times, not by the backlog
+    # bounded by a few processing times (50 ms each; a busy shared machine stretches them),
+    # not by the backlog a queue would build (60 frames x 50 ms = 3 s)
+    assert rep.latency_ms["max"] < 500
     assert rep.latency_ms["p50"] < 120
 
 

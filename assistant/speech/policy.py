@@ -142,21 +142,35 @@ def distance_band(distance_m: float, marks_m: Sequence[float]) -> int:
 
 
 def is_danger(s: Staircase, danger_distance_m: float) -> bool:
-    """A descending flight (>= 2 steps) or an escalator whose first step is within reach."""
+    """A descending flight (>= 2 steps, or one drop deeper than a kerb) or an escalator whose
+    first step is within reach."""
     if s.on_stairs or not math.isfinite(s.first_step_distance_m):
         return False
     if s.first_step_distance_m > danger_distance_m:
         return False
     if s.kind != "fixed":
         return True
-    return s.direction == "down" and s.n_steps >= 2
+    return s.direction == "down" and (s.n_steps >= 2 or not is_kerb(s))
+
+
+KERB_MAX_RISER_M = 0.3
+"""A single step higher than this is not called a kerb: a lone drop of 0.9 m is the top of a
+flight (or a ledge) seen before its lower nosings separate, and "kerb down" would understate it."""
+
+
+def is_kerb(s: Staircase) -> bool:
+    """One fixed step no higher than :data:`KERB_MAX_RISER_M` (or of unknown height)."""
+    if s.kind != "fixed" or s.n_steps != 1:
+        return False
+    return not (math.isfinite(s.riser_m) and s.riser_m > KERB_MAX_RISER_M)
 
 
 def stair_topic(s: Staircase) -> str:
-    """The announcement topic of a staircase: ``escalator``, ``kerb`` (one step) or ``stairs``."""
+    """The announcement topic of a staircase: ``escalator``, ``kerb`` (one step no higher than
+    a kerb) or ``stairs`` (a flight, or a single drop too deep for a kerb)."""
     if s.kind != "fixed":
         return "escalator"
-    return "kerb" if s.n_steps == 1 else "stairs"
+    return "kerb" if is_kerb(s) else "stairs"
 
 
 class SpeechPolicy:
@@ -190,7 +204,8 @@ class SpeechPolicy:
         parts = [head]
         if with_distance:
             parts.append(tpl.distance(lang, s.first_step_distance_m, self.user.units))
-        if topic == "stairs" and self.user.verbosity != "minimal" and s.n_steps > 0:
+        # a single deep drop: its steps are not resolved yet, so no count is said
+        if topic == "stairs" and self.user.verbosity != "minimal" and s.n_steps > 1:
             parts.append(tpl.plural(lang, "steps", s.n_steps))
         slight = (self.th.bearing_side_deg if self.user.verbosity == "minimal"
                   else self.th.bearing_slight_deg)

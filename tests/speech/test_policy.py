@@ -268,3 +268,16 @@ def test_timeline_format() -> None:
     assert text.splitlines()[0].split()[:3] == ["0.00", "s", "P2"]
     assert "careful, stairs down" in text.splitlines()[-1]
     assert fmt_timeline([]) == "(nothing said)"
+
+
+def test_a_deep_single_drop_is_stairs_down_not_a_kerb() -> None:
+    """A lone drop of 0.9 m (the top of a flight whose lower nosings are not separated yet)
+    must not be understated as "kerb down"; no step count is said while it is unknown."""
+    deep = dataclasses.replace(stair(3.0, n=1), riser_m=0.93)
+    out = run(policy(), [(0.0, (deep,))])
+    assert [(a.topic, a.text) for a in out] == [("stairs", "stairs down, 3 metres")]
+    kerb = dataclasses.replace(stair(3.0, n=1), riser_m=0.15)
+    assert [a.text for a in run(policy(), [(0.0, (kerb,))])] == ["kerb down, 3 metres"]
+    near = dataclasses.replace(stair(1.0, n=1), riser_m=0.93)
+    out = run(policy(), [(0.0, (near,))])
+    assert out[-1].priority == DANGER and out[-1].text == "careful, stairs down, 1 metre"

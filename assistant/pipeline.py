@@ -6,7 +6,7 @@ warnings. Replay, record, eval and the live app all call this class; there is on
 
 Flow (see ``../shared/ARCHITECTURE.md``)::
 
-    depth (given | from disparity | host SGBM)  -> sanitise: NaN for 0 / inf / out of range
+    depth (given | from disparity | host BM/SGBM) -> sanitise: NaN for 0 / inf / out of range
     gravity (IMU filter, else ground plane, else the mount prior)
     edges (Harms et al. 2015, Sec. III A-C)        candidates + classifier (Munoz et al. 2016)
     escalator check (Munoz et al. 2016, Sec. 3.2)   odometry (pose_world_cam)
@@ -28,10 +28,15 @@ never raises: it becomes a warning with a stable code before the colon:
 ``gray_missing``, ``stage_absent``, ``stage_failed``, ``paused``, ``no_pose``,
 ``odometry_predicted``.
 
-Host stereo (``stereo="sgbm"``) is OpenCV's semi-global block matching (Hirschmueller, "Stereo
-Processing by Semiglobal Matching and Mutual Information", IEEE TPAMI 30(2), 2008, Sec. 3.1-3.5:
-pixelwise cost, aggregation along 8 paths with penalties P1 / P2 (eq. 12-13), disparity
-selection with uniqueness and left-right consistency check (Sec. 3.3); depth Z = f B / d.
+Host stereo (``stereo="sgbm"``, the historical name of "match the raw pair on the host") uses
+:func:`host_stereo`: by default OpenCV's block matcher (Konolige, "Small vision systems:
+hardware and implementation", ISRR 1997: SAD window, texture and uniqueness checks, left-right
+check), which on the simulator has half the median depth error of SGBM and no pixel locking
+(``benchmarks/bench_stereo.py``); ``method="sgbm"`` (``--stereo-method sgbm``) gives OpenCV's
+semi-global matching (Hirschmueller, "Stereo Processing by Semiglobal Matching and Mutual
+Information", IEEE TPAMI 30(2), 2008, Sec. 3.1-3.5: pixelwise cost, aggregation along 8 paths
+with penalties P1 / P2 (eq. 12-13), disparity selection with uniqueness and left-right
+consistency check (Sec. 3.3)). Depth Z = f B / d.
 """
 
 from __future__ import annotations

@@ -32,7 +32,34 @@ import numpy as np
 from assistant.types import CameraModel
 
 
-class SgbmMatcher:
+def num_disparities(camera: CameraModel, min_depth_m: float, max_disparities: int) -> int:
+    """OpenCV ``numDisparities`` for searching down to ``min_depth_m``: ``f B / min_depth_m``
+    rounded up to a multiple of 16 (at least 16), capped at ``max_disparities`` (itself rounded
+    down to a multiple of 16). Raises ValueError for a camera without a baseline."""
+    if camera.baseline_m <= 0:
+        raise ValueError("camera.baseline_m must be > 0 for stereo matching")
+    max_d = camera.fx * camera.baseline_m / max(min_depth_m, 1e-3)
+    return min(max(int(np.ceil(max_d / 16.0)) * 16, 16), max(16, max_disparities // 16 * 16))
+
+
+class _OpenCvMatcher:
+    """What the two matchers share: an OpenCV matcher object and its fixed-point output."""
+
+    matcher: cv2.StereoMatcher
+
+    def disparity(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """Disparity of the left image (px, float32 H x W, NaN invalid)."""
+        if left.shape != right.shape or left.ndim != 2:
+            raise ValueError(f"left {left.shape} and right {right.shape} must be equal 2-D "
+                             "gray images")
+        raw = self.matcher.compute(np.ascontiguousarray(left, dtype=np.uint8),
+                                   np.ascontiguousarray(right, dtype=np.uint8))
+        disp = raw.astype(np.float32) / np.float32(16.0)  # 4 fractional bits
+        disp[raw <= 0] = np.nan
+        return disp
+
+
+class SgbmMatcher(_OpenCvMatcher):
     """An OpenCV ``StereoSGBM`` matcher for one rectified camera, built once and reused per frame.
 
     Parameters
@@ -55,10 +82,7 @@ class SgbmMatcher:
     def __init__(self, camera: CameraModel, *, min_depth_m: float = 0.35, block_size: int = 5,
                  uniqueness: int = 10, speckle_window: int = 100, speckle_range: int = 32,
                  mode: int = cv2.STEREO_SGBM_MODE_SGBM, max_disparities: int = 4096) -> None:
-        if camera.baseline_m <= 0:
-            raise ValueError("camera.baseline_m must be > 0 for stereo matching")
-        max_d = camera.fx * camera.baseline_m / max(min_depth_m, 1e-3)
-        num = min(max(int(np.ceil(max_d / 16.0)) * 16, 16), max_disparities)
+        num = num_disparities(camera, min_depth_m, max_disparities)
         bs = block_size
         self.camera = camera
         self.matcher = cv2.StereoSGBM_create(
@@ -66,18 +90,8 @@ class SgbmMatcher:
             disp12MaxDiff=1, uniquenessRatio=uniqueness, speckleWindowSize=speckle_window,
             speckleRange=speckle_range, mode=mode)
 
-    def disparity(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """Disparity of the left image (px, float32 H x W, NaN invalid)."""
-        if left.shape != right.shape or left.ndim != 2:
-            raise ValueError(f"left {left.shape} and right {right.shape} must be equal 2-D "
-                             "gray images")
-        raw = self.matcher.compute(np.ascontiguousarray(left), np.ascontiguousarray(right))
-        disp = raw.astype(np.float32) / np.float32(16.0)  # 4 fractional bits
-        disp[raw <= 0] = np.nan
-        return disp
 
-
-class BlockMatcher:
+class BlockMatcher(_OpenCvMatcher):
     """An OpenCV ``StereoBM`` block matcher (Konolige 1997) for one rectified camera, built once.
 
     Parameters
@@ -103,12 +117,9 @@ class BlockMatcher:
     def __init__(self, camera: CameraModel, *, min_depth_m: float = 0.35, block_size: int = 15,
                  uniqueness: int = 10, texture_threshold: int = 10, speckle_window: int = 50,
                  speckle_range: int = 2, max_disparities: int = 256) -> None:
-        if camera.baseline_m <= 0:
-            raise ValueError("camera.baseline_m must be > 0 for stereo matching")
         if block_size % 2 == 0 or not 5 <= block_size <= 255:
             raise ValueError(f"block_size must be odd and in 5..255, got {block_size}")
-        max_d = camera.fx * camera.baseline_m / max(min_depth_m, 1e-3)
-        num = min(max(int(np.ceil(max_d / 16.0)) * 16, 16), max(16, max_disparities // 16 * 16))
+        num = num_disparities(camera, min_depth_m, max_disparities)
         self.camera = camera
         m = cv2.StereoBM_create(numDisparities=num, blockSize=block_size)
         m.setUniquenessRatio(uniqueness)
@@ -117,17 +128,6 @@ class BlockMatcher:
         m.setSpeckleRange(speckle_range)
         m.setDisp12MaxDiff(1)
         self.matcher = m
-
-    def disparity(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """Disparity of the left image (px, float32 H x W, NaN invalid)."""
-        if left.shape != right.shape or left.ndim != 2:
-            raise ValueError(f"left {left.shape} and right {right.shape} must be equal 2-D "
-                             "gray images")
-        raw = self.matcher.compute(np.ascontiguousarray(left, dtype=np.uint8),
-                                   np.ascontiguousarray(right, dtype=np.uint8))
-        disp = raw.astype(np.float32) / np.float32(16.0)  # 4 fractional bits
-        disp[raw <= 0] = np.nan
-        return disp
 
 
 def disparity_sgbm(left: np.ndarray, right: np.ndarray, camera: CameraModel, *,

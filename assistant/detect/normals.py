@@ -98,6 +98,16 @@ def _row_terms(x: np.ndarray, v: int, lim_factor: np.float32, out: np.ndarray) -
 
 
 @numba.njit(cache=True, nogil=True)
+def _push_row(x: np.ndarray, v: int, lim_factor: np.float32, slot: np.ndarray,
+              acc: np.ndarray) -> None:
+    """Row ``v``'s terms into the ring ``slot`` (4, W) and added to the column sums ``acc``."""
+    _row_terms(x, v, lim_factor, slot)
+    for k in range(4):
+        for u in range(slot.shape[1]):
+            acc[k, u] += slot[k, u]
+
+
+@numba.njit(cache=True, nogil=True)
 def _normals_fused(x: np.ndarray, lim_factor: np.float32, kw: int, kh: int, min_count: float,
                    stride: int, cx: np.float32, cy: np.float32, fx: np.float32,
                    fy: np.float32, components: bool
@@ -147,19 +157,11 @@ def _normals_fused(x: np.ndarray, lim_factor: np.float32, kw: int, kh: int, min_
     # rows of the window of output row v: v - ah .. v - ah + kh - 1
     for r in range(-ah, kh - ah - 1):
         if 0 <= r < h:
-            slot = ring[r % kh]
-            _row_terms(x, r, lim_factor, slot)
-            for k in range(4):
-                for u in range(w):
-                    acc[k, u] += slot[k, u]
+            _push_row(x, r, lim_factor, ring[r % kh], acc)
     for v in range(h):
         r = v - ah + kh - 1
         if 0 <= r < h:
-            slot = ring[r % kh]
-            _row_terms(x, r, lim_factor, slot)
-            for k in range(4):
-                for u in range(w):
-                    acc[k, u] += slot[k, u]
+            _push_row(x, r, lim_factor, ring[r % kh], acc)
         for k in range(4):
             s = 0.0
             for u in range(w):

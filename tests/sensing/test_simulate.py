@@ -480,6 +480,24 @@ def test_escalator_steps_move(small_rig):
     assert med == pytest.approx(esc.speed_mps * dt, rel=0.1)
 
 
+@pytest.mark.parametrize("name", ["escalator-up", "escalator-down", "mixed-walk"])
+def test_no_unlabelled_hole_beside_an_escalator(small_rig, name):
+    """The floor beside an escalator's entry goes on at the entry level (a hole there is a real
+    drop with no ground truth: the detector would rightly call it a kerb)."""
+    w = make_walk(name, 1, small_rig, SimOptions(duration_s=0.2))
+    assert w.scene.escalators
+    for esc in w.scene.escalators:
+        p, half = esc.place, esc.width_m / 2
+        z_entry = float(p.origin[2])  # the entry comb is at the local z = 0
+        for sx in (-1.0, 1.0):
+            for y in (-0.5, 0.3, 1.0, 2.0):  # before and past the entry comb
+                for off in (0.4, 1.5, 2.8):
+                    xy = p.point(np.array([sx * (half + off), y, 0.0]))[:2]
+                    g = w.scene.ground_height(xy[None], below_z=z_entry + 0.5)[0]
+                    assert g == pytest.approx(z_entry, abs=0.01), (name, esc.stair_id, sx, y,
+                                                                   off, g)
+
+
 def test_real_head_motion_drives_the_camera(small_rig):
     from assistant.errors import WalkFormatError
     from tests.conftest import real_data

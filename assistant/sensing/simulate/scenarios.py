@@ -245,10 +245,11 @@ def _escalator(rng: np.random.Generator, up: bool) -> Setup:
     esc = Escalator(place, width_m=float(rng.choice([0.6, 0.8, 1.0])), rise_m=rise,
                     speed_mps=speed, angle_deg=float(rng.choice([27.3, 30.0, 35.0])), stair_id=0)
     add_floor(b, place, (-15, 15), (-D - 6, -8.0), 0.0, "tiles")
-    add_floor(b, place, (-15, -esc.width_m / 2 - 3.0), (-8.0, esc.exit_y_m if not up else 2.0),
-              0.0, "tiles")
-    add_floor(b, place, (esc.width_m / 2 + 3.0, 15), (-8.0, esc.exit_y_m if not up else 2.0),
-              0.0, "tiles")
+    # the floor beside the escalator: the upper level for a down escalator, the ground floor
+    # (under the upper level) for an up one; it never ends in an unlabelled hole
+    y_side = esc.exit_y_m if not up else esc.exit_y_m + 6.0
+    add_floor(b, place, (-15, -esc.width_m / 2 - 3.0), (-8.0, y_side), 0.0, "tiles")
+    add_floor(b, place, (esc.width_m / 2 + 3.0, 15), (-8.0, y_side), 0.0, "tiles")
     add_escalator(b, esc)
     lo = min(0.0, rise)
     _surroundings(b, place, (-15, 15), (-D - 6, esc.exit_y_m + 6.0), lo, max(0.0, rise) + 4.0)
@@ -482,6 +483,9 @@ def mixed_walk(rng: np.random.Generator, rig: Rig) -> Setup:
     esc = Escalator(Placement((0.0, y_e, 0.0), 0.0), 1.0, H_e, float(rng.uniform(0.4, 0.6)),
                     30.0, stair_id=2)
     add_escalator(b, esc, end_wall=False)  # the upper hall goes on
+    for xs in ((-8.0, -esc.width_m / 2 - 3.0), (esc.width_m / 2 + 3.0, 8.0)):
+        # the ground floor goes on beside the escalator and under the upper hall
+        add_floor(b, P0, xs, (y_e - 8.0, y_e + esc.exit_y_m + 6.0), 0.0, "stone")
     y_exit, _ = esc.path(np.array(esc.path_len_m - 0.2))
     y_x = y_e + esc.exit_y_m  # the exit comb
     # 4: upper hall with furniture, then two down flights with a landing back to the ground

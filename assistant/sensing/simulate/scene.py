@@ -662,18 +662,33 @@ def add_escalator(b: SceneBuilder, esc: Escalator, exit_hall_m: float = 6.0,
     if end_wall:
         b.box(p, (-w / 2 - 3.0, y_hall, H - 0.2), (w / 2 + 3.0, y_hall + 0.2, H + 3.0),
               wall_mat, walkable=False)
+    # Open edges of a level get a 1.0 m glass balustrade, as in any public building: an
+    # unguarded slab edge would be a real drop that no ground truth labels.
+    rail_h, rail_t = 1.0, 0.03
     if H > 0:
-        # the upper level's slab edge seen from below
+        # the upper level's slab edge seen from below, guarded towards the incline
         b.box(p, (-w / 2 - 3.0, y_in1, H - 0.5), (-w / 2 - 0.2, y_hall, H), "concrete",
               0.9)
         b.box(p, (w / 2 + 0.2, y_in1, H - 0.5), (w / 2 + 3.0, y_hall, H), "concrete", 0.9)
+        for lo_x, hi_x in ((-w / 2 - 3.0, -w / 2 - 0.2), (w / 2 + 0.2, w / 2 + 3.0)):
+            b.box(p, (lo_x, y_in1, H), (hi_x, y_in1 + rail_t, H + rail_h), "glass", 1.0,
+                  walkable=False)
+        # the ground floor goes on beside the escalator and under the upper level (without
+        # it the floor would end in a hole at the entry comb: a false "drop")
+        for lo_x, hi_x in ((-w / 2 - 3.0, -w / 2 - 0.15), (w / 2 + 0.15, w / 2 + 3.0)):
+            b.box(p, (lo_x, 0.0, -0.2), (hi_x, y_hall, 0.0), floor, 0.9)
     else:
-        # lower level floor beyond the exit, and galleries at the top
-        b.box(p, (-w / 2 - 3.0, y_in0, H - 0.2), (w / 2 + 3.0, y_exit, H), "concrete", 0.9)
-        b.box(p, (-w / 2 - 3.0, 0.0, -0.3), (-w / 2 - 0.2, y_in0 + 0.5 * esc.run_m, 0.0),
-              "concrete", 0.9)
-        b.box(p, (w / 2 + 0.2, 0.0, -0.3), (w / 2 + 3.0, y_in0 + 0.5 * esc.run_m, 0.0),
-              "concrete", 0.9)
+        # lower level floor beyond the exit (and under the galleries), galleries at the top,
+        # each gallery guarded at its end and along its outer side
+        b.box(p, (-w / 2 - 3.0, 0.0, H - 0.2), (w / 2 + 3.0, y_exit, H), "concrete", 0.9)
+        y_gal = y_in0 + 0.5 * esc.run_m
+        for lo_x, hi_x in ((-w / 2 - 3.0, -w / 2 - 0.2), (w / 2 + 0.2, w / 2 + 3.0)):
+            b.box(p, (lo_x, 0.0, -0.3), (hi_x, y_gal, 0.0), "concrete", 0.9)
+            b.box(p, (lo_x, y_gal - rail_t, 0.0), (hi_x, y_gal, rail_h), "glass", 1.0,
+                  walkable=False)
+        for x_out in (-w / 2 - 3.0, w / 2 + 3.0 - rail_t):
+            b.box(p, (x_out, 0.0, 0.0), (x_out + rail_t, y_exit, rail_h), "glass", 1.0,
+                  walkable=False)
     b.escalators.append(esc)
     st = esc.truth(esc.stair_id)
     b.staircases.append(st)

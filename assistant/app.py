@@ -992,6 +992,15 @@ class App:
 
     def run(self) -> RunReport:
         """Run until the source ends, "stop", Ctrl-C (KeyboardInterrupt) or request_stop()."""
+        warm = getattr(self.pipeline, "warm_up", None) if self.assist else None
+        if callable(warm):
+            # before any thread starts: a first-frame kernel compile must not look like a
+            # stalled camera to the watchdog
+            try:
+                log.info("pipeline warmed up in %.1f s", warm())
+            except Exception as exc:  # noqa: BLE001 - the live frames will report it again
+                self._fault("warm_up_failed", f"the pipeline failed on its synthetic warm-up "
+                                              f"frame: {type(exc).__name__}: {exc}")
         self._t0 = time.monotonic()
         self._last_frame_wall = time.monotonic()
         targets: list[tuple[str, Callable[[], None]]] = [

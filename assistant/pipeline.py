@@ -235,6 +235,44 @@ def recognition_from(candidates: list[StairCandidate] | tuple[StairCandidate, ..
     return rec
 
 
+def synthetic_floor_depth(cam: CameraModel, height_m: float, pitch_deg: float,
+                          step_at_m: float | None = None, riser_m: float = 0.17) -> np.ndarray:
+    """Exact depth of a flat floor seen by a level-rolled camera.
+
+    Parameters
+    ----------
+    cam : CameraModel
+        Pinhole intrinsics; the image is ``cam.height`` x ``cam.width``.
+    height_m : float
+        Camera height above the floor, metres.
+    pitch_deg : float
+        Downward pitch of the optical axis, degrees (no roll).
+    step_at_m : float, optional
+        If given, the floor is raised by ``riser_m`` from this horizontal distance on (a step
+        up with its riser hidden by the depth jump).
+    riser_m : float
+        Height of that step, metres.
+
+    Returns
+    -------
+    (H, W) float32 depth, metres; NaN above the horizon.
+    """
+    v, u = np.mgrid[0:cam.height, 0:cam.width].astype(np.float64)
+    ry = (v - cam.cy) / cam.fy
+    g = nominal_gravity_cam(pitch_deg)
+    fwd = np.array([0.0, -g[2], g[1]])  # horizontal forward in the camera frame
+    rg = ry * g[1] + g[2]  # r . g with r = (rx, ry, 1); no roll, so rx does not enter
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = height_m / rg
+        if step_at_m is not None:
+            t_top = (height_m - riser_m) / rg
+            horiz = t_top * (ry * fwd[1] + fwd[2])
+            t = np.where(horiz >= step_at_m, t_top, t)
+    z = np.where((rg > 1e-6) & (t > 0), t, np.nan)
+    del u
+    return z.astype(np.float32)
+
+
 def sanitize_depth(depth_m: np.ndarray, min_m: float, max_m: float) -> tuple[np.ndarray, float]:
     """Depth as float32 metres with NaN for invalid pixels, and the valid fraction.
 
@@ -410,6 +448,39 @@ class Pipeline:
             except Exception as exc:  # noqa: BLE001
                 gslot.reason = f"could not be rebuilt: {type(exc).__name__}: {exc}"
         self._last_gravity = None
+
+    def warm_up(self) -> float:
+        """Run every stage once on a synthetic frame, then forget it; returns seconds taken.
+
+        The edge detector's numba kernels compile (or load from their on-disk cache) on the
+        first call, holding the GIL for up to tens of seconds on a fresh machine; done inside
+        the live loop, that first frame would stall capture and the watchdog would report a
+        camera fault. The synthetic frame is a floor at the mount's height and pitch with a
+        0.17 m rise 2.5 m ahead (so every kernel, drops included, has work) and a textured
+        image. Tracking and announcement state are rebuilt afterwards, so nothing of the
+        synthetic frame reaches the walker.
+        """
+        t0 = time.perf_counter()
+        cam = self.camera
+        depth = synthetic_floor_depth(cam, self.rig.mount.height_m, self.rig.mount.pitch_deg,
+                                      step_at_m=2.5)
+        depth[depth > self.rig.depth_max_m] = np.nan
+        gray = np.random.default_rng(0).integers(0, 256, (cam.height, cam.width),
+                                                 dtype=np.uint8)
+        was_paused = self.paused
+        self.paused = False
+        try:
+            for i in range(2):  # the second frame exercises odometry's tracking path
+                self.process(FrameBundle(index=-2 + i, timestamp_ns=i * 66_666_667,
+                                         depth_m=depth, left=gray))
+        finally:
+            self.paused = was_paused
+            self.reset_tracking()
+            sp = self.slots["speech_policy"]
+            if sp.available:
+                self._construct(sp)
+            self._last_result = None
+        return time.perf_counter() - t0
 
     @property
     def stage_status(self) -> dict[str, str]:

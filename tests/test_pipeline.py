@@ -29,22 +29,8 @@ def settings() -> Settings:
 
 def floor_depth(cam: CameraModel, height_m: float, pitch_deg: float,
                 step_at_m: float | None = None, riser_m: float = 0.17) -> np.ndarray:
-    """Exact depth of a flat floor (and optionally a raised block beyond ``step_at_m``) seen by
-    a camera ``height_m`` above it, pitched down by ``pitch_deg`` (no roll)."""
-    v, u = np.mgrid[0:cam.height, 0:cam.width].astype(np.float64)
-    rx, ry = (u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy
-    g = pl.nominal_gravity_cam(pitch_deg)
-    fwd = np.array([0.0, -g[2], g[1]])  # horizontal forward in the camera frame
-    rg = ry * g[1] + g[2]  # r . g with r = (rx, ry, 1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = height_m / rg
-        if step_at_m is not None:
-            t_top = (height_m - riser_m) / rg
-            horiz = t_top * (ry * fwd[1] + fwd[2])
-            t = np.where(horiz >= step_at_m, t_top, t)
-    z = np.where((rg > 1e-6) & (t > 0), t, np.nan)
-    del rx
-    return z.astype(np.float32)
+    """Exact depth of a flat floor (and optionally a raised block beyond ``step_at_m``)."""
+    return pl.synthetic_floor_depth(cam, height_m, pitch_deg, step_at_m, riser_m)
 
 
 def make_frame(settings: Settings, i: int, *, imu: bool = True, depth: np.ndarray | None = None,
@@ -292,3 +278,29 @@ def test_parallel_and_sequential_give_the_same_result(settings: Settings) -> Non
         if ra.pose_world_cam is not None:
             np.testing.assert_allclose(ra.pose_world_cam, rb.pose_world_cam)
     a.close()
+
+
+def test_warm_up_leaves_no_trace(settings: Settings) -> None:
+    """After the synthetic warm-up frames the pipeline behaves exactly like a fresh one: no
+    track, pose or announcement memory of the warm-up reaches the walker."""
+    warm, fresh = Pipeline(settings, parallel=False), Pipeline(settings, parallel=False)
+    took = warm.warm_up()
+    assert took > 0 and warm.last_result is None and not warm.paused
+    for i in range(4):
+        fb = make_frame(settings, i)
+        rw, rf = warm.process(fb), fresh.process(fb)
+        assert [a.text for a in rw.announcements] == [a.text for a in rf.announcements]
+        assert [(s.direction, s.n_steps) for s in rw.staircases] == [
+            (s.direction, s.n_steps) for s in rf.staircases]
+        assert rw.warnings == rf.warnings
+        if rf.pose_world_cam is None:
+            assert rw.pose_world_cam is None
+        else:
+            np.testing.assert_allclose(rw.pose_world_cam, rf.pose_world_cam, atol=1e-9)
+
+
+def test_warm_up_keeps_a_pause(settings: Settings) -> None:
+    p = Pipeline(settings, parallel=False)
+    p.pause()
+    p.warm_up()
+    assert p.paused and p.process(make_frame(settings, 0)).warnings[0].startswith("paused")

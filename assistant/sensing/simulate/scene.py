@@ -680,9 +680,10 @@ def add_escalator(b: SceneBuilder, esc: Escalator, exit_hall_m: float = 6.0,
     else:
         # lower level floor beyond the exit (and under the galleries), galleries at the top,
         # each gallery guarded at its end and along its outer side
-        b.box(p, (-w / 2 - 3.0, 0.0, H - 0.2), (w / 2 + 3.0, y_exit, H), "concrete", 0.9)
+        b.box(p, (-w / 2 - 3.0, y_in0, H - 0.2), (w / 2 + 3.0, y_exit, H), "concrete", 0.9)
         y_gal = y_in0 + 0.5 * esc.run_m
         for lo_x, hi_x in ((-w / 2 - 3.0, -w / 2 - 0.2), (w / 2 + 0.2, w / 2 + 3.0)):
+            b.box(p, (lo_x, 0.0, H - 0.2), (hi_x, y_in0, H), "concrete", 0.9)  # under
             b.box(p, (lo_x, 0.0, -0.3), (hi_x, y_gal, 0.0), "concrete", 0.9)
             b.box(p, (lo_x, y_gal - rail_t, 0.0), (hi_x, y_gal, rail_h), "glass", 1.0,
                   walkable=False)

@@ -388,6 +388,16 @@ class StairModelThresholds:
                            "drop heights (down), nosing-corner pairs (up)")
     kerb_drop_alone: bool = _c(False, doc="a lone drop edge at the floor is a kerb down (the "
                                "drop height is not measured: false reports at wall bases)")
+    lone_hold: bool = _c(True, doc="a lone step is not said while tracks suggest a next step "
+                         "beyond it, nor a lone step up before the floor beyond it is in range")
+    lone_beyond_deg: float = _c(20.0, lo=0.0, hi=90.0,
+                                doc="orientation gate of the next-step evidence (young tracks)")
+    lone_clear_range_m: float = _c(5.0, lo=0.0, hi=50.0,
+                                   doc="a lone step up is said once the floor landing_min_m "
+                                       "beyond it is this close (the detector sees it)")
+    distance_full_width: bool = _c(True, doc="distance and bearing to the first step's edge "
+                                   "widened to the flight's lateral extent (False: to the part "
+                                   "of its nosing tracked)")
 
 
 @dataclass(frozen=True)

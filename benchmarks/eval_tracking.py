@@ -196,14 +196,64 @@ def _match(sc: Staircase, truth: dict, T_true_est: np.ndarray | None = None
     return None if best is None else (best[1], best[2])
 
 
+def nosings_in_view(st: dict, T_world_cam: np.ndarray, cam, th_lm) -> np.ndarray:
+    """Which true nosings of staircase ``st`` the edge detector can see from this pose (bool
+    per nosing): a part of at least ``VIEW_MIN_LEN_M`` inside the image (``view_margin_px``)
+    within the line map's depth range (``view_min_depth_m`` .. ``view_max_depth_m``, the
+    detector's range), and, on a flight seen from above, not hidden behind the nosing above
+    it (the sight line to its midpoint passes over that nosing)."""
+    nos = np.asarray(st["nosings"], dtype=np.float64)  # (n, 2, 3) world
+    R, t = T_world_cam[:3, :3], T_world_cam[:3, 3]
+    cam_w = t
+    m = th_lm.view_margin_px
+    u0, u1 = (m - cam.cx) / cam.fx, (cam.width - 1 - m - cam.cx) / cam.fx
+    v0, v1 = (m - cam.cy) / cam.fy, (cam.height - 1 - m - cam.cy) / cam.fy
+    planes = [(np.array([1.0, 0.0, -u0]), 0.0), (np.array([-1.0, 0.0, u1]), 0.0),
+              (np.array([0.0, 1.0, -v0]), 0.0), (np.array([0.0, -1.0, v1]), 0.0),
+              (np.array([0.0, 0.0, 1.0]), -th_lm.view_min_depth_m),
+              (np.array([0.0, 0.0, -1.0]), th_lm.view_max_depth_m)]
+    out = np.zeros(len(nos), dtype=bool)
+    for j, (a_w, b_w) in enumerate(nos):
+        a, b = R.T @ (a_w - t), R.T @ (b_w - t)
+        t0, t1, d = 0.0, 1.0, b - a
+        for n, off in planes:
+            fa, fd = float(n @ a) + off, float(n @ d)
+            if abs(fd) < 1e-12:
+                if fa < 0:
+                    t0, t1 = 1.0, 0.0
+                continue
+            tt = -fa / fd
+            t0, t1 = (max(t0, tt), t1) if fd > 0 else (t0, min(t1, tt))
+        if (t1 - t0) * float(np.linalg.norm(d)) < VIEW_MIN_LEN_M:
+            continue
+        if st["direction"] == "down" and j > 0:
+            mj, o = nos[j].mean(axis=0), nos[j - 1].mean(axis=0)
+            el_cam = np.arctan2(cam_w[2] - o[2], np.linalg.norm((cam_w - o)[:2]))
+            el_pitch = np.arctan2(o[2] - mj[2], np.linalg.norm((o - mj)[:2]))
+            if el_cam <= el_pitch:
+                continue
+        out[j] = True
+    return out
+
+
+VIEW_MIN_LEN_M = 0.25  # shortest visible part of a nosing that counts as seen
+VIEW_MIN_FRAMES = 3  # frames a nosing must have been seen on (the line map's n_min)
+
+
 def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D]],
                   th: Thresholds, poses: str) -> dict:
     rig = load_rig("oakd-helmet")
     lm = LineMap(th.line_map, rig.camera)
     model = StairModel(th.stair_model)
     rec: dict = {"table": [], "steps": [], "count": [], "dist": [], "first_valid": {},
-                 "false_alarms": 0, "wrong_direction": 0, "ms_track": []}
+                 "false_alarms": 0, "wrong_direction": 0, "ms_track": [], "count_frames": []}
+    seen = {str(st["id"]): np.zeros(len(st["nosings"]), dtype=np.int64)
+            for st in truth["staircases"]}
     for f, fr in enumerate(frames):
+        for st in truth["staircases"]:
+            seen[str(st["id"])] += nosings_in_view(st, np.asarray(fr["T_true"]), rig.camera,
+                                                   th.line_map)
+        reported: dict[str, list[int]] = {}
         T = np.asarray(fr["T_vo"] if poses == "vo" else fr["T_true"])
         t0 = time.perf_counter()
         tracks = lm.update(segs[f], T, f)
@@ -219,6 +269,8 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
             st, idx = m
             sid = str(st["id"])
             d_true = fr["dist"].get(sid)
+            if sc.direction == st["direction"]:
+                reported.setdefault(sid, []).append(sc.n_steps)
             if sc.direction != st["direction"]:
                 # a walker who passed a flight and looks back at it sees the other direction
                 if fr["ahead"].get(str(st["id"]), 0) > 0:
@@ -247,6 +299,16 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
             ahead = fr["ahead"].get(sid, 0)
             if 0.5 <= d_true <= 3.0 and ahead == st["n_steps"]:
                 rec["count"].append((sid, st["n_steps"], sc.n_steps))
+        # every approach frame within 3 m, reported or not: (sid, true n, reported counts,
+        # every nosing seen on >= VIEW_MIN_FRAMES frames so far, nosings seen so far)
+        for st in truth["staircases"]:
+            sid = str(st["id"])
+            d_true = fr["dist"].get(sid)
+            if (d_true is not None and 0.5 <= d_true <= 3.0
+                    and fr["ahead"].get(sid, 0) == st["n_steps"]):
+                n_seen = int((seen[sid] >= VIEW_MIN_FRAMES).sum())
+                rec["count_frames"].append((sid, st["n_steps"], reported.get(sid, []),
+                                            n_seen == st["n_steps"], n_seen))
     # odometry drift
     Tt = [np.asarray(fr["T_true"]) for fr in frames]
     Tv = [np.asarray(fr["T_vo"]) for fr in frames]
@@ -325,6 +387,45 @@ def summarize(results: dict[str, tuple[dict, dict]], label: str) -> dict:
     out["count"]["observable_share_exact"] = float(np.mean(obs)) if obs else None
     print(f"  of these, flights fully within 6 m from 3 m: {sum(obs)}/{len(obs)} exact on >= 90 %"
           " of frames")
+    # the same over every approach frame within 0.5-3 m (a frame without a report, or with
+    # the flight reported as two staircases, is not exact), on the frames where every step of
+    # the flight has been in the detector's view (>= 3 frames, within its 6 m range, not
+    # hidden): what the issue's "once the walker is within 3 m" can ask of a helmet camera
+    # pitched 30 deg down, which cannot see the top of a long or tall flight from its foot
+    per_all: dict = {}
+    for name, (_t, rec) in results.items():
+        for sid, n_true, rep, complete, n_seen in rec.get("count_frames", []):
+            per_all.setdefault((name, sid), []).append((n_true, rep, complete, n_seen))
+    obs_sc, obs_frames, all_frames, lower = [], [], [], []
+    for key, v in per_all.items():
+        if v[0][0] > 15:
+            continue
+        ex = [len(rep) == 1 and rep[0] == n for n, rep, _c, _s in v]
+        all_frames += ex
+        # never more steps than exist, never fewer than were seen (one report per flight)
+        lower += [len(rep) == 1 and min(n, ns) <= rep[0] <= n for n, rep, _c, ns in v]
+        comp = [e for e, (_n, _r, c, _s) in zip(ex, v, strict=True) if c]
+        if comp:
+            obs_sc.append((key, float(np.mean(comp)) >= 0.9, len(comp), float(np.mean(comp))))
+            obs_frames += comp
+    out["count"]["all_frames_share_exact"] = float(np.mean(all_frames)) if all_frames else None
+    out["count"]["observed_staircases"] = len(obs_sc)
+    out["count"]["observed_exact_staircases"] = sum(1 for _k, ok, _n, _s in obs_sc if ok)
+    out["count"]["observed_share_exact"] = (float(np.mean([ok for _k, ok, _n, _s in obs_sc]))
+                                            if obs_sc else None)
+    out["count"]["observed_frames_share_exact"] = (float(np.mean(obs_frames)) if obs_frames
+                                                   else None)
+    out["count"]["seen_bound_frames_share"] = float(np.mean(lower)) if lower else None
+    out["count"]["observed_detail"] = [(f"{k[0]}/{k[1]}", ok, n, round(sh, 3))
+                                       for k, ok, n, sh in obs_sc]
+    print(f"step count on every approach frame 0.5-3 m (no report = not exact): "
+          f"{np.mean(all_frames) * 100 if all_frames else 0:.1f} % of frames exact; between "
+          f"the steps seen and the true count: {np.mean(lower) * 100 if lower else 0:.1f} %")
+    print(f"step count exact, frames 0.5-3 m with every step seen (>= {VIEW_MIN_FRAMES} frames "
+          f"in view, <= 6 m, unhidden): {out['count']['observed_exact_staircases']}/"
+          f"{len(obs_sc)} staircases exact on >= 90 % of them "
+          f"({np.mean(obs_frames) * 100 if obs_frames else 0:.1f} % of frames); not exact: "
+          f"{[(f'{k[0]}/{k[1]}', n, round(sh, 2)) for k, ok, n, sh in obs_sc if not ok]}")
     # distances
     dist = np.array([d for _, (_t, rec) in results.items() for d in rec["dist"]])
     out["distance"] = {}

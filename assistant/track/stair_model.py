@@ -235,7 +235,12 @@ def _consistent(chain: list[int], nos: list[_Edge], link: dict, th: StairModelTh
         return True
     steps = [link[(a, b)] for a, b in zip(chain, chain[1:], strict=False)]
     dz = [s[0] for s in steps]
-    ds = [s[1] for s in steps]
+    # a link's run is signed along its lower edge's normal, and a track's direction sign is
+    # arbitrary (fixed at its creation): express every run along the first edge's normal, or
+    # a flight with one track the other way round splits in two (seen on descend seed 2)
+    ref = nos[chain[0]].d_h
+    ds = [s[1] * (1.0 if float(ref @ nos[a].d_h) >= 0.0 else -1.0)
+          for s, a in zip(steps, chain, strict=False)]
     if not (all(x > 0 for x in ds) or all(x < 0 for x in ds)):
         return False
     # tolerances widen with the links' own noise (tracks far away are still uncertain)
@@ -248,7 +253,6 @@ def _consistent(chain: list[int], nos: list[_Edge], link: dict, th: StairModelTh
         mt = _median([t for t, _ in treads])
         if any(abs(t - mt) > th.tread_tol_m + k * sg for t, sg in treads):
             return False
-    ref = nos[chain[0]].d_h
     cos_lim = float(np.cos(np.radians(th.do_stair_deg)))
     return all(abs(float(ref @ nos[k].d_h)) > cos_lim for k in chain)
 
@@ -319,6 +323,28 @@ def _flight_width(flight: list[_Edge], support: int) -> float:
     hi = sorted((max(float(e.p0[:2] @ d), float(e.p1[:2] @ d)) for e in flight), reverse=True)
     k = min(support, len(flight)) - 1
     return float(hi[k] - lo[k])
+
+
+def _flight_span(flight: list[_Edge], support: int) -> tuple[float, float]:
+    """Lateral extent (lo, hi) of a flight along its first nosing's horizontal direction
+    (coordinates of ``p[:2] @ flight[0].d_h``), each side the ``support``-th most extreme
+    end of the flight's edges (see :func:`_flight_width`; ``support`` 0 is taken as 1)."""
+    d = flight[0].d_h
+    lo = sorted(min(float(e.p0[:2] @ d), float(e.p1[:2] @ d)) for e in flight)
+    hi = sorted((max(float(e.p0[:2] @ d), float(e.p1[:2] @ d)) for e in flight), reverse=True)
+    k = min(max(support, 1), len(flight)) - 1
+    return lo[k], hi[k]
+
+
+def _spanned_edge(e: _Edge, d: np.ndarray, span: tuple[float, float]
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal end points (2,) of edge ``e`` widened to the flight's lateral ``span``
+    (along ``d``, the flight's nosing direction): one nosing is usually seen only in part,
+    and the distance to the step is that to the whole step edge, not to the part seen."""
+    a, b = float(e.p0[:2] @ d), float(e.p1[:2] @ d)
+    lo, hi = min(a, b, span[0]), max(a, b, span[1])
+    base = e.mid[:2] - d * float(e.mid[:2] @ d)
+    return base + d * lo, base + d * hi
 
 
 def _slope(y: np.ndarray) -> tuple[float, float]:
@@ -420,15 +446,22 @@ def _build(flight: list[_Edge], concave: list[_Edge], T_world_cam: np.ndarray,
     # distance and bearing to the first step still ahead (the flight's first while approaching)
     nxt = next((flight[k] for k in walk if sign * (s[k] - s_cam) > th.step_passed_m),
                flight[walk[-1]])
-    dist = _point_segment_dist_2d(cam[:2], nxt.p0[:2], nxt.p1[:2])
-    v = nxt.mid[:2] - cam[:2]
+    # the step edge spans the flight's width (its nosing may be tracked only in part)
+    support_edges = flight + [p for p in pairs if p is not None]
+    if th.distance_full_width:
+        span = _flight_span(support_edges, th.width_support)
+        a2, b2 = _spanned_edge(nxt, ref, span)
+    else:
+        a2, b2 = nxt.p0[:2], nxt.p1[:2]
+    dist = _point_segment_dist_2d(cam[:2], a2, b2)
+    v = 0.5 * (a2 + b2) - cam[:2]
     bearing = float(np.degrees(np.arctan2(float(v @ right), float(v @ fwd))))
     u = axis if direction == "up" else -axis
     approach = float(np.degrees(np.arctan2(float(u @ right), float(u @ fwd))))
     s_steps = list(s) + ([s_top] if extra is not None else [])
     ahead = int(sum(1 for sk in s_steps if sign * (sk - s_cam) > th.step_passed_m))
     unclipped = [e.length for e in flight if not any(e.track.clipped)]
-    width = _flight_width(flight + [p for p in pairs if p is not None], th.width_support)
+    width = _flight_width(support_edges, th.width_support)
     pitch = float(np.degrees(np.arctan2(riser, tread))) if np.isfinite(tread) else float("nan")
     # confidences
     n = len(flight)
@@ -460,8 +493,41 @@ def _build(flight: list[_Edge], concave: list[_Edge], T_world_cam: np.ndarray,
     )
 
 
+def _more_steps_beyond(e: _Edge, axis: np.ndarray, direction: StairDirection,
+                       others: Sequence[_Edge], th: StairModelThresholds) -> bool:
+    """Whether any track -- confirmed or not yet -- suggests a next step beyond the lone
+    step ``e`` (``axis``: horizontal unit vector across it, away from the walker).
+
+    Up: a nosing one riser higher, or a concave corner at the nosing's height (the foot of a
+    second riser), one tread beyond. Down: a nosing one riser lower, one tread beyond. The
+    bottom of a flight is seen first: its second riser's edges are young, noisy tracks
+    (Sec. III D: not valid before n_min detections) when the first step's track already is.
+    Reporting that first step alone as a kerb ("step up, 4 metres") understates the flight;
+    while such evidence exists the lone step waits for the flight to chain (or the evidence to
+    be erased). Orientation gate ``lone_beyond_deg`` (young tracks are noisy)."""
+    cos_lim = math.cos(math.radians(th.lone_beyond_deg))
+    for o in others:
+        if o.track.id == e.track.id or abs(float(o.d_h @ e.d_h)) < cos_lim:
+            continue
+        run = float((o.mid[:2] - e.mid[:2]) @ axis)
+        if not th.tread_min_m <= run <= th.landing_min_m:
+            continue
+        if _overlap_m(e, o) <= 0.0:
+            continue
+        dz = o.z - e.z
+        if direction == "up":
+            if o.group == "nosing" and th.riser_min_m <= dz <= th.dh_step_m:
+                return True
+            if o.group == "concave" and abs(dz) <= th.dh_stair_m:
+                return True
+        elif o.group == "nosing" and th.riser_min_m <= -dz <= th.dh_step_m:
+            return True
+    return False
+
+
 def _build_single(e: _Edge, concave: list[_Edge], T_world_cam: np.ndarray,
-                  th: StairModelThresholds, floor: float) -> Staircase | None:
+                  th: StairModelThresholds, floor: float,
+                  others: Sequence[_Edge] = ()) -> Staircase | None:
     """A kerb or single step: one edge at the walker's floor, as a one-step Staircase.
 
     Harms' step (Sec. III E) is a nosing paired with the concave corner at the foot of its
@@ -483,6 +549,13 @@ def _build_single(e: _Edge, concave: list[_Edge], T_world_cam: np.ndarray,
     Either way the walker must be heading for the edge: the walking axis across it within
     ``kerb_max_approach_deg`` of the heading (an edge the walker walks along -- a stairwell's
     side, a stringer -- is not a step in their way).
+
+    A lone step is the bottom (or top) of a flight until shown otherwise: it is not reported
+    while any track in ``others`` (every track of the map, confirmed or not) looks like a next
+    step beyond it (:func:`_more_steps_beyond`), and a lone step *up* only once the floor
+    ``landing_min_m`` beyond it is within ``lone_clear_range_m`` of the walker (the detector
+    sees the next riser there, if there is one). A step down needs no such range: its far
+    side was measured (the drop height), and a deeper drop is said as such.
 
     The tread behind a lone step is unknown (NaN). Confidence is that of a flight of one
     (count term 0.5) times the track's detections and residual, lowered when the riser is not
@@ -538,6 +611,11 @@ def _build_single(e: _Edge, concave: list[_Edge], T_world_cam: np.ndarray,
         direction = "up"
     else:
         return None
+    if th.lone_hold:
+        if direction == "up" and dist + th.landing_min_m > th.lone_clear_range_m:
+            return None  # the floor beyond it is not seen yet: maybe a flight's first step
+        if _more_steps_beyond(e, axis, direction, others, th):
+            return None  # the first step of a flight whose next steps are not tracked yet
     det = min(1.0, e.track.n_detections / th.confident_detections)
     c_res = float(np.exp(-0.5 * (e.track.segment.residual / 0.05) ** 2))
     if pair is not None:
@@ -634,6 +712,7 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
         edges.append(e)
     nos = [e for e in edges if e.group == "nosing"]
     concave = [e for e in edges if e.group == "concave"]
+    young: list[_Edge] | None = None  # every track, confirmed or not (lone-step test), lazily
     floor = float(cam[2] - th.camera_height_m) if floor_z is None else float(floor_z)
     out: list[Staircase] = []
     for chain in _chains(nos, th):
@@ -649,7 +728,10 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
                 built.append(sc)
         if not built and len(chain) == 1 and th.kerbs:
             # a lone edge: a kerb or single step if it is one at the walker's floor
-            one = _build_single(nos[chain[0][0]], concave, T, th, floor)
+            if young is None:
+                young = [e for e in (_as_edge(t) for t in tracks) if e is not None
+                         and abs(float(e.track.segment.direction[2])) <= max_tilt]
+            one = _build_single(nos[chain[0][0]], concave, T, th, floor, young)
             if one is not None:
                 out.append(one)
             continue

@@ -571,3 +571,83 @@ def test_flight_must_start_at_the_walkers_floor() -> None:
     # ... unless the walker's floor really is there (floor_z given, e.g. from the detector)
     got = fit_staircases(perfect_tracks(lifted), camera_pose(0.0, z=2.95), TH, floor_z=1.2)
     assert len(got) == 1 and got[0].n_steps == 4
+
+
+# ------------------------------------------------------------------------------------------
+# lone steps that are the first step of a flight (session 3)
+# ------------------------------------------------------------------------------------------
+
+
+def test_first_step_of_a_flight_is_not_a_lone_step_while_the_next_is_young() -> None:
+    # approach to a flight: the first step (nosing + corner) is tracked and valid, the second
+    # riser's edges are young tracks (1-2 detections, not yet valid): the suite said "step up,
+    # 4 metres" here before the flight chained. It must wait for the flight.
+    edges = make_stair(n=6, riser=0.17, tread=0.30, y0=4.0)
+    tr = perfect_tracks(edges)
+    first = [t for t in tr if edges[t.id].step == 0]
+    young = [dataclasses.replace(t, valid=False, n_detections=1, hits_recent=1)
+             for t in tr if edges[t.id].step == 1]
+    assert fit_staircases(first + young, camera_pose(0.0), TH, floor_z=0.0) == []
+    # only the second riser's foot (concave, at the first nosing's height) is young: same
+    foot = [t for t in young if t.segment.kind == "concave"]
+    assert fit_staircases(first + foot, camera_pose(0.0), TH, floor_z=0.0) == []
+    # the same step with nothing beyond it is a single step, said as one
+    one = fit_staircases(first, camera_pose(0.0), TH, floor_z=0.0)
+    assert len(one) == 1 and one[0].n_steps == 1 and one[0].direction == "up"
+    # switched off: the session-2 behaviour (the lone first step is said)
+    off = StairModelThresholds(lone_hold=False)
+    assert len(fit_staircases(first + young, camera_pose(0.0), off, floor_z=0.0)) == 1
+
+
+def test_lone_step_up_waits_until_the_floor_beyond_is_in_range() -> None:
+    kerb = make_stair(n=1, riser=0.12, y0=5.0)
+    # 5 m away, the floor 0.6 m beyond it is not seen: it may be the first step of a flight
+    assert fit_staircases(perfect_tracks(kerb), camera_pose(0.0), TH, floor_z=0.0) == []
+    # 4 m away it is (lone_clear_range_m 5 m): a kerb
+    near = make_stair(n=1, riser=0.12, y0=4.0)
+    assert len(fit_staircases(perfect_tracks(near), camera_pose(0.0), TH, floor_z=0.0)) == 1
+
+
+def test_lone_drop_waits_while_a_lower_nosing_is_young() -> None:
+    drop = make_stair(n=4, direction="down", y0=3.0)
+    tr = _with_drop(perfect_tracks(drop), 0.17)
+    top = [tr[0]]
+    young = [dataclasses.replace(tr[1], valid=False, n_detections=2, hits_recent=2)]
+    assert fit_staircases(top + young, camera_pose(0.0), TH, floor_z=0.0) == []
+    got = fit_staircases(top, camera_pose(0.0), TH, floor_z=0.0)
+    assert len(got) == 1 and got[0].n_steps == 1 and got[0].direction == "down"
+
+
+def test_distance_to_a_partly_tracked_first_step_is_to_the_whole_step() -> None:
+    # a wide flight seen from off to one side: the first nosing tracked only on its far half
+    # (the near half out of view), the others whole. The distance is to the step, not to the
+    # part of its nosing seen.
+    edges = make_stair(n=4, riser=0.17, tread=0.30, width=2.0, y0=3.0)
+    tr = perfect_tracks(edges)
+    e0 = edges[0]
+    cut = LineSegment3D(0.5 * (e0.p0 + e0.p1), e0.p1.copy(), "convex", "world", 10)
+    tr[0] = track(cut, 0)
+    T = camera_pose(0.0, x=-1.5)
+    sc = fit_staircases(tr, T, TH, floor_z=0.0)
+    assert len(sc) == 1 and sc[0].n_steps == 4
+    true_d = float(np.hypot(1.5 - 1.0, 3.0))  # to the near end of the whole first nosing
+    assert sc[0].first_step_distance_m == pytest.approx(true_d, abs=0.02)
+    old = fit_staircases(tr, T, StairModelThresholds(distance_full_width=False), floor_z=0.0)
+    assert old[0].first_step_distance_m > true_d + 0.25
+
+
+@pytest.mark.parametrize("direction", ["down", "up"])
+def test_flight_with_a_track_the_other_way_round_is_one_staircase(direction: str) -> None:
+    # a track's direction sign is whatever its first detection had: one nosing of a flight
+    # stored p1 -> p0 split the flight in two staircases (descend seed 2: 3 steps at 0.08 m
+    # and 2 steps at 0.59 m, the same stairs said twice)
+    edges = make_stair(n=5, riser=0.19, tread=0.26, y0=2.0, direction=direction, yaw_deg=20)
+    tr = perfect_tracks(edges)
+    nos = [k for k, e in enumerate(edges) if e.kind != "concave"]
+    k = nos[3]
+    s = tr[k].segment
+    tr[k] = track(LineSegment3D(s.p1, s.p0, s.kind, "world", 10), tr[k].id)
+    out = fit_staircases(tr, camera_pose(0.0), TH, floor_z=0.0)
+    assert len(out) == 1, [(sc.n_steps, round(sc.first_step_distance_m, 2)) for sc in out]
+    assert out[0].n_steps == 5 and out[0].direction == direction
+    assert out[0].tread_m == pytest.approx(0.26, abs=1e-6)

@@ -57,6 +57,7 @@ import numpy as np
 
 from assistant.sensing.stereo import BlockMatcher, SgbmMatcher, depth_from_disparity
 from assistant.settings import Settings
+from assistant.track.escalator_context import EscalatorContext
 from assistant.types import (
     Announcement,
     CameraModel,
@@ -355,6 +356,7 @@ class Pipeline:
         self._last_result: FrameResult | None = None
         self._prior = nominal_gravity_cam(self.rig.mount.pitch_deg)
         self.slots: dict[str, _Slot] = {}
+        self._escalator_context = EscalatorContext(self.th.escalator_context)
         self._build()
 
     # ------------------------------------------------------------------ building
@@ -448,6 +450,7 @@ class Pipeline:
             except Exception as exc:  # noqa: BLE001
                 gslot.reason = f"could not be rebuilt: {type(exc).__name__}: {exc}"
         self._last_gravity = None
+        self._escalator_context = EscalatorContext(self.th.escalator_context)
 
     def warm_up(self) -> float:
         """Run every stage once on a synthetic frame, then forget it; returns seconds taken.
@@ -772,6 +775,11 @@ class Pipeline:
                             floor_z=float(pose[2, 3]) - float(self.rig.mount.height_m))
             if got is not None:
                 staircases = tuple(getattr(got, "staircases", got))
+        if staircases:
+            # a recognised escalator's footprint stays an escalator (boarding, riding)
+            staircases = self._run("escalator_context", timings, warnings, idx,
+                                   self._escalator_context.update, staircases, pose, ts
+                                   ) or staircases
 
         # ---- speech policy
         announcements: tuple[Announcement, ...] = ()

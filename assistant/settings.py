@@ -401,6 +401,26 @@ class StairModelThresholds:
 
 
 @dataclass(frozen=True)
+class EscalatorContextThresholds:
+    """Escalator footprints kept across frames (assistant/track/escalator_context.py)."""
+
+    hold_s: float = _c(20.0, lo=0.0, hi=600.0,
+                       doc="a recognised escalator unseen this long is forgotten")
+    length_m: float = _c(14.0, lo=0.5, hi=100.0,
+                         doc="footprint length along the axis beyond the first step")
+    before_m: float = _c(1.5, lo=0.0, hi=10.0,
+                         doc="footprint length before the first step (entry comb, flat steps)")
+    lateral_margin_m: float = _c(0.75, lo=0.0, hi=10.0,
+                                 doc="footprint half width beyond the escalator's own")
+    axis_tol_deg: float = _c(30.0, lo=0.0, hi=180.0,
+                             doc="a staircase's axis must agree this well to be absorbed")
+    default_width_m: float = _c(1.0, lo=0.1, hi=10.0, doc="width when the model has none")
+    riding_after_m: float = _c(-0.6, lo=-10.0, hi=10.0,
+                               doc="the walker past this (along the axis from the first step) "
+                                   "is riding")
+
+
+@dataclass(frozen=True)
 class SpeechThresholds:
     """Announcement policy (assistant/speech/policy.py)."""
 
@@ -464,6 +484,8 @@ class Thresholds:
     odometry: OdometryThresholds = field(default_factory=OdometryThresholds)
     line_map: LineMapThresholds = field(default_factory=LineMapThresholds)
     stair_model: StairModelThresholds = field(default_factory=StairModelThresholds)
+    escalator_context: EscalatorContextThresholds = field(
+        default_factory=EscalatorContextThresholds)
     speech: SpeechThresholds = field(default_factory=SpeechThresholds)
     runtime: RuntimeThresholds = field(default_factory=RuntimeThresholds)
 

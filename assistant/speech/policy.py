@@ -25,9 +25,10 @@ system news.
 - Rate: a routine topic speaks at most once per ``min_gap_s``; a deferred change is said on the
   first frame after the gap (the memory is updated only when something is said). The steps-left
   countdown is exempt (it is said only at its marks, and the queue keeps only the newest).
-- On the stairs: steps left at the marks of ``steps_left_marks`` (every step up to 10 in detailed
-  verbosity), ``"last step"`` (WARNING) at one, then ``"end of stairs"`` -- or ``"landing, then
-  stairs up, 8 steps"`` when another flight starts within ``landing_lookahead_m``.
+- On a fixed flight (never on an escalator: its steps are ridden, not counted): steps left at
+  the marks of ``steps_left_marks`` (every step up to 10 in detailed verbosity), ``"last step"``
+  (WARNING) at one, then ``"end of stairs"`` -- or ``"landing, then stairs up, 8 steps"`` when
+  another flight starts within ``landing_lookahead_m``.
 - A flight the walker has just left (landing or end of stairs said) is not announced again for
   ``left_flight_guard_s``: it is behind them. Going back onto it, or the guard running out (the
   walker turned round), re-arms it.
@@ -397,8 +398,9 @@ class SpeechPolicy:
             elif not (self._enabled("landing") or self._enabled("end_of_stairs")):
                 m.on_stairs, m.left_ns = False, now
 
-        # 2. the flight the walker is on: steps left
-        on = [s for s in visible if s.on_stairs and s.steps_ahead > 0]
+        # 2. the flight the walker is on: steps left (an escalator's moving steps are not
+        # counted down: the walker rides them)
+        on = [s for s in visible if s.on_stairs and s.steps_ahead > 0 and s.kind == "fixed"]
         if on:
             s = min(on, key=lambda x: x.steps_ahead)
             m = mem.stairs[s.id]

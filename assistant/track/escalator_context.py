@@ -1,0 +1,172 @@
+"""Escalator context: once an escalator is recognised, its footprint stays an escalator.
+
+The stair model (:mod:`assistant.track.stair_model`) decides each staircase's kind from the
+escalator evidence its own tracks have gathered (Munoz et al. 2016, Sec. 3.2: the steps' motion
+against the static scene). On an escalator that evidence is fragile in exactly the moments that
+matter: while the walker boards and rides, the moving steps form new line tracks, so new
+staircases appear with no evidence yet and are reported as *fixed* stairs ("careful, stairs
+down, 1 metre, 12 steps", then "3 steps left", "end of stairs" during the ride), and the kind of
+one escalator flips between "escalator" and "stairs" from frame to frame.
+
+This stage keeps what a walker would keep in mind: *there is an escalator here*. For every
+staircase the stair model reports as an escalator it remembers (world frame) the first step's
+centre, the horizontal axis into the escalator, its width and its kind. A later staircase whose
+first step lies in that footprint -- along the axis from ``before_m`` before the first step to
+``length_m`` beyond it, and within the half width plus ``lateral_margin_m`` of the axis -- whose
+axis agrees within ``axis_tol_deg`` and whose direction is the escalator's own, is the same
+escalator: it gets the escalator's kind and *its id*, so the announcement policy's memory (said
+once, danger once) carries over. A staircase going the other way is never absorbed: a down
+flight beside an up escalator is reported as what it is. While the walker's own position is in
+the footprint past the entry comb they are riding: the escalator is then marked ``on_stairs``
+(with no step countdown), so it is not announced as "ahead" again. A footprint not seen for
+``hold_s`` is forgotten.
+
+State is explicit (:attr:`EscalatorContext.memos`) and the update is a pure function of it,
+the staircases, the pose and the time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from assistant.settings import EscalatorContextThresholds
+from assistant.types import Staircase, StairDirection, StairKind
+
+
+@dataclass
+class EscalatorMemo:
+    """One remembered escalator (world frame, metres)."""
+
+    id: int
+    kind: StairKind
+    direction: StairDirection
+    start_world: np.ndarray  # (3,) first step's edge centre
+    axis_world: np.ndarray  # (3,) unit horizontal axis into the escalator
+    half_width_m: float
+    last_seen_ns: int
+
+
+def footprint_coords(memo: EscalatorMemo, p_world: np.ndarray) -> tuple[float, float]:
+    """(along, lateral) horizontal distances (m) of a world point from a memo's first step:
+    ``along`` on the axis into the escalator, ``lateral`` off it (>= 0)."""
+    rel = np.asarray(p_world, np.float64)[:2] - memo.start_world[:2]
+    ax = memo.axis_world[:2]
+    along = float(rel @ ax)
+    lateral = float(abs(rel[0] * ax[1] - rel[1] * ax[0]))
+    return along, lateral
+
+
+class EscalatorContext:
+    """Keeps recognised escalators' footprints and applies them to later staircases."""
+
+    def __init__(self, th: EscalatorContextThresholds | None = None) -> None:
+        self.th = th or EscalatorContextThresholds()
+        self.memos: list[EscalatorMemo] = []
+
+    def _inside(self, memo: EscalatorMemo, p_world: np.ndarray) -> bool:
+        along, lateral = footprint_coords(memo, p_world)
+        return (-self.th.before_m <= along <= self.th.length_m
+                and lateral <= memo.half_width_m + self.th.lateral_margin_m)
+
+    def _axis_agrees(self, memo: EscalatorMemo, axis: np.ndarray | None) -> bool:
+        if axis is None:
+            return True
+        a = np.asarray(axis, np.float64)[:2]
+        n = float(np.linalg.norm(a))
+        if not n > 0:
+            return True
+        c = float(np.clip(a @ memo.axis_world[:2] / n, -1.0, 1.0))
+        return math.degrees(math.acos(c)) <= self.th.axis_tol_deg
+
+    def _memo_for(self, s: Staircase) -> EscalatorMemo | None:
+        if s.first_step_world is None:
+            return None
+        for m in self.memos:
+            if (m.direction == s.direction and self._inside(m, s.first_step_world)
+                    and self._axis_agrees(m, s.axis_world)):
+                return m
+        return None
+
+    def _remember(self, s: Staircase, now_ns: int) -> EscalatorMemo | None:
+        if s.first_step_world is None or s.axis_world is None:
+            return None
+        ax = np.asarray(s.axis_world, np.float64).copy()
+        ax[2] = 0.0
+        n = float(np.linalg.norm(ax))
+        if not n > 0:
+            return None
+        w = s.width_m if math.isfinite(s.width_m) and s.width_m > 0 else self.th.default_width_m
+        m = EscalatorMemo(s.id, s.kind, s.direction,
+                          np.asarray(s.first_step_world, np.float64).copy(), ax / n,
+                          0.5 * float(w), now_ns)
+        self.memos.append(m)
+        return m
+
+    def update(self, staircases: Sequence[Staircase], pose_world_cam: np.ndarray | None,
+               timestamp_ns: int) -> tuple[Staircase, ...]:
+        """Apply the remembered escalators to this frame's staircases.
+
+        Parameters
+        ----------
+        staircases : sequence of Staircase
+            The stair model's output for this frame (world-frame ``first_step_world`` and
+            ``axis_world`` where known).
+        pose_world_cam : (4, 4) array or None
+            Camera pose ``T_world_cam``; None skips the riding test.
+        timestamp_ns : int
+            Frame time.
+
+        Returns
+        -------
+        tuple of Staircase
+            The staircases, those inside a remembered escalator relabelled with its kind and
+            id (one per escalator: the nearest), marked ``on_stairs`` while the walker rides.
+        """
+        now = int(timestamp_ns)
+        th = self.th
+        self.memos = [m for m in self.memos if now - m.last_seen_ns <= th.hold_s * 1e9]
+        out: list[Staircase] = []
+        for s in staircases:
+            memo = self._memo_for(s)
+            if s.kind != "fixed":
+                if memo is None or memo.kind != s.kind:
+                    if memo is not None:  # the stair model now says another kind: believe it
+                        self.memos.remove(memo)
+                    memo = self._remember(s, now)
+                if memo is None:
+                    out.append(s)
+                    continue
+            elif memo is None:
+                out.append(s)
+                continue
+            memo.last_seen_ns = now
+            rec = dict(s.recognition or {})
+            rec["escalator_context"] = True
+            out.append(dataclasses.replace(s, id=memo.id, kind=memo.kind, recognition=rec))
+        if pose_world_cam is not None:
+            cam = np.asarray(pose_world_cam, np.float64)[:3, 3]
+            for i, s in enumerate(out):
+                memo = next((m for m in self.memos if m.id == s.id), None)
+                if memo is None:
+                    continue
+                along, lateral = footprint_coords(memo, cam)
+                if (th.riding_after_m <= along <= th.length_m
+                        and lateral <= memo.half_width_m + th.lateral_margin_m):
+                    out[i] = dataclasses.replace(s, on_stairs=True, steps_ahead=0)
+        # one staircase per escalator: the nearest
+        best: dict[int, Staircase] = {}
+        rest: list[Staircase] = []
+        memo_ids = {m.id for m in self.memos}
+        for s in out:
+            if s.id not in memo_ids:
+                rest.append(s)
+                continue
+            b = best.get(s.id)
+            if b is None or s.first_step_distance_m < b.first_step_distance_m:
+                best[s.id] = s
+        return tuple(rest) + tuple(best.values())

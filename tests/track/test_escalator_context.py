@@ -1,0 +1,131 @@
+"""Escalator context: a recognised escalator's footprint keeps its kind and id."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from assistant.settings import EscalatorContextThresholds, SpeechThresholds, UserSettings
+from assistant.speech.policy import SpeechPolicy, WorldState
+from assistant.track.escalator_context import EscalatorContext
+from assistant.types import Staircase
+
+S = 1_000_000_000
+
+
+def stairs(sid: int, kind: str = "fixed", direction: str = "down", y: float = 5.0,
+           x: float = 0.0, axis=(0.0, 1.0, 0.0), walker_y: float = 0.0, n: int = 6,
+           on_stairs: bool = False, steps_ahead: int = 0) -> Staircase:
+    """A staircase whose first step is at (x, y) in the world, seen from (0, walker_y)."""
+    return Staircase(id=sid, steps=(), direction=direction, kind=kind,  # type: ignore[arg-type]
+                     first_step_distance_m=float(np.hypot(x, y - walker_y)), bearing_deg=0.0,
+                     approach_deg=0.0, steps_ahead=steps_ahead, confidence=0.8, width_m=1.0,
+                     first_step_world=np.array([x, y, 0.0]), axis_world=np.array(axis),
+                     on_stairs=on_stairs)
+
+
+def pose(y: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = (0.0, y, 1.7)
+    return T
+
+
+def test_a_fixed_staircase_inside_a_recognised_escalator_becomes_it() -> None:
+    ctx = EscalatorContext()
+    out = ctx.update([stairs(3, "escalator_down")], pose(0.0), 0)
+    assert [(s.id, s.kind) for s in out] == [(3, "escalator_down")]
+    # the walker boards: a new track forms a new "fixed" staircase 2 m further in
+    out = ctx.update([stairs(9, "fixed", y=7.0)], pose(1.0), 2 * S)
+    assert [(s.id, s.kind) for s in out] == [(3, "escalator_down")]
+    assert out[0].recognition and out[0].recognition["escalator_context"]
+
+
+def test_other_direction_and_outside_are_never_absorbed() -> None:
+    """A down flight beside or beyond an up escalator is reported as what it is."""
+    ctx = EscalatorContext()
+    ctx.update([stairs(3, "escalator_up", direction="up")], pose(0.0), 0)
+    out = ctx.update([stairs(7, direction="down", y=6.0),           # inside, other way
+                      stairs(8, direction="up", y=5.0, x=3.0),       # beside, same way
+                      stairs(10, direction="up", y=5.0 + 14.0 + 2.0),  # beyond its end
+                      stairs(11, direction="up", y=6.0, axis=(1.0, 0.0, 0.0))],  # across it
+                     pose(0.0), S)
+    assert sorted((s.id, s.kind) for s in out) == [(7, "fixed"), (8, "fixed"), (10, "fixed"),
+                                                   (11, "fixed")]
+
+
+def test_riding_marks_on_stairs_and_the_policy_stays_quiet() -> None:
+    ctx = EscalatorContext()
+    pol = SpeechPolicy(UserSettings(), SpeechThresholds())
+    said: list[str] = []
+    walker = np.concatenate([np.linspace(0.0, 3.4, 18), np.linspace(3.5, 9.0, 30)])
+    for k, wy in enumerate(walker):
+        t = k * S // 3
+        # the stair model: first the escalator, then (boarding, riding) fresh fixed tracks of
+        # the moving steps with no escalator evidence yet, some with a step countdown
+        if wy < 3.0:
+            model = [stairs(3, "escalator_down", walker_y=wy)]
+        else:
+            model = [stairs(20 + k % 4, "fixed", y=wy + 0.6, walker_y=wy, on_stairs=k % 2 == 0,
+                            steps_ahead=5 if k % 2 == 0 else 0)]
+        out = ctx.update(model, pose(wy), t)
+        said += [a.text for a in pol.decide(WorldState(t, out))]
+        if wy > 5.0:
+            assert all(s.on_stairs and s.kind == "escalator_down" for s in out)
+    assert any("escalator going down" in x for x in said)
+    assert not any("stairs" in x or "steps left" in x or "last step" in x for x in said), said
+    assert sum("careful" in x for x in said) == 1, said
+
+
+def test_forgotten_after_hold() -> None:
+    th = EscalatorContextThresholds(hold_s=5.0)
+    ctx = EscalatorContext(th)
+    ctx.update([stairs(3, "escalator_down")], pose(0.0), 0)
+    out = ctx.update([stairs(9, y=6.0)], pose(0.0), 6 * S)
+    assert [(s.id, s.kind) for s in out] == [(9, "fixed")]
+    assert ctx.memos == []
+
+
+def test_the_stair_model_changing_its_mind_is_believed() -> None:
+    ctx = EscalatorContext()
+    ctx.update([stairs(3, "escalator_down")], pose(0.0), 0)
+    out = ctx.update([stairs(3, "escalator_up", direction="down")], pose(0.0), S)
+    assert [s.kind for s in out] == ["escalator_up"]
+    assert [m.kind for m in ctx.memos] == ["escalator_up"]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 12), st.sampled_from(["fixed", "escalator_down"]),
+                          st.floats(0.0, 25.0), st.floats(-4.0, 4.0)), max_size=6))
+def test_one_staircase_per_id_and_never_a_changed_direction(items) -> None:
+    ctx = EscalatorContext()
+    ctx.update([stairs(99, "escalator_down")], pose(0.0), 0)
+    model = [stairs(i, k, y=y, x=x) for i, k, y, x in items]
+    ids = [s.id for s in model]
+    model = [s for j, s in enumerate(model) if s.id not in ids[:j]]  # the model's ids are unique
+    out = ctx.update(model, pose(0.0), S)
+    assert len({s.id for s in out}) == len(out)
+    assert all(s.direction == "down" for s in out)
+    assert len(out) <= len(model)
+    # every input staircase either survives with its own id or was merged into an escalator
+    kept = {s.id for s in out}
+    memo_ids = {m.id for m in ctx.memos}
+    assert all(s.id in kept or kept & memo_ids for s in model)
+
+
+@pytest.mark.parametrize("bad", [None, np.array([0.0, 0.0, 0.0])])
+def test_missing_geometry_is_passed_through(bad) -> None:
+    ctx = EscalatorContext()
+    s = stairs(4, "escalator_down")
+    s = Staircase(**{**s.__dict__, "axis_world": bad})
+    assert ctx.update([s], pose(0.0), 0) == (s,)
+
+
+def test_the_policy_never_counts_down_an_escalator() -> None:
+    pol = SpeechPolicy(UserSettings(), SpeechThresholds())
+    said = []
+    for k, n in enumerate((5, 3, 2, 1, 0)):
+        s = stairs(3, "escalator_up", direction="up", on_stairs=n > 0, steps_ahead=n)
+        said += [a.text for a in pol.decide(WorldState(k * 2 * S, (s,)))]
+    assert not any("left" in x or "last step" in x or "end of stairs" in x for x in said), said

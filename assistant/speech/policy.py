@@ -450,7 +450,8 @@ class SpeechPolicy:
                 reason = "new"
             elif band > m.band:
                 reason = "closer"
-            elif s.n_steps != m.n_steps and self.user.verbosity != "minimal":
+            elif (s.n_steps != m.n_steps and self.user.verbosity != "minimal"
+                  and stair_topic(s) == "stairs"):  # only a flight's count is said
                 reason = "steps"
             elif (self.user.verbosity != "minimal" and m.last_said_ns is not None
                   and now - m.last_said_ns >= th.repeat_interval_s * 1e9):

@@ -23,6 +23,11 @@ the footprint past the entry comb they are riding: the escalator is then marked 
 
 State is explicit (:attr:`EscalatorContext.memos`) and the update is a pure function of it,
 the staircases, the pose and the time.
+
+The distance said for an escalator is to the nearest escalator step edge ever seen in its
+footprint (the entry; an absorbed staircase never moves it), not to the nearest moving edge of
+this frame: that one jumps back by a step's length (0.4 m) every time a step leaves the
+incline, which made the policy re-announce "2 metres" on every jump.
 """
 
 from __future__ import annotations
@@ -45,10 +50,16 @@ class EscalatorMemo:
     id: int
     kind: StairKind
     direction: StairDirection
-    start_world: np.ndarray  # (3,) first step's edge centre
+    start_world: np.ndarray  # (3,) first step edge centre when first recognised (footprint)
     axis_world: np.ndarray  # (3,) unit horizontal axis into the escalator
     half_width_m: float
     last_seen_ns: int
+    entry_world: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+    """(3,) the nearest escalator step edge seen so far (on the axis): its entry."""
+
+    def __post_init__(self) -> None:
+        if not np.any(self.entry_world):
+            self.entry_world = self.start_world.copy()
 
 
 def footprint_coords(memo: EscalatorMemo, p_world: np.ndarray) -> tuple[float, float]:
@@ -145,9 +156,22 @@ class EscalatorContext:
                 out.append(s)
                 continue
             memo.last_seen_ns = now
+            if s.kind != "fixed":  # the nearest escalator step edge seen so far is the entry
+                along, _ = footprint_coords(memo, s.first_step_world)
+                a_entry, _ = footprint_coords(memo, memo.entry_world)
+                if along < a_entry:
+                    memo.entry_world = memo.start_world + along * memo.axis_world
             rec = dict(s.recognition or {})
             rec["escalator_context"] = True
-            out.append(dataclasses.replace(s, id=memo.id, kind=memo.kind, recognition=rec))
+            s = dataclasses.replace(s, id=memo.id, kind=memo.kind, recognition=rec)
+            if pose_world_cam is not None:
+                # the distance is to the fixed entry, not to whichever moving step edge is
+                # nearest now (it jumps by a step's length as the steps move)
+                cam = np.asarray(pose_world_cam, np.float64)[:3, 3]
+                d = float(np.hypot(*(memo.entry_world[:2] - cam[:2])))
+                s = dataclasses.replace(s, first_step_distance_m=d,
+                                        first_step_world=memo.entry_world.copy())
+            out.append(s)
         if pose_world_cam is not None:
             cam = np.asarray(pose_world_cam, np.float64)[:3, 3]
             for i, s in enumerate(out):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -129,3 +131,28 @@ def test_the_policy_never_counts_down_an_escalator() -> None:
         s = stairs(3, "escalator_up", direction="up", on_stairs=n > 0, steps_ahead=n)
         said += [a.text for a in pol.decide(WorldState(k * 2 * S, (s,)))]
     assert not any("left" in x or "last step" in x or "end of stairs" in x for x in said), said
+
+
+def test_escalator_distance_is_to_its_entry_not_the_moving_edge() -> None:
+    ctx = EscalatorContext()
+    ctx.update([stairs(3, "escalator_down", y=5.0)], pose(0.0), 0)
+    # the moving steps: the nearest edge now is 0.4 m further in (one step has left)
+    out = ctx.update([stairs(3, "escalator_down", y=5.4)], pose(1.0), S)
+    assert out[0].first_step_distance_m == pytest.approx(4.0)
+    out = ctx.update([stairs(3, "escalator_down", y=4.9)], pose(1.0), 2 * S)
+    assert out[0].first_step_distance_m == pytest.approx(3.9)
+    np.testing.assert_allclose(ctx.memos[0].entry_world[:2], [0.0, 4.9])
+    # an absorbed fixed staircase nearer still does not move the entry
+    out = ctx.update([stairs(8, "fixed", y=4.0)], pose(1.0), 3 * S)
+    assert out[0].id == 3 and out[0].first_step_distance_m == pytest.approx(3.9)
+
+
+def test_a_changed_count_repeats_only_what_says_a_count() -> None:
+    """An escalator's (or kerb's) description has no step count: a count change must not make
+    the policy say the same words again."""
+    pol = SpeechPolicy(UserSettings(), SpeechThresholds())
+    said = []
+    for k, n in enumerate((6, 8, 7, 9)):
+        s = dataclasses.replace(stairs(3, "escalator_down", y=4.5), steps=(None,) * n)
+        said += [a.text for a in pol.decide(WorldState(k * 2 * S, (s,)))]
+    assert len(said) == 1 and said[0].startswith("escalator going down"), said

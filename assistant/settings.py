@@ -61,6 +61,23 @@ class GravityThresholds:
     ground_max_depth_m: float = _c(6.0, lo=0.5, hi=100.0, doc="ground points nearer than this")
     gyro_bias_gain: float = _c(0.1, lo=0.0, hi=10.0,
                                doc="integral gain k_I of the gyro-bias estimate (Mahony 2008)")
+    floor_tau_s: float = _c(1.0, lo=0.0, hi=100.0,
+                            doc="time constant of the floor-plane correction of the IMU filter "
+                                "(0: off)")
+    floor_agree_deg: float = _c(3.0, lo=0.0, hi=45.0,
+                                doc="floor normal used only within this of the IMU gravity")
+    floor_ransac_deviation_deg: float = _c(10.0, lo=0.0, hi=90.0,
+                                           doc="floor RANSAC hypotheses within this of the IMU")
+    floor_stride_px: int = _c(8, lo=1, hi=64, doc="pixel stride of the floor-term points")
+    floor_max_depth_m: float = _c(4.0, lo=0.5, hi=100.0, doc="floor-term points nearer than this")
+    floor_iterations: int = _c(30, lo=1, hi=10000, doc="floor-term RANSAC iterations")
+    floor_min_inliers: int = _c(40, lo=3, hi=1000000, doc="floor-term minimum RANSAC inliers")
+    floor_bias_gain: float = _c(0.0, lo=0.0, hi=10.0,
+                                doc="gyro-bias gain of the floor term (like gyro_bias_gain)")
+    floor_accel_tau_s: float = _c(8.0, lo=0.01, hi=1000.0,
+                                  doc="accelerometer time constant while the floor is used")
+    floor_hold_s: float = _c(0.5, lo=0.0, hi=10.0,
+                             doc="the floor counts as seen for this long after its last use")
 
 
 @dataclass(frozen=True)

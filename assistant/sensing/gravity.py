@@ -21,6 +21,24 @@ orthogonal group", IEEE TAC 2008, eqs. 32-33) reduced to the gravity direction:
   disagrees with the prediction by more than ``accel_angle_gate_deg`` (down-weighted, not
   dropped, so that the filter can always recover from a wrong state).
 
+Why the accelerometer alone is not enough while walking: the walker's own horizontal
+accelerations are indistinguishable from a tilt. Starting to walk and stopping (about 0.8 m/s²
+for a second or two, the simulator's gait initiation) tilt ``m`` by 4.7°, which no gate on
+``|f|`` sees (``|f|`` changes by 0.03 m/s²); the filter follows by 2-2.5° and the gyro-bias
+integrator, wound up meanwhile, takes several seconds to let go. On the simulated walks that is
+the "per-walk constant pitch bias" of -0.2 to -1.3° (exact IMU samples give the same error, so
+it is not the sensor noise). The fix is a second, acceleration-free gravity measurement:
+
+- *floor term* (optional, when ``update`` is given the frame's depth): the floor plane is fitted
+  near the current estimate (:func:`fit_floor`: RANSAC, Fischler and Bolles 1981, then least
+  squares in inverse depth, :func:`fit_plane_inverse_depth`), and if its normal ``n`` agrees
+  with the estimate within ``floor_agree_deg`` (a ramp or a stair's pitch plane does not) the
+  state is rotated toward it, ``g <- exp(-[a (n x g)]x) g`` with ``a = Δt / floor_tau_s``, the
+  same complementary correction as the accelerometer's with the floor as the measurement
+  (Mahony et al. 2008, Sec. V: several vector measurements, each with its own gain). While the
+  floor is seen the accelerometer's time constant becomes ``floor_accel_tau_s``. This is the
+  ground-plane tracking Harms et al. propose without an IMU, used as an aid to it.
+
 :class:`GroundPlaneGravity` fits a plane to floor points by RANSAC, with candidate points
 restricted to pixels whose 3D point lies low along the previous gravity estimate and whose
 plane hypotheses must stay within ``max_prior_deviation_deg`` of it; the normal is refined by least
@@ -30,6 +48,7 @@ squares on the inliers and smoothed over frames.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -58,42 +77,215 @@ def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
+def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares plane through points (N, 3): unit normal n and offset d with n·x + d = 0."""
+    c = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
+    n = vt[2]
+    return n, -float(n @ c)
+
+
+def fit_plane_inverse_depth(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Plane through camera-frame points (N, 3) by least squares in inverse depth.
+
+    A plane ``n · X = D`` seen by a pinhole camera is affine in inverse depth:
+    ``1 / Z = (n_x x + n_y y + n_z) / D`` with the normalised image coordinates
+    ``x = X / Z, y = Y / Z`` (the reason planes are lines in v-disparity images; Labayrade,
+    Aubert, Tarel, "Real time obstacle detection in stereovision on non flat road geometry
+    through v-disparity representation", IV 2002, Sec. 2). Stereo noise is (roughly) Gaussian
+    in disparity, i.e. in ``1 / Z``, and the image coordinates are exact, so ordinary least
+    squares of ``1 / Z`` on ``(x, y, 1)`` is unbiased. A total-least-squares fit in 3D
+    (:func:`fit_plane`) is not: the noise runs along the rays and grows as ``Z^2``, which tilted
+    the simulated floor by 0.2-0.3 deg (the regression-dilution effect, Fuller 1987, Sec. 1.1).
+
+    Returns
+    -------
+    normal : ndarray, shape (3,)
+        Unit normal, oriented away from the camera (``n · X > 0`` on the plane).
+    distance_m : float
+        Distance of the camera centre from the plane.
+    """
+    P = np.asarray(points, dtype=np.float64)
+    z = P[:, 2]
+    A = np.stack([P[:, 0] / z, P[:, 1] / z, np.ones_like(z)], axis=1)
+    coef, *_ = np.linalg.lstsq(A, 1.0 / z, rcond=None)
+    s = float(np.linalg.norm(coef))
+    return coef / s, 1.0 / s
+
+
+@dataclass(frozen=True)
+class FloorFit:
+    """The floor plane of one frame, in the camera frame.
+
+    Attributes
+    ----------
+    normal_cam : ndarray, shape (3,)
+        Unit normal pointing down (on the side of the prior gravity): a gravity measurement.
+    distance_m : float
+        Distance of the camera centre from the plane (its height above the floor), metres.
+    inliers : int
+        RANSAC inliers among the candidate points.
+    inlier_fraction : float
+        ``inliers`` over the number of candidates.
+    """
+
+    normal_cam: np.ndarray
+    distance_m: float
+    inliers: int
+    inlier_fraction: float
+
+
+def strided_points(depth_m: np.ndarray, camera: CameraModel, stride_px: int,
+                   max_depth_m: float) -> np.ndarray:
+    """Camera-frame 3D points (N, 3) float64 of every ``stride_px``-th pixel (from pixel
+    ``stride_px // 2``, in both directions) with valid depth below ``max_depth_m``.
+
+    Only the sampled pixels are back-projected (a 640x400 image at stride 8 is 4000 points).
+    """
+    z = np.asarray(depth_m)
+    o = stride_px // 2
+    zs = z[o::stride_px, o::stride_px].astype(np.float64)
+    v = np.arange(o, z.shape[0], stride_px, dtype=np.float64)[:zs.shape[0]]
+    u = np.arange(o, z.shape[1], stride_px, dtype=np.float64)[:zs.shape[1]]
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(zs) & (zs > 0) & (zs < max_depth_m)
+    vi, ui = np.nonzero(ok)
+    zz = zs[vi, ui]
+    return np.stack([(u[ui] - camera.cx) / camera.fx * zz, (v[vi] - camera.cy) / camera.fy * zz,
+                     zz], axis=1)
+
+
+def fit_floor(points: np.ndarray, prior_gravity_cam: np.ndarray, *, max_deviation_deg: float,
+              inlier_m: float, iterations: int, max_points: int, rng: np.random.Generator,
+              min_inliers: int = 20, band_m: float = 0.4) -> FloorFit | None:
+    """RANSAC floor plane seeded by a prior gravity direction (Fischler and Bolles 1981).
+
+    Candidates are the points in the lower half along the prior gravity (the floor is below
+    the camera; walls and furniture tops mostly are not), widened to all points within
+    ``band_m`` of the lowest (98th percentile) so that the cut never splits the floor itself,
+    at most ``max_points`` of them drawn at random. Three-point hypotheses whose normal
+    deviates more than ``max_deviation_deg`` from the prior are skipped; the hypothesis with
+    the most inliers (distance below ``inlier_m``) is refined by least squares in inverse depth
+    on its inliers (:func:`fit_plane_inverse_depth`).
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, 3)
+        Camera-frame points, metres.
+    prior_gravity_cam : ndarray, shape (3,)
+        Unit gravity (pointing down) the floor normal is expected near.
+
+    Returns
+    -------
+    FloorFit or None
+        None when there are too few points, no hypothesis within the deviation, fewer than
+        ``min_inliers`` inliers, or the refined normal leaves the allowed deviation.
+    """
+    g = np.asarray(prior_gravity_cam, dtype=np.float64)
+    if len(points) < 30:
+        return None
+    below = points @ g
+    # the lower half along the prior, but never a cut through the floor's own band: when the
+    # floor is most of the view, a median cut keeps only the points whose noise put them low,
+    # far points more than near ones, and tilts the fit (0.2 deg on the simulated corridor)
+    cut = min(float(np.quantile(below, 0.5)), float(np.quantile(below, 0.98)) - band_m)
+    cand = points[below >= cut]
+    if len(cand) > max_points:
+        cand = cand[rng.choice(len(cand), max_points, replace=False)]
+    cos_dev = np.cos(np.radians(max_deviation_deg))
+    idx = rng.integers(0, len(cand), size=(iterations, 3))
+    a, b, c = cand[idx[:, 0]], cand[idx[:, 1]], cand[idx[:, 2]]
+    n = np.cross(b - a, c - a)
+    nn = np.linalg.norm(n, axis=1)
+    good = nn > 1e-9
+    n[good] /= nn[good, None]
+    n[n @ g < 0] *= -1.0
+    good &= n @ g >= cos_dev
+    if not good.any():
+        return None
+    n, a = n[good], a[good]
+    # inlier counts of all hypotheses at once: |(p - a_k) . n_k| < inlier_m
+    dist = np.abs(cand @ n.T - np.sum(a * n, axis=1)[None, :])
+    counts = (dist < inlier_m).sum(axis=0)
+    k = int(np.argmax(counts))
+    if counts[k] < min_inliers:
+        return None
+    # refinement on the inliers of a band that is symmetric in disparity: the plane distance
+    # of a disparity error grows as Z * D, so the band widens in proportion to the depth
+    # (``inlier_m`` at 2 m); a band of constant width would cut the far points' long
+    # (farther) tail of the depth error more than its near one and tilt the fit
+    normal, distance = n[k], float(a[k] @ n[k])
+    for _ in range(2):
+        res = np.abs(cand @ normal - distance)
+        inl = res < inlier_m * np.maximum(cand[:, 2], 0.5) / 2.0
+        if inl.sum() < min_inliers:
+            return None
+        normal, distance = fit_plane_inverse_depth(cand[inl])
+    if normal @ g < 0:
+        normal = -normal
+    if normal @ g < cos_dev:
+        return None
+    return FloorFit(normal, distance, int(counts[k]), float(counts[k]) / len(cand))
+
+
 class ImuGravityFilter:
-    """Complementary filter for the gravity direction from gyro + accelerometer samples.
+    """Complementary filter for the gravity direction from gyro + accelerometer samples, with
+    an optional slow correction from the floor plane.
 
     Parameters
     ----------
     R_cam_imu : ndarray, shape (3, 3)
         Rotation mapping IMU-frame vectors into the camera frame (rig profile ``imu_to_cam``).
     th : GravityThresholds
+    camera : CameraModel, optional
+        Needed only to use ``depth_m`` in :meth:`update` (the floor term).
+    seed : int
+        Seed of the floor RANSAC sampler.
 
     Attributes
     ----------
     g_imu : ndarray, shape (3,) or None
         State: unit gravity direction (pointing down) in the IMU frame; None until the first
         accelerometer sample initialises it.
+    bias_imu : ndarray, shape (3,)
+        State: gyro bias estimate, rad/s.
     last_timestamp_ns : int or None
     accepted, rejected : int
         Accelerometer samples used / gated out since the last ``update``.
+    last_floor : FloorFit or None
+        The floor plane of the last ``update`` that was given depth (None if none was found).
+    floor_used : bool
+        Whether that floor agreed with the IMU and corrected the state.
     """
 
-    def __init__(self, R_cam_imu: np.ndarray, th: GravityThresholds) -> None:
+    def __init__(self, R_cam_imu: np.ndarray, th: GravityThresholds,
+                 camera: CameraModel | None = None, seed: int = 0) -> None:
         R = np.asarray(R_cam_imu, dtype=np.float64).reshape(3, 3)
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-3):
             raise ValueError("ImuGravityFilter: R_cam_imu is not a rotation matrix; check the "
                              "rig profile's imu.imu_to_cam")
         self.R_cam_imu = R
         self.th = th
+        self.camera = camera
+        self.rng = np.random.default_rng(seed)
         self.g_imu: np.ndarray | None = None
         self.bias_imu = np.zeros(3)
         self.last_timestamp_ns: int | None = None
         self.accepted = 0
         self.rejected = 0
+        self.last_floor: FloorFit | None = None
+        self.floor_used = False
+        self._floor_ns: int | None = None
+        self._floor_used_ns: int | None = None
 
     def reset(self) -> None:
         self.g_imu = None
         self.bias_imu = np.zeros(3)
         self.last_timestamp_ns = None
+        self.last_floor = None
+        self.floor_used = False
+        self._floor_ns = None
+        self._floor_used_ns = None
 
     def _init_from(self, samples: Sequence[ImuSample]) -> bool:
         acc = np.array([s.accel_mps2 for s in samples], dtype=np.float64)
@@ -105,11 +297,26 @@ class ImuGravityFilter:
         self.last_timestamp_ns = int(samples[-1].timestamp_ns)
         return True
 
-    def update(self, samples: Sequence[ImuSample]) -> GravityEstimate | None:
+    def update(self, samples: Sequence[ImuSample], depth_m: np.ndarray | None = None, *,
+               floor_points_cam: np.ndarray | None = None) -> GravityEstimate | None:
         """Advance the filter over ``samples`` (oldest first) and return the estimate.
 
+        Parameters
+        ----------
+        samples : sequence of ImuSample
+            The IMU samples since the previous call (non-finite ones are skipped).
+        depth_m : ndarray (H, W), optional
+            This frame's depth (metres, NaN invalid). With it (and ``camera`` given at
+            construction) the floor plane is fitted near the IMU estimate and, when it agrees
+            within ``floor_agree_deg``, pulls the state toward its normal with time constant
+            ``floor_tau_s``.
+        floor_points_cam : ndarray (N, 3), optional
+            Camera-frame points to fit the floor to instead of ``depth_m`` (e.g. already
+            back-projected by :func:`strided_points`).
+
         Returns None while the filter has never seen a sample. With no new samples the last
-        estimate is returned with ``source="prior"`` and halved quality.
+        estimate is returned with ``source="prior"`` and halved quality (the floor term is
+        not applied then: the state and the depth would be from different times).
         """
         samples = [s for s in samples
                    if np.all(np.isfinite(s.accel_mps2)) and np.all(np.isfinite(s.gyro_radps))]
@@ -121,6 +328,11 @@ class ImuGravityFilter:
             return self._estimate(quality=0.5 * self._quality(), source="prior")
         kp = 1.0 / self.th.complementary_tau_s
         ki = self.th.gyro_bias_gain
+        if self._floor_recent():
+            # the floor is an acceleration-free gravity measurement: while it is seen, the
+            # accelerometer (pulled by the walker's own accelerations) is trusted less
+            kp = 1.0 / self.th.floor_accel_tau_s
+            ki = ki * self.th.complementary_tau_s / self.th.floor_accel_tau_s
         gate = self.th.accel_gate_mps2
         ang_gate = np.radians(self.th.accel_angle_gate_deg)
         acc_ok = rej = 0
@@ -154,7 +366,50 @@ class ImuGravityFilter:
         self.g_imu = g
         self.last_timestamp_ns = t_prev
         self.accepted, self.rejected = acc_ok, rej
+        if depth_m is not None or floor_points_cam is not None:
+            self._floor_update(depth_m, floor_points_cam)
         return self._estimate(self._quality())
+
+    def _floor_recent(self) -> bool:
+        """Whether the floor term corrected the state within the last ``floor_hold_s``."""
+        return (self._floor_used_ns is not None and self.last_timestamp_ns is not None
+                and (self.last_timestamp_ns - self._floor_used_ns) * 1e-9 <= self.th.floor_hold_s)
+
+    def _floor_update(self, depth_m: np.ndarray | None, points: np.ndarray | None) -> None:
+        """The floor term: a complementary correction toward the floor normal (see module)."""
+        th = self.th
+        self.last_floor, self.floor_used = None, False
+        if th.floor_tau_s <= 0:
+            return
+        if points is None:
+            if self.camera is None:
+                raise ValueError("ImuGravityFilter.update: depth_m given but the filter has no "
+                                 "camera; construct it with camera=rig.camera")
+            points = strided_points(depth_m, self.camera,  # type: ignore[arg-type]
+                                    th.floor_stride_px, th.floor_max_depth_m)
+        assert self.g_imu is not None and self.last_timestamp_ns is not None
+        g_cam = self.R_cam_imu @ self.g_imu
+        fit = fit_floor(points, g_cam, max_deviation_deg=th.floor_ransac_deviation_deg,
+                        inlier_m=th.ransac_inlier_m, iterations=th.floor_iterations,
+                        max_points=th.ransac_max_points, rng=self.rng,
+                        min_inliers=th.floor_min_inliers)
+        self.last_floor = fit
+        t = self.last_timestamp_ns
+        dt = 0.0 if self._floor_ns is None else min(max((t - self._floor_ns) * 1e-9, 0.0), 0.5)
+        self._floor_ns = t
+        if fit is None:
+            return
+        n_imu = self.R_cam_imu.T @ fit.normal_cam
+        e = np.cross(n_imu, self.g_imu)
+        ang = float(np.arcsin(min(1.0, float(np.linalg.norm(e)))))
+        if ang > np.radians(th.floor_agree_deg) or dt <= 0:
+            return
+        a = min(1.0, dt / th.floor_tau_s)
+        g = _rotate(self.g_imu, -a * e)
+        self.g_imu = g / np.linalg.norm(g)
+        self.bias_imu = self.bias_imu - th.floor_bias_gain * e * dt
+        self.floor_used = True
+        self._floor_used_ns = t
 
     def _quality(self) -> float:
         n = self.accepted + self.rejected
@@ -166,14 +421,6 @@ class ImuGravityFilter:
         return GravityEstimate(gravity_cam=g_cam / np.linalg.norm(g_cam),
                                quality=float(np.clip(quality, 0.0, 1.0)),
                                source=source)  # type: ignore[arg-type]
-
-
-def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
-    """Least-squares plane through points (N, 3): unit normal n and offset d with n·x + d = 0."""
-    c = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
-    n = vt[2]
-    return n, -float(n @ c)
 
 
 class GroundPlaneGravity:

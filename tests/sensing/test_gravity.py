@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from assistant.sensing.gravity import GroundPlaneGravity, ImuGravityFilter, angle_deg
+from assistant.sensing.gravity import (
+    GroundPlaneGravity,
+    ImuGravityFilter,
+    angle_deg,
+    fit_floor,
+    strided_points,
+)
 from assistant.settings import GravityThresholds
 from assistant.types import ImuSample
 from tests.detect.stair_scene import CAMERA, camera_pose, gravity_cam, render, stairs
@@ -125,3 +131,108 @@ def test_ground_plane_without_floor_keeps_prior() -> None:
     np.testing.assert_allclose(est.gravity_cam, prior, atol=1e-12)
     empty = gp.update(np.full_like(wall, np.nan))
     assert empty.source == "prior"
+
+
+# ---- the floor term of the IMU filter ----------------------------------------------------
+
+FLOOR: list = [(2, 0.0, (-40.0, 40.0), (-40.0, 80.0))]  # a level floor at z = 0
+
+
+def _disparity_noise(z: np.ndarray, sigma_px: float, seed: int) -> np.ndarray:
+    """Depth with Gaussian disparity noise (what a stereo matcher's error is)."""
+    fb = CAMERA.fx * CAMERA.baseline_m
+    d = fb / z + sigma_px * np.random.default_rng(seed).standard_normal(z.shape)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(d > 0, fb / d, np.nan).astype(np.float32)
+
+
+def _pitch_err_deg(n: np.ndarray, g: np.ndarray) -> float:
+    return float(np.degrees(np.arctan2(n[2], n[1]) - np.arctan2(g[2], g[1])))
+
+
+def test_fit_floor_unbiased_under_disparity_noise() -> None:
+    """The floor fills most of the view: a median cut along gravity would keep only the points
+    whose noise put them low (far ones most) and tilt the plane; the banded cut and the fit in
+    inverse depth do not."""
+    T = camera_pose(1.7, 30.0)
+    g = gravity_cam(T)
+    z = render(FLOOR, T)
+    pts = [strided_points(_disparity_noise(z, 0.15, s), CAMERA, 8, 4.0) for s in range(8)]
+
+    def mean_err(band_m: float) -> float:
+        rng = np.random.default_rng(0)
+        errs = []
+        for p in pts:
+            f = fit_floor(p, g, max_deviation_deg=10.0, inlier_m=0.03, iterations=30,
+                          max_points=4000, rng=rng, band_m=band_m)
+            assert f is not None
+            errs.append(_pitch_err_deg(f.normal_cam, g))
+        return float(np.mean(errs))
+
+    assert abs(mean_err(0.4)) < 0.05
+    assert abs(mean_err(-1e9)) > 0.1  # the plain median cut (band_m = -inf) is biased
+    f = fit_floor(strided_points(z, CAMERA, 8, 4.0), g, max_deviation_deg=10.0, inlier_m=0.03,
+                  iterations=30, max_points=4000, rng=np.random.default_rng(1))
+    assert f is not None and abs(f.distance_m - 1.7) < 1e-3 and angle_deg(f.normal_cam, g) < 0.01
+
+
+def _accelerating_walk(seconds: float = 12.0, rate_hz: float = 200.0, fps: float = 15.0):  # noqa: ANN202
+    """A camera at constant attitude starting (+0.8 m/s^2 for 1.5 s) and stopping (-0.8 m/s^2):
+    the walker's gait initiation, which tilts the accelerometer's gravity by 4.7 deg. Returns
+    per-frame IMU sample lists and the frame times."""
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, seconds, 1.0 / rate_hz)
+    a_fwd = np.where((t > 2.0) & (t < 3.5), 0.8, 0.0) - np.where((t > 8.0) & (t < 9.5), 0.8, 0.0)
+    T = camera_pose(1.7, 30.0)
+    R = T[:3, :3]  # world <- cam (the IMU is the camera here)
+    spec_world = np.stack([np.zeros_like(t), a_fwd, np.full_like(t, 9.80665)], axis=1)
+    f_cam = spec_world @ R + 0.02 * rng.standard_normal((len(t), 3))
+    w = np.radians(0.05) + 0.002 * rng.standard_normal((len(t), 3))
+    samples = [ImuSample(int(round(tk * 1e9)), tuple(f), tuple(wk))
+               for tk, f, wk in zip(t, f_cam, w, strict=True)]
+    frames = np.arange(0.0, seconds, 1.0 / fps)
+    per_frame, j = [], 0
+    for tf in frames:
+        k = j
+        while k < len(samples) and samples[k].timestamp_ns <= tf * 1e9:
+            k += 1
+        per_frame.append(samples[j:k])
+        j = k
+    return per_frame, T
+
+
+def test_floor_term_removes_the_gait_initiation_tilt() -> None:
+    per_frame, T = _accelerating_walk()
+    g_true = gravity_cam(T)
+    depths = [_disparity_noise(render(FLOOR, T), 0.1, s) for s in range(4)]
+    imu_only = ImuGravityFilter(np.eye(3), TH)
+    floor = ImuGravityFilter(np.eye(3), TH, camera=CAMERA)
+    e_imu, e_floor, used = [], [], 0
+    for k, s in enumerate(per_frame):
+        a = imu_only.update(s)
+        b = floor.update(s, depths[k % 4])
+        used += floor.floor_used
+        if k > 15:
+            e_imu.append(angle_deg(a.gravity_cam, g_true))
+            e_floor.append(angle_deg(b.gravity_cam, g_true))
+    assert max(e_imu) > 1.5  # the accelerometer alone is pulled by the walker's acceleration
+    assert max(e_floor) < 0.6
+    assert np.median(e_floor) < 0.2
+    assert used > 0.9 * len(per_frame)
+
+
+def test_floor_term_ignores_a_ramp_and_needs_a_camera() -> None:
+    """A floor tilted 6 deg from gravity (a ramp) disagrees with the IMU and is not used."""
+    per_frame, T = _accelerating_walk(seconds=4.0)
+    g_true = gravity_cam(T)
+    ramp = render(FLOOR, camera_pose(1.7, 36.0))  # the floor seen 6 deg off gravity
+    f = ImuGravityFilter(np.eye(3), TH, camera=CAMERA)
+    for s in per_frame[:25]:  # before the walker starts to accelerate
+        est = f.update(s, ramp)
+        assert not f.floor_used
+    assert f.last_floor is not None  # found, but disagreeing
+    assert angle_deg(est.gravity_cam, g_true) < 0.3
+    with pytest.raises(ValueError, match="camera"):
+        no_cam = ImuGravityFilter(np.eye(3), TH)
+        no_cam.update(per_frame[29])
+        no_cam.update(per_frame[30], ramp)

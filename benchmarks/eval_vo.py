@@ -1,0 +1,178 @@
+"""Visual-odometry drift on simulated walks, without the edge detector (odometry + gravity only).
+
+For every walk (by default the 39 walks of ``benchmarks/eval_tracking.py``, sets ``main`` and
+``more``) the frames are rendered once (``assistant.sensing.simulate.make_walk``, OAK-D helmet
+rig, stereo noise model) and fed to one :class:`assistant.track.odometry.VisualOdometry` per
+gravity source, interleaved on the same frames (an A/B on identical input):
+
+- ``imu``: :class:`assistant.sensing.gravity.ImuGravityFilter` on the frame's IMU samples only
+  (what ``eval_tracking.py extract`` and, until the pipeline passes depth, the pipeline do);
+- ``imu+floor``: the same filter also given the frame's depth (the floor-plane term);
+- ``truth``: the simulator's true gravity (the floor of what better gravity can give).
+
+Each odometry starts at the true first pose, like ``eval_tracking.py``. Drift is measured as
+there: the final translation error over the distance walked (percent), and the final heading
+error per 10 m walked. Also the gravity error of the two filters (median, p95 over frames after
+the first second) and their CPU time per update.
+
+Targets (issue 6): translation error <= 2 % of the distance walked, heading <= 1 deg per 10 m.
+
+Usage::
+
+    nice -n 15 .venv/bin/python benchmarks/eval_vo.py [--walks approach-up:1 crossing:1 ...]
+        [--out benchmarks/results/eval_vo.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from assistant.sensing.gravity import ImuGravityFilter, angle_deg  # noqa: E402
+from assistant.sensing.simulate import make_walk  # noqa: E402
+from assistant.settings import Thresholds, load_rig  # noqa: E402
+from assistant.track.odometry import VisualOdometry, rotation_angle_deg  # noqa: E402
+
+POSITIVE = ("approach-up", "approach-down", "climb-up", "descend", "two-flights-landing")
+NEGATIVE = ("corridor", "shelving", "tiles", "crossing", "ramp", "ladder", "benches",
+            "furniture")
+# the 39 walks of eval_tracking.py (its sets "main" and "more")
+WALKS = ([("approach-up", k) for k in range(1, 13)] + [("approach-down", k) for k in range(1, 13)]
+         + [(s, 1) for s in NEGATIVE] + [(s, k) for k in (1, 2) for s in
+                                         ("climb-up", "descend", "two-flights-landing")]
+         + [("kerb", 1)])
+SOURCES = ("imu", "imu+floor", "truth")
+
+
+def heading_deg(R: np.ndarray) -> float:
+    """Heading of the optical axis in the world x-y plane (degrees, as eval_tracking.py)."""
+    return float(np.degrees(np.arctan2(R[0, 2], R[1, 2])))
+
+
+def run_walk(scenario: str, seed: int) -> dict:
+    """Render one walk and run the odometry once per gravity source; return its figures."""
+    rig = load_rig("oakd-helmet")
+    th = Thresholds()
+    cam = rig.camera
+    walk = make_walk(scenario, seed, rig=rig)
+    filters = {"imu": ImuGravityFilter(rig.R_cam_imu, th.gravity),
+               "imu+floor": ImuGravityFilter(rig.R_cam_imu, th.gravity, camera=cam)}
+    vos: dict[str, VisualOdometry] = {}
+    g_err: dict[str, list[float]] = {k: [] for k in filters}
+    cpu_ms: dict[str, list[float]] = {k: [] for k in filters}
+    floor_used = 0
+    ok = {k: 0 for k in SOURCES}
+    T_true: list[np.ndarray] = []
+    T_last: dict[str, np.ndarray] = {}
+    for k in range(walk.n_frames):
+        fb, ft = walk.frame(k)
+        T_true.append(ft.pose_world_cam)
+        grav = {"truth": ft.gravity_cam}
+        for name, f in filters.items():
+            c0 = time.thread_time()
+            est = f.update(fb.imu, fb.depth_m) if name == "imu+floor" else f.update(fb.imu)
+            cpu_ms[name].append((time.thread_time() - c0) * 1e3)
+            grav[name] = est.gravity_cam if est is not None else ft.gravity_cam
+            if est is not None and fb.timestamp_ns - int(walk.frame_ns[0]) >= 1_000_000_000:
+                g_err[name].append(angle_deg(est.gravity_cam, ft.gravity_cam))
+        floor_used += int(filters["imu+floor"].floor_used)
+        for name in SOURCES:
+            if name not in vos:
+                vos[name] = VisualOdometry(cam, th.odometry,
+                                           initial_T_world_cam=ft.pose_world_cam)
+            r = vos[name].update(fb.left, fb.depth_m, fb.timestamp_ns, imu=fb.imu,
+                                 gravity_cam=grav[name], R_cam_imu=rig.R_cam_imu)
+            ok[name] += int(r.ok)
+            T_last[name] = r.T_world_cam
+    walked = float(sum(np.linalg.norm(T_true[i + 1][:3, 3] - T_true[i][:3, 3])
+                       for i in range(len(T_true) - 1)))
+    out: dict = {"scenario": scenario, "seed": seed, "frames": walk.n_frames,
+                 "walked_m": walked, "floor_used_share": floor_used / walk.n_frames}
+    Tt = T_true[-1]
+    for name in SOURCES:
+        Tv = T_last[name]
+        t_err = float(np.linalg.norm(Tv[:3, 3] - Tt[:3, 3]))
+        h_err = (heading_deg(Tv[:3, :3]) - heading_deg(Tt[:3, :3]) + 180.0) % 360.0 - 180.0
+        out[name] = {"t_err_m": t_err, "t_err_pct": 100.0 * t_err / max(walked, 1e-9),
+                     "t_err_xyz_m": (Tv[:3, 3] - Tt[:3, 3]).tolist(),
+                     "heading_err_deg": h_err,
+                     "heading_deg_per_10m": abs(h_err) / max(walked, 1e-9) * 10.0,
+                     "rot_err_deg": rotation_angle_deg(Tv[:3, :3].T @ Tt[:3, :3]),
+                     "ok_share": ok[name] / walk.n_frames}
+    for name in filters:
+        e = np.asarray(g_err[name])
+        out[name]["gravity_median_deg"] = float(np.median(e)) if e.size else float("nan")
+        out[name]["gravity_p95_deg"] = float(np.percentile(e, 95)) if e.size else float("nan")
+        out[name]["gravity_cpu_ms_median"] = float(np.median(cpu_ms[name]))
+        out[name]["gravity_errors_deg"] = e.tolist()
+    return out
+
+
+def summarize(rows: list[dict]) -> dict:
+    s: dict = {"walks": len(rows)}
+    for name in SOURCES:
+        t = np.array([r[name]["t_err_pct"] for r in rows])
+        h = np.array([r[name]["heading_deg_per_10m"] for r in rows])
+        s[name] = {"t_err_pct_mean": float(t.mean()), "t_err_pct_max": float(t.max()),
+                   "t_err_pct_median": float(np.median(t)),
+                   "walks_over_2pct": int((t > 2.0).sum()),
+                   "heading_deg_per_10m_mean": float(h.mean()),
+                   "heading_deg_per_10m_max": float(h.max())}
+        if name != "truth":
+            e = np.concatenate([r[name]["gravity_errors_deg"] for r in rows])
+            s[name]["gravity_median_deg"] = float(np.median(e))
+            s[name]["gravity_p95_deg"] = float(np.percentile(e, 95))
+            s[name]["gravity_cpu_ms_median"] = float(np.median(
+                [r[name]["gravity_cpu_ms_median"] for r in rows]))
+    return s
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--walks", nargs="+", default=None,
+                    help="scenario:seed pairs (default: the 39 walks of eval_tracking.py)")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "eval_vo.json")
+    args = ap.parse_args(argv)
+    walks = WALKS if args.walks is None else [
+        (w.split(":")[0], int(w.split(":")[1])) for w in args.walks]
+    rows: list[dict] = []
+    hdr = " ".join(f"{n + ' %':>10s} {'deg/10m':>7s}" for n in SOURCES)
+    print(f"{'walk':24s} {'frames':>6s} {'walked':>6s} {hdr} {'g med imu/floor':>16s}")
+    for sc, seed in walks:
+        r = run_walk(sc, seed)
+        rows.append(r)
+        cols = " ".join(f"{r[n]['t_err_pct']:10.2f} {r[n]['heading_deg_per_10m']:7.2f}"
+                        for n in SOURCES)
+        print(f"{sc + '-' + str(seed):24s} {r['frames']:6d} {r['walked_m']:6.1f} {cols} "
+              f"{r['imu']['gravity_median_deg']:7.2f}/{r['imu+floor']['gravity_median_deg']:.2f}",
+              flush=True)
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        slim = [{k: ({kk: vv for kk, vv in v.items() if kk != "gravity_errors_deg"}
+                     if isinstance(v, dict) else v) for k, v in row.items()} for row in rows]
+        args.out.write_text(json.dumps({
+            "command": "benchmarks/eval_vo.py " + " ".join(argv or sys.argv[1:]),
+            "summary": summarize(rows), "walks": slim}, indent=1))
+    s = summarize(rows)
+    for name in SOURCES:
+        m = s[name]
+        extra = (f", gravity median {m['gravity_median_deg']:.2f} p95 {m['gravity_p95_deg']:.2f}"
+                 f" deg, {m['gravity_cpu_ms_median']:.2f} ms CPU/update"
+                 if name != "truth" else "")
+        print(f"{name:10s}: translation {m['t_err_pct_mean']:.2f} % mean, "
+              f"{m['t_err_pct_median']:.2f} median, {m['t_err_pct_max']:.2f} max, "
+              f"{m['walks_over_2pct']} walks > 2 %; heading {m['heading_deg_per_10m_mean']:.2f} "
+              f"deg/10 m mean, {m['heading_deg_per_10m_max']:.2f} max{extra}")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -412,6 +412,11 @@ class StairModelThresholds:
     lone_clear_range_m: float = _c(5.0, lo=0.0, hi=50.0,
                                    doc="a lone step up is said once the floor landing_min_m "
                                        "beyond it is this close (the detector sees it)")
+    young_extend: int = _c(2, lo=0, hi=20, doc="at most this many not-yet-valid nosing tracks "
+                           "continuing a flight exactly (one riser, one tread) extend its count "
+                           "at its far end (0: valid tracks only)")
+    kerb_keep_m: float = _c(1.5, lo=0.0, hi=10.0, doc="a lone step this close, out of view "
+                            "at the image bottom but seen within T_p frames, is still said")
     distance_full_width: bool = _c(True, doc="distance and bearing to the first step's edge "
                                    "widened to the flight's lateral extent (False: to the part "
                                    "of its nosing tracked)")

@@ -196,12 +196,16 @@ def _match(sc: Staircase, truth: dict, T_true_est: np.ndarray | None = None
     return None if best is None else (best[1], best[2])
 
 
-def nosings_in_view(st: dict, T_world_cam: np.ndarray, cam, th_lm) -> np.ndarray:
+def nosings_in_view(st: dict, T_world_cam: np.ndarray, cam, th_lm, min_rows: float = 0.0
+                    ) -> np.ndarray:
     """Which true nosings of staircase ``st`` the edge detector can see from this pose (bool
     per nosing): a part of at least ``VIEW_MIN_LEN_M`` inside the image (``view_margin_px``)
     within the line map's depth range (``view_min_depth_m`` .. ``view_max_depth_m``, the
     detector's range), and, on a flight seen from above, not hidden behind the nosing above
-    it (the sight line to its midpoint passes over that nosing)."""
+    it (the sight line to its midpoint passes over that nosing) and, with ``min_rows``, at
+    least that many image rows of its tread visible between it and the nosing above (the
+    detector needs the tread between two nosings to separate them: the edge detector misses
+    nosings about 3 rows apart, status note #4)."""
     nos = np.asarray(st["nosings"], dtype=np.float64)  # (n, 2, 3) world
     R, t = T_world_cam[:3, :3], T_world_cam[:3, 3]
     cam_w = t
@@ -232,12 +236,18 @@ def nosings_in_view(st: dict, T_world_cam: np.ndarray, cam, th_lm) -> np.ndarray
             el_pitch = np.arctan2(o[2] - mj[2], np.linalg.norm((o - mj)[:2]))
             if el_cam <= el_pitch:
                 continue
+            if min_rows > 0:
+                pj, po = R.T @ (mj - t), R.T @ (o - t)
+                rows = cam.fy * (po[1] / po[2] - pj[1] / pj[2])
+                if not rows >= min_rows:
+                    continue
         out[j] = True
     return out
 
 
 VIEW_MIN_LEN_M = 0.25  # shortest visible part of a nosing that counts as seen
 VIEW_MIN_FRAMES = 3  # frames a nosing must have been seen on (the line map's n_min)
+VIEW_MIN_ROWS = 6.0  # stricter reading: tread rows visible between two nosings of a flight down
 
 
 def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D]],
@@ -249,10 +259,13 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
                  "false_alarms": 0, "wrong_direction": 0, "ms_track": [], "count_frames": []}
     seen = {str(st["id"]): np.zeros(len(st["nosings"]), dtype=np.int64)
             for st in truth["staircases"]}
+    seen_rows = {k: v.copy() for k, v in seen.items()}
     for f, fr in enumerate(frames):
         for st in truth["staircases"]:
-            seen[str(st["id"])] += nosings_in_view(st, np.asarray(fr["T_true"]), rig.camera,
-                                                   th.line_map)
+            Tt = np.asarray(fr["T_true"])
+            seen[str(st["id"])] += nosings_in_view(st, Tt, rig.camera, th.line_map)
+            seen_rows[str(st["id"])] += nosings_in_view(st, Tt, rig.camera, th.line_map,
+                                                        VIEW_MIN_ROWS)
         reported: dict[str, list[int]] = {}
         T = np.asarray(fr["T_vo"] if poses == "vo" else fr["T_true"])
         t0 = time.perf_counter()
@@ -307,8 +320,10 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
             if (d_true is not None and 0.5 <= d_true <= 3.0
                     and fr["ahead"].get(sid, 0) == st["n_steps"]):
                 n_seen = int((seen[sid] >= VIEW_MIN_FRAMES).sum())
+                n_rows = int((seen_rows[sid] >= VIEW_MIN_FRAMES).sum())
                 rec["count_frames"].append((sid, st["n_steps"], reported.get(sid, []),
-                                            n_seen == st["n_steps"], n_seen))
+                                            n_seen == st["n_steps"], n_seen,
+                                            n_rows == st["n_steps"]))
     # odometry drift
     Tt = [np.asarray(fr["T_true"]) for fr in frames]
     Tv = [np.asarray(fr["T_vo"]) for fr in frames]
@@ -394,20 +409,29 @@ def summarize(results: dict[str, tuple[dict, dict]], label: str) -> dict:
     # pitched 30 deg down, which cannot see the top of a long or tall flight from its foot
     per_all: dict = {}
     for name, (_t, rec) in results.items():
-        for sid, n_true, rep, complete, n_seen in rec.get("count_frames", []):
-            per_all.setdefault((name, sid), []).append((n_true, rep, complete, n_seen))
-    obs_sc, obs_frames, all_frames, lower = [], [], [], []
+        for sid, n_true, rep, complete, n_seen, comp_rows in rec.get("count_frames", []):
+            per_all.setdefault((name, sid), []).append((n_true, rep, complete, n_seen,
+                                                        comp_rows))
+    obs_sc, obs_frames, all_frames, lower, rows_sc = [], [], [], [], []
     for key, v in per_all.items():
         if v[0][0] > 15:
             continue
-        ex = [len(rep) == 1 and rep[0] == n for n, rep, _c, _s in v]
+        ex = [len(rep) == 1 and rep[0] == n for n, rep, *_ in v]
         all_frames += ex
         # never more steps than exist, never fewer than were seen (one report per flight)
-        lower += [len(rep) == 1 and min(n, ns) <= rep[0] <= n for n, rep, _c, ns in v]
-        comp = [e for e, (_n, _r, c, _s) in zip(ex, v, strict=True) if c]
+        lower += [len(rep) == 1 and min(n, ns) <= rep[0] <= n for n, rep, _c, ns, _r in v]
+        comp = [e for e, x in zip(ex, v, strict=True) if x[2]]
         if comp:
             obs_sc.append((key, float(np.mean(comp)) >= 0.9, len(comp), float(np.mean(comp))))
             obs_frames += comp
+        comp_r = [e for e, x in zip(ex, v, strict=True) if x[4]]
+        if comp_r:
+            rows_sc.append((key, float(np.mean(comp_r)) >= 0.9, len(comp_r),
+                            float(np.mean(comp_r))))
+    out["count"]["rows_staircases"] = len(rows_sc)
+    out["count"]["rows_exact_staircases"] = sum(1 for _k, ok, _n, _s in rows_sc if ok)
+    out["count"]["rows_detail"] = [(f"{k[0]}/{k[1]}", ok, n, round(sh, 3))
+                                   for k, ok, n, sh in rows_sc]
     out["count"]["all_frames_share_exact"] = float(np.mean(all_frames)) if all_frames else None
     out["count"]["observed_staircases"] = len(obs_sc)
     out["count"]["observed_exact_staircases"] = sum(1 for _k, ok, _n, _s in obs_sc if ok)
@@ -426,6 +450,9 @@ def summarize(results: dict[str, tuple[dict, dict]], label: str) -> dict:
           f"{len(obs_sc)} staircases exact on >= 90 % of them "
           f"({np.mean(obs_frames) * 100 if obs_frames else 0:.1f} % of frames); not exact: "
           f"{[(f'{k[0]}/{k[1]}', n, round(sh, 2)) for k, ok, n, sh in obs_sc if not ok]}")
+    print(f"  the same, stricter view (down flights: >= {VIEW_MIN_ROWS:g} tread rows between "
+          f"nosings): {out['count']['rows_exact_staircases']}/{len(rows_sc)} staircases; not "
+          f"exact: {[(f'{k[0]}/{k[1]}', n, round(sh, 2)) for k, ok, n, sh in rows_sc if not ok]}")
     # distances
     dist = np.array([d for _, (_t, rec) in results.items() for d in rec["dist"]])
     out["distance"] = {}

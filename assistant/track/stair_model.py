@@ -365,7 +365,9 @@ def _slope(y: np.ndarray) -> tuple[float, float]:
 
 def _build(flight: list[_Edge], concave: list[_Edge], T_world_cam: np.ndarray,
            th: StairModelThresholds, flight_no: int) -> Staircase | None:
-    """One flight (nosings sorted by height) as a walker-relative Staircase."""
+    """One flight (nosings sorted by height) as a walker-relative Staircase. Young edges
+    (tracks not valid yet, added by :func:`_extend_flight` at the flight's ends) count as
+    steps but do not enter the flight's riser and tread."""
     cam, fwd, right = walker_frame(T_world_cam)
     ref = flight[0].d_h
     axis = np.array([-ref[1], ref[0]])
@@ -374,8 +376,13 @@ def _build(flight: list[_Edge], concave: list[_Edge], T_world_cam: np.ndarray,
         axis = -axis
         s = -s
     z = np.array([e.z for e in flight])
-    riser, riser_se = _slope(z)
-    tread, tread_se = _slope(s)
+    firm = np.array([_usable(e.track, th) for e in flight])
+    if firm.sum() >= 2 and not firm.all():
+        riser, riser_se = _slope(z[firm])  # young edges only at the ends: firm is contiguous
+        tread, tread_se = _slope(s[firm])
+    else:
+        riser, riser_se = _slope(z)
+        tread, tread_se = _slope(s)
     pairs = [_pair_concave(e, axis, concave, riser, th) for e in flight]
     # a concave corner at the top nosing's height one tread further on is the foot of one more
     # riser whose nosing is not seen (cut by the image or out of range)
@@ -493,6 +500,61 @@ def _build(flight: list[_Edge], concave: list[_Edge], T_world_cam: np.ndarray,
     )
 
 
+def _extend_flight(flight: list[_Edge], young: Sequence[_Edge], up: bool,
+                   th: StairModelThresholds) -> list[_Edge]:
+    """Extend a flight (nosings sorted by height, >= 2) at its far end -- the top of a flight
+    up, the bottom of a flight down, where new steps come into view as the walker nears --
+    with nosing tracks not yet valid (``young``: fewer than n_min detections within T_p,
+    Sec. III D) that continue the flight exactly: one riser (within ``dh_stair_m``) and one
+    tread (within ``tread_tol_m``) beyond its end, orientation within Δo_stair, overlapping.
+
+    The flight's own riser and tread fix where the next nosing must be, so a single detection
+    there is strong evidence; it saves the n_min frames each new step of a flight otherwise
+    waits before it is counted (``young_extend``). The young edges are only counted (steps,
+    steps ahead); the flight's riser and tread stay those of its valid tracks.
+    """
+    if len(flight) < 2 or not young:
+        return flight
+    out = list(flight)
+    ref = flight[0].d_h
+    axis = np.array([-ref[1], ref[0]])
+    s = [float(e.mid[:2] @ axis) for e in flight]
+    if s[-1] < s[0]:
+        axis = -axis
+    z = np.array([e.z for e in flight])
+    riser, _ = _slope(z)
+    tread, _ = _slope(np.array([float(e.mid[:2] @ axis) for e in flight]))
+    if not (np.isfinite(riser) and np.isfinite(tread)) or tread <= 0:
+        return flight
+    cos_lim = math.cos(math.radians(th.do_stair_deg))
+    used = {e.track.id for e in flight}
+    for _ in range(th.young_extend):
+        end = out[-1] if up else out[0]
+        sign = 1.0 if up else -1.0
+        best, best_cost = None, np.inf
+        for o in young:
+            if (o.track.id in used or o.group != "nosing" or _usable(o.track, th)
+                    or abs(float(o.d_h @ ref)) < cos_lim):
+                continue  # (a usable track the chain left out did not fit it)
+            dz = sign * (o.z - end.z)
+            run = sign * float((o.mid[:2] - end.mid[:2]) @ axis)
+            if abs(dz - riser) > th.dh_stair_m or abs(run - tread) > th.tread_tol_m:
+                continue
+            if _overlap_m(end, o) < min(th.min_overlap_m, th.min_overlap_frac * o.length):
+                continue
+            cost = abs(dz - riser) / th.dh_stair_m + abs(run - tread) / th.tread_tol_m
+            if cost < best_cost:
+                best, best_cost = o, cost
+        if best is None:
+            break
+        used.add(best.track.id)
+        if up:
+            out.append(best)
+        else:
+            out.insert(0, best)
+    return out
+
+
 def _more_steps_beyond(e: _Edge, axis: np.ndarray, direction: StairDirection,
                        others: Sequence[_Edge], th: StairModelThresholds) -> bool:
     """Whether any track -- confirmed or not yet -- suggests a next step beyond the lone
@@ -555,7 +617,8 @@ def _build_single(e: _Edge, concave: list[_Edge], T_world_cam: np.ndarray,
     step beyond it (:func:`_more_steps_beyond`), and a lone step *up* only once the floor
     ``landing_min_m`` beyond it is within ``lone_clear_range_m`` of the walker (the detector
     sees the next riser there, if there is one). A step down needs no such range: its far
-    side was measured (the drop height), and a deeper drop is said as such.
+    side was measured (the drop height); a drop deeper than ``kerb_riser_m`` is said as a
+    flight down (the speech policy) and is never held back.
 
     The tread behind a lone step is unknown (NaN). Confidence is that of a flight of one
     (count term 0.5) times the track's detections and residual, lowered when the riser is not
@@ -572,8 +635,11 @@ def _build_single(e: _Edge, concave: list[_Edge], T_world_cam: np.ndarray,
     if float(fwd @ axis) < 0:
         axis = -axis  # across the edge, the way the walker faces
     # the edge must be ahead of the walker and seen now: a kerb passed (or behind) is not said,
-    # and a drop is only a drop seen from its high side
-    if not (e.track.valid and e.track.in_view):
+    # and a drop is only a drop seen from its high side. Close in front (``kerb_keep_m``) the
+    # edge leaves the image at its bottom border: a track seen within T_p frames is kept
+    # (Sec. III D keeps out-of-view tracks), so the step is not lost just before it is reached
+    near = (not e.track.in_view and e.track.hits_recent > 0 and dist <= th.kerb_keep_m)
+    if not ((e.track.valid and e.track.in_view) or near):
         return None
     c0, c1 = float((e.p0[:2] - cam[:2]) @ axis), float((e.p1[:2] - cam[:2]) @ axis)
     if min(c0, c1) <= th.step_passed_m:
@@ -614,8 +680,11 @@ def _build_single(e: _Edge, concave: list[_Edge], T_world_cam: np.ndarray,
     if th.lone_hold:
         if direction == "up" and dist + th.landing_min_m > th.lone_clear_range_m:
             return None  # the floor beyond it is not seen yet: maybe a flight's first step
-        if _more_steps_beyond(e, axis, direction, others, th):
-            return None  # the first step of a flight whose next steps are not tracked yet
+        deep = direction == "down" and math.isfinite(riser) and riser > hi
+        if not deep and _more_steps_beyond(e, axis, direction, others, th):
+            # the first step of a flight whose next steps are not tracked yet (a drop deeper
+            # than a kerb is said as a flight down already: it is not held back)
+            return None
     det = min(1.0, e.track.n_detections / th.confident_detections)
     c_res = float(np.exp(-0.5 * (e.track.segment.residual / 0.05) ** 2))
     if pair is not None:
@@ -663,6 +732,12 @@ def _match_previous(new: Staircase, previous: Sequence[Staircase], taken: set[in
         if score > best_score:
             best, best_score = p.id, score
     return best
+
+
+def _young_edges(tracks: Sequence[LineTrack], max_tilt: float) -> list[_Edge]:
+    """Every track of the map as an edge, confirmed or not (horizontal ones)."""
+    return [e for e in (_as_edge(t) for t in tracks) if e is not None
+            and abs(float(e.track.segment.direction[2])) <= max_tilt]
 
 
 def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
@@ -721,6 +796,15 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
             if landing and flights[-1]:
                 flights.append([])
             flights[-1].append(nos[k])
+        if th.young_extend and (len(flights[0]) >= 2 or len(flights[-1]) >= 2):
+            if young is None:
+                young = _young_edges(tracks, max_tilt)
+            # new steps come into view at the far end: the top of a flight up (the walker
+            # below its lowest nosing), the bottom of a flight down (above its highest)
+            if th.young_extend and len(flights[-1]) >= 2 and floor < flights[-1][0].z - 0.05:
+                flights[-1] = _extend_flight(flights[-1], young, True, th)
+            if th.young_extend and len(flights[0]) >= 2 and floor > flights[0][-1].z - 0.05:
+                flights[0] = _extend_flight(flights[0], young, False, th)
         built: list[Staircase] = []
         for f in flights:
             sc = _build(f, concave, T, th, 0)
@@ -729,8 +813,7 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
         if not built and len(chain) == 1 and th.kerbs:
             # a lone edge: a kerb or single step if it is one at the walker's floor
             if young is None:
-                young = [e for e in (_as_edge(t) for t in tracks) if e is not None
-                         and abs(float(e.track.segment.direction[2])) <= max_tilt]
+                young = _young_edges(tracks, max_tilt)
             one = _build_single(nos[chain[0][0]], concave, T, th, floor, young)
             if one is not None:
                 out.append(one)

@@ -651,3 +651,49 @@ def test_flight_with_a_track_the_other_way_round_is_one_staircase(direction: str
     assert len(out) == 1, [(sc.n_steps, round(sc.first_step_distance_m, 2)) for sc in out]
     assert out[0].n_steps == 5 and out[0].direction == direction
     assert out[0].tread_m == pytest.approx(0.26, abs=1e-6)
+
+
+def test_deep_lone_drop_is_not_held_back() -> None:
+    # the top of a flight seen to its foot (drop height 0.9 m) is said at once ("stairs
+    # down"), young lower nosings or not
+    drop = make_stair(n=4, direction="down", y0=3.0)
+    tr = _with_drop(perfect_tracks(drop), 0.9)
+    young = [dataclasses.replace(tr[1], valid=False, n_detections=2, hits_recent=2)]
+    got = fit_staircases([tr[0]] + young, camera_pose(0.0), TH, floor_z=0.0)
+    assert len(got) == 1 and got[0].direction == "down" and got[0].riser_m == pytest.approx(0.9)
+
+
+def test_kerb_close_in_front_is_kept_below_the_image() -> None:
+    # 1 m in front the kerb's edge has left the image at its bottom border: the track is kept
+    # out of view (Sec. III D) and, seen within T_p frames, the step is still said
+    kerb = make_stair(n=1, riser=0.12, y0=1.0)
+    below = [dataclasses.replace(t, in_view=False, valid=False, hits_recent=2)
+             for t in perfect_tracks(kerb)]
+    got = fit_staircases(below, camera_pose(0.0), TH, floor_z=0.0)
+    assert len(got) == 1 and got[0].n_steps == 1
+    # not seen for T_p frames (hits_recent 0), or further than kerb_keep_m: not said
+    stale = [dataclasses.replace(t, hits_recent=0) for t in below]
+    assert fit_staircases(stale, camera_pose(0.0), TH, floor_z=0.0) == []
+    far = [dataclasses.replace(t, in_view=False, valid=False, hits_recent=2)
+           for t in perfect_tracks(make_stair(n=1, riser=0.12, y0=2.0))]
+    assert fit_staircases(far, camera_pose(0.0), TH, floor_z=0.0) == []
+
+
+def test_young_nosing_continuing_a_flight_is_counted_but_not_measured() -> None:
+    # approaching a flight down, its next lower nosing has one detection: it continues the
+    # flight exactly (one riser, one tread), so it is counted at once; the riser and tread
+    # stay those of the valid tracks
+    edges = make_stair(n=4, riser=0.17, tread=0.29, direction="down", y0=2.0)
+    tr = perfect_tracks(edges)
+    s = tr[3].segment
+    moved = LineSegment3D(s.p0 + [0.0, 0.05, 0.03], s.p1 + [0.0, 0.05, 0.03], s.kind, "world", 1)
+    young = dataclasses.replace(track(moved, 3, n=1), valid=False, hits_recent=1)
+    got = fit_staircases(tr[:3] + [young], camera_pose(0.0), TH, floor_z=0.0)
+    assert len(got) == 1 and got[0].n_steps == 4
+    assert got[0].riser_m == pytest.approx(0.17) and got[0].tread_m == pytest.approx(0.29)
+    off = StairModelThresholds(young_extend=0)
+    assert fit_staircases(tr[:3] + [young], camera_pose(0.0), off, floor_z=0.0)[0].n_steps == 3
+    # a young track off the flight's rhythm (half a tread further) is not counted
+    wrong = LineSegment3D(s.p0 + [0.0, 0.15, 0.0], s.p1 + [0.0, 0.15, 0.0], s.kind, "world", 1)
+    young_w = dataclasses.replace(track(wrong, 3, n=1), valid=False, hits_recent=1)
+    assert fit_staircases(tr[:3] + [young_w], camera_pose(0.0), TH, floor_z=0.0)[0].n_steps == 3

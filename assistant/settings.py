@@ -252,6 +252,17 @@ class EscalatorThresholds:
                       doc="t statistic of the window's mean rate needed to call steps moving")
     flow_veto: bool = _c(False, doc="the Farneback second opinion may veto a moving verdict "
                          "(off: on repetitive step texture it is unreliable, see issue 5)")
+    propagate_regions: bool = _c(True, doc="a tested region moves with the walker's motion "
+                                 "and stays alive while its surface is inclined (issue 5)")
+    drop_flights: bool = _c(True, doc="a level region whose surface ends in a drop just "
+                            "beyond it (the level steps at the top of a down escalator) is a "
+                            "down flight and tested (issue 5)")
+    level_max_deg: float = _c(12.0, lo=0.0, hi=45.0,
+                              doc="a region at most this inclined is level (drop test); tuned")
+    drop_band_px: int = _c(50, lo=4, hi=2000,
+                           doc="rows above a level region examined for the drop; tuned")
+    drop_m: float = _c(0.4, lo=0.0, hi=10.0,
+                       doc="the band beyond at least this much lower is a drop; tuned")
 
 
 @dataclass(frozen=True)

@@ -85,6 +85,9 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" /
                     "escalator_speed.json")
+    ap.add_argument("--cache", type=Path, default=None,
+                    help="read the windows rendered by eval_escalator.py --cache DIR instead of "
+                         "rendering them (the same windows; depth stored as float16)")
     args = ap.parse_args()
     st = load_settings()
     cam, th = st.rig.camera, st.thresholds
@@ -96,6 +99,20 @@ def main() -> int:
     frames = []
     for scen, seed, standing in (("escalator-up", 4, False), ("escalator-up", 1, True),
                                  ("escalator-down", 2, False), ("approach-up", 1, False)):
+        kind = "standing" if standing else "walking"
+        hit = None if args.cache is None else args.cache / f"seq_{scen}_{seed}_{kind}.npz"
+        if hit is not None and hit.exists():
+            z = np.load(hit)
+            items = []
+            for k in range(min(args.frames, len(z["ts"]))):
+                depth, grav = z["depth"][k].astype(np.float32), z["gravity"][k]
+                roll = roll_from_gravity(grav)
+                cs = [clf.classify(c, cam, grav) for c in
+                      find_candidates(z["gray"][k], depth, cam, th.candidates, roll_rad=roll)]
+                items.append((z["gray"][k], cs, int(z["ts"][k]), z["gyro"][k], roll, depth,
+                              grav))
+            frames.append((f"{scen}-{seed}-{kind}", items))
+            continue
         seq = sequence(scen, seed, args.frames, standing)
         items = []
         for fb, ft in seq:

@@ -41,11 +41,31 @@ from assistant.commands.classifier import featurize, load_profile_dir  # noqa: E
 from assistant.detect.classifier import StairClassifier, select_hyperparameters  # noqa: E402
 from assistant.detect.hough import find_candidates  # noqa: E402
 from assistant.pipeline import roll_from_gravity  # noqa: E402
-from assistant.sensing.simulate import SimOptions, make_walk  # noqa: E402
+from assistant.sensing.simulate import (  # noqa: E402
+    TRUTH_RANGE_M,
+    SimOptions,
+    frame_truth,
+    make_walk,
+)
+from assistant.sensing.simulate.render import rasterize  # noqa: E402
 from assistant.settings import load_settings  # noqa: E402
 from assistant.track.escalator_tracker import EscalatorTracker  # noqa: E402
 
 OPT = SimOptions(render_right=False, render_rgb=False)
+
+
+def frame_truth_of(w, k: int):
+    """Truth of frame ``k`` of walk ``w`` without rendering it: the body of
+    ``SimulatedWalk.truths()`` for one frame (one depth raster)."""
+    t = float(w.frame_t_s[k])
+    T = w.pose(k)
+    cam = w.rig.camera
+    d = rasterize(w.scene.faces_at(t), T, cam).depth()
+    i = w.trajectory.index(t)
+    return frame_truth(w.scene.staircases, T, d, cam, k, int(w.frame_ns[k]),
+                       body_xy=w.trajectory.body_xy[i], ground_z=float(w.trajectory.ground_z[i]),
+                       range_m=min(TRUTH_RANGE_M, w.rig.depth_max_m),
+                       moving_edges=w._moving_edges(t))
 
 
 def windows(scenario: str, seed: int, n: int, cache: Path | None) -> dict[str, dict]:
@@ -60,16 +80,24 @@ def windows(scenario: str, seed: int, n: int, cache: Path | None) -> dict[str, d
     w = make_walk(scenario, seed, options=OPT)
     starts: dict[str, int] = {}
     if scenario.startswith("escalator"):
-        truths = w.truths()
-        inview = [k for k, t in enumerate(truths) if t.label != "none"]
-        if not inview:
-            return out
+        # the same windows as from w.truths(), with the truth of only the frames needed
+        labels: dict[int, str] = {}
+
+        def label(k: int) -> str:
+            if k not in labels:
+                labels[k] = frame_truth_of(w, k).label
+            return labels[k]
+
         pos = np.array([w.pose(k)[:3, 3] for k in range(w.n_frames)])
         speed = np.r_[0, np.linalg.norm(np.diff(pos, axis=0), axis=1)] * OPT.fps
-        starts["walking"] = inview[0]
-        still = [k for k in inview if speed[k] < 0.1 and k + n < w.n_frames]
-        if still:
-            starts["standing"] = still[0]
+        first = next((k for k in range(w.n_frames) if label(k) != "none"), None)
+        if first is None:
+            return out
+        starts["walking"] = first
+        still = next((k for k in range(first, w.n_frames - n)
+                      if speed[k] < 0.1 and label(k) != "none"), None)
+        if still is not None:
+            starts["standing"] = still
     else:
         starts["walking"] = int(0.35 * w.n_frames)
     for kind, s0 in starts.items():
@@ -94,7 +122,7 @@ def windows(scenario: str, seed: int, n: int, cache: Path | None) -> dict[str, d
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--profiles", type=Path, required=True,
+    ap.add_argument("--profiles", type=Path, default=ROOT / "out" / "sim-profiles",
                     help="simulated candidate profiles (assistant classifier export-sim)")
     ap.add_argument("--cache", type=Path, default=None, help="keep rendered windows here")
     ap.add_argument("--up-seeds", type=int, nargs="+", default=list(range(10)))
@@ -105,16 +133,35 @@ def main() -> int:
                     help="settings override TOML ([thresholds.escalator] ...), repeatable")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" /
                     "escalator.json")
+    ap.add_argument("--no-svm", action="store_true",
+                    help="candidates unlabelled (faster; the tracker decides flights from the "
+                         "depth whenever depth and gravity are given, as here)")
+    ap.add_argument("--render-only", action="store_true",
+                    help="only render the windows into --cache (no evaluation)")
     args = ap.parse_args()
+    if args.render_only:
+        if args.cache is None:
+            ap.error("--render-only needs --cache")
+        for scen, seeds in (("escalator-up", args.up_seeds), ("escalator-down", args.down_seeds),
+                            ("approach-up", args.fixed_seeds), ("approach-down", args.fixed_seeds)):
+            for seed in seeds:
+                t0 = time.time()
+                got = windows(scen, seed, args.frames, args.cache)
+                print(f"{scen} seed {seed}: {sorted(got)} ({time.time() - t0:.0f} s)", flush=True)
+        return 0
     st = load_settings(overrides=args.override)
     cam = st.rig.camera
-    seqs = load_profile_dir(args.profiles)
-    feats, y, g = featurize(seqs, "shape")
-    seed_of = np.array([int(re.search(r"-(\d+)\.txt", n).group(1)) for n, _, _ in seqs])[g]
-    c, gamma, _ = select_hyperparameters(feats, y, seed_of, feature_kind="shape")
+    if not args.no_svm:
+        seqs = load_profile_dir(args.profiles)
+        feats, y, g = featurize(seqs, "shape")
+        seed_of = np.array([int(re.search(r"-(\d+)\.txt", n).group(1))
+                            for n, _, _ in seqs])[g]
+        c, gamma, _ = select_hyperparameters(feats, y, seed_of, feature_kind="shape")
     models: dict[int, StairClassifier] = {}
 
-    def model_for(seed: int) -> StairClassifier:
+    def model_for(seed: int) -> StairClassifier | None:
+        if args.no_svm:
+            return None
         if seed not in models:
             keep = seed_of != seed
             models[seed] = StairClassifier.fit(feats[keep], y[keep], C=c, gamma=gamma,
@@ -142,9 +189,10 @@ def main() -> int:
             for k in range(len(z["ts"])):
                 gray, depth, grav = z["gray"][k], z["depth"][k].astype(np.float32), z["gravity"][k]
                 roll = roll_from_gravity(grav)
-                cands = [clf.classify(cc, cam, grav) for cc in
-                         find_candidates(gray, depth, cam, st.thresholds.candidates,
-                                         roll_rad=roll)]
+                cands = find_candidates(gray, depth, cam, st.thresholds.candidates,
+                                        roll_rad=roll)
+                if clf is not None:
+                    cands = [clf.classify(cc, cam, grav) for cc in cands]
                 t1, c1 = time.perf_counter(), time.thread_time()
                 states = tr.update(gray, cands, int(z["ts"][k]), z["gyro"][k], roll_rad=roll,
                                    depth_m=depth, gravity_cam=grav)

@@ -308,8 +308,8 @@ def flight_slope(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: n
     The valid depth pixels of the central half of the region (every ``stride_px``-th row and
     column) are back-projected; their height ``h = -X . g`` and horizontal distance along the
     viewing direction ``d = X . f_h`` (``f_h`` = optical axis with its gravity part removed) are
-    fitted by a line ``h = a + b d`` by least squares, refitted once without the points beyond
-    2.5 RMS of the line. A flight going up
+    fitted by a line ``h = a + b d`` (:func:`incline_fit`: free of the attenuation by depth
+    noise), refitted once without the points beyond 2.5 RMS of the line. A flight going up
     away from the walker has b > 0 (about tan 25-40 deg for stairs and escalators), a flight
     going down b < 0, a floor b ~ 0 and a wall |b| -> infinity.
 
@@ -353,9 +353,8 @@ def flight_slope(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: n
     d = X @ fh
 
     def fit(dd: np.ndarray, hh: np.ndarray) -> float:
-        dc = dd - dd.mean()
-        var = float(dc @ dc)
-        return float(dc @ (hh - hh.mean())) / var if var > 1e-9 else float("nan")
+        dc, hc = dd - dd.mean(), hh - hh.mean()
+        return incline_fit(float(dc @ dc), float(dc @ hc), float(hc @ hc))
 
     if float(d.max() - d.min()) < 0.05:
         return float("nan"), int(ok.sum())
@@ -369,6 +368,89 @@ def flight_slope(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: n
     if keep.sum() >= 8 and float(d[keep].max() - d[keep].min()) >= 0.05:
         b = fit(d[keep], h[keep])
     return b, int(keep.sum())
+
+
+def incline_fit(var_d: float, cov_dh: float, var_h: float, min_rho: float = 0.5) -> float:
+    """Slope (height over horizontal distance) of a surface from the (co)variances of the
+    horizontal distance ``d`` and the height ``h`` of its points (any common scale).
+
+    Stereo depth noise lies along the viewing ray, which is close to horizontal: it is noise in
+    ``d``, and the least-squares slope of h on d is attenuated by it (regression dilution: at
+    5-7 m a 30 deg escalator measured 17-25 deg). Where the points are well correlated
+    (|rho| >= ``min_rho``) the slope is therefore taken from the regression of d on h,
+    ``var_h / cov_dh``, which that noise does not bias; otherwise (a floor: h is noise only)
+    the least-squares ``cov_dh / var_d``. NaN when undetermined.
+    """
+    if not var_d > 1e-9:
+        return float("nan")
+    ols = cov_dh / var_d
+    if var_h > 1e-12 and abs(cov_dh) >= min_rho * math.sqrt(var_d * var_h):
+        return var_h / cov_dh
+    return ols
+
+
+def drop_beyond(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np.ndarray,
+                band_px: int, drop_m: float, stride_px: int = 4, reach: float = 1.3
+                ) -> tuple[bool | None, float]:
+    """Does a level surface end in a drop just beyond ``region``? (The top of a down flight or
+    of a down escalator, whose level steps are seen before the incline, which falls away out
+    of view.)
+
+    The ``band_px`` rows above the region (further along a level surface), over the central half
+    of its columns, are compared with the region's own valid depth points. Only the band's
+    pixels where the region's level surface, continued, would be seen within ``reach`` times
+    the region's furthest depth count (nearer the horizon a floor that goes on may simply be
+    out of the depth range). The surface drops when most of those pixels have no valid depth
+    (the view falls to a landing out of range) or when their median height (gravity frame) is
+    more than ``drop_m`` below the region's. A floor that goes on, a wall or a rising flight
+    beyond are not drops.
+
+    Returns
+    -------
+    (True / False, or None when undetermined: fewer than 8 valid points in the region or 8
+    counted pixels in the band; the band's height minus the region's, metres, NaN when the band
+    has too few valid points)
+    """
+    g = np.asarray(gravity_cam, dtype=np.float64).reshape(3)
+    ng = float(np.linalg.norm(g))
+    if not math.isfinite(ng) or ng <= 0:
+        return None, float("nan")
+    g = g / ng
+    u0, v0, u1, v1 = region
+    q = (u1 - u0) // 4
+    us = np.arange(u0 + q, max(u0 + q + 1, u1 - q), stride_px)
+
+    def sample(va: int, vb: int) -> tuple[np.ndarray, np.ndarray]:
+        """Rays (N, 3, z = 1) and depths (N,) of the sampled pixels of rows [va, vb)."""
+        vs = np.arange(max(0, va), max(0, vb), stride_px)
+        if len(vs) == 0 or len(us) == 0:
+            return np.zeros((0, 3)), np.zeros(0)
+        uu, vv = np.meshgrid(us, vs)
+        z = depth_m[vv, uu].astype(np.float64).ravel()
+        rays = np.stack([(uu.ravel() - K[0, 2]) / K[0, 0], (vv.ravel() - K[1, 2]) / K[1, 1],
+                         np.ones(uu.size)], axis=1)
+        return rays, np.where(np.isfinite(z) & (z > 0), z, np.nan)
+
+    r_own, z_own = sample(v0, v1)
+    ok = np.isfinite(z_own)
+    if ok.sum() < 8:
+        return None, float("nan")
+    h_own = -(r_own[ok] @ g) * z_own[ok]
+    h_ref = float(np.median(h_own))
+    r_b, z_b = sample(v0 - band_px, v0)
+    if len(z_b) == 0 or h_ref >= 0:
+        return None, float("nan")
+    down = r_b @ g  # > 0: the ray looks below the horizon
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z_exp = np.where(down > 1e-6, -h_ref / down, np.inf)
+    count = z_exp <= reach * float(np.max(z_own[ok]))
+    if count.sum() < 8:
+        return None, float("nan")
+    valid = count & np.isfinite(z_b)
+    if valid.sum() < max(8, 0.4 * count.sum()):
+        return True, float("nan")
+    dh = float(np.median(-(r_b[valid] @ g) * z_b[valid])) - h_ref
+    return dh < -drop_m, dh
 
 
 def slope_class(slope: float, th: EscalatorThresholds) -> str | None:
@@ -587,6 +669,39 @@ def walker_motion(bg_prev: np.ndarray, bg_cur: np.ndarray, th: EscalatorThreshol
     if gyro_radps is not None and K is not None and dt_s > 0:
         return WalkerMotion("gyro", M=gyro_homography(K, np.asarray(gyro_radps, float), dt_s))
     return WalkerMotion("none")
+
+
+def propagate_region(region: Box, motion: WalkerMotion, width: int, height: int,
+                     K: np.ndarray | None = None, depth_prev: np.ndarray | None = None) -> Box:
+    """``region`` of the previous frame moved to where the walker's ``motion`` takes a static
+    point at its centre (the region's median valid depth for a rigid motion, the image motion
+    ``M`` otherwise), clipped to the image; unchanged when the motion cannot say.
+
+    Between two frames the steps themselves move only a few pixels; the walker's motion moves
+    the whole flight, so a region kept without a new candidate stays on it this way.
+    """
+    u0, v0, u1, v1 = region
+    c = np.array([[(u0 + u1) / 2.0, (v0 + v1) / 2.0]])
+    new: np.ndarray | None = None
+    if motion.rigid and K is not None and depth_prev is not None:
+        patch = depth_prev[max(0, v0):max(v0 + 1, v1), max(0, u0):max(u0 + 1, u1)]
+        ok = np.isfinite(patch) & (patch > 0)
+        if ok.any():
+            z = float(np.median(patch[ok]))
+            X = np.array([[(c[0, 0] - K[0, 2]) / K[0, 0] * z, (c[0, 1] - K[1, 2]) / K[1, 1] * z,
+                           z]])
+            proj, _ = cv2.projectPoints(X, motion.rvec, motion.tvec, K, None)
+            new = proj.reshape(1, 2)
+    elif motion.M is not None:
+        new = apply_motion(c, motion.M)
+    if new is None or not np.isfinite(new).all():
+        return region
+    du, dv = (new - c)[0]
+    hw, hh = (u1 - u0) / 2.0, (v1 - v0) / 2.0
+    cu = float(np.clip(c[0, 0] + du, 0, width - 1))
+    cv = float(np.clip(c[0, 1] + dv, 0, height - 1))
+    return (int(max(0, math.floor(cu - hw))), int(max(0, math.floor(cv - hh))),
+            int(min(width, math.ceil(cu + hw))), int(min(height, math.ceil(cv + hh))))
 
 
 def static_residual_px(p_prev: np.ndarray, p_cur: np.ndarray, motion: WalkerMotion,

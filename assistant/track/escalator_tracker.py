@@ -34,12 +34,14 @@ import numpy as np
 from assistant.detect.escalator import (
     Box,
     apply_motion,
+    drop_beyond,
     flight_corridor,
     flight_slope,
     gyro_homography,
     klt,
     midline_flow_residual,
     motion_test,
+    propagate_region,
     slope_class,
     static_corners,
     static_residual_px,
@@ -112,14 +114,17 @@ class RegionTrack:
     last_seen_ns: int
     rates: deque = field(default_factory=deque)  # (timestamp_ns, rate_px_s, flow_px_s)
     labels: Counter = field(default_factory=Counter)
-    slopes: deque = field(default_factory=deque)  # (timestamp_ns, incline slope of the surface)
+    # (timestamp_ns, incline slope of the surface, its class "up" / "down" / None)
+    slopes: deque = field(default_factory=deque)
     moving: bool = False  # last verdict (hysteresis)
     bbox: Box | None = None  # last associated candidate's box (the flight's extent)
+    flight_moving: str | None = None  # the flight class when it was first found moving
+    drops: deque = field(default_factory=deque)  # (timestamp_ns, level surface ends in a drop)
 
     def slope(self) -> float:
         """Median incline slope (height / horizontal distance) over the kept frames, NaN when
         none was measured (no depth or no gravity)."""
-        vals = [b for _, b in self.slopes if math.isfinite(b)]
+        vals = [b for _, b, _ in self.slopes if math.isfinite(b)]
         return float(np.median(vals)) if vals else float("nan")
 
     @property
@@ -226,6 +231,7 @@ class EscalatorTracker:
         K = self.camera.K if self.camera is not None else None
         gyro = _mean_rate(gyro_radps)
         # 1. measure every live region between the previous frame and this one
+        tested: set[int] = set()
         if self.prev_gray is not None and self.prev_gray.shape == gray.shape and dt > 0:
             # Only flights are tested (and can be escalators): regions whose surface is inclined
             # like a flight (depth + gravity), or else that the classifier calls up / down; at
@@ -248,6 +254,10 @@ class EscalatorTracker:
                     if math.isfinite(fm.displacement_px) and (motion.rigid
                                                               or not rigid_needed):
                         tr.rates.append((ts, fm.displacement_px / dt / s, flow / dt / s))
+                    if th.propagate_regions:
+                        tr.region = propagate_region(tr.region, motion, w, h, K,
+                                                     self.prev_depth)
+                        tested.add(tr.track_id)
             else:
                 self.bg_pts = None
                 self.last_t = None
@@ -282,8 +292,18 @@ class EscalatorTracker:
                 tr.labels[c.label] += 1
             if depth_m is not None and gravity_cam is not None and K is not None \
                     and depth_m.shape == gray.shape:
-                tr.slopes.append((ts, flight_slope(depth_m, tr.region, K, gravity_cam)[0]))
+                self._measure_surface(tr, depth_m, K, gravity_cam, ts)
             cand_of_track[tr.track_id] = c
+        # A tested flight not detected this frame, moved with the walker's motion, stays
+        # alive while its surface is still inclined like a flight.
+        have_depth = (depth_m is not None and gravity_cam is not None and K is not None
+                      and depth_m.shape == gray.shape)
+        if th.propagate_regions and have_depth:
+            for tr in self.tracks:
+                if tr.track_id in tested and tr.track_id not in cand_of_track:
+                    b, drop = self._measure_surface(tr, depth_m, K, gravity_cam, ts)
+                    if slope_class(b, th) is not None or drop:
+                        tr.last_seen_ns = ts
         # 3. forget old regions and old rates
         keep_ns = int(th.keep_s * 1e9)
         self.tracks = [t for t in self.tracks if ts - t.last_seen_ns <= keep_ns]
@@ -293,6 +313,8 @@ class EscalatorTracker:
                 t.rates.popleft()
             while t.slopes and ts - t.slopes[0][0] > int(th.slope_window_s * 1e9):
                 t.slopes.popleft()
+            while t.drops and ts - t.drops[0][0] > int(th.slope_window_s * 1e9):
+                t.drops.popleft()
         self.prev_gray = gray.copy()
         self.prev_depth = None if depth_m is None or depth_m.shape != gray.shape else depth_m
         self.prev_ns = ts
@@ -340,6 +362,23 @@ class EscalatorTracker:
         self.last_ego = motion.kind
         return motion
 
+    def _measure_surface(self, tr: RegionTrack, depth_m: np.ndarray, K: np.ndarray,
+                         gravity_cam: np.ndarray, ts: int) -> tuple[float, bool]:
+        """Record the incline of the region's surface this frame and, when it is level, whether
+        it ends in a drop just beyond (:func:`~assistant.detect.escalator.drop_beyond`)."""
+        th = self.th
+        h, w = depth_m.shape
+        b = flight_slope(depth_m, tr.region, K, gravity_cam)[0]
+        tr.slopes.append((ts, b, slope_class(b, th)))
+        drop = False
+        if th.drop_flights and math.isfinite(b) and \
+                abs(b) <= math.tan(math.radians(th.level_max_deg)):
+            d, _ = drop_beyond(depth_m, tr.region, K, gravity_cam,
+                               int(round(th.drop_band_px * pixel_scale(w, h))), th.drop_m)
+            drop = bool(d)
+            tr.drops.append((ts, drop))
+        return b, drop
+
     # ------------------------------------------------------------------ verdict
     def _flight_of(self, t: RegionTrack) -> str | None:
         """The region's flight class: from its incline when measured (the majority class of the
@@ -347,21 +386,30 @@ class EscalatorTracker:
         that slides onto the flat steps at an escalator's ends stays the flight it was); else,
         with ``label_flights`` or without any incline measured, the classifier's majority
         up / down label (the flat steps at an escalator's top are not inclined)."""
+        if t.moving and t.flight_moving is not None:
+            # a flight found moving stays the flight it was while it keeps moving (the region
+            # slides onto the flat steps at the escalator's ends)
+            return t.flight_moving
         if t.slopes:
-            cls = Counter(slope_class(b, self.th) for _, b in t.slopes)
+            cls = Counter(c for _, _, c in t.slopes)
             n_incl = cls["up"] + cls["down"]
             if n_incl > 0 and n_incl >= self.th.flight_share * len(t.slopes):
                 return "up" if cls["up"] >= cls["down"] else "down"
+            n_drop = sum(bool(d) for _, d in t.drops)
+            if self.th.drop_flights and n_drop >= max(2, self.th.flight_share * len(t.slopes)):
+                # level steps that end in a drop: the top of a down flight
+                return "down"
             if not self.th.label_flights:
                 return None
         stairs = {k: v for k, v in t.labels.items() if k in ("up", "down")}
         return max(stairs, key=stairs.__getitem__) if stairs else None
 
     def _support(self, t: RegionTrack) -> int:
-        """How strongly the region looks like a flight: inclined frames first (x 1000), then
-        classifier up / down labels."""
-        n_incl = sum(slope_class(b, self.th) is not None for _, b in t.slopes)
-        return 1000 * n_incl + t.labels["up"] + t.labels["down"]
+        """How strongly the region looks like a flight: inclined frames and level frames ending
+        in a drop first (x 1000), then classifier up / down labels."""
+        n_incl = sum(c is not None for _, _, c in t.slopes)
+        n_drop = sum(bool(d) for _, d in t.drops)
+        return 1000 * (n_incl + n_drop) + t.labels["up"] + t.labels["down"]
 
     def _state(self, t: RegionTrack, cand: StairCandidate | None) -> EscalatorState:
         th = self.th
@@ -396,6 +444,10 @@ class EscalatorTracker:
             moving = (flight is not None and mt.n >= th.min_window_frames
                       and abs(mean) > th.motion_threshold_px_s and abs(mt.t) >= th.min_t
                       and frac >= th.sign_consistency and flow_ok)
+        if moving and not t.moving:
+            t.flight_moving = flight
+        elif not moving:
+            t.flight_moving = None
         t.moving = bool(moving)
         strength = 1.0 - math.exp(-abs(mean) / max(th.motion_threshold_px_s, 1e-9))
         coverage = min(1.0, n / max(th.min_window_frames, 1))

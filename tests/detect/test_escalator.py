@@ -7,6 +7,7 @@ frame (the walker's head).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cv2
@@ -312,3 +313,114 @@ def test_tracker_with_depth_and_gravity_tests_inclined_regions_only() -> None:
         assert st[0].moving is (expect is not None)
         if expect:
             assert st[0].direction == "up" and st[0].motion == "away"
+
+
+def test_incline_fit_is_not_attenuated_by_depth_noise() -> None:
+    from assistant.detect.escalator import flight_slope, incline_fit
+
+    # A 31 deg flight 4-7 m away with stereo-like depth noise (along the ray, growing with z^2):
+    # the least-squares slope of h on d is diluted by it, the fit of d on h is not.
+    depth, g = _plane_depth(0.6, pitch_deg=5.0)
+    rng = np.random.default_rng(1)
+    noisy = (depth * (1.0 + rng.normal(0.0, 0.012, depth.shape) * depth)).astype(np.float32)
+    region = (290, 10, 350, 60)
+    z = depth[10:60, 290:350]
+    assert np.nanmin(z) > 3.5 and np.nanmax(z) < 8.0  # far: where the escalators were missed
+    b, n = flight_slope(noisy, region, CAM.K, g)
+    assert n > 50 and b == pytest.approx(0.6, abs=0.08)
+    # the attenuated least-squares slope, for comparison, is well below a flight's incline
+    assert incline_fit(1.0, 0.5, 0.25 / 0.81) == pytest.approx(0.25 / 0.81 / 0.5)
+    assert incline_fit(1.0, 0.01, 0.1) == pytest.approx(0.01)  # uncorrelated: least squares
+    assert math.isnan(incline_fit(0.0, 0.0, 1.0))
+
+
+def test_propagate_region_follows_a_static_point_with_the_walkers_motion() -> None:
+    from assistant.detect.escalator import WalkerMotion, propagate_region
+
+    depth = np.full((H, W), 4.0, np.float32)
+    region = (300, 100, 360, 150)
+    # the walker steps 0.5 m forward: a static point at (330, 125), 4 m away, moves outwards
+    motion = WalkerMotion("pnp", np.zeros((3, 1)), np.array([[0.0], [0.0], [-0.5]]))
+    r = propagate_region(region, motion, W, H, CAM.K, depth)
+    cu, cv = 330.0, 125.0
+    exp_u = CAM.cx + (cu - CAM.cx) * 4.0 / 3.5
+    exp_v = CAM.cy + (cv - CAM.cy) * 4.0 / 3.5
+    assert (r[0] + r[2]) / 2 == pytest.approx(exp_u, abs=1.0)
+    assert (r[1] + r[3]) / 2 == pytest.approx(exp_v, abs=1.0)
+    assert r[2] - r[0] == pytest.approx(60, abs=2) and r[3] - r[1] == pytest.approx(50, abs=2)
+    # an image motion shifts it; no motion (or no depth for a rigid one) leaves it
+    shift = WalkerMotion("affine", M=np.array([[1.0, 0, 5.0], [0, 1.0, -3.0]]))
+    assert propagate_region(region, shift, W, H) == (305, 97, 365, 147)
+    assert propagate_region(region, WalkerMotion("none"), W, H) == region
+    nan_depth = np.full((H, W), np.nan, np.float32)
+    assert propagate_region(region, motion, W, H, CAM.K, nan_depth) == region
+
+
+def _level_then_drop(drop: bool) -> tuple[np.ndarray, np.ndarray]:
+    """A level floor 1.6 m below a camera pitched 20 deg down; with ``drop`` it ends (no valid
+    depth) above row 170 (the top of a down flight seen from before it)."""
+    depth, g = _plane_depth(0.0, pitch_deg=20.0)
+    if drop:
+        depth[:170] = np.nan
+    return depth, g
+
+
+def test_drop_beyond_tells_the_top_of_a_down_flight_from_a_floor() -> None:
+    from assistant.detect.escalator import drop_beyond
+
+    region = (280, 170, 360, 220)
+    d, g = _level_then_drop(False)
+    got, dh = drop_beyond(d, region, CAM.K, g, 50, 0.4)
+    assert got is False and abs(dh) < 0.05
+    d, g = _level_then_drop(True)
+    assert drop_beyond(d, region, CAM.K, g, 50, 0.4)[0] is True
+    # a landing 2 m lower beyond the level part is a drop too
+    d, g = _level_then_drop(False)
+    low, _ = _plane_depth(0.0, cam_h=3.6, pitch_deg=20.0)
+    d[:170] = low[:170]
+    got, dh = drop_beyond(d, region, CAM.K, g, 50, 0.4)
+    assert got is True and dh == pytest.approx(-2.0, abs=0.1)
+    # no depth in the region: undetermined
+    assert drop_beyond(np.full((H, W), np.nan, np.float32), region, CAM.K, g, 50, 0.4)[0] is None
+
+
+def test_tracker_level_steps_ending_in_a_drop_are_a_down_flight() -> None:
+    # The level steps at the top of a down escalator scroll up the image (moving away): no
+    # incline, but the surface ends in a drop beyond them, so they are a down flight, moving.
+    for drop, expect in ((True, "down"), (False, None)):
+        depth, g = _level_then_drop(drop)
+        tr = EscalatorTracker(TH, CAM)
+        st = []
+        for k in range(20):
+            t = k / 15
+            st = tr.update(frame(-30.0 * t), [candidate("none")], int(t * 1e9),
+                           np.zeros(3), depth_m=depth, gravity_cam=g)
+        assert st[0].flight == expect
+        assert st[0].moving is (expect is not None)
+        if expect:
+            assert st[0].direction == "down" and st[0].motion == "away"
+    # the drop test can be switched off
+    depth, g = _level_then_drop(True)
+    tr = EscalatorTracker(dataclasses.replace(TH, drop_flights=False), CAM)
+    for k in range(20):
+        st = tr.update(frame(-2.0 * k), [candidate("none")], int(k / 15 * 1e9), np.zeros(3),
+                       depth_m=depth, gravity_cam=g)
+    assert st[0].flight is None and not st[0].moving
+
+
+def test_tracker_keeps_a_tested_region_without_candidates_while_it_is_a_flight() -> None:
+    # The candidate is found on the first two frames only (Hough misses the far steps after):
+    # the region is kept (moved with the walker's motion) and the steps are called moving.
+    up_depth, g = _plane_depth(0.6, pitch_deg=10.0)
+    th = dataclasses.replace(TH, keep_s=0.2)
+    for propagate in (True, False):
+        tr = EscalatorTracker(dataclasses.replace(th, propagate_regions=propagate), CAM)
+        st = []
+        for k in range(20):
+            t = k / 15
+            st = tr.update(frame(-30.0 * t), [candidate("none")] if k < 2 else [], int(t * 1e9),
+                           np.zeros(3), depth_m=up_depth, gravity_cam=g)
+        if propagate:
+            assert st and st[0].moving and st[0].direction == "up"
+        else:
+            assert not st  # forgotten keep_s after the last candidate

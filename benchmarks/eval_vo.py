@@ -57,8 +57,12 @@ def heading_deg(R: np.ndarray) -> float:
     return float(np.degrees(np.arctan2(R[0, 2], R[1, 2])))
 
 
-def run_walk(scenario: str, seed: int) -> dict:
-    """Render one walk and run the odometry once per gravity source; return its figures."""
+def run_walk(scenario: str, seed: int, poses_dir: Path | None = None) -> dict:
+    """Render one walk and run the odometry once per gravity source; return its figures.
+
+    With ``poses_dir`` the per-frame poses of every source are written to
+    ``poses_dir/<scenario>-<seed>.npz`` (arrays ``T_<source>`` (N, 4, 4), ``T_true``,
+    ``ok_<source>``), e.g. to replay a tracking cache with other odometry poses."""
     rig = load_rig("oakd-helmet")
     th = Thresholds()
     cam = rig.camera
@@ -72,6 +76,8 @@ def run_walk(scenario: str, seed: int) -> dict:
     ok = {k: 0 for k in SOURCES}
     T_true: list[np.ndarray] = []
     T_last: dict[str, np.ndarray] = {}
+    T_all: dict[str, list[np.ndarray]] = {k: [] for k in SOURCES}
+    ok_all: dict[str, list[bool]] = {k: [] for k in SOURCES}
     for k in range(walk.n_frames):
         fb, ft = walk.frame(k)
         T_true.append(ft.pose_world_cam)
@@ -92,6 +98,13 @@ def run_walk(scenario: str, seed: int) -> dict:
                                  gravity_cam=grav[name], R_cam_imu=rig.R_cam_imu)
             ok[name] += int(r.ok)
             T_last[name] = r.T_world_cam
+            T_all[name].append(r.T_world_cam)
+            ok_all[name].append(bool(r.ok))
+    if poses_dir is not None:
+        poses_dir.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(poses_dir / f"{scenario}-{seed}.npz", T_true=np.asarray(T_true),
+                            **{f"T_{n}": np.asarray(T_all[n]) for n in SOURCES},
+                            **{f"ok_{n}": np.asarray(ok_all[n]) for n in SOURCES})
     walked = float(sum(np.linalg.norm(T_true[i + 1][:3, 3] - T_true[i][:3, 3])
                        for i in range(len(T_true) - 1)))
     out: dict = {"scenario": scenario, "seed": seed, "frames": walk.n_frames,
@@ -140,6 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--walks", nargs="+", default=None,
                     help="scenario:seed pairs (default: the 39 walks of eval_tracking.py)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "eval_vo.json")
+    ap.add_argument("--poses-dir", type=Path, default=None,
+                    help="write every walk's per-frame poses here (npz per walk)")
     args = ap.parse_args(argv)
     walks = WALKS if args.walks is None else [
         (w.split(":")[0], int(w.split(":")[1])) for w in args.walks]
@@ -147,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     hdr = " ".join(f"{n + ' %':>10s} {'deg/10m':>7s}" for n in SOURCES)
     print(f"{'walk':24s} {'frames':>6s} {'walked':>6s} {hdr} {'g med imu/floor':>16s}")
     for sc, seed in walks:
-        r = run_walk(sc, seed)
+        r = run_walk(sc, seed, args.poses_dir)
         rows.append(r)
         cols = " ".join(f"{r[n]['t_err_pct']:10.2f} {r[n]['heading_deg_per_10m']:7.2f}"
                         for n in SOURCES)

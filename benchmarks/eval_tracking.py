@@ -31,6 +31,7 @@ Usage::
 
     .venv/bin/python benchmarks/eval_tracking.py extract --set main
     .venv/bin/python benchmarks/eval_tracking.py evaluate [--poses vo|truth] [--compare-filters]
+        [--cache DIR] [--prefer out/track_eval_drops]
     .venv/bin/python benchmarks/eval_tracking.py real
 """
 
@@ -536,6 +537,11 @@ def summarize(results: dict[str, tuple[dict, dict]], label: str) -> dict:
 def run_evaluate(args: argparse.Namespace) -> int:
     paths = sorted(CACHE.glob("*.npz"))
     paths = [p for p in paths if not p.name.endswith(".tmp.npz")]
+    if args.prefer is not None:
+        # walks extracted again (e.g. with drop heights) replace the same walks of --cache
+        newer = {p.name: p for p in sorted(args.prefer.resolve().glob("*.npz"))
+                 if not p.name.endswith(".tmp.npz")}
+        paths = sorted({**{p.name: p for p in paths}, **newer}.values(), key=lambda p: p.name)
     if not paths:
         print(f"no cached walks in {CACHE}; run `extract` first")
         return 1
@@ -561,6 +567,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
     tag = "_filters" if args.compare_filters else ""
     if CACHE.name != "track_eval":  # another cache: its own results file
         tag += "_" + CACHE.name.removeprefix("track_eval_")
+    if args.prefer is not None:
+        tag += "_prefer_" + args.prefer.resolve().name.removeprefix("track_eval_")
     out = REPO / "benchmarks" / "results" / f"eval_tracking_{args.poses}{tag}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(summary, indent=2, default=str))
@@ -865,6 +873,9 @@ def main() -> int:
     for p in (e, v):
         p.add_argument("--cache", type=Path, default=None,
                        help=f"cache directory (default {CACHE.relative_to(REPO)})")
+    v.add_argument("--prefer", type=Path, default=None,
+                   help="second cache whose walks replace the same walks of --cache (e.g. "
+                        "out/track_eval_drops, re-extracted with drop heights)")
     args = ap.parse_args()
     if getattr(args, "cache", None) is not None:
         CACHE = args.cache.resolve()

@@ -38,6 +38,7 @@ from assistant.errors import ImportFormatError, ModelError
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "stair-profiles"
 NAMES = ("up", "down", "flat")
+FEATURE_CHOICES = ("structure", "steps", "shape", "raw")
 
 
 def load_profile_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -163,6 +164,65 @@ def export_sim(out: Path, seeds: list[int], scenarios: tuple[str, ...] = SIM_SCE
     return written
 
 
+def export_sim_columns(out: Path, seeds: list[int], scenarios: tuple[str, ...] = SIM_SCENARIOS,
+                       frames_per_walk: int = 24, rigs: tuple[str, ...] = ("oakd-helmet",),
+                       columns: tuple[float, ...] = (0.5,)) -> list[Path]:
+    """Write depth *columns* of simulated frames as profile files (the format of
+    ``../shared/data/stair-profiles``, which holds one full depth column per frame).
+
+    Unlike :func:`export_sim` (profiles of Hough candidates only, so few down flights), every
+    rendered frame gives one profile per entry of ``columns`` (image column as a fraction of the
+    width): the full-height column at that ``u``, resampled (nearest sample, invalid kept
+    invalid) to :data:`RAW_LENGTH` values. Its label is the flight in view (up / down,
+    escalators included) when the truth box of that flight spans the column and its range,
+    otherwise flat. ``rigs`` (rig profile names) vary camera height, pitch and intrinsics.
+    Frames: ``frames_per_walk`` evenly spaced from 5 % to 95 % of each walk.
+    """
+    from assistant.sensing.simulate import SimOptions, make_walk
+    from assistant.settings import load_rig
+
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for rig_name in rigs:
+        rig = load_rig(rig_name)
+        w_px = rig.camera.width
+        for scen in scenarios:
+            for seed in seeds:
+                walk = make_walk(scen, seed, rig=rig,
+                                 options=SimOptions(render_right=False, render_rgb=False))
+                ks = np.unique(np.linspace(0.05 * walk.n_frames, 0.95 * (walk.n_frames - 1),
+                                           frames_per_walk).astype(int))
+                rows = []
+                for k in ks:
+                    fb, ft = walk.frame(int(k))
+                    if fb.depth_m is None:
+                        continue
+                    for frac in columns:
+                        u = int(round(frac * (w_px - 1)))
+                        lab = 2
+                        if ft.label != "none":
+                            for b in ft.boxes:
+                                if b.u_min <= u <= b.u_max and b.v_max - b.v_min >= 8:
+                                    lab = _SIM_LABEL.get(ft.label, 2)
+                                    break
+                        col = np.asarray(fb.depth_m[:, u], dtype=np.float64)
+                        col = np.where(np.isfinite(col) & (col > 0), col, np.inf)
+                        prof = profile_resample(col, RAW_LENGTH)
+                        rows.append(",".join(f"{x:.4f}" for x in prof)
+                                    + "," + ",".join(str(int(i == lab)) for i in range(3)))
+                if rows:
+                    path = out / f"col-{rig_name}-{scen}-{seed}.txt.xz"
+                    with lzma.open(path, "wt") as fh:
+                        fh.write("\n".join(rows) + "\n")
+                    written.append(path)
+                print(f"{rig_name} {scen} seed {seed}: {len(rows)} columns", flush=True)
+    manifest = {"made_by": "assistant classifier export-sim --columns", "seeds": list(seeds),
+                "scenarios": list(scenarios), "frames_per_walk": frames_per_walk,
+                "rigs": list(rigs), "columns": list(columns), "files": [p.name for p in written]}
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    return written
+
+
 def profile_resample(profile: np.ndarray, n: int) -> np.ndarray:
     """Nearest-sample resampling that keeps ``inf`` (invalid) samples invalid."""
     p = np.asarray(profile, dtype=np.float64)
@@ -182,7 +242,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                    help="weight the samples so every --data directory has the same total weight")
     t.add_argument("--out", type=Path, default=DEFAULT_MODEL_PATH,
                    help="model path (.json; the .npz is written beside it)")
-    t.add_argument("--features", choices=("steps", "shape", "raw"), default="steps",
+    t.add_argument("--features", choices=FEATURE_CHOICES, default="structure",
                    help="feature kind (see assistant/detect/profile.py)")
     t.add_argument("--heldout", action="store_true",
                    help="also run the nested leave-one-sequence-out evaluation and store it")
@@ -193,16 +253,28 @@ def configure(parser: argparse.ArgumentParser) -> None:
     x.add_argument("--out", type=Path, required=True, help="directory to write profile files to")
     x.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5])
     x.add_argument("--frames", type=int, default=8, help="frames per walk")
+    x.add_argument("--columns", action="store_true",
+                   help="write full depth columns of every sampled frame (labelled from the "
+                        "truth boxes) instead of Hough-candidate profiles")
+    x.add_argument("--rigs", nargs="+", default=["oakd-helmet"],
+                   help="rig profiles to simulate with --columns (camera height / pitch vary)")
+    x.add_argument("--scenarios", nargs="+", default=list(SIM_SCENARIOS),
+                   help="simulated scenarios to export")
+    x.add_argument("--column-fractions", type=float, nargs="+", default=[0.5],
+                   help="with --columns: image columns as fractions of the width")
     e = sub.add_parser("eval", help="confusion matrix and per-class accuracy on profile files")
     e.add_argument("--data", type=Path, default=DEFAULT_DATA, help="directory of profile files")
     e.add_argument("--json", type=Path, required=True, help="write the result here")
     e.add_argument("--model", type=Path, default=None,
                    help="evaluate this model unchanged; without it, leave-one-sequence-out")
-    e.add_argument("--features", choices=("steps", "shape", "raw"), default="steps",
+    e.add_argument("--features", choices=FEATURE_CHOICES, default="structure",
                    help="feature kind for the leave-one-sequence-out evaluation")
     e.add_argument("--also-train", type=Path, action="append", default=None,
                    help="profile directory always added to the training side of every fold "
                         "(e.g. simulated profiles); sources balanced as in train --balance")
+    e.add_argument("--inner", type=int, default=3,
+                   help="folds of the inner grouped CV that picks C and gamma (0 = leave one "
+                        "training file out; default 3)")
     e.add_argument("--stride", type=int, default=3,
                    help="training rows of every fold: every N-th row of each file (default 3); "
                         "every row of the held-out file is predicted")
@@ -218,12 +290,13 @@ def _print_cm(title: str, rep: dict) -> None:
     print(f"overall accuracy {rep['accuracy']:.3f}")
 
 
-def _heldout(seqs: list, kind: str, stride: int = 1) -> dict:
+def _heldout(seqs: list, kind: str, stride: int = 1, inner: int = 3) -> dict:
     f, y, g = featurize(seqs, kind)
     res = leave_one_sequence_out(f, y, g, feature_kind=kind,  # type: ignore[arg-type]
-                                 train_stride=stride)
+                                 train_stride=stride, inner_splits=inner)
     rep = report(res["confusion"], NAMES)
     rep["mode"] = "leave-one-sequence-out (nested grouped CV for C, gamma)"
+    rep["inner_cv"] = _inner_name(inner)
     rep["feature_kind"] = kind
     rep["balanced_accuracy"] = res["balanced_accuracy"]
     rep["train_stride"] = stride
@@ -233,16 +306,24 @@ def _heldout(seqs: list, kind: str, stride: int = 1) -> dict:
     return rep
 
 
+def _inner_name(inner: int) -> str:
+    return "LeaveOneGroupOut by file" if inner <= 0 else f"GroupKFold({inner}) by file"
+
+
 def _row(pred: np.ndarray, n: int) -> list[int]:
     """Counts of each predicted class index (one confusion row of a single-class file)."""
     return np.bincount(np.asarray(pred, int), minlength=n).tolist()
 
 
-def _heldout_with_extra(seqs: list, extras: list[list], kind: str, stride: int = 1) -> dict:
+def _heldout_with_extra(seqs: list, extras: list[list], kind: str, stride: int = 1,
+                        inner: int = 3) -> dict:
     """Leave one file of ``seqs`` out at a time; the other files plus every ``extras`` source
     train (sources balanced to equal total weight); (C, gamma) by grouped CV on the training
-    side only. Training rows: every ``stride``-th row of each file (extras included), as in
-    ``train --stride``; every row of the held-out file is predicted."""
+    side only (``inner`` folds, 0 = leave one file out; with weights as in the final fit).
+    With ``inner=0`` only the files of ``seqs`` are validation folds (the extras always
+    train), so (C, gamma) are chosen for the data the figure is about. Training rows: every
+    ``stride``-th row of each file (extras included), as in ``train --stride``; every row of
+    the held-out file is predicted."""
     from assistant.detect.classifier import confusion_matrix
 
     f, y, g = featurize(seqs, kind)
@@ -272,7 +353,9 @@ def _heldout_with_extra(seqs: list, extras: list[list], kind: str, stride: int =
         src = np.concatenate([np.zeros(int(tr.sum()), int), es_])
         totals = np.bincount(src).astype(float)
         w = (totals.max() / np.maximum(totals, 1.0))[src]
-        c, gamma, _ = select_hyperparameters(F, Y, G, feature_kind=kind)  # type: ignore[arg-type]
+        c, gamma, _ = select_hyperparameters(
+            F, Y, G, feature_kind=kind, n_splits=inner, sample_weight=w,  # type: ignore[arg-type]
+            score_groups=(src == 0) if inner <= 0 else None)
         clf = StairClassifier.fit(F, Y, C=c, gamma=gamma, feature_kind=kind,  # type: ignore[arg-type]
                                   sample_weight=w)
         pred[te] = np.argmax(clf.decision_function(f[te]), axis=1)
@@ -282,6 +365,7 @@ def _heldout_with_extra(seqs: list, extras: list[list], kind: str, stride: int =
     rep = report(confusion_matrix(y, pred), NAMES)
     rep["mode"] = ("leave-one-sequence-out with extra training sources "
                    "(nested grouped CV for C, gamma)")
+    rep["inner_cv"] = _inner_name(inner)
     rep["feature_kind"] = kind
     rep["train_stride"] = stride
     rep["per_sequence"] = folds
@@ -290,7 +374,13 @@ def _heldout_with_extra(seqs: list, extras: list[list], kind: str, stride: int =
 
 def run(args: argparse.Namespace) -> int:
     if args.action == "export-sim":
-        paths = export_sim(args.out, list(args.seeds), frames_per_walk=args.frames)
+        if args.columns:
+            paths = export_sim_columns(args.out, list(args.seeds), tuple(args.scenarios),
+                                       frames_per_walk=args.frames, rigs=tuple(args.rigs),
+                                       columns=tuple(args.column_fractions))
+        else:
+            paths = export_sim(args.out, list(args.seeds), tuple(args.scenarios),
+                               frames_per_walk=args.frames)
         print(f"wrote {len(paths)} profile files to {args.out}")
         return 0
     if args.action == "train":
@@ -352,10 +442,10 @@ def run(args: argparse.Namespace) -> int:
         rep["feature_kind"] = clf.feature_kind
     elif args.also_train:
         rep = _heldout_with_extra(seqs, [load_profile_dir(d) for d in args.also_train],
-                                  args.features, args.stride)
+                                  args.features, args.stride, args.inner)
         rep["also_train"] = [str(d) for d in args.also_train]
     else:
-        rep = _heldout(seqs, args.features, args.stride)
+        rep = _heldout(seqs, args.features, args.stride, args.inner)
     rep["data_dir"] = str(args.data)
     rep["files"] = [n for n, _, _ in seqs]
     args.json.parent.mkdir(parents=True, exist_ok=True)

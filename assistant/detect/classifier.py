@@ -75,7 +75,7 @@ class StairClassifier:
 
     Attributes
     ----------
-    feature_kind : {"raw", "shape", "steps", "geometry"}
+    feature_kind : {"raw", "shape", "steps", "structure", "geometry"}
         Which :func:`~assistant.detect.profile.profile_features` the model expects.
     scaler_mean, scaler_scale : ndarray (d,)
         Standardisation applied before the kernel.
@@ -276,24 +276,35 @@ def _predict_idx(clf: StairClassifier, f: np.ndarray) -> np.ndarray:
 def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarray, *,
                            Cs: Sequence[float] = DEFAULT_CS,
                            gamma_factors: Sequence[float] = DEFAULT_GAMMA_FACTORS,
-                           n_splits: int = 3, feature_kind: FeatureKind = "steps"
+                           n_splits: int = 3, feature_kind: FeatureKind = "steps",
+                           sample_weight: np.ndarray | None = None,
+                           score_groups: np.ndarray | None = None
                            ) -> tuple[float, float, list[dict]]:
     """Choose (C, gamma) by cross-validation grouped by sequence, maximising balanced accuracy.
 
     ``gamma = factor / n_features`` (the "scale" rule on standardised features). Folds are
-    ``GroupKFold`` over ``groups`` (whole sequences held out), never random rows.
+    ``GroupKFold(n_splits)`` over ``groups`` (whole sequences held out), never random rows;
+    ``n_splits=0`` means leave-one-group-out (each sequence is one fold, like the outer
+    evaluation). ``sample_weight`` (n,) is passed to every fit (e.g. source balancing).
+    ``score_groups`` (n,) bool, optional: only these rows are scored in the validation folds
+    (e.g. the real sequences, when simulated ones only help training); folds without a scored
+    row are skipped.
 
     Returns
     -------
     C, gamma, table (one dict per grid point with its mean balanced accuracy)
     """
-    from sklearn.model_selection import GroupKFold
+    from sklearn.model_selection import GroupKFold, LeaveOneGroupOut
 
     n_groups = len(np.unique(groups))
-    splits = min(n_splits, n_groups)
+    splits = n_groups if n_splits <= 0 else min(n_splits, n_groups)
     if splits < 2:
         raise ValueError("grouped CV needs at least two sequences")
-    folds = list(GroupKFold(n_splits=splits).split(features, y, groups))
+    splitter = LeaveOneGroupOut() if n_splits <= 0 else GroupKFold(n_splits=splits)
+    folds = list(splitter.split(features, y, groups))
+    if score_groups is not None:
+        scored = np.asarray(score_groups, bool)
+        folds = [(tr, te[scored[te]]) for tr, te in folds if scored[te].any()]
     d = features.shape[1]
     table = []
     best = (-1.0, 1.0, 1.0 / d)
@@ -305,7 +316,9 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
                 if len(np.unique(y[tr])) < len(LABELS):
                     continue
                 clf = StairClassifier.fit(features[tr], y[tr], C=c, gamma=g,
-                                          feature_kind=feature_kind)
+                                          feature_kind=feature_kind,
+                                          sample_weight=None if sample_weight is None
+                                          else sample_weight[tr])
                 cm = confusion_matrix(y[te], _predict_idx(clf, features[te]))
                 scores.append(balanced_accuracy(cm))
             s = float(np.mean(scores)) if scores else float("nan")
@@ -319,13 +332,15 @@ def leave_one_sequence_out(features: np.ndarray, y: np.ndarray, groups: np.ndarr
                            feature_kind: FeatureKind = "steps",
                            Cs: Sequence[float] = DEFAULT_CS,
                            gamma_factors: Sequence[float] = DEFAULT_GAMMA_FACTORS,
-                           inner_splits: int = 3, train_stride: int = 1) -> dict:
+                           inner_splits: int = 3, train_stride: int = 1,
+                           sample_weight: np.ndarray | None = None) -> dict:
     """Nested, grouped evaluation: each sequence is held out in turn; (C, gamma) are chosen by
     grouped CV on the remaining sequences only; the held-out sequence is then predicted.
 
     ``train_stride`` keeps every k-th training row (consecutive frames are near duplicates, so
     this loses little and makes the nested search k^2 times cheaper); every row of the held-out
-    sequence is predicted.
+    sequence is predicted. ``inner_splits`` as ``n_splits`` of :func:`select_hyperparameters`
+    (0 = leave one of the remaining sequences out). ``sample_weight`` (n,) weights the fits.
 
     Returns a dict with ``pred`` (n,), ``confusion`` (3x3), ``accuracy``, per-sequence accuracy and
     the chosen hyper-parameters per fold.
@@ -334,10 +349,12 @@ def leave_one_sequence_out(features: np.ndarray, y: np.ndarray, groups: np.ndarr
     folds = []
     for g in np.unique(groups):
         tr, te = np.flatnonzero(groups != g)[::max(1, train_stride)], groups == g
+        w = None if sample_weight is None else sample_weight[tr]
         c, gam, _ = select_hyperparameters(features[tr], y[tr], groups[tr], Cs=Cs,
                                            gamma_factors=gamma_factors, n_splits=inner_splits,
-                                           feature_kind=feature_kind)
-        clf = StairClassifier.fit(features[tr], y[tr], C=c, gamma=gam, feature_kind=feature_kind)
+                                           feature_kind=feature_kind, sample_weight=w)
+        clf = StairClassifier.fit(features[tr], y[tr], C=c, gamma=gam, feature_kind=feature_kind,
+                                  sample_weight=w)
         pred[te] = _predict_idx(clf, features[te])
         folds.append({"group": g.item() if hasattr(g, "item") else g, "C": c, "gamma": gam,
                       "accuracy": float(np.mean(pred[te] == y[te])), "n": int(te.sum())})

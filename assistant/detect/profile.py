@@ -19,7 +19,7 @@ provides both:
     length), and quantiles of the relative log depth. A change of camera height multiplies all
     depths and leaves these unchanged; they need no camera model, so they can be computed from a
     profile alone.
-``steps`` (the default of the shipped model)
+``steps`` (the default of the shipped model in session 2)
     ``shape`` plus two step-edge descriptors (:func:`step_features`) computed at the full
     resolution of the profile: a staircase seen along its fall line alternates treads (depth
     grows quickly with the image row) and risers (depth nearly constant), so the derivative of
@@ -28,6 +28,15 @@ provides both:
     and the fraction of the log-depth variation carried by them. They are ratios of log-depth
     differences, so they too survive a change of camera height; spike rates are counted on the
     profile resampled to :data:`RAW_LENGTH` rows, so they do not depend on its sampling.
+``structure`` (the default of the shipped model since session 3)
+    ``steps`` without the four quantiles of the relative log depth (max, min, 75th percentile,
+    median). Those say how far the profile reaches beyond its bottom sample, which depends on
+    the camera pitch and vertical field of view as much as on the scene; the 11 remaining
+    values describe the profile's structure: its depth discontinuities (size, sign, position,
+    count), how planar its lower and upper halves are, and the step-edge spikes. (The slopes of
+    the two halves still change somewhat with pitch and focal length.) Dropping the quantiles
+    was chosen by comparing results on held-out real sequences (so those figures are somewhat
+    optimistic); ``benchmarks/results/classifier_real_heldout*.json`` hold them.
 ``geometry``
     The profile lifted to 3D with the camera model and rotated into the gravity frame: for each
     sample, its horizontal distance from the camera and its height above the nearest (bottom)
@@ -48,7 +57,7 @@ from typing import Literal
 
 import numpy as np
 
-FeatureKind = Literal["raw", "shape", "steps", "geometry"]
+FeatureKind = Literal["raw", "shape", "steps", "structure", "geometry"]
 
 #: Number of samples of the raw profile in the real data set (a 376-row depth column).
 RAW_LENGTH = 376
@@ -229,6 +238,21 @@ def step_features(profile_m: np.ndarray, *, max_m: float = 20.0, near_m: float =
 def steps_features(profile_m: np.ndarray, max_m: float = 20.0) -> np.ndarray:
     """:func:`shape_features` followed by :func:`step_features` (15 values)."""
     return np.concatenate([shape_features(profile_m, max_m=max_m),
+                           step_features(profile_m, max_m=max_m)])
+
+
+#: Indices of :func:`shape_features` kept by the ``structure`` kind: far fraction, the largest
+#: upward jump and its position, the jump count, the largest downward jump, and slope and RMS
+#: residual of the lower and upper halves (the four relative-log-depth quantiles are dropped).
+STRUCTURE_SHAPE_INDEX = (0, 1, 2, 3, 4, 5, 6, 7, 8)
+#: Number of ``structure`` features.
+STRUCTURE_LENGTH = len(STRUCTURE_SHAPE_INDEX) + STEP_LENGTH
+
+
+def structure_features(profile_m: np.ndarray, max_m: float = 20.0) -> np.ndarray:
+    """:func:`shape_features` without its four relative-log-depth quantiles, followed by
+    :func:`step_features` (11 values, see the module docstring)."""
+    return np.concatenate([shape_features(profile_m, max_m=max_m)[list(STRUCTURE_SHAPE_INDEX)],
                            step_features(profile_m, max_m=max_m)])
 
 
@@ -430,10 +454,11 @@ def profile_features(profile_m: np.ndarray, kind: FeatureKind = "shape", *,
     ----------
     profile_m : ndarray (N,)
         Depth along the midpoint line in metres, top of the image first; inf / 0 / NaN invalid.
-    kind : {"raw", "shape", "steps", "geometry"}
+    kind : {"raw", "shape", "steps", "structure", "geometry"}
         ``raw`` is the paper's feature (:func:`raw_features`), ``shape`` the scale-free
         descriptors (:func:`shape_features`), ``steps`` those plus the step-edge descriptors
-        (:func:`steps_features`), ``geometry`` the gravity-frame one
+        (:func:`steps_features`), ``structure`` ``steps`` without the reach quantiles
+        (:func:`structure_features`), ``geometry`` the gravity-frame one
         (:func:`geometry_features`).
     rows_px, cols_px : ndarray (N,), optional
         Image coordinates of the samples (default: a full column 0..N-1 at ``cx``).
@@ -456,10 +481,12 @@ def profile_features(profile_m: np.ndarray, kind: FeatureKind = "shape", *,
         return shape_features(profile_m, max_m=max_m)
     if kind == "steps":
         return steps_features(profile_m, max_m=max_m)
+    if kind == "structure":
+        return structure_features(profile_m, max_m=max_m)
     if kind == "geometry":
         d, h = geometry_curves(profile_m, rows_px=rows_px, cols_px=cols_px, fx=fx, fy=fy, cx=cx,
                                cy=cy, gravity_cam=gravity_cam, prior_pitch_rad=prior_pitch_rad,
                                max_m=max_m)
         return geometry_features(d, h)
-    raise ValueError(f"unknown feature kind {kind!r}; use 'raw', 'shape', 'steps' or "
-                     "'geometry'")
+    raise ValueError(f"unknown feature kind {kind!r}; use 'raw', 'shape', 'steps', "
+                     "'structure' or 'geometry'")

@@ -175,3 +175,16 @@ def test_real_profiles_held_out_by_sequence_beat_the_raw_baseline() -> None:
     assert res["accuracy"] > 0.70
     per_class = np.diag(res["confusion"]) / res["confusion"].sum(axis=1)
     assert per_class.min() > 0.6
+
+
+def test_export_sim_columns_writes_labelled_full_columns(tmp_path: Path) -> None:
+    """Full depth columns of simulated frames, in the real profile-file format, labelled from
+    the truth boxes (a column through the flight is 'down', one beside it may be flat)."""
+    paths = cmd.export_sim_columns(tmp_path, [0], ("approach-down",), frames_per_walk=2,
+                                   columns=(0.5, 0.02))
+    assert len(paths) == 1 and paths[0].name == "col-oakd-helmet-approach-down-0.txt.xz"
+    x, y = cmd.load_profile_file(paths[0])
+    assert x.shape == (4, 376) and set(y.tolist()) <= {1, 2}
+    assert np.isfinite(x).mean() > 0.5 and (x[np.isfinite(x)] > 0).all()
+    man = json.loads((tmp_path / "manifest.json").read_text())
+    assert man["columns"] == [0.5, 0.02] and man["files"] == [paths[0].name]

@@ -12,6 +12,7 @@ from assistant.detect.profile import (
     RAW_LENGTH,
     SHAPE_LENGTH,
     STEP_LENGTH,
+    STRUCTURE_LENGTH,
     clean_profile,
     estimate_pitch_manhattan,
     fill_invalid,
@@ -24,6 +25,7 @@ from assistant.detect.profile import (
     shape_features,
     step_features,
     steps_features,
+    structure_features,
 )
 
 FY, CY, N = 400.0, 200.0, 400
@@ -186,3 +188,30 @@ def test_step_features_of_far_or_empty_profiles_are_zero() -> None:
     assert np.allclose(step_features(np.full(100, 12.0)), 0.0)
     with pytest.raises(ValueError, match="at least 16"):
         step_features(np.ones(5))
+
+
+def test_structure_features_are_steps_without_the_reach_quantiles() -> None:
+    down = column_profile(1.5, 25.0, "down", start_m=3.0)
+    s, f = steps_features(down), structure_features(down)
+    assert f.shape == (STRUCTURE_LENGTH,) == (11,)
+    assert np.allclose(f[:9], s[:9]) and np.allclose(f[9:], s[13:])
+    assert np.allclose(profile_features(down, "structure"), f)
+
+
+def test_structure_features_survive_a_change_of_camera_height() -> None:
+    k = 1.3
+    for stairs in ("up", "down", None):
+        a = column_profile(1.5, 25.0, stairs, start_m=3.0)
+        b = column_profile(1.5 * k, 25.0, stairs, riser=0.17 * k, tread=0.29 * k,
+                           start_m=3.0 * k, max_m=15.0 * k)
+        fa = structure_features(a)
+        fb = np.concatenate([shape_features(b, max_m=20.0 * k, far_m=10.0 * k)[:9],
+                             step_features(b, near_m=6.0 * k, max_m=20.0 * k)])
+        assert np.allclose(fa, fb, atol=1e-6), stairs
+
+
+def test_structure_features_tell_a_drop_from_a_floor() -> None:
+    # The largest upward log-depth jump of a flight seen from its top is large; a floor has none.
+    down = structure_features(column_profile(1.5, 25.0, "down", start_m=3.0))
+    floor = structure_features(column_profile(1.5, 25.0))
+    assert down[1] > 0.2 > floor[1]

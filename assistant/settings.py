@@ -285,6 +285,12 @@ class OdometryThresholds:
     min_inliers: int = _c(15, lo=4, hi=10000, doc="PnP inliers needed for a measured pose")
     gyro_gate_deg: float = _c(5.0, lo=0.0, hi=180.0,
                               doc="PnP rotation rejected this far from the gyro prediction")
+    translation_gate_m: float = _c(0.15, lo=0.0, hi=100.0,
+                                   doc="PnP position rejected this far from the constant-"
+                                       "velocity prediction (plus translation_gate_mps * t)")
+    translation_gate_mps: float = _c(2.0, lo=0.0, hi=100.0,
+                                     doc="the motion gate widens by this per second since the "
+                                         "last measured pose")
     gravity_gain: float = _c(0.01, lo=0.0, hi=1.0,
                              doc="per-frame share of the roll/pitch error corrected by gravity")
     gravity_max_deg: float = _c(10.0, lo=0.0, hi=180.0,

@@ -26,6 +26,12 @@ Sec. "3D-to-2D: motion from 3D structure"):
 4. *Gyro prior*: the integrated gyro rotation since the previous frame predicts the rotation,
    gates the PnP result (a PnP rotation further than ``gyro_gate_deg`` from the gyro is
    rejected) and carries the pose through frames where vision fails.
+   *Motion gate*: a walking head cannot jump. A PnP position further than
+   ``translation_gate_m + translation_gate_mps * t`` from the constant-velocity prediction
+   (``t``: time since the last measured pose) is rejected like a gyro-gate failure (Scaramuzza
+   & Fraundorfer, "Visual Odometry Part II", IEEE RAM 2012, Sec. "Outlier removal": motion
+   constraints to reject wrong solutions). On approach-up seed 8 RANSAC PnP once accepted a
+   0.33 m backward step during a 0.07 m forward one (8.4 % drift of that walk).
 5. *Gravity*: the gravity estimate keeps roll and pitch honest: a persistent world-side
    correction rotates the camera's gravity toward world (0, 0, -1) with gain ``gravity_gain``
    per frame (heading is left to vision).
@@ -233,6 +239,7 @@ class VisualOdometry:
         self._obj: np.ndarray | None = None  # (N, 3) keyframe-frame 3D points
         self._kf_count = 0
         self._vel = np.zeros(3)  # world translation per second
+        self._last_ok_ts: int | None = None  # time of the last measured pose
         self._R_corr = np.eye(3)
         self._force_kf = False
         self._rvec: np.ndarray | None = None
@@ -409,8 +416,15 @@ class VisualOdometry:
                 T_ck[:3, 3] = tvec.ravel()
                 T_meas = self._T_world_kf @ _inv(T_ck)  # type: ignore[operator]
                 gate = rotation_angle_deg(T_meas[:3, :3].T @ T_pred[:3, :3])
+                jump = float(np.linalg.norm(T_meas[:3, 3] - T_pred[:3, 3]))
+                since = (timestamp_ns - (self._last_ok_ts if self._last_ok_ts is not None
+                                         else self._prev_ts)) * 1e-9
+                jump_max = th.translation_gate_m + th.translation_gate_mps * since
                 if R_prev_cur is not None and gate > th.gyro_gate_deg:
                     reason = f"PnP rotation {gate:.1f} deg from the gyro prediction"
+                elif jump > jump_max:
+                    reason = (f"PnP position {jump:.2f} m from the constant-velocity "
+                              f"prediction (at most {jump_max:.2f} m in {since:.2f} s)")
                 else:
                     ok = True
                     n_inl = len(idx)
@@ -440,6 +454,7 @@ class VisualOdometry:
                     R_out = self._R_corr @ R_raw
             T_new[:3, :3] = R_out
             self._vel = 0.7 * self._vel + 0.3 * (T_new[:3, 3] - T_prev[:3, 3]) / dt
+            self._last_ok_ts = timestamp_ns
         self._T_world_cam = T_new
         # ---- keyframe management
         kf = False

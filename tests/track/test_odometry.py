@@ -212,3 +212,38 @@ def test_smoothed_depth_is_exact_on_a_plane_and_averages_disparity_noise() -> No
     assert np.isnan(out[10, 10]) and np.isnan(out[20, 20])
     assert np.isfinite(out[10, 12])
     np.testing.assert_allclose(smoothed_depth(z, 1), z)
+
+
+def test_motion_gate_rejects_a_jump_and_recovers() -> None:
+    """One frame's image is seen from 0.5 m further ahead (what a wrong PnP solution looks
+    like): a head cannot move that far in 1/15 s, so the pose is predicted, not measured."""
+    walk = _walk(n=24)
+    vo = VisualOdometry(CAM, OdometryThresholds(), initial_T_world_cam=walk[0][1])
+    prev = walk[0]
+    results = []
+    for k, (ts, T) in enumerate(walk):
+        T_img = T.copy()
+        if k == 10:
+            T_img[:3, 3] += T[:3, :3] @ np.array([0.0, 0.0, 0.5])
+        gray, depth = render(T_img)
+        gyro = _gyro(prev[1], T, prev[0], ts) if ts > prev[0] else []
+        results.append(vo.update(gray, depth, ts, gyro=gyro))
+        prev = (ts, T)
+    assert not results[10].ok and "constant-velocity" in results[10].reason
+    assert all(r.ok for r in results[:10]) and all(r.ok for r in results[13:])
+    T_true = walk[-1][1]
+    dist = float(np.linalg.norm(T_true[:3, 3] - walk[0][1][:3, 3]))
+    assert np.linalg.norm(results[-1].T_world_cam[:3, 3] - T_true[:3, 3]) < 0.03 * dist
+    # without the gate the jump is taken as motion
+    loose = VisualOdometry(CAM, OdometryThresholds(translation_gate_m=100.0),
+                           initial_T_world_cam=walk[0][1])
+    prev = walk[0]
+    for k, (ts, T) in enumerate(walk[:11]):
+        T_img = T.copy()
+        if k == 10:
+            T_img[:3, 3] += T[:3, :3] @ np.array([0.0, 0.0, 0.5])
+        gray, depth = render(T_img)
+        gyro = _gyro(prev[1], T, prev[0], ts) if ts > prev[0] else []
+        r = loose.update(gray, depth, ts, gyro=gyro)
+        prev = (ts, T)
+    assert r.ok and np.linalg.norm(r.T_world_cam[:3, 3] - walk[10][1][:3, 3]) > 0.3

@@ -298,7 +298,8 @@ class ImuGravityFilter:
         return True
 
     def update(self, samples: Sequence[ImuSample], depth_m: np.ndarray | None = None, *,
-               floor_points_cam: np.ndarray | None = None) -> GravityEstimate | None:
+               camera: CameraModel | None = None, floor_points_cam: np.ndarray | None = None
+               ) -> GravityEstimate | None:
         """Advance the filter over ``samples`` (oldest first) and return the estimate.
 
         Parameters
@@ -310,6 +311,8 @@ class ImuGravityFilter:
             construction) the floor plane is fitted near the IMU estimate and, when it agrees
             within ``floor_agree_deg``, pulls the state toward its normal with time constant
             ``floor_tau_s``.
+        camera : CameraModel, optional
+            The camera ``depth_m`` belongs to (default: the one given at construction).
         floor_points_cam : ndarray (N, 3), optional
             Camera-frame points to fit the floor to instead of ``depth_m`` (e.g. already
             back-projected by :func:`strided_points`).
@@ -367,7 +370,7 @@ class ImuGravityFilter:
         self.last_timestamp_ns = t_prev
         self.accepted, self.rejected = acc_ok, rej
         if depth_m is not None or floor_points_cam is not None:
-            self._floor_update(depth_m, floor_points_cam)
+            self._floor_update(depth_m, floor_points_cam, camera or self.camera)
         return self._estimate(self._quality())
 
     def _floor_recent(self) -> bool:
@@ -375,17 +378,18 @@ class ImuGravityFilter:
         return (self._floor_used_ns is not None and self.last_timestamp_ns is not None
                 and (self.last_timestamp_ns - self._floor_used_ns) * 1e-9 <= self.th.floor_hold_s)
 
-    def _floor_update(self, depth_m: np.ndarray | None, points: np.ndarray | None) -> None:
+    def _floor_update(self, depth_m: np.ndarray | None, points: np.ndarray | None,
+                      camera: CameraModel | None) -> None:
         """The floor term: a complementary correction toward the floor normal (see module)."""
         th = self.th
         self.last_floor, self.floor_used = None, False
         if th.floor_tau_s <= 0:
             return
         if points is None:
-            if self.camera is None:
-                raise ValueError("ImuGravityFilter.update: depth_m given but the filter has no "
-                                 "camera; construct it with camera=rig.camera")
-            points = strided_points(depth_m, self.camera,  # type: ignore[arg-type]
+            if camera is None:
+                raise ValueError("ImuGravityFilter.update: depth_m given but no camera; pass "
+                                 "camera= to update or to the constructor")
+            points = strided_points(depth_m, camera,  # type: ignore[arg-type]
                                     th.floor_stride_px, th.floor_max_depth_m)
         assert self.g_imu is not None and self.last_timestamp_ns is not None
         g_cam = self.R_cam_imu @ self.g_imu

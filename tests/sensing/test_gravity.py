@@ -236,3 +236,8 @@ def test_floor_term_ignores_a_ramp_and_needs_a_camera() -> None:
         no_cam = ImuGravityFilter(np.eye(3), TH)
         no_cam.update(per_frame[29])
         no_cam.update(per_frame[30], ramp)
+    # the camera may instead come with the depth
+    with_cam = ImuGravityFilter(np.eye(3), TH)
+    with_cam.update(per_frame[29])
+    with_cam.update(per_frame[30], ramp, camera=CAMERA)
+    assert with_cam.last_floor is not None and not with_cam.floor_used

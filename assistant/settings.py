@@ -137,6 +137,8 @@ class EdgeThresholds:
                                    doc="largest gap (px) along one drop-edge line")
     drop_on_near_plane: bool = _c(True, doc="fit drop edges to points on their near side's "
                                   "plane (off: the boundary pixels' own depth)")
+    foreshortened_window: bool = _c(True, doc="flat side of the matched filter foreshortened "
+                                    "like a tread (off: eq. 4 on both sides)")
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,8 @@ Harms, Rehder, Schwarze, Lauer, "Detection of Ascending Stairs using Stereo Visi
 - Sec. III A: normals (:mod:`assistant.detect.normals`) and the gravity-aligned orientation
   image I_δ, eq. 1 (:mod:`assistant.detect.orientation`);
 - Sec. III B: the matched-filter costs C1 (concave) and C2 (convex), eqs. 2-4
-  (:mod:`assistant.detect.matched_filter`);
+  (:mod:`assistant.detect.matched_filter`), with the flat half of the template foreshortened
+  like a tread (beyond the paper, ``EdgeThresholds.foreshortened_window``);
 - Sec. III C (this module): each cost image is thresholded with Otsu's method (capped by
   ``max_cost`` so that a scene without any step does not get a threshold inside the noise),
   connected regions are found by border following (Suzuki-Abe, ``cv2.findContours``) and
@@ -47,7 +48,7 @@ from assistant.detect.extract import (
     sample_points,
     unstride,
 )
-from assistant.detect.matched_filter import matched_filter_costs, window_px
+from assistant.detect.matched_filter import flat_window_px, matched_filter_costs, window_px
 from assistant.detect.normals import normal_components, points_and_height, sanitize_depth
 from assistant.detect.orientation import orientation_from_components, unit_gravity
 from assistant.sensing.stereo import depth_from_disparity
@@ -142,7 +143,11 @@ def detect_edges(depth_m: np.ndarray, gravity_cam: np.ndarray, camera: CameraMod
     t, c = time.perf_counter(), time.thread_time()
     s_px = window_px(camera, th.h_m, depth_m=zs, disparity_px=ds,
                      s_min=th.window_min_px, s_max=th.window_max_px)
-    costs = matched_filter_costs(i_delta, s_px, th.min_valid_fraction)
+    # the flat side foreshortened like a tread (beyond eq. 4; at least one normal box long:
+    # I_δ cannot resolve a shorter flat run)
+    s_flat = (flat_window_px(s_px, camera, g, st, max(th.window_min_px, th.normal_window_px))
+              if th.foreshortened_window else None)
+    costs = matched_filter_costs(i_delta, s_px, th.min_valid_fraction, s_flat)
     timings["costs"] = (time.perf_counter() - t) * 1e3
     cpu["costs"] = (time.thread_time() - c) * 1e3
 

@@ -20,6 +20,15 @@ depth adaptive so that the whole template always spans the same metric height h_
 
     s_p = d_p h_m / b   (disparity d_p, baseline b)   or   s_p = f_y h_m / Z_p   (depth Z_p).
 
+Beyond the paper (:func:`flat_window_px`): eq. 4 sizes both halves as if the two surfaces at
+the edge were fronto-parallel. A riser nearly is, but a tread seen from eye height at a grazing
+angle (the upper steps of a flight 3-4 m ahead) projects onto a few rows only, and a flat half
+of ``s_p / 2`` rows then reaches over the tread into the next riser: the cost of a perfect
+edge rises to ~0.25, above any threshold. The flat half (below for C1, above for C2) is
+therefore shortened by the foreshortening of a horizontal surface against a vertical one at
+that pixel (at most eq. 4, at least one normal box), so that both halves cover about the same
+metric length of their own surfaces.
+
 Vectorised with column-wise cumulative sums of I_δ, I_δ² and the valid count: each half-window
 sum is one difference of two gathered cumulative sums, so the cost is O(1) per pixel for any s_p
 and there is no Python loop over pixels. The sums and the per-pixel gather are one compiled pass
@@ -88,7 +97,83 @@ def window_px(camera: CameraModel, h_m: float, *, depth_m: np.ndarray | None = N
 
 
 @numba.njit(cache=True, nogil=True)
-def _costs_kernel(i_delta: np.ndarray, s_px: np.ndarray,
+def _flat_window_kernel(s_px: np.ndarray, g: np.ndarray, cx: float, cy: float, fx: float,
+                        fy: float, stride: int, s_min: int) -> np.ndarray:
+    """Flat-side template length per pixel: ``s_p`` times the foreshortening ratio of a
+    horizontal to a vertical surface at that pixel's ray, at most ``s_p``, at least ``s_min``
+    (int32 (H, W); 0 where ``s_p`` is 0). Column j of ``s_px`` is image column ``j * stride``."""
+    h, w = s_px.shape
+    out = np.zeros((h, w), dtype=np.int32)
+    for j in range(w):
+        # the plane of image column u through the camera centre: X - x' Z = 0, normal n
+        xp = (j * stride - cx) / fx
+        nn = np.sqrt(1.0 + xp * xp)
+        n0, n2 = 1.0 / nn, -xp / nn
+        # in it: the horizontal direction t_h = g x n and the vertical one t_v (g projected)
+        th0, th1, th2 = g[1] * n2, g[2] * n0 - g[0] * n2, -g[1] * n0
+        gn = g[0] * n0 + g[2] * n2
+        tv0, tv1, tv2 = g[0] - gn * n0, g[1], g[2] - gn * n2
+        nh = np.sqrt(th0 * th0 + th1 * th1 + th2 * th2)
+        nv = np.sqrt(tv0 * tv0 + tv1 * tv1 + tv2 * tv2)
+        for v in range(h):
+            s = s_px[v, j]
+            if s <= 0:
+                continue
+            yp = (v - cy) / fy
+            # rows per metre (times Z / fy) of each displacement: |t_y - t_z y'| / |t|
+            kv = abs(tv1 - tv2 * yp) / max(nv, 1e-12)
+            kh = abs(th1 - th2 * yp) / max(nh, 1e-12)
+            ratio = 1.0 if kv < 1e-12 else min(kh / kv, 1.0)
+            r = np.rint(s * ratio)
+            if r < s_min:
+                r = s_min
+            if r > s:
+                r = s
+            out[v, j] = np.int32(r)
+    return out
+
+
+def flat_window_px(s_px: np.ndarray, camera: CameraModel, gravity_cam: np.ndarray,
+                   stride: int = 1, s_min: int = 2) -> np.ndarray:
+    """Template length on the horizontal side of an edge, foreshortened like a tread.
+
+    Eq. 4 sizes the template as if both surfaces at the edge were fronto-parallel. A riser is
+    nearly so, but a tread seen from eye height at a grazing angle projects onto a few rows
+    only, and a flat half window of ``s_p / 2`` rows then reaches over the tread into the next
+    riser. The filter runs along image columns: the points of column u lie in the plane
+    ``X = x' Z`` (``x' = (u - c_x) / f_x``) through the camera centre, and a unit displacement
+    ``t`` in that plane of the point at depth Z moves its image row by ``(f_y / Z) |t_y - t_z
+    y'|`` (``y' = (v - c_y) / f_y``). For the horizontal direction in the column plane (``g``
+    crossed with its normal) and the vertical one (``g`` projected into it) the ratio of the two
+    is the foreshortening of a tread against a riser at that pixel.
+    The flat half spans ``s_p`` times this ratio (at most 1: where the tread is seen at least as
+    well as the riser, eq. 4 is kept), so both halves cover about the same metric length of
+    their own surfaces.
+
+    Parameters
+    ----------
+    s_px : ndarray, shape (H, W'), int32
+        Template lengths of eq. 4 (:func:`window_px`) on the columns 0, stride, 2 stride, ...
+    camera : CameraModel
+    gravity_cam : ndarray, shape (3,)
+        Unit gravity (down) in the camera frame.
+    stride : int
+    s_min : int
+        Shortest flat-side template (px).
+
+    Returns
+    -------
+    ndarray, shape (H, W'), int32
+    """
+    g = np.asarray(gravity_cam, dtype=np.float64).reshape(3)
+    g = g / np.linalg.norm(g)
+    return _flat_window_kernel(np.ascontiguousarray(s_px, dtype=np.int32), g, float(camera.cx),
+                               float(camera.cy), float(camera.fx), float(camera.fy),
+                               max(1, int(stride)), int(s_min))
+
+
+@numba.njit(cache=True, nogil=True)
+def _costs_kernel(i_delta: np.ndarray, s_px: np.ndarray, s_flat: np.ndarray,
                   min_valid_fraction: np.float32) -> tuple[np.ndarray, np.ndarray]:
     """C1 and C2 (eqs. 2-3) from column cumulative sums of I_δ, I_δ² and the valid count.
 
@@ -98,6 +183,9 @@ def _costs_kernel(i_delta: np.ndarray, s_px: np.ndarray,
         I_δ in [0, 1], NaN invalid.
     s_px : ndarray, shape (H, W), int32
         Template length per pixel; half window ``max(1, (s + 1) // 2)``, 0 = skip.
+    s_flat : ndarray, shape (H, W), int32
+        Template length on the flat side (below for C1, above for C2); the vertical side
+        uses ``s_px``.
     min_valid_fraction : float32
 
     Returns
@@ -133,33 +221,41 @@ def _costs_kernel(i_delta: np.ndarray, s_px: np.ndarray,
                 c2[v, u] = nan
                 continue
             half = max((s + 1) // 2, 1)
-            need = max(np.float64(min_valid_fraction) * half, 1.0)
-            a = max(v - half, 0)  # above: rows [v - half, v)
-            b = min(v + 1 + half, h)  # below: rows (v, v + half]
-            na = csn[v, u] - csn[a, u]
-            nb = csn[b, u] - csn[v + 1, u]
-            if na < need or nb < need:
-                c1[v, u] = nan
-                c2[v, u] = nan
-                continue
-            ma = (cs1[v, u] - cs1[a, u]) / na
-            qa = (cs2[v, u] - cs2[a, u]) / na
-            mb = (cs1[b, u] - cs1[v + 1, u]) / nb
-            qb = (cs2[b, u] - cs2[v + 1, u]) / nb
-            # C1 = 1/2 [mean_below(I^2) + mean_above((1 - I)^2)], (1 - I)^2 = 1 - 2 I + I^2
-            x1 = one - two * ma
-            x1 += qa
-            x1 += qb
-            c1[v, u] = x1 * half_f
-            x2 = one - two * mb
-            x2 += qb
-            x2 += qa
-            c2[v, u] = x2 * half_f
+            half_fl = max((s_flat[v, u] + 1) // 2, 1)
+            # C1: flat below (half_fl), vertical above (half); C2: vertical below, flat above
+            c1[v, u] = nan
+            c2[v, u] = nan
+            for which in range(2):
+                h_above = half if which == 0 else half_fl
+                h_below = half_fl if which == 0 else half
+                a = max(v - h_above, 0)  # above: rows [v - h_above, v)
+                b = min(v + 1 + h_below, h)  # below: rows (v, v + h_below]
+                na = csn[v, u] - csn[a, u]
+                nb = csn[b, u] - csn[v + 1, u]
+                if (na < max(np.float64(min_valid_fraction) * h_above, 1.0)
+                        or nb < max(np.float64(min_valid_fraction) * h_below, 1.0)):
+                    continue
+                ma = (cs1[v, u] - cs1[a, u]) / na
+                qa = (cs2[v, u] - cs2[a, u]) / na
+                mb = (cs1[b, u] - cs1[v + 1, u]) / nb
+                qb = (cs2[b, u] - cs2[v + 1, u]) / nb
+                if which == 0:
+                    # C1 = 1/2 [mean_below(I^2) + mean_above((1 - I)^2)]
+                    x1 = one - two * ma
+                    x1 += qa
+                    x1 += qb
+                    c1[v, u] = x1 * half_f
+                else:
+                    x2 = one - two * mb
+                    x2 += qb
+                    x2 += qa
+                    c2[v, u] = x2 * half_f
     return c1, c2
 
 
 def matched_filter_costs(i_delta: np.ndarray, s_px: np.ndarray,
-                         min_valid_fraction: float = 0.5) -> MatchedFilterCosts:
+                         min_valid_fraction: float = 0.5,
+                         s_flat_px: np.ndarray | None = None) -> MatchedFilterCosts:
     """C1 and C2 of eqs. 2-3 with a per-pixel window.
 
     Parameters
@@ -171,12 +267,18 @@ def matched_filter_costs(i_delta: np.ndarray, s_px: np.ndarray,
         is ``max(1, round(s_p / 2))`` rows. 0 = skip the pixel (cost NaN).
     min_valid_fraction : float
         Fraction of each half window that must hold valid I_δ values.
+    s_flat_px : ndarray, shape (H, W), int, optional
+        Template length on the flat side of the edge (:func:`flat_window_px`); None = ``s_px``
+        on both sides (eq. 4 as in the paper).
 
     Returns
     -------
     MatchedFilterCosts
     """
-    s = np.asarray(s_px, dtype=np.int32)
-    c1, c2 = _costs_kernel(np.asarray(i_delta, dtype=np.float32), s,
+    s = np.ascontiguousarray(s_px, dtype=np.int32)
+    sf = s if s_flat_px is None else np.ascontiguousarray(s_flat_px, dtype=np.int32)
+    if sf.shape != s.shape:
+        raise ValueError(f"matched_filter_costs: s_flat_px is {sf.shape}, s_px is {s.shape}")
+    c1, c2 = _costs_kernel(np.asarray(i_delta, dtype=np.float32), s, sf,
                            np.float32(min_valid_fraction))
     return MatchedFilterCosts(c1=c1, c2=c2, s_px=s)

@@ -7,30 +7,41 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from assistant.detect.matched_filter import matched_filter_costs, window_px
+from assistant.detect.matched_filter import flat_window_px, matched_filter_costs, window_px
 from tests.detect.stair_scene import CAMERA
 
 
-def _reference(i_delta: np.ndarray, s_px: np.ndarray, frac: float) -> tuple[np.ndarray, ...]:
-    """Direct loop over pixels of eqs. 2-3 (the definition, slow)."""
+def _reference(i_delta: np.ndarray, s_px: np.ndarray, frac: float,
+               s_flat: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+    """Direct loop over pixels of eqs. 2-3 (the definition, slow); the flat side (below for
+    C1, above for C2) spans ``s_flat`` if given."""
     h, w = i_delta.shape
+    s_flat = s_px if s_flat is None else s_flat
     c1 = np.full((h, w), np.nan)
     c2 = np.full((h, w), np.nan)
+
+    def window(v: int, u: int, n_above: int, n_below: int) -> tuple[np.ndarray, np.ndarray] | None:
+        above = i_delta[max(v - n_above, 0):v, u]
+        below = i_delta[v + 1:v + 1 + n_below, u]
+        above = above[np.isfinite(above)]
+        below = below[np.isfinite(below)]
+        if len(above) < max(frac * n_above, 1.0) or len(below) < max(frac * n_below, 1.0):
+            return None
+        return above, below
+
     for v in range(h):
         for u in range(w):
             s = int(s_px[v, u])
             if s <= 0:
                 continue
             half = max((s + 1) // 2, 1)
-            above = i_delta[max(v - half, 0):v, u]
-            below = i_delta[v + 1:v + 1 + half, u]
-            above = above[np.isfinite(above)]
-            below = below[np.isfinite(below)]
-            need = max(frac * half, 1.0)
-            if len(above) < need or len(below) < need:
-                continue
-            c1[v, u] = 0.5 * (np.mean(below**2) + np.mean((1 - above) ** 2))
-            c2[v, u] = 0.5 * (np.mean((1 - below) ** 2) + np.mean(above**2))
+            half_flat = max((int(s_flat[v, u]) + 1) // 2, 1)
+            ab = window(v, u, half, half_flat)
+            if ab is not None:
+                c1[v, u] = 0.5 * (np.mean(ab[1] ** 2) + np.mean((1 - ab[0]) ** 2))
+            ab = window(v, u, half_flat, half)
+            if ab is not None:
+                c2[v, u] = 0.5 * (np.mean((1 - ab[1]) ** 2) + np.mean(ab[0] ** 2))
     return c1, c2
 
 
@@ -45,6 +56,42 @@ def test_vectorised_equals_definition() -> None:
     ok = np.isfinite(r1)
     np.testing.assert_allclose(out.c1[ok], r1[ok], atol=1e-5)
     np.testing.assert_allclose(out.c2[ok], r2[ok], atol=1e-5)
+
+
+def test_flat_window_equals_definition() -> None:
+    rng = np.random.default_rng(1)
+    i = rng.random((40, 13)).astype(np.float32)
+    i[rng.random(i.shape) < 0.15] = np.nan
+    s = rng.integers(0, 12, size=i.shape).astype(np.int32)
+    sf = np.minimum(s, rng.integers(1, 12, size=i.shape)).astype(np.int32)
+    out = matched_filter_costs(i, s, 0.5, sf)
+    r1, r2 = _reference(i, s, 0.5, sf)
+    for got, ref in ((out.c1, r1), (out.c2, r2)):
+        np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))
+        ok = np.isfinite(ref)
+        np.testing.assert_allclose(got[ok], ref[ok], atol=1e-5)
+
+
+def test_flat_window_is_the_tread_foreshortening() -> None:
+    """Level camera: a vertical surface moves fy / Z rows per metre at every row, a horizontal
+    one ``(v - cy) / fy`` times that, so the flat side is s_p tan(depression) (at least s_min,
+    at most s_p); straight ahead (the horizon) a tread is seen edge-on."""
+    cam = CAMERA
+    g = np.array([0.0, 1.0, 0.0])
+    s = np.full((cam.height, cam.width // 4), 40, np.int32)
+    sf = flat_window_px(s, cam, g, stride=4, s_min=2)
+    for v in (0, 150, 199, 250, 300, 399):
+        for j in (0, 40, 80, 159):
+            xp = (4 * j - cam.cx) / cam.fx
+            ratio = min(abs(v - cam.cy) / cam.fy / np.hypot(1.0, xp), 1.0)
+            assert sf[v, j] == max(2, int(np.rint(40 * ratio)))
+    # pitched down 30 deg: at the image centre the ratio is tan(30 deg)
+    p = np.radians(30.0)
+    g = np.array([0.0, np.cos(p), np.sin(p)])
+    sf = flat_window_px(np.full((cam.height, cam.width), 40, np.int32), cam, g)
+    v, u = int(cam.cy + 0.5), int(cam.cx + 0.5)
+    assert abs(sf[v, u] - 40 * np.tan(p)) <= 1.0
+    assert np.all(sf <= 40) and np.all(sf >= 2)
 
 
 def test_step_profiles_give_minima_at_the_edge() -> None:

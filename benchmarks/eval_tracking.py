@@ -246,6 +246,29 @@ def nosings_in_view(st: dict, T_world_cam: np.ndarray, cam, th_lm, min_rows: flo
     return out
 
 
+def nosings_detected(st: dict, segs_cam: list[LineSegment3D], T_world_cam: np.ndarray,
+                     tol_m: float = 0.08) -> np.ndarray:
+    """Which true nosings of ``st`` the edge detector found on this frame (bool per nosing):
+    a convex or drop segment whose midpoint, moved into the world with the *true* pose, lies
+    within ``tol_m`` of the nosing's line and within its lateral extent."""
+    out = np.zeros(len(st["nosings"]), dtype=bool)
+    R, t = T_world_cam[:3, :3], T_world_cam[:3, 3]
+    for g in segs_cam:
+        if g.kind == "concave":
+            continue
+        m = R @ (0.5 * (np.asarray(g.p0) + np.asarray(g.p1))) + t
+        for j, (a, b) in enumerate(st["nosings"]):
+            a, b = np.asarray(a), np.asarray(b)
+            u = b - a
+            L = float(np.linalg.norm(u))
+            u = u / L
+            v = m - a
+            al = float(v @ u)
+            if -0.1 <= al <= L + 0.1 and np.linalg.norm(v - al * u) < tol_m:
+                out[j] = True
+    return out
+
+
 VIEW_MIN_LEN_M = 0.25  # shortest visible part of a nosing that counts as seen
 VIEW_MIN_FRAMES = 3  # frames a nosing must have been seen on (the line map's n_min)
 VIEW_MIN_ROWS = 6.0  # stricter reading: tread rows visible between two nosings of a flight down
@@ -261,9 +284,11 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
     seen = {str(st["id"]): np.zeros(len(st["nosings"]), dtype=np.int64)
             for st in truth["staircases"]}
     seen_rows = {k: v.copy() for k, v in seen.items()}
+    detected = {k: v.copy() for k, v in seen.items()}
     for f, fr in enumerate(frames):
         for st in truth["staircases"]:
             Tt = np.asarray(fr["T_true"])
+            detected[str(st["id"])] += nosings_detected(st, segs[f], Tt)
             seen[str(st["id"])] += nosings_in_view(st, Tt, rig.camera, th.line_map)
             seen_rows[str(st["id"])] += nosings_in_view(st, Tt, rig.camera, th.line_map,
                                                         VIEW_MIN_ROWS)
@@ -322,9 +347,10 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
                     and fr["ahead"].get(sid, 0) == st["n_steps"]):
                 n_seen = int((seen[sid] >= VIEW_MIN_FRAMES).sum())
                 n_rows = int((seen_rows[sid] >= VIEW_MIN_FRAMES).sum())
+                n_det = int((detected[sid] >= VIEW_MIN_FRAMES).sum())
                 rec["count_frames"].append((sid, st["n_steps"], reported.get(sid, []),
                                             n_seen == st["n_steps"], n_seen,
-                                            n_rows == st["n_steps"]))
+                                            n_rows == st["n_steps"], n_det == st["n_steps"]))
     # odometry drift
     Tt = [np.asarray(fr["T_true"]) for fr in frames]
     Tv = [np.asarray(fr["T_vo"]) for fr in frames]
@@ -410,17 +436,18 @@ def summarize(results: dict[str, tuple[dict, dict]], label: str) -> dict:
     # pitched 30 deg down, which cannot see the top of a long or tall flight from its foot
     per_all: dict = {}
     for name, (_t, rec) in results.items():
-        for sid, n_true, rep, complete, n_seen, comp_rows in rec.get("count_frames", []):
+        for sid, n_true, rep, complete, n_seen, comp_rows, comp_det in rec.get("count_frames",
+                                                                               []):
             per_all.setdefault((name, sid), []).append((n_true, rep, complete, n_seen,
-                                                        comp_rows))
-    obs_sc, obs_frames, all_frames, lower, rows_sc = [], [], [], [], []
+                                                        comp_rows, comp_det))
+    obs_sc, obs_frames, all_frames, lower, rows_sc, det_sc = [], [], [], [], [], []
     for key, v in per_all.items():
         if v[0][0] > 15:
             continue
         ex = [len(rep) == 1 and rep[0] == n for n, rep, *_ in v]
         all_frames += ex
         # never more steps than exist, never fewer than were seen (one report per flight)
-        lower += [len(rep) == 1 and min(n, ns) <= rep[0] <= n for n, rep, _c, ns, _r in v]
+        lower += [len(rep) == 1 and min(n, ns) <= rep[0] <= n for n, rep, _c, ns, *_ in v]
         comp = [e for e, x in zip(ex, v, strict=True) if x[2]]
         if comp:
             obs_sc.append((key, float(np.mean(comp)) >= 0.9, len(comp), float(np.mean(comp))))
@@ -429,6 +456,14 @@ def summarize(results: dict[str, tuple[dict, dict]], label: str) -> dict:
         if comp_r:
             rows_sc.append((key, float(np.mean(comp_r)) >= 0.9, len(comp_r),
                             float(np.mean(comp_r))))
+        comp_d = [e for e, x in zip(ex, v, strict=True) if x[5]]
+        if comp_d:
+            det_sc.append((key, float(np.mean(comp_d)) >= 0.9, len(comp_d),
+                           float(np.mean(comp_d))))
+    out["count"]["detected_staircases"] = len(det_sc)
+    out["count"]["detected_exact_staircases"] = sum(1 for _k, ok, _n, _s in det_sc if ok)
+    out["count"]["detected_detail"] = [(f"{k[0]}/{k[1]}", ok, n, round(sh, 3))
+                                       for k, ok, n, sh in det_sc]
     out["count"]["rows_staircases"] = len(rows_sc)
     out["count"]["rows_exact_staircases"] = sum(1 for _k, ok, _n, _s in rows_sc if ok)
     out["count"]["rows_detail"] = [(f"{k[0]}/{k[1]}", ok, n, round(sh, 3))
@@ -454,6 +489,10 @@ def summarize(results: dict[str, tuple[dict, dict]], label: str) -> dict:
     print(f"  the same, stricter view (down flights: >= {VIEW_MIN_ROWS:g} tread rows between "
           f"nosings): {out['count']['rows_exact_staircases']}/{len(rows_sc)} staircases; not "
           f"exact: {[(f'{k[0]}/{k[1]}', n, round(sh, 2)) for k, ok, n, sh in rows_sc if not ok]}")
+    print(f"  tracker alone: frames 0.5-3 m once the edge detector has found every nosing (on "
+          f">= {VIEW_MIN_FRAMES} frames): {out['count']['detected_exact_staircases']}/"
+          f"{len(det_sc)} staircases exact on >= 90 % of them; not exact: "
+          f"{[(f'{k[0]}/{k[1]}', n, round(sh, 2)) for k, ok, n, sh in det_sc if not ok]}")
     # distances
     dist = np.array([d for _, (_t, rec) in results.items() for d in rec["dist"]])
     out["distance"] = {}

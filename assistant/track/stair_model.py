@@ -364,10 +364,11 @@ def _slope(y: np.ndarray) -> tuple[float, float]:
 
 
 def _build(flight: list[_Edge], concave: list[_Edge], T_world_cam: np.ndarray,
-           th: StairModelThresholds, flight_no: int) -> Staircase | None:
+           th: StairModelThresholds, flight_no: int,
+           extended: frozenset[int] = frozenset()) -> Staircase | None:
     """One flight (nosings sorted by height) as a walker-relative Staircase. Young edges
     (tracks not valid yet, added by :func:`_extend_flight` at the flight's ends) count as
-    steps but do not enter the flight's riser and tread."""
+    steps but do not enter the flight's riser and tread (``extended``: their track ids)."""
     cam, fwd, right = walker_frame(T_world_cam)
     ref = flight[0].d_h
     axis = np.array([-ref[1], ref[0]])
@@ -376,7 +377,7 @@ def _build(flight: list[_Edge], concave: list[_Edge], T_world_cam: np.ndarray,
         axis = -axis
         s = -s
     z = np.array([e.z for e in flight])
-    firm = np.array([_usable(e.track, th) for e in flight])
+    firm = np.array([e.track.id not in extended for e in flight])
     if firm.sum() >= 2 and not firm.all():
         riser, riser_se = _slope(z[firm])  # young edges only at the ends: firm is contiguous
         tread, tread_se = _slope(s[firm])
@@ -504,9 +505,11 @@ def _extend_flight(flight: list[_Edge], young: Sequence[_Edge], up: bool,
                    th: StairModelThresholds) -> list[_Edge]:
     """Extend a flight (nosings sorted by height, >= 2) at its far end -- the top of a flight
     up, the bottom of a flight down, where new steps come into view as the walker nears --
-    with nosing tracks not yet valid (``young``: fewer than n_min detections within T_p,
-    Sec. III D) that continue the flight exactly: one riser (within ``dh_stair_m``) and one
-    tread (within ``tread_tol_m``) beyond its end, orientation within Δo_stair, overlapping.
+    with nosing tracks not in it (``young``: every track, mostly ones not yet valid, fewer
+    than n_min detections within T_p, Sec. III D; a young track may lead on to a valid one the
+    chain could not reach past it) that continue the flight exactly: one riser (within
+    ``dh_stair_m``) and one tread (within ``tread_tol_m``) beyond its end, orientation within
+    Δo_stair, overlapping.
 
     The flight's own riser and tread fix where the next nosing must be, so a single detection
     there is strong evidence; it saves the n_min frames each new step of a flight otherwise
@@ -533,9 +536,8 @@ def _extend_flight(flight: list[_Edge], young: Sequence[_Edge], up: bool,
         sign = 1.0 if up else -1.0
         best, best_cost = None, np.inf
         for o in young:
-            if (o.track.id in used or o.group != "nosing" or _usable(o.track, th)
-                    or abs(float(o.d_h @ ref)) < cos_lim):
-                continue  # (a usable track the chain left out did not fit it)
+            if o.track.id in used or o.group != "nosing" or abs(float(o.d_h @ ref)) < cos_lim:
+                continue
             dz = sign * (o.z - end.z)
             run = sign * float((o.mid[:2] - end.mid[:2]) @ axis)
             if abs(dz - riser) > th.dh_stair_m or abs(run - tread) > th.tread_tol_m:
@@ -796,6 +798,7 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
             if landing and flights[-1]:
                 flights.append([])
             flights[-1].append(nos[k])
+        in_chain = frozenset(e.track.id for f in flights for e in f)
         if th.young_extend and (len(flights[0]) >= 2 or len(flights[-1]) >= 2):
             if young is None:
                 young = _young_edges(tracks, max_tilt)
@@ -807,7 +810,7 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
                 flights[0] = _extend_flight(flights[0], young, False, th)
         built: list[Staircase] = []
         for f in flights:
-            sc = _build(f, concave, T, th, 0)
+            sc = _build(f, concave, T, th, 0, frozenset(e.track.id for e in f) - in_chain)
             if sc is not None and sc.n_steps >= th.min_steps:
                 built.append(sc)
         if not built and len(chain) == 1 and th.kerbs:

@@ -16,7 +16,9 @@ first step lies in that footprint -- along the axis from ``before_m`` before the
 axis agrees within ``axis_tol_deg`` and whose direction is the escalator's own, is the same
 escalator: it gets the escalator's kind and *its id*, so the announcement policy's memory (said
 once, danger once) carries over. A staircase going the other way is never absorbed: a down
-flight beside an up escalator is reported as what it is. While the walker's own position is in
+flight beside an up escalator is reported as what it is, and an "escalator" whose kind
+contradicts its direction (an up escalator whose steps go down from the walker) is remembered
+not at all. While the walker's own position is in
 the footprint past the entry comb they are riding: the escalator is then marked ``on_stairs``
 (with no step countdown), so it is not announced as "ahead" again. A footprint not seen for
 ``hold_s`` is forgotten.
@@ -70,6 +72,10 @@ def footprint_coords(memo: EscalatorMemo, p_world: np.ndarray) -> tuple[float, f
     along = float(rel @ ax)
     lateral = float(abs(rel[0] * ax[1] - rel[1] * ax[0]))
     return along, lateral
+
+
+#: the walker-relative direction of an escalator they can ride
+_RIDE_DIRECTION: dict[str, str] = {"escalator_up": "up", "escalator_down": "down"}
 
 
 class EscalatorContext:
@@ -144,6 +150,11 @@ class EscalatorContext:
         out: list[Staircase] = []
         for s in staircases:
             memo = self._memo_for(s)
+            if s.kind != "fixed" and s.direction != _RIDE_DIRECTION.get(s.kind):
+                # an "up" escalator whose steps go down from the walker (or the reverse) is
+                # not one they can ride: the kind is doubtful, remember nothing
+                out.append(s)
+                continue
             if s.kind != "fixed":
                 if memo is None or memo.kind != s.kind:
                     if memo is not None:  # the stair model now says another kind: believe it

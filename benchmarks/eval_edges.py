@@ -17,9 +17,16 @@ pipeline) is compared with the simulator's true step edges:
   definition (no such test, exact kind) is still computed and printed for comparison;
 - a segment *detects* an edge when it has the edge's kind (a nosing: ``convex`` or ``drop``,
   the two labels of one physical edge that the line map merges), is within 10 degrees of it, its
-  midpoint is at most 8 cm from the true line and projects onto the edge (±10 cm);
-- position error = distance of the matched segment's midpoint from the true line; orientation
-  error = angle between them;
+  midpoint is at most 8 cm from the true line and projects onto the edge (±10 cm); or (since
+  session 3) the segment is a collinear continuation: where its span along the edge overlaps
+  the edge's span over at least min(0.25 m, half the edge), the segment's point at the centre
+  of the overlap is at most 8 cm from the true line. The top nosing of a flight that ends on a
+  terrace wider than the flight is one physical convex edge with the terrace's front: a segment
+  along all of it detects the nosing although its midpoint lies beside the flight.
+  ``--midpoint-rule`` keeps only the first test (the session-2 definition);
+- position error = distance of the matched segment's midpoint (for a continuation: of its
+  point at the centre of the overlap) from the true line; orientation error = angle between
+  them;
 - drop height error (nosings of descending flights and kerbs down): ``drop_height_m`` of the
   matched ``drop`` segment minus the true riser of the step below the nosing, for every match
   within 4 m whose height is known (the share of matches without a height is reported too).
@@ -149,19 +156,39 @@ def visible_part(edge_w: np.ndarray, T: np.ndarray, depth_exact: np.ndarray,
     return pts[vis]
 
 
+OVERLAP_RULE = True  # False: the midpoint rule only (--midpoint-rule)
+
+
 def match(seg, a: np.ndarray, b: np.ndarray) -> tuple[float, float] | None:  # noqa: ANN001
     """(position error m, angle deg) if segment ``seg`` (camera frame) detects edge a-b."""
     d = b - a
     L = float(np.linalg.norm(d))
     d = d / L
+    ang = float(np.degrees(np.arccos(min(1.0, abs(float(seg.direction @ d))))))
+    if ang > 10.0:
+        return None
     m = seg.midpoint
     x = m - a
     t = float(x @ d)
-    if t < -0.1 or t > L + 0.1:
+    if -0.1 <= t <= L + 0.1:
+        pos = float(np.linalg.norm(x - t * d))
+        if pos <= 0.08:
+            return pos, ang
+    if not OVERLAP_RULE:
         return None
-    pos = float(np.linalg.norm(x - t * d))
-    ang = float(np.degrees(np.arccos(min(1.0, abs(float(seg.direction @ d))))))
-    if pos > 0.08 or ang > 10.0:
+    # a collinear continuation: the part of the segment over the edge's span
+    p0, p1 = np.asarray(seg.p0, float), np.asarray(seg.p1, float)
+    t0, t1 = float((p0 - a) @ d), float((p1 - a) @ d)
+    if abs(t1 - t0) < 1e-9:
+        return None
+    lo, hi = max(min(t0, t1), 0.0), min(max(t0, t1), L)
+    if hi - lo < min(0.25, 0.5 * L):
+        return None
+    tc = 0.5 * (lo + hi)
+    q = p0 + (p1 - p0) * ((tc - t0) / (t1 - t0))
+    xq = q - a
+    pos = float(np.linalg.norm(xq - float(xq @ d) * d))
+    if pos > 0.08:
         return None
     return pos, ang
 
@@ -346,9 +373,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--min-near-px", type=float, default=3.0,
                     help="a down-flight nosing counts as visible only where the surface on its "
                          "near side spans at least this many pixels (0 = off)")
+    ap.add_argument("--midpoint-rule", action="store_true",
+                    help="a segment detects an edge only if its midpoint projects onto it "
+                         "(session-2 definition; default also accepts collinear continuations)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" /
                     "eval_edges.json")
     args = ap.parse_args(argv)
+    global OVERLAP_RULE
+    OVERLAP_RULE = not args.midpoint_rule
     settings = load_settings("oakd-helmet", user=None)
     runs = []
     t0 = time.time()
@@ -387,7 +419,7 @@ def main(argv: list[str] | None = None) -> int:
         summary.update({
             "edges_seen": seen, "edges_detected_in_80pct_of_frames": det,
             "edge_fraction": det / seen if seen else None,
-            "min_near_px": args.min_near_px,
+            "min_near_px": args.min_near_px, "overlap_rule": OVERLAP_RULE,
             "edges_seen_first_definition": sum(r["edges_seen_legacy"] for r in pos),
             "edges_detected_first_definition": sum(r["edges_detected_80pct_legacy"]
                                                    for r in pos),

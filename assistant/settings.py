@@ -436,6 +436,18 @@ class StairModelThresholds:
                            "at its far end (0: valid tracks only)")
     kerb_keep_m: float = _c(1.5, lo=0.0, hi=10.0, doc="a lone step this close, out of view "
                             "at the image bottom but seen within T_p frames, is still said")
+    orient_noise_k: float = _c(2.0, lo=0.0, hi=10.0, doc="Δo_stair widens by this times the "
+                               "two tracks' orientation standard errors (0: Δo_stair only)")
+    orient_sigma0_m: float = _c(0.01, lo=0.0, hi=1.0, doc="orientation error model: end-point "
+                                "noise at zero distance (the line map's meas_sigma0_m)")
+    orient_sigma_quad: float = _c(0.004, lo=0.0, hi=1.0, doc="orientation error model: end-"
+                                  "point noise growth k z^2 (the line map's meas_sigma_quad)")
+    orient_max_deg: float = _c(20.0, lo=0.0, hi=90.0,
+                               doc="widest orientation difference a link may have")
+    bridge_gaps: bool = _c(True, doc="two chains one unseen nosing apart (two risers, two "
+                           "treads) are one flight when a track marks the missing step")
+    gap_evidence_m: float = _c(0.12, lo=0.0, hi=1.0,
+                               doc="that track within this of the missing nosing (or its foot)")
     distance_full_width: bool = _c(True, doc="distance and bearing to the first step's edge "
                                    "widened to the flight's lateral extent (False: to the part "
                                    "of its nosing tracked)")

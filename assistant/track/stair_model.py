@@ -143,9 +143,30 @@ def _usable(t: LineTrack, th: StairModelThresholds) -> bool:
     return t.valid or (not t.in_view and t.n_detections >= th.min_track_detections)
 
 
-def _chains(nos: list[_Edge], th: StairModelThresholds) -> list[list[tuple[int, bool]]]:
+def _orient_tol_deg(nos: list[_Edge], cam: np.ndarray | None,
+                    th: StairModelThresholds) -> np.ndarray:
+    """Per edge: half of the orientation tolerance of a link (degrees). Δo_stair / 2, widened
+    by ``orient_noise_k`` times the edge's orientation standard error -- two end points of
+    stereo noise sigma(z) = hypot(meas_sigma0, meas_sigma_quad z^2) over its length, averaged
+    over its detections, z its distance from the camera -- and capped at
+    ``orient_max_deg`` / 2. A far track of a few detections is oriented to several degrees
+    only, and a flight seen from 5 m split at such a track (approach-up seed 4)."""
+    base = np.full(len(nos), 0.5 * th.do_stair_deg)
+    if cam is None or th.orient_noise_k <= 0 or not nos:
+        return base
+    z = np.array([math.hypot(*(e.mid[:2] - cam[:2])) for e in nos])
+    sig_end = np.hypot(th.orient_sigma0_m, th.orient_sigma_quad * z * z)
+    n = np.array([max(e.track.n_detections, 1) for e in nos], dtype=np.float64)
+    L = np.array([max(e.length, 0.1) for e in nos])
+    sig = np.degrees(np.sqrt(2.0) * sig_end / L / np.sqrt(n))
+    return np.minimum(base + th.orient_noise_k * sig, 0.5 * th.orient_max_deg)
+
+
+def _chains(nos: list[_Edge], th: StairModelThresholds,
+            cam: np.ndarray | None = None) -> list[list[tuple[int, bool]]]:
     """Longest consistent nosing chains; each item is (edge index, link-before-is-landing)."""
     n = len(nos)
+    tol = _orient_tol_deg(nos, cam, th)
     order = sorted(range(n), key=lambda i: nos[i].z)
     rank = {i: r for r, i in enumerate(order)}
     link: dict[tuple[int, int], tuple[float, float, bool, float]] = {}
@@ -167,7 +188,7 @@ def _chains(nos: list[_Edge], th: StairModelThresholds) -> list[list[tuple[int, 
                    - np.maximum(np.minimum(a0, a1)[:, None], np.minimum(b0, b1)))
         run = np.abs(ds)
         ok = ((dz >= th.riser_min_m) & (dz <= th.dh_step_m)
-              & (cos > np.cos(np.radians(th.do_stair_deg)))
+              & (cos > np.cos(np.radians(tol[:, None] + tol[None, :])))
               & (run >= th.tread_min_m) & (run <= th.landing_max_m)
               & (overlap >= th.min_overlap_m)
               & (overlap >= th.min_overlap_frac * np.minimum(L[:, None], L[None, :])))
@@ -186,7 +207,7 @@ def _chains(nos: list[_Edge], th: StairModelThresholds) -> list[list[tuple[int, 
             if (i, j) not in link or i not in best:
                 continue
             chain = best[i] + [j]
-            if _consistent(chain, nos, link, th) and len(chain) > len(cand):
+            if _consistent(chain, nos, link, th, tol) and len(chain) > len(cand):
                 cand = chain
         best[j] = cand
     chains: list[list[int]] = []
@@ -196,7 +217,7 @@ def _chains(nos: list[_Edge], th: StairModelThresholds) -> list[list[tuple[int, 
             chain = [k for k in chain if k not in used]
             # a chain that lost members must be re-checked link by link
             ok = all((a, b) in link for a, b in zip(chain, chain[1:], strict=False))
-            if not chain or not ok or not _consistent(chain, nos, link, th):
+            if not chain or not ok or not _consistent(chain, nos, link, th, tol):
                 continue
         used.update(chain)
         chains.append(chain)
@@ -213,7 +234,7 @@ def _chains(nos: list[_Edge], th: StairModelThresholds) -> list[list[tuple[int, 
                 if a == b or (chains[a][-1], chains[b][0]) not in link:
                     continue
                 cand = chains[a] + chains[b]
-                if _consistent(cand, nos, link, relaxed):
+                if _consistent(cand, nos, link, relaxed, tol):
                     chains[a] = cand
                     del chains[b]
                     joined = True
@@ -228,7 +249,8 @@ def _chains(nos: list[_Edge], th: StairModelThresholds) -> list[list[tuple[int, 
     return out
 
 
-def _consistent(chain: list[int], nos: list[_Edge], link: dict, th: StairModelThresholds) -> bool:
+def _consistent(chain: list[int], nos: list[_Edge], link: dict, th: StairModelThresholds,
+                tol: np.ndarray | None = None) -> bool:
     """Risers within Δh_stair of their median, treads within tread_tol_m (both widened by
     ``noise_k`` times the links' standard error), one run direction."""
     if len(chain) < 2:
@@ -253,8 +275,12 @@ def _consistent(chain: list[int], nos: list[_Edge], link: dict, th: StairModelTh
         mt = _median([t for t, _ in treads])
         if any(abs(t - mt) > th.tread_tol_m + k * sg for t, sg in treads):
             return False
-    cos_lim = float(np.cos(np.radians(th.do_stair_deg)))
-    return all(abs(float(ref @ nos[k].d_h)) > cos_lim for k in chain)
+    if tol is None:
+        cos_lim = float(np.cos(np.radians(th.do_stair_deg)))
+        return all(abs(float(ref @ nos[k].d_h)) > cos_lim for k in chain)
+    t0 = float(tol[chain[0]])
+    return all(abs(float(ref @ nos[k].d_h)) > math.cos(math.radians(t0 + float(tol[k])))
+               for k in chain)
 
 
 def _median(x: list[float]) -> float:
@@ -736,6 +762,78 @@ def _match_previous(new: Staircase, previous: Sequence[Staircase], taken: set[in
     return best
 
 
+def _bridge_gaps(chains: list[list[tuple[int, bool]]], nos: list[_Edge],
+                 evidence: Sequence[_Edge], th: StairModelThresholds
+                 ) -> list[list[tuple[int, bool]]]:
+    """Join two chains of one flight that one unseen nosing separates.
+
+    A nosing the detector missed (or whose track was erased) breaks a flight in two: the
+    link across it rises two risers, beyond Δh_step. Where the top of one chain (>= 2
+    nosings) and the bottom of another lie two of its risers (within ``dh_stair_m``) and two
+    of its treads (within ``tread_tol_m``) apart, oriented and overlapping like a link, and a
+    track of the map -- a young nosing, or the concave corner at the foot of the missing
+    riser -- lies where the missing step would be (within ``gap_evidence_m``), the two are one
+    flight and the missing nosing is interpolated between its neighbours (a step of no
+    detections: it lowers the flight's confidence). Appends the interpolated edges to ``nos``.
+    """
+    if not th.bridge_gaps or len(chains) < 2:
+        return chains
+    cos_lim = math.cos(math.radians(th.do_stair_deg))
+    joined = True
+    while joined:
+        joined = False
+        for a in chains:
+            if len(a) < 2:
+                continue
+            ea = [nos[k] for k, _ in a]
+            ref = ea[0].d_h
+            axis = np.array([-ref[1], ref[0]])
+            s_a = [float(e.mid[:2] @ axis) for e in ea]
+            sgn = 1.0 if s_a[-1] >= s_a[0] else -1.0
+            riser = _median([q.z - p.z for p, q in zip(ea, ea[1:], strict=False)])
+            tread = _median([sgn * (q - p) for p, q in zip(s_a, s_a[1:], strict=False)])
+            top = ea[-1]
+            for b in chains:
+                if b is a or len(b) < 1:
+                    continue
+                bot = nos[b[0][0]]
+                dz = bot.z - top.z
+                run = sgn * float((bot.mid[:2] - top.mid[:2]) @ axis)
+                if (abs(dz - 2 * riser) > th.dh_stair_m or abs(run - 2 * tread) > th.tread_tol_m
+                        or abs(float(bot.d_h @ ref)) < cos_lim
+                        or _overlap_m(top, bot) < th.min_overlap_m):
+                    continue
+                # the missing nosing, halfway (its direction that of the chain's top)
+                sign = 1.0 if float(bot.d_h @ top.d_h) >= 0 else -1.0
+                q0 = bot.p0 if sign > 0 else bot.p1
+                q1 = bot.p1 if sign > 0 else bot.p0
+                p0, p1 = 0.5 * (top.p0 + q0), 0.5 * (top.p1 + q1)
+                mid = 0.5 * (p0 + p1)
+                foot_z = float(mid[2]) - riser
+                seen = any(
+                    (o.group == "nosing" and float(np.linalg.norm(o.mid - mid)) <= th.gap_evidence_m
+                     or o.group == "concave" and abs(o.z - foot_z) <= th.dh_stair_m
+                     and abs(float((o.mid[:2] - mid[:2]) @ axis)) <= th.gap_evidence_m)
+                    and _overlap_m(top, o) > 0.0 for o in evidence)
+                if not seen:
+                    continue
+                seg = LineSegment3D(p0, p1, top.track.segment.kind, "world", 0,
+                                    max(top.track.segment.residual, bot.track.segment.residual),
+                                    float(mid[2]))
+                virt = LineTrack(-1 - len(nos), seg, 0, -1, False, 0)
+                e = _as_edge(virt)
+                if e is None:
+                    continue
+                nos.append(e)
+                merged = a + [(len(nos) - 1, False), (b[0][0], False)] + b[1:]
+                chains = [c for c in chains if c is not a and c is not b] + [merged]
+                joined = True
+                break
+            if joined:
+                break
+    return chains
+
+
 def _young_edges(tracks: Sequence[LineTrack], max_tilt: float) -> list[_Edge]:
     """Every track of the map as an edge, confirmed or not (horizontal ones)."""
     return [e for e in (_as_edge(t) for t in tracks) if e is not None
@@ -792,7 +890,13 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
     young: list[_Edge] | None = None  # every track, confirmed or not (lone-step test), lazily
     floor = float(cam[2] - th.camera_height_m) if floor_z is None else float(floor_z)
     out: list[Staircase] = []
-    for chain in _chains(nos, th):
+    chains = _chains(nos, th, cam)
+    if th.bridge_gaps and len(chains) >= 2:
+        young = _young_edges(tracks, max_tilt)
+        chains = _bridge_gaps(chains, nos, young, th)
+    # tracks in some chain: not taken again by another flight's far-end extension
+    chained = frozenset(nos[k].track.id for chain in chains for k, _ in chain)
+    for chain in chains:
         flights: list[list[_Edge]] = [[]]
         for k, landing in chain:
             if landing and flights[-1]:
@@ -802,12 +906,13 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
         if th.young_extend and (len(flights[0]) >= 2 or len(flights[-1]) >= 2):
             if young is None:
                 young = _young_edges(tracks, max_tilt)
+            free = [e for e in young if e.track.id not in chained]
             # new steps come into view at the far end: the top of a flight up (the walker
             # below its lowest nosing), the bottom of a flight down (above its highest)
             if th.young_extend and len(flights[-1]) >= 2 and floor < flights[-1][0].z - 0.05:
-                flights[-1] = _extend_flight(flights[-1], young, True, th)
+                flights[-1] = _extend_flight(flights[-1], free, True, th)
             if th.young_extend and len(flights[0]) >= 2 and floor > flights[0][-1].z - 0.05:
-                flights[0] = _extend_flight(flights[0], young, False, th)
+                flights[0] = _extend_flight(flights[0], free, False, th)
         built: list[Staircase] = []
         for f in flights:
             sc = _build(f, concave, T, th, 0, frozenset(e.track.id for e in f) - in_chain)

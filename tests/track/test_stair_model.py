@@ -697,3 +697,49 @@ def test_young_nosing_continuing_a_flight_is_counted_but_not_measured() -> None:
     wrong = LineSegment3D(s.p0 + [0.0, 0.15, 0.0], s.p1 + [0.0, 0.15, 0.0], s.kind, "world", 1)
     young_w = dataclasses.replace(track(wrong, 3, n=1), valid=False, hits_recent=1)
     assert fit_staircases(tr[:3] + [young_w], camera_pose(0.0), TH, floor_z=0.0)[0].n_steps == 3
+
+
+def _rotated(seg: LineSegment3D, deg: float) -> LineSegment3D:
+    a = np.radians(deg)
+    Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    m = 0.5 * (np.asarray(seg.p0) + np.asarray(seg.p1))
+    return LineSegment3D(m + Rz @ (seg.p0 - m), m + Rz @ (seg.p1 - m), seg.kind, "world", 10)
+
+
+def test_far_young_track_oriented_a_little_off_does_not_split_the_flight() -> None:
+    # seen from 4.5 m, a nosing of 4 detections is oriented to a few degrees only: 13 deg
+    # off its neighbours split approach-up seed 4 into "3 steps" and "2 steps"
+    edges = make_stair(n=5, riser=0.15, tread=0.35, y0=4.5)
+    tr = perfect_tracks(edges)
+    k = next(i for i, e in enumerate(edges) if e.kind == "convex" and e.step == 3)
+    tr[k] = track(_rotated(tr[k].segment, 13.0), tr[k].id, n=4)
+    got = fit_staircases(tr, camera_pose(0.0), TH, floor_z=0.0)
+    assert len(got) == 1 and got[0].n_steps == 5
+    # (without the gap bridge, which would interpolate the nosing the chain left out)
+    strict = StairModelThresholds(orient_noise_k=0.0, bridge_gaps=False)
+    assert [sc.n_steps for sc in fit_staircases(tr, camera_pose(0.0), strict, floor_z=0.0)] \
+        != [5]
+    # the same 13 deg on a well-measured track close by is no part of the flight (Δo_stair)
+    near = make_stair(n=5, riser=0.15, tread=0.35, y0=1.0)
+    trn = perfect_tracks(near)
+    trn[k] = track(_rotated(trn[k].segment, 13.0), trn[k].id, n=200)
+    got = fit_staircases(trn, camera_pose(0.0), StairModelThresholds(bridge_gaps=False),
+                         floor_z=0.0)
+    assert [sc.n_steps for sc in got] != [5]
+
+
+def test_flight_broken_by_one_unseen_nosing_is_one_staircase() -> None:
+    # climb-up seed 1: the detector misses one nosing in the middle of a flight; the rise
+    # across the gap (two risers) is no link, and the flight was said as two staircases
+    edges = make_stair(n=7, riser=0.15, tread=0.37, y0=1.5)
+    gone = next(i for i, e in enumerate(edges) if e.kind == "convex" and e.step == 3)
+    tr = [t for i, t in enumerate(perfect_tracks(edges)) if i != gone]
+    got = fit_staircases(tr, camera_pose(0.0), TH, floor_z=0.0)
+    assert len(got) == 1 and got[0].n_steps == 7, [sc.n_steps for sc in got]
+    assert got[0].riser_m == pytest.approx(0.15) and got[0].tread_m == pytest.approx(0.37)
+    off = StairModelThresholds(bridge_gaps=False)
+    assert len(fit_staircases(tr, camera_pose(0.0), off, floor_z=0.0)) == 2
+    # with no track where the missing step would be (its foot gone too), not bridged
+    foot = next(i for i, e in enumerate(edges) if e.kind == "concave" and e.step == 3)
+    bare = [t for t in tr if t.id != foot]
+    assert len(fit_staircases(bare, camera_pose(0.0), TH, floor_z=0.0)) != 1

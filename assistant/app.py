@@ -34,6 +34,15 @@ complete frame and closes the walk, and threads are joined within ``shutdown_tim
 Faults are collected in :attr:`App.faults` (time, frame, kind, detail) and announced on the
 ``system`` topic: camera lost / back, frames stopped, IMU missing (once per outage), recording
 stopped (disk full), processing errors (logged, not spoken), corrupt recorded frames (logged).
+
+Memory stays fixed however long the app runs (a device on for hours): per-stage timings and
+frame latencies are kept as :class:`Reservoir` summaries -- exact count, mean and maximum, and
+percentiles from a uniform random sample of at most ``RESERVOIR_SIZE`` values per stage, drawn
+with reservoir sampling (J. S. Vitter, "Random Sampling with a Reservoir", ACM Trans. Math.
+Software 11(1), 1985, Sec. 2, Algorithm R), preallocated when the stage first reports; the
+fault and announcement logs keep their most recent ``MAX_FAULTS`` / ``MAX_ANNOUNCEMENTS``
+entries (fault *counts* stay exact); the memory curve keeps every other sample once it holds
+``MAX_RSS_SAMPLES``.
 """
 
 from __future__ import annotations
@@ -44,10 +53,10 @@ import itertools
 import logging
 import math
 import queue
+import random
 import sys
 import threading
 import time
-from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -80,15 +89,82 @@ SYSTEM_MESSAGES: dict[str, tuple[str, int, bool]] = {
 }
 
 
-#: Per-frame statistics, faults and announcements kept in memory (older halves are discarded
-#: beyond this, so memory stays bounded however long the app runs).
-MAX_KEPT = 200_000
+#: Values sampled per stage timing / for the latency (:class:`Reservoir`; 64 KB each).
+RESERVOIR_SIZE = 8192
+#: Fault records and announcements kept in memory (the older half is discarded beyond this;
+#: fault counts stay exact). About 0.5 KB per fault record.
+MAX_FAULTS = 10_000
+MAX_ANNOUNCEMENTS = 10_000
+#: Memory-curve samples kept (every other one is dropped beyond this: the whole run, coarser).
+MAX_RSS_SAMPLES = 2048
 
 
-def _append_bounded(arr: array, value: float, cap: int = MAX_KEPT) -> None:
-    if len(arr) >= cap:
-        del arr[: cap // 2]
-    arr.append(value)
+class Reservoir:
+    """Fixed-memory summary of a stream of values (a stage's milliseconds per frame).
+
+    The count, sum and maximum are exact; percentiles come from a uniform random sample of at
+    most ``capacity`` of the values, kept by reservoir sampling (Vitter 1985, Sec. 2, Algorithm
+    R: the first ``capacity`` values fill the reservoir; value number ``t > capacity`` replaces
+    a random slot with probability ``capacity / t``). Up to ``capacity`` values the percentiles
+    are therefore exact. The buffer is allocated once, so memory does not grow with the run.
+
+    Parameters
+    ----------
+    capacity : int
+        Values kept (8 bytes each).
+    seed : int
+        Of the replacement choices (reproducible reports).
+    """
+
+    __slots__ = ("_buf", "_max", "_rng", "_sum", "capacity", "n")
+
+    def __init__(self, capacity: int = RESERVOIR_SIZE, seed: int = 0) -> None:
+        if capacity < 1:
+            raise ValueError(f"Reservoir: capacity must be >= 1, got {capacity}")
+        self.capacity = int(capacity)
+        self._buf = np.zeros(self.capacity, np.float64)
+        self._rng = random.Random(seed)
+        self.n = 0
+        self._sum = 0.0
+        self._max = -math.inf
+
+    def add(self, value: float) -> None:
+        """Count ``value`` (not thread-safe: one writer)."""
+        v = float(value)
+        n = self.n
+        if n < self.capacity:
+            self._buf[n] = v
+        else:
+            j = self._rng.randrange(n + 1)  # Algorithm R: uniform over the n + 1 values seen
+            if j < self.capacity:
+                self._buf[j] = v
+        self.n = n + 1
+        self._sum += v
+        if v > self._max:
+            self._max = v
+
+    def __len__(self) -> int:
+        return self.n
+
+    @property
+    def sample(self) -> np.ndarray:
+        """The values kept (all of them while ``n <= capacity``), a copy."""
+        return self._buf[: min(self.n, self.capacity)].copy()
+
+    def summary(self, ps: tuple[float, ...] = (50, 95, 99)) -> dict[str, float]:
+        """Like :func:`percentiles`, with the exact ``max`` and ``mean`` of every value."""
+        out = percentiles(self.sample, ps)
+        if self.n:
+            out["max"] = self._max
+            out["mean"] = self._sum / self.n
+        return out
+
+
+def _append_bounded(items: list, item: Any, cap: int) -> None:
+    """Append, discarding the older half first when ``cap`` items are kept."""
+    if len(items) >= cap:
+        del items[: cap // 2]
+    items.append(item)
 
 
 def system_text(kind: str, language: str = "en") -> str:
@@ -590,8 +666,8 @@ class App:
         self._last_ts_ns = 0
         self.frames_in = 0
         self.frames_processed = 0
-        self._latency = array("d")
-        self._stage: dict[str, array] = {"stereo": array("d")} if self._stereo_ahead else {}
+        self._latency = Reservoir(seed=99)
+        self._stage: dict[str, Reservoir] = {"stereo": Reservoir()} if self._stereo_ahead else {}
         self._rss: list[tuple[float, float]] = []
         self.announcements: list[tuple[float, int, str, str]] = []
         self.stopped_by = ""
@@ -633,9 +709,7 @@ class App:
         rec = {"t_s": round(time.monotonic() - self._t0, 3), "frame": frame_index, "kind": kind,
                "detail": detail}
         with self._lock:
-            if len(self.faults) >= MAX_KEPT:  # hours of running: keep the recent half
-                del self.faults[: MAX_KEPT // 2]
-            self.faults.append(rec)
+            _append_bounded(self.faults, rec, MAX_FAULTS)  # hours of running: the recent ones
             self.fault_counts[kind] = self.fault_counts.get(kind, 0) + 1
         level = {"stage_failed": logging.ERROR, "processing_error": logging.ERROR,
                  "depth_invalid": logging.INFO, "depth_missing": logging.INFO}.get(
@@ -747,7 +821,7 @@ class App:
             self._fault("stage_failed", f"stereo failed on frame {frame.index}: "
                         f"{type(exc).__name__}: {exc}", frame.index)
             disp = None
-        _append_bounded(self._stage["stereo"], (time.perf_counter() - t0) * 1e3)
+        self._stage["stereo"].add((time.perf_counter() - t0) * 1e3)
         return dataclasses.replace(frame, depth_m=None, disparity_px=disp)
 
     def _event_from_source(self, f: SourceFault) -> None:
@@ -862,12 +936,12 @@ class App:
             t_done = t_free = time.monotonic()
             self._processing_since = None
             self.frames_processed += 1
-            _append_bounded(self._latency, (t_done - t_arrival) * 1e3)
+            self._latency.add((t_done - t_arrival) * 1e3)
             for k, v in result.timings_ms.items():
-                arr = self._stage.get(k)
-                if arr is None:
-                    arr = self._stage[k] = array("d")
-                _append_bounded(arr, v)
+                res = self._stage.get(k)
+                if res is None:
+                    res = self._stage[k] = Reservoir(seed=len(self._stage))
+                res.add(v)
             self._warnings(frame, result)
             for a in result.announcements:
                 self._announce(a)
@@ -927,10 +1001,8 @@ class App:
                 log.exception("speech sink failed on %r", a.text)
             if a.topic not in ("system", "status"):
                 self._last_announcement = a
-            if len(self.announcements) >= MAX_KEPT:
-                del self.announcements[: MAX_KEPT // 2]
-            self.announcements.append((round(time.monotonic() - self._t0, 3), a.priority,
-                                       a.topic, a.text))
+            _append_bounded(self.announcements, (round(time.monotonic() - self._t0, 3),
+                                                 a.priority, a.topic, a.text), MAX_ANNOUNCEMENTS)
 
     def _watchdog_loop(self) -> None:
         next_rss = time.monotonic()
@@ -938,7 +1010,7 @@ class App:
         while not self.stop_event.wait(0.05):
             now = time.monotonic()
             if now >= next_rss:
-                self._rss.append((round(now - self._t0, 1), _rss_mb()))
+                self._rss_sample(now)
                 next_rss = now + self.rss_every_s
             if self._capture_done.is_set() or self.frames_in == 0:
                 continue  # frames cannot "stop" before the first one (a camera booting)
@@ -954,6 +1026,14 @@ class App:
                 self._fault("processing_stalled", f"one frame has been processing for "
                             f"{now - since:.1f} s")
                 self._processing_since = None
+
+    def _rss_sample(self, now: float) -> None:
+        """Add (seconds since start, RSS MB) to the memory curve, thinning it to every other
+        sample (the first kept) once it holds ``MAX_RSS_SAMPLES``."""
+        with self._lock:
+            if len(self._rss) >= MAX_RSS_SAMPLES:
+                self._rss[:] = self._rss[::2]
+            self._rss.append((round(now - self._t0, 1), _rss_mb()))
 
     def _vis_loop(self) -> None:
         while not self.stop_event.is_set():
@@ -1070,7 +1150,7 @@ class App:
             except Exception:  # noqa: BLE001
                 log.debug("closing the speech sink failed", exc_info=True)
         self._wall = time.monotonic() - self._t0
-        self._rss.append((round(self._wall, 1), _rss_mb()))
+        self._rss_sample(self._t0 + self._wall)
 
     def snapshot(self) -> dict:
         """A cheap progress snapshot while running (thread-safe): frame counts, fault counts,
@@ -1078,16 +1158,21 @@ class App:
         with self._lock:
             counts = dict(self.fault_counts)
             n_faults = len(self.faults)
+            rss = list(self._rss)
         return {"wall_s": round(time.monotonic() - self._t0, 1), "frames_in": self.frames_in,
                 "frames_processed": self.frames_processed,
                 "frames_dropped": self.slot.dropped + (self._stereo_slot.dropped
                                                        if self._stereo_slot is not None else 0),
                 "record_frames": self.recorder.written if self.recorder else 0,
                 "record_dropped": self.recorder.dropped if self.recorder else 0,
-                "fault_counts": counts, "n_faults": n_faults, "rss_mb": list(self._rss)}
+                "fault_counts": counts, "n_faults": n_faults, "rss_mb": rss}
+
+    def _rss_copy(self) -> list[tuple[float, float]]:
+        with self._lock:
+            return list(self._rss)
 
     def report(self) -> RunReport:
-        stage = {k: {"n": float(len(v)), **percentiles(v)} for k, v in self._stage.items()}
+        stage = {k: {"n": float(v.n), **v.summary()} for k, v in self._stage.items()}
         rec = self.recorder
         return RunReport(
             frames_in=self.frames_in, frames_processed=self.frames_processed,
@@ -1097,9 +1182,9 @@ class App:
             record_dropped=rec.dropped if rec else 0, record_path=rec.path if rec else None,
             record_stopped=rec.stopped if rec else None,
             wall_s=getattr(self, "_wall", time.monotonic() - self._t0),
-            latency_ms=percentiles(self._latency) if len(self._latency) else {},
+            latency_ms=self._latency.summary() if self._latency.n else {},
             stage_ms=stage, faults=list(self.faults), fault_counts=dict(self.fault_counts),
-            announcements=list(self.announcements), rss_mb=list(self._rss),
+            announcements=list(self.announcements), rss_mb=self._rss_copy(),
             stage_status=self.pipeline.stage_status if self.pipeline is not None else {},
             stopped_by=self.stopped_by, live=bool(getattr(self.source, "live", True)),
         )

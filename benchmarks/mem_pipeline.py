@@ -89,6 +89,34 @@ def malloc_stats_mb() -> dict[str, float]:
             "mapped": (mi.arena + mi.hblkhd) / mb, "mmap_blocks": float(mi.hblks)}
 
 
+def pymalloc_stats_mb() -> dict[str, float]:
+    """Python's small-object allocator (its 1 MiB arenas are mmapped, outside glibc's
+    account): ``py_arenas`` mapped, ``py_in_use`` in allocated blocks
+    (``sys._debugmallocstats``, read from the C stderr)."""
+    import re
+    import tempfile
+
+    with tempfile.TemporaryFile(mode="w+") as f:
+        sys.stderr.flush()
+        fd = os.dup(2)
+        os.dup2(f.fileno(), 2)
+        try:
+            sys._debugmallocstats()
+        finally:
+            os.dup2(fd, 2)
+            os.close(fd)
+        f.seek(0)
+        text = f.read()
+    out: dict[str, float] = {}
+    m = re.search(r"(\d+) arenas \* \d+ bytes/arena\s+=\s+([\d,]+)", text)
+    if m:
+        out["py_arenas"] = int(m.group(2).replace(",", "")) / 2**20
+    m = re.search(r"# bytes in allocated blocks\s+=\s+([\d,]+)", text)
+    if m:
+        out["py_in_use"] = int(m.group(1).replace(",", "")) / 2**20
+    return out
+
+
 def malloc_trim() -> None:
     if _LIBC is not None:
         _LIBC.malloc_trim(0)
@@ -126,12 +154,7 @@ def looped_frames(walk: Path, n_frames: int, *, nan_every: int, imu_every: int, 
                             for s in fb.imu)
                 fb = dataclasses.replace(fb, index=fb.index + off_i,
                                          timestamp_ns=fb.timestamp_ns + off_t, imu=imu)
-            k = fb.index
-            if nan_every and k % nan_every == nan_every // 2:
-                fb = dataclasses.replace(fb, depth_m=np.full_like(fb.depth_m, np.nan))
-            if imu_every and (k % imu_every) < imu_gap and fb.imu:
-                fb = dataclasses.replace(fb, imu=())
-            yield fb
+            yield inject_faults(fb, nan_every=nan_every, imu_every=imu_every, imu_gap=imu_gap)
             n += 1
             if n >= n_frames:
                 return
@@ -139,26 +162,51 @@ def looped_frames(walk: Path, n_frames: int, *, nan_every: int, imu_every: int, 
         off_t += span_t
 
 
+def inject_faults(fb: FrameBundle, *, nan_every: int, imu_every: int,
+                  imu_gap: int) -> FrameBundle:
+    """The soak's injected faults on frame ``fb`` (by its index): all-NaN depth on every
+    ``nan_every``-th frame, no IMU samples on ``imu_gap`` frames every ``imu_every``."""
+    k = fb.index
+    if nan_every and k % nan_every == nan_every // 2 and fb.depth_m is not None:
+        fb = dataclasses.replace(fb, depth_m=np.full_like(fb.depth_m, np.nan))
+    if imu_every and (k % imu_every) < imu_gap and fb.imu:
+        fb = dataclasses.replace(fb, imu=())
+    return fb
+
+
 class LoopedSource:
-    """:func:`looped_frames` as a non-live App source."""
+    """The walk replayed as the soak replays a chunk: a
+    :class:`~assistant.sensing.sources.WalkSource` (prefetch thread, ``loop`` passes shifted
+    in time and index) with the soak's faults injected, as a non-live App source that ends after
+    ``n_frames`` frames."""
 
     live = False
     name = "mem-loop"
 
-    def __init__(self, walk: Path, n_frames: int, **inject: int) -> None:
-        self.rig = WalkReader(walk).rig
-        self._args = (walk, n_frames)
+    def __init__(self, walk: Path, n_frames: int, prefetch: int = 2, **inject: int) -> None:
+        from assistant.sensing.sources import WalkSource
+
+        n_walk = len(WalkReader(walk))
+        self.src = WalkSource(walk, streams="given", prefetch=prefetch,
+                              loop=n_frames // max(n_walk, 1) + 1)
+        self.rig = self.src.rig
+        self.clock_start_ns = self.src.clock_start_ns
+        self.n_frames = n_frames
         self._inject = inject
-        self._stop = threading.Event()
 
     def close(self) -> None:
-        self._stop.set()
+        self.src.close()
 
-    def __iter__(self) -> Iterator[FrameBundle]:
-        for fb in looped_frames(*self._args, **self._inject):
-            if self._stop.is_set():
-                return
-            yield fb
+    def __iter__(self) -> Iterator[object]:
+        n = 0
+        for item in self.src:
+            if isinstance(item, FrameBundle):
+                yield inject_faults(item, **self._inject)
+                n += 1
+                if n >= self.n_frames:
+                    return
+            else:
+                yield item
 
 
 _SKIP_TYPES = (type, types.ModuleType, types.FunctionType, types.BuiltinFunctionType,
@@ -288,6 +336,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--nan-every", type=int, default=200)
     ap.add_argument("--imu-every", type=int, default=450)
     ap.add_argument("--imu-gap", type=int, default=8)
+    ap.add_argument("--prefetch", type=int, default=2, help="app mode: WalkSource prefetch")
     ap.add_argument("--record", type=Path, default=None, help="app mode: record there")
     ap.add_argument("--no-sizes", action="store_true",
                     help="skip the deep size of every stage's state at each sample")
@@ -313,18 +362,20 @@ def main(argv: list[str] | None = None) -> int:
             malloc_trim()
         rec["rss_mb"] = rss_mb()
         rec.update(malloc_stats_mb())
+        rec.update(pymalloc_stats_mb())
         if tracemalloc.is_tracing():
             rec["traced_mb"] = tracemalloc.get_traced_memory()[0] / 2**20
         if not args.no_sizes and "pipe" in held and n_done >= args.warmup:
             try:
                 sizes_at.append((n_done, state_sizes(held["pipe"], held.get("app"))))
-                rec["state_kb"] = sum(sizes_at[-1][1].values())
+                rec["state_mb"] = sum(sizes_at[-1][1].values()) / 1024
             except RuntimeError as exc:  # another thread changed a dict meanwhile
                 print(f"  (state sizes skipped: {exc})")
         samples.append(rec)
         print(f"  {n_done:6d} frames {rec['wall_s']:7.1f} s  RSS {rec['rss_mb']:7.1f} MB  "
               f"malloc in use {rec.get('in_use', float('nan')):7.1f}  free held "
-              f"{rec.get('free_held', float('nan')):6.1f}"
+              f"{rec.get('free_held', float('nan')):6.1f}  pymalloc "
+              f"{rec.get('py_in_use', float('nan')):5.1f}/{rec.get('py_arenas', float('nan')):5.1f}"
               + (f"  traced {rec['traced_mb']:6.1f}" if "traced_mb" in rec else ""), flush=True)
 
     def checkpoint(n_done: int) -> None:
@@ -365,7 +416,7 @@ def main(argv: list[str] | None = None) -> int:
 
         if args.record is not None and args.record.exists():
             shutil.rmtree(args.record)
-        src = LoopedSource(args.walk, args.frames, **inject)
+        src = LoopedSource(args.walk, args.frames, prefetch=args.prefetch, **inject)
         counted = {"n": 0}
 
         def on_result(_frame: FrameBundle, _res: object) -> None:
@@ -394,7 +445,8 @@ def main(argv: list[str] | None = None) -> int:
     tail = [s for s in samples if s["frames"] >= args.skip_frac * n_done and s["frames"] > 0]
     fr = [s["frames"] for s in tail]
     fit: dict = {}
-    for key in ("rss_mb", "in_use", "free_held", "traced_mb", "rss_before_trim_mb"):
+    for key in ("rss_mb", "in_use", "free_held", "py_in_use", "py_arenas", "traced_mb",
+                "rss_before_trim_mb", "state_mb"):
         if tail and key in tail[0]:
             fit[key] = slope(fr, [s[key] for s in tail]) * 1000.0  # MB per 1000 frames
     # per minute at the soak's sustained rate (10 frames/s: the 30-minute soak's rate)

@@ -19,6 +19,7 @@ from assistant.app import (
     LatestSlot,
     PrintSink,
     Recorder,
+    Reservoir,
     percentiles,
     system_announcement,
     system_text,
@@ -150,6 +151,55 @@ def test_percentiles() -> None:
     p = percentiles(np.arange(101.0))
     assert p["p50"] == 50 and p["p99"] == pytest.approx(99) and p["max"] == 100
     assert np.isnan(percentiles([])["p50"])
+
+
+def test_reservoir_exact_while_it_holds_every_value() -> None:
+    r = Reservoir(capacity=200)
+    vals = np.random.default_rng(1).gamma(2.0, 10.0, 150)
+    for v in vals:
+        r.add(v)
+    got, want = r.summary(), percentiles(vals)
+    assert r.n == len(r) == 150
+    for k in want:
+        assert got[k] == pytest.approx(want[k])
+    assert np.isnan(Reservoir(4).summary()["p50"])
+
+
+def test_reservoir_memory_fixed_and_sample_uniform() -> None:
+    """Beyond its capacity the reservoir keeps a uniform sample of *every* value seen (a buffer
+    of the first or the last values would fail the median), with exact count, mean and max,
+    and never grows."""
+    r = Reservoir(capacity=2000, seed=3)
+    nbytes = r._buf.nbytes
+    n = 100_000
+    for v in range(n):  # a trend: the first half small, the second large
+        r.add(float(v))
+    assert r._buf.nbytes == nbytes and r.sample.size == 2000
+    s = r.summary()
+    assert r.n == n and s["max"] == n - 1 and s["mean"] == pytest.approx((n - 1) / 2)
+    # order statistics of a uniform sample of 2000: p50 within ~3 standard errors (1.1 %)
+    assert s["p50"] == pytest.approx(n / 2, rel=0.035)
+    assert s["p95"] == pytest.approx(0.95 * n, rel=0.01)
+    with pytest.raises(ValueError):
+        Reservoir(0)
+
+
+def test_app_statistics_and_logs_are_bounded(settings: Settings, monkeypatch) -> None:
+    """Hours of faults, timings and memory samples: every store keeps a fixed size while the
+    fault counts stay exact."""
+    import assistant.app as app_mod
+
+    monkeypatch.setattr(app_mod, "MAX_FAULTS", 100)
+    monkeypatch.setattr(app_mod, "MAX_RSS_SAMPLES", 64)
+    app = App(settings, IterableSource([], settings.rig), ListSink(), pipeline=FakePipeline())
+    for i in range(1000):
+        app._fault("depth_invalid", f"frame {i} has no valid depth", i)
+        app._rss_sample(app._t0 + i)
+    assert len(app.faults) <= 100 and app.faults[-1]["frame"] == 999
+    assert app.fault_counts["depth_invalid"] == 1000
+    assert len(app._rss) <= 64 and app._rss[0][0] == 0.0 and app._rss[-1][0] == 999.0
+    ts = [t for t, _ in app._rss]
+    assert ts == sorted(ts) and ts[-2] >= 900  # the whole run, thinned evenly
 
 
 # ---------------------------------------------------------------------------------- runtime

@@ -16,10 +16,16 @@ seen in training.
 Targets (issue 5): >= 90 % of escalator windows called moving with the right direction within
 1.5 s; <= 5 % of fixed-stair windows ever called escalators.
 
+The summary counts, per window kind (walking / standing) and direction, the windows recognised
+within 1.5 s, the wrong-direction windows and the fixed-stair false calls, overall and per seed
+set: seeds up to ``--tuned-max`` (escalator-up 0-9, escalator-down 0-5, fixed 0-7: the seeds
+the thresholds were set on) are "tuning", the others "held_out".
+
 Usage::
 
     .venv/bin/python benchmarks/eval_escalator.py --profiles out/sim-profiles \
-        [--cache /tmp/esc-windows] [--up-seeds 0 ... 9] [--down-seeds 0 ... 5]
+        [--cache /tmp/esc-windows] [--up-seeds 0 ... 9] [--down-seeds 0 ... 5] \
+        [--fixed-seeds 0 ... 7] [--no-svm] [--render-only]
 """
 
 from __future__ import annotations
@@ -133,6 +139,10 @@ def main() -> int:
                     help="settings override TOML ([thresholds.escalator] ...), repeatable")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" /
                     "escalator.json")
+    ap.add_argument("--tuned-max", type=int, nargs=3, default=[9, 5, 7],
+                    metavar=("UP", "DOWN", "FIXED"),
+                    help="seeds up to these (escalator-up, escalator-down, fixed flights) were "
+                         "used to tune; the summary reports the others as held out")
     ap.add_argument("--no-svm", action="store_true",
                     help="candidates unlabelled (faster; the tracker decides flights from the "
                          "depth whenever depth and gravity are given, as here)")
@@ -215,16 +225,30 @@ def main() -> int:
             results.append(r)
             print(f"{scen:15s} seed {seed} {kind:9s} correct@{first_ok} wrong@{first_wrong} "
                   f"moving {moving_frames}/{len(z['ts'])} ({time.time() - t0:.0f} s)", flush=True)
-    esc = [r for r in results if r["truth"]]
-    ok = [r for r in esc if r["first_correct_s"] is not None and r["first_correct_s"] <= 1.5]
-    fixed = [r for r in results if not r["truth"]]
-    fa = [r for r in fixed if r["moving_frames"] > 0]
-    by = {}
-    for kind in ("walking", "standing"):
-        sub = [r for r in esc if r["window"] == kind]
-        by[kind] = [sum(r in ok for r in sub), len(sub)]
-    summary = {"escalator_recognised_1_5s": [len(ok), len(esc)], "by_window": by,
-               "fixed_called_escalator": [len(fa), len(fixed)],
+    tuned_max = dict(zip(("escalator-up", "escalator-down", "fixed"), args.tuned_max,
+                         strict=True))
+    for r in results:
+        group = r["scenario"] if r["truth"] else "fixed"
+        r["set"] = "tuning" if r["seed"] <= tuned_max[group] else "held_out"
+
+    def tally(rows: list[dict]) -> dict:
+        esc = [r for r in rows if r["truth"]]
+        ok = [r for r in esc if r["first_correct_s"] is not None and r["first_correct_s"] <= 1.5]
+        fixed = [r for r in rows if not r["truth"]]
+        out = {"escalator_recognised_1_5s": [len(ok), len(esc)],
+               "wrong_direction": sum(r["first_wrong"] is not None for r in esc),
+               "fixed_called_escalator": [sum(r["moving_frames"] > 0 for r in fixed),
+                                          len(fixed)]}
+        for kind in ("walking", "standing"):
+            for truth in ("up", "down"):
+                sub = [r for r in esc if r["window"] == kind and r["truth"] == truth]
+                out[f"{kind}_{truth}"] = [sum(r in ok for r in sub), len(sub)]
+        return out
+
+    summary = {**tally(results),
+               "by_set": {name: tally([r for r in results if r["set"] == name])
+                          for name in ("tuning", "held_out")},
+               "tuned_max_seed": tuned_max,
                "tracker_update_median_ms": float(np.median(upd_ms)) if upd_ms else None,
                "tracker_update_cpu_median_ms": float(np.median(upd_cpu)) if upd_cpu else None,
                "load_average": list(os.getloadavg()),

@@ -29,8 +29,12 @@ removed first, point by point with depth ("depth-aware"):
 
 Which regions are flights, and their class, comes from the incline of the region's surface in
 the gravity frame (:func:`flight_slope`: height over horizontal distance from the depth map,
-as in the paper's depth profile, Sec. 3.3), so an escalator the SVM does not recognise is
-still tested. Direction: steps moving away from the walker rise in the image whether the
+as in the paper's depth profile, Sec. 3.3; fitted by :func:`incline_fit`, which stereo noise
+along the viewing ray does not flatten), so an escalator the SVM does not recognise is still
+tested. The level steps at the top of a down escalator are not inclined; a level region whose
+surface ends in a drop just beyond it (:func:`drop_beyond`) is the top of a down flight.
+Between candidates, a tested region follows the walker's motion (:func:`propagate_region`).
+Direction: steps moving away from the walker rise in the image whether the
 flight is seen from its foot or its top (further points along the flight project higher).
 With the flight's class that gives the travel direction: an up flight moving away is an up
 escalator, a down flight moving away is a down escalator, and the reverse.
@@ -190,7 +194,7 @@ def ego_pnp(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np.ndarray, K: 
         return None
     found, rvec, tvec, inl = cv2.solvePnPRansac(
         X[ok].astype(np.float64), bg_cur[ok].astype(np.float64), K, None,
-        reprojectionError=reproj_px, iterationsCount=60, confidence=0.99,
+        reprojectionError=reproj_px, iterationsCount=30, confidence=0.99,
         flags=cv2.SOLVEPNP_EPNP)
     if not found or inl is None or len(inl) < min_points:
         return None

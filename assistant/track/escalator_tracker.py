@@ -9,8 +9,13 @@ the previous frame and depth, the static corners tracked for the walker's motion
 when half are lost) and the walker's last translation (the prior of the gyro + translation
 fit), one region per staircase candidate (associated across frames by distance, kept
 ``keep_s`` after the candidate was last seen) with the inclines of its surface (over
-``slope_window_s``: which regions are flights, and their class) and its eq. 4 rates over
-``window_s``. A region is called moving by a sequential test on those rates: at least
+``slope_window_s``: which regions are flights, and their class; a level surface ending in a
+drop just beyond is the top of a down flight, ``drop_flights``) and its eq. 4 rates over
+``window_s``. A tested region is moved with the walker's motion every frame and, while its
+surface is still a flight, kept without a new candidate (``propagate_regions``: the Hough
+stage finds far steps only now and then); a region found moving keeps its flight class while
+it moves (it slides onto the level steps at the escalator's ends).
+A region is called moving by a sequential test on those rates: at least
 ``min_window_frames`` frame pairs, a mean rate above ``motion_threshold_px_s`` (pixels per
 second at 640x480, scaled with the image) with a t statistic of at least ``min_t`` and a
 sign agreement of ``sign_consistency``; once moving, it stays so while the mean rate stays
@@ -25,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import statistics
 from collections import Counter, deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -125,7 +131,7 @@ class RegionTrack:
         """Median incline slope (height / horizontal distance) over the kept frames, NaN when
         none was measured (no depth or no gravity)."""
         vals = [b for _, b, _ in self.slopes if math.isfinite(b)]
-        return float(np.median(vals)) if vals else float("nan")
+        return float(statistics.median(vals)) if vals else float("nan")
 
     @property
     def center(self) -> tuple[float, float]:
@@ -371,7 +377,8 @@ class EscalatorTracker:
         b = flight_slope(depth_m, tr.region, K, gravity_cam)[0]
         tr.slopes.append((ts, b, slope_class(b, th)))
         drop = False
-        if th.drop_flights and math.isfinite(b) and \
+        inclined = any(c is not None for _, _, c in tr.slopes)
+        if th.drop_flights and not inclined and math.isfinite(b) and \
                 abs(b) <= math.tan(math.radians(th.level_max_deg)):
             d, _ = drop_beyond(depth_m, tr.region, K, gravity_cam,
                                int(round(th.drop_band_px * pixel_scale(w, h))), th.drop_m)

@@ -285,7 +285,7 @@ class OdometryThresholds:
     lk_levels: int = _c(3, lo=0, hi=8, doc="Lucas-Kanade pyramid levels")
     fb_max_px: float = _c(0.3, lo=0.01, hi=50.0, doc="forward-backward LK error limit")
     min_inliers: int = _c(15, lo=4, hi=10000, doc="PnP inliers needed for a measured pose")
-    gyro_gate_deg: float = _c(5.0, lo=0.0, hi=180.0,
+    gyro_gate_deg: float = _c(1.0, lo=0.0, hi=180.0,
                               doc="PnP rotation rejected this far from the gyro prediction")
     translation_gate_m: float = _c(0.15, lo=0.0, hi=100.0,
                                    doc="PnP position rejected this far from the constant-"

@@ -26,6 +26,10 @@ Sec. "3D-to-2D: motion from 3D structure"):
 4. *Gyro prior*: the integrated gyro rotation since the previous frame predicts the rotation,
    gates the PnP result (a PnP rotation further than ``gyro_gate_deg`` from the gyro is
    rejected) and carries the pose through frames where vision fails.
+   Over one frame the gyro is exact to a few hundredths of a degree and PnP on a good frame
+   to a few tenths, so the gate is 1 deg: on the zebra crossing (stripes on dark asphalt) PnP
+   accepted per-frame rotation errors of 0.7-3.3 deg that a 5 deg gate let through, 4 deg of
+   heading error over 12 m.
    *Motion gate*: a walking head cannot jump. A PnP position further than
    ``translation_gate_m + translation_gate_mps * t`` from the constant-velocity prediction
    (``t``: time since the last measured pose) is rejected like a gyro-gate failure (Scaramuzza
@@ -415,7 +419,8 @@ class VisualOdometry:
                 T_ck[:3, :3] = R_ck
                 T_ck[:3, 3] = tvec.ravel()
                 T_meas = self._T_world_kf @ _inv(T_ck)  # type: ignore[operator]
-                gate = rotation_angle_deg(T_meas[:3, :3].T @ T_pred[:3, :3])
+                # the prediction carries the gravity correction, the PnP pose does not yet
+                gate = rotation_angle_deg((self._R_corr @ T_meas[:3, :3]).T @ T_pred[:3, :3])
                 jump = float(np.linalg.norm(T_meas[:3, 3] - T_pred[:3, 3]))
                 since = (timestamp_ns - (self._last_ok_ts if self._last_ok_ts is not None
                                          else self._prev_ts)) * 1e-9

@@ -330,3 +330,24 @@ def test_band_points_equal_numpy_gather() -> None:
         got = _band_points(pts3d, uv, nrm, 1.0, 6.0, rz, 0.05)
         np.testing.assert_array_equal(got, want[good])
         assert len(got) > 0
+
+
+def test_far_steps_seen_at_a_grazing_angle() -> None:
+    """Eye height 1.7 m, ten steps from 1 m: the upper treads, about 3 m ahead and less than
+    0.7 m below the eye, project onto a few rows (the top landing, at eye height, is seen
+    edge-on and not tested). With eq. 4's flat half the template reaches
+    over such a tread into the next riser and the far edges are lost; the flat half
+    foreshortened like a tread (``foreshortened_window``) finds all of them."""
+    rects, edges = stairs("up", n=10, y0=1.0)
+    T = camera_pose(1.7, 20.0)
+    z = render(rects, T)
+    g = gravity_cam(T)
+    far = [(to_camera(e, T), kind) for e, kind in edges
+           if 2.9 < float(to_camera(e, T)[:, 2].mean()) < 3.35]
+    assert len(far) == 4
+    found = {}
+    for flag in (False, True):
+        res = detect_edges(z, g, CAMERA, replace(TH, foreshortened_window=flag))
+        found[flag] = sum(_best(res.segments, e, kind) is not None for e, kind in far)
+    assert found[True] == len(far)
+    assert found[False] < len(far)

@@ -45,6 +45,13 @@ Implementation notes (where this goes beyond the paper, and why):
   A lone step must lie across the walker's heading (``kerb_max_approach_deg``).
   Evaluation counts a one-step report like any other staircase (on a negative walk it is a
   false staircase), so kerb reports on sidewalk negatives stay visible.
+- Session 3 (issue 6): a lone step is held back while young tracks suggest a next step
+  beyond it (the bottom of a flight was said as "step up, 4 metres"); runs are signed along
+  one normal (a track stored the other way round split a flight in two); the orientation
+  gate Δo_stair widens with the tracks' orientation error (far tracks of few detections);
+  one unseen nosing between two chains is bridged when a track marks it; young nosings that
+  continue a flight exactly are counted at its far end (not measured); the distance to the
+  first step is to its edge across the flight's width (a nosing is often tracked in part).
 - Every estimate carries a confidence in ``Staircase.confidences`` and an overall
   ``confidence``; the recognition stage (SVM class, escalator check) attaches through
   :func:`apply_recognition` and disagreements lower the confidence; :class:`StairModel`

@@ -398,7 +398,8 @@ def run(args: argparse.Namespace) -> int:
             src = np.asarray(source)[g]
             totals = np.bincount(src).astype(float)
             weights = (totals.max() / totals)[src]
-        c, gamma, table = select_hyperparameters(f, y, g, feature_kind=args.features)
+        c, gamma, table = select_hyperparameters(f, y, g, feature_kind=args.features,
+                                                 sample_weight=weights)
         manifests = {str(d): json.loads((Path(d) / "manifest.json").read_text())
                      for d in dirs if (Path(d) / "manifest.json").exists()}
         meta = {
@@ -448,6 +449,8 @@ def run(args: argparse.Namespace) -> int:
         rep = _heldout(seqs, args.features, args.stride, args.inner)
     rep["data_dir"] = str(args.data)
     rep["files"] = [n for n, _, _ in seqs]
+    rep["command"] = "assistant classifier " + " ".join(sys.argv[2:])
+    rep["measured_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(rep, indent=2) + "\n")
     _print_cm(rep["mode"] + ":", rep)

@@ -508,10 +508,12 @@ class SpeechThresholds:
                                     doc="template distance bonus of the decoder's word (fusion)")
     command_vote_min_confidence: float = _c(0.3, lo=0.0, hi=1.0,
                                             doc="decoder posterior needed for its vote to count")
-    command_max_distance: float = _c(10.0, lo=0.0, hi=1000.0,
+    command_max_distance: float = _c(9.5, lo=0.0, hi=1000.0,
                                      doc="fused template distance above which nothing fires")
-    command_min_margin: float = _c(0.75, lo=0.0, hi=100.0,
+    command_min_margin: float = _c(1.0, lo=0.0, hi=100.0,
                                    doc="fused distance lead over the next command needed to fire")
+    command_template_k: int = _c(1, lo=1, hi=10,
+                                 doc="nearest templates averaged per command (template matcher)")
     command_min_confidence: float = _c(0.4, lo=0.0, hi=1.0,
                                        doc="recogniser posterior needed to act on a command")
     echo_guard_s: float = _c(0.4, lo=0.0, hi=5.0,

@@ -25,6 +25,7 @@ Prints a table per command and condition and writes ``benchmarks/results/eval_co
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 import time
@@ -43,6 +44,7 @@ from assistant.speech.commands import (  # noqa: E402
     Recognition,
     recognize_samples,
 )
+from assistant.speech.wordmatch import k_mean  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 TEST_VOICES = sa.VOICES[:4]
@@ -75,14 +77,16 @@ def negative_stream(duration_s: float, rng: np.random.Generator,
     return np.concatenate(parts)[: int(duration_s * sa.SAMPLE_RATE)]
 
 
-def _fused(t: dict, w: float, margin: float, dmax: float, vote_conf: float) -> str | None:
+def _fused(t: dict, w: float, margin: float, dmax: float, vote_conf: float, k: int
+           ) -> str | None:
     """The decision of ``CommandRecognizer._fuse`` on one traced utterance."""
     if not t["dists"]:
         return None
     voted = COMMANDS.get(t["text"]) or PARTIAL.get(t["text"])
     if t["conf"] < vote_conf:
         voted = None
-    f = {c: d - (w if c == voted else 0.0) for c, d in t["dists"].items()}
+    dist = k_mean(t["near"], k) if t.get("near") else t["dists"]
+    f = {c: d - (w if c == voted else 0.0) for c, d in dist.items()}
     o = sorted(f, key=f.__getitem__)
     if f[o[0]] > dmax or f[o[1]] - f[o[0]] < margin:
         return None
@@ -93,31 +97,30 @@ def tune(traces: dict[str, tuple[list, list]]) -> None:
     """Grid over the fusion thresholds on these (training) traces; objective: mean recognition
     rate over the conditions minus 0.03 per false trigger."""
     rows = []
-    for w in (0.0, 0.5, 1.0, 1.5, 2.0, 3.0):
-        for margin in (0.25, 0.5, 0.75, 1.0, 1.5):
-            for dmax in (9.0, 10.0, 11.0, 12.0, 13.0, 1e9):
-                for vc in (0.0, 0.3, 0.5):
-                    res: dict[str, float] = {}
-                    for cond, (truth, tr) in traces.items():
-                        if cond.startswith("neg_"):
-                            res[cond] = sum(1 for t in tr if _fused(t, w, margin, dmax, vc))
-                            continue
-                        ok = 0
-                        for name, s0, s1 in truth:
-                            m = [t for t in tr if t["start_s"] < s1 + 0.3 and t["end_s"] > s0 - 0.3]
-                            fired = [f for f in (_fused(t, w, margin, dmax, vc) for t in m) if f]
-                            ok += len(fired) == 1 and fired[0] == name
-                        res[cond] = ok / max(1, len(truth))
-                    rates = [v for k, v in res.items() if not k.startswith("neg_")]
-                    ft = sum(v for k, v in res.items() if k.startswith("neg_"))
-                    rows.append((float(np.mean(rates)) - 0.03 * ft, w, margin, dmax, vc, res))
+    grid = itertools.product((0.0, 0.5, 1.0, 1.5, 2.0, 3.0), (0.25, 0.5, 0.75, 1.0, 1.5),
+                             (9.0, 10.0, 11.0, 12.0, 13.0, 1e9), (0.0, 0.3, 0.5), (1, 2, 3, 5, 8))
+    for w, margin, dmax, vc, k in grid:
+        res: dict[str, float] = {}
+        for cond, (truth, tr) in traces.items():
+            if cond.startswith("neg_"):
+                res[cond] = sum(1 for t in tr if _fused(t, w, margin, dmax, vc, k))
+                continue
+            ok = 0
+            for name, s0, s1 in truth:
+                m = [t for t in tr if t["start_s"] < s1 + 0.3 and t["end_s"] > s0 - 0.3]
+                fired = [f for f in (_fused(t, w, margin, dmax, vc, k) for t in m) if f]
+                ok += len(fired) == 1 and fired[0] == name
+            res[cond] = ok / max(1, len(truth))
+        rates = [v for c, v in res.items() if not c.startswith("neg_")]
+        ft = sum(v for c, v in res.items() if c.startswith("neg_"))
+        rows.append((min(rates) - 0.03 * ft, w, margin, dmax, vc, k, res))
     rows.sort(key=lambda r: -r[0])
-    print("\nfusion grid on this split (objective, vote weight, margin, max distance, vote "
-          "confidence, results):")
-    for r in rows[:8]:
-        print(f"  {r[0]:.3f}  w={r[1]} margin={r[2]} dmax={r[3]:g} vote_conf={r[4]}  "
-              + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}"
-                          for k, v in r[5].items()))
+    print("\nfusion grid on this split (objective = worst condition's rate - 0.03 per false "
+          "trigger; vote weight, margin, max distance, vote confidence, k; results):")
+    for r in rows[:10]:
+        print(f"  {r[0]:.3f}  w={r[1]} margin={r[2]} dmax={r[3]:g} vote_conf={r[4]} k={r[5]}  "
+              + ", ".join(f"{c} {v:.3f}" if isinstance(v, float) else f"{c} {v}"
+                          for c, v in r[6].items()))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -129,6 +132,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--split", choices=("test", "train"), default="test")
     ap.add_argument("--tune", action="store_true",
                     help="(train split) print the fusion-threshold grid and the best settings")
+    ap.add_argument("--traces", default=None, metavar="OUT.json",
+                    help="also write every decoded utterance (decoder output, template "
+                         "distances) and the truth, for offline tuning")
     args = ap.parse_args(argv)
     if args.seed is None:
         args.seed = 1 if args.split == "test" else 101
@@ -197,6 +203,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"(took {time.time() - t0:.0f} s)")
     if args.tune:
         tune(traces)
+    if args.traces:
+        Path(args.traces).write_text(json.dumps(
+            {c: {"truth": t, "trace": [{k: v for k, v in u.items()} for u in tr]}
+             for c, (t, tr) in traces.items()}))
     RESULTS.mkdir(exist_ok=True)
     out = {"split": args.split, "engine": engine_name, "reason": reason,
            "voices": list(voices), "rates": list(rates),

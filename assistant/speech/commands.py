@@ -134,13 +134,18 @@ class EnergySegmenter:
     window_s : float
         Minimum-statistics window (longer than a command word).
     pad_s : float
-        Audio kept before the onset and after the offset.
+        Audio kept after the offset.
+    pre_s : float
+        Audio kept before the onset. Longer than ``pad_s``: in babble the detected onset is up to
+        0.25 s late (a soft first consonant is below the floor), and the template matcher and
+        the noise estimate both need the audio before it; it costs no latency.
     """
 
     frame_s = 0.01
 
     def __init__(self, sample_rate: int = SAMPLE_RATE, *, on_db: float = 9.0, off_db: float = 5.0,
                  hang_s: float = 0.25, window_s: float = 3.0, pad_s: float = 0.3,
+                 pre_s: float = 0.5,
                  max_s: float = 8.0, floor_bias_db: float = 1.5, abs_floor_db: float = 30.0,
                  smooth_s: float = 0.05, percentile: float = 40.0,
                  preemphasis: float = 0.97) -> None:
@@ -150,7 +155,7 @@ class EnergySegmenter:
         self.win = collections.deque(maxlen=int(round(window_s / self.frame_s)))
         self.smooth = collections.deque(maxlen=max(1, int(round(smooth_s / self.frame_s))))
         self.percentile = percentile
-        self.pre = collections.deque(maxlen=int(round(pad_s / self.frame_s)))
+        self.pre = collections.deque(maxlen=int(round(pre_s / self.frame_s)))
         self.post = int(round(pad_s / self.frame_s))
         self.max_frames = int(round(max_s / self.frame_s))
         self.bias = floor_bias_db
@@ -163,9 +168,13 @@ class EnergySegmenter:
         self._in = False
         self._seg: list[np.ndarray] = []
         self._seg_start = 0
+        self._pre_frames = 0
         self._speech_frames = 0
         self._below = 0
         self._muted_in_seg = False
+        # an utterance already under way when the floor is first known is not opened: it
+        # started before listening did and cannot be judged (as a cut-off one at the end)
+        self._await_quiet = True
 
     def floor_db(self) -> float:
         if not self.win:
@@ -174,9 +183,10 @@ class EnergySegmenter:
         return max(self.abs_floor_db, float(np.percentile(w, self.percentile)) + self.bias)
 
     def feed(self, pcm: np.ndarray, muted: bool = False
-             ) -> list[tuple[float, float, np.ndarray, int, bool]]:
+             ) -> list[tuple[float, float, np.ndarray, int, bool, int]]:
         """Add int16 samples; returns finished segments as
-        ``(start_s, end_s, samples, speech_frames, muted)``."""
+        ``(start_s, end_s, samples, speech_frames, muted, pre_frames)`` (``pre_frames``: 10 ms
+        frames of audio before the onset at the start of ``samples``)."""
         x = np.asarray(pcm, dtype=np.int16).ravel()
         self._buf = np.concatenate([self._buf, x])
         out = []
@@ -187,7 +197,7 @@ class EnergySegmenter:
                 out.append(seg)
         return out
 
-    def flush(self) -> list[tuple[float, float, np.ndarray, int, bool]]:
+    def flush(self) -> list[tuple[float, float, np.ndarray, int, bool, int]]:
         """End of the audio: an utterance that had fallen quiet (>= 50 ms) is finished; one cut
         off mid-speech is dropped -- it cannot be judged a short command said on its own."""
         if self._in and self._seg:
@@ -196,11 +206,12 @@ class EnergySegmenter:
             self._close()
         return []
 
-    def _close(self) -> tuple[float, float, np.ndarray, int, bool]:
+    def _close(self) -> tuple[float, float, np.ndarray, int, bool, int]:
         samples = np.concatenate(self._seg)
         start_s = self._seg_start * self.frame_s
         end_s = (self._frame_idx - self._below) * self.frame_s
-        res = (start_s, end_s, samples, self._speech_frames, self._muted_in_seg)
+        res = (start_s, end_s, samples, self._speech_frames, self._muted_in_seg,
+               self._pre_frames)
         self._in = False
         self._seg = []
         self._speech_frames = 0
@@ -209,7 +220,7 @@ class EnergySegmenter:
         return res
 
     def _frame(self, fr: np.ndarray, muted: bool
-               ) -> tuple[float, float, np.ndarray, int, bool] | None:
+               ) -> tuple[float, float, np.ndarray, int, bool, int] | None:
         # pre-emphasis (y[n] = x[n] - 0.97 x[n-1]) keeps the energy measure in the speech band:
         # traffic rumble and hum, most of street noise's power, fall below it
         xf = fr.astype(np.float64)
@@ -229,9 +240,12 @@ class EnergySegmenter:
         result = None
         if not self._in:
             self.pre.append(fr)
-            if len(self.win) >= self.warmup and s_db > floor + self.on_db:
+            if self._await_quiet and len(self.win) >= self.warmup:
+                self._await_quiet = s_db > floor + self.off_db
+            elif len(self.win) >= self.warmup and s_db > floor + self.on_db:
                 self._in = True
                 self._seg = list(self.pre)
+                self._pre_frames = len(self.pre) - 1  # the onset frame is the last of them
                 self._seg_start = self._frame_idx - len(self.pre)
                 self._speech_frames = 1
                 self._below = 0
@@ -370,8 +384,11 @@ def make_engine(user: UserSettings, engine: str | None = None) -> tuple[Any, str
 #: evaluation tunes on, ``benchmarks/eval_commands.py`` TRAIN_VOICES, and tests on, TEST_VOICES)
 TEMPLATE_VOICES = ("en-us+m2", "en-us+f1", "en-gb+m4", "en+f3", "en-gb-x-rp+m6", "en-us+f5")
 TEMPLATE_RATES = (150, 185)
-TEMPLATE_CONDITIONS: tuple[tuple[str, float], ...] = (("clean", 0.0), ("babble", 10.0),
-                                                       ("street", 10.0))
+#: (noise, SNR dB) of each template copy; every "babble" entry is its own babble recording (seed
+#: ``70 + i``, talkers in TEMPLATE_VOICES), so the templates cover several babbles and levels
+TEMPLATE_CONDITIONS: tuple[tuple[str, float], ...] = (
+    ("clean", 0.0), ("street", 10.0), ("babble", 10.0), ("babble", 10.0), ("babble", 10.0),
+    ("babble", 5.0), ("babble", 15.0))
 TEMPLATE_CACHE = "~/.cache/assistant"
 
 
@@ -401,7 +418,7 @@ def espeak_templates(voices: tuple[str, ...] = TEMPLATE_VOICES,
     from assistant.speech import synth_audio as sa
 
     key = (f"{'_'.join(voices)}-{'_'.join(map(str, rates))}-{'_'.join(COMMANDS)}"
-           f"-{conditions}-v1")
+           f"-{conditions}-v3")
     digest = hashlib.sha1(key.encode()).hexdigest()[:12]
     path = (Path(cache_dir).expanduser() / f"command-templates-{digest}.npz"
             if cache_dir is not None else None)
@@ -411,23 +428,31 @@ def espeak_templates(voices: tuple[str, ...] = TEMPLATE_VOICES,
         raise RecognizerError("espeak-ng is not installed, so the built-in command templates "
                               "cannot be made (apt-get install espeak-ng)")
     rng = np.random.default_rng(7)
-    noises = {"street": sa.street_noise(20.0, rng) if any(c == "street" for c, _ in conditions)
-              else None,
-              "babble": sa.babble(20.0, rng) if any(c == "babble" for c, _ in conditions)
-              else None}
+    for cond, _ in conditions:
+        if cond not in ("clean", "street", "babble"):
+            raise RecognizerError(f"unknown template noise {cond!r}")
+    # one noise recording per condition entry: street from seed 7, babble i from seed 70 + i
+    # (talkers are the template voices, never an evaluation voice)
+    noise_of: list[np.ndarray | None] = []
+    n_babble = 0
+    street = sa.street_noise(20.0, rng) if any(c == "street" for c, _ in conditions) else None
+    for cond, _ in conditions:
+        if cond == "babble":
+            noise_of.append(sa.babble(20.0, np.random.default_rng(70 + n_babble),
+                                      voices=tuple(voices)))
+            n_babble += 1
+        else:
+            noise_of.append(street if cond == "street" else None)
     lead = int(0.3 * SAMPLE_RATE)
     items, groups = [], []
     for v in voices:
         for r in rates:
             for phrase, cmd in COMMANDS.items():
                 x = active_part(sa.espeak(phrase, v, r))
-                for cond, snr_db in conditions:
-                    if cond == "clean":
+                for (cond, snr_db), nz in zip(conditions, noise_of, strict=True):
+                    if nz is None:
                         y = x + rng.normal(0.0, 3.0, len(x))
                     else:
-                        nz = noises[cond]
-                        if nz is None:
-                            raise RecognizerError(f"unknown template noise {cond!r}")
                         padded = np.concatenate([np.zeros(lead), x, np.zeros(lead // 2)])
                         off = int(rng.integers(0, len(nz) - len(padded)))
                         seg = nz[off: off + len(padded)]
@@ -463,7 +488,7 @@ class CommandRecognizer:
     def __init__(self, user: UserSettings | None = None, th: SpeechThresholds | None = None, *,
                  engine: str | None = None, min_coverage: float = 0.35,
                  matcher: wordmatch.TemplateMatcher | None | str = "auto",
-                 enhance: bool = True, query_lead_frames: int = 5) -> None:
+                 enhance: bool = True, query_lead_frames: int = 30) -> None:
         self.user = user or UserSettings()
         self.th = th or SpeechThresholds()
         self.engine, self.reason = make_engine(self.user, engine)
@@ -512,7 +537,8 @@ class CommandRecognizer:
         return out
 
     def _utterance(self, start_s: float, end_s: float, samples: np.ndarray, speech_frames: int,
-                   muted: bool, speaking_text: str | None = None) -> Recognition | None:
+                   muted: bool, pre_frames: int, speaking_text: str | None = None
+                   ) -> Recognition | None:
         dur = speech_frames * EnergySegmenter.frame_s
         if muted:
             self.rejections.append(Rejection("app speaking", start_s, end_s))
@@ -531,18 +557,19 @@ class CommandRecognizer:
         noisy = samples.astype(np.float64) + self._rng.normal(0.0, self.self_noise_lsb,
                                                               len(samples))
         samples = np.clip(np.round(noisy), -32768, 32767).astype(np.int16)
-        pad = self.segmenter.pre.maxlen or 0
-        lead = samples[: max(pad - 3, 1) * self.segmenter.n]
+        # the noise estimate: the pre-roll up to 20 ms before the onset
+        lead = samples[: max(pre_frames - 2, 1) * self.segmenter.n]
         text, conf, span = self.engine.decode(samples)
         clean = (denoise.wiener_enhance(samples, denoise.noise_spectrum(lead)) if self.enhance
                  else samples)
-        m = self._match(clean, start_s, end_s)
+        m = self._match(clean, start_s, end_s, pre_frames)
         self.decode_s.append(time.perf_counter() - t0)
         self.trace.append({"start_s": start_s, "end_s": end_s, "dur": dur, "text": text,
                            "conf": conf, "span": span, "frames": speech_frames,
                            "dtw": m.command if m else None, "dist": m.distance if m else None,
                            "margin": m.margin if m else None,
-                           "dists": m.distances if m else None})
+                           "dists": m.distances if m else None,
+                           "near": m.nearest if m else None})
         if m is not None:
             got = self._fuse(text, conf, m, start_s, end_s)
             if got is None:
@@ -583,8 +610,9 @@ class CommandRecognizer:
         voted = COMMANDS.get(text) or PARTIAL.get(text)
         if conf < th.command_vote_min_confidence:
             voted = None
+        dist = wordmatch.k_mean(m.nearest, th.command_template_k) if m.nearest else m.distances
         fused = {c: d - (th.command_vote_weight if c == voted else 0.0)
-                 for c, d in m.distances.items()}
+                 for c, d in dist.items()}
         order = sorted(fused, key=fused.__getitem__)
         best = order[0]
         margin = fused[order[1]] - fused[best] if len(order) > 1 else math.inf
@@ -600,17 +628,19 @@ class CommandRecognizer:
         return best, float(min(1.0, margin / (2.0 * max(th.command_min_margin, 1e-6))))
 
 
-    def _match(self, samples: np.ndarray, start_s: float, end_s: float
+    def _match(self, samples: np.ndarray, start_s: float, end_s: float, pre_frames: int
                ) -> wordmatch.Match | None:
-        """Template match of the segment's speech part, noise subtracted (wordmatch)."""
+        """Template match of the segment's speech part, noise subtracted (wordmatch): from
+        ``query_lead_frames`` before the onset (the detected onset is late in babble; the
+        subsequence DTW finds where the word starts) to 50 ms after the offset."""
         if self.matcher is None:
             return None
-        pad = self.segmenter.pre.maxlen or 0
         hop = self.segmenter.n
-        on = max(0, pad - self.query_lead_frames) * hop
+        on = max(0, pre_frames - self.query_lead_frames) * hop
         off = min(len(samples), int(round((end_s - start_s) / EnergySegmenter.frame_s) + 5) * hop)
         q = wordmatch.mfcc(samples[on:off])
-        return self.matcher.match(q)
+        # the word may start up to ~25 frames after the detected onset (babble)
+        return self.matcher.match(q, slack=self.query_lead_frames + 25)
 
 
 def read_wav_16k(path: str | Path) -> np.ndarray:

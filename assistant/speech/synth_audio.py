@@ -121,15 +121,24 @@ def mix_at_snr(speech: np.ndarray, noise: np.ndarray, snr_db: float) -> np.ndarr
     return np.round(y).astype(np.int16)
 
 
-def babble(duration_s: float, rng: np.random.Generator, n_talkers: int = 5) -> np.ndarray:
-    """Overlapped espeak-ng speech of random sentences by ``n_talkers`` voices (float64)."""
+def babble(duration_s: float, rng: np.random.Generator, n_talkers: int = 5,
+           voices: tuple[str, ...] = VOICES) -> np.ndarray:
+    """Overlapped espeak-ng speech of random sentences by ``n_talkers`` talkers (float64).
+
+    Each talker is a track of random :data:`SENTENCES` (none holds a command word) in voices
+    drawn from ``voices``, at 140-200 wpm, each sentence scaled to unit active power and followed
+    by 0-0.1 s of silence; the tracks start at random offsets within the first second and are
+    summed. The evaluation's babble uses the default :data:`VOICES` (the test voices and one
+    more, the hardest case: the babble sounds like the speaker); the recogniser's templates use
+    their own voices (:func:`assistant.speech.commands.espeak_templates`).
+    """
     n = int(duration_s * SAMPLE_RATE)
     out = np.zeros(n)
     for k in range(n_talkers):
         track = np.zeros(0)
         while len(track) < n:
             sent = SENTENCES[int(rng.integers(len(SENTENCES)))]
-            v = VOICES[(k + int(rng.integers(len(VOICES)))) % len(VOICES)]
+            v = voices[(k + int(rng.integers(len(voices)))) % len(voices)]
             x = espeak(sent, v, int(rng.integers(140, 200))).astype(np.float64)
             x /= np.sqrt(active_power(x)) + 1e-9
             track = np.concatenate([track, x, np.zeros(int(rng.integers(0, 1600)))])

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numba
@@ -93,13 +93,20 @@ def deltas(c: np.ndarray, width: int = 2) -> np.ndarray:
     return num / (2.0 * sum(k * k for k in range(1, width + 1)))
 
 
-def mfcc(pcm: np.ndarray) -> np.ndarray:
+def mfcc(pcm: np.ndarray, cmn_range_db: float = 25.0) -> np.ndarray:
     """Mean-normalised MFCCs (c0..c12, c0 the log-energy term) and their deltas, shape (T, 26),
-    float32, for int16 or float samples at 16 kHz."""
+    float32, for int16 or float samples at 16 kHz.
+
+    The cepstral mean is taken over the frames within ``cmn_range_db`` of the loudest frame
+    only (speech-gated CMN), so that the silence or noise before a word -- a query carries a
+    few hundred ms of it, a template none -- does not shift the mean.
+    """
     p = power_frames(pcm)
     logmel = np.log(p @ _FB.T + 1e-3)
     c = dct(logmel, type=2, norm="ortho", axis=1)[:, :N_CEP]
-    c = c - c.mean(axis=0, keepdims=True)
+    e_db = 10.0 * np.log10(p.sum(axis=1) + 1.0)
+    active = e_db >= e_db.max() - cmn_range_db
+    c = c - c[active].mean(axis=0, keepdims=True)
     return np.hstack([c, deltas(c)]).astype(np.float32)
 
 
@@ -147,6 +154,11 @@ def subsequence_dtw(template: np.ndarray, query: np.ndarray, slack: int = 30) ->
     return float(_sdtw(a, b, int(slack)))
 
 
+def k_mean(nearest: dict[str, list[float]], k: int) -> dict[str, float]:
+    """Mean of the ``k`` smallest distances per command (inf for a command without templates)."""
+    return {c: float(np.mean(v[:k])) if v else math.inf for c, v in nearest.items()}
+
+
 @dataclass(frozen=True)
 class Match:
     """Best command, its mean distance to its k nearest templates, and the margin to the best
@@ -157,6 +169,8 @@ class Match:
     margin: float
     second: str
     distances: dict[str, float]
+    #: per command, the distances of its nearest templates, ascending (at most ``keep``)
+    nearest: dict[str, list[float]] = field(default_factory=dict)
 
 
 class TemplateMatcher:
@@ -183,23 +197,31 @@ class TemplateMatcher:
         self.commands = sorted({c for c, _ in self.templates})
         self.k = int(k)
 
-    def distances(self, query: np.ndarray, groups: Iterable[str] | None = None
-                  ) -> dict[str, float]:
-        """Mean distance of ``query`` (T, d) to the k nearest templates of each command (only
-        templates whose group is in ``groups``, when given)."""
+    def nearest(self, query: np.ndarray, groups: Iterable[str] | None = None,
+                keep: int = 10, slack: int = 30) -> dict[str, list[float]]:
+        """Per command, the ``keep`` smallest DTW distances of ``query`` (T, d) to its templates,
+        ascending (only templates whose group is in ``groups``, when given); a template may start
+        in the first and end in the last ``slack`` frames of the query."""
         use = set(groups) if groups is not None else None
         per: dict[str, list[float]] = {c: [] for c in self.commands}
         for (c, t), g in zip(self.templates, self.groups, strict=True):
             if use is None or g in use:
-                per[c].append(subsequence_dtw(t, query))
-        return {c: float(np.mean(sorted(v)[: self.k])) if v else math.inf
-                for c, v in per.items()}
+                per[c].append(subsequence_dtw(t, query, slack))
+        return {c: sorted(v)[:keep] for c, v in per.items()}
 
-    def match(self, query: np.ndarray, groups: Iterable[str] | None = None) -> Match:
-        d = self.distances(query, groups)
+    def distances(self, query: np.ndarray, groups: Iterable[str] | None = None
+                  ) -> dict[str, float]:
+        """Mean distance of ``query`` (T, d) to the k nearest templates of each command (only
+        templates whose group is in ``groups``, when given)."""
+        return k_mean(self.nearest(query, groups, keep=self.k), self.k)
+
+    def match(self, query: np.ndarray, groups: Iterable[str] | None = None, keep: int = 10,
+              slack: int = 30) -> Match:
+        near = self.nearest(query, groups, keep=max(keep, self.k), slack=slack)
+        d = k_mean(near, self.k)
         order = sorted(d, key=d.get)  # type: ignore[arg-type]
         best, second = order[0], order[1] if len(order) > 1 else order[0]
-        return Match(best, d[best], d[second] - d[best], second, d)
+        return Match(best, d[best], d[second] - d[best], second, d, near)
 
     def save(self, path: str | Path) -> None:
         """Templates to an NPZ file (``cmd_<i>`` arrays and a ``names`` array)."""

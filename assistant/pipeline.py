@@ -390,7 +390,8 @@ class Pipeline:
             if imu_cls is None and gp_cls is None:
                 raise AttributeError("assistant.sensing.gravity has neither ImuGravityFilter "
                                      "nor GroundPlaneGravity yet")
-            slot.extra["imu"] = imu_cls(rig.R_cam_imu, th.gravity) if imu_cls else None
+            slot.extra["imu"] = (_call(imu_cls, rig.R_cam_imu, th.gravity, camera=cam)
+                                 if imu_cls else None)
             slot.extra["ground"] = (_call(gp_cls, cam, th.gravity, self._prior, prior=self._prior)
                                     if gp_cls else None)
         elif name == "edges":
@@ -831,7 +832,9 @@ class Pipeline:
         else:
             imu_f, ground = slot.extra.get("imu"), slot.extra.get("ground")
             if imu_f is not None and frame.imu:
-                est = self._run("gravity", timings, warnings, idx, imu_f.update, list(frame.imu))
+                # the depth lets the filter correct its slow pitch drift from the floor plane
+                est = self._run("gravity", timings, warnings, idx, _call, imu_f.update,
+                                list(frame.imu), depth_m=depth, camera=cam)
             if est is None and ground is not None and depth is not None:
                 est = self._run("gravity", timings, warnings, idx, _call, ground.update, depth,
                                 prior=self._last_gravity.gravity_cam if self._last_gravity

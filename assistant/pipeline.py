@@ -210,8 +210,8 @@ def roll_from_gravity(gravity_cam: np.ndarray) -> float:
     return float(math.atan2(g[0], g[1]))
 
 
-def recognition_from(candidates: list[StairCandidate] | tuple[StairCandidate, ...]
-                     ) -> dict | None:
+def recognition_from(candidates: list[StairCandidate] | tuple[StairCandidate, ...],
+                     moving_regions: Any = ()) -> dict | None:
     """The stair model's ``recognition`` verdict from this frame's candidates.
 
     A candidate the escalator check found moving wins (its steps move against the static
@@ -219,12 +219,23 @@ def recognition_from(candidates: list[StairCandidate] | tuple[StairCandidate, ..
     escalator's steps "none"; otherwise the best-scoring labelled candidate. The verdict holds
     ``label`` / ``score`` and, where the escalator check ran, ``moving`` / ``motion``. None when
     no candidate is labelled or moving.
+
+    ``moving_regions`` are escalator-tracker states found moving on a frame where no Hough
+    candidate covers them (the tracker carries a tested region along with the walker's motion):
+    with no moving candidate, the most confident of them with a known direction gives the
+    verdict (its ``direction`` as the label).
     """
     moving = [c for c in candidates if c.moving is True]
     if moving:
         best = max(moving, key=lambda c: c.score)
         return {"label": best.label, "score": float(best.score), "moving": True,
                 "motion": best.motion}
+    free = [st for st in moving_regions if getattr(st, "moving", False)
+            and getattr(st, "direction", None) in ("up", "down")]
+    if free:
+        st = max(free, key=lambda x: float(getattr(x, "confidence", 0.0)))
+        return {"label": st.direction, "score": float(getattr(st, "confidence", 0.0)),
+                "moving": True, "motion": getattr(st, "motion", None)}
     labelled = [c for c in candidates if c.label is not None]
     if not labelled:
         return None
@@ -716,6 +727,7 @@ class Pipeline:
                 if got is not None:
                     candidates = got
         esc = self.slots["escalator"]
+        free_moving: list[Any] = []
         if not esc.available:
             if candidates:
                 warnings.append(f"stage_absent: escalator ({esc.reason})")
@@ -730,6 +742,8 @@ class Pipeline:
                 moved = {tuple(st.candidate.bbox_px): st.candidate for st in states
                          if getattr(st, "candidate", None) is not None}
                 candidates = [moved.get(tuple(c.bbox_px), c) for c in candidates]
+                free_moving = [st for st in states if getattr(st, "moving", False)
+                               and getattr(st, "candidate", None) is None]
 
         # ---- track
         pose = None
@@ -771,7 +785,7 @@ class Pipeline:
                 tracks = getattr(lm.obj, "tracks", None)
         if sm.available and pose is not None and tracks is not None:
             got = self._run("stair_model", timings, warnings, idx, _call, sm.obj.update,
-                            tracks, pose, recognition=recognition_from(candidates),
+                            tracks, pose, recognition=recognition_from(candidates, free_moving),
                             timestamp_ns=ts,
                             floor_z=float(pose[2, 3]) - float(self.rig.mount.height_m))
             if got is not None:

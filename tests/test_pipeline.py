@@ -243,6 +243,18 @@ def test_recognition_verdict_from_candidates() -> None:
     assert r is not None and r["moving"] is True and r["motion"] == "down"
     assert pl.recognition_from([cand("up", 0.7, False)]) == {
         "label": "up", "score": 0.7, "moving": False, "motion": None}
+    # a region the tracker carried along (no Hough candidate this frame) found moving
+    from types import SimpleNamespace as NS
+
+    free = [NS(moving=True, direction="down", motion="towards", confidence=0.6),
+            NS(moving=True, direction=None, motion="away", confidence=0.9),
+            NS(moving=False, direction="up", motion=None, confidence=1.0)]
+    assert pl.recognition_from([cand("up", 0.7, False)], free) == {
+        "label": "down", "score": 0.6, "moving": True, "motion": "towards"}
+    # a moving candidate still wins over a carried region
+    r = pl.recognition_from([cand("none", 0.4, True, "up")], free)
+    assert r == {"label": "none", "score": 0.4, "moving": True, "motion": "up"}
+    assert pl.recognition_from([], free[1:]) is None
 
 
 def test_sanitize_and_gravity_helpers() -> None:

@@ -122,6 +122,20 @@ def malloc_trim() -> None:
         _LIBC.malloc_trim(0)
 
 
+def rss_split_mb() -> dict[str, float]:
+    """RSS split by kind (``/proc/self/status``): ``rss_anon`` (heap, stacks, arenas: what a
+    leak grows), ``rss_file`` (mapped library / code pages touched so far)."""
+    out: dict[str, float] = {}
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith(("RssAnon:", "RssFile:", "RssShmem:")):
+                key, val = line.split(":", 1)
+                out["rss_" + key[3:].lower()] = int(val.split()[0]) / 1024
+    except OSError:
+        pass
+    return out
+
+
 def rss_mb() -> float:
     import psutil
 
@@ -361,6 +375,7 @@ def main(argv: list[str] | None = None) -> int:
             rec["rss_before_trim_mb"] = rss_mb()
             malloc_trim()
         rec["rss_mb"] = rss_mb()
+        rec.update(rss_split_mb())
         rec.update(malloc_stats_mb())
         rec.update(pymalloc_stats_mb())
         if tracemalloc.is_tracing():
@@ -372,7 +387,8 @@ def main(argv: list[str] | None = None) -> int:
             except RuntimeError as exc:  # another thread changed a dict meanwhile
                 print(f"  (state sizes skipped: {exc})")
         samples.append(rec)
-        print(f"  {n_done:6d} frames {rec['wall_s']:7.1f} s  RSS {rec['rss_mb']:7.1f} MB  "
+        print(f"  {n_done:6d} frames {rec['wall_s']:7.1f} s  RSS {rec['rss_mb']:7.1f} MB "
+              f"(anon {rec.get('rss_anon', float('nan')):6.1f})  "
               f"malloc in use {rec.get('in_use', float('nan')):7.1f}  free held "
               f"{rec.get('free_held', float('nan')):6.1f}  pymalloc "
               f"{rec.get('py_in_use', float('nan')):5.1f}/{rec.get('py_arenas', float('nan')):5.1f}"
@@ -437,16 +453,18 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.monotonic() - t0
     gc.collect()
     sample(n_done)
+    samples[-1]["final"] = True  # after the run and a collection: not in the slope
     result: dict = {"args": {k: str(v) if isinstance(v, Path) else v
                              for k, v in vars(args).items()},
                     "env": {k: os.environ[k] for k in os.environ if k.startswith("MALLOC_")},
                     "frames": n_done, "wall_s": wall, "fps": n_done / wall if wall else 0.0,
                     "loadavg_end": list(os.getloadavg()), "samples": samples}
-    tail = [s for s in samples if s["frames"] >= args.skip_frac * n_done and s["frames"] > 0]
+    tail = [s for s in samples if s["frames"] >= args.skip_frac * n_done and s["frames"] > 0
+            and not s.get("final")]
     fr = [s["frames"] for s in tail]
     fit: dict = {}
-    for key in ("rss_mb", "in_use", "free_held", "py_in_use", "py_arenas", "traced_mb",
-                "rss_before_trim_mb", "state_mb"):
+    for key in ("rss_mb", "rss_anon", "rss_file", "in_use", "free_held", "py_in_use",
+                "py_arenas", "traced_mb", "rss_before_trim_mb", "state_mb"):
         if tail and key in tail[0]:
             fit[key] = slope(fr, [s[key] for s in tail]) * 1000.0  # MB per 1000 frames
     # per minute at the soak's sustained rate (10 frames/s: the 30-minute soak's rate)

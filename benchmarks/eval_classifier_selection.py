@@ -1,0 +1,115 @@
+"""Nested check of the feature-kind choice of the stair SVM (Munoz et al. 2016, Sec. 3.4).
+
+The shipped feature kind (``structure``) was chosen by comparing results on held-out real
+sequences, which makes those figures optimistic. This script repeats the choice *inside* each
+outer fold: for every held-out real sequence, each candidate feature kind gets its own grouped
+CV over the remaining training files (C, gamma as in :func:`select_hyperparameters`), the kind
+with the best inner balanced accuracy is taken, refit on the whole training side, and the
+held-out sequence is predicted. The held-out sequence never influences which kind is used.
+
+Training side of each fold: the other real files (every ``--stride``-th row) plus every
+``--also-train`` directory (sources balanced to equal total weight), as in
+``assistant classifier eval --also-train``.
+
+Usage::
+
+    nice -n 15 .venv/bin/python benchmarks/eval_classifier_selection.py \\
+        --data ../shared/data/stair-profiles --also-train out/classifier/sim-profiles-a \\
+        --kinds steps structure --json benchmarks/results/classifier_selection.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from assistant.commands.classifier import NAMES, featurize, load_profile_dir
+from assistant.detect.classifier import (
+    StairClassifier,
+    confusion_matrix,
+    report,
+    select_hyperparameters,
+)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", type=Path, required=True, help="real profile directory")
+    ap.add_argument("--also-train", type=Path, action="append", default=[],
+                    help="extra training directories (always on the training side)")
+    ap.add_argument("--kinds", nargs="+", default=["steps", "structure"])
+    ap.add_argument("--stride", type=int, default=3)
+    ap.add_argument("--json", type=Path, required=True)
+    args = ap.parse_args(argv)
+    t0 = time.time()
+    seqs = load_profile_dir(args.data)
+    extras = []
+    for d in args.also_train:
+        extras += [(n, x[::args.stride], y[::args.stride]) for n, x, y in load_profile_dir(d)]
+    feats = {}
+    for k in args.kinds:
+        f, y, g = featurize(seqs, k)
+        fe, ye, ge = featurize(extras, k) if extras else (np.zeros((0, f.shape[1])),
+                                                          np.zeros(0, int), np.zeros(0, int))
+        feats[k] = (f, fe)
+    ye = ye.astype(int)
+    ge = ge + int(g.max()) + 1
+    keep = np.zeros(len(y), bool)
+    for gi in np.unique(g):
+        keep[np.flatnonzero(g == gi)[::max(1, args.stride)]] = True
+    pred = np.full(len(y), -1)
+    folds = []
+    for held in np.unique(g):
+        tr, te = (g != held) & keep, g == held
+        src = np.concatenate([np.zeros(int(tr.sum()), int), np.ones(len(ye), int)])
+        totals = np.bincount(src).astype(float)
+        w = (totals.max() / np.maximum(totals, 1.0))[src]
+        Y = np.concatenate([y[tr], ye])
+        G = np.concatenate([g[tr], ge])
+        best = None
+        scores = {}
+        for k in args.kinds:
+            f, fe = feats[k]
+            F = np.vstack([f[tr], fe])
+            c, gam, table = select_hyperparameters(F, Y, G, feature_kind=k,  # type: ignore[arg-type]
+                                                   sample_weight=w)
+            s = max(r["balanced_accuracy"] for r in table)
+            scores[k] = s
+            if best is None or s > best[0]:
+                best = (s, k, c, gam, F)
+        assert best is not None
+        _, k, c, gam, F = best
+        clf = StairClassifier.fit(F, Y, C=c, gamma=gam, feature_kind=k,  # type: ignore[arg-type]
+                                  sample_weight=w)
+        pred[te] = np.argmax(clf.decision_function(feats[k][0][te]), axis=1)
+        folds.append({"file": seqs[int(held)][0], "chosen_kind": k, "C": c, "gamma": gam,
+                      "inner_balanced_accuracy": scores,
+                      "accuracy": float(np.mean(pred[te] == y[te])),
+                      "confusion_row": np.bincount(pred[te], minlength=3).tolist()})
+        print(f"{seqs[int(held)][0]:>16}: kind {k:9s} C={c:g} gamma={gam:.4g} "
+              f"accuracy {folds[-1]['accuracy']:.3f}  inner {scores}", flush=True)
+    rep = report(confusion_matrix(y, pred), NAMES)
+    rep.update({"mode": "leave-one-sequence-out; feature kind and (C, gamma) chosen by grouped "
+                        "CV inside each fold", "kinds": args.kinds, "train_stride": args.stride,
+                "also_train": [str(d) for d in args.also_train], "data_dir": str(args.data),
+                "per_sequence": folds, "command": " ".join([Path(sys.argv[0]).name] +
+                                                           sys.argv[1:]),
+                "measured_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                "seconds": round(time.time() - t0, 1)})
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(rep, indent=2) + "\n")
+    print(f"{'truth/pred':>14} " + " ".join(f"{n:>6}" for n in NAMES) + "   accuracy")
+    for i, n in enumerate(NAMES):
+        print(f"{n:>14} " + " ".join(f"{v:>6d}" for v in rep["confusion"][i])
+              + f"   {rep['per_class'][n]['accuracy']:.3f}")
+    print(f"overall accuracy {rep['accuracy']:.3f}; wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

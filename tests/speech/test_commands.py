@@ -186,3 +186,20 @@ def test_wrong_wav_format_is_explained(tmp_path) -> None:  # noqa: ANN001
         read_wav_16k(path)
     with pytest.raises(RecognizerError, match="not found"):
         read_wav_16k(tmp_path / "missing.wav")
+
+
+
+def test_segmenter_keeps_half_a_second_before_the_onset(clips) -> None:  # noqa: ANN001
+    word = clips[0][1]
+    gap = np.zeros(int(2.0 * sa.SAMPLE_RATE), dtype=np.int16)
+    x = np.concatenate([gap, word, gap]).astype(np.int16)
+    seg = EnergySegmenter()
+    segs = []
+    for i in range(0, len(x), 1600):
+        segs += seg.feed(x[i:i + 1600])
+    segs += seg.flush()
+    onset = 2.0 + int(np.argmax(np.abs(word) > 300)) / sa.SAMPLE_RATE
+    # 0.5 s of audio before the onset (the template matcher needs it in babble), and it is
+    # reported with the segment
+    assert len(segs) == 1 and segs[0][5] == 49
+    assert abs(segs[0][0] + 0.49 - onset) < 0.1

@@ -67,3 +67,20 @@ def test_words_of_one_voice_match_templates_of_others() -> None:
     m = wm.TemplateMatcher([(w, feats(w, v, r)) for w in words for v in voices for r in (150, 185)],
                            k=3)
     assert [m.match(feats(w, "en-us+m6", 170)).command for w in words] == list(words)
+
+
+def test_cmn_ignores_leading_silence() -> None:
+    """Speech-gated CMN: a query's silent lead-in does not shift the word's cepstra."""
+    rng = np.random.default_rng(3)
+    t = np.arange(8000) / 16000
+    word = (4000 * np.sin(2 * np.pi * (300 + 400 * t) * t) * np.hanning(8000)
+            + rng.normal(0, 50, 8000))
+    lead = rng.normal(0, 3, 30 * wm.HOP)  # 0.3 s of a quiet room (~-80 dBFS)
+    a = wm.mfcc(word)
+    b = wm.mfcc(np.concatenate([lead, word]))
+    assert b.shape[0] == a.shape[0] + 30
+    ceps = slice(0, wm.N_CEP)
+    assert np.max(np.abs(b[32:-2, ceps] - a[2:-2, ceps])) < 0.3
+    # without the gate the mean would include the silent frames and shift every cepstrum
+    assert np.max(np.abs(wm.mfcc(np.concatenate([lead, word]), cmn_range_db=200.0)[32:-2, ceps]
+                         - a[2:-2, ceps])) > 1.0

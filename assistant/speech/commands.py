@@ -27,10 +27,13 @@ How an utterance becomes a command
      speech (a command word matched on a fraction of a longer utterance is a false alarm).
 3b. **Templates, fused with the decoder** (pocketsphinx path; :mod:`assistant.speech.wordmatch`):
    the segment is Wiener-filtered with the noise spectrum of its own lead-in
-   (:mod:`assistant.speech.denoise`), cut to the segmenter's speech span, and matched by
-   MFCC + subsequence DTW against command templates -- built in: espeak-ng voices disjoint from
-   the evaluation's, each made clean, in babble and in street noise at 10 dB
-   (:func:`espeak_templates`, multi-condition templates). Late fusion (:meth:`CommandRecognizer.
+   (:mod:`assistant.speech.denoise`), cut from 0.3 s before the detected onset (in babble the
+   onset is detected up to 0.25 s late; the subsequence DTW finds where the word starts) to
+   50 ms after the offset, and matched by MFCC (speech-gated CMN) + subsequence DTW against
+   command templates -- built in: espeak-ng voices disjoint from the evaluation's, each made
+   clean, in street noise at 10 dB and in three babbles (talkers: the template voices) at 5,
+   10 and 15 dB (:func:`espeak_templates`, multi-condition templates).
+   Late fusion (:meth:`CommandRecognizer.
    _fuse`): the decoder's word, when its posterior is at least ``command_vote_min_confidence``,
    gets ``command_vote_weight`` off its template distance; the nearest command fires if its
    fused distance is at most ``command_max_distance`` and it leads the next by

@@ -91,13 +91,13 @@ def extract(scenario: str, seed: int, out: Path) -> None:
     th = Thresholds()
     cam = rig.camera
     walk = make_walk(scenario, seed, rig=rig)
-    gf = ImuGravityFilter(rig.R_cam_imu, th.gravity)
+    gf = ImuGravityFilter(rig.R_cam_imu, th.gravity, camera=cam)
     vo: VisualOdometry | None = None
     segs, frames = [], []
     ms_vo, ms_edges = [], []
     for k in range(walk.n_frames):
         fb, ft = walk.frame(k)
-        g = gf.update(fb.imu)
+        g = gf.update(fb.imu, fb.depth_m, camera=cam)  # the floor term, as in the pipeline
         grav = g.gravity_cam if g is not None else ft.gravity_cam
         t0 = time.perf_counter()
         er = detect_edges(fb.depth_m, grav, cam, th.edges)

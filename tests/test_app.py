@@ -463,11 +463,21 @@ def test_ctrl_c_shuts_down_quickly_leaving_recording_valid(settings: Settings,
     app = App(settings, IterableSource(endless(0.01, stop), rig, live=True), ListSink(),
               pipeline=FakePipeline(work_s=0.02), record_to=out,
               writer_factory=_walk_writer_factory(out, rig, delay_s=0.005))
-    threading.Timer(0.3, _thread.interrupt_main).start()
-    t0 = time.monotonic()
+    sent: list[float] = []
+
+    def ctrl_c() -> None:
+        # Ctrl-C once the run loop is processing frames (on a loaded machine a fixed 0.3 s
+        # timer could fire before run() reached its loop)
+        while app.frames_processed < 2 and not stop.is_set():
+            time.sleep(0.01)
+        time.sleep(0.1)
+        sent.append(time.monotonic())
+        _thread.interrupt_main()
+
+    threading.Thread(target=ctrl_c, daemon=True).start()
     rep = app.run()
     stop.set()
-    assert time.monotonic() - t0 < 0.3 + 2.0
+    assert sent and time.monotonic() - sent[0] < 2.0
     assert rep.stopped_by == "Ctrl-C"
     r = WalkReader(out)
     assert r.meta.closed and len(r) == rep.record_frames > 0

@@ -6,6 +6,7 @@ from __future__ import annotations
 import _thread
 import dataclasses
 import errno
+import signal
 import threading
 import time
 from pathlib import Path
@@ -474,8 +475,15 @@ def test_ctrl_c_shuts_down_quickly_leaving_recording_valid(settings: Settings,
         sent.append(time.monotonic())
         _thread.interrupt_main()
 
-    threading.Thread(target=ctrl_c, daemon=True).start()
-    rep = app.run()
+    # a process started in the background by a non-interactive shell inherits SIGINT ignored
+    # (Python then installs no handler and interrupt_main does nothing): install the default
+    # handler, so Ctrl-C reaches this run as KeyboardInterrupt, as in `assistant run`
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        threading.Thread(target=ctrl_c, daemon=True).start()
+        rep = app.run()
+    finally:
+        signal.signal(signal.SIGINT, old)
     stop.set()
     assert sent and time.monotonic() - sent[0] < 2.0
     assert rep.stopped_by == "Ctrl-C"

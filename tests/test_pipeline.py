@@ -244,11 +244,11 @@ def test_recognition_verdict_from_candidates() -> None:
     assert pl.recognition_from([cand("up", 0.7, False)]) == {
         "label": "up", "score": 0.7, "moving": False, "motion": None}
     # a region the tracker carried along (no Hough candidate this frame) found moving
-    from types import SimpleNamespace as NS
+    from types import SimpleNamespace as Ns
 
-    free = [NS(moving=True, direction="down", motion="towards", confidence=0.6),
-            NS(moving=True, direction=None, motion="away", confidence=0.9),
-            NS(moving=False, direction="up", motion=None, confidence=1.0)]
+    free = [Ns(moving=True, direction="down", motion="towards", confidence=0.6),
+            Ns(moving=True, direction=None, motion="away", confidence=0.9),
+            Ns(moving=False, direction="up", motion=None, confidence=1.0)]
     assert pl.recognition_from([cand("up", 0.7, False)], free) == {
         "label": "down", "score": 0.6, "moving": True, "motion": "towards"}
     # a moving candidate still wins over a carried region

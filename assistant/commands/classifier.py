@@ -105,6 +105,19 @@ SIM_SCENARIOS = ("approach-up", "approach-down", "escalator-up", "escalator-down
 _SIM_LABEL = {"up": 0, "escalator_up": 0, "down": 1, "escalator_down": 1}
 
 
+def _profile_row(prof: np.ndarray, label: int) -> str:
+    """One line of a profile file: the values (4 decimals), then the one-hot up/down/flat."""
+    return (",".join(f"{x:.4f}" for x in prof)
+            + "," + ",".join(str(int(i == label)) for i in range(3)))
+
+
+def _write_profiles(path: Path, rows: list[str]) -> Path:
+    """Write profile lines as one xz-compressed file (the stair-profiles format)."""
+    with lzma.open(path, "wt") as fh:
+        fh.write("\n".join(rows) + "\n")
+    return path
+
+
 def export_sim(out: Path, seeds: list[int], scenarios: tuple[str, ...] = SIM_SCENARIOS,
                frames_per_walk: int = 8) -> list[Path]:
     """Write the depth profiles of Hough candidates on simulated frames as profile files (one
@@ -148,14 +161,9 @@ def export_sim(out: Path, seeds: list[int], scenarios: tuple[str, ...] = SIM_SCE
                         if iw > 0 and ih > 0 and iw * ih > 0.3 * (u1 - u0) * (v1 - v0):
                             lab = _SIM_LABEL.get(ft.label, 2)
                     prof = np.where(np.isfinite(c.profile_m), c.profile_m, np.inf)
-                    prof = profile_resample(prof, RAW_LENGTH)
-                    rows.append(",".join(f"{x:.4f}" for x in prof)
-                                + "," + ",".join(str(int(i == lab)) for i in range(3)))
+                    rows.append(_profile_row(profile_resample(prof, RAW_LENGTH), lab))
             if rows:
-                path = out / f"sim-{scen}-{seed}.txt.xz"
-                with lzma.open(path, "wt") as fh:
-                    fh.write("\n".join(rows) + "\n")
-                written.append(path)
+                written.append(_write_profiles(out / f"sim-{scen}-{seed}.txt.xz", rows))
             print(f"{scen} seed {seed}: {len(rows)} candidates", flush=True)
     manifest = {"made_by": "assistant classifier export-sim", "seeds": list(seeds),
                 "scenarios": list(scenarios), "frames_per_walk": frames_per_walk,
@@ -207,14 +215,10 @@ def export_sim_columns(out: Path, seeds: list[int], scenarios: tuple[str, ...] =
                                     break
                         col = np.asarray(fb.depth_m[:, u], dtype=np.float64)
                         col = np.where(np.isfinite(col) & (col > 0), col, np.inf)
-                        prof = profile_resample(col, RAW_LENGTH)
-                        rows.append(",".join(f"{x:.4f}" for x in prof)
-                                    + "," + ",".join(str(int(i == lab)) for i in range(3)))
+                        rows.append(_profile_row(profile_resample(col, RAW_LENGTH), lab))
                 if rows:
-                    path = out / f"col-{rig_name}-{scen}-{seed}.txt.xz"
-                    with lzma.open(path, "wt") as fh:
-                        fh.write("\n".join(rows) + "\n")
-                    written.append(path)
+                    written.append(_write_profiles(
+                        out / f"col-{rig_name}-{scen}-{seed}.txt.xz", rows))
                 print(f"{rig_name} {scen} seed {seed}: {len(rows)} columns", flush=True)
     manifest = {"made_by": "assistant classifier export-sim --columns", "seeds": list(seeds),
                 "scenarios": list(scenarios), "frames_per_walk": frames_per_walk,

@@ -85,9 +85,13 @@ class EscalatorContext:
         self.th = th or EscalatorContextThresholds()
         self.memos: list[EscalatorMemo] = []
 
-    def _inside(self, memo: EscalatorMemo, p_world: np.ndarray) -> bool:
+    def _inside(self, memo: EscalatorMemo, p_world: np.ndarray,
+                from_m: float | None = None) -> bool:
+        """Whether a world point is in the footprint (along the axis from ``from_m``, default
+        ``-before_m``, to ``length_m``; within the half width plus the margin)."""
         along, lateral = footprint_coords(memo, p_world)
-        return (-self.th.before_m <= along <= self.th.length_m
+        lo = -self.th.before_m if from_m is None else from_m
+        return (lo <= along <= self.th.length_m
                 and lateral <= memo.half_width_m + self.th.lateral_margin_m)
 
     def _axis_agrees(self, memo: EscalatorMemo, axis: np.ndarray | None) -> bool:
@@ -189,9 +193,7 @@ class EscalatorContext:
                 memo = next((m for m in self.memos if m.id == s.id), None)
                 if memo is None:
                     continue
-                along, lateral = footprint_coords(memo, cam)
-                if (th.riding_after_m <= along <= th.length_m
-                        and lateral <= memo.half_width_m + th.lateral_margin_m):
+                if self._inside(memo, cam, from_m=th.riding_after_m):
                     out[i] = dataclasses.replace(s, on_stairs=True, steps_ahead=0)
         # one staircase per escalator: the nearest
         best: dict[int, Staircase] = {}

@@ -82,63 +82,98 @@ def test_drop_mask_one_pixel_per_column_and_far_side_lower() -> None:
     assert (mask_up & (z < 8.0))[:, 250:390].sum() == 0
 
 
-@pytest.mark.realdata
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "known failure (issue 4): the SurDis maps are smoothed to an exact ground plane; under the "
-    "assumed calibration (profiles/rigs/surdis-assumed.toml) the height profile across the "
-    "down_steps box is flat to about 2 cm, so no depth-based drop detector can see the kerb. "
-    "Host SGBM on the raw pair (order swapped, right image shifted 1.1 px vertically) gives "
-    "100 % valid disparity in the box but only a +-3.5 cm pixel-locking sawtooth, no step"))
-def test_surdis_down_step_in_box() -> None:
-    """surdis-21: a drop edge inside the annotated down_steps box in >= 80 % of the frames.
+@pytest.fixture(scope="module")
+def surdis_parallax() -> list[tuple[int, list, object]]:
+    """surdis-21, every second frame: (frame number, down_steps boxes, ParallaxResult).
 
-    Assumed calibration: the surdis-assumed rig (f = 350 px, b = 0.03 m, chest at 1.30 m); the
-    map is turned into disparity with the importer's ground-plane scale (map units per pixel,
-    median over the sequence), as ``assistant import surdis`` does.
-    """
-    import math
-
-    from assistant.sensing.gravity import GroundPlaneGravity
-    from assistant.sensing.importers.surdis import _read_voc, ground_line_fit, map_scale_from_ground
+    Assumed calibration (SurDis publishes none): the surdis-assumed rig, f = 350 px, principal
+    point at the image centre, baseline 0.03 m (the DUO MLX's published baseline); the nominal
+    mount (1.0 m, pitch 19 deg) only seeds the per-frame ground-plane fit. The vertical
+    misalignment of the pair is measured on the sequence itself (every 5th pair)."""
+    from assistant.detect.ground_parallax import (
+        detect_parallax_drops,
+        estimate_pair_alignment,
+        mount_plane,
+    )
+    from assistant.sensing.importers.surdis import read_voc
     from assistant.settings import load_settings
     from tests.conftest import real_data
 
     root = real_data("surdis-21")
-    s = load_settings("surdis-assumed", user=None)
-    cam = s.rig.camera
-    maps = np.load(root / "maps.npz")
-    keys = sorted(maps.files, key=lambda k: int(k.split("_")[1]))
-    scales = []
-    for k in keys:
-        a, b, rms = ground_line_fit(maps[k], cam.cy)
-        if math.isfinite(a) and a > 0 and rms < 1.0:
-            scales.append(map_scale_from_ground(a, b, cam.fy, cam.baseline_m,
-                                                s.rig.mount.height_m)[0])
-    scale = float(np.median(scales))
-    p = math.radians(s.rig.mount.pitch_deg)
-    gp = GroundPlaneGravity(cam, s.thresholds.gravity,
-                            prior_gravity_cam=np.array([0.0, math.cos(p), math.sin(p)]))
-    hits = n = 0
-    for k in keys[::2]:
-        i = int(k.split("_")[1])
-        boxes = [b for b in _read_voc(root / "annotations" / f"l_img_{i}.xml")
+    rig = load_settings("surdis-assumed", user=None).rig
+    cam = rig.camera
+    nums = sorted(int(p.stem.split("_")[-1]) for p in (root / "left").glob("l_img_*.png"))
+
+    def pair(i: int) -> tuple[np.ndarray, np.ndarray]:
+        return (cv2.imread(str(root / "left" / f"l_img_{i}.png"), cv2.IMREAD_GRAYSCALE),
+                cv2.imread(str(root / "right" / f"r_img_{i}.png"), cv2.IMREAD_GRAYSCALE))
+
+    al = estimate_pair_alignment((pair(i) for i in nums[::5]), cam)
+    prior = mount_plane(cam, rig.mount.height_m, rig.mount.pitch_deg)
+    out = []
+    for i in nums[::2]:
+        boxes = [b for b in read_voc(root / "annotations" / f"l_img_{i}.xml")
                  if b.label == "down_steps"]
-        m = maps[k].astype(np.float32)
-        d = np.where(m > 0, m / scale, np.nan).astype(np.float32)
-        from assistant.sensing.stereo import depth_from_disparity
-        z = depth_from_disparity(d, cam)
-        g = gp.update(z).gravity_cam
+        out.append((i, boxes, detect_parallax_drops(*pair(i), cam, al, prior)))
+    return out
+
+
+def _in_box(q: object, b: object) -> bool:
+    mu = 0.5 * (q.uv0[0] + q.uv1[0])  # type: ignore[attr-defined]
+    mv = 0.5 * (q.uv0[1] + q.uv1[1])  # type: ignore[attr-defined]
+    return b.u_min <= mu <= b.u_max and b.v_min <= mv <= b.v_max  # type: ignore[attr-defined]
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_surdis_down_step_in_box(surdis_parallax: list) -> None:
+    """surdis-21 (issue 4): a drop edge inside the annotated down_steps box in >= 80 % of the
+    frames (every second frame; l_img_52 has no box and is not counted), found by ground-plane
+    parallax (assistant/detect/ground_parallax.py) on the raw stereo pair. The kerb's first
+    step must measure as a real step (5-20 cm) on the assumed baseline."""
+    n = hits = 0
+    heights = []
+    for _i, boxes, res in surdis_parallax:
         if not boxes:
             continue
-        b = boxes[0]
-        res = detect_edges(z, g, cam, TH, disparity_px=d)
         n += 1
-        hits += any(q.kind == "drop" and b.u_min <= 0.5 * (q.uv0[0] + q.uv1[0]) <= b.u_max
-                    and b.v_min <= 0.5 * (q.uv0[1] + q.uv1[1]) <= b.v_max
-                    for q in res.segments)
-    assert n > 0
-    assert hits / n >= 0.8
+        inside = [q for q in res.drops if _in_box(q, boxes[0])]
+        hits += bool(inside)
+        if inside:
+            heights.append(inside[0].drop_height_m)
+    assert n >= 20
+    assert hits / n >= 0.8, f"{hits}/{n} frames with a drop in the down_steps box"
+    assert 0.05 <= float(np.median(heights)) <= 0.2
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_surdis_down_step_distance_decreases(surdis_parallax: list) -> None:
+    """surdis-21 (issue 6): the nearest in-box drop, followed from frame to frame (the next
+    frame's detection within 0.25 m of the last one), is tracked over the sequence and its
+    distance (along the ground, to the edge's line; assumed f = 350 px, b = 0.03 m) decreases
+    as the walker approaches: the track covers >= 80 % of the frames, its distance falls by
+    >= 0.4 m, and the rank correlation of distance with time is <= -0.8."""
+    from scipy.stats import spearmanr
+
+    track: list[tuple[int, float]] = []
+    for i, boxes, res in surdis_parallax:
+        cand = [q for q in res.drops if not boxes or _in_box(q, boxes[0])]
+        dist = [q.distance_m for q in cand]
+        if not dist:
+            continue
+        if track:
+            near = [x for x in dist if abs(x - track[-1][1]) <= 0.25]
+            if not near:
+                continue
+            dist = near
+        track.append((i, min(dist)))
+    frames = np.array([t[0] for t in track])
+    dist = np.array([t[1] for t in track])
+    assert len(track) >= 0.8 * len(surdis_parallax)
+    assert dist[:3].mean() - dist[-3:].mean() >= 0.4
+    rho = spearmanr(frames, dist)[0]
+    assert rho <= -0.8, f"rank correlation {rho:.2f}"
 
 
 def test_steep_flight_from_its_top_gives_the_first_drop() -> None:

@@ -347,6 +347,10 @@ class LineMapThresholds:
         "union", doc="track extent: union of the observed ends, or their median (session 1)")
     extent_support: int = _c(2, lo=1, hi=8,
                              doc="union: an end is the k-th most extreme observed end")
+    width_quantile: float = _c(0.75, lo=0.0, hi=1.0,
+                               doc="LineTrack.width_ends: each end this quantile of the track's "
+                                   "observed ends, outwards (the stair model's width; 0: the "
+                                   "extent's ends)")
 
 
 @dataclass(frozen=True)

@@ -74,6 +74,9 @@ SETS = {
     + [(s, 1) for s in NEGATIVE] + [("kerb", 1), ("descend", 1), ("descend", 2)],
 }
 SETS["main"] = SETS["main-a"] + SETS["main-b"]
+# session 4: fresh seeds never used to tune the stair model (held-out check)
+SETS["heldout"] = ([(s, k) for k in range(13, 19) for s in ("approach-up", "approach-down")]
+                   + [(s, 3) for s in ("climb-up", "descend", "two-flights-landing")])
 
 
 # ------------------------------------------------------------------------------------------

@@ -76,6 +76,17 @@ def _median(x: list) -> float:
     return float(y[n // 2] if n % 2 else 0.5 * (y[n // 2 - 1] + y[n // 2]))
 
 
+def _quantile(x: list, q: float) -> float:
+    """The ``q``-quantile (0..1) of ``x``, linear between order statistics (numpy's default
+    rule, without the array overhead for the <= 64 values of one track end)."""
+    y = sorted(x)
+    h = (len(y) - 1) * q
+    k = int(h)
+    if k + 1 >= len(y):
+        return float(y[-1])
+    return float(y[k] + (h - k) * (y[k + 1] - y[k]))
+
+
 def _keep_extreme(vals: list, v: float, low: bool) -> None:
     """Insert ``v`` into ``vals``, the ``_MAX_EXTREMES`` smallest (``low``, ascending) or
     largest (descending) end observations so far."""
@@ -133,6 +144,10 @@ class LineTrack:
         (``LineSegment3D.drop_height_m``, from the drop detector); None when none did.
     n_drop_heights : int
         How many detections carried a drop height.
+    width_ends : tuple of ndarray (3,), or None
+        World end points of the edge for measuring a flight's width
+        (:meth:`_TrackState.width_extent`, ``LineMapThresholds.width_quantile``): a quantile
+        of the observed ends instead of the union's extreme ones. None: use the segment's.
     """
 
     id: int
@@ -147,6 +162,7 @@ class LineTrack:
     in_view: bool = False
     drop_height_m: float | None = None
     n_drop_heights: int = 0
+    width_ends: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def segment_to_world(seg: LineSegment3D, T_world_cam: np.ndarray) -> LineSegment3D:
@@ -226,6 +242,23 @@ class _TrackState:
         hi = self.hi_clip if hi_clipped else max(hi_u + self.ext_off, self.hi_clip)
         self.ext_cache = (float(lo), float(hi), lo_clipped, hi_clipped)
         return self.ext_cache
+
+    def width_extent(self, q: float) -> tuple[float, float]:
+        """(lo, hi) along ``d`` from ``c`` for the width: each end the ``q``-quantile of the
+        unclipped end observations, outwards, pushed out to the outermost clipped end like
+        :meth:`extent`. The union's k-th most extreme of up to 64 noisy ends lies beyond the
+        edge by about two of their standard deviations (an order statistic), plus any
+        observation that ran on past the end (a wall's foot, a step's side face seen
+        obliquely); a quantile is free of both while an end seen in full on a quarter of the
+        frames still counts."""
+        lo, hi, lo_clipped, hi_clipped = self.extent()
+        if q <= 0.0:
+            return lo, hi
+        if not lo_clipped:
+            lo = min(_quantile(self.lo_vals, 1.0 - q) + self.ext_off, self.lo_clip)
+        if not hi_clipped:
+            hi = max(_quantile(self.hi_vals, q) + self.ext_off, self.hi_clip)
+        return float(lo), float(hi)
 
 
 class LineMap:
@@ -639,8 +672,14 @@ class LineMap:
             drop = s.drop_sum / s.drop_n if s.drop_n else None
             if drop is not None:
                 seg = dataclasses.replace(seg, drop_height_m=drop)
-            s.pub = (s.n_det, seg, tuple(sorted(s.kind_counts.items())), drop)
+            wq = self.th.width_quantile
+            if wq > 0.0:
+                wlo, whi = s.width_extent(wq)
+                wends = (s.c + s.d * wlo, s.c + s.d * whi)
+            else:
+                wends = (p0, p1)
+            s.pub = (s.n_det, seg, tuple(sorted(s.kind_counts.items())), drop, wends)
         hits = len(s.hits)
         return LineTrack(s.id, s.pub[1], s.n_det, s.last_seen, hits >= self.th.n_min, hits,
                          s.first_seen, s.pub[2], (lo_clipped, hi_clipped), s.in_view,
-                         s.pub[3], s.drop_n)
+                         s.pub[3], s.drop_n, s.pub[4])

@@ -95,6 +95,8 @@ class _Edge:
     length: float
     z: float
     group: str
+    w0: np.ndarray | None = None  # width ends (LineTrack.width_ends); None: p0, p1
+    w1: np.ndarray | None = None
 
 
 def _as_edge(t: LineTrack) -> _Edge | None:
@@ -105,8 +107,11 @@ def _as_edge(t: LineTrack) -> _Edge | None:
     if n <= 1e-6:
         return None
     d_h = d[:2] / max(math.hypot(float(d[0]), float(d[1])), 1e-9)
+    w = t.width_ends
     return _Edge(t, 0.5 * (p0 + p1), d_h, p0, p1, n, float(0.5 * (p0[2] + p1[2])),
-                 "concave" if t.segment.kind == "concave" else "nosing")
+                 "concave" if t.segment.kind == "concave" else "nosing",
+                 None if w is None else np.asarray(w[0], dtype=np.float64),
+                 None if w is None else np.asarray(w[1], dtype=np.float64))
 
 
 def _angle_between_lines(a: np.ndarray, b: np.ndarray) -> float:
@@ -352,8 +357,9 @@ def _flight_width(flight: list[_Edge], support: int) -> float:
         unclipped = [e.length for e in flight if not any(e.track.clipped)]
         return float(np.median(unclipped if unclipped else [e.length for e in flight]))
     d = flight[0].d_h
-    lo = sorted(min(float(e.p0[:2] @ d), float(e.p1[:2] @ d)) for e in flight)
-    hi = sorted((max(float(e.p0[:2] @ d), float(e.p1[:2] @ d)) for e in flight), reverse=True)
+    ends = [(e.p0, e.p1) if e.w0 is None or e.w1 is None else (e.w0, e.w1) for e in flight]
+    lo = sorted(min(float(a[:2] @ d), float(b[:2] @ d)) for a, b in ends)
+    hi = sorted((max(float(a[:2] @ d), float(b[:2] @ d)) for a, b in ends), reverse=True)
     k = min(support, len(flight)) - 1
     return float(hi[k] - lo[k])
 
@@ -425,6 +431,12 @@ def _build(flight: list[_Edge], concave: list[_Edge], T_world_cam: np.ndarray,
         extra = None
     if len(flight) == 1:
         if pairs[0] is None or extra is None:
+            return None
+        # one nosing and a second riser's foot is a lone step's evidence: like a kerb, it
+        # must lie across the walker's heading (kit-negatives: a cardboard pile's edge along
+        # a sidewalk, 0.2 m high, a wall base 0.55 m behind it, said as "stairs up, 2 steps")
+        across = abs(float(fwd @ np.array([-ref[1], ref[0]])))
+        if math.degrees(math.acos(min(1.0, across))) > th.kerb_max_approach_deg:
             return None
         riser, riser_se = flight[0].z - pairs[0].z, 0.02
         if extra[1] < 0:
@@ -922,6 +934,13 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
                 flights[0] = _extend_flight(flights[0], free, False, th)
         built: list[Staircase] = []
         for f in flights:
+            if (len(f) == 2 and _angle_between_lines(f[0].d_h, f[1].d_h)
+                    >= math.radians(th.do_stair_deg)):
+                # the widened orientation gate (``orient_noise_k``) joins a noisy far track to
+                # a flight the rest of whose nosings agree; two nosings alone are no such
+                # evidence and keep the paper's Δo_stair (kit-negatives: two young tracks on
+                # a tunnel's wall base, 13 deg apart, chained into "stairs up")
+                continue
             sc = _build(f, concave, T, th, 0, frozenset(e.track.id for e in f) - in_chain)
             if sc is not None and sc.n_steps >= th.min_steps:
                 built.append(sc)

@@ -1,0 +1,81 @@
+"""Stair model on the edges of things that are not staircases (session 4, issue 6).
+
+Each case is a configuration of tracks that the model chained into a staircase on a real or
+simulated negative; each test checks the rejection *and* that the genuine configuration the
+rule was written for is still accepted.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from assistant.settings import StairModelThresholds
+from assistant.track.line_map import LineTrack
+from assistant.track.stair_model import fit_staircases
+from assistant.types import LineSegment3D
+from tests.track.test_stair_model import camera_pose, make_stair, perfect_tracks, track
+
+TH = StairModelThresholds()
+
+
+def _seg(p0, p1, kind: str) -> LineSegment3D:
+    return LineSegment3D(np.asarray(p0, float), np.asarray(p1, float), kind,  # type: ignore[arg-type]
+                         "world", 10)
+
+
+def _rot(seg: LineSegment3D, deg: float) -> LineSegment3D:
+    a = np.radians(deg)
+    Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    m = 0.5 * (np.asarray(seg.p0) + np.asarray(seg.p1))
+    return dataclasses.replace(seg, p0=m + Rz @ (seg.p0 - m), p1=m + Rz @ (seg.p1 - m))
+
+
+def test_two_noisy_nosings_off_by_more_than_do_stair_are_no_flight() -> None:
+    # kit-negatives frame 62 (a tunnel): two tracks of 3 detections each, 4.7 m away, 13 deg
+    # apart; the orientation gate widened by their orientation error chained them into
+    # "stairs up, 2 steps". Two nosings alone keep Harms' Δo_stair.
+    edges = make_stair(n=2, riser=0.12, tread=0.39, width=0.8, y0=4.5)
+    tr = [track(LineSegment3D(e.p0, e.p1, e.kind, "world", 3), i, n=3)  # type: ignore[arg-type]
+          for i, e in enumerate(edges)]
+    k = next(i for i, e in enumerate(edges) if e.kind == "convex" and e.step == 1)
+    tr[k] = dataclasses.replace(tr[k], segment=_rot(tr[k].segment, 13.0))
+    assert fit_staircases(tr, camera_pose(0.0), TH, floor_z=0.0) == []
+    # aligned, the same two nosings are a flight (the rule only removes the widening)
+    aligned = [track(LineSegment3D(e.p0, e.p1, e.kind, "world", 3), i, n=3)  # type: ignore[arg-type]
+               for i, e in enumerate(edges)]
+    got = fit_staircases(aligned, camera_pose(0.0), TH, floor_z=0.0)
+    assert [sc.n_steps for sc in got] == [2]
+    # and with more nosings agreeing, a noisy far one 13 deg off still joins (f900f40)
+    five = make_stair(n=5, riser=0.15, tread=0.35, y0=4.5)
+    tr5 = perfect_tracks(five)
+    k = next(i for i, e in enumerate(five) if e.kind == "convex" and e.step == 3)
+    tr5[k] = track(_rot(tr5[k].segment, 13.0), tr5[k].id, n=4)
+    assert [sc.n_steps for sc in fit_staircases(tr5, camera_pose(0.0), TH, floor_z=0.0)] == [5]
+
+
+def _lone_nosing_with_trailing_foot(along_heading: bool) -> list[LineTrack]:
+    """A nosing 0.2 m above the floor, its foot (concave) below it, and a concave corner at
+    its height 0.55 m beyond: a "flight" of one nosing and a second riser's foot. Along the
+    heading: kit-negatives frame 45, a cardboard pile beside a sidewalk with a wall base
+    behind it."""
+    if along_heading:  # edges run along +y, 1.2 m to the left of the walker, 4-5 m ahead
+        nos = _seg((-1.15, 4.0, 0.2), (-1.15, 4.9, 0.2), "convex")
+        foot = _seg((-1.13, 4.0, 0.0), (-1.13, 4.9, 0.0), "concave")
+        far = _seg((-1.7, 4.0, 0.2), (-1.7, 4.9, 0.2), "concave")
+    else:  # the same across the heading, 4 m ahead
+        nos = _seg((-0.45, 4.0, 0.2), (0.45, 4.0, 0.2), "convex")
+        foot = _seg((-0.45, 3.98, 0.0), (0.45, 3.98, 0.0), "concave")
+        far = _seg((-0.45, 4.55, 0.2), (0.45, 4.55, 0.2), "concave")
+    return [track(s, i, n=17) for i, s in enumerate((nos, foot, far))]
+
+
+def test_lone_nosing_along_the_heading_is_no_flight() -> None:
+    along = fit_staircases(_lone_nosing_with_trailing_foot(True), camera_pose(0.0), TH,
+                           floor_z=0.0)
+    assert along == []
+    # across the heading it is the foot of a flight whose second nosing is unseen
+    across = fit_staircases(_lone_nosing_with_trailing_foot(False), camera_pose(0.0), TH,
+                            floor_z=0.0)
+    assert [(sc.direction, sc.n_steps) for sc in across] == [("up", 2)]

@@ -139,6 +139,22 @@ class EdgeThresholds:
                                   "plane (off: the boundary pixels' own depth)")
     foreshortened_window: bool = _c(True, doc="flat side of the matched filter foreshortened "
                                     "like a tread (off: eq. 4 on both sides)")
+    tread_support: bool = _c(True, doc="drop convex/concave edges whose tread in front is seen "
+                             "to be empty space (detect/step_support.py; off: keep all)")
+    support_tread_m: float = _c(0.2, lo=0.02, hi=2.0, doc="shortest tread: the tested part of "
+                                "the tread reaches this far in front of the edge (m)")
+    support_near_m: float = _c(0.08, lo=0.0, hi=2.0, doc="the tested part of the tread starts "
+                               "this far in front of the edge's vertical plane (m)")
+    support_riser_min_m: float = _c(0.06, lo=0.0, hi=2.0, doc="lowest riser below a nosing (m)")
+    support_riser_max_m: float = _c(0.30, lo=0.01, hi=2.0, doc="highest riser below a nosing (m)")
+    support_riser_step_m: float = _c(0.02, lo=0.001, hi=1.0, doc="riser heights tried below a "
+                                     "nosing, this far apart (m)")
+    support_excess_m: float = _c(0.02, lo=0.0, hi=1.0, doc="a tread plane is empty when the "
+                                 "median ray depth is beyond it by more than this (m) ...")
+    support_excess_rel: float = _c(0.0016, lo=0.0, hi=1.0, doc="... plus this * Z^2 (stereo "
+                                   "depth noise grows with Z^2)")
+    support_min_rays: int = _c(20, lo=1, hi=100000, doc="fewest rays through a tread plane to "
+                               "judge it")
 
 
 @dataclass(frozen=True)
@@ -265,6 +281,17 @@ class EscalatorThresholds:
                            doc="rows above a level region examined for the drop; tuned")
     drop_m: float = _c(0.4, lo=0.0, hi=10.0,
                        doc="the band beyond at least this much lower is a drop; tuned")
+    motion_proposals: bool = _c(True, doc="regions are also proposed where tracked corners move "
+                                "against the walker's motion (steps the Hough stage misses; "
+                                "issue 5)")
+    proposal_min_px: float = _c(0.4, lo=0.0, hi=100.0,
+                                doc="a corner moves when its gravity-vertical residual per frame "
+                                    "is at least this (640x480 px); tuned")
+    proposal_min_corners: int = _c(3, lo=1, hi=1000,
+                                   doc="moving corners of one sign that make a proposal; tuned")
+    proposal_depth_rel: float = _c(0.05, lo=0.0, hi=10.0,
+                                   doc="a moving corner's 5x5 depth spread / depth at most this "
+                                       "(not on a depth edge)")
 
 
 @dataclass(frozen=True)
@@ -293,8 +320,28 @@ class OdometryThresholds:
     translation_gate_mps: float = _c(2.0, lo=0.0, hi=100.0,
                                      doc="the motion gate widens by this per second since the "
                                          "last measured pose")
-    gravity_gain: float = _c(0.01, lo=0.0, hi=1.0,
-                             doc="per-frame share of the roll/pitch error corrected by gravity")
+    gravity_sigma_deg: float = _c(1.0, lo=0.0, hi=90.0,
+                                  doc="attitude filter: noise of one frame's gravity estimate "
+                                      "(0: gravity unused)")
+    gyro_noise_dps_rthz: float = _c(0.02, lo=0.0, hi=10.0,
+                                    doc="attitude filter: gyro rate noise density, deg/s/sqrt(Hz)"
+                                        " (BMI270: 0.008)")
+    gyro_bias_sigma_dps: float = _c(0.3, lo=0.0, hi=100.0,
+                                    doc="attitude filter: initial gyro bias uncertainty, deg/s")
+    gyro_bias_walk_dps_rts: float = _c(0.005, lo=0.0, hi=10.0,
+                                       doc="attitude filter: gyro bias random walk, "
+                                           "deg/s/sqrt(s)")
+    no_gyro_rate_dps: float = _c(30.0, lo=0.0, hi=1000.0,
+                                 doc="attitude filter: rotation rate assumed without a gyro")
+    initial_attitude_sigma_deg: float = _c(1.0, lo=0.0, hi=180.0,
+                                           doc="attitude filter: first frame's attitude noise")
+    pnp_rot_sigma_deg: float = _c(0.05, lo=1e-4, hi=10.0,
+                                  doc="attitude filter: PnP rotation noise at zero baseline")
+    pnp_rot_sigma_deg_per_m: float = _c(0.5, lo=0.0, hi=100.0,
+                                        doc="attitude filter: PnP rotation noise growth per "
+                                            "metre from the keyframe")
+    photometric_gain: bool = _c(True, doc="scale each image to the keyframe's mean gray level "
+                                          "before Lucas-Kanade (auto-exposure changes)")
     gravity_max_deg: float = _c(10.0, lo=0.0, hi=180.0,
                                 doc="gravity disagreeing more than this is ignored")
     keyframe_keep: float = _c(0.5, lo=0.0, hi=1.0,

@@ -4,7 +4,8 @@ The line map of Harms et al. 2015 (Sec. III D) needs the camera motion between f
 its tracks in a fixed world frame; the paper uses stereo visual odometry for this. This module
 is a keyframe-based 3D-2D odometry in the usual form (Nister, Naroditsky, Bergen, "Visual
 odometry", CVPR 2004; Scaramuzza & Fraundorfer, "Visual Odometry Part I", IEEE RAM 2011,
-Sec. "3D-to-2D: motion from 3D structure"):
+Sec. "3D-to-2D: motion from 3D structure"), whose attitude is an error-state Kalman filter on
+the gyro:
 
 1. *Features*: Shi-Tomasi corners (Shi & Tomasi, "Good features to track", CVPR 1994,
    ``cv2.goodFeaturesToTrack``) on a keyframe, only where the depth is valid, inside the
@@ -19,26 +20,51 @@ Sec. "3D-to-2D: motion from 3D structure"):
 2. *Tracking*: pyramidal Lucas-Kanade (Bouguet's pyramidal implementation,
    ``cv2.calcOpticalFlowPyrLK``) from the keyframe image to the current one, started at the
    previous frame's positions (so Lucas-Kanade errors do not accumulate frame to frame), with a
-   forward-backward consistency check.
+   forward-backward consistency check. The current image is first scaled to the keyframe's
+   mean gray level (a global gain, the one-parameter case of the affine photometric model of
+   Jin, Favaro & Soatto, "Real-time feature tracking and outlier rejection with changes in
+   illumination", ICCV 2001): auto-exposure hunting (2-6 % per frame in the simulator) broke
+   the brightness-constancy assumption and lost up to half of the tracks in one frame.
 3. *Pose*: RANSAC PnP (``cv2.solvePnPRansac``) of the keyframe 3D points against their current
    image positions, started from the prediction (gyro rotation + constant velocity), then
    refined on the inliers with Levenberg-Marquardt (``cv2.solvePnPRefineLM``).
-4. *Gyro prior*: the integrated gyro rotation since the previous frame predicts the rotation,
-   gates the PnP result (a PnP rotation further than ``gyro_gate_deg`` from the gyro is
-   rejected) and carries the pose through frames where vision fails.
-   Over one frame the gyro is exact to a few hundredths of a degree and PnP on a good frame
-   to a few tenths, so the gate is 1 deg: on the zebra crossing (stripes on dark asphalt) PnP
-   accepted per-frame rotation errors of 0.7-3.3 deg that a 5 deg gate let through, 4 deg of
-   heading error over 12 m.
+4. *Attitude filter*: a multiplicative (error-state) Kalman filter on the attitude and the gyro
+   bias (Markley, "Attitude error representations for Kalman filtering", JGCD 26(2), 2003;
+   Trawny & Roumeliotis, "Indirect Kalman filter for 3D attitude estimation", TR 2005-002,
+   Sec. 3-4), with the keyframe's attitude as a stochastic clone (Roumeliotis & Burdick,
+   "Stochastic cloning", ICRA 2002) because PnP measures the rotation *relative to the
+   keyframe*. State error: world-frame attitude error (3), camera-frame gyro bias error (3),
+   keyframe attitude error (3).
+
+   - Prediction: the bias-corrected gyro, integrated with the rate interpolated linearly
+     between samples (:func:`integrate_gyro`); the old sample-and-hold integration erred by
+     0.02 deg per frame (0.07 deg at a head turn), ten times the gyro's white noise.
+   - PnP update: residual ``log(R_kf R_ck^T R_pred^T)``, Jacobian ``[I, 0, -I]``, noise
+     ``pnp_rot_sigma_deg + pnp_rot_sigma_deg_per_m * |t|`` (depth errors of the keyframe grow
+     with the baseline). The translation is then re-solved with the fused rotation held fixed
+     (:func:`translation_given_rotation`): yaw and sideways motion are nearly ambiguous in PnP.
+   - Gravity update: the gravity estimate in the world, ``R g``, should be (0, 0, -1);
+     residual ``R g - (0, 0, -1)``, Jacobian ``[[d]x, 0, 0]`` (rank 2: no heading), noise
+     ``gravity_sigma_deg``. This keeps roll and pitch honest and, through the filter's
+     correlations, estimates two of the three bias components.
+
+   Why: the simulated gyro (the OAK-D's BMI270 model) has a bias of about 0.2 deg/s per axis,
+   which the old odometry never estimated; it used the gyro only as a gate, took the rotation
+   from single-frame PnP and chained the PnP errors over 35-70 keyframes per walk (0.5-0.7 deg
+   of heading on the short walks). With the bias known to ~0.03 deg/s, the gyro carries the
+   rotation between keyframes and PnP only removes the slow drift.
+   *Gyro gate*: a PnP rotation further than ``gyro_gate_deg`` from the (bias-corrected) gyro
+   prediction is rejected: on the zebra crossing (stripes on dark asphalt) PnP gave per-frame
+   rotation errors of 0.7-3.3 deg.
    *Motion gate*: a walking head cannot jump. A PnP position further than
    ``translation_gate_m + translation_gate_mps * t`` from the constant-velocity prediction
    (``t``: time since the last measured pose) is rejected like a gyro-gate failure (Scaramuzza
    & Fraundorfer, "Visual Odometry Part II", IEEE RAM 2012, Sec. "Outlier removal": motion
    constraints to reject wrong solutions). On approach-up seed 8 RANSAC PnP once accepted a
    0.33 m backward step during a 0.07 m forward one (8.4 % drift of that walk).
-5. *Gravity*: the gravity estimate keeps roll and pitch honest: a persistent world-side
-   correction rotates the camera's gravity toward world (0, 0, -1) with gain ``gravity_gain``
-   per frame (heading is left to vision).
+   When vision fails the pose is predicted: bias-corrected gyro rotation, constant velocity
+   (the velocity is taken between measured poses, so the correction after a predicted stretch
+   does not become a velocity spike).
 
 The world frame is built from the first frame: z up from the initial gravity (or the given
 initial pose), the camera's initial heading is +y, origin at the first camera centre.
@@ -58,7 +84,7 @@ from assistant.settings import OdometryThresholds
 from assistant.types import CameraModel, ImuSample
 
 __all__ = ["OdometryResult", "VisualOdometry", "world_from_gravity", "integrate_gyro", "so3_exp",
-           "rotation_angle_deg", "smoothed_depth"]
+           "rotation_angle_deg", "smoothed_depth", "translation_given_rotation"]
 
 
 @dataclass(frozen=True)
@@ -141,30 +167,53 @@ def world_from_gravity(gravity_cam: np.ndarray | None) -> np.ndarray:
     return T
 
 
-def integrate_gyro(samples: Sequence[ImuSample], t0_ns: int, t1_ns: int) -> np.ndarray | None:
+def integrate_gyro(samples: Sequence[ImuSample], t0_ns: int, t1_ns: int,
+                   bias_radps: np.ndarray | None = None,
+                   previous: ImuSample | None = None) -> np.ndarray | None:
     """Rotation of the IMU over [t0, t1] from its gyro samples: R_imu(t0)_imu(t1).
 
-    Each sample's rate is held from the previous sample's time (or ``t0``) to its own,
-    clipped to the interval. Returns None when no sample falls in the interval.
+    The rate (minus ``bias_radps``, IMU frame, if given) is interpolated linearly between the
+    samples' times (held constant before the first and after the last) and integrated exactly
+    for that interpolant: the interval is cut at every sample time and each piece is rotated
+    by its mean rate, the rate at its midpoint (the trapezoidal rule; Savage, "Strapdown
+    inertial navigation integration algorithm design part 1: attitude algorithms", JGCD 21(1),
+    1998, Sec. "Attitude update": first-order algorithm on the integrated rate). A sample-and-
+    hold integration errs by about ``(w1 - w0) h / 2`` per frame (h: sample period), 0.05 deg at
+    a 30 deg/s head turn, enough to pull a gyro-bias estimate.
+
+    Parameters
+    ----------
+    samples : sequence of ImuSample
+        Samples of (about) the interval, any order.
+    t0_ns, t1_ns : int
+        The interval.
+    bias_radps : ndarray (3,), optional
+        Gyro bias to subtract, rad/s, IMU frame.
+    previous : ImuSample, optional
+        The last sample before ``samples`` (e.g. the previous frame's last), so that the rate
+        at ``t0`` is interpolated rather than held.
+
+    Returns None when no sample of ``samples`` falls in (t0, t1] and none after it.
     """
     if not samples or t1_ns <= t0_ns:
         return None
-    R = np.eye(3)
-    t_prev = t0_ns
-    used = 0
-    for s in sorted(samples, key=lambda s: s.timestamp_ns):
-        t = min(s.timestamp_ns, t1_ns)
-        if t <= t_prev:
-            continue
-        dt = (t - t_prev) * 1e-9
-        R = R @ so3_exp(np.asarray(s.gyro_radps, dtype=np.float64) * dt)
-        t_prev = t
-        used += 1
-    if used == 0:
+    ss = sorted(samples, key=lambda s: s.timestamp_ns)
+    if all(s.timestamp_ns <= t0_ns for s in ss):
         return None
-    if t_prev < t1_ns:  # hold the last rate to the frame time
-        last = max(samples, key=lambda s: s.timestamp_ns)
-        R = R @ so3_exp(np.asarray(last.gyro_radps, dtype=np.float64) * (t1_ns - t_prev) * 1e-9)
+    if previous is not None and previous.timestamp_ns < ss[0].timestamp_ns:
+        ss = [previous, *ss]
+    b = np.zeros(3) if bias_radps is None else np.asarray(bias_radps, dtype=np.float64)
+    tk = np.array([s.timestamp_ns for s in ss], dtype=np.int64)
+    wk = np.array([s.gyro_radps for s in ss], dtype=np.float64) - b
+    inner = tk[(tk > t0_ns) & (tk < t1_ns)]
+    cuts = np.concatenate([[t0_ns], inner, [t1_ns]]).astype(np.int64)
+    mid = (cuts[:-1] + cuts[1:]) * 0.5
+    rel = (tk - tk[0]).astype(np.float64)
+    w_mid = np.stack([np.interp(mid - tk[0], rel, wk[:, a]) for a in range(3)], axis=1)
+    dts = np.diff(cuts) * 1e-9
+    R = np.eye(3)
+    for w, dt in zip(w_mid, dts, strict=True):
+        R = R @ so3_exp(w * dt)
     return R
 
 
@@ -209,6 +258,65 @@ def _inv(T: np.ndarray) -> np.ndarray:
     return Ti
 
 
+def _skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _log(R: np.ndarray) -> np.ndarray:
+    """Rotation vector (radians) of a rotation matrix."""
+    w, _ = cv2.Rodrigues(np.asarray(R, dtype=np.float64))
+    return w.ravel()
+
+
+def translation_given_rotation(obj: np.ndarray, img: np.ndarray, K: np.ndarray,
+                               R_ck: np.ndarray, t0: np.ndarray, iterations: int = 3
+                               ) -> np.ndarray:
+    """Gauss-Newton for the translation of a pose whose rotation is fixed.
+
+    Minimises the reprojection error ``sum |pi(K (R_ck X + t)) - x|^2`` over ``t`` only
+    (Hartley & Zisserman, *Multiple View Geometry*, 2nd ed., Sec. A6.1, Gauss-Newton with the
+    3-parameter Jacobian of the projection in ``t``).
+
+    Parameters
+    ----------
+    obj : ndarray, shape (N, 3)
+        Points in the keyframe camera frame, metres.
+    img : ndarray, shape (N, 2)
+        Their pixel positions in the current image.
+    K : ndarray, shape (3, 3)
+    R_ck : ndarray, shape (3, 3)
+        Fixed rotation keyframe -> current camera.
+    t0 : ndarray, shape (3,)
+        Start (e.g. the PnP translation), metres.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        The translation (current-camera frame), metres.
+    """
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    P0 = obj @ R_ck.T
+    t = np.asarray(t0, dtype=np.float64).ravel().copy()
+    for _ in range(iterations):
+        P = P0 + t
+        z = np.maximum(P[:, 2], 1e-6)
+        iz = 1.0 / z
+        ru = fx * P[:, 0] * iz + cx - img[:, 0]
+        rv = fy * P[:, 1] * iz + cy - img[:, 1]
+        J = np.zeros((2 * len(P), 3))
+        J[0::2, 0] = fx * iz
+        J[0::2, 2] = -fx * P[:, 0] * iz * iz
+        J[1::2, 1] = fy * iz
+        J[1::2, 2] = -fy * P[:, 1] * iz * iz
+        r = np.empty(2 * len(P))
+        r[0::2], r[1::2] = ru, rv
+        dt, *_ = np.linalg.lstsq(J, -r, rcond=None)
+        t += dt
+        if float(np.linalg.norm(dt)) < 1e-7:
+            break
+    return t
+
+
 class VisualOdometry:
     """Keyframe 3D-2D visual odometry (see the module docstring). Call :meth:`update` per frame.
 
@@ -220,6 +328,14 @@ class VisualOdometry:
     initial_T_world_cam : ndarray (4, 4), optional
         Pose of the first frame (e.g. from ground truth); default: built from the first
         gravity estimate (:func:`world_from_gravity`), origin at the camera.
+
+    Attributes
+    ----------
+    bias_cam : ndarray, shape (3,)
+        State: gyro bias estimate in the camera frame, rad/s.
+    P : ndarray, shape (9, 9)
+        State: covariance of the attitude error (world frame, rad), the bias error (camera
+        frame, rad/s) and the keyframe's attitude error (stochastic clone), in that order.
     """
 
     def __init__(self, camera: CameraModel, th: OdometryThresholds, *,
@@ -244,10 +360,10 @@ class VisualOdometry:
         self._kf_count = 0
         self._vel = np.zeros(3)  # world translation per second
         self._last_ok_ts: int | None = None  # time of the last measured pose
-        self._R_corr = np.eye(3)
-        self._force_kf = False
-        self._rvec: np.ndarray | None = None
-        self._tvec: np.ndarray | None = None
+        self._last_ok_c: np.ndarray | None = None
+        self.bias_cam = np.zeros(3)
+        self.P = np.zeros((9, 9))
+        self._last_sample: ImuSample | None = None
 
     @property
     def T_world_cam(self) -> np.ndarray | None:  # noqa: N802 - textbook name
@@ -264,6 +380,13 @@ class VisualOdometry:
         ok &= (dmax - dmin) < (th.smooth_rel * d + 0.02)
         return ok.astype(np.uint8) * 255
 
+    def _clone(self) -> None:
+        """The keyframe's attitude error is the current one (stochastic cloning)."""
+        P = self.P
+        P[6:9, :] = P[0:3, :]
+        P[:, 6:9] = P[:, 0:3]
+        P[6:9, 6:9] = P[0:3, 0:3]
+
     def _new_keyframe(self, gray: np.ndarray, depth: np.ndarray) -> None:
         th = self.th
         mask = self._feature_mask(depth)
@@ -272,9 +395,7 @@ class VisualOdometry:
                                           minDistance=th.min_corner_distance_px, mask=mask,
                                           blockSize=5)
         self._T_world_kf = self._T_world_cam.copy()  # type: ignore[union-attr]
-        self._R_corr = np.eye(3)
-        self._rvec = np.zeros((3, 1))
-        self._tvec = np.zeros((3, 1))
+        self._clone()
         self._kf_count = 0
         if corners is None or len(corners) == 0:
             self._pts = np.zeros((0, 1, 2), np.float32)
@@ -302,12 +423,54 @@ class VisualOdometry:
 
     def _start(self, gray: np.ndarray, depth: np.ndarray, gravity_cam: np.ndarray | None,
                ts: int) -> OdometryResult:
+        th = self.th
         T0 = self._initial if self._initial is not None else world_from_gravity(gravity_cam)
         self._T_world_cam = T0.copy()
+        self.P = np.zeros((9, 9))
+        self.P[0:3, 0:3] = np.eye(3) * np.radians(th.initial_attitude_sigma_deg) ** 2
+        self.P[3:6, 3:6] = np.eye(3) * np.radians(th.gyro_bias_sigma_dps) ** 2
         self._new_keyframe(gray, depth)
         self._prev_gray = gray
         self._prev_ts = ts
         return OdometryResult(T0.copy(), 0, 1.0, True, True)
+
+    # ------------------------------------------------------------------------------------
+    def _predict(self, R_prev_cur: np.ndarray | None, dt: float) -> np.ndarray:
+        """Attitude prediction: bias-corrected gyro rotation, error-state covariance."""
+        th = self.th
+        R_prev = self._T_world_cam[:3, :3]  # type: ignore[index]
+        F = np.eye(9)
+        Q = np.zeros((9, 9))
+        if R_prev_cur is not None:
+            R_pred = R_prev @ R_prev_cur
+            F[0:3, 3:6] = -R_prev * dt  # a bias error integrates into the attitude
+            q_att = np.radians(th.gyro_noise_dps_rthz) ** 2 * dt
+        else:
+            R_pred = R_prev.copy()  # no gyro: constant attitude, wide uncertainty
+            q_att = np.radians(th.no_gyro_rate_dps) ** 2 * dt * dt
+        Q[0:3, 0:3] = np.eye(3) * q_att
+        Q[3:6, 3:6] = np.eye(3) * np.radians(th.gyro_bias_walk_dps_rts) ** 2 * dt
+        self.P = F @ self.P @ F.T + Q
+        return R_pred
+
+    def _kalman(self, r: np.ndarray, H: np.ndarray, Rm: np.ndarray) -> np.ndarray:
+        """Error-state Kalman update (Joseph form); returns the error-state correction."""
+        P = self.P
+        S = H @ P @ H.T + Rm
+        Kg = np.linalg.solve(S, H @ P).T
+        dx = Kg @ r
+        IKH = np.eye(9) - Kg @ H
+        self.P = IKH @ P @ IKH.T + Kg @ Rm @ Kg.T
+        return dx
+
+    def _apply(self, dx: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """Inject an error-state correction into the attitude, bias and keyframe attitude."""
+        R = so3_exp(dx[0:3]) @ R
+        self.bias_cam = self.bias_cam + dx[3:6]
+        Tk = self._T_world_kf.copy()  # type: ignore[union-attr]
+        Tk[:3, :3] = so3_exp(dx[6:9]) @ Tk[:3, :3]
+        self._T_world_kf = Tk
+        return R
 
     # ------------------------------------------------------------------------------------
     def update(self, gray: np.ndarray, depth_m: np.ndarray, timestamp_ns: int, *,
@@ -351,42 +514,55 @@ class VisualOdometry:
             g = np.asarray(gravity_cam, dtype=np.float64)
             g = g / np.linalg.norm(g) if np.all(np.isfinite(g)) and np.linalg.norm(g) > 0 else None
         if self._T_world_cam is None or self._prev_ts is None or self._prev_gray is None:
+            first = [s for s in (list(imu) if imu else list(gyro)) if isinstance(s, ImuSample)]
+            self._last_sample = max(first, key=lambda s: s.timestamp_ns) if first else None
             return self._start(gray, depth, g, timestamp_ns)
         if timestamp_ns <= self._prev_ts:
             raise ValueError(f"timestamp {timestamp_ns} is not after the previous frame's "
                              f"{self._prev_ts}; frames must come in time order")
         dt = (timestamp_ns - self._prev_ts) * 1e-9
-        # ---- prediction: gyro rotation (camera frame) and constant velocity
+        # ---- prediction: bias-corrected gyro rotation (camera frame) and constant velocity
         R_ci = np.eye(3) if R_cam_imu is None else np.asarray(R_cam_imu, dtype=np.float64)
         samples = list(imu) if imu else list(gyro)
         R_prev_cur = None
         if samples:
+            b_imu = R_ci.T @ self.bias_cam
             if isinstance(samples[0], ImuSample):
-                R_imu = integrate_gyro(samples, self._prev_ts, timestamp_ns)  # type: ignore[arg-type]
+                R_imu = integrate_gyro(samples, self._prev_ts, timestamp_ns,  # type: ignore[arg-type]
+                                       b_imu, self._last_sample)
+                self._last_sample = max(samples, key=lambda s: s.timestamp_ns)  # type: ignore[arg-type, return-value]
             else:
                 R_imu = np.eye(3)
                 for w in samples:
-                    R_imu = R_imu @ so3_exp(np.asarray(w, dtype=np.float64) * dt / len(samples))
+                    R_imu = R_imu @ so3_exp((np.asarray(w, dtype=np.float64) - b_imu)
+                                            * dt / len(samples))
             if R_imu is not None:
                 R_prev_cur = R_ci @ R_imu @ R_ci.T
         T_prev = self._T_world_cam
+        R_pred = self._predict(R_prev_cur, dt)
         T_pred = T_prev.copy()
-        if R_prev_cur is not None:
-            T_pred[:3, :3] = T_prev[:3, :3] @ R_prev_cur
+        T_pred[:3, :3] = R_pred
         T_pred[:3, 3] = T_prev[:3, 3] + self._vel * dt
         # ---- track features from the previous image
         n_track = 0
         ok, reason, n_inl, quality = False, "", 0, 0.0
-        T_new = T_pred
+        R_new = R_pred
+        t_new = T_pred[:3, 3].copy()
         if self._pts is not None and len(self._pts) >= 4:
             lk = dict(winSize=(th.lk_window_px, th.lk_window_px), maxLevel=th.lk_levels,
                       criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 10, 0.03))
             # track from the keyframe image (started at the previous positions): no
             # frame-to-frame accumulation of Lucas-Kanade error; forward-backward check
             guess = self._pts.copy()
-            nxt, st, _ = cv2.calcOpticalFlowPyrLK(self._kf_gray, gray, self._kf_pts, guess,
+            cur = gray
+            if th.photometric_gain:
+                # auto-exposure changes the gain between the keyframe and this frame; LK
+                # assumes constant brightness, so bring this image to the keyframe's level
+                gain = float(cv2.mean(self._kf_gray)[0]) / max(float(cv2.mean(gray)[0]), 1e-3)
+                cur = cv2.convertScaleAbs(gray, alpha=gain)
+            nxt, st, _ = cv2.calcOpticalFlowPyrLK(self._kf_gray, cur, self._kf_pts, guess,
                                                   flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
-            back, st2, _ = cv2.calcOpticalFlowPyrLK(gray, self._kf_gray, nxt,
+            back, st2, _ = cv2.calcOpticalFlowPyrLK(cur, self._kf_gray, nxt,
                                                     self._kf_pts.copy(),
                                                     flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
             fb = np.linalg.norm((back - self._kf_pts).reshape(-1, 2), axis=1)
@@ -400,7 +576,8 @@ class VisualOdometry:
             n_track = int(keep.sum())
         # ---- pose from the keyframe's 3D points
         if n_track >= th.min_features:
-            T_cur_kf_pred = _inv(T_pred) @ self._T_world_kf  # type: ignore[operator]
+            T_wk = self._T_world_kf
+            T_cur_kf_pred = _inv(T_pred) @ T_wk  # type: ignore[operator]
             rvec0, _ = cv2.Rodrigues(T_cur_kf_pred[:3, :3])
             tvec0 = T_cur_kf_pred[:3, 3].reshape(3, 1).copy()
             obj = self._obj.astype(np.float64)  # type: ignore[union-attr]
@@ -415,13 +592,11 @@ class VisualOdometry:
                 proj, _ = cv2.projectPoints(obj[idx], rvec, tvec, self.K, None)
                 rms = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - img[idx]) ** 2, 1))))
                 R_ck, _ = cv2.Rodrigues(rvec)
-                T_ck = np.eye(4)
-                T_ck[:3, :3] = R_ck
-                T_ck[:3, 3] = tvec.ravel()
-                T_meas = self._T_world_kf @ _inv(T_ck)  # type: ignore[operator]
-                # the prediction carries the gravity correction, the PnP pose does not yet
-                gate = rotation_angle_deg((self._R_corr @ T_meas[:3, :3]).T @ T_pred[:3, :3])
-                jump = float(np.linalg.norm(T_meas[:3, 3] - T_pred[:3, 3]))
+                R_meas = T_wk[:3, :3] @ R_ck.T  # type: ignore[index]
+                c_meas = T_wk[:3, 3] + T_wk[:3, :3] @ (-R_ck.T @ tvec.ravel())  # type: ignore[index]
+                r_att = _log(R_meas @ R_pred.T)  # world-frame attitude innovation
+                gate = float(np.degrees(np.linalg.norm(r_att)))
+                jump = float(np.linalg.norm(c_meas - T_pred[:3, 3]))
                 since = (timestamp_ns - (self._last_ok_ts if self._last_ok_ts is not None
                                          else self._prev_ts)) * 1e-9
                 jump_max = th.translation_gate_m + th.translation_gate_mps * since
@@ -435,7 +610,20 @@ class VisualOdometry:
                     n_inl = len(idx)
                     quality = float(np.clip(n_inl / max(n_track, 1), 0, 1)
                                     * np.exp(-0.5 * (rms / th.ransac_reproj_px) ** 2))
-                    T_new = T_meas
+                    # attitude update: PnP measures the rotation relative to the keyframe
+                    base = float(np.linalg.norm(tvec))
+                    sig = np.radians(th.pnp_rot_sigma_deg + th.pnp_rot_sigma_deg_per_m * base)
+                    H = np.zeros((3, 9))
+                    H[:, 0:3] = np.eye(3)
+                    H[:, 6:9] = -np.eye(3)
+                    dx = self._kalman(r_att, H, np.eye(3) * sig * sig)
+                    R_new = self._apply(dx, R_pred)
+                    T_wk = self._T_world_kf
+                    # translation consistent with the fused rotation (rotation held fixed)
+                    R_ck_f = R_new.T @ T_wk[:3, :3]  # type: ignore[index]
+                    t_ck = translation_given_rotation(obj[idx], img[idx], self.K, R_ck_f,
+                                                      tvec.ravel())
+                    t_new = T_wk[:3, 3] + T_wk[:3, :3] @ (-R_ck_f.T @ t_ck)  # type: ignore[index]
                     # drop the outliers from the tracked set
                     self._pts = self._pts[idx]  # type: ignore[index]
                     self._kf_pts = self._kf_pts[idx]
@@ -444,22 +632,32 @@ class VisualOdometry:
                 reason = f"PnP failed ({0 if inl is None else len(inl)} inliers)"
         else:
             reason = f"only {n_track} features tracked"
-        # ---- gravity keeps roll and pitch honest (persistent world-side correction)
-        R_raw = T_new[:3, :3]
+        # ---- gravity keeps roll and pitch honest (a vector measurement of the attitude)
+        if g is not None and th.gravity_sigma_deg > 0:
+            down = np.array([0.0, 0.0, -1.0])
+            m = R_new @ g
+            r_g = m - down
+            if float(np.degrees(np.arcsin(min(1.0, np.linalg.norm(np.cross(m, down))))))\
+                    < th.gravity_max_deg:
+                H = np.zeros((3, 9))
+                H[:, 0:3] = _skew(down)
+                sg = np.radians(th.gravity_sigma_deg)
+                dx = self._kalman(r_g, H, np.eye(3) * sg * sg)
+                R_new = self._apply(dx, R_new)
+        T_new = np.eye(4)
+        T_new[:3, :3] = R_new
+        T_new[:3, 3] = t_new
         if ok:
-            R_raw = R_raw.copy()
-            T_new = T_new.copy()
-            R_out = self._R_corr @ R_raw
-            if g is not None and th.gravity_gain > 0:
-                g_world = R_out @ g
-                err = _align(g_world, np.array([0.0, 0.0, -1.0]))
-                w, _ = cv2.Rodrigues(err)
-                if np.degrees(np.linalg.norm(w)) < th.gravity_max_deg:
-                    self._R_corr = so3_exp(w.ravel() * th.gravity_gain) @ self._R_corr
-                    R_out = self._R_corr @ R_raw
-            T_new[:3, :3] = R_out
-            self._vel = 0.7 * self._vel + 0.3 * (T_new[:3, 3] - T_prev[:3, 3]) / dt
+            # velocity between measured poses: after a predicted stretch, the correction of
+            # the prediction is not a velocity of this one frame
+            if self._last_ok_ts is not None and self._last_ok_c is not None:
+                span = (timestamp_ns - self._last_ok_ts) * 1e-9
+                v = (T_new[:3, 3] - self._last_ok_c) / span
+            else:
+                v = (T_new[:3, 3] - T_prev[:3, 3]) / dt
+            self._vel = 0.7 * self._vel + 0.3 * v
             self._last_ok_ts = timestamp_ns
+            self._last_ok_c = T_new[:3, 3].copy()
         self._T_world_cam = T_new
         # ---- keyframe management
         kf = False

@@ -1,0 +1,108 @@
+"""The odometry's attitude filter: gyro integration, gyro-bias estimation, photometric gain."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from assistant.settings import OdometryThresholds
+from assistant.track.odometry import (
+    VisualOdometry,
+    integrate_gyro,
+    rotation_angle_deg,
+    so3_exp,
+    translation_given_rotation,
+)
+from assistant.types import ImuSample
+from tests.track.test_odometry import CAM, _gyro, _walk, render
+
+
+def _ramp_samples(t0: int, t1: int, h_ns: int, a: float) -> list[ImuSample]:
+    return [ImuSample(int(t), (0.0, 0.0, 9.81), (0.0, a * t * 1e-9, 0.0))
+            for t in range(t0 + h_ns, t1 + 1, h_ns)]
+
+
+def test_integrate_gyro_is_exact_for_a_linear_rate() -> None:
+    # rate a*t about y from 0.1 s to 0.2 s, samples every 5 ms: angle a/2 (t1^2 - t0^2)
+    a, t0, t1, h = 2.0, 100_000_000, 200_000_000, 5_000_000
+    prev = ImuSample(t0, (0.0, 0.0, 9.81), (0.0, a * t0 * 1e-9, 0.0))
+    samples = _ramp_samples(t0, t1, h, a)
+    R = integrate_gyro(samples, t0, t1, previous=prev)
+    exact = np.degrees(a / 2 * (0.2 ** 2 - 0.1 ** 2))
+    assert R is not None and abs(rotation_angle_deg(R) - exact) < 1e-9
+    # a sample-and-hold integration (each sample's rate over the interval before it) errs by
+    # a h (t1 - t0) / 2 here: the case the linear interpolation exists for
+    hold = sum(s.gyro_radps[1] * h * 1e-9 for s in samples)
+    assert abs(np.degrees(hold) - exact) > 1e-3
+    # the bias is subtracted in the IMU frame
+    Rb = integrate_gyro(samples, t0, t1, bias_radps=np.array([0.0, 0.1, 0.0]), previous=prev)
+    assert Rb is not None
+    assert abs(rotation_angle_deg(Rb) - (exact - np.degrees(0.1 * 0.1))) < 1e-9
+
+
+def test_translation_given_rotation_recovers_the_translation() -> None:
+    rng = np.random.default_rng(0)
+    X = rng.uniform([-1, -1, 2], [1, 1, 6], (50, 3))
+    R = so3_exp(np.array([0.01, -0.03, 0.02]))
+    t = np.array([0.05, -0.02, -0.1])
+    P = X @ R.T + t
+    img = np.stack([CAM.fx * P[:, 0] / P[:, 2] + CAM.cx, CAM.fy * P[:, 1] / P[:, 2] + CAM.cy], 1)
+    est = translation_given_rotation(X, img, CAM.K, R, np.zeros(3), iterations=5)
+    np.testing.assert_allclose(est, t, atol=1e-6)
+
+
+def _biased(samples: list[ImuSample], b: np.ndarray) -> list[ImuSample]:
+    return [ImuSample(s.timestamp_ns, s.accel_mps2, tuple(np.asarray(s.gyro_radps) + b))
+            for s in samples]
+
+
+def test_gyro_bias_is_estimated_and_carries_a_blackout() -> None:
+    """A gyro with a bias of ~1.5 deg/s: vision over 3 s teaches the filter the bias, so that
+    through 8 blank frames (0.5 s) the predicted rotation stays within 0.1 deg. Integrating
+    the raw gyro over the gap would be off by 0.8 deg."""
+    b = np.radians(np.array([0.8, -1.2, 0.6]))
+    walk = _walk(n=54, turn_deg_s=10.0)
+    th = OdometryThresholds(gyro_bias_sigma_dps=3.0)
+    vo = VisualOdometry(CAM, th, initial_T_world_cam=walk[0][1])
+    prev = walk[0]
+    results = []
+    for k, (ts, T) in enumerate(walk):
+        gray, depth = render(T)
+        if k >= 46:
+            gray = np.full_like(gray, 128)
+            depth = np.full_like(depth, np.nan)
+        gyro = _biased(_gyro(prev[1], T, prev[0], ts), b) if ts > prev[0] else []
+        results.append(vo.update(gray, depth, ts, gyro=gyro))
+        prev = (ts, T)
+    assert all(r.ok for r in results[:46]) and not any(r.ok for r in results[46:])
+    assert np.degrees(np.linalg.norm(vo.bias_cam - b)) < 0.15, np.degrees(vo.bias_cam)
+    # rotation through the blackout, relative to its start
+    R0 = results[45].T_world_cam[:3, :3]
+    R1 = results[-1].T_world_cam[:3, :3]
+    rel_est = R0.T @ R1
+    rel_true = walk[45][1][:3, :3].T @ walk[-1][1][:3, :3]
+    assert rotation_angle_deg(rel_est.T @ rel_true) < 0.1
+    raw_err = np.degrees(np.linalg.norm(b)) * (walk[-1][0] - walk[45][0]) * 1e-9
+    assert raw_err > 0.7
+
+
+def test_photometric_gain_keeps_tracks_through_an_exposure_change() -> None:
+    """From the third frame on the images are 8 % brighter (auto-exposure): with the gain
+    compensation Lucas-Kanade keeps its tracks; without it most fail the forward-backward check
+    at once."""
+    walk = _walk(n=3)
+    inliers = {}
+    for on in (True, False):
+        vo = VisualOdometry(CAM, OdometryThresholds(photometric_gain=on),
+                            initial_T_world_cam=walk[0][1])
+        prev = walk[0]
+        out = []
+        for k, (ts, T) in enumerate(walk):
+            gray, depth = render(T)
+            if k == 2:
+                gray = np.clip(gray.astype(np.float32) * 1.08, 0, 255).astype(np.uint8)
+            gyro = _gyro(prev[1], T, prev[0], ts) if ts > prev[0] else []
+            out.append(vo.update(gray, depth, ts, gyro=gyro).n_inliers)
+            prev = (ts, T)
+        inliers[on] = out
+    assert inliers[True][2] > 0.8 * inliers[True][1]
+    assert inliers[False][2] < 0.5 * inliers[False][1]

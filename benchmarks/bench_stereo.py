@@ -4,7 +4,8 @@ effect on the whole pipeline.
 For simulated walks (``approach-up`` seed 1 by default) every frame's rectified pair is rendered
 by the simulator together with its exact depth (the rasteriser's z-buffer, no noise model). Each
 matcher -- the pipeline's :func:`assistant.pipeline.host_stereo` ``"bm"`` (StereoBM, Konolige
-1997) and ``"sgbm"`` (StereoSGBM 3-way, Hirschmueller 2008), and SGBM on the pair downscaled by 2
+1997) and ``"sgbm"`` (StereoSGBM 3-way, Hirschmueller 2008, with the Lucas-Kanade sub-pixel
+refinement), the same SGBM without that refinement, and SGBM on the pair downscaled by 2
 with its disparity upscaled (nearest, x2) -- is run on the same frames, interleaved (A/B on a
 shared machine), and measured for:
 
@@ -107,7 +108,10 @@ def main(argv: list[str] | None = None) -> int:
     methods: dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray] | None] = {
         "given (noise model)": None,
         "bm (host_stereo default)": host_stereo(cam, lo, "bm").disparity,
-        "sgbm 3-way": host_stereo(cam, lo, "sgbm").disparity,
+        "sgbm 3-way + LK": host_stereo(cam, lo, "sgbm").disparity,
+        "sgbm 3-way, unrefined": SgbmMatcher(
+            cam, min_depth_m=max(lo, 0.1), block_size=5, uniqueness=10, speckle_window=50,
+            speckle_range=2, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY, max_disparities=256).disparity,
         "sgbm 3-way, half res": half_res_sgbm(cam, lo),
     }
     pipes = {k: Pipeline(settings, stereo="given") for k in methods}

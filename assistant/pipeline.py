@@ -323,7 +323,8 @@ def host_stereo(camera: CameraModel, depth_min_m: float, method: str = "bm"
     (:func:`assistant.sensing.stereo.refine_disparity_lk`): OpenCV's pixel-locked disparity
     turns a floor into terraces that the edge detector reads as steps (on the bench walk 147
     frames with a staircase against 117 true; the extraction, line map and stair model then cost
-    twice as much per frame); refined, 94 frames and a quarter less CPU per frame in all.
+    twice as much per frame); refined, 91 frames, and the stages after it need a quarter less
+    CPU per frame (stereo and pipeline together 11 % less).
     """
     if method == "bm":
         return BlockMatcher(camera, min_depth_m=max(depth_min_m, 0.1), block_size=15,

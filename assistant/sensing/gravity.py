@@ -59,14 +59,21 @@ from assistant.types import CameraModel, GravityEstimate, ImuSample
 G_MPS2 = 9.80665
 
 
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two 3-vectors (``np.cross`` costs ~10 us of argument handling per call,
+    and the IMU loop makes three per sample)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
 def _rotate(v: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
     """Rotate ``v`` by the rotation vector ``rotvec`` (Rodrigues' formula)."""
     th = float(np.linalg.norm(rotvec))
     if th < 1e-12:
-        return v + np.cross(rotvec, v)
+        return v + _cross3(rotvec, v)
     k = rotvec / th
     c, s = np.cos(th), np.sin(th)
-    return v * c + np.cross(k, v) * s + k * float(k @ v) * (1.0 - c)
+    return v * c + _cross3(k, v) * s + k * float(k @ v) * (1.0 - c)
 
 
 def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -188,7 +195,8 @@ def fit_floor(points: np.ndarray, prior_gravity_cam: np.ndarray, *, max_deviatio
     # the lower half along the prior, but never a cut through the floor's own band: when the
     # floor is most of the view, a median cut keeps only the points whose noise put them low,
     # far points more than near ones, and tilts the fit (0.2 deg on the simulated corridor)
-    cut = min(float(np.quantile(below, 0.5)), float(np.quantile(below, 0.98)) - band_m)
+    q50, q98 = np.quantile(below, [0.5, 0.98])  # one sort for both
+    cut = min(float(q50), float(q98) - band_m)
     cand = points[below >= cut]
     if len(cand) > max_points:
         cand = cand[rng.choice(len(cand), max_points, replace=False)]
@@ -355,7 +363,7 @@ class ImuGravityFilter:
             fn = float(np.linalg.norm(f))
             if fn > 1e-6 and abs(fn - G_MPS2) < gate:
                 meas = -f / fn
-                e = np.cross(meas, g)  # rotating g about e moves it towards meas
+                e = _cross3(meas, g)  # rotating g about e moves it towards meas
                 ang = float(np.arcsin(min(1.0, float(np.linalg.norm(e)))))
                 weight = 1.0 if ang <= ang_gate else (ang_gate / ang) ** 2
                 w = w + kp * weight * e
@@ -404,7 +412,7 @@ class ImuGravityFilter:
         if fit is None:
             return
         n_imu = self.R_cam_imu.T @ fit.normal_cam
-        e = np.cross(n_imu, self.g_imu)
+        e = _cross3(n_imu, self.g_imu)
         ang = float(np.arcsin(min(1.0, float(np.linalg.norm(e)))))
         if ang > np.radians(th.floor_agree_deg) or dt <= 0:
             return

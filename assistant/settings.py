@@ -502,6 +502,9 @@ class StairModelThresholds:
     distance_full_width: bool = _c(True, doc="distance and bearing to the first step's edge "
                                    "widened to the flight's lateral extent (False: to the part "
                                    "of its nosing tracked)")
+    floor_beyond_flight: bool = _c(True, doc="on a flight, lone steps and the next flight are "
+                                   "tested against the floor at its far end (False: against "
+                                   "the step the walker stands on)")
 
 
 @dataclass(frozen=True)

@@ -50,6 +50,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from assistant.settings import Thresholds, load_rig  # noqa: E402
+from assistant.speech.policy import KERB_MAX_RISER_M  # noqa: E402
 from assistant.track.line_map import LineMap  # noqa: E402
 from assistant.track.odometry import VisualOdometry, rotation_angle_deg  # noqa: E402
 from assistant.track.stair_model import StairModel  # noqa: E402
@@ -282,7 +283,8 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
     rig = load_rig("oakd-helmet")
     lm = LineMap(th.line_map, rig.camera)
     model = StairModel(th.stair_model)
-    rec: dict = {"table": [], "steps": [], "count": [], "dist": [], "first_valid": {},
+    rec: dict = {"table": [], "steps": [], "count": [], "count_said": [], "dist": [],
+                 "first_valid": {},
                  "false_alarms": 0, "wrong_direction": 0, "ms_track": [], "count_frames": []}
     seen = {str(st["id"]): np.zeros(len(st["nosings"]), dtype=np.int64)
             for st in truth["staircases"]}
@@ -341,6 +343,11 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
             ahead = fr["ahead"].get(sid, 0)
             if 0.5 <= d_true <= 3.0 and ahead == st["n_steps"]:
                 rec["count"].append((sid, st["n_steps"], sc.n_steps))
+                # the count the walker is told: the speech policy says no count for a single
+                # drop deeper than a kerb (the top of a flight whose steps are not resolved)
+                said = not (sc.kind == "fixed" and sc.n_steps == 1 and np.isfinite(sc.riser_m)
+                            and sc.riser_m > KERB_MAX_RISER_M)
+                rec["count_said"].append((sid, st["n_steps"], sc.n_steps if said else None))
         # every approach frame within 3 m, reported or not: (sid, true n, reported counts,
         # every nosing seen on >= VIEW_MIN_FRAMES frames so far, nosings seen so far)
         for st in truth["staircases"]:
@@ -422,6 +429,35 @@ def summarize(results: dict[str, tuple[dict, dict]], label: str) -> dict:
     print(f"step count exact (<= 15 steps, 0.5-3 m): {sum(exact_sc)}/{len(exact_sc)} staircases "
           f"exact on >= 90 % of frames; {np.mean(frames_exact) * 100 if frames_exact else 0:.1f}"
           " % of frames")
+    # second reading (session 4): the count *said*. Frames 0.5-3 m before the first step on
+    # which the flight is reported with a count the speech policy says (a single drop deeper
+    # than a kerb is said as "stairs down" with no count: not a count claim); a staircase is
+    # exact when >= 90 % of them are. The frames with no count said are counted separately.
+    said: dict = {}
+    for name, (_t, rec) in results.items():
+        for sid, n_true, n_est in rec.get("count_said", []):
+            said.setdefault((name, sid), []).append((n_true, n_est))
+    said_sc, said_frames, unsaid = [], [], 0
+    for key, v in said.items():
+        if v[0][0] > 15:
+            continue
+        ex = [a == b for a, b in v if b is not None]
+        unsaid += sum(1 for _a, b in v if b is None)
+        if ex:
+            said_sc.append((key, float(np.mean(ex)) >= 0.9, len(ex), float(np.mean(ex))))
+            said_frames += ex
+    out["count"]["said_staircases"] = len(said_sc)
+    out["count"]["said_exact_staircases"] = sum(1 for _k, ok, _n, _s in said_sc if ok)
+    out["count"]["said_frames_share_exact"] = (float(np.mean(said_frames)) if said_frames
+                                               else None)
+    out["count"]["said_frames_no_count"] = unsaid
+    out["count"]["said_detail"] = [(f"{k[0]}/{k[1]}", ok, n, round(sh, 3))
+                                   for k, ok, n, sh in said_sc]
+    print(f"step count said (frames 0.5-3 m with a count said; a deep lone drop says none): "
+          f"{out['count']['said_exact_staircases']}/{len(said_sc)} staircases exact on >= 90 % "
+          f"of them ({np.mean(said_frames) * 100 if said_frames else 0:.1f} % of {len(said_frames)}"
+          f" frames; {unsaid} frames without a count); not exact: "
+          f"{[(f'{k[0]}/{k[1]}', n, round(sh, 2)) for k, ok, n, sh in said_sc if not ok]}")
     # the same on the flights whose every nosing is within the detector's range (6 m) from 3 m
     # in front of the first step: the top of a longer flight cannot be seen from there
     runs = {(name, str(st["id"])): (st["n_steps"] - 1) * st["tread_m"]

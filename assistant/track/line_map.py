@@ -45,6 +45,14 @@ Two additions over the paper, both for the geometry a walker needs:
   to the outermost *clipped* end (an end at the image border or at the far depth limit is where
   the view ends, not the edge; it may only lengthen the extent). ``extent="median"`` keeps the
   earlier rule (median of the unclipped ends) for comparison.
+- *Width ends.* The union's ``extent_support``-th most extreme of up to 64 noisy end
+  observations lies about two of their standard deviations beyond the true end (an order
+  statistic), further where a detection ran on past the end (a wall's foot, a step's side
+  face seen obliquely): flights came out 5-10 cm too wide near (session 3: +5.3 cm pooled,
+  +9 cm within 3 m on up flights). ``LineTrack.width_ends`` gives each end as the
+  ``width_quantile`` quantile of the observed ends instead (0.75: an end seen in full on a
+  quarter of the frames still counts); the stair model measures widths on them, while the
+  extent (association, overlap tests, distances) stays the union.
 - *Pieces of one edge.* Collinear tracks of one kind group whose extents are separated by at
   most ``associate_max_gap_m`` (the association gate for a new detection) are one edge seen in
   pieces and are merged.

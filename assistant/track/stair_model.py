@@ -52,6 +52,13 @@ Implementation notes (where this goes beyond the paper, and why):
   one unseen nosing between two chains is bridged when a track marks it; young nosings that
   continue a flight exactly are counted at its far end (not measured); the distance to the
   first step is to its edge across the flight's width (a nosing is often tracked in part).
+- Session 4 (issue 6): the width is measured on the tracks' width ends (a quantile of their
+  observed ends, :class:`~assistant.track.line_map.LineTrack`; the union's extreme ends made
+  it 5-10 cm too wide); a flight of two nosings keeps the paper's Δo_stair (the widened gate
+  is for a noisy track among agreeing ones); a flight of one nosing and a second riser's foot
+  must lie across the walker's heading, like a kerb; on a flight, lone steps and the next
+  flight are tested against the floor at its far end (:func:`_floor_beyond`), not against
+  the step the walker stands on.
 - Every estimate carries a confidence in ``Staircase.confidences`` and an overall
   ``confidence``; the recognition stage (SVM class, escalator check) attaches through
   :func:`apply_recognition` and disagreements lower the confidence; :class:`StairModel`
@@ -853,6 +860,18 @@ def _bridge_gaps(chains: list[list[tuple[int, bool]]], nos: list[_Edge],
     return chains
 
 
+def _floor_beyond(sc: Staircase) -> float:
+    """World height of the floor at the far end of flight ``sc`` in the walking direction: the
+    top nosing's height (up; the foot of an unseen top riser plus a riser, where that is the
+    last step), or the lowest nosing's height minus a riser (down)."""
+    last = sc.steps[-1].edge_world
+    z = float(np.asarray(last.midpoint)[2])
+    riser = sc.riser_m if math.isfinite(sc.riser_m) else 0.0
+    if sc.direction == "up":
+        return z + riser if last.kind == "concave" else z
+    return z - riser
+
+
 def _young_edges(tracks: Sequence[LineTrack], max_tilt: float) -> list[_Edge]:
     """Every track of the map as an edge, confirmed or not (horizontal ones)."""
     return [e for e in (_as_edge(t) for t in tracks) if e is not None
@@ -909,6 +928,8 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
     young: list[_Edge] | None = None  # every track, confirmed or not (lone-step test), lazily
     floor = float(cam[2] - th.camera_height_m) if floor_z is None else float(floor_z)
     out: list[Staircase] = []
+    lone: list[_Edge] = []  # lone nosings: kerbs or single steps, tested after the flights
+    pending: list[list[Staircase]] = []  # each chain's flights, nearest first
     chains = _chains(nos, th, cam)
     if th.bridge_gaps and len(chains) >= 2:
         young = _young_edges(tracks, max_tilt)
@@ -945,21 +966,32 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
             if sc is not None and sc.n_steps >= th.min_steps:
                 built.append(sc)
         if not built and len(chain) == 1 and th.kerbs:
-            # a lone edge: a kerb or single step if it is one at the walker's floor
-            if young is None:
-                young = _young_edges(tracks, max_tilt)
-            one = _build_single(nos[chain[0][0]], concave, T, th, floor, young)
-            if one is not None:
-                out.append(one)
-            continue
+            lone.append(nos[chain[0][0]])  # a kerb or single step? (below, once the floor
+            continue  # ahead is known)
         built.sort(key=lambda sc: sc.first_step_distance_m)
+        pending.append(built)
+    # the floor the walker will step onto: on a flight, the floor at its far end (the step the
+    # walker stands on is no reference for what lies beyond the flight: mixed-walk seed 1, a
+    # bench seat 0.48 m above the lower floor, seen from the last steps of a flight down,
+    # passed as a drop "at the walker's floor" and was said as "stairs down, 4 metres")
+    ahead_floor = floor
+    on = [sc for b in pending for sc in b if sc.on_stairs and sc.n_steps >= 2]
+    if on and th.floor_beyond_flight:
+        ahead_floor = _floor_beyond(min(on, key=lambda sc: sc.steps_ahead))
+    for built in pending:
         # the nearest flight must start at the walker's floor (shelves, tables, benches do not)
         if built and not built[0].on_stairs and built[0].steps_ahead == built[0].n_steps:
             z_first = float(np.asarray(built[0].steps[0].edge_world.midpoint)[2])
             lo, hi = th.first_step_window_m
-            if not lo <= z_first - floor <= hi:
+            if not lo <= z_first - ahead_floor <= hi:
                 continue
         out.extend(dataclasses.replace(sc, flight=i) for i, sc in enumerate(built))
+    for e in lone:
+        if young is None:
+            young = _young_edges(tracks, max_tilt)
+        one = _build_single(e, concave, T, th, ahead_floor, young)
+        if one is not None:
+            out.append(one)
     out.sort(key=lambda sc: sc.first_step_distance_m)
     nid = next_id if next_id is not None else max((p.id for p in previous), default=-1) + 1
     taken: set[int] = set()

@@ -79,3 +79,32 @@ def test_lone_nosing_along_the_heading_is_no_flight() -> None:
     across = fit_staircases(_lone_nosing_with_trailing_foot(False), camera_pose(0.0), TH,
                             floor_z=0.0)
     assert [(sc.direction, sc.n_steps) for sc in across] == [("up", 2)]
+
+
+def _on_last_steps_of_a_flight_down(drop_z: float, drop_h: float) -> list:
+    """A flight down of 5 (riser 0.17, tread 0.29, top nosing at y = 0, z = 0; lower floor at
+    z = -0.85), the walker on the tread of its 4th nosing (z = -0.51), and a drop edge 4 m
+    ahead at height ``drop_z`` whose far side the drop detector measured ``drop_h`` below."""
+    edges = make_stair(n=5, riser=0.17, tread=0.29, width=1.2, y0=0.0, direction="down")
+    tr = perfect_tracks(edges)
+    seg = _seg((-0.6, 5.0, drop_z), (0.6, 5.0, drop_z), "drop")
+    drop = dataclasses.replace(track(seg, 99, n=20), drop_height_m=drop_h, n_drop_heights=20)
+    return tr + [drop]
+
+
+def test_edge_beyond_a_flight_is_tested_against_the_floor_at_its_end() -> None:
+    # mixed-walk seed 1 at 28 s: from the last steps of a flight down, a bench seat 0.48 m
+    # above the lower floor passed the lone-drop test against the step the walker stands on
+    # (0.14 m below the seat edge) and was said as "stairs down, 4 metres"
+    T = camera_pose(1.0, z=-0.51 + 1.75)
+    bench = _on_last_steps_of_a_flight_down(-0.85 + 0.48, 0.48)
+    got = fit_staircases(bench, T, TH, floor_z=-0.51)
+    assert [sc.n_steps for sc in got] == [5] and got[0].on_stairs
+    old = dataclasses.replace(TH, floor_beyond_flight=False)
+    assert sorted(sc.n_steps for sc in fit_staircases(bench, T, old, floor_z=-0.51)) == [1, 5]
+    # a kerb down at the lower floor beyond the flight is a step the walker will meet
+    kerb = _on_last_steps_of_a_flight_down(-0.85, 0.15)
+    got = fit_staircases(kerb, T, TH, floor_z=-0.51)
+    assert sorted(sc.n_steps for sc in got) == [1, 5]
+    lone = next(sc for sc in got if sc.n_steps == 1)
+    assert lone.direction == "down" and lone.riser_m == 0.15

@@ -1,54 +1,64 @@
-"""Drop edges from the stereo pair itself: ground-plane parallax with sub-pixel phase correlation.
+"""Drop edges from the stereo pair itself: ground-plane parallax by a ground-parallel plane sweep.
 
-For a low-baseline, uncalibrated stereo camera (the DUO MLX of SurDis: 30 mm baseline, a kerb
-1.3 m ahead is ~1 px of disparity change) a block matcher's integer-locked disparity cannot show
-a 10 cm drop. The method here measures the drop directly as *planar parallax*:
+For a low-baseline, uncalibrated stereo camera (the DUO MLX of SurDis: 30 mm baseline) a kerb
+1.5 m ahead changes the disparity by about 1 px, and a block matcher's integer-locked disparity
+cannot show it. The method here measures the drop directly as *planar parallax* relative to the
+ground the walker stands on:
 
-1. **Vertical self-calibration** (:func:`estimate_pair_alignment`). For a rectified pair the
-   vertical disparity of every point is zero whatever its depth, so any vertical shift between the
-   images is a rig error. Phase correlation (Kuglin & Hines, "The phase correlation image
-   alignment method", IEEE Conf. Cybernetics and Society 1975) of a grid of textured patches gives
-   (dx, dy) per patch; an iteratively reweighted least-squares fit of
-   ``dy = dy0 + m (v - cy)`` (a vertical offset and a relative magnification ``m`` of the two
-   lenses) and the median over a sequence of pairs are the correction. The same magnification is
-   assumed horizontally (an isotropic focal-length mismatch). The sign of the horizontal shifts
-   says which image is really the left one (``disparity_sign``).
+1. **Vertical self-calibration** (:func:`estimate_pair_alignment`, once per rig or sequence).
+   For a rectified pair the vertical disparity of every point is zero whatever its depth, so a
+   vertical shift between the images is a rig error. Normalised cross-correlation of a grid of
+   textured patches searched in 2D (``cv2.matchTemplate``), with a three-point parabola for the
+   sub-pixel peak along each axis, gives (dx, dy) per patch; an
+   iteratively reweighted least-squares fit of ``dy = dy0 + mag (v - cy)`` (a vertical offset and
+   a relative magnification of the two lenses) is re-estimated on the corrected right image until
+   the residual shift is near zero, and the median over a sequence of pairs is the correction.
+   The same magnification is assumed along u (an isotropic focal-length mismatch). The sign of
+   the horizontal shifts says which image is really the left one (``disparity_sign``).
 
-2. **Ground-plane homography** (:func:`fit_ground_plane`). For a rectified pair the disparity of a
-   plane is affine in the pixel, ``d = alpha (u - cx) + beta (v - cy) + gamma`` (the ground-plane
-   homography of a rectified rig is a horizontal shear: the "inverse perspective mapping" of
-   Bertozzi & Broggi, "GOLD: a parallel real-time stereo vision system for generic obstacle and
-   lane detection", IEEE Trans. Image Processing 7(1), 1998, Sec. II-B). It is fitted (IRLS,
-   Huber-like weights) to the phase-correlation disparities of patches in the bottom rows of the
-   image, which show the surface the walker stands on. With ``n`` the plane's unit normal and
-   ``h`` the camera height, ``d = f B n . r / h`` for the ray ``r = ((u-cx)/f, (v-cy)/f, 1)``,
-   so ``n ~ (alpha, beta, gamma / f)`` and ``h = B / |(alpha, beta, gamma / f)|``.
+2. **Ground-plane homography** (:func:`fit_ground_plane`). For a rectified pair the disparity of
+   a plane is affine in the pixel, ``d = alpha (u - cx) + beta (v - cy) + gamma``: the
+   ground-plane homography of a rectified rig is a horizontal shear, the "inverse perspective
+   mapping" of Bertozzi & Broggi, "GOLD: a parallel real-time stereo vision system for generic
+   obstacle and lane detection", IEEE Trans. Image Processing 7(1), 1998, Sec. II. Starting from
+   the rig's nominal mount (:func:`mount_plane`), a plane sweep (below) over the patches of the
+   bottom rows -- the surface the walker stands on -- gives each patch a sub-pixel disparity and
+   the plane is fitted to them (IRLS, Huber-like weights), refitted on a narrower band, then
+   grown up each patch column as long as the surface stays on the plane (so that the fit spans
+   the whole near surface, up to its edge). With ``n`` the plane's unit normal and ``h`` the
+   camera height, ``d = f B n . r / h`` for the ray ``r = ((u-cx)/f, (v-cy)/f, 1)``, so
+   ``n ~ (alpha, beta, gamma / f)`` and ``h = B / |(alpha, beta, gamma / f)|``.
 
-3. **Residual parallax** (:func:`parallax_heights`). The right image is warped by the ground
-   homography, so the ground has zero residual disparity and any other surface a residual
-   ``delta`` -- the plane + parallax decomposition (Sawhney, "3D geometry from planar parallax",
-   CVPR 1994, eq. 5: the residual is proportional to the point's height over the reference plane
-   divided by its depth). For a rectified pair and a surface parallel to the ground at ``dh``
-   below it, ``d = d_g h / (h + dh)``, hence
+3. **Residual parallax** (:func:`parallax_heights`). The planes parallel to the ground at ``dh``
+   below it have disparity ``d = s d_g`` with ``s = h / (h + dh)``: for a rectified pair the
+   plane + parallax decomposition (Sawhney, "3D geometry from planar parallax", CVPR 1994: the
+   residual parallax is proportional to height over the reference plane divided by depth) is a
+   single scale. A plane sweep over these planes (Collins, "A space-sweep approach to true
+   multi-image matching", CVPR 1996, swept along the ground normal as in Gallup, Frahm,
+   Mordohai, Yang & Pollefeys, "Real-time plane-sweeping stereo with multiple sweeping
+   directions", CVPR 2007, Sec. 3) warps the right image by each plane's homography, sums the
+   zero-mean normalised cross-correlation over each patch (``patch_rows`` x ``band_px``, every
+   ``step_v`` rows, columns every ``band_px / 2``) and refines the best plane with a parabola
+   through its neighbours' scores. Hence
 
-       dh = h (d_g / (d_g + delta) - 1)                                                   (1)
+       dh = h (1 / s - 1)                                                                 (1)
 
-   which needs only the baseline (through ``h``): no focal length. ``delta`` is measured per patch
-   (``patch_rows`` x ``band_px``, every ``step_v`` rows, columns every ``band_px / 2``) by phase
-   correlation of the warped pair, with the sub-pixel peak of Foroosh, Zerubia & Berthod,
-   "Extension of phase correlation to subpixel registration", IEEE Trans. Image Processing 11(3),
-   2002, eq. 10 (``dx = C(1) / (C(1) + C(0))`` toward the larger neighbour): the peak is
-   interpolated on the correlation surface, not on integer disparities, so there is no
-   pixel-locking sawtooth.
+   which needs only the baseline (through ``h``), not the focal length. The sweep interpolates
+   the images (bicubic) rather than the matching cost over whole pixels, so there is no
+   pixel-locking sawtooth; both images are first smoothed with a Gaussian of ``blur_sigma_px``
+   (1 px), which makes a right image that was itself resampled (as the simulator's is) match the
+   left equally well at every sub-pixel phase.
 
 4. **Drops** (:func:`parallax_drops`). Along each column band the height profile ``dh(v)`` of
    (1) is searched, like the smoothed-step kind of :mod:`assistant.detect.drops`, for a row where
-   the mean height of the ``k`` samples above (far side) lies at least ``min_step_m`` below the
-   mean of the ``k`` samples below (near side), both sides flat (spread under ``flat_max_m``), the
-   difference the largest within ``k`` samples (non-maximum suppression). Candidates of adjacent
-   bands within ``link_rows`` rows of each other are chained; a chain of at least ``min_bands``
-   bands is a drop edge, its image line fitted by least squares and its 3D end points the rays
-   cut with the near side's plane (the ground plane raised or lowered by the near side's height).
+   the median height of the ``k`` samples above (far side) lies at least ``min_step_m`` below the
+   median of the ``k`` samples below (near side), both sides flat (robust spread under
+   ``flat_max_m``), the near side within ``max_near_m`` of the ground plane, the difference the
+   largest within ``k`` samples (non-maximum suppression). Candidates of adjacent bands within
+   ``link_rows`` rows of each other are chained; a chain of at least ``min_bands`` bands is a
+   drop edge, its image line fitted by least squares and its 3D end points the rays cut with the
+   near side's plane (the ground plane moved by the near side's height). Its distance is the
+   horizontal distance from the point below the camera to the edge's line.
 
 Everything is per frame and stateless; the detector reads no files.
 """
@@ -175,51 +185,62 @@ class ParallaxResult:
     drops: list[ParallaxDrop]
 
 
-def phase_correlate_batch(a: np.ndarray, b: np.ndarray,
-                          eps: float = 1e-3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Sub-pixel shifts of a batch of patch pairs by phase correlation.
+def _peak_offset(cm: np.ndarray, c0: np.ndarray, cp: np.ndarray) -> np.ndarray:
+    """Sub-sample offset (-0.5..0.5) of a peak from its score and its two neighbours' (parabola
+    through the three points)."""
+    den = cm - 2.0 * c0 + cp
+    with np.errstate(divide="ignore", invalid="ignore"):
+        off = np.where(den < 0, 0.5 * (cm - cp) / den, 0.0)
+    return np.clip(np.nan_to_num(off, nan=0.0), -0.5, 0.5)
+
+
+def match_patches(left: np.ndarray, right: np.ndarray, tops: np.ndarray, lefts: np.ndarray,
+                  ph: int, pw: int, dx_lo: np.ndarray, dx_hi: np.ndarray,
+                  max_dy_px: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """2D shift of each left patch in the right image by normalised cross-correlation.
 
     Parameters
     ----------
-    a, b : ndarray, shape (N, h, w), float32
-        Patches of the reference and of the moving image (already windowed).
-    eps : float
-        Regulariser of the cross-power spectrum normalisation.
+    left, right : ndarray, shape (H, W), float32
+    tops, lefts : ndarray of int, shape (N,)
+        Top-left corners of the ``ph`` x ``pw`` left patches.
+    dx_lo, dx_hi : ndarray of int, shape (N,)
+        Horizontal search range of each patch (px, ``x_right - x_left``).
+    max_dy_px : int
+        Vertical search range (px, both ways).
 
     Returns
     -------
     dx, dy : ndarray, shape (N,)
-        Shift of ``b`` relative to ``a`` (px): b(x) ~ a(x - (dx, dy)), i.e. ``cv2.phaseCorrelate``
-        's convention. Sub-pixel by Foroosh et al. 2002, eq. 10, along each axis.
-    peak : ndarray, shape (N,)
-        Height of the correlation peak (0..1; about 1 for a pure translation).
+        Shift ``x_right - x_left``, ``y_right - y_left`` (px) of the best match, sub-pixel by a
+        parabola through the scores of the neighbours along each axis (symmetric, so unbiased
+        at a zero residual shift, where :func:`estimate_pair_alignment` iterates to); NaN where
+        the search window leaves the image or the best match is on its border.
+    score : ndarray, shape (N,)
+        ZNCC of the best match (``cv2.matchTemplate``, ``TM_CCOEFF_NORMED``).
     """
-    n, h, w = a.shape
-    fa = np.fft.rfft2(a)
-    fb = np.fft.rfft2(b)
-    cp = fb * np.conj(fa)
-    cp /= np.abs(cp) + eps
-    c = np.fft.irfft2(cp, s=(h, w))
-    flat = c.reshape(n, -1)
-    k = np.argmax(flat, axis=1)
-    ky, kx = np.divmod(k, w)
-    idx = np.arange(n)
-    c0 = flat[idx, k]
-
-    def sub(axis_len: int, kk: np.ndarray, get: callable) -> np.ndarray:  # type: ignore[valid-type]
-        cp1 = get((kk + 1) % axis_len)
-        cm1 = get((kk - 1) % axis_len)
-        use_p = cp1 >= cm1
-        c1 = np.where(use_p, cp1, cm1)
-        c1 = np.maximum(c1, 0.0)
-        frac = c1 / np.maximum(c1 + c0, 1e-12)
-        return np.where(use_p, frac, -frac)
-
-    fx = sub(w, kx, lambda q: c[idx, ky, q])
-    fy = sub(h, ky, lambda q: c[idx, q, kx])
-    dx = np.where(kx > w // 2, kx - w, kx) + fx
-    dy = np.where(ky > h // 2, ky - h, ky) + fy
-    return dx.astype(np.float64), dy.astype(np.float64), c0.astype(np.float64)
+    h, w = left.shape
+    n = tops.size
+    dx = np.full(n, np.nan)
+    dy = np.full(n, np.nan)
+    score = np.full(n, -1.0)
+    for i in range(n):
+        t, lft = int(tops[i]), int(lefts[i])
+        r0, r1 = t - max_dy_px, t + ph + max_dy_px
+        c0, c1 = lft + int(dx_lo[i]), lft + pw + int(dx_hi[i])
+        if r0 < 0 or c0 < 0 or r1 > h or c1 > w:
+            continue
+        res = cv2.matchTemplate(right[r0:r1, c0:c1], left[t:t + ph, lft:lft + pw],
+                                cv2.TM_CCOEFF_NORMED)
+        _mn, mx, _lmn, (jx, jy) = cv2.minMaxLoc(res)
+        if not (0 < jx < res.shape[1] - 1 and 0 < jy < res.shape[0] - 1):
+            continue
+        ox = _peak_offset(np.array(res[jy, jx - 1]), np.array(mx), np.array(res[jy, jx + 1]))
+        oy = _peak_offset(np.array(res[jy - 1, jx]), np.array(mx), np.array(res[jy + 1, jx]))
+        dx[i] = dx_lo[i] + jx + float(ox)
+        dy[i] = -max_dy_px + jy + float(oy)
+        score[i] = mx
+    return dx, dy, score
 
 
 def _patches(img: np.ndarray, tops: np.ndarray, lefts: np.ndarray, ph: int,
@@ -227,10 +248,6 @@ def _patches(img: np.ndarray, tops: np.ndarray, lefts: np.ndarray, ph: int,
     """Stack of patches img[top:top+ph, left:left+pw] for every (top, left) pair (N, ph, pw)."""
     win = np.lib.stride_tricks.sliding_window_view(img, (ph, pw))
     return np.ascontiguousarray(win[tops, lefts], dtype=np.float32)
-
-
-def _hann(ph: int, pw: int) -> np.ndarray:
-    return cv2.createHanningWindow((pw, ph), cv2.CV_32F)
 
 
 def _irls_fit(A: np.ndarray, y: np.ndarray, w0: np.ndarray,
@@ -249,8 +266,9 @@ def _irls_fit(A: np.ndarray, y: np.ndarray, w0: np.ndarray,
 
 
 def estimate_pair_alignment(pairs: Iterable[tuple[np.ndarray, np.ndarray]], camera: CameraModel,
-                            patch: tuple[int, int] = (48, 96), min_std: float = 8.0,
-                            min_peak: float = 0.3, max_disp_px: float = 40.0) -> PairAlignment:
+                            patch: tuple[int, int] = (32, 64), min_std: float = 8.0,
+                            min_score: float = 0.7, max_disp_px: int = 32,
+                            max_dy_px: int = 3, refine: int = 2) -> PairAlignment:
     """Vertical offset and relative magnification of a stereo rig, from its own images.
 
     Parameters
@@ -259,10 +277,15 @@ def estimate_pair_alignment(pairs: Iterable[tuple[np.ndarray, np.ndarray]], came
         8-bit or float gray images, shape (H, W) of ``camera``.
     camera : CameraModel
     patch : (rows, cols)
-        Phase-correlation patch size (px); the grid steps by half a patch.
-    min_std, min_peak, max_disp_px
-        A patch is used when its gray-level std is at least ``min_std``, its correlation peak at
-        least ``min_peak`` and its horizontal shift within ``max_disp_px``.
+        Patch size (px); the patches tile the image.
+    min_std, min_score, max_disp_px, max_dy_px
+        A patch is used when its gray-level std is at least ``min_std`` and its best match
+        (searched over +-``max_disp_px`` columns and +-``max_dy_px`` rows) has a ZNCC of at
+        least ``min_score``.
+    refine : int
+        Rounds of re-estimation on the right image corrected by the estimate so far (searched
+        over +-2 px around each patch's last shift), until the residual vertical shift is near
+        zero, where the sub-pixel peak is unbiased.
 
     Returns
     -------
@@ -273,36 +296,42 @@ def estimate_pair_alignment(pairs: Iterable[tuple[np.ndarray, np.ndarray]], came
     Raises
     ------
     ValueError
-        When no pair has enough textured patches (at least 20).
+        When no pair has enough textured, matching patches (at least 20).
     """
     ph, pw = patch
-    hann = _hann(ph, pw)
     fits: list[tuple[float, float]] = []
     signs: list[float] = []
     for left, right in pairs:
         lf = np.asarray(left, np.float32)
-        rf = np.asarray(right, np.float32)
         h, w = lf.shape
-        tops, lefts = np.meshgrid(np.arange(0, h - ph + 1, ph // 2),
-                                  np.arange(0, w - pw + 1, pw // 2), indexing="ij")
+        tops, lefts = np.meshgrid(np.arange(max_dy_px + 2, h - ph - max_dy_px - 2, ph),
+                                  np.arange(max_disp_px + 2, w - pw - max_disp_px - 2, pw),
+                                  indexing="ij")
         tops, lefts = tops.ravel(), lefts.ravel()
-        pa = _patches(lf, tops, lefts, ph, pw)
-        pb = _patches(rf, tops, lefts, ph, pw)
-        ok = pa.std(axis=(1, 2)) >= min_std
-        pa, pb, tops, lefts = pa[ok], pb[ok], tops[ok], lefts[ok]
-        if len(pa) < 20:
+        ok = _patches(lf, tops, lefts, ph, pw).std(axis=(1, 2)) >= min_std
+        tops, lefts = tops[ok], lefts[ok]
+        if tops.size < 20:
             continue
-        pa = (pa - pa.mean(axis=(1, 2), keepdims=True)) * hann
-        pb = (pb - pb.mean(axis=(1, 2), keepdims=True)) * hann
-        dx, dy, pk = phase_correlate_batch(pa, pb)
-        good = (pk >= min_peak) & (np.abs(dx) <= max_disp_px) & (dx != 0)
-        if good.sum() < 20:
-            continue
-        signs.append(float(np.median(np.sign(dx[good]))))
-        v = tops[good] + ph / 2 - 0.5 - camera.cy
+        v = tops + ph / 2 - 0.5 - camera.cy
         A = np.column_stack([np.ones(v.size), v])
-        sol, _sig, _w = _irls_fit(A, dy[good], pk[good])
-        fits.append((float(sol[0]), float(sol[1])))
+        est = PairAlignment()
+        lo = np.full(tops.size, -max_disp_px)
+        hi = np.full(tops.size, max_disp_px)
+        sign = 0.0
+        for _ in range(refine + 1):
+            rf = align_right(right, camera, est)
+            dx, dy, sc = match_patches(lf, rf, tops, lefts, ph, pw, lo, hi, max_dy_px)
+            good = np.isfinite(dx) & (sc >= min_score)
+            if good.sum() < 20:
+                break
+            sign = float(np.median(np.sign(dx[good])))
+            sol, _sig, _w = _irls_fit(A[good], dy[good], sc[good])
+            est = PairAlignment(est.dy0_px + float(sol[0]), est.mag + float(sol[1]))
+            c = np.round(np.nan_to_num(dx, nan=0.0)).astype(int)
+            lo, hi = np.where(good, c - 2, lo), np.where(good, c + 2, hi)
+        else:
+            signs.append(sign)
+            fits.append((est.dy0_px, est.mag))
     if not fits:
         raise ValueError("estimate_pair_alignment: no stereo pair had 20 textured, matching "
                          "patches; cannot measure the vertical misalignment")
@@ -396,14 +425,15 @@ def mount_plane(camera: CameraModel, height_m: float, pitch_deg: float) -> Groun
 def fit_ground_plane(left: np.ndarray, right_aligned: np.ndarray, camera: CameraModel,
                      disparity_sign: int, prior: GroundPlane, rows: int = 64,
                      init_rows: int = 112, patch: tuple[int, int] = (16, 96),
-                     min_zncc: float = 0.5, refine: int = 2) -> GroundPlane | None:
+                     min_zncc: float = 0.5, refine: int = 2, grow: int = 2,
+                     grow_rows: int = 240, grow_tol_m: float = 0.03) -> GroundPlane | None:
     """The disparity plane of the surface in the bottom rows of the image.
 
     A wide sweep of the planes ``s d_prior`` (s in 0.6 .. 1.5) over the patches of the bottom
     ``init_rows`` rows gives each patch a disparity ``s d_prior``; a plane is fitted to them
     (IRLS), then refined ``refine`` times by a narrow sweep (s in 0.88 .. 1.12 around the
     current plane) over the bottom ``rows`` rows only (the initial band may reach past the edge
-    of the surface the walker stands on).
+    of the surface the walker stands on), then grown upward over that surface (``grow``).
 
     Parameters
     ----------
@@ -422,6 +452,11 @@ def fit_ground_plane(left: np.ndarray, right_aligned: np.ndarray, camera: Camera
         Patches whose best ZNCC is lower are not used.
     refine : int
         Narrow sweep-and-refit rounds.
+    grow, grow_rows, grow_tol_m
+        Region-growing rounds over the bottom ``grow_rows`` rows: the plane is refitted on the
+        patches reached from the bottom of each patch column while their height stays within
+        ``grow_tol_m`` (m) of the plane, so that the fit spans the whole near surface up to its
+        edge (a longer lever arm for the slope ``beta`` than the bottom band alone).
 
     Returns
     -------
@@ -450,6 +485,47 @@ def fit_ground_plane(left: np.ndarray, right_aligned: np.ndarray, camera: Camera
         sol, sig, _w = _irls_fit(A[good], dref[good], score[good])
         if not sol[1] > 0:
             return None
+        plane = GroundPlane(float(sol[0]), float(sol[1]), float(sol[2]), sig, int(good.sum()))
+    for _ in range(grow):
+        # region growing: up each column of patches from the bottom, as long as the surface
+        # stays within grow_tol_m of the plane (two outliers in a row end the column: the edge
+        # of the surface the walker stands on), then refit on all patches reached
+        r0 = max(0, h - grow_rows)
+        tops1 = np.arange(r0, h - ph + 1, max(ph // 2, 1))
+        lefts1 = np.arange(0, w - pw + 1, max(pw // 4, 1))
+        tops, lefts = np.meshgrid(tops1, lefts1, indexing="ij")
+        tops, lefts = tops.ravel(), lefts.ravel()
+        uc = lefts + pw / 2 - 0.5 - camera.cx
+        vc = tops + ph / 2 - 0.5 - camera.cy
+        A = np.column_stack([uc, vc, np.ones(uc.size)])
+        s_best, score, _std = _zncc_sweep(left, right_aligned, camera, plane, disparity_sign,
+                                          np.arange(0.88, 1.1201, 0.01), tops, lefts, ph, pw)
+        _n, hgt = plane.normal_and_height(camera)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dh = hgt * (1.0 / s_best - 1.0)
+        valid = np.isfinite(dh) & (score >= min_zncc)
+        grid_dh = np.where(valid, dh, np.nan).reshape(tops1.size, lefts1.size)
+        reach = np.zeros(grid_dh.shape, bool)
+        for j in range(lefts1.size):
+            bad = 0
+            for i in range(tops1.size - 1, -1, -1):
+                x = grid_dh[i, j]
+                if not np.isfinite(x):
+                    continue
+                if abs(x) > grow_tol_m:
+                    bad += 1
+                    if bad >= 2:
+                        break
+                    continue
+                bad = 0
+                reach[i, j] = True
+        good = reach.ravel()
+        if good.sum() < 12:
+            break
+        dref = s_best * (plane.alpha * uc + plane.beta * vc + plane.gamma)
+        sol, sig, _w = _irls_fit(A[good], dref[good], score[good])
+        if not sol[1] > 0:
+            break
         plane = GroundPlane(float(sol[0]), float(sol[1]), float(sol[2]), sig, int(good.sum()))
     return plane
 
@@ -560,7 +636,7 @@ def _band_steps(prof: np.ndarray, k: int, min_step_m: float, flat_max_m: float,
 def parallax_drops(rows: np.ndarray, cols: np.ndarray, height_m: np.ndarray,
                    plane: GroundPlane, camera: CameraModel, *, k: int = 5,
                    min_step_m: float = 0.05, flat_max_m: float = 0.05, max_near_m: float = 0.5,
-                   link_rows: float = 16.0, min_bands: int = 3) -> list[ParallaxDrop]:
+                   link_rows: float = 16.0, min_bands: int = 4) -> list[ParallaxDrop]:
     """Drop edges in a grid of heights below the ground (see the module docstring, step 4).
 
     Parameters
@@ -656,7 +732,7 @@ def _ground_distance(p0: np.ndarray, p1: np.ndarray, n: np.ndarray) -> float:
 
 def detect_parallax_drops(left: np.ndarray, right: np.ndarray, camera: CameraModel,
                           alignment: PairAlignment, prior: GroundPlane,
-                          **drop_kw: float) -> ParallaxResult:
+                          blur_sigma_px: float = 1.0, **drop_kw: float) -> ParallaxResult:
     """Drop edges of one stereo pair by ground-plane parallax (steps 2-4 of the module
     docstring).
 
@@ -671,6 +747,8 @@ def detect_parallax_drops(left: np.ndarray, right: np.ndarray, camera: CameraMod
         From :func:`estimate_pair_alignment` (once per rig or sequence).
     prior : GroundPlane
         Starting ground plane (:func:`mount_plane` of the rig's nominal mount).
+    blur_sigma_px : float
+        Gaussian pre-filter of both images (px; 0 = none).
     **drop_kw
         Passed to :func:`parallax_drops`.
 
@@ -684,6 +762,11 @@ def detect_parallax_drops(left: np.ndarray, right: np.ndarray, camera: CameraMod
     if camera.baseline_m <= 0:
         raise ValueError("detect_parallax_drops: the camera needs a stereo baseline > 0")
     ra = align_right(right, camera, alignment)
+    lf = np.asarray(left, np.float32)
+    if blur_sigma_px > 0:
+        lf = cv2.GaussianBlur(lf, (0, 0), blur_sigma_px)
+        ra = cv2.GaussianBlur(ra, (0, 0), blur_sigma_px)
+    left = lf
     plane = fit_ground_plane(left, ra, camera, alignment.disparity_sign, prior)
     if plane is None:
         return ParallaxResult(None, np.zeros(0), np.zeros(0), np.zeros((0, 0)), [])

@@ -148,32 +148,60 @@ def test_surdis_down_step_in_box(surdis_parallax: list) -> None:
 
 @pytest.mark.realdata
 @pytest.mark.slow
+def follow_nearest(per_frame: list[tuple[int, list[float]]], gate_m: float = 0.3,
+                   max_misses: int = 2) -> list[list[tuple[int, float]]]:
+    """Tracks of one edge's distance over frames: a track starts at the nearest detection,
+    continues with the detection closest to its last distance if within ``gate_m``, survives up
+    to ``max_misses`` frames without one, and then ends (the next detection starts a new one).
+    """
+    tracks: list[list[tuple[int, float]]] = []
+    cur: list[tuple[int, float]] | None = None
+    misses = 0
+    for i, dist in per_frame:
+        if cur is not None:
+            last = cur[-1][1]
+            near = [x for x in dist if abs(x - last) <= gate_m]
+            if near:
+                cur.append((i, min(near, key=lambda x: abs(x - last))))
+                misses = 0
+                continue
+            misses += 1
+            if misses <= max_misses:
+                continue
+            cur = None
+        if dist:
+            cur = [(i, min(dist))]
+            tracks.append(cur)
+            misses = 0
+    return tracks
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
 def test_surdis_down_step_distance_decreases(surdis_parallax: list) -> None:
-    """surdis-21 (issue 6): the nearest in-box drop, followed from frame to frame (the next
-    frame's detection within 0.25 m of the last one), is tracked over the sequence and its
-    distance (along the ground, to the edge's line; assumed f = 350 px, b = 0.03 m) decreases
-    as the walker approaches: the track covers >= 80 % of the frames, its distance falls by
-    >= 0.4 m, and the rank correlation of distance with time is <= -0.8."""
+    """surdis-21 (issue 6): the in-box drop edge is tracked over the sequence
+    (:func:`follow_nearest`: frame to frame within 0.3 m) and its distance (along the ground, to
+    the edge's line; assumed f = 350 px, b = 0.03 m) decreases as the walker approaches: the
+    longest track covers >= 80 % of the frames, its distance falls by >= 0.4 m, and the rank
+    correlation of distance with time is <= -0.8."""
     from scipy.stats import spearmanr
 
-    track: list[tuple[int, float]] = []
-    for i, boxes, res in surdis_parallax:
-        cand = [q for q in res.drops if not boxes or _in_box(q, boxes[0])]
-        dist = [q.distance_m for q in cand]
-        if not dist:
-            continue
-        if track:
-            near = [x for x in dist if abs(x - track[-1][1]) <= 0.25]
-            if not near:
-                continue
-            dist = near
-        track.append((i, min(dist)))
+    per_frame = [(i, [q.distance_m for q in res.drops if not boxes or _in_box(q, boxes[0])])
+                 for i, boxes, res in surdis_parallax]
+    track = max(follow_nearest(per_frame), key=len)
     frames = np.array([t[0] for t in track])
     dist = np.array([t[1] for t in track])
     assert len(track) >= 0.8 * len(surdis_parallax)
     assert dist[:3].mean() - dist[-3:].mean() >= 0.4
     rho = spearmanr(frames, dist)[0]
     assert rho <= -0.8, f"rank correlation {rho:.2f}"
+
+
+def test_follow_nearest_keeps_one_edge_and_restarts_after_misses() -> None:
+    per_frame = [(0, [2.0, 2.4]), (1, [1.95]), (2, []), (3, [1.9, 1.2]), (4, []), (5, []),
+                 (6, []), (7, [0.5])]
+    tracks = follow_nearest(per_frame)
+    assert tracks == [[(0, 2.0), (1, 1.95), (3, 1.9)], [(7, 0.5)]]
 
 
 def test_steep_flight_from_its_top_gives_the_first_drop() -> None:

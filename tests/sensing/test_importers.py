@@ -96,6 +96,9 @@ def test_surdis_real(surdis_walk: tuple[Path, Path]) -> None:
     assert 0.85 < fit["camera_height_m_from_stereo_median"] < 1.2  # with the 30 mm baseline
     assert 15.0 < fit["pitch_deg_median"] < 23.0
     assert r.meta.extra["stereo_pair_reversed"] is True  # measured on surdis-21
+    al = r.meta.extra["stereo_alignment"]  # the right image ~1.2 px low, ~0.5 % larger
+    assert al["disparity_sign"] == 1 and al["pairs"] >= 5
+    assert -1.5 < al["dy0_px"] < -0.9 and 0.002 < al["mag"] < 0.008
     # labels: a down-step in every frame except l_img_52
     labels = {i: r.frame_truth(i).label for i in r.frame_indices}
     assert [i for i, lab in labels.items() if lab != "down"] == [52]

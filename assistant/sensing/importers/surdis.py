@@ -39,6 +39,12 @@ The walk stores ``disparity_px = map / k`` (NaN where map <= 0) and
 so the original map is ``disparity_px * k``. On surdis-21 the stereo measurement also shows the
 pair is stored in reversed order (the "right" image sees the scene displaced to the right);
 ``extra.stereo_pair_reversed`` records it for host stereo matching.
+
+The pair is also about 1.2 px out of vertical alignment, with a 0.5 % magnification difference
+between the two lenses; ``extra.stereo_alignment`` stores the measured correction
+(:func:`assistant.detect.ground_parallax.estimate_pair_alignment`: phase correlation of textured
+patches, ``dy = dy0 + mag (v - cy)``), which the ground-parallax drop detector takes as its
+``PairAlignment``.
 """
 
 from __future__ import annotations
@@ -46,6 +52,7 @@ from __future__ import annotations
 import math
 import re
 import xml.etree.ElementTree as ET
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -281,6 +288,30 @@ def import_surdis(src: str | Path, out: str | Path, *, rig: str | Path | Rig | N
             reversed_votes.append(rev)
             k_stereo.append(a / a_st)
             heights.append(cam.baseline_m * math.cos(theta) / a_st)
+    # ---- vertical misalignment of the pair (rows), measured on every 5th pair; host stereo and
+    # the ground-parallax drop detector (assistant/detect/ground_parallax.py) need it
+    from assistant.detect.ground_parallax import estimate_pair_alignment
+
+    def _pairs() -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        for n in frames_in[::5]:
+            lp = cv2.imread(str(src / "left" / f"l_img_{n}.png"), cv2.IMREAD_GRAYSCALE)
+            rp = cv2.imread(str(src / "right" / f"r_img_{n}.png"), cv2.IMREAD_GRAYSCALE)
+            if lp is not None and rp is not None and lp.shape == rp.shape == (cam.height,
+                                                                            cam.width):
+                yield lp, rp
+
+    try:
+        al = estimate_pair_alignment(_pairs(), cam)
+        alignment: dict | None = {
+            "dy0_px": al.dy0_px, "mag": al.mag, "disparity_sign": al.disparity_sign,
+            "pairs": al.pairs,
+            "method": ("phase correlation of textured patches, IRLS fit dy = dy0 + mag (v - cy) "
+                       "per pair, median over every 5th pair (ground_parallax."
+                       "estimate_pair_alignment); the right image row cy + (1 + mag)(v - cy) + "
+                       "dy0 matches the left row v, the same magnification assumed along u")}
+    except ValueError as exc:
+        alignment = None
+        messages.append(f"stereo alignment: not measured ({exc})")
     if map_scale is not None:
         if not map_scale > 0:
             raise ImportFormatError(f"map_scale must be > 0, got {map_scale}")
@@ -318,6 +349,7 @@ def import_surdis(src: str | Path, out: str | Path, *, rig: str | Path | Rig | N
         },
         "stereo_pair_reversed": (sum(reversed_votes) > len(reversed_votes) / 2
                                  if reversed_votes else None),
+        "stereo_alignment": alignment,
         "stereo_pair_note": ("stereo_pair_reversed = true: the 'right' image shows the scene "
                              "displaced to the RIGHT (x_r = x_l + d), i.e. the pair is stored in "
                              "the opposite order to the usual convention; host stereo matching "

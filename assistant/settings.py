@@ -154,7 +154,10 @@ class EdgeThresholds:
     support_excess_rel: float = _c(0.0016, lo=0.0, hi=1.0, doc="... plus this * Z^2 (stereo "
                                    "depth noise grows with Z^2)")
     support_min_rays: int = _c(20, lo=1, hi=100000, doc="fewest rays through a tread plane to "
-                               "judge it")
+                               "judge it (in one bin along the edge)")
+    support_bin_m: float = _c(0.3, lo=0.05, hi=10.0, doc="the tread is judged in bins about "
+                              "this long along the edge; the edge keeps its longest stretch "
+                              "of bins not seen empty")
 
 
 @dataclass(frozen=True)

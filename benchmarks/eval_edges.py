@@ -56,7 +56,9 @@ import argparse
 import json
 import sys
 import time
+import tomllib
 from collections import defaultdict
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -67,7 +69,7 @@ sys.path.insert(0, str(ROOT))
 from assistant.detect.edges import detect_edges  # noqa: E402
 from assistant.sensing.gravity import ImuGravityFilter, angle_deg  # noqa: E402
 from assistant.sensing.simulate import make_walk, render_depth  # noqa: E402
-from assistant.settings import load_settings  # noqa: E402
+from assistant.settings import build_dataclass, load_settings  # noqa: E402
 
 POSITIVE = ("approach-up", "approach-down", "climb-up", "descend")
 NEGATIVE = ("corridor", "shelving", "tiles", "crossing", "ramp", "ladder", "benches", "furniture")
@@ -365,6 +367,21 @@ def evaluate(scenario: str, seed: int, stride: int, settings,  # noqa: ANN001
     return out
 
 
+def edge_overrides(th, items: list[str]):  # noqa: ANN001, ANN201
+    """``th`` (EdgeThresholds) with ``KEY=VALUE`` items (VALUE in TOML syntax: ``true``,
+    ``0.25``) applied and validated like a profile's ``[thresholds.edges]`` table."""
+    table = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--edges {item!r}: expected KEY=VALUE")
+        try:
+            table[key.strip()] = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError as exc:
+            raise SystemExit(f"--edges {item!r}: {exc}") from exc
+    return build_dataclass(type(th), table, "--edges", base=th)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
@@ -376,12 +393,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--midpoint-rule", action="store_true",
                     help="a segment detects an edge only if its midpoint projects onto it "
                          "(session-2 definition; default also accepts collinear continuations)")
+    ap.add_argument("--edges", action="append", default=[], metavar="KEY=VALUE",
+                    help="override one EdgeThresholds field for an A/B run (repeatable), "
+                         "e.g. --edges tread_support=false")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" /
                     "eval_edges.json")
     args = ap.parse_args(argv)
     global OVERLAP_RULE
     OVERLAP_RULE = not args.midpoint_rule
     settings = load_settings("oakd-helmet", user=None)
+    if args.edges:
+        settings = replace(settings, thresholds=replace(
+            settings.thresholds, edges=edge_overrides(settings.thresholds.edges, args.edges)))
     runs = []
     t0 = time.time()
     for sc in args.scenarios:

@@ -51,6 +51,7 @@ from assistant.detect.extract import (
 from assistant.detect.matched_filter import flat_window_px, matched_filter_costs, window_px
 from assistant.detect.normals import normal_components, points_and_height, sanitize_depth
 from assistant.detect.orientation import orientation_from_components, unit_gravity
+from assistant.detect.step_support import front_tread_support, trim_to_support
 from assistant.sensing.stereo import depth_from_disparity
 from assistant.settings import EdgeThresholds
 from assistant.types import CameraModel, LineSegment3D
@@ -169,8 +170,15 @@ def detect_edges(depth_m: np.ndarray, gravity_cam: np.ndarray, camera: CameraMod
         labels, n = label_regions(mask, max(1, th.min_region_px // st))
         pieces = unstride(region_pieces(labels, n, cost, th.rdp_epsilon_px, th.min_piece_px,
                                          subpixel=True), st)
-        segments += pieces_to_segments(pieces, kind, pts3d, g, floor_h, th,  # type: ignore[arg-type]
-                                        camera, s_px, st)
+        segs = pieces_to_segments(pieces, kind, pts3d, g, floor_h, th,  # type: ignore[arg-type]
+                                  camera, s_px, st)
+        if th.tread_support:
+            # a step edge has a tread in front of it: drop the edges whose tread box is seen
+            # to be empty space (shelf boards, book tops; :mod:`assistant.detect.step_support`)
+            kept = (trim_to_support(q, front_tread_support(q.p0, q.p1, kind, z, camera, g, th,
+                                                           st), th, camera, g) for q in segs)
+            segs = [q for q in kept if q is not None]
+        segments += segs
     timings["extract"] = (time.perf_counter() - t) * 1e3
     cpu["extract"] = (time.thread_time() - c) * 1e3
 

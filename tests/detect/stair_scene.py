@@ -153,3 +153,35 @@ def step_chains(segments, gravity: np.ndarray) -> tuple[int, bool, bool]:  # noq
                     chain = True
                     floor_chain |= min(hf[a], hf[j], hf[c]) <= 0.3
     return int(adj.sum() // 2), chain, floor_chain
+
+
+def bookcase(y0: float = 3.0, width: float = 2.0, height: float = 2.0, n_shelves: int = 5,
+             depth: float = 0.35, book_fill: tuple[float, ...] = (0.8, 0.65, 0.75, 0.7, 0.85)
+             ) -> list[Rect]:
+    """Rectangles of a floor and a bookcase facing the walker, its front at y = y0.
+
+    As the simulator's shelving negative (``add_shelving``): 2 cm boards at regular spacing,
+    0.35 m deep; on each board a row of books from 5 cm behind the board's front to 2 cm before
+    the back panel (0.28 m deep), ``book_fill[k]`` of the shelf gap high; a back panel. Every
+    book top is a convex edge (books' front below, their top above) and every board's top
+    meets the books above it in a concave edge: the local profile of a step.
+    """
+    hw = width / 2
+    rects: list[Rect] = [(2, 0.0, (-30.0, 30.0), (-30.0, 30.0))]
+    rects.append((1, y0 + depth - 0.01, (-hw, hw), (0.0, height)))  # back panel
+    rects += [(0, -hw, (y0, y0 + depth), (0.0, height)), (0, hw, (y0, y0 + depth), (0.0, height))]
+    gap = height / n_shelves
+    for k in range(n_shelves + 1):
+        zb = k * gap
+        z0 = max(zb - 0.02, 0.0)
+        zt = max(zb, 0.02)
+        rects.append((2, zt, (-hw, hw), (y0, y0 + depth)))  # board top
+        rects.append((1, y0, (-hw, hw), (z0, zt)))  # board front
+        if z0 > 0:
+            rects.append((2, z0, (-hw, hw), (y0, y0 + depth)))  # board underside
+        if k < n_shelves:
+            hb = gap * book_fill[k % len(book_fill)]
+            yb0, yb1 = y0 + 0.05, y0 + depth - 0.02
+            rects.append((1, yb0, (-hw + 0.03, hw - 0.03), (zt, zt + hb)))  # books' front
+            rects.append((2, zt + hb, (-hw + 0.03, hw - 0.03), (yb0, yb1)))  # books' top
+    return rects

@@ -1,0 +1,320 @@
+"""Is there a tread in front of a step edge? A free-space test on the range image.
+
+Beyond Harms et al. 2015: Sec. III B-C find convex and concave edges from the local profile of
+I_δ alone, and a bookcase's shelf boards and book tops give the same local profile as a nosing
+or the foot of a riser. What a step has, and a shelf front has not, is a *tread in front of
+it*:
+
+- the foot of a riser (concave edge) stands at the back of a tread (or the floor): a horizontal
+  surface at the edge's own height that reaches at least a tread depth T_min (~0.2 m) towards
+  the walker. The board in front of a row of books is 2-5 cm deep; beyond it the rays look down
+  into the shelf below;
+- the riser below a nosing (convex edge) reaches down by one riser height (0.06-0.30 m) to the
+  previous tread, which again reaches T_min towards the walker. A row of books, a shelf front
+  or a cabinet door continues down past every such height with open space in front of it.
+
+Both are tested with the free-space constraint of range data: a pixel that measures depth Z
+along its ray says that the ray is empty up to Z (Curless and Levoy 1996, "A volumetric method
+for building complex models from range images", SIGGRAPH, Sec. 3: the space between the sensor
+and the range surface is carved as empty). The hypothesised tread is a horizontal rectangle R
+in the edge's gravity frame: along the whole edge, from ``support_tread_m`` to
+``support_near_m`` in front of the edge's vertical plane (towards the camera), at the tread's
+height (the edge's own height for a concave edge; for a convex one each height from
+``support_riser_min_m`` to ``support_riser_max_m`` below it, in ``support_riser_step_m``
+steps). Every pixel whose ray meets the plane inside R (the slab method, Kay and Kajiya 1986,
+"Ray tracing complex scenes", SIGGRAPH, Sec. 4, with a slab of zero thickness) predicts the
+depth t at which it would see the tread; its measured depth Z gives the *excess* Z - t:
+
+- about 0 (within the stereo noise) where the tread is there;
+- negative where something nearer hides it (no evidence against the tread);
+- positive, by the distance to whatever the ray meets behind the plane, where R is empty.
+
+A plane with at least ``support_min_rays`` rays whose median excess is more than
+``support_excess_m + support_excess_rel Z^2`` (Z: the rays' median depth; stereo depth noise
+grows with Z^2) is *empty*. An edge is contradicted when every tread plane it may have is seen
+and empty; an edge with any plane unseen (outside the image, no valid depth, too few rays) or
+not empty is kept: the test removes edges only on evidence that the space in front is empty.
+
+All functions are stateless.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numba
+import numpy as np
+
+from assistant.settings import EdgeThresholds
+from assistant.types import CameraModel, LineSegment3D
+
+
+@dataclass(frozen=True)
+class TreadSupport:
+    """The tread planes tested in front of one edge (:func:`front_tread_support`), in bins
+    along the edge.
+
+    Attributes
+    ----------
+    bin_edges_m : ndarray, shape (B + 1,)
+        Bin limits along the edge's horizontal direction, metres from its midpoint.
+    heights_m : ndarray, shape (P,)
+        The tread heights tested, relative to the edge (negative = below).
+    n_rays : ndarray, shape (P, B), int
+        Rays with a valid depth through plane p inside bin b.
+    median_excess_m, median_depth_m : ndarray, shape (P, B), float
+        Their median excess (measured minus predicted depth) and median depth; NaN without
+        rays.
+    """
+
+    bin_edges_m: np.ndarray
+    heights_m: np.ndarray
+    n_rays: np.ndarray
+    median_excess_m: np.ndarray
+    median_depth_m: np.ndarray
+
+    def empty_bins(self, th: EdgeThresholds) -> np.ndarray:
+        """(B,) bool: in bin b every tread plane is seen (``support_min_rays``) and empty (its
+        median excess above ``support_excess_m + support_excess_rel Z^2``)."""
+        if self.n_rays.size == 0:
+            return np.zeros(len(self.bin_edges_m) - 1, dtype=bool)
+        z = np.nan_to_num(self.median_depth_m, nan=0.0)
+        allow = th.support_excess_m + th.support_excess_rel * z * z
+        with np.errstate(invalid="ignore"):
+            empty = (self.n_rays >= th.support_min_rays) & (self.median_excess_m > allow)
+        return np.all(empty, axis=0)
+
+    def contradicted(self, th: EdgeThresholds) -> bool:
+        """No tread anywhere along the edge: every bin is empty."""
+        e = self.empty_bins(th)
+        return bool(e.size) and bool(np.all(e))
+
+    def kept_span(self, th: EdgeThresholds) -> tuple[float, float] | None:
+        """(from, to) metres from the midpoint: the longest run of bins that are not empty
+        (a tread seen, or not enough seen to tell); None when every bin is empty."""
+        e = self.empty_bins(th)
+        best: tuple[int, int] | None = None
+        i = 0
+        while i < len(e):
+            if e[i]:
+                i += 1
+                continue
+            j = i
+            while j + 1 < len(e) and not e[j + 1]:
+                j += 1
+            if best is None or j - i > best[1] - best[0]:
+                best = (i, j)
+            i = j + 1
+        if best is None:
+            return None
+        return float(self.bin_edges_m[best[0]]), float(self.bin_edges_m[best[1] + 1])
+
+
+@numba.njit(cache=True, nogil=True)
+def _plane_rays(depth: np.ndarray, stride: int, fx: float, fy: float, cx: float, cy: float,
+                centre: np.ndarray, axes: np.ndarray, s_half: float, o_lo: float, o_hi: float,
+                height: float, u0: int, u1: int, v0: int, v1: int
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Excess, depth and position along the edge of the rays of pixels u0..u1 (every
+    ``stride``-th column) x v0..v1 that meet the rectangle ``|c_0| <= s_half``,
+    ``o_lo <= c_1 <= o_hi``, ``c_2 = height`` of the frame ``X = centre + sum_k c_k axes[k]``
+    (camera frame, metres; ``axes`` rows orthonormal).
+
+    Returns (excess, depth, along), (N,) float64: ``Z - t`` with t the ray's depth at the
+    rectangle and Z the measured depth; Z; and ``c_0`` where the ray meets the rectangle, for
+    the N rays with a finite depth.
+    """
+    h, w = depth.shape
+    c0 = np.empty(3)
+    for k in range(3):
+        c0[k] = centre[0] * axes[k, 0] + centre[1] * axes[k, 1] + centre[2] * axes[k, 2]
+    ua = ((max(u0, 0) + stride - 1) // stride) * stride
+    ub = min(u1, w - 1)
+    va, vb = max(v0, 0), min(v1, h - 1)
+    n_max = max((ub - ua) // stride + 1, 0) * max(vb - va + 1, 0)
+    excess = np.empty(n_max, dtype=np.float64)
+    zs = np.empty(n_max, dtype=np.float64)
+    along = np.empty(n_max, dtype=np.float64)
+    m = 0
+    for u in range(ua, ub + 1, stride):
+        rx = (u - cx) / fx
+        for v in range(va, vb + 1):
+            z = depth[v, u]
+            if not np.isfinite(z):
+                continue
+            ry = (v - cy) / fy
+            # coordinate k of the ray point at depth t: t * rd_k - c0[k]
+            rd2 = rx * axes[2, 0] + ry * axes[2, 1] + axes[2, 2]
+            if abs(rd2) < 1e-12:
+                continue
+            t = (height + c0[2]) / rd2
+            if t <= 0.0:
+                continue
+            cs = t * (rx * axes[0, 0] + ry * axes[0, 1] + axes[0, 2]) - c0[0]
+            co = t * (rx * axes[1, 0] + ry * axes[1, 1] + axes[1, 2]) - c0[1]
+            if abs(cs) > s_half or co < o_lo or co > o_hi:
+                continue
+            excess[m] = z - t
+            zs[m] = z
+            along[m] = cs
+            m += 1
+    return excess[:m], zs[:m], along[:m]
+
+
+def edge_frame(p0: np.ndarray, p1: np.ndarray, g: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """Gravity frame of an edge: (midpoint, axes, half length).
+
+    ``axes`` (3, 3) rows: the edge's horizontal direction, the horizontal normal pointing away
+    from the camera (the camera is at the origin), and up (-g). None for a vertical segment.
+    """
+    a, b = np.asarray(p0, np.float64), np.asarray(p1, np.float64)
+    up = -np.asarray(g, np.float64)
+    up = up / np.linalg.norm(up)
+    d = b - a
+    d_h = d - (d @ up) * up
+    nrm = float(np.linalg.norm(d_h))
+    if nrm < 1e-9:
+        return None
+    d_h /= nrm
+    n_a = np.cross(up, d_h)
+    centre = 0.5 * (a + b)
+    if float(n_a @ centre) < 0:
+        n_a = -n_a
+    return centre, np.stack([d_h, n_a, up]), 0.5 * nrm
+
+
+def tread_heights(kind: str, th: EdgeThresholds) -> np.ndarray:
+    """Heights (m, relative to the edge) where the tread in front of an edge of ``kind`` may
+    be: 0 for a concave edge; one riser below a convex edge, every ``support_riser_step_m``
+    from ``support_riser_min_m`` to ``support_riser_max_m``."""
+    if kind == "concave":
+        return np.zeros(1)
+    if kind == "convex":
+        r = np.arange(th.support_riser_min_m, th.support_riser_max_m + 1e-9,
+                      th.support_riser_step_m)
+        return -r
+    raise ValueError(f"tread_heights: kind must be convex or concave, not {kind!r}")
+
+
+@numba.njit(cache=True, nogil=True)
+def _bin_medians(along: np.ndarray, excess: np.ndarray, depth: np.ndarray, edges: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Count, median excess and median depth of the rays in each bin ``edges[b] <= along <
+    edges[b + 1]`` (the last bin closed); NaN medians for empty bins."""
+    nb = edges.size - 1
+    counts = np.zeros(nb, dtype=np.int64)
+    med_e = np.full(nb, np.nan)
+    med_z = np.full(nb, np.nan)
+    idx = np.empty(along.size, dtype=np.int64)
+    for i in range(along.size):
+        k = np.searchsorted(edges, along[i], side="right") - 1
+        if k == nb and along[i] <= edges[nb]:
+            k = nb - 1
+        idx[i] = k
+        if 0 <= k < nb:
+            counts[k] += 1
+    for b in range(nb):
+        if counts[b] == 0:
+            continue
+        ex = np.empty(counts[b])
+        zz = np.empty(counts[b])
+        m = 0
+        for i in range(along.size):
+            if idx[i] == b:
+                ex[m] = excess[i]
+                zz[m] = depth[i]
+                m += 1
+        med_e[b] = np.median(ex)
+        med_z[b] = np.median(zz)
+    return counts, med_e, med_z
+
+
+def front_tread_support(p0: np.ndarray, p1: np.ndarray, kind: str, depth_m: np.ndarray,
+                        camera: CameraModel, g: np.ndarray, th: EdgeThresholds,
+                        stride: int = 1) -> TreadSupport:
+    """The tread planes in front of one edge, with the excess of the rays through them, in
+    bins of about ``support_bin_m`` along the edge.
+
+    Parameters
+    ----------
+    p0, p1 : ndarray, shape (3,)
+        The edge's end points, camera frame, metres.
+    kind : {"convex", "concave"}
+    depth_m : ndarray, shape (H, W), float
+        Depth (m), NaN invalid: the image the edge was found in.
+    camera : CameraModel
+    g : ndarray, shape (3,)
+        Gravity (down), camera frame.
+    th : EdgeThresholds
+        The ``support_*`` fields.
+    stride : int
+        Rays are cast on every ``stride``-th column.
+
+    Returns
+    -------
+    TreadSupport
+        No bins for a vertical segment; a plane behind the camera or outside the image has no
+        rays.
+    """
+    heights = tread_heights(kind, th)
+    fr = edge_frame(p0, p1, g)
+    if fr is None:
+        e = np.zeros((len(heights), 0))
+        return TreadSupport(np.zeros(1), heights, e.astype(np.int64), e, e)
+    centre, axes, s_half = fr
+    n_bins = max(1, int(2.0 * s_half / th.support_bin_m))
+    edges = np.linspace(-s_half, s_half, n_bins + 1)
+    o_lo, o_hi = -float(th.support_tread_m), -float(th.support_near_m)
+    depth = np.ascontiguousarray(depth_m, dtype=np.float32)
+    h, w = depth.shape
+    n_rays = np.zeros((len(heights), n_bins), dtype=np.int64)
+    med_e = np.full((len(heights), n_bins), np.nan)
+    med_z = np.full((len(heights), n_bins), np.nan)
+    for i, hh in enumerate(heights):
+        corners = (np.array([[a, b, hh] for a in (-s_half, s_half) for b in (o_lo, o_hi)])
+                   @ axes + centre)
+        if np.any(corners[:, 2] <= 0.05):
+            continue  # (partly) behind the camera: unseen
+        u = camera.fx * corners[:, 0] / corners[:, 2] + camera.cx
+        v = camera.fy * corners[:, 1] / corners[:, 2] + camera.cy
+        u0, u1 = int(np.floor(u.min())), int(np.ceil(u.max()))
+        v0, v1 = int(np.floor(v.min())), int(np.ceil(v.max()))
+        if u1 < 0 or v1 < 0 or u0 >= w or v0 >= h:
+            continue
+        ex, zs, along = _plane_rays(depth, max(1, int(stride)), float(camera.fx),
+                                    float(camera.fy), float(camera.cx), float(camera.cy),
+                                    centre, axes, s_half, o_lo, o_hi, float(hh), u0, u1, v0, v1)
+        n_rays[i], med_e[i], med_z[i] = _bin_medians(along, ex, zs, edges)
+    return TreadSupport(edges, heights, n_rays, med_e, med_z)
+
+
+def trim_to_support(seg: LineSegment3D, support: TreadSupport, th: EdgeThresholds,
+                    camera: CameraModel, g: np.ndarray) -> LineSegment3D | None:
+    """The segment cut to the longest stretch along it where a tread is not seen to be
+    missing (:meth:`TreadSupport.kept_span`); None when there is none, or when it is shorter
+    than ``min_segment_length_m``. A segment along the front of a terrace, say, keeps the
+    stretch where the flight's top tread lies in front of it. ``uv0``/``uv1`` are the new end
+    points' projections, ``height_m`` moves with the midpoint."""
+    span = support.kept_span(th)
+    if span is None:
+        return None
+    lo, hi = support.bin_edges_m[0], support.bin_edges_m[-1]
+    if span[0] <= lo and span[1] >= hi:
+        return seg
+    p0, p1 = np.asarray(seg.p0, np.float64), np.asarray(seg.p1, np.float64)
+    # the bin limits are horizontal positions from the midpoint, linear along p0 -> p1
+    t0, t1 = ((np.array(span) - lo) / (hi - lo))
+    q0, q1 = p0 + t0 * (p1 - p0), p0 + t1 * (p1 - p0)
+    if float(np.linalg.norm(q1 - q0)) < th.min_segment_length_m:
+        return None
+    height = seg.height_m
+    if height is not None:
+        up = -np.asarray(g, np.float64) / np.linalg.norm(g)
+        height = float(height + (0.5 * (q0 + q1) - 0.5 * (p0 + p1)) @ up)
+
+    def uv(p: np.ndarray) -> tuple[float, float]:
+        return (float(camera.fx * p[0] / p[2] + camera.cx),
+                float(camera.fy * p[1] / p[2] + camera.cy))
+
+    return replace(seg, p0=q0, p1=q1, height_m=height, uv0=uv(q0), uv1=uv(q1))

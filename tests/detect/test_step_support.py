@@ -1,0 +1,189 @@
+"""The tread-in-front test (assistant/detect/step_support.py) on analytic bookcases and stairs."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from assistant.detect.edges import detect_edges
+from assistant.detect.step_support import (
+    _plane_rays,
+    edge_frame,
+    front_tread_support,
+    trim_to_support,
+)
+from assistant.settings import EdgeThresholds
+from assistant.types import LineSegment3D
+from tests.detect.stair_scene import (
+    CAMERA,
+    bookcase,
+    camera_pose,
+    gravity_cam,
+    match_edge,
+    render,
+    stairs,
+    step_chains,
+    to_camera,
+)
+
+TH = EdgeThresholds()
+OFF = replace(TH, tread_support=False)
+
+
+def _world(seg: LineSegment3D, T: np.ndarray) -> np.ndarray:
+    return np.stack([seg.p0, seg.p1]) @ T[:3, :3].T + T[:3, 3]
+
+
+def _on_shelf_front(segments, T: np.ndarray, y0: float) -> list[LineSegment3D]:  # noqa: ANN001
+    """Convex / concave segments along the bookcase's front (boards at y0, books at y0 + 0.05)
+    above the floor."""
+    out = []
+    for s in segments:
+        if s.kind == "drop":
+            continue
+        p = _world(s, T)
+        if np.all(np.abs(p[:, 1] - (y0 + 0.025)) < 0.08) and p[:, 2].mean() > 0.1:
+            out.append(s)
+    return out
+
+
+@pytest.mark.parametrize("y0", [2.5, 3.0, 3.5])
+def test_bookcase_fronts_are_not_step_edges(y0: float) -> None:
+    """Book tops (convex) and boards meeting the books above them (concave) have a step's
+    local profile, and the matched filter finds them (tread_support off). In front of them
+    the rays see no tread, only the open shelf below: the tread test drops every one."""
+    T = camera_pose(1.7, 30.0)
+    z = render(bookcase(y0=y0), T, noise_rel=0.002, seed=1)
+    g = gravity_cam(T)
+    old = detect_edges(z, g, CAMERA, OFF, floor_height_m=1.7)
+    new = detect_edges(z, g, CAMERA, TH, floor_height_m=1.7)
+    old_front = _on_shelf_front(old.segments, T, y0)
+    assert len(old_front) >= 4
+    assert {s.kind for s in old_front} == {"convex", "concave"}
+    assert _on_shelf_front(new.segments, T, y0) == []
+    # the foot of the bookcase on the floor is a concave edge with the floor in front: kept
+    assert any(s.kind == "concave" and abs(float(s.height_m)) < 0.05 for s in new.segments)
+    assert not step_chains(new.segments, g)[1]
+
+
+@pytest.mark.parametrize(("pose", "n"), [((1.6, 30.0), 5), ((1.7, 20.0), 10)])
+def test_every_stair_edge_keeps_its_tread(pose: tuple[float, float], n: int) -> None:
+    """Each nosing and riser foot of a flight (floor or tread in front) passes: the edges
+    found with the test are those found without it."""
+    rects, edges = stairs("up", n=n, y0=1.0 if n == 10 else 2.0)
+    T = camera_pose(*pose)
+    z = render(rects, T, noise_rel=0.002, seed=4)
+    g = gravity_cam(T)
+
+    def found(th: EdgeThresholds) -> list[bool]:
+        res = detect_edges(z, g, CAMERA, th, floor_height_m=pose[0])
+        return [any(s.kind == kind and match_edge(s.p0, s.p1, to_camera(e, T))[0] < 0.05
+                    for s in res.segments) for e, kind in edges]
+
+    with_test, without = found(TH), found(OFF)
+    assert sum(without) >= (len(edges) - 2 if n == 5 else 14)  # n = 10: the first steps are
+    # below the image
+    assert with_test == without
+
+
+def test_tread_planes_of_a_step_and_of_a_shelf() -> None:
+    """The excess is ~0 on the tread plane of a real step, clearly positive where the plane
+    is empty, and a plane seen from below (hidden) is not evidence either way."""
+    rects, edges = stairs("up", n=3)
+    T = camera_pose(1.6, 30.0)
+    z = render(rects, T)
+    g = gravity_cam(T)
+    concave = to_camera(edges[2][0], T)  # foot of the second riser: the first tread in front
+    sup = front_tread_support(concave[0], concave[1], "concave", z, CAMERA, g, TH)
+    assert sup.n_rays.min() >= TH.support_min_rays
+    assert np.all(np.abs(sup.median_excess_m) < 0.01)
+    assert not sup.empty_bins(TH).any()
+    nosing = to_camera(edges[1][0], T)  # first nosing: the floor one riser (0.17 m) below
+    sup = front_tread_support(nosing[0], nosing[1], "convex", z, CAMERA, g, TH)
+    k = int(np.argmin(np.abs(sup.heights_m + 0.17)))
+    assert np.all(np.abs(sup.median_excess_m[k]) < 0.02)
+    assert not sup.contradicted(TH)
+    # the same nosing lifted 0.5 m (a shelf edge over open space): every plane in front is
+    # empty, the rays reach the riser and the floor far behind
+    up = -g * 0.5
+    sup = front_tread_support(nosing[0] + up, nosing[1] + up, "convex", z, CAMERA, g, TH)
+    assert sup.contradicted(TH)
+    assert trim_to_support(LineSegment3D(p0=nosing[0] + up, p1=nosing[1] + up, kind="convex"),
+                           sup, TH, CAMERA, g) is None
+    # an edge above the camera: its tread planes are seen from below, through the floor's
+    # rays nothing is predicted there (no rays), so nothing contradicts it
+    high = nosing + (-g) * 2.5
+    sup = front_tread_support(high[0], high[1], "convex", z, CAMERA, g, TH)
+    assert not sup.contradicted(TH)
+
+
+def test_a_segment_along_a_terrace_front_is_cut_to_the_flight() -> None:
+    """The top nosing of a flight that ends on a wider terrace is one convex edge with the
+    terrace's front. Beside the flight the front is a wall down to the floor with nothing in
+    front: the segment keeps the stretch in front of which the top tread lies."""
+    rects, edges = stairs("up", n=3, width=1.2)
+    top = 3 * 0.17
+    y_top = 2.0 + 2 * 0.29
+    # the terrace: its front wall beside the flight, its top at the top tread's height
+    rects += [(1, y_top, (-3.0, -0.6), (0.0, top)), (1, y_top, (0.6, 3.0), (0.0, top)),
+              (2, top, (-3.0, 3.0), (y_top, y_top + 3.0))]
+    T = camera_pose(1.6, 30.0)
+    z = render(rects, T, noise_rel=0.001, seed=2)
+    g = gravity_cam(T)
+    # a convex segment along the terrace front, 4 m long (what the detector may return)
+    seg_w = np.array([[-2.0, y_top, top], [2.0, y_top, top]])
+    # the flight's top nosing is at y_top - ... : the previous nosing in front
+    p = to_camera(seg_w, T)
+    seg = LineSegment3D(p0=p[0], p1=p[1], kind="convex", height_m=top)
+    sup = front_tread_support(seg.p0, seg.p1, "convex", z, CAMERA, g, TH)
+    empty = sup.empty_bins(TH)
+    assert empty.any() and not empty.all()
+    cut = trim_to_support(seg, sup, TH, CAMERA, g)
+    assert cut is not None
+    xw = _world(cut, T)[:, 0]
+    # the kept stretch covers the flight (|x| <= 0.6) and not much of the wall beside it
+    assert xw.min() < -0.4 and xw.max() > 0.4
+    assert xw.min() > -1.2 and xw.max() < 1.2
+    assert cut.height_m == pytest.approx(top, abs=1e-6)
+    assert cut.uv0 is not None and cut.uv1 is not None
+
+
+def test_plane_rays_equal_numpy() -> None:
+    """The compiled ray-rectangle kernel against the same geometry in array expressions."""
+    rng = np.random.default_rng(3)
+    T = camera_pose(1.6, 30.0)
+    z = render(stairs("up", n=3)[0], T, noise_rel=0.002, seed=5)
+    z[rng.random(z.shape) < 0.1] = np.nan
+    g = gravity_cam(T)
+    e = to_camera(stairs("up", n=3)[1][2][0], T)
+    centre, axes, s_half = edge_frame(e[0], e[1], g)
+    for height, stride in ((0.0, 1), (-0.12, 2)):
+        got = _plane_rays(z, stride, CAMERA.fx, CAMERA.fy, CAMERA.cx, CAMERA.cy, centre, axes,
+                          s_half, -0.2, -0.08, height, 0, CAMERA.width, 0, CAMERA.height)
+        u, v = np.meshgrid(np.arange(0, CAMERA.width, stride), np.arange(CAMERA.height),
+                           indexing="ij")
+        r = np.stack([(u - CAMERA.cx) / CAMERA.fx, (v - CAMERA.cy) / CAMERA.fy,
+                      np.ones(u.shape)], -1)
+        rd = r @ axes.T
+        c0 = axes @ centre
+        t = (height + c0[2]) / rd[..., 2]
+        cs = t * rd[..., 0] - c0[0]
+        co = t * rd[..., 1] - c0[1]
+        zz = z[v, u]
+        ok = (t > 0) & (np.abs(cs) <= s_half) & (co >= -0.2) & (co <= -0.08) & np.isfinite(zz)
+        np.testing.assert_allclose(got[0], (zz - t)[ok], rtol=0, atol=1e-6)
+        np.testing.assert_allclose(got[1], zz[ok], rtol=0, atol=1e-6)
+        np.testing.assert_allclose(got[2], cs[ok], rtol=0, atol=1e-9)
+        assert len(got[0]) > 50
+
+
+def test_vertical_segment_and_bad_kind() -> None:
+    g = np.array([0.0, 1.0, 0.0])
+    sup = front_tread_support(np.array([0.0, 0.0, 3.0]), np.array([0.0, 0.5, 3.0]), "concave",
+                              np.full((400, 640), 3.0, np.float32), CAMERA, g, TH)
+    assert not sup.contradicted(TH) and sup.kept_span(TH) is None
+    with pytest.raises(ValueError, match="convex or concave"):
+        front_tread_support(np.array([0.0, 0.0, 3.0]), np.array([1.0, 0.0, 3.0]), "drop",
+                            np.full((400, 640), 3.0, np.float32), CAMERA, g, TH)

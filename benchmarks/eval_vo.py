@@ -26,9 +26,11 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +42,7 @@ from assistant.sensing.gravity import ImuGravityFilter, angle_deg  # noqa: E402
 from assistant.sensing.simulate import make_walk  # noqa: E402
 from assistant.settings import Thresholds, load_rig  # noqa: E402
 from assistant.track.odometry import VisualOdometry, rotation_angle_deg  # noqa: E402
+from benchmarks.bench_odometry import load_baseline  # noqa: E402
 
 POSITIVE = ("approach-up", "approach-down", "climb-up", "descend", "two-flights-landing")
 NEGATIVE = ("corridor", "shelving", "tiles", "crossing", "ramp", "ladder", "benches",
@@ -50,6 +53,7 @@ WALKS = ([("approach-up", k) for k in range(1, 13)] + [("approach-down", k) for 
                                          ("climb-up", "descend", "two-flights-landing")]
          + [("kerb", 1)])
 SOURCES = ("imu", "imu+floor", "truth")
+BASE = "imu+floor@base"  # the baseline odometry of --baseline on the imu+floor gravity
 
 
 def heading_deg(R: np.ndarray) -> float:
@@ -57,27 +61,34 @@ def heading_deg(R: np.ndarray) -> float:
     return float(np.degrees(np.arctan2(R[0, 2], R[1, 2])))
 
 
-def run_walk(scenario: str, seed: int, poses_dir: Path | None = None) -> dict:
+def run_walk(scenario: str, seed: int, poses_dir: Path | None = None,
+             sources: tuple[str, ...] = SOURCES, baseline: types.ModuleType | None = None
+             ) -> dict:
     """Render one walk and run the odometry once per gravity source; return its figures.
 
     With ``poses_dir`` the per-frame poses of every source are written to
     ``poses_dir/<scenario>-<seed>.npz`` (arrays ``T_<source>`` (N, 4, 4), ``T_true``,
-    ``ok_<source>``), e.g. to replay a tracking cache with other odometry poses."""
+    ``ok_<source>``), e.g. to replay a tracking cache with other odometry poses.
+
+    With ``baseline`` (an odometry module, e.g. of an older commit) one more source,
+    ``imu+floor@base``, runs that module's odometry on the ``imu+floor`` gravity: an A/B of
+    two odometries on identical frames."""
     rig = load_rig("oakd-helmet")
     th = Thresholds()
     cam = rig.camera
     walk = make_walk(scenario, seed, rig=rig)
     filters = {"imu": ImuGravityFilter(rig.R_cam_imu, th.gravity),
                "imu+floor": ImuGravityFilter(rig.R_cam_imu, th.gravity, camera=cam)}
+    filters = {k: v for k, v in filters.items() if k in sources}
     vos: dict[str, VisualOdometry] = {}
     g_err: dict[str, list[float]] = {k: [] for k in filters}
     cpu_ms: dict[str, list[float]] = {k: [] for k in filters}
     floor_used = 0
-    ok = {k: 0 for k in SOURCES}
+    ok = {k: 0 for k in sources}
     T_true: list[np.ndarray] = []
     T_last: dict[str, np.ndarray] = {}
-    T_all: dict[str, list[np.ndarray]] = {k: [] for k in SOURCES}
-    ok_all: dict[str, list[bool]] = {k: [] for k in SOURCES}
+    T_all: dict[str, list[np.ndarray]] = {k: [] for k in sources}
+    ok_all: dict[str, list[bool]] = {k: [] for k in sources}
     for k in range(walk.n_frames):
         fb, ft = walk.frame(k)
         T_true.append(ft.pose_world_cam)
@@ -89,13 +100,22 @@ def run_walk(scenario: str, seed: int, poses_dir: Path | None = None) -> dict:
             grav[name] = est.gravity_cam if est is not None else ft.gravity_cam
             if est is not None and fb.timestamp_ns - int(walk.frame_ns[0]) >= 1_000_000_000:
                 g_err[name].append(angle_deg(est.gravity_cam, ft.gravity_cam))
-        floor_used += int(filters["imu+floor"].floor_used)
-        for name in SOURCES:
+        if "imu+floor" in filters:
+            floor_used += int(filters["imu+floor"].floor_used)
+        for name in sources:
             if name not in vos:
-                vos[name] = VisualOdometry(cam, th.odometry,
-                                           initial_T_world_cam=ft.pose_world_cam)
+                if name == BASE:
+                    assert baseline is not None
+                    old_th = types.SimpleNamespace(**({"gravity_gain": 0.01}
+                                                      | dataclasses.asdict(th.odometry)))
+                    vos[name] = baseline.VisualOdometry(cam, old_th,
+                                                        initial_T_world_cam=ft.pose_world_cam)
+                else:
+                    vos[name] = VisualOdometry(cam, th.odometry,
+                                               initial_T_world_cam=ft.pose_world_cam)
+            gsrc = "imu+floor" if name == BASE else name
             r = vos[name].update(fb.left, fb.depth_m, fb.timestamp_ns, imu=fb.imu,
-                                 gravity_cam=grav[name], R_cam_imu=rig.R_cam_imu)
+                                 gravity_cam=grav[gsrc], R_cam_imu=rig.R_cam_imu)
             ok[name] += int(r.ok)
             T_last[name] = r.T_world_cam
             T_all[name].append(r.T_world_cam)
@@ -103,14 +123,14 @@ def run_walk(scenario: str, seed: int, poses_dir: Path | None = None) -> dict:
     if poses_dir is not None:
         poses_dir.mkdir(parents=True, exist_ok=True)
         np.savez_compressed(poses_dir / f"{scenario}-{seed}.npz", T_true=np.asarray(T_true),
-                            **{f"T_{n}": np.asarray(T_all[n]) for n in SOURCES},
-                            **{f"ok_{n}": np.asarray(ok_all[n]) for n in SOURCES})
+                            **{f"T_{n}": np.asarray(T_all[n]) for n in sources},
+                            **{f"ok_{n}": np.asarray(ok_all[n]) for n in sources})
     walked = float(sum(np.linalg.norm(T_true[i + 1][:3, 3] - T_true[i][:3, 3])
                        for i in range(len(T_true) - 1)))
     out: dict = {"scenario": scenario, "seed": seed, "frames": walk.n_frames,
                  "walked_m": walked, "floor_used_share": floor_used / walk.n_frames}
     Tt = T_true[-1]
-    for name in SOURCES:
+    for name in sources:
         Tv = T_last[name]
         t_err = float(np.linalg.norm(Tv[:3, 3] - Tt[:3, 3]))
         h_err = (heading_deg(Tv[:3, :3]) - heading_deg(Tt[:3, :3]) + 180.0) % 360.0 - 180.0
@@ -131,7 +151,7 @@ def run_walk(scenario: str, seed: int, poses_dir: Path | None = None) -> dict:
 
 def summarize(rows: list[dict]) -> dict:
     s: dict = {"walks": len(rows)}
-    for name in SOURCES:
+    for name in [n for n in (*SOURCES, BASE) if rows and n in rows[0]]:
         t = np.array([r[name]["t_err_pct"] for r in rows])
         h = np.array([r[name]["heading_deg_per_10m"] for r in rows])
         s[name] = {"t_err_pct_mean": float(t.mean()), "t_err_pct_max": float(t.max()),
@@ -139,7 +159,7 @@ def summarize(rows: list[dict]) -> dict:
                    "walks_over_2pct": int((t > 2.0).sum()),
                    "heading_deg_per_10m_mean": float(h.mean()),
                    "heading_deg_per_10m_max": float(h.max())}
-        if name != "truth":
+        if name in ("imu", "imu+floor"):
             e = np.concatenate([r[name]["gravity_errors_deg"] for r in rows])
             s[name]["gravity_median_deg"] = float(np.median(e))
             s[name]["gravity_p95_deg"] = float(np.percentile(e, 95))
@@ -153,21 +173,34 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--walks", nargs="+", default=None,
                     help="scenario:seed pairs (default: the 39 walks of eval_tracking.py)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "eval_vo.json")
+    ap.add_argument("--sources", nargs="+", choices=SOURCES, default=list(SOURCES),
+                    help="gravity sources to run (default: all three)")
+    ap.add_argument("--baseline", default=None,
+                    help="git revision whose odometry also runs on the imu+floor gravity "
+                         "(source imu+floor@base; needs imu+floor in --sources)")
     ap.add_argument("--poses-dir", type=Path, default=None,
                     help="write every walk's per-frame poses here (npz per walk)")
     args = ap.parse_args(argv)
     walks = WALKS if args.walks is None else [
         (w.split(":")[0], int(w.split(":")[1])) for w in args.walks]
+    sources = tuple(n for n in SOURCES if n in args.sources)
+    baseline = None
+    if args.baseline:
+        if "imu+floor" not in sources:
+            ap.error("--baseline needs imu+floor in --sources")
+        baseline = load_baseline(args.baseline)
+        sources = (*sources, BASE)
     rows: list[dict] = []
-    hdr = " ".join(f"{n + ' %':>10s} {'deg/10m':>7s}" for n in SOURCES)
-    print(f"{'walk':24s} {'frames':>6s} {'walked':>6s} {hdr} {'g med imu/floor':>16s}")
+    hdr = " ".join(f"{n + ' %':>10s} {'deg/10m':>7s}" for n in sources)
+    print(f"{'walk':24s} {'frames':>6s} {'walked':>6s} {hdr} {'g median':>9s}")
     for sc, seed in walks:
-        r = run_walk(sc, seed, args.poses_dir)
+        r = run_walk(sc, seed, args.poses_dir, sources, baseline)
         rows.append(r)
         cols = " ".join(f"{r[n]['t_err_pct']:10.2f} {r[n]['heading_deg_per_10m']:7.2f}"
-                        for n in SOURCES)
-        print(f"{sc + '-' + str(seed):24s} {r['frames']:6d} {r['walked_m']:6.1f} {cols} "
-              f"{r['imu']['gravity_median_deg']:7.2f}/{r['imu+floor']['gravity_median_deg']:.2f}",
+                        for n in sources)
+        gm = "/".join(f"{r[n]['gravity_median_deg']:.2f}" for n in ("imu", "imu+floor")
+                      if n in sources)
+        print(f"{sc + '-' + str(seed):24s} {r['frames']:6d} {r['walked_m']:6.1f} {cols} {gm:>9s}",
               flush=True)
         args.out.parent.mkdir(parents=True, exist_ok=True)
         slim = [{k: ({kk: vv for kk, vv in v.items() if kk != "gravity_errors_deg"}
@@ -176,11 +209,11 @@ def main(argv: list[str] | None = None) -> int:
             "command": "benchmarks/eval_vo.py " + " ".join(argv or sys.argv[1:]),
             "summary": summarize(rows), "walks": slim}, indent=1))
     s = summarize(rows)
-    for name in SOURCES:
+    for name in sources:
         m = s[name]
         extra = (f", gravity median {m['gravity_median_deg']:.2f} p95 {m['gravity_p95_deg']:.2f}"
                  f" deg, {m['gravity_cpu_ms_median']:.2f} ms CPU/update"
-                 if name != "truth" else "")
+                 if name in ("imu", "imu+floor") else "")
         print(f"{name:10s}: translation {m['t_err_pct_mean']:.2f} % mean, "
               f"{m['t_err_pct_median']:.2f} median, {m['t_err_pct_max']:.2f} max, "
               f"{m['walks_over_2pct']} walks > 2 %; heading {m['heading_deg_per_10m_mean']:.2f} "

@@ -508,6 +508,8 @@ class StairModelThresholds:
     floor_beyond_flight: bool = _c(True, doc="on a flight, lone steps and the next flight are "
                                    "tested against the floor at its far end (False: against "
                                    "the step the walker stands on)")
+    chain_trim: bool = _c(True, doc="a chain that does not fit a next nosing is trimmed from "
+                          "its lowest edge until it does (False: the link is dropped)")
 
 
 @dataclass(frozen=True)

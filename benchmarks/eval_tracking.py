@@ -78,6 +78,9 @@ SETS["main"] = SETS["main-a"] + SETS["main-b"]
 # session 4: fresh seeds never used to tune the stair model (held-out check)
 SETS["heldout"] = ([(s, k) for k in range(13, 19) for s in ("approach-up", "approach-down")]
                    + [(s, 3) for s in ("climb-up", "descend", "two-flights-landing")])
+# long flights (10-14 steps) walked over: the first seeds >= 3 whose flight has >= 13 steps
+# (chosen by length alone), for the count while climbing / descending
+SETS["long"] = [(s, k) for k in (9, 10, 11) for s in ("climb-up", "descend")]
 
 
 # ------------------------------------------------------------------------------------------
@@ -283,7 +286,8 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
     rig = load_rig("oakd-helmet")
     lm = LineMap(th.line_map, rig.camera)
     model = StairModel(th.stair_model)
-    rec: dict = {"table": [], "steps": [], "count": [], "count_said": [], "dist": [],
+    rec: dict = {"table": [], "steps": [], "count": [], "count_said": [], "count_on": [],
+                 "dist": [],
                  "first_valid": {},
                  "false_alarms": 0, "wrong_direction": 0, "ms_track": [], "count_frames": []}
     seen = {str(st["id"]): np.zeros(len(st["nosings"]), dtype=np.int64)
@@ -348,6 +352,12 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
                 said = not (sc.kind == "fixed" and sc.n_steps == 1 and np.isfinite(sc.riser_m)
                             and sc.riser_m > KERB_MAX_RISER_M)
                 rec["count_said"].append((sid, st["n_steps"], sc.n_steps if said else None))
+        # on the flight (some steps passed, some ahead: climbing or descending), reported or
+        # not: (sid, true n, reported counts)
+        for st in truth["staircases"]:
+            sid = str(st["id"])
+            if 0 < fr["ahead"].get(sid, 0) < st["n_steps"]:
+                rec["count_on"].append((sid, st["n_steps"], reported.get(sid, [])))
         # every approach frame within 3 m, reported or not: (sid, true n, reported counts,
         # every nosing seen on >= VIEW_MIN_FRAMES frames so far, nosings seen so far)
         for st in truth["staircases"]:
@@ -458,6 +468,23 @@ def summarize(results: dict[str, tuple[dict, dict]], label: str) -> dict:
           f"of them ({np.mean(said_frames) * 100 if said_frames else 0:.1f} % of {len(said_frames)}"
           f" frames; {unsaid} frames without a count); not exact: "
           f"{[(f'{k[0]}/{k[1]}', n, round(sh, 2)) for k, ok, n, sh in said_sc if not ok]}")
+    # third reading (session 4): the count while on the flight (climbing or descending: the
+    # map keeps the steps passed, and the top of a long flight comes into view). Every frame
+    # with some steps passed and some ahead; a frame without a report of the flight, or with
+    # it reported as two, is not exact
+    on: dict = {}
+    for name, (_t, rec) in results.items():
+        for sid, n_true, rep in rec.get("count_on", []):
+            on.setdefault((name, sid), []).append(len(rep) == 1 and rep[0] == n_true)
+    on_sc = [(k, float(np.mean(v)) >= 0.9, len(v), float(np.mean(v))) for k, v in on.items()]
+    out["count"]["on_flight_staircases"] = len(on_sc)
+    out["count"]["on_flight_exact_staircases"] = sum(1 for _k, ok, _n, _s in on_sc if ok)
+    out["count"]["on_flight_detail"] = [(f"{k[0]}/{k[1]}", ok, n, round(sh, 3))
+                                        for k, ok, n, sh in on_sc]
+    print(f"step count on the flight (climbing / descending, every frame): "
+          f"{out['count']['on_flight_exact_staircases']}/{len(on_sc)} staircases exact on >= 90 %"
+          f" of them; per staircase: "
+          f"{[(f'{k[0]}/{k[1]}', n, round(sh, 2)) for k, ok, n, sh in on_sc]}")
     # the same on the flights whose every nosing is within the detector's range (6 m) from 3 m
     # in front of the first step: the top of a longer flight cannot be seen from there
     runs = {(name, str(st["id"])): (st["n_steps"] - 1) * st["tread_m"]

@@ -49,7 +49,7 @@ Two additions over the paper, both for the geometry a walker needs:
   observations lies about two of their standard deviations beyond the true end (an order
   statistic), further where a detection ran on past the end (a wall's foot, a step's side
   face seen obliquely): flights came out 5-10 cm too wide near (session 3: +5.3 cm pooled,
-  +9 cm within 3 m on up flights). ``LineTrack.width_ends`` gives each end as the
+  +9 cm within 3 m on up flights). :func:`width_ends` gives each end as the
   ``width_quantile`` quantile of the observed ends instead (0.75: an end seen in full on a
   quarter of the frames still counts); the stair model measures widths on them, while the
   extent (association, overlap tests, distances) stays the union.
@@ -71,7 +71,8 @@ import numpy as np
 from assistant.settings import LineMapThresholds
 from assistant.types import CameraModel, EdgeKind, LineSegment3D
 
-__all__ = ["LineMap", "LineTrack", "kind_group", "segment_to_world", "line_distance_m"]
+__all__ = ["LineMap", "LineTrack", "kind_group", "segment_to_world", "line_distance_m",
+           "width_ends"]
 
 
 _MAX_END_OBS = 64  # end observations kept per track end (median of these)
@@ -152,10 +153,11 @@ class LineTrack:
         (``LineSegment3D.drop_height_m``, from the drop detector); None when none did.
     n_drop_heights : int
         How many detections carried a drop height.
-    width_ends : tuple of ndarray (3,), or None
-        World end points of the edge for measuring a flight's width
-        (:meth:`_TrackState.width_extent`, ``LineMapThresholds.width_quantile``): a quantile
-        of the observed ends instead of the union's extreme ones. None: use the segment's.
+    width_trim_m : tuple of float
+        How far (m) inside ``segment.p0`` and ``segment.p1`` the edge ends for measuring a
+        flight's width (:meth:`_TrackState.width_extent`, ``LineMapThresholds.width_quantile``:
+        a quantile of the observed ends instead of the union's extreme ones); see
+        :func:`width_ends`.
     """
 
     id: int
@@ -170,7 +172,20 @@ class LineTrack:
     in_view: bool = False
     drop_height_m: float | None = None
     n_drop_heights: int = 0
-    width_ends: tuple[np.ndarray, np.ndarray] | None = None
+    width_trim_m: tuple[float, float] = (0.0, 0.0)
+
+
+def width_ends(t: LineTrack) -> tuple[np.ndarray, np.ndarray]:
+    """World end points (3,) of track ``t`` for measuring a flight's width: its segment's
+    ends moved inwards by ``t.width_trim_m`` (at most to its midpoint)."""
+    p0 = np.asarray(t.segment.p0, dtype=np.float64)
+    p1 = np.asarray(t.segment.p1, dtype=np.float64)
+    d = p1 - p0
+    L = float(np.sqrt(d @ d))
+    if L <= 1e-9 or t.width_trim_m == (0.0, 0.0):
+        return p0, p1
+    a, b = min(t.width_trim_m[0], 0.5 * L), min(t.width_trim_m[1], 0.5 * L)
+    return p0 + d * (a / L), p1 - d * (b / L)
 
 
 def segment_to_world(seg: LineSegment3D, T_world_cam: np.ndarray) -> LineSegment3D:
@@ -681,12 +696,11 @@ class LineMap:
             if drop is not None:
                 seg = dataclasses.replace(seg, drop_height_m=drop)
             wq = self.th.width_quantile
+            trim = (0.0, 0.0)
             if wq > 0.0:
                 wlo, whi = s.width_extent(wq)
-                wends = (s.c + s.d * wlo, s.c + s.d * whi)
-            else:
-                wends = (p0, p1)
-            s.pub = (s.n_det, seg, tuple(sorted(s.kind_counts.items())), drop, wends)
+                trim = (max(0.0, wlo - lo), max(0.0, hi - whi))
+            s.pub = (s.n_det, seg, tuple(sorted(s.kind_counts.items())), drop, trim)
         hits = len(s.hits)
         return LineTrack(s.id, s.pub[1], s.n_det, s.last_seen, hits >= self.th.n_min, hits,
                          s.first_seen, s.pub[2], (lo_clipped, hi_clipped), s.in_view,

@@ -76,7 +76,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from assistant.settings import StairModelThresholds
-from assistant.track.line_map import LineTrack
+from assistant.track.line_map import LineTrack, width_ends
 from assistant.types import (
     LineSegment3D,
     StairCandidate,
@@ -102,8 +102,6 @@ class _Edge:
     length: float
     z: float
     group: str
-    w0: np.ndarray | None = None  # width ends (LineTrack.width_ends); None: p0, p1
-    w1: np.ndarray | None = None
 
 
 def _as_edge(t: LineTrack) -> _Edge | None:
@@ -114,11 +112,8 @@ def _as_edge(t: LineTrack) -> _Edge | None:
     if n <= 1e-6:
         return None
     d_h = d[:2] / max(math.hypot(float(d[0]), float(d[1])), 1e-9)
-    w = t.width_ends
     return _Edge(t, 0.5 * (p0 + p1), d_h, p0, p1, n, float(0.5 * (p0[2] + p1[2])),
-                 "concave" if t.segment.kind == "concave" else "nosing",
-                 None if w is None else np.asarray(w[0], dtype=np.float64),
-                 None if w is None else np.asarray(w[1], dtype=np.float64))
+                 "concave" if t.segment.kind == "concave" else "nosing")
 
 
 def _angle_between_lines(a: np.ndarray, b: np.ndarray) -> float:
@@ -226,7 +221,16 @@ def _chains(nos: list[_Edge], th: StairModelThresholds,
             if (i, j) not in link or i not in best:
                 continue
             chain = best[i] + [j]
-            if _consistent(chain, nos, link, th, tol) and len(chain) > len(cand):
+            # the best chain ending at i may start at an edge that is no step of j's flight
+            # (a floor line below the first riser, one riser and a half down): drop its lowest
+            # members until the rest is consistent with j, instead of dropping the link
+            # (mixed-walk seed 1, flight #9: said as two flights with a landing between)
+            m = 0
+            while (th.chain_trim and m < len(chain) - 2 and len(chain) - m > len(cand)
+                   and not _consistent(chain[m:], nos, link, th, tol)):
+                m += 1
+            chain = chain[m:] if th.chain_trim else chain
+            if len(chain) > len(cand) and _consistent(chain, nos, link, th, tol):
                 cand = chain
         best[j] = cand
     chains: list[list[int]] = []
@@ -364,7 +368,7 @@ def _flight_width(flight: list[_Edge], support: int) -> float:
         unclipped = [e.length for e in flight if not any(e.track.clipped)]
         return float(np.median(unclipped if unclipped else [e.length for e in flight]))
     d = flight[0].d_h
-    ends = [(e.p0, e.p1) if e.w0 is None or e.w1 is None else (e.w0, e.w1) for e in flight]
+    ends = [width_ends(e.track) for e in flight]
     lo = sorted(min(float(a[:2] @ d), float(b[:2] @ d)) for a, b in ends)
     hi = sorted((max(float(a[:2] @ d), float(b[:2] @ d)) for a, b in ends), reverse=True)
     k = min(support, len(flight)) - 1

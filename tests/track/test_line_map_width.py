@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from assistant.settings import LineMapThresholds, StairModelThresholds
-from assistant.track.line_map import LineMap
+from assistant.track.line_map import LineMap, width_ends
 from assistant.track.stair_model import fit_staircases
 from tests.track.test_line_map import _cam_seg
 from tests.track.test_stair_model import CAM, camera_pose, make_stair, perfect_tracks
@@ -37,12 +37,11 @@ def test_width_ends_are_a_quantile_not_the_union_extreme() -> None:
     t = _observe_edge(LineMap(TH, CAM), 60, overshoot_every=15)
     seg_hi = max(float(t.segment.p0[0]), float(t.segment.p1[0]))
     assert seg_hi > 1.2  # the union's 2nd most extreme end: one of the overshoots
-    assert t.width_ends is not None
-    w = sorted(float(p[0]) for p in t.width_ends)
+    w = sorted(float(p[0]) for p in width_ends(t))
     assert w[0] == pytest.approx(-1.0, abs=0.03) and w[1] == pytest.approx(1.0, abs=0.03)
     # width_quantile 0 gives the extent's ends (the session-3 width)
     t0 = _observe_edge(LineMap(dataclasses.replace(TH, width_quantile=0.0), CAM), 60, 15)
-    assert sorted(float(p[0]) for p in t0.width_ends) == pytest.approx(
+    assert sorted(float(p[0]) for p in width_ends(t0)) == pytest.approx(
         sorted([float(t0.segment.p0[0]), float(t0.segment.p1[0])]))
 
 
@@ -52,7 +51,8 @@ def test_union_of_many_noisy_ends_is_biased_out_and_the_quantile_is_not() -> Non
     for seed in range(4):
         t = _observe_edge(LineMap(TH, CAM), 60, overshoot_every=0, seed=seed)
         ext = float(t.segment.length_m)
-        w = float(np.linalg.norm(t.width_ends[1] - t.width_ends[0]))
+        e0, e1 = width_ends(t)
+        w = float(np.linalg.norm(e1 - e0))
         assert ext - 2.0 > 0.03  # +3.8 to +6.4 cm over these seeds
         assert abs(w - 2.0) < 0.02  # -0.4 to -1.8 cm
 
@@ -68,6 +68,6 @@ def test_flight_width_uses_the_width_ends() -> None:
         p0, p1 = np.asarray(t.segment.p0), np.asarray(t.segment.p1)
         u = (p1 - p0) / np.linalg.norm(p1 - p0)
         seg = dataclasses.replace(t.segment, p1=p1 + 0.2 * u)
-        long.append(dataclasses.replace(t, segment=seg, width_ends=(p0, p1)))
+        long.append(dataclasses.replace(t, segment=seg, width_trim_m=(0.0, 0.2)))
     out = fit_staircases(long, camera_pose(0.0), StairModelThresholds())
     assert out[0].width_m == pytest.approx(1.2, abs=1e-6)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from assistant.settings import StairModelThresholds
 from assistant.track.line_map import LineTrack
@@ -108,3 +109,19 @@ def test_edge_beyond_a_flight_is_tested_against_the_floor_at_its_end() -> None:
     assert sorted(sc.n_steps for sc in got) == [1, 5]
     lone = next(sc for sc in got if sc.n_steps == 1)
     assert lone.direction == "down" and lone.riser_m == 0.15
+
+
+def test_a_floor_line_below_the_first_riser_does_not_split_the_flight() -> None:
+    # mixed-walk seed 1, flight #9 (6 steps): a long edge 0.24 m below the first nosing and a
+    # tread in front of it was the start of the best chain ending at the second nosing; the
+    # third could not extend that chain, the dynamic programme dropped the link, and the
+    # flight was said as two ("landing, then stairs up")
+    edges = make_stair(n=5, riser=0.133, tread=0.366, width=1.5, y0=3.0)
+    tr = perfect_tracks(edges)
+    line = _seg((-3.3, 2.615, 0.133 - 0.23), (3.5, 2.615, 0.133 - 0.23), "convex")
+    tr.append(track(line, 50, n=200))
+    got = fit_staircases(tr, camera_pose(0.0), TH, floor_z=0.0)
+    assert [sc.n_steps for sc in got] == [5], [sc.n_steps for sc in got]
+    assert got[0].riser_m == pytest.approx(0.133, abs=1e-6)
+    off = dataclasses.replace(TH, chain_trim=False)
+    assert [sc.n_steps for sc in fit_staircases(tr, camera_pose(0.0), off, floor_z=0.0)] != [5]

@@ -284,14 +284,27 @@ class EscalatorThresholds:
                            doc="rows above a level region examined for the drop; tuned")
     drop_m: float = _c(0.4, lo=0.0, hi=10.0,
                        doc="the band beyond at least this much lower is a drop; tuned")
-    motion_proposals: bool = _c(True, doc="regions are also proposed where tracked corners move "
-                                "against the walker's motion (steps the Hough stage misses; "
-                                "issue 5)")
+    motion_proposals: bool = _c(False, doc="regions are also proposed where tracked corners "
+                                "move against the walker's motion (steps the Hough stage misses; "
+                                "off: no held-out gain, 23/40 either way, and one more fixed "
+                                "flight called moving, issue 5)")
+    proposal_every: int = _c(2, lo=1, hi=100,
+                             doc="without a flight to test, the walker's motion is measured for "
+                                 "proposals on every n-th frame only (cost)")
     proposal_min_px: float = _c(0.4, lo=0.0, hi=100.0,
                                 doc="a corner moves when its gravity-vertical residual per frame "
                                     "is at least this (640x480 px); tuned")
+    proposal_rel: float = _c(0.15, lo=0.0, hi=10.0,
+                             doc="and at least this share of its predicted static motion "
+                                 "(parallax x depth noise); tuned")
     proposal_min_corners: int = _c(3, lo=1, hi=1000,
                                    doc="moving corners of one sign that make a proposal; tuned")
+    rise_check: bool = _c(True, doc="a moving verdict whose flight class disagrees with the "
+                          "steps' own rise / sinking in the gravity frame is withdrawn (issue 5)")
+    rise_min_t: float = _c(2.5, lo=0.0, hi=100.0,
+                           doc="t statistic of the steps' mean rise for that check; tuned")
+    rise_min_mps: float = _c(0.05, lo=0.0, hi=10.0,
+                             doc="and at least this mean rise or sinking, m/s; tuned")
     proposal_depth_rel: float = _c(0.05, lo=0.0, hi=10.0,
                                    doc="a moving corner's 5x5 depth spread / depth at most this "
                                        "(not on a depth edge)")

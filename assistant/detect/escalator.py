@@ -26,6 +26,16 @@ removed first, point by point with depth ("depth-aware"):
    (:func:`midline_flow_residual`) removes the same predicted motion pixel by pixel.
 3. Over frames, :func:`motion_test` is a sequential test of the rates (mean after a 3-MAD
    cut, t statistic, sign agreement).
+4. Ours, not the paper's: with the depth of both frames, the step features' rise in the gravity
+   frame (:func:`step_rise`: each feature's previous 3D point moved by the walker's rigid
+   motion, against its 3D point where it was tracked) says the travel direction without the
+   flight's class: steps on the incline of an up escalator rise, on a down one they sink. The
+   tracker withdraws a verdict whose flight class contradicts a significant rise
+   (:func:`rise_test`).
+5. Ours: regions can also be proposed by their motion instead of by image lines
+   (:func:`moving_regions`): the static corners tracked for the walker's motion that do not
+   follow it (residual from :func:`static_prediction`, off depth edges, :func:`depth_smooth`)
+   and cluster; off by default (no held-out gain, issue 5).
 
 Which regions are flights, and their class, comes from the incline of the region's surface in
 the gravity frame (:func:`flight_slope`: height over horizontal distance from the depth map,
@@ -499,13 +509,15 @@ class FrameMotion:
     ``displacement_px`` is eq. 4 (+ = steps move down the image), ``n_features`` the step
     features used, ``ego`` how the walker's motion was removed ("affine", "gyro" or "none"),
     ``flow_px`` the Farnebäck second opinion (median residual vertical flow on the midpoint line,
-    NaN when not computed).
+    NaN when not computed), ``rise_m`` the median rise of the step features between the frames
+    in the gravity frame (metres, + = up; :func:`step_rise`, NaN without both depths).
     """
 
     displacement_px: float
     n_features: int
     ego: str
     flow_px: float = float("nan")
+    rise_m: float = float("nan")
 
 
 def background_corners(gray: np.ndarray, region: Box, th: EscalatorThresholds) -> np.ndarray:
@@ -708,6 +720,26 @@ def propagate_region(region: Box, motion: WalkerMotion, width: int, height: int,
             int(min(width, math.ceil(cu + hw))), int(min(height, math.ceil(cv + hh))))
 
 
+def static_prediction(p_prev: np.ndarray, motion: WalkerMotion, K: np.ndarray | None = None,
+                      depth_prev: np.ndarray | None = None) -> np.ndarray:
+    """Where ``motion`` takes a *static* point seen at each of ``p_prev`` ((N, 2) pixels): the
+    rigid motion applied to the point's own depth (``depth_prev``) for "pnp" / "gyro_t", the
+    image motion ``M`` otherwise (unchanged for "none"). (N, 2) float64; NaN rows where a rigid
+    prediction has no valid depth."""
+    p = np.asarray(p_prev, dtype=np.float64).reshape(-1, 2)
+    if len(p) == 0:
+        return np.zeros((0, 2))
+    if motion.rigid and K is not None and depth_prev is not None:
+        X = backproject(p, depth_prev, K)
+        have = np.isfinite(X).all(axis=1)
+        out = np.full((len(p), 2), np.nan)
+        if have.any():
+            proj, _ = cv2.projectPoints(X[have], motion.rvec, motion.tvec, K, None)
+            out[have] = proj.reshape(-1, 2)
+        return out
+    return p.copy() if motion.M is None else apply_motion(p, motion.M)
+
+
 def static_residual_px(p_prev: np.ndarray, p_cur: np.ndarray, motion: WalkerMotion,
                        K: np.ndarray | None = None, depth_prev: np.ndarray | None = None
                        ) -> np.ndarray:
@@ -716,28 +748,150 @@ def static_residual_px(p_prev: np.ndarray, p_cur: np.ndarray, motion: WalkerMoti
     mis-tracked ones; NaN where a "pnp" prediction has no depth."""
     if len(p_prev) == 0:
         return np.zeros(0)
-    if motion.rigid and K is not None and depth_prev is not None:
-        X = backproject(p_prev, depth_prev, K)
-        have = np.isfinite(X).all(axis=1)
-        out = np.full(len(p_prev), np.nan)
-        if have.any():
-            proj, _ = cv2.projectPoints(X[have], motion.rvec, motion.tvec, K, None)
-            out[have] = np.linalg.norm(proj.reshape(-1, 2) - p_cur[have], axis=1)
-        return out
-    pred = p_prev.astype(np.float64) if motion.M is None else apply_motion(p_prev, motion.M)
-    return np.linalg.norm(pred - p_cur, axis=1)
+    pred = static_prediction(p_prev, motion, K, depth_prev)
+    return np.linalg.norm(pred - np.asarray(p_cur, dtype=np.float64).reshape(-1, 2), axis=1)
+
+
+def depth_smooth(pts: np.ndarray, depth_m: np.ndarray, max_rel: float, radius_px: int = 2
+                 ) -> np.ndarray:
+    """(N,) bool: the depth in the (2 r + 1)^2 window around each point is valid everywhere and
+    spreads by at most ``max_rel`` of its median (the point is not on a depth edge, where a
+    corner is an occlusion junction that does not move like either surface)."""
+    if len(pts) == 0:
+        return np.zeros(0, bool)
+    h, w = depth_m.shape
+    r = int(radius_px)
+    off = np.arange(-r, r + 1)
+    u = np.clip(np.rint(pts[:, 0]).astype(int)[:, None, None] + off[None, None, :], 0, w - 1)
+    v = np.clip(np.rint(pts[:, 1]).astype(int)[:, None, None] + off[None, :, None], 0, h - 1)
+    z = depth_m[v, u].reshape(len(pts), -1).astype(np.float64)
+    valid = np.isfinite(z).all(axis=1) & (z > 0).all(axis=1)
+    out = np.zeros(len(pts), bool)
+    if valid.any():
+        zv = z[valid]
+        out[valid] = (zv.max(axis=1) - zv.min(axis=1)) <= max_rel * np.median(zv, axis=1)
+    return out
+
+
+def moving_regions(p_prev: np.ndarray, p_cur: np.ndarray, pred: np.ndarray,
+                   th: EscalatorThresholds, width: int, height: int, *, roll_rad: float = 0.0,
+                   depth_prev: np.ndarray | None = None, max_regions: int = 2) -> list[Box]:
+    """Regions where tracked corners move against the static scene: escalator steps proposed by
+    their motion, not by image lines.
+
+    The walker's motion is removed point by point (``pred``: where each corner of ``p_prev``
+    would be if static, :func:`static_prediction`), so the residual ``p_cur - pred`` is the
+    point's own image motion (Munoz et al. 2016, Sec. 3.2, eq. 4 per point). A corner moves when
+    its gravity-vertical residual is at least ``th.proposal_min_px`` (640x480 pixels, scaled)
+    and ``th.proposal_rel`` of the point's predicted static motion (depth noise errs in
+    proportion to the parallax), at most ``th.max_step_px``, its horizontal residual is not
+    much larger (a slipped or mis-tracked corner), and, with ``depth_prev``, it is not on a
+    depth edge
+    (:func:`depth_smooth`). Moving corners of one sign within a steps region (``region_w_px`` x
+    ``2 region_h_px``) of each other are a cluster; a cluster of at least
+    ``th.proposal_min_corners`` corners gives a region ``region_h_px`` high centred on its median
+    row, as wide as its corners' span (between a sixth of ``region_w_px`` and all of it). Largest
+    clusters first, at most ``max_regions``.
+
+    Parameters
+    ----------
+    p_prev, p_cur : (N, 2) corners in the previous frame and where they were tracked, pixels
+    pred : (N, 2) static predictions of ``p_prev`` (NaN rows unknown)
+    th : EscalatorThresholds
+    width, height : image size, pixels
+    roll_rad : camera roll (gravity-vertical direction in the image)
+    depth_prev : (H, W) depth of the previous frame, metres (NaN invalid), optional
+
+    Returns
+    -------
+    list of (u0, v0, u1, v1) boxes clipped to the image.
+    """
+    if len(p_prev) == 0:
+        return []
+    s = pixel_scale(width, height)
+    res = np.asarray(p_cur, np.float64).reshape(-1, 2) - np.asarray(pred, np.float64)
+    gv = gravity_vertical(roll_rad)
+    rv = res @ gv
+    ru = res @ np.array([gv[1], -gv[0]])
+    # depth noise moves a static prediction in proportion to the parallax it corrects: near
+    # points that move fast in the image need a larger residual
+    flow = np.linalg.norm(np.asarray(pred, np.float64) - np.asarray(p_prev, np.float64), axis=1)
+    ok = (np.isfinite(rv) & (np.abs(rv) >= np.maximum(th.proposal_min_px * s,
+                                                      th.proposal_rel * flow))
+          & (np.abs(rv) <= th.max_step_px * s) & (np.abs(ru) <= 2.0 * np.abs(rv) + s))
+    if depth_prev is not None and ok.any():
+        idx = np.flatnonzero(ok)
+        ok[idx] = depth_smooth(np.asarray(p_prev)[idx], depth_prev, th.proposal_depth_rel)
+    if int(ok.sum()) < th.proposal_min_corners:
+        return []
+    P = np.asarray(p_prev, np.float64)[ok]
+    sg = np.sign(rv[ok])
+    hw, hh = th.region_w_px * s / 2.0, th.region_h_px * s
+    near = ((np.abs(P[:, None, 0] - P[None, :, 0]) <= hw)
+            & (np.abs(P[:, None, 1] - P[None, :, 1]) <= hh) & (sg[:, None] == sg[None, :]))
+    free = np.ones(len(P), bool)
+    out: list[Box] = []
+    while len(out) < max_regions:
+        counts = (near & free[None, :]).sum(axis=1) * free
+        i = int(np.argmax(counts))
+        if counts[i] < th.proposal_min_corners:
+            break
+        members = near[i] & free
+        cv = float(np.median(P[members, 1]))
+        lo, hi = float(P[members, 0].min()), float(P[members, 0].max())
+        cu = (lo + hi) / 2.0
+        free &= ~members
+        # as wide as the moving corners (the steps between the balustrades: a region with
+        # the static balustrades in it measures their incline, not the flight's), at least
+        # a sixth of the paper's width
+        rw = min(max((hi - lo) / 2.0 + th.corner_min_dist_px * s, th.region_w_px * s / 12.0),
+                 th.region_w_px * s / 2.0)
+        rh = th.region_h_px * s / 2.0
+        out.append((int(max(0, math.floor(cu - rw))), int(max(0, math.floor(cv - rh))),
+                    int(min(width, math.ceil(cu + rw))), int(min(height, math.ceil(cv + rh)))))
+    return out
+
+
+def step_rise(p_prev: np.ndarray, p_cur: np.ndarray, motion: WalkerMotion, K: np.ndarray,
+              depth_prev: np.ndarray, depth_cur: np.ndarray, gravity_cam: np.ndarray
+              ) -> tuple[float, int]:
+    """How far tracked step features rose between two frames, in the gravity frame: each
+    feature's 3D point of the previous frame (``depth_prev``), moved by the walker's rigid
+    ``motion`` into the current camera, is compared with its 3D point where it was tracked
+    (``depth_cur``); the median of the differences along up (``-gravity_cam``), metres.
+
+    Escalator steps on the incline rise on an up escalator and sink on a down one, whichever
+    end the walker sees them from; fixed steps and the level steps at the ends do not move
+    vertically. Stereo noise makes one frame pair weak evidence; the tracker sums it over its
+    window. Returns (median rise, features used); NaN with fewer than 3.
+    """
+    g = np.asarray(gravity_cam, dtype=np.float64).reshape(3)
+    ng = float(np.linalg.norm(g))
+    if not motion.rigid or len(p_prev) == 0 or not ng > 0:
+        return float("nan"), 0
+    X0 = backproject(p_prev, depth_prev, K)
+    X1 = backproject(p_cur, depth_cur, K)
+    ok = np.isfinite(X0).all(axis=1) & np.isfinite(X1).all(axis=1)
+    if ok.sum() < 3:
+        return float("nan"), int(ok.sum())
+    R, _ = cv2.Rodrigues(np.asarray(motion.rvec, dtype=np.float64))
+    X0c = X0[ok] @ R.T + np.asarray(motion.tvec, dtype=np.float64).reshape(1, 3)
+    rise = -(X1[ok] - X0c) @ (g / ng)
+    return float(np.median(rise)), int(ok.sum())
 
 
 def step_motion(prev: np.ndarray, cur: np.ndarray, region: Box, motion: WalkerMotion,
                 th: EscalatorThresholds, *, roll_rad: float = 0.0, K: np.ndarray | None = None,
-                depth_prev: np.ndarray | None = None) -> FrameMotion:
+                depth_prev: np.ndarray | None = None, depth_cur: np.ndarray | None = None,
+                gravity_cam: np.ndarray | None = None) -> FrameMotion:
     """Eq. 4 on the step features of ``region`` after removing the walker's ``motion``.
 
     Shi-Tomasi corners of ``region`` in ``prev`` are predicted into ``cur`` where a *static*
     point would go (rigid motion with each corner's own depth for "pnp", the image motion
     otherwise), tracked from there with one-level KLT inside a crop around the region
     (forward-backward checked), and the mean gravity-vertical residual (tracked - predicted)
-    is eq. 4: zero for fixed steps, the steps' own image motion on a running escalator.
+    is eq. 4: zero for fixed steps, the steps' own image motion on a running escalator. With
+    ``depth_cur`` and ``gravity_cam`` as well, ``rise_m`` is their rise (:func:`step_rise`).
     """
     h, w = prev.shape[:2]
     s = pixel_scale(w, h)
@@ -764,7 +918,11 @@ def step_motion(prev: np.ndarray, cur: np.ndarray, region: Box, motion: WalkerMo
     disp, n = mean_vertical_displacement(guess[ok], p1[ok], None, roll_rad)
     if n < th.min_step_points:
         disp = float("nan")
-    return FrameMotion(disp, n, motion.kind)
+    rise = float("nan")
+    if (depth_cur is not None and gravity_cam is not None and depth_prev is not None
+            and K is not None and motion.rigid and math.isfinite(disp)):
+        rise = step_rise(pts[ok], p1[ok], motion, K, depth_prev, depth_cur, gravity_cam)[0]
+    return FrameMotion(disp, n, motion.kind, rise_m=rise)
 
 
 def midline_flow(prev: np.ndarray, cur: np.ndarray, region: Box, roll_rad: float = 0.0,
@@ -866,6 +1024,12 @@ def motion_test(rates_px_s: np.ndarray) -> MotionTest:
     t = mean / se if se > 0 else math.copysign(float("inf"), mean) if mean else 0.0
     agree = float(np.mean(np.sign(r) == np.sign(mean))) if mean != 0 else 0.0
     return MotionTest(mean, float(t), agree, int(k.size))
+
+
+def rise_test(rise_mps: np.ndarray) -> MotionTest:
+    """:func:`motion_test` on the rise rates of the step features (:func:`step_rise` / dt,
+    metres per second, + = up): ``rate_px_s`` of the result is then the mean rise in m/s."""
+    return motion_test(rise_mps)
 
 
 def travel_direction(rate_px_s: float, stair_label: str | None) -> tuple[str, str | None]:

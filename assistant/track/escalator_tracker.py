@@ -21,6 +21,13 @@ second at 640x480, scaled with the image) with a t statistic of at least ``min_t
 sign agreement of ``sign_consistency``; once moving, it stays so while the mean rate stays
 above half the threshold (hysteresis). With depth, frame pairs whose walker motion is not
 rigid (an image-plane fallback that ignores the parallax of walking) are not evidence.
+With depth on both frames each frame pair also gives the step features' rise in the gravity
+frame (``step_rise``); a moving verdict whose direction (flight class + sign of the rate)
+contradicts a significant rise over the window is withdrawn (``rise_check``: steps that rise
+belong to an up escalator whichever end they are seen from). With ``motion_proposals`` the
+walker's motion is also measured on frames without a flight to test (every
+``proposal_every``-th), and clusters of static corners moving against it start regions
+(``moving_regions``) that are then tested like the candidates' regions.
 
 State is explicit (filterpy style): ``tracks`` and ``prev_gray`` are plain attributes; ``reset()``
 forgets them.
@@ -47,10 +54,12 @@ from assistant.detect.escalator import (
     klt,
     midline_flow_residual,
     motion_test,
+    moving_regions,
     propagate_region,
+    rise_test,
     slope_class,
     static_corners,
-    static_residual_px,
+    static_prediction,
     step_motion,
     steps_region,
     travel_direction,
@@ -118,7 +127,8 @@ class RegionTrack:
     track_id: int
     region: Box
     last_seen_ns: int
-    rates: deque = field(default_factory=deque)  # (timestamp_ns, rate_px_s, flow_px_s)
+    # (timestamp_ns, rate_px_s, flow_px_s, rise_mps)
+    rates: deque = field(default_factory=deque)
     labels: Counter = field(default_factory=Counter)
     # (timestamp_ns, incline slope of the surface, its class "up" / "down" / None)
     slopes: deque = field(default_factory=deque)
@@ -185,6 +195,9 @@ class EscalatorTracker:
         self.bg_pts: np.ndarray | None = None
         self.last_ego = "none"
         self.last_t: np.ndarray | None = None  # last rigid translation of the walker, m/frame
+        # regions proposed this frame by corners moving against the walker's motion
+        self.proposals: list[Box] = []
+        self._frame = 0  # frame pairs seen (proposals without a flight every proposal_every)
         self._next_id = 0
 
     # ------------------------------------------------------------------ one frame
@@ -238,6 +251,9 @@ class EscalatorTracker:
         gyro = _mean_rate(gyro_radps)
         # 1. measure every live region between the previous frame and this one
         tested: set[int] = set()
+        self.proposals = []
+        have_depth = (depth_m is not None and gravity_cam is not None and K is not None
+                      and depth_m.shape == gray.shape)
         if self.prev_gray is not None and self.prev_gray.shape == gray.shape and dt > 0:
             # Only flights are tested (and can be escalators): regions whose surface is inclined
             # like a flight (depth + gravity), or else that the classifier calls up / down; at
@@ -245,11 +261,19 @@ class EscalatorTracker:
             flights = [t for t in self.tracks if self._flight_of(t) is not None]
             flights.sort(key=lambda t: -self._support(t))
             flights = flights[:th.max_regions]
-            if flights:
-                motion = self._walker_motion(gray, flights, K, gyro, dt)
+            # With depth, the walker's motion is also measured on frames without a flight to
+            # test: corners that move against it propose regions (th.motion_proposals).
+            self._frame += 1
+            propose = (th.motion_proposals and have_depth and self.prev_depth is not None
+                       and len(flights) < th.max_regions
+                       and (bool(flights) or self._frame % th.proposal_every == 0))
+            if flights or propose:
+                motion = self._walker_motion(gray, flights, K, gyro, dt, roll_rad, propose)
                 for tr in flights:
                     fm = step_motion(self.prev_gray, gray, tr.region, motion, th,
-                                     roll_rad=roll_rad, K=K, depth_prev=self.prev_depth)
+                                     roll_rad=roll_rad, K=K, depth_prev=self.prev_depth,
+                                     depth_cur=depth_m if have_depth else None,
+                                     gravity_cam=gravity_cam if have_depth else None)
                     flow = (midline_flow_residual(self.prev_gray, gray, tr.region, motion, K,
                                                   self.prev_depth, roll_rad)
                             if th.use_flow else float("nan"))
@@ -259,7 +283,8 @@ class EscalatorTracker:
                     rigid_needed = self.prev_depth is not None and K is not None
                     if math.isfinite(fm.displacement_px) and (motion.rigid
                                                               or not rigid_needed):
-                        tr.rates.append((ts, fm.displacement_px / dt / s, flow / dt / s))
+                        tr.rates.append((ts, fm.displacement_px / dt / s, flow / dt / s,
+                                         fm.rise_m / dt))
                     if th.propagate_regions:
                         tr.region = propagate_region(tr.region, motion, w, h, K,
                                                      self.prev_depth)
@@ -296,14 +321,34 @@ class EscalatorTracker:
             tr.bbox = tuple(int(x) for x in c.bbox_px)  # type: ignore[assignment]
             if c.label is not None:
                 tr.labels[c.label] += 1
-            if depth_m is not None and gravity_cam is not None and K is not None \
-                    and depth_m.shape == gray.shape:
+            if have_depth:
                 self._measure_surface(tr, depth_m, K, gravity_cam, ts)
             cand_of_track[tr.track_id] = c
+        # Regions proposed by moving corners: a region without a candidate this frame nearby
+        # moves there and is seen again; else a new region starts.
+        proposed: set[int] = set()
+        for r in self.proposals:
+            cu, cv = (r[0] + r[2]) / 2.0, (r[1] + r[3]) / 2.0
+            near = [t for t in self.tracks if t.track_id not in cand_of_track
+                    and t.track_id not in proposed
+                    and math.hypot(cu - t.center[0], cv - t.center[1]) <= th.match_px * s]
+            if any(math.hypot(cu - t.center[0], cv - t.center[1]) <= th.match_px * s
+                   for t in self.tracks if t.track_id in cand_of_track):
+                continue  # a candidate's region is already there
+            if near:
+                tr = min(near, key=lambda t: math.hypot(cu - t.center[0], cv - t.center[1]))
+                if tr.track_id not in tested:
+                    tr.region = r
+            else:
+                tr = RegionTrack(self._next_id, r, ts)
+                self._next_id += 1
+                self.tracks.append(tr)
+            tr.last_seen_ns = ts
+            proposed.add(tr.track_id)
+            if have_depth and tr.track_id not in tested:
+                self._measure_surface(tr, depth_m, K, gravity_cam, ts)
         # A tested flight not detected this frame, moved with the walker's motion, stays
         # alive while its surface is still inclined like a flight.
-        have_depth = (depth_m is not None and gravity_cam is not None and K is not None
-                      and depth_m.shape == gray.shape)
         if th.propagate_regions and have_depth:
             for tr in self.tracks:
                 if tr.track_id in tested and tr.track_id not in cand_of_track:
@@ -327,10 +372,13 @@ class EscalatorTracker:
         return [self._state(t, cand_of_track.get(t.track_id)) for t in self.tracks]
 
     def _walker_motion(self, gray: np.ndarray, flights: list[RegionTrack],
-                       K: np.ndarray | None, gyro: np.ndarray | None, dt: float):
+                       K: np.ndarray | None, gyro: np.ndarray | None, dt: float,
+                       roll_rad: float = 0.0, propose: bool = False):
         """Track the static corners (outside the flights' corridors) from the previous frame
         into ``gray`` and fit the walker's motion to them; keeps the tracked corners for the
-        next frame and re-detects them when fewer than half are left."""
+        next frame and re-detects them when fewer than half are left. With ``propose``, the
+        corners that move against that motion propose regions (``self.proposals``,
+        :func:`~assistant.detect.escalator.moving_regions`)."""
         th = self.th
         prev = self.prev_gray
         assert prev is not None
@@ -362,8 +410,13 @@ class EscalatorTracker:
         if motion.rigid or motion.kind == "affine":
             # corners that do not follow the walker's motion (on moving steps, or mis-tracked)
             # are not static: drop them from the set carried to the next frame
-            err = static_residual_px(bg[ok], b1[ok], motion, K, self.prev_depth)
+            pred = static_prediction(bg[ok], motion, K, self.prev_depth)
+            err = np.linalg.norm(pred - b1[ok], axis=1)
             keep[np.flatnonzero(ok)[err > 3.0 * th.ego_reproj_px * s]] = False
+            if propose and motion.rigid:
+                self.proposals = moving_regions(
+                    bg[ok], b1[ok], pred, th, w, h, roll_rad=roll_rad, depth_prev=self.prev_depth,
+                    max_regions=th.max_regions - len(flights))
         self.bg_pts = b1[keep].astype(np.float32)
         self.last_ego = motion.kind
         return motion
@@ -451,6 +504,14 @@ class EscalatorTracker:
             moving = (flight is not None and mt.n >= th.min_window_frames
                       and abs(mean) > th.motion_threshold_px_s and abs(mt.t) >= th.min_t
                       and frac >= th.sign_consistency and flow_ok)
+        rise = rise_test(np.array([x[3] for x in t.rates]))
+        if moving and th.rise_check and rise.n >= th.min_window_frames \
+                and abs(rise.t) >= th.rise_min_t and abs(rise.rate_px_s) >= th.rise_min_mps:
+            # the steps rise (or sink) in the gravity frame: an up (down) escalator whichever
+            # end it is seen from; a flight class that says otherwise is not trusted
+            d = travel_direction(mean, flight)[1]
+            if d is not None and d != ("up" if rise.rate_px_s > 0 else "down"):
+                moving = False
         if moving and not t.moving:
             t.flight_moving = flight
         elif not moving:

@@ -424,3 +424,119 @@ def test_tracker_keeps_a_tested_region_without_candidates_while_it_is_a_flight()
             assert st and st[0].moving and st[0].direction == "up"
         else:
             assert not st  # forgotten keep_s after the last candidate
+
+
+# ---- session 4: motion proposals, static prediction, the steps' rise
+
+
+def test_static_prediction_matches_the_residual_and_the_image_motion() -> None:
+    from assistant.detect.escalator import WalkerMotion, static_prediction, static_residual_px
+
+    pts = np.array([[100.0, 120.0], [300.0, 250.0]])
+    M = np.array([[1.0, 0.0, 3.0], [0.0, 1.0, -2.0]])
+    pred = static_prediction(pts, WalkerMotion("affine", M=M))
+    np.testing.assert_allclose(pred, pts + [3.0, -2.0])
+    np.testing.assert_allclose(static_residual_px(pts, pred + [0.0, 1.5],
+                                                  WalkerMotion("affine", M=M)), [1.5, 1.5])
+    # rigid: a point at depth 4 m, the walker steps 0.1 m forward -> it moves away from the
+    # principal point; no depth -> NaN
+    depth = np.full((H, W), 4.0, np.float32)
+    depth[:, :50] = np.nan
+    rig = WalkerMotion("pnp", rvec=np.zeros((3, 1)), tvec=np.array([[0.0], [0.0], [-0.1]]))
+    p = static_prediction(np.array([[420.0, 200.0], [10.0, 10.0]]), rig, CAM.K, depth)
+    assert p[0, 0] == pytest.approx(320.0 + 100.0 * 4.0 / 3.9, abs=1e-6)
+    assert np.isnan(p[1]).all()
+
+
+def test_moving_regions_finds_a_cluster_of_corners_moving_against_the_static_scene() -> None:
+    from assistant.detect.escalator import moving_regions
+
+    rng = np.random.default_rng(3)
+    static = np.column_stack([rng.uniform(0, W, 80), rng.uniform(0, H, 80)])
+    steps = np.column_stack([rng.uniform(300, 340, 6), rng.uniform(150, 170, 6)])
+    p0 = np.vstack([static, steps])
+    pred = p0 + rng.normal(0, 0.05, p0.shape)  # the walker's motion removed
+    p1 = pred.copy()
+    p1[80:, 1] -= 1.5  # the steps rise 1.5 px in the image: moving away
+    depth = np.full((H, W), 4.0, np.float32)
+    got = moving_regions(p0, p1, pred, TH, W, H, depth_prev=depth)
+    assert len(got) == 1
+    u0, v0, u1, v1 = got[0]
+    assert u0 <= 300 and u1 >= 340 and v0 <= 160 <= v1
+    # too few moving corners, or corners on a depth edge, are no proposal
+    few = p1.copy()
+    few[82:, 1] = pred[82:, 1]
+    assert moving_regions(p0, few, pred, TH, W, H, depth_prev=depth) == []
+    edge = depth.copy()
+    edge[140:180, 290:350] = rng.uniform(3.0, 6.0, (40, 60))
+    assert moving_regions(p0, p1, pred, TH, W, H, depth_prev=edge) == []
+    # one cluster each way when half the steps move the other way (two regions at most)
+    mixed = p1.copy()
+    mixed[83:, 1] += 3.0
+    assert len(moving_regions(p0, mixed, pred, TH, W, H, depth_prev=depth)) == 2
+    # a residual that is small next to the parallax it corrects (a near point) does not move
+    far = pred.copy()
+    far[80:] = p0[80:] + [0.0, 20.0]
+    assert moving_regions(p0, far + [0.0, -1.5] * (np.arange(len(p0)) >= 80)[:, None], far,
+                          TH, W, H, depth_prev=depth) == []
+
+
+def test_step_rise_measures_the_steps_rise_in_the_gravity_frame() -> None:
+    from assistant.detect.escalator import WalkerMotion, step_rise
+
+    # camera looking horizontally (gravity = +y), static walker; the steps rise 5 cm
+    pts = np.array([[300.0 + 10 * i, 250.0 + 3 * i] for i in range(8)])
+    d0 = np.full((H, W), 4.0, np.float32)
+    rest = WalkerMotion("pnp", rvec=np.zeros((3, 1)), tvec=np.zeros((3, 1)))
+    X = np.column_stack([(pts[:, 0] - CAM.cx) / CAM.fx * 4.0, (pts[:, 1] - CAM.cy) / CAM.fy * 4.0,
+                         np.full(8, 4.0)])
+    X1 = X - [0.0, 0.05, 0.0]  # 5 cm up (camera y points down)
+    p1 = np.column_stack([CAM.fx * X1[:, 0] / X1[:, 2] + CAM.cx,
+                          CAM.fy * X1[:, 1] / X1[:, 2] + CAM.cy])
+    rise, n = step_rise(pts, p1, rest, CAM.K, d0, d0, np.array([0.0, 9.81, 0.0]))
+    assert n == 8 and rise == pytest.approx(0.05, abs=0.01)
+    # fixed steps: no rise; without a rigid motion: undetermined
+    assert abs(step_rise(pts, pts, rest, CAM.K, d0, d0, np.array([0.0, 1.0, 0.0]))[0]) < 1e-9
+    assert math.isnan(step_rise(pts, pts, WalkerMotion("none"), CAM.K, d0, d0,
+                                np.array([0.0, 1.0, 0.0]))[0])
+
+
+def test_tracker_withdraws_a_direction_the_steps_rise_contradicts() -> None:
+    from collections import deque
+
+    from assistant.track.escalator_tracker import RegionTrack
+
+    def state(rise_mps: float, check: bool):
+        th = dataclasses.replace(TH, rise_check=check)
+        tr = EscalatorTracker(th, CAM)
+        t = RegionTrack(0, (250, 150, 400, 200), 0)
+        rng = np.random.default_rng(0)
+        # steps rising in the image (moving away) on a region inclined like a down flight
+        t.rates = deque((k, -12.0 + rng.normal(0, 1.0), float("nan"),
+                         rise_mps + rng.normal(0, 0.05)) for k in range(10))
+        t.slopes = deque((k, -0.6, "down") for k in range(10))
+        return tr._state(t, None)
+
+    assert state(-0.3, True).moving and state(-0.3, True).direction == "down"  # sinking: agrees
+    assert not state(0.3, True).moving  # rising steps are no down escalator
+    assert state(0.3, False).moving  # the check off: the flight class alone decides
+    assert state(0.0, True).moving  # level steps: no evidence either way
+
+
+def test_tracker_motion_proposals_start_a_region_on_moving_steps() -> None:
+    # a static textured scene at 4 m with a band of stripes scrolling up the image, no candidate
+    th = dataclasses.replace(TH, motion_proposals=True, proposal_every=1)
+    tr = EscalatorTracker(th, CAM)
+    base = (_texture(1, H, W) * 0.8).astype(np.uint8)
+    band = _texture(2, 400, 80)
+    depth = np.full((H, W), 4.0, np.float32)
+    grav = np.array([0.0, 1.0, 0.0])
+    seen = []
+    for k in range(6):
+        img = base.copy()
+        img[150:230, 280:360] = np.roll(band, -2 * k, axis=0)[:80].astype(np.uint8)
+        tr.update(img, [], 1_000_000_000 + k * 66_666_667, np.zeros(3), depth_m=depth,
+                  gravity_cam=grav)
+        seen += tr.proposals
+    assert seen, "no region proposed on the moving band"
+    assert all(r[0] < 360 and r[2] > 280 and r[1] < 230 and r[3] > 150 for r in seen)

@@ -76,7 +76,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from assistant.settings import StairModelThresholds
-from assistant.track.line_map import LineTrack, width_ends
+from assistant.track.line_map import LineTrack
 from assistant.types import (
     LineSegment3D,
     StairCandidate,
@@ -367,10 +367,22 @@ def _flight_width(flight: list[_Edge], support: int) -> float:
     if support <= 0:
         unclipped = [e.length for e in flight if not any(e.track.clipped)]
         return float(np.median(unclipped if unclipped else [e.length for e in flight]))
-    d = flight[0].d_h
-    ends = [width_ends(e.track) for e in flight]
-    lo = sorted(min(float(a[:2] @ d), float(b[:2] @ d)) for a, b in ends)
-    hi = sorted((max(float(a[:2] @ d), float(b[:2] @ d)) for a, b in ends), reverse=True)
+    dx, dy = float(flight[0].d_h[0]), float(flight[0].d_h[1])
+    lo, hi = [], []
+    for e in flight:
+        # each track's width ends (line_map.width_ends): its ends moved inwards along it by
+        # width_trim_m, projected onto d (plain floats: this runs for every flight, every frame)
+        a = float(e.p0[0]) * dx + float(e.p0[1]) * dy
+        b = float(e.p1[0]) * dx + float(e.p1[1]) * dy
+        t0, t1 = e.track.width_trim_m
+        if (t0 or t1) and e.length > 1e-9:
+            ud = (b - a) / e.length
+            half = 0.5 * e.length
+            a, b = a + min(t0, half) * ud, b - min(t1, half) * ud
+        lo.append(min(a, b))
+        hi.append(max(a, b))
+    lo.sort()
+    hi.sort(reverse=True)
     k = min(support, len(flight)) - 1
     return float(hi[k] - lo[k])
 

@@ -155,6 +155,9 @@ class EdgeThresholds:
                                    "depth noise grows with Z^2)")
     support_min_rays: int = _c(20, lo=1, hi=100000, doc="fewest rays through a tread plane to "
                                "judge it (in one bin along the edge)")
+    support_continue_m: float = _c(0.15, lo=0.01, hi=2.0, doc="the riser's plane is tested "
+                                   "this far beyond the highest riser: a surface there (a wall, "
+                                   "a shelf front) means no step (m)")
     support_bin_m: float = _c(0.3, lo=0.05, hi=10.0, doc="the tread is judged in bins about "
                               "this long along the edge; the edge keeps its longest stretch "
                               "of bins not seen empty")

@@ -2,7 +2,8 @@
 
 Times :func:`assistant.detect.edges.detect_edges` (the function the pipeline calls) on
 simulated OAK-D frames (oakd-helmet rig, 640x400, stereo noise model) of an approaching
-staircase (up and down), a descent and a corridor, with the disparity image as the pipeline
+staircase (up and down), a descent, a corridor and a bookcase (many shelf edges for the
+tread test of ``step_support``, part of "extract"), with the disparity image as the pipeline
 passes it. Stages as timed inside ``detect_edges``: normals, orientation (δ, eq. 1), costs
 (C1/C2, eqs. 2-4), extract (Otsu, regions, RDP, fits, 3D) and drops (drop edges, beyond the
 paper); each as wall time and as CPU time of the calling thread (``EdgeResult.cpu_ms``).
@@ -40,7 +41,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 PAPER_MS = {"normals": 40.0, "orientation": 5.0, "costs": 5.5, "extract": 20.0}
-FRAMES = (("approach-up", 100), ("approach-down", 100), ("descend", 104), ("corridor", 60))
+FRAMES = (("approach-up", 100), ("approach-down", 100), ("descend", 104), ("corridor", 60),
+          ("shelving", 92))
 STAGES = ("normals", "orientation", "costs", "extract", "drops", "total")
 
 # The worker: builds the same frames with the tree on its sys.path, then runs one call of

@@ -31,9 +31,21 @@ depth t at which it would see the tread; its measured depth Z gives the *excess*
 
 A plane with at least ``support_min_rays`` rays whose median excess is more than
 ``support_excess_m + support_excess_rel Z^2`` (Z: the rays' median depth; stereo depth noise
-grows with Z^2) is *empty*. An edge is contradicted when every tread plane it may have is seen
-and empty; an edge with any plane unseen (outside the image, no valid depth, too few rays) or
-not empty is kept: the test removes edges only on evidence that the space in front is empty.
+grows with Z^2) is *empty*. The tread in front is missing when every tread plane it may lie in
+is seen and empty; a plane unseen (outside the image, no valid depth, too few rays) or not
+empty is no evidence against it.
+
+Second, a riser ends: a step's riser is at most ``support_riser_max_m`` high, so its own
+vertical plane beyond that (above the foot of a riser, below a nosing, over
+``support_continue_m``) is open air, and the rays through it go on to the tread behind or the
+floor (large positive excess). On a wall, a shelf front or a hedge the same rectangle lies on
+the surface itself: its median excess is within the allowance either way (*the riser goes
+on*).
+
+Both tests are made in bins of ``support_bin_m`` along the edge. A bin where the tread in front
+is missing or the riser goes on is not part of a step; the edge keeps its longest run of
+other bins (:func:`trim_to_support`), and is dropped when there is none. The tests remove edges
+only on evidence of that kind; an edge whose planes are unseen is kept.
 
 All functions are stateless.
 """
@@ -51,20 +63,22 @@ from assistant.types import CameraModel, LineSegment3D
 
 @dataclass(frozen=True)
 class TreadSupport:
-    """The tread planes tested in front of one edge (:func:`front_tread_support`), in bins
-    along the edge.
+    """The planes tested at one edge (:func:`front_tread_support`), in bins along the edge.
 
     Attributes
     ----------
     bin_edges_m : ndarray, shape (B + 1,)
         Bin limits along the edge's horizontal direction, metres from its midpoint.
     heights_m : ndarray, shape (P,)
-        The tread heights tested, relative to the edge (negative = below).
+        The tread heights tested in front of the edge, relative to it (negative = below).
     n_rays : ndarray, shape (P, B), int
-        Rays with a valid depth through plane p inside bin b.
+        Rays with a valid depth through tread plane p inside bin b.
     median_excess_m, median_depth_m : ndarray, shape (P, B), float
         Their median excess (measured minus predicted depth) and median depth; NaN without
         rays.
+    riser_n_rays, riser_median_excess_m, riser_median_depth_m : ndarray, shape (B,)
+        The same for the riser's own vertical plane beyond the highest riser (above a concave
+        edge, below a convex one).
     """
 
     bin_edges_m: np.ndarray
@@ -72,27 +86,50 @@ class TreadSupport:
     n_rays: np.ndarray
     median_excess_m: np.ndarray
     median_depth_m: np.ndarray
+    riser_n_rays: np.ndarray
+    riser_median_excess_m: np.ndarray
+    riser_median_depth_m: np.ndarray
 
-    def empty_bins(self, th: EdgeThresholds) -> np.ndarray:
+    @staticmethod
+    def _allowance(z: np.ndarray, th: EdgeThresholds) -> np.ndarray:
+        z = np.nan_to_num(z, nan=0.0)
+        return th.support_excess_m + th.support_excess_rel * z * z
+
+    def front_empty(self, th: EdgeThresholds) -> np.ndarray:
         """(B,) bool: in bin b every tread plane is seen (``support_min_rays``) and empty (its
         median excess above ``support_excess_m + support_excess_rel Z^2``)."""
         if self.n_rays.size == 0:
             return np.zeros(len(self.bin_edges_m) - 1, dtype=bool)
-        z = np.nan_to_num(self.median_depth_m, nan=0.0)
-        allow = th.support_excess_m + th.support_excess_rel * z * z
+        allow = self._allowance(self.median_depth_m, th)
         with np.errstate(invalid="ignore"):
             empty = (self.n_rays >= th.support_min_rays) & (self.median_excess_m > allow)
         return np.all(empty, axis=0)
 
+    def riser_continues(self, th: EdgeThresholds) -> np.ndarray:
+        """(B,) bool: the riser's vertical plane beyond the highest riser is seen and a surface
+        is on it (median excess within the allowance either way)."""
+        allow = self._allowance(self.riser_median_depth_m, th)
+        with np.errstate(invalid="ignore"):
+            return ((self.riser_n_rays >= th.support_min_rays)
+                    & (np.abs(self.riser_median_excess_m) <= allow))
+
+    def contradicted_bins(self, th: EdgeThresholds) -> np.ndarray:
+        """(B,) bool: not a step edge in bin b (the tread in front is empty, or the riser goes
+        on past any riser height)."""
+        out = self.front_empty(th)
+        if self.riser_n_rays.size:
+            out = out | self.riser_continues(th)
+        return out
+
     def contradicted(self, th: EdgeThresholds) -> bool:
-        """No tread anywhere along the edge: every bin is empty."""
-        e = self.empty_bins(th)
+        """Not a step edge anywhere along the edge."""
+        e = self.contradicted_bins(th)
         return bool(e.size) and bool(np.all(e))
 
     def kept_span(self, th: EdgeThresholds) -> tuple[float, float] | None:
-        """(from, to) metres from the midpoint: the longest run of bins that are not empty
-        (a tread seen, or not enough seen to tell); None when every bin is empty."""
-        e = self.empty_bins(th)
+        """(from, to) metres from the midpoint: the longest run of bins not contradicted (a
+        step seen, or not enough seen to tell); None when every bin is contradicted."""
+        e = self.contradicted_bins(th)
         best: tuple[int, int] | None = None
         i = 0
         while i < len(e):
@@ -112,19 +149,22 @@ class TreadSupport:
 
 @numba.njit(cache=True, nogil=True)
 def _plane_rays(depth: np.ndarray, stride: int, fx: float, fy: float, cx: float, cy: float,
-                centre: np.ndarray, axes: np.ndarray, s_half: float, o_lo: float, o_hi: float,
-                height: float, u0: int, u1: int, v0: int, v1: int
+                centre: np.ndarray, axes: np.ndarray, s_half: float, axis: int, value: float,
+                lo: float, hi: float, u0: int, u1: int, v0: int, v1: int
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Excess, depth and position along the edge of the rays of pixels u0..u1 (every
-    ``stride``-th column) x v0..v1 that meet the rectangle ``|c_0| <= s_half``,
-    ``o_lo <= c_1 <= o_hi``, ``c_2 = height`` of the frame ``X = centre + sum_k c_k axes[k]``
-    (camera frame, metres; ``axes`` rows orthonormal).
+    ``stride``-th column) x v0..v1 that meet a rectangle of the frame
+    ``X = centre + sum_k c_k axes[k]`` (camera frame, metres; ``axes`` rows orthonormal):
+    ``c_axis = value`` (``axis`` 2: a horizontal plane at that height; 1: a vertical plane
+    along the edge at that offset), ``lo <= c_other <= hi`` for the other of c_1, c_2, and
+    ``|c_0| <= s_half``.
 
     Returns (excess, depth, along), (N,) float64: ``Z - t`` with t the ray's depth at the
     rectangle and Z the measured depth; Z; and ``c_0`` where the ray meets the rectangle, for
     the N rays with a finite depth.
     """
     h, w = depth.shape
+    other = 3 - axis
     c0 = np.empty(3)
     for k in range(3):
         c0[k] = centre[0] * axes[k, 0] + centre[1] * axes[k, 1] + centre[2] * axes[k, 2]
@@ -144,15 +184,15 @@ def _plane_rays(depth: np.ndarray, stride: int, fx: float, fy: float, cx: float,
                 continue
             ry = (v - cy) / fy
             # coordinate k of the ray point at depth t: t * rd_k - c0[k]
-            rd2 = rx * axes[2, 0] + ry * axes[2, 1] + axes[2, 2]
-            if abs(rd2) < 1e-12:
+            rdn = rx * axes[axis, 0] + ry * axes[axis, 1] + axes[axis, 2]
+            if abs(rdn) < 1e-12:
                 continue
-            t = (height + c0[2]) / rd2
+            t = (value + c0[axis]) / rdn
             if t <= 0.0:
                 continue
             cs = t * (rx * axes[0, 0] + ry * axes[0, 1] + axes[0, 2]) - c0[0]
-            co = t * (rx * axes[1, 0] + ry * axes[1, 1] + axes[1, 2]) - c0[1]
-            if abs(cs) > s_half or co < o_lo or co > o_hi:
+            co = t * (rx * axes[other, 0] + ry * axes[other, 1] + axes[other, 2]) - c0[other]
+            if abs(cs) > s_half or co < lo or co > hi:
                 continue
             excess[m] = z - t
             zs[m] = z
@@ -230,11 +270,43 @@ def _bin_medians(along: np.ndarray, excess: np.ndarray, depth: np.ndarray, edges
     return counts, med_e, med_z
 
 
+def _rect_bins(depth: np.ndarray, camera: CameraModel, centre: np.ndarray, axes: np.ndarray,
+               s_half: float, axis: int, value: float, lo: float, hi: float,
+               edges: np.ndarray, stride: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per bin of ``edges`` along the edge: rays, median excess and median depth of one
+    rectangle (:func:`_plane_rays`); no rays when it is (partly) behind the camera or outside
+    the image."""
+    nb = len(edges) - 1
+    empty = (np.zeros(nb, dtype=np.int64), np.full(nb, np.nan), np.full(nb, np.nan))
+    pts = []
+    for a in (-s_half, s_half):
+        for b in (lo, hi):
+            c = [a, 0.0, 0.0]
+            c[axis] = value
+            c[3 - axis] = b
+            pts.append(c)
+    corners = np.array(pts) @ axes + centre
+    if np.any(corners[:, 2] <= 0.05):
+        return empty
+    u = camera.fx * corners[:, 0] / corners[:, 2] + camera.cx
+    v = camera.fy * corners[:, 1] / corners[:, 2] + camera.cy
+    u0, u1 = int(np.floor(u.min())), int(np.ceil(u.max()))
+    v0, v1 = int(np.floor(v.min())), int(np.ceil(v.max()))
+    h, w = depth.shape
+    if u1 < 0 or v1 < 0 or u0 >= w or v0 >= h:
+        return empty
+    ex, zs, along = _plane_rays(depth, max(1, int(stride)), float(camera.fx), float(camera.fy),
+                                float(camera.cx), float(camera.cy), centre, axes, s_half, axis,
+                                float(value), float(lo), float(hi), u0, u1, v0, v1)
+    return _bin_medians(along, ex, zs, edges)
+
+
 def front_tread_support(p0: np.ndarray, p1: np.ndarray, kind: str, depth_m: np.ndarray,
                         camera: CameraModel, g: np.ndarray, th: EdgeThresholds,
                         stride: int = 1) -> TreadSupport:
-    """The tread planes in front of one edge, with the excess of the rays through them, in
-    bins of about ``support_bin_m`` along the edge.
+    """The tread planes in front of one edge and its riser's plane beyond the highest riser,
+    with the excess of the rays through them, in bins of about ``support_bin_m`` along the
+    edge.
 
     Parameters
     ----------
@@ -261,32 +333,27 @@ def front_tread_support(p0: np.ndarray, p1: np.ndarray, kind: str, depth_m: np.n
     fr = edge_frame(p0, p1, g)
     if fr is None:
         e = np.zeros((len(heights), 0))
-        return TreadSupport(np.zeros(1), heights, e.astype(np.int64), e, e)
+        r = np.zeros(0)
+        return TreadSupport(np.zeros(1), heights, e.astype(np.int64), e, e,
+                            r.astype(np.int64), r, r)
     centre, axes, s_half = fr
     n_bins = max(1, int(2.0 * s_half / th.support_bin_m))
     edges = np.linspace(-s_half, s_half, n_bins + 1)
     o_lo, o_hi = -float(th.support_tread_m), -float(th.support_near_m)
     depth = np.ascontiguousarray(depth_m, dtype=np.float32)
-    h, w = depth.shape
     n_rays = np.zeros((len(heights), n_bins), dtype=np.int64)
     med_e = np.full((len(heights), n_bins), np.nan)
     med_z = np.full((len(heights), n_bins), np.nan)
     for i, hh in enumerate(heights):
-        corners = (np.array([[a, b, hh] for a in (-s_half, s_half) for b in (o_lo, o_hi)])
-                   @ axes + centre)
-        if np.any(corners[:, 2] <= 0.05):
-            continue  # (partly) behind the camera: unseen
-        u = camera.fx * corners[:, 0] / corners[:, 2] + camera.cx
-        v = camera.fy * corners[:, 1] / corners[:, 2] + camera.cy
-        u0, u1 = int(np.floor(u.min())), int(np.ceil(u.max()))
-        v0, v1 = int(np.floor(v.min())), int(np.ceil(v.max()))
-        if u1 < 0 or v1 < 0 or u0 >= w or v0 >= h:
-            continue
-        ex, zs, along = _plane_rays(depth, max(1, int(stride)), float(camera.fx),
-                                    float(camera.fy), float(camera.cx), float(camera.cy),
-                                    centre, axes, s_half, o_lo, o_hi, float(hh), u0, u1, v0, v1)
-        n_rays[i], med_e[i], med_z[i] = _bin_medians(along, ex, zs, edges)
-    return TreadSupport(edges, heights, n_rays, med_e, med_z)
+        n_rays[i], med_e[i], med_z[i] = _rect_bins(depth, camera, centre, axes, s_half, 2,
+                                                   float(hh), o_lo, o_hi, edges, stride)
+    # the riser's own plane (offset 0) from the highest riser on, upwards (concave) or
+    # downwards (convex)
+    r0, r1 = th.support_riser_max_m, th.support_riser_max_m + th.support_continue_m
+    h_lo, h_hi = (r0, r1) if kind == "concave" else (-r1, -r0)
+    rn, re, rz = _rect_bins(depth, camera, centre, axes, s_half, 1, 0.0, h_lo, h_hi, edges,
+                            stride)
+    return TreadSupport(edges, heights, n_rays, med_e, med_z, rn, re, rz)
 
 
 def trim_to_support(seg: LineSegment3D, support: TreadSupport, th: EdgeThresholds,

@@ -63,8 +63,12 @@ def test_bookcase_fronts_are_not_step_edges(y0: float) -> None:
     assert len(old_front) >= 4
     assert {s.kind for s in old_front} == {"convex", "concave"}
     assert _on_shelf_front(new.segments, T, y0) == []
-    # the foot of the bookcase on the floor is a concave edge with the floor in front: kept
-    assert any(s.kind == "concave" and abs(float(s.height_m)) < 0.05 for s in new.segments)
+    # the foot of the bookcase has the floor in front, but its "riser" is the bookcase front,
+    # which goes on above any riser height: dropped too
+    def foot(segs) -> bool:  # noqa: ANN001
+        return any(s.kind == "concave" and abs(float(s.height_m)) < 0.05 for s in segs)
+
+    assert foot(old.segments) and not foot(new.segments)
     assert not step_chains(new.segments, g)[1]
 
 
@@ -99,7 +103,10 @@ def test_tread_planes_of_a_step_and_of_a_shelf() -> None:
     sup = front_tread_support(concave[0], concave[1], "concave", z, CAMERA, g, TH)
     assert sup.n_rays.min() >= TH.support_min_rays
     assert np.all(np.abs(sup.median_excess_m) < 0.01)
-    assert not sup.empty_bins(TH).any()
+    assert not sup.contradicted_bins(TH).any()
+    # above the riser (0.17 m) the riser's plane is open: the rays go on to the tread behind
+    assert sup.riser_n_rays.min() >= TH.support_min_rays
+    assert np.all(sup.riser_median_excess_m > 0.1) and not sup.riser_continues(TH).any()
     nosing = to_camera(edges[1][0], T)  # first nosing: the floor one riser (0.17 m) below
     sup = front_tread_support(nosing[0], nosing[1], "convex", z, CAMERA, g, TH)
     k = int(np.argmin(np.abs(sup.heights_m + 0.17)))
@@ -117,6 +124,25 @@ def test_tread_planes_of_a_step_and_of_a_shelf() -> None:
     high = nosing + (-g) * 2.5
     sup = front_tread_support(high[0], high[1], "convex", z, CAMERA, g, TH)
     assert not sup.contradicted(TH)
+
+
+def test_the_foot_of_a_wall_is_not_a_riser_foot() -> None:
+    """A wall's foot on the floor has the floor in front, like the foot of a riser; but the
+    wall goes on above any riser height (its plane is occupied 0.30-0.45 m up): dropped. The
+    foot of a real riser keeps (its plane is open above the step)."""
+    T = camera_pose(1.6, 30.0)
+    wall = [(2, 0.0, (-30.0, 30.0), (-30.0, 30.0)), (1, 3.0, (-2.0, 2.0), (0.0, 2.5))]
+    g = gravity_cam(T)
+    z = render(wall, T, noise_rel=0.002, seed=6)
+    foot = to_camera(np.array([[-1.0, 3.0, 0.0], [1.0, 3.0, 0.0]]), T)
+    sup = front_tread_support(foot[0], foot[1], "concave", z, CAMERA, g, TH)
+    assert not sup.front_empty(TH).any()  # the floor is in front ...
+    assert sup.riser_continues(TH).all()  # ... but the "riser" is a wall
+    assert sup.contradicted(TH)
+    res = detect_edges(z, g, CAMERA, TH, floor_height_m=1.6)
+    old = detect_edges(z, g, CAMERA, OFF, floor_height_m=1.6)
+    assert any(s.kind == "concave" for s in old.segments)
+    assert not any(s.kind == "concave" for s in res.segments)
 
 
 def test_a_segment_along_a_terrace_front_is_cut_to_the_flight() -> None:
@@ -138,7 +164,7 @@ def test_a_segment_along_a_terrace_front_is_cut_to_the_flight() -> None:
     p = to_camera(seg_w, T)
     seg = LineSegment3D(p0=p[0], p1=p[1], kind="convex", height_m=top)
     sup = front_tread_support(seg.p0, seg.p1, "convex", z, CAMERA, g, TH)
-    empty = sup.empty_bins(TH)
+    empty = sup.contradicted_bins(TH)
     assert empty.any() and not empty.all()
     cut = trim_to_support(seg, sup, TH, CAMERA, g)
     assert cut is not None
@@ -161,7 +187,7 @@ def test_plane_rays_equal_numpy() -> None:
     centre, axes, s_half = edge_frame(e[0], e[1], g)
     for height, stride in ((0.0, 1), (-0.12, 2)):
         got = _plane_rays(z, stride, CAMERA.fx, CAMERA.fy, CAMERA.cx, CAMERA.cy, centre, axes,
-                          s_half, -0.2, -0.08, height, 0, CAMERA.width, 0, CAMERA.height)
+                          s_half, 2, height, -0.2, -0.08, 0, CAMERA.width, 0, CAMERA.height)
         u, v = np.meshgrid(np.arange(0, CAMERA.width, stride), np.arange(CAMERA.height),
                            indexing="ij")
         r = np.stack([(u - CAMERA.cx) / CAMERA.fx, (v - CAMERA.cy) / CAMERA.fy,

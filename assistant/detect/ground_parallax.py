@@ -53,12 +53,15 @@ ground the walker stands on:
    (1) is searched, like the smoothed-step kind of :mod:`assistant.detect.drops`, for a row where
    the median height of the ``k`` samples above (far side) lies at least ``min_step_m`` below the
    median of the ``k`` samples below (near side), both sides flat (robust spread under
-   ``flat_max_m``), the near side within ``max_near_m`` of the ground plane, the difference the
+   ``flat_max_m``), the near side within ``max_near_m`` of the ground plane, neither side falling
+   away like a ramp (each side's own fall, summed, at most half the difference: a 6 deg ramp
+   seen at 4-5 m changes by 5-10 cm over ``k`` samples, as a step does), the difference the
    largest within ``k`` samples (non-maximum suppression). Candidates of adjacent bands within
    ``link_rows`` rows of each other are chained; a chain of at least ``min_bands`` bands is a
    drop edge, its image line fitted by least squares and its 3D end points the rays cut with the
    near side's plane (the ground plane moved by the near side's height). Its distance is the
-   horizontal distance from the point below the camera to the edge's line.
+   horizontal distance from the point below the camera to the edge's line; edges beyond
+   ``max_distance_m`` (5 m) are not reported.
 
 Everything is per frame and stateless; the detector reads no files.
 """
@@ -601,14 +604,17 @@ def parallax_heights(left: np.ndarray, right_aligned: np.ndarray, camera: Camera
 
 
 def _band_steps(prof: np.ndarray, k: int, min_step_m: float, flat_max_m: float,
-                max_near_m: float) -> list[tuple[int, float, float]]:
+                max_near_m: float, max_trend: float = 0.5) -> list[tuple[int, float, float]]:
     """Drop candidates in one band's height profile (samples top -> bottom).
 
     Returns (index of the first near-side sample, drop height, near-side height) for every
     sample i where the median of prof[i-k:i] (far side) exceeds that of prof[i:i+k] (near) by
     at least ``min_step_m``, both sides' spread (1.4826 MAD) is under ``flat_max_m``, the near
     side is within ``max_near_m`` of the ground plane, at least k - 1 samples of each side are
-    valid and the difference is the largest within ±k samples."""
+    valid, the sides do not themselves fall away like a ramp (the fall of each side from its
+    inner to its outer pair of samples -- the sample next to the edge, often a mixed patch,
+    left out -- summed over both sides is at most ``max_trend`` times the difference; needs
+    k >= 4) and the difference is the largest within ±k samples."""
     n = prof.size
     diff = np.full(n, -np.inf)
     near = np.full(n, np.nan)
@@ -624,6 +630,13 @@ def _band_steps(prof: np.ndarray, k: int, min_step_m: float, flat_max_m: float,
         sn = 1.4826 * float(np.median(np.abs(near_s - mn)))
         if sf > flat_max_m or sn > flat_max_m or abs(mn) > max_near_m:
             continue
+        if k >= 4:
+            with np.errstate(all="ignore"):
+                t_far = np.nanmedian(prof[i - k:i - k + 2]) - np.nanmedian(prof[i - 3:i - 1])
+                t_near = np.nanmedian(prof[i + 1:i + 3]) - np.nanmedian(prof[i + k - 2:i + k])
+            fall = max(float(np.nan_to_num(t_far)), 0.0) + max(float(np.nan_to_num(t_near)), 0.0)
+            if fall > max_trend * (mf - mn):
+                continue
         diff[i] = mf - mn
         near[i] = mn
     out = []
@@ -635,8 +648,9 @@ def _band_steps(prof: np.ndarray, k: int, min_step_m: float, flat_max_m: float,
 
 def parallax_drops(rows: np.ndarray, cols: np.ndarray, height_m: np.ndarray,
                    plane: GroundPlane, camera: CameraModel, *, k: int = 5,
-                   min_step_m: float = 0.05, flat_max_m: float = 0.05, max_near_m: float = 0.5,
-                   link_rows: float = 16.0, min_bands: int = 4) -> list[ParallaxDrop]:
+                   min_step_m: float = 0.05, flat_max_m: float = 0.05, max_near_m: float = 0.12,
+                   link_rows: float = 16.0, min_bands: int = 4,
+                   max_distance_m: float = 5.0) -> list[ParallaxDrop]:
     """Drop edges in a grid of heights below the ground (see the module docstring, step 4).
 
     Parameters
@@ -652,11 +666,18 @@ def parallax_drops(rows: np.ndarray, cols: np.ndarray, height_m: np.ndarray,
     flat_max_m : float
         Largest robust spread of the heights on either side (m).
     max_near_m : float
-        The near side lies within this of the ground plane (m).
+        The near side lies within this of the ground plane (m): the edge of the surface the
+        walker stands on (the first step down), not a crease further along a ramp or the later
+        nosings of a flight (those the depth-based detector of :mod:`assistant.detect.drops`
+        reports).
     link_rows : float
         Candidates of adjacent bands at most this many rows apart are chained (px).
     min_bands : int
         Bands a drop edge spans at least.
+    max_distance_m : float
+        Working range: edges farther than this (m, horizontal) are not reported. The height
+        noise of (1) grows as h / d_g, i.e. with the distance, and at 5-9 m a 0.2-0.3 px
+        matching error on a textured floor already reads as a 5-10 cm step.
 
     Returns
     -------
@@ -708,13 +729,29 @@ def parallax_drops(rows: np.ndarray, cols: np.ndarray, height_m: np.ndarray,
             t = (hgt + near_h) / den if den > 1e-6 else math.nan
             pts.append(r * t)
         drop_h = float(np.median(c[:, 2]))
+        dist = _ground_distance(pts[0], pts[1], n_vec)
+        if not dist <= max_distance_m:
+            continue
         seg = LineSegment3D(p0=pts[0], p1=pts[1], kind="drop", frame="camera",
                             support=len(ch), residual=float(np.std(uv[:, 1] - (m * uv[:, 0] + b))),
                             height_m=-near_h, uv0=uv0, uv1=uv1, drop_height_m=drop_h)
-        out.append(ParallaxDrop(uv0, uv1, uv, drop_h, near_h,
-                                _ground_distance(pts[0], pts[1], n_vec), seg))
+        out.append(ParallaxDrop(uv0, uv1, uv, drop_h, near_h, dist, seg))
     out.sort(key=lambda q: -0.5 * (q.uv0[1] + q.uv1[1]))
     return out
+
+
+def local_contrast_normalise(img: np.ndarray, sigma_px: float, eps: float = 2.0) -> np.ndarray:
+    """``(I - G*I) / sqrt(G*(I - G*I)^2 + eps^2)`` with G a Gaussian of ``sigma_px``: every
+    pixel's texture gets about unit contrast, so that in a patch straddling a bright, contrasty
+    surface and a dark, flat one (pavement and road) the NCC is not decided by the contrasty
+    part alone, which would move the measured edge toward the other side (Pinto, Cox & DiCarlo,
+    "Why is real-world visual object recognition hard?", PLoS Comput. Biol. 2008, the local
+    normalisation stage; float32 out)."""
+    f = np.asarray(img, np.float32)
+    m = cv2.GaussianBlur(f, (0, 0), sigma_px)
+    d = f - m
+    v = cv2.GaussianBlur(d * d, (0, 0), sigma_px)
+    return (d / np.sqrt(v + np.float32(eps * eps))).astype(np.float32)
 
 
 def _ground_distance(p0: np.ndarray, p1: np.ndarray, n: np.ndarray) -> float:
@@ -732,7 +769,8 @@ def _ground_distance(p0: np.ndarray, p1: np.ndarray, n: np.ndarray) -> float:
 
 def detect_parallax_drops(left: np.ndarray, right: np.ndarray, camera: CameraModel,
                           alignment: PairAlignment, prior: GroundPlane,
-                          blur_sigma_px: float = 1.0, **drop_kw: float) -> ParallaxResult:
+                          blur_sigma_px: float = 1.0, lcn_sigma_px: float = 4.0,
+                          **drop_kw: float) -> ParallaxResult:
     """Drop edges of one stereo pair by ground-plane parallax (steps 2-4 of the module
     docstring).
 
@@ -749,6 +787,9 @@ def detect_parallax_drops(left: np.ndarray, right: np.ndarray, camera: CameraMod
         Starting ground plane (:func:`mount_plane` of the rig's nominal mount).
     blur_sigma_px : float
         Gaussian pre-filter of both images (px; 0 = none).
+    lcn_sigma_px : float
+        Scale of the local contrast normalisation of both images (px; 0 = none), see
+        :func:`local_contrast_normalise`.
     **drop_kw
         Passed to :func:`parallax_drops`.
 
@@ -766,10 +807,15 @@ def detect_parallax_drops(left: np.ndarray, right: np.ndarray, camera: CameraMod
     if blur_sigma_px > 0:
         lf = cv2.GaussianBlur(lf, (0, 0), blur_sigma_px)
         ra = cv2.GaussianBlur(ra, (0, 0), blur_sigma_px)
+    if lcn_sigma_px > 0:
+        lf = local_contrast_normalise(lf, lcn_sigma_px)
+        ra = local_contrast_normalise(ra, lcn_sigma_px)
     left = lf
     plane = fit_ground_plane(left, ra, camera, alignment.disparity_sign, prior)
     if plane is None:
         return ParallaxResult(None, np.zeros(0), np.zeros(0), np.zeros((0, 0)), [])
-    rows, cols, hgt = parallax_heights(left, ra, camera, plane, alignment.disparity_sign)
+    # texture test on the images as matched: gray levels, or about unit contrast after the LCN
+    rows, cols, hgt = parallax_heights(left, ra, camera, plane, alignment.disparity_sign,
+                                       min_std=0.3 if lcn_sigma_px > 0 else 2.0)
     drops = parallax_drops(rows, cols, hgt, plane, camera, **drop_kw)  # type: ignore[arg-type]
     return ParallaxResult(plane, rows, cols, hgt, drops)

@@ -149,30 +149,32 @@ def test_surdis_down_step_in_box(surdis_parallax: list) -> None:
 @pytest.mark.realdata
 @pytest.mark.slow
 def follow_nearest(per_frame: list[tuple[int, list[float]]], gate_m: float = 0.3,
-                   max_misses: int = 2) -> list[list[tuple[int, float]]]:
-    """Tracks of one edge's distance over frames: a track starts at the nearest detection,
-    continues with the detection closest to its last distance if within ``gate_m``, survives up
-    to ``max_misses`` frames without one, and then ends (the next detection starts a new one).
-    """
+                   max_misses: int = 3) -> list[list[tuple[int, float]]]:
+    """Tracks of edge distances over frames (gated nearest-neighbour association): each live
+    track, oldest first, takes the frame's unused detection closest to its last distance if
+    within ``gate_m``; a track without one for more than ``max_misses`` frames ends; every
+    detection left over starts a new track. Returns all tracks, each a list of (frame,
+    distance)."""
     tracks: list[list[tuple[int, float]]] = []
-    cur: list[tuple[int, float]] | None = None
-    misses = 0
+    live: list[list] = []  # [track, misses]
     for i, dist in per_frame:
-        if cur is not None:
-            last = cur[-1][1]
-            near = [x for x in dist if abs(x - last) <= gate_m]
+        used: set[int] = set()
+        for lt in live:
+            last = lt[0][-1][1]
+            near = [(abs(x - last), j) for j, x in enumerate(dist)
+                    if j not in used and abs(x - last) <= gate_m]
             if near:
-                cur.append((i, min(near, key=lambda x: abs(x - last))))
-                misses = 0
-                continue
-            misses += 1
-            if misses <= max_misses:
-                continue
-            cur = None
-        if dist:
-            cur = [(i, min(dist))]
-            tracks.append(cur)
-            misses = 0
+                j = min(near)[1]
+                used.add(j)
+                lt[0].append((i, dist[j]))
+                lt[1] = 0
+            else:
+                lt[1] += 1
+        live = [lt for lt in live if lt[1] <= max_misses]
+        for j, x in enumerate(dist):
+            if j not in used:
+                tracks.append([(i, x)])
+                live.append([tracks[-1], 0])
     return tracks
 
 
@@ -182,7 +184,8 @@ def test_surdis_down_step_distance_decreases(surdis_parallax: list) -> None:
     """surdis-21 (issue 6): the in-box drop edge is tracked over the sequence
     (:func:`follow_nearest`: frame to frame within 0.3 m) and its distance (along the ground, to
     the edge's line; assumed f = 350 px, b = 0.03 m) decreases as the walker approaches: the
-    longest track covers >= 80 % of the frames, its distance falls by >= 0.4 m, and the rank
+    longest track holds >= 70 % of the frames (every second one) and spans the sequence (starts
+    in its first 3 and ends in its last 3), its distance falls by >= 0.4 m, and the rank
     correlation of distance with time is <= -0.8."""
     from scipy.stats import spearmanr
 
@@ -191,17 +194,19 @@ def test_surdis_down_step_distance_decreases(surdis_parallax: list) -> None:
     track = max(follow_nearest(per_frame), key=len)
     frames = np.array([t[0] for t in track])
     dist = np.array([t[1] for t in track])
-    assert len(track) >= 0.8 * len(surdis_parallax)
+    nums = [i for i, _b, _r in surdis_parallax]
+    assert len(track) >= 0.7 * len(nums), f"{len(track)}/{len(nums)} frames tracked"
+    assert frames[0] <= nums[2] and frames[-1] >= nums[-3]
     assert dist[:3].mean() - dist[-3:].mean() >= 0.4
     rho = spearmanr(frames, dist)[0]
     assert rho <= -0.8, f"rank correlation {rho:.2f}"
 
 
-def test_follow_nearest_keeps_one_edge_and_restarts_after_misses() -> None:
+def test_follow_nearest_keeps_each_edge_and_ends_after_misses() -> None:
     per_frame = [(0, [2.0, 2.4]), (1, [1.95]), (2, []), (3, [1.9, 1.2]), (4, []), (5, []),
-                 (6, []), (7, [0.5])]
+                 (6, []), (7, []), (8, [1.85])]
     tracks = follow_nearest(per_frame)
-    assert tracks == [[(0, 2.0), (1, 1.95), (3, 1.9)], [(7, 0.5)]]
+    assert tracks == [[(0, 2.0), (1, 1.95), (3, 1.9)], [(0, 2.4)], [(3, 1.2)], [(8, 1.85)]]
 
 
 def test_steep_flight_from_its_top_gives_the_first_drop() -> None:

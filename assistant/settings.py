@@ -287,6 +287,9 @@ class EscalatorThresholds:
                            doc="rows above a level region examined for the drop; tuned")
     drop_m: float = _c(0.4, lo=0.0, hi=10.0,
                        doc="the band beyond at least this much lower is a drop; tuned")
+    drop_descending: bool = _c(True, doc="the drop test also takes regions descending less "
+                               "steeply than a flight (level top steps and the first inclined "
+                               "ones beyond in one region; issue 5)")
     motion_proposals: bool = _c(False, doc="regions are also proposed where tracked corners "
                                 "move against the walker's motion (steps the Hough stage misses; "
                                 "off: no held-out gain, 23/40 either way, and one more fixed "
@@ -579,6 +582,9 @@ class SpeechThresholds:
                               doc="routine messages waiting longer than this are dropped")
     command_min_s: float = _c(0.15, lo=0.0, hi=5.0, doc="shortest utterance taken as a command")
     command_max_s: float = _c(2.0, lo=0.1, hi=10.0, doc="longest utterance taken as a command")
+    command_quiet_before_s: float = _c(0.45, lo=0.0, hi=0.49,
+                                       doc="quiet needed before a command's onset (at most the "
+                                           "segmenter's 0.5 s pre-roll)")
     command_vote_weight: float = _c(2.0, lo=0.0, hi=50.0,
                                     doc="template distance bonus of the decoder's word (fusion)")
     command_vote_min_confidence: float = _c(0.3, lo=0.0, hi=1.0,

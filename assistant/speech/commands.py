@@ -14,7 +14,13 @@ How an utterance becomes a command
    steady street noise and babble, so a command said over them still stands out.
 2. **Isolation**: a command is a short utterance said on its own. Segments shorter than
    ``command_min_s`` or longer than ``command_max_s`` (``SpeechThresholds``) are not commands --
-   this rejects running speech, which is what the user says most of the time.
+   this rejects running speech, which is what the user says most of the time. Nor is a segment
+   that starts less than ``command_quiet_before_s`` after the previous one ended (the
+   segmenter's pre-roll was not all quiet): in babble and street noise, running speech is cut
+   into word-sized pieces at its weak syllables, and such a piece is not a command said on its
+   own. Isolated-word recognition assumes pauses around the word (Rabiner & Juang 1993,
+   "Fundamentals of Speech Recognition", Sec. 4.2.5: endpoint detection of isolated words);
+   the rule asks for the pause before the word only, which costs no latency.
 3. **Recognition with a closed grammar** over the segment:
    - *vosk* (Kaldi) with the grammar ``[commands..., "[unk]"]`` when a vosk model is configured
      (``UserSettings.vosk_model_dir``) or found in the usual place (``~/.cache/vosk``,
@@ -142,6 +148,9 @@ class EnergySegmenter:
         Audio kept before the onset. Longer than ``pad_s``: in babble the detected onset is up to
         0.25 s late (a soft first consonant is below the floor), and the template matcher and
         the noise estimate both need the audio before it; it costs no latency.
+    start_quiet_s : float
+        Listening starts only after this long below the off level (after the 0.5 s warm-up):
+        an utterance already under way when listening starts is not opened mid-way.
     """
 
     frame_s = 0.01
@@ -151,7 +160,7 @@ class EnergySegmenter:
                  pre_s: float = 0.5,
                  max_s: float = 8.0, floor_bias_db: float = 1.5, abs_floor_db: float = 30.0,
                  smooth_s: float = 0.05, percentile: float = 40.0,
-                 preemphasis: float = 0.97) -> None:
+                 preemphasis: float = 0.97, start_quiet_s: float = 0.3) -> None:
         self.sr = int(sample_rate)
         self.n = int(round(self.sr * self.frame_s))
         self.on_db, self.off_db, self.hang = on_db, off_db, int(round(hang_s / self.frame_s))
@@ -178,6 +187,8 @@ class EnergySegmenter:
         # an utterance already under way when the floor is first known is not opened: it
         # started before listening did and cannot be judged (as a cut-off one at the end)
         self._await_quiet = True
+        self._quiet_run = 0
+        self.start_quiet = int(round(start_quiet_s / self.frame_s))
 
     def floor_db(self) -> float:
         if not self.win:
@@ -244,7 +255,10 @@ class EnergySegmenter:
         if not self._in:
             self.pre.append(fr)
             if self._await_quiet and len(self.win) >= self.warmup:
-                self._await_quiet = s_db > floor + self.off_db
+                # listening starts at a pause: `start_quiet` frames in a row below the off
+                # level (one quiet frame inside running speech is not a pause)
+                self._quiet_run = self._quiet_run + 1 if s_db <= floor + self.off_db else 0
+                self._await_quiet = self._quiet_run < self.start_quiet
             elif len(self.win) >= self.warmup and s_db > floor + self.on_db:
                 self._in = True
                 self._seg = list(self.pre)
@@ -552,6 +566,13 @@ class CommandRecognizer:
         if dur > self.th.command_max_s:
             self.rejections.append(Rejection(f"too long for a command ({dur:.2f} s)",
                                              start_s, end_s))
+            return None
+        quiet_s = pre_frames * EnergySegmenter.frame_s
+        if quiet_s < self.th.command_quiet_before_s:
+            # speech (or another utterance) ended only ``quiet_s`` before this onset: a piece
+            # of running speech, not a command said on its own (step 2 of the module doc)
+            self.rejections.append(Rejection(f"speech {quiet_s:.2f} s before: not said on its "
+                                             "own", start_s, end_s))
             return None
         t0 = time.perf_counter()
         # a microphone never delivers digital silence; files (and synthetic audio) may, and

@@ -21,6 +21,7 @@ from assistant.speech.commands import (
     CommandListener,
     CommandRecognizer,
     EnergySegmenter,
+    active_part,
     find_vosk_model,
     make_engine,
     read_wav_16k,
@@ -203,3 +204,42 @@ def test_segmenter_keeps_half_a_second_before_the_onset(clips) -> None:  # noqa:
     # reported with the segment
     assert len(segs) == 1 and segs[0][5] == 49
     assert abs(segs[0][0] + 0.49 - onset) < 0.1
+
+
+def _feed(rec: CommandRecognizer, x: np.ndarray) -> list:
+    got = []
+    for i in range(0, len(x), 1600):
+        got += rec.feed(x[i:i + 1600])
+    return got + rec.flush()
+
+
+def test_a_word_right_after_speech_is_not_a_command(clips) -> None:  # noqa: ANN001
+    """Isolation (module doc, step 2): the pre-roll before a command must be quiet."""
+    word = active_part(next(x for c, x in clips if c == "status"))
+    talk = active_part(sa.espeak("Yes, that sounds fine to me.", "en-us+m3", 170))
+    quiet = np.zeros(16000)
+
+    def stream(gap_s: float) -> np.ndarray:
+        x = np.concatenate([quiet, talk, np.zeros(int(gap_s * 16000)), word, quiet])
+        return sa.mix_at_snr(x, np.random.default_rng(5).standard_normal(len(x)), 40.0)
+
+    rec = CommandRecognizer()
+    assert _feed(rec, stream(0.5)) == []
+    assert any("not said on its own" in r.reason for r in rec.rejections)
+    assert [g.command for g in _feed(CommandRecognizer(), stream(1.5))] == ["status"]
+
+
+def test_listening_starts_at_a_pause(clips) -> None:  # noqa: ANN001
+    """Audio that starts in the middle of speech: nothing is opened before the first pause."""
+    talk = sa.espeak("The weather today is rather cloudy with a chance of rain.", "en+f2",
+                     170).astype(np.float64)
+    word = clips[0][1].astype(np.float64)
+    x = np.concatenate([talk, np.zeros(16000), word, np.zeros(16000)])
+    x = sa.mix_at_snr(x, np.random.default_rng(6).standard_normal(len(x)), 30.0)
+    seg = EnergySegmenter()
+    segs = []
+    for i in range(0, len(x), 1600):
+        segs += seg.feed(x[i:i + 1600])
+    segs += seg.flush()
+    t_word = (len(talk) + 16000) / sa.SAMPLE_RATE
+    assert len(segs) == 1 and abs(segs[0][0] + 0.49 - t_word) < 0.2

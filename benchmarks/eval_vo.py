@@ -17,10 +17,14 @@ the first second) and their CPU time per update.
 
 Targets (issue 6): translation error <= 2 % of the distance walked, heading <= 1 deg per 10 m.
 
+``--sources`` runs a subset of the three; ``--baseline REV`` adds ``imu+floor@base``, the
+odometry of commit ``REV`` on the ``imu+floor`` gravity (an A/B on the same frames).
+
 Usage::
 
     nice -n 15 .venv/bin/python benchmarks/eval_vo.py [--walks approach-up:1 crossing:1 ...]
-        [--out benchmarks/results/eval_vo.json]
+        [--sources imu+floor truth] [--baseline f9fd898~1]
+        [--out benchmarks/results/eval_vo.json] [--poses-dir out/vo/poses]
 """
 
 from __future__ import annotations

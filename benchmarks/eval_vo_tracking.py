@@ -16,6 +16,14 @@ odometry changes. A walk whose frames or true poses differ from the pose file is
 Usage::
 
     .venv/bin/python benchmarks/eval_vo_tracking.py --source imu+floor [--evaluate]
+
+All 39 walks (the ``out/track_eval`` cache, with the drops cache preferred where it has the
+walk, as ``eval_tracking.py evaluate --prefer``)::
+
+    .venv/bin/python benchmarks/eval_vo_tracking.py --source imu+floor --poses out/vo/poses \
+        --base out/track_eval_drops --out out/vo/gv_floor_drops
+    .venv/bin/python benchmarks/eval_vo_tracking.py --source imu+floor --poses out/vo/poses \
+        --base out/track_eval --out out/vo/gv_floor --prefer out/vo/gv_floor_drops --evaluate
 """
 
 from __future__ import annotations
@@ -68,16 +76,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--source", choices=["imu", "imu+floor", "truth"], required=True)
     ap.add_argument("--base", type=Path, default=ROOT / "out" / "track_eval_drops")
     ap.add_argument("--poses", type=Path, default=ROOT / "out" / "gravity-vo" / "poses")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="the new cache (default out/track_eval_gv_<source>)")
+    ap.add_argument("--prefer", type=Path, default=None,
+                    help="with --evaluate: passed on to eval_tracking.py evaluate --prefer")
     ap.add_argument("--evaluate", action="store_true",
                     help="then run eval_tracking.py evaluate on the new cache")
     args = ap.parse_args(argv)
     tag = {"imu": "imu", "imu+floor": "floor", "truth": "truthg"}[args.source]
-    out = ROOT / "out" / f"track_eval_gv_{tag}"
+    out = args.out or ROOT / "out" / f"track_eval_gv_{tag}"
     done = swap_poses(args.base, args.poses, args.source, out)
     print(f"{len(done)} walks with {args.source} odometry poses in {out}")
     if args.evaluate:
-        return subprocess.call([sys.executable, str(ROOT / "benchmarks" / "eval_tracking.py"),
-                                "evaluate", "--cache", str(out)])
+        cmd = [sys.executable, str(ROOT / "benchmarks" / "eval_tracking.py"), "evaluate",
+               "--cache", str(out)]
+        if args.prefer is not None:
+            cmd += ["--prefer", str(args.prefer)]
+        return subprocess.call(cmd)
     return 0
 
 

@@ -21,6 +21,7 @@
    microphone thread runs). Latency = audio time from the end of the word to the end of the
    chunk in which the command fired (segmentation hang-over) + the wall time of that
    ``process`` call (recognition), i.e. when ``on_command`` ran -- the app pauses/resumes in it.
+   The CPU time (``time.thread_time``) of that call is reported beside it.
 
 Usage::
 
@@ -181,19 +182,20 @@ def command_latency(seed: int) -> dict:
     fired: list[tuple[str, float]] = []
     lst = CommandListener(UserSettings(), lambda name, conf: fired.append((name, 0.0)))
     chunk = int(0.1 * SAMPLE_RATE)
-    lat, correct = [], 0
+    lat, cpu, correct = [], [], 0
     for i in range(0, len(x), chunk):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         got = lst.process(x[i:i + chunk])
-        wall = time.perf_counter() - t0
+        wall, cpu_s = time.perf_counter() - t0, time.thread_time() - c0
         t_audio_end = (i + len(x[i:i + chunk])) / SAMPLE_RATE
         for r in got:
             m = [t for t in truth if t[1] - 0.3 < r.time_s < t[2] + 0.5]
             if m and m[0][0] == r.command:
                 correct += 1
                 lat.append((t_audio_end - m[0][2] + wall) * 1e3)
+                cpu.append(cpu_s * 1e3)
     return {"commands": len(truth), "recognised": correct, "engine": lst.engine_name,
-            "summary": _stats(lat)}
+            "summary": _stats(lat), "cpu_of_firing_call": _stats(cpu)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -234,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
     c = res["command_to_effect"]
     row(f"command end of word -> on_command ({c['engine']}, {c['recognised']}/"
         f"{c['commands']} recognised)", c["summary"], "<= 1000")
+    row("    CPU time of that process() call (thread_time)", c["cpu_of_firing_call"], "")
     for sc, text in res.get("walk", {}).get("timelines", {}).items():
         print(f"\nannouncement timeline of {sc} (walk time, priority, topic, text):\n{text}")
     RESULTS.mkdir(exist_ok=True)

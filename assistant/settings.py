@@ -158,6 +158,9 @@ class EdgeThresholds:
     support_continue_m: float = _c(0.15, lo=0.01, hi=2.0, doc="the riser's plane is tested "
                                    "this far beyond the highest riser: a surface there (a wall, "
                                    "a shelf front) means no step (m)")
+    support_continue_parts: int = _c(3, lo=1, hi=20, doc="the riser goes on only where a "
+                                     "surface is on its plane in each of this many parts of a "
+                                     "bin")
     support_bin_m: float = _c(0.3, lo=0.05, hi=10.0, doc="the tread is judged in bins about "
                               "this long along the edge; the edge keeps its longest stretch "
                               "of bins not seen empty")

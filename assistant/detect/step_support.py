@@ -39,8 +39,9 @@ Second, a riser ends: a step's riser is at most ``support_riser_max_m`` high, so
 vertical plane beyond that (above the foot of a riser, below a nosing, over
 ``support_continue_m``) is open air, and the rays through it go on to the tread behind or the
 floor (large positive excess). On a wall, a shelf front or a hedge the same rectangle lies on
-the surface itself: its median excess is within the allowance either way (*the riser goes
-on*).
+the surface itself: its median excess is within the allowance either way, in each of
+``support_continue_parts`` parts of a bin (*the riser goes on*; the end face of a side wall or
+a handrail post at a flight's side covers one part, not all).
 
 Both tests are made in bins of ``support_bin_m`` along the edge. A bin where the tread in front
 is missing or the riser goes on is not part of a step; the edge keeps its longest run of
@@ -76,9 +77,9 @@ class TreadSupport:
     median_excess_m, median_depth_m : ndarray, shape (P, B), float
         Their median excess (measured minus predicted depth) and median depth; NaN without
         rays.
-    riser_n_rays, riser_median_excess_m, riser_median_depth_m : ndarray, shape (B,)
+    riser_n_rays, riser_median_excess_m, riser_median_depth_m : ndarray, shape (B, K)
         The same for the riser's own vertical plane beyond the highest riser (above a concave
-        edge, below a convex one).
+        edge, below a convex one), each bin split into K equal parts.
     """
 
     bin_edges_m: np.ndarray
@@ -106,12 +107,17 @@ class TreadSupport:
         return np.all(empty, axis=0)
 
     def riser_continues(self, th: EdgeThresholds) -> np.ndarray:
-        """(B,) bool: the riser's vertical plane beyond the highest riser is seen and a surface
-        is on it (median excess within the allowance either way)."""
+        """(B,) bool: in each of the K parts of bin b the riser's vertical plane beyond the
+        highest riser is seen and a surface is on it (median excess within the allowance
+        either way). All K parts: the surface spans the bin, as a wall or a shelf front does;
+        the end face of a side wall or a handrail post beside a flight does not."""
+        if self.riser_n_rays.size == 0:
+            return np.zeros(len(self.bin_edges_m) - 1, dtype=bool)
         allow = self._allowance(self.riser_median_depth_m, th)
         with np.errstate(invalid="ignore"):
-            return ((self.riser_n_rays >= th.support_min_rays)
-                    & (np.abs(self.riser_median_excess_m) <= allow))
+            occ = ((self.riser_n_rays >= th.support_min_rays)
+                   & (np.abs(self.riser_median_excess_m) <= allow))
+        return np.all(occ, axis=1)
 
     def contradicted_bins(self, th: EdgeThresholds) -> np.ndarray:
         """(B,) bool: not a step edge in bin b (the tread in front is empty, or the riser goes
@@ -333,7 +339,7 @@ def front_tread_support(p0: np.ndarray, p1: np.ndarray, kind: str, depth_m: np.n
     fr = edge_frame(p0, p1, g)
     if fr is None:
         e = np.zeros((len(heights), 0))
-        r = np.zeros(0)
+        r = np.zeros((0, 1))
         return TreadSupport(np.zeros(1), heights, e.astype(np.int64), e, e,
                             r.astype(np.int64), r, r)
     centre, axes, s_half = fr
@@ -351,9 +357,12 @@ def front_tread_support(p0: np.ndarray, p1: np.ndarray, kind: str, depth_m: np.n
     # downwards (convex)
     r0, r1 = th.support_riser_max_m, th.support_riser_max_m + th.support_continue_m
     h_lo, h_hi = (r0, r1) if kind == "concave" else (-r1, -r0)
-    rn, re, rz = _rect_bins(depth, camera, centre, axes, s_half, 1, 0.0, h_lo, h_hi, edges,
+    k = max(1, int(th.support_continue_parts))
+    fine = np.linspace(-s_half, s_half, n_bins * k + 1)
+    rn, re, rz = _rect_bins(depth, camera, centre, axes, s_half, 1, 0.0, h_lo, h_hi, fine,
                             stride)
-    return TreadSupport(edges, heights, n_rays, med_e, med_z, rn, re, rz)
+    return TreadSupport(edges, heights, n_rays, med_e, med_z, rn.reshape(n_bins, k),
+                        re.reshape(n_bins, k), rz.reshape(n_bins, k))
 
 
 def trim_to_support(seg: LineSegment3D, support: TreadSupport, th: EdgeThresholds,

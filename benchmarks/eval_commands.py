@@ -130,6 +130,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--snr-db", type=float, default=10.0)
     ap.add_argument("--seed", type=int, default=None, help="noise seed (test 1, train 101)")
     ap.add_argument("--split", choices=("test", "train"), default="test")
+    ap.add_argument("--neg-seconds", type=float, default=60.0,
+                    help="length of the non-command speech for the false-trigger count (the "
+                         "issue's figure is 60 s; longer runs on the train split measure the "
+                         "false-trigger rate more finely)")
     ap.add_argument("--tune", action="store_true",
                     help="(train split) print the fusion-threshold grid and the best settings")
     ap.add_argument("--traces", default=None, metavar="OUT.json",
@@ -170,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
                          "rate": float(np.mean(ok)),
                          "decode_ms_median": float(np.median(rec.decode_s) * 1e3)}
     neg: dict[str, dict] = {}
-    speech = negative_stream(60.0, rng, tuple(all_voices))
+    speech = negative_stream(args.neg_seconds, rng, tuple(all_voices))
     for cond in ("babble", "street"):
         nz = noises[cond]
         assert nz is not None
@@ -178,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
         rec = CommandRecognizer(engine=args.engine)
         got = recognize_samples(y, rec)
         traces["neg_" + cond] = ([], list(rec.trace))
-        neg[cond] = {"seconds": 60.0, "false_triggers": len(got),
+        neg[cond] = {"seconds": args.neg_seconds, "false_triggers": len(got),
                      "fired": [(g.command, round(g.confidence, 2), round(g.time_s, 2))
                                for g in got]}
     print(f"engine: {engine_name} ({reason})")
@@ -198,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
           + f"{100 * np.mean(tot):>11.1f}%")
     print("\nextra recognitions between commands: "
           + ", ".join(f"{c} {summary[c]['extra_fired']}" for c in conds))
-    print("false triggers on 60 s of non-command speech: "
+    print(f"false triggers on {args.neg_seconds:g} s of non-command speech: "
           + ", ".join(f"{c} noise {neg[c]['false_triggers']} {neg[c]['fired']}" for c in neg))
     print(f"(took {time.time() - t0:.0f} s)")
     if args.tune:
@@ -212,8 +216,10 @@ def main(argv: list[str] | None = None) -> int:
            "voices": list(voices), "rates": list(rates),
            "snr_db": args.snr_db, "per_command": table, "conditions": summary,
            "overall_rate": float(np.mean(tot)), "false_triggers": neg}
-    name = "eval_commands.json" if args.split == "test" and not args.quick else \
-        f"eval_commands_{args.split}{'_quick' if args.quick else ''}.json"
+    default_run = args.split == "test" and not args.quick and args.neg_seconds == 60.0
+    name = "eval_commands.json" if default_run else \
+        (f"eval_commands_{args.split}{'_quick' if args.quick else ''}"
+         f"{'' if args.neg_seconds == 60.0 else f'_neg{args.neg_seconds:g}s'}.json")
     (RESULTS / name).write_text(json.dumps(out, indent=2))
     return 0
 

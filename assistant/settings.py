@@ -239,7 +239,9 @@ class EscalatorThresholds:
                                       doc="|mean vertical rate| of the steps (eq. 4 / dt) above "
                                           "which they move")
     window_s: float = _c(1.0, lo=0.1, hi=10.0, doc="window the rate is averaged over")
-    min_window_frames: int = _c(4, lo=2, hi=1000, doc="frame pairs needed before a decision")
+    min_window_frames: int = _c(4, lo=2, hi=1000, doc="frame pairs needed before a decision "
+                                "(3 with flight_share 0.2: tuning 26/32, but held out 24/40 "
+                                "with 3/20 fixed flights called moving, issue 5)")
     sign_consistency: float = _c(0.7, lo=0.5, hi=1.0,
                                  doc="fraction of frame pairs that must agree in sign")
     keep_s: float = _c(1.0, lo=0.0, hi=30.0, doc="a region survives this long without detection")
@@ -271,7 +273,8 @@ class EscalatorThresholds:
     slope_window_s: float = _c(3.0, lo=0.1, hi=30.0,
                                doc="a region's inclines are remembered this long")
     flight_share: float = _c(0.3, lo=0.0, hi=1.0,
-                             doc="share of those frames that must be inclined for a flight")
+                             doc="share of those frames that must be inclined (or level ending "
+                                 "in a drop) for a flight")
     label_flights: bool = _c(False, doc="regions not inclined but labelled up / down by the "
                              "classifier are tested too (on: 23/32 escalator windows but wrong "
                              "directions on 5 down escalators, issue 5)")

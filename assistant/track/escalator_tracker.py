@@ -431,8 +431,12 @@ class EscalatorTracker:
         tr.slopes.append((ts, b, slope_class(b, th)))
         drop = False
         inclined = any(c is not None for _, _, c in tr.slopes)
+        # level, or descending less steeply than a flight (the level steps at the top of a
+        # down escalator and the first inclined ones beyond: a mixed region)
         if th.drop_flights and not inclined and math.isfinite(b) and \
-                abs(b) <= math.tan(math.radians(th.level_max_deg)):
+                -math.tan(math.radians(th.incline_min_deg if th.drop_descending
+                                       else th.level_max_deg)) \
+                <= b <= math.tan(math.radians(th.level_max_deg)):
             d, _ = drop_beyond(depth_m, tr.region, K, gravity_cam,
                                int(round(th.drop_band_px * pixel_scale(w, h))), th.drop_m)
             drop = bool(d)

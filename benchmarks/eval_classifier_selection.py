@@ -44,6 +44,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="extra training directories (always on the training side)")
     ap.add_argument("--kinds", nargs="+", default=["steps", "structure"])
     ap.add_argument("--stride", type=int, default=3)
+    ap.add_argument("--inner", type=int, default=3,
+                    help="folds of the inner grouped CV (0 = leave one file out; default 3)")
+    ap.add_argument("--inner-scope", choices=("all", "real"), default="all",
+                    help="'all': the inner folds split every training file, real and extra, and "
+                         "score all of them (session 3); 'real': they split the real files "
+                         "only, the --also-train files are on the training side of every inner "
+                         "fold, and only real rows are scored")
     ap.add_argument("--json", type=Path, required=True)
     args = ap.parse_args(argv)
     t0 = time.time()
@@ -63,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     for gi in np.unique(g):
         keep[np.flatnonzero(g == gi)[::max(1, args.stride)]] = True
     pred = np.full(len(y), -1)
+    pred_kind = {k: np.full(len(y), -1) for k in args.kinds}
     folds = []
     for held in np.unique(g):
         tr, te = (g != held) & keep, g == held
@@ -76,26 +84,38 @@ def main(argv: list[str] | None = None) -> int:
         for k in args.kinds:
             f, fe = feats[k]
             F = np.vstack([f[tr], fe])
-            c, gam, table = select_hyperparameters(F, Y, G, feature_kind=k,  # type: ignore[arg-type]
-                                                   sample_weight=w)
+            real_only = args.inner_scope == "real"
+            c, gam, table = select_hyperparameters(
+                F, Y, G, feature_kind=k, sample_weight=w,  # type: ignore[arg-type]
+                n_splits=args.inner, always_train=(src == 1) if real_only else None,
+                score_groups=(src == 0) if real_only or args.inner <= 0 else None)
             s = max(r["balanced_accuracy"] for r in table)
             scores[k] = s
+            # Every kind is also fitted and applied, for the per-kind (not nested) figures.
+            clf_k = StairClassifier.fit(F, Y, C=c, gamma=gam, feature_kind=k,  # type: ignore[arg-type]
+                                        sample_weight=w)
+            pred_kind[k][te] = np.argmax(clf_k.decision_function(feats[k][0][te]), axis=1)
             if best is None or s > best[0]:
-                best = (s, k, c, gam, F)
+                best = (s, k, c, gam)
         assert best is not None
-        _, k, c, gam, F = best
-        clf = StairClassifier.fit(F, Y, C=c, gamma=gam, feature_kind=k,  # type: ignore[arg-type]
-                                  sample_weight=w)
-        pred[te] = np.argmax(clf.decision_function(feats[k][0][te]), axis=1)
+        _, k, c, gam = best
+        pred[te] = pred_kind[k][te]
         folds.append({"file": seqs[int(held)][0], "chosen_kind": k, "C": c, "gamma": gam,
                       "inner_balanced_accuracy": scores,
                       "accuracy": float(np.mean(pred[te] == y[te])),
-                      "confusion_row": np.bincount(pred[te], minlength=3).tolist()})
+                      "confusion_row": np.bincount(pred[te], minlength=3).tolist(),
+                      "accuracy_per_kind": {kk: float(np.mean(pred_kind[kk][te] == y[te]))
+                                            for kk in args.kinds}})
         print(f"{seqs[int(held)][0]:>16}: kind {k:9s} C={c:g} gamma={gam:.4g} "
               f"accuracy {folds[-1]['accuracy']:.3f}  inner {scores}", flush=True)
     rep = report(confusion_matrix(y, pred), NAMES)
+    rep["per_kind_not_nested"] = {
+        kk: report(confusion_matrix(y, pk), NAMES) for kk, pk in pred_kind.items()}
     rep.update({"mode": "leave-one-sequence-out; feature kind and (C, gamma) chosen by grouped "
                         "CV inside each fold", "kinds": args.kinds, "train_stride": args.stride,
+                "inner_cv": ("LeaveOneGroupOut" if args.inner <= 0 else
+                             f"GroupKFold({args.inner})") + " by file",
+                "inner_scope": args.inner_scope,
                 "also_train": [str(d) for d in args.also_train], "data_dir": str(args.data),
                 "per_sequence": folds, "command": " ".join([Path(sys.argv[0]).name] +
                                                            sys.argv[1:]),

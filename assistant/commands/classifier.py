@@ -38,7 +38,7 @@ from assistant.errors import ImportFormatError, ModelError
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "stair-profiles"
 NAMES = ("up", "down", "flat")
-FEATURE_CHOICES = ("structure", "steps", "shape", "raw")
+FEATURE_CHOICES = ("structure", "upward", "steps", "shape", "raw")
 
 
 def load_profile_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -246,8 +246,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
                    help="weight the samples so every --data directory has the same total weight")
     t.add_argument("--out", type=Path, default=DEFAULT_MODEL_PATH,
                    help="model path (.json; the .npz is written beside it)")
-    t.add_argument("--features", choices=FEATURE_CHOICES, default="structure",
-                   help="feature kind (see assistant/detect/profile.py)")
+    t.add_argument("--features", choices=FEATURE_CHOICES, nargs="+", default=["structure"],
+                   help="feature kind (see assistant/detect/profile.py); with several, the one "
+                        "with the best grouped-CV score is used (as in "
+                        "benchmarks/eval_classifier_selection.py)")
+    t.add_argument("--cv-scope", choices=("all", "first"), default="all",
+                   help="'all': the grouped CV that picks C, gamma (and the kind) splits every "
+                        "file; 'first': it splits the files of the first --data directory only, "
+                        "the other directories train in every fold and are not scored")
     t.add_argument("--heldout", action="store_true",
                    help="also run the nested leave-one-sequence-out evaluation and store it")
     t.add_argument("--stride", type=int, default=3,
@@ -396,14 +402,27 @@ def run(args: argparse.Namespace) -> int:
             source += [di] * len(got)
         t0 = time.time()
         seqs = [(n, x[::max(1, args.stride)], yy[::max(1, args.stride)]) for n, x, yy in seqs]
-        f, y, g = featurize(seqs, args.features)
+        kinds = list(dict.fromkeys(args.features))
         weights = None
-        if args.balance and len(dirs) > 1:
+        first = None
+        best: tuple | None = None
+        kind_scores = {}
+        for kind in kinds:
+            f, y, g = featurize(seqs, kind)
             src = np.asarray(source)[g]
-            totals = np.bincount(src).astype(float)
-            weights = (totals.max() / totals)[src]
-        c, gamma, table = select_hyperparameters(f, y, g, feature_kind=args.features,
-                                                 sample_weight=weights)
+            if args.balance and len(dirs) > 1:
+                totals = np.bincount(src).astype(float)
+                weights = (totals.max() / totals)[src]
+            if args.cv_scope == "first" and len(dirs) > 1:
+                first = src == 0
+            c, gamma, table = select_hyperparameters(
+                f, y, g, feature_kind=kind, sample_weight=weights,  # type: ignore[arg-type]
+                always_train=None if first is None else ~first, score_groups=first)
+            kind_scores[kind] = max(r["balanced_accuracy"] for r in table)
+            if best is None or kind_scores[kind] > best[0]:
+                best = (kind_scores[kind], kind, f, y, g, c, gamma, table)
+        assert best is not None
+        _, kind, f, y, g, c, gamma, table = best
         manifests = {str(d): json.loads((Path(d) / "manifest.json").read_text())
                      for d in dirs if (Path(d) / "manifest.json").exists()}
         meta = {
@@ -416,16 +435,19 @@ def run(args: argparse.Namespace) -> int:
             "data_files": [{"file": n, "rows_used": int(len(yy)),
                             "sha256": _sha256(Path(n))} for n, _, yy in seqs],
             "labels_in_data": list(NAMES),
-            "grouped_cv": {"splits": "GroupKFold(3) by file", "table": table},
+            "grouped_cv": {"splits": "GroupKFold(3) by file"
+                           + (f" of {dirs[0]} (the other directories train in every fold)"
+                              if first is not None else ""),
+                           "table": table, "best_per_kind": kind_scores},
             "trained_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         }
         if args.heldout:
-            meta["heldout"] = _heldout(seqs, args.features)  # rows already strided
-        clf = StairClassifier.fit(f, y, C=c, gamma=gamma, feature_kind=args.features, meta=meta,
-                                  sample_weight=weights)
+            meta["heldout"] = _heldout(seqs, kind)  # rows already strided
+        clf = StairClassifier.fit(f, y, C=c, gamma=gamma, feature_kind=kind,  # type: ignore[arg-type]
+                                  meta=meta, sample_weight=weights)
         jpath, npath = clf.save(args.out)
         print(f"trained on {len(y)} profiles from {len(seqs)} files: C={c:g} gamma={gamma:.4g} "
-              f"features={args.features} ({time.time() - t0:.0f} s)")
+              f"features={kind} (CV per kind {kind_scores}) ({time.time() - t0:.0f} s)")
         if args.heldout:
             _print_cm("held-out (leave one sequence out):", meta["heldout"])
         print(f"wrote {jpath} and {npath}")

@@ -75,7 +75,7 @@ class StairClassifier:
 
     Attributes
     ----------
-    feature_kind : {"raw", "shape", "steps", "structure", "geometry"}
+    feature_kind : {"raw", "shape", "steps", "structure", "upward", "geometry"}
         Which :func:`~assistant.detect.profile.profile_features` the model expects.
     scaler_mean, scaler_scale : ndarray (d,)
         Standardisation applied before the kernel.
@@ -278,7 +278,8 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
                            gamma_factors: Sequence[float] = DEFAULT_GAMMA_FACTORS,
                            n_splits: int = 3, feature_kind: FeatureKind = "steps",
                            sample_weight: np.ndarray | None = None,
-                           score_groups: np.ndarray | None = None
+                           score_groups: np.ndarray | None = None,
+                           always_train: np.ndarray | None = None
                            ) -> tuple[float, float, list[dict]]:
     """Choose (C, gamma) by cross-validation grouped by sequence, maximising balanced accuracy.
 
@@ -289,6 +290,9 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
     ``score_groups`` (n,) bool, optional: only these rows are scored in the validation folds
     (e.g. the real sequences, when simulated ones only help training); folds without a scored
     row are skipped.
+    ``always_train`` (n,) bool, optional: these rows are on the training side of every fold and
+    never validated (e.g. simulated walks that only help training); the folds split the other
+    rows' groups only.
 
     Returns
     -------
@@ -296,12 +300,17 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
     """
     from sklearn.model_selection import GroupKFold, LeaveOneGroupOut
 
-    n_groups = len(np.unique(groups))
+    cand = (np.ones(len(y), bool) if always_train is None
+            else ~np.asarray(always_train, bool))
+    idx = np.flatnonzero(cand)
+    fixed = np.flatnonzero(~cand)
+    n_groups = len(np.unique(groups[idx]))
     splits = n_groups if n_splits <= 0 else min(n_splits, n_groups)
     if splits < 2:
         raise ValueError("grouped CV needs at least two sequences")
     splitter = LeaveOneGroupOut() if n_splits <= 0 else GroupKFold(n_splits=splits)
-    folds = list(splitter.split(features, y, groups))
+    folds = [(np.concatenate([idx[tr], fixed]), idx[te])
+             for tr, te in splitter.split(features[idx], y[idx], groups[idx])]
     if score_groups is not None:
         scored = np.asarray(score_groups, bool)
         folds = [(tr, te[scored[te]]) for tr, te in folds if scored[te].any()]

@@ -28,7 +28,7 @@ provides both:
     and the fraction of the log-depth variation carried by them. They are ratios of log-depth
     differences, so they too survive a change of camera height; spike rates are counted on the
     profile resampled to :data:`RAW_LENGTH` rows, so they do not depend on its sampling.
-``structure`` (the default of the shipped model since session 3)
+``structure`` (the kind of the shipped model in session 3)
     ``steps`` without the four quantiles of the relative log depth (max, min, 75th percentile,
     median). Those say how far the profile reaches beyond its bottom sample, which depends on
     the camera pitch and vertical field of view as much as on the scene; the 11 remaining
@@ -37,6 +37,15 @@ provides both:
     the two halves still change somewhat with pitch and focal length.) Dropping the quantiles
     was chosen by comparing results on held-out real sequences (so those figures are somewhat
     optimistic); ``benchmarks/results/classifier_real_heldout*.json`` hold them.
+``upward`` (session 4; the kind of the shipped model, chosen by its training CV)
+    ``structure`` without the largest *downward* jump (depth falling going up the image: an
+    overhang, a door lintel or a ceiling edge above the walking surface). Above a down-flight
+    the real profiles usually see such an edge (the far wall or ceiling over the descent), so
+    the SVM learns it as evidence of "down"; a floor that runs into an open hall under a lintel
+    shows the same edge and was read as "down" (sequence ``open2``). The 10 remaining values
+    describe only the ground side: upward discontinuities, planarity of the two halves and the
+    step-edge spikes. Whether ``upward`` or ``structure`` is used is chosen by grouped CV inside
+    each held-out fold (``benchmarks/eval_classifier_selection.py``).
 ``geometry``
     The profile lifted to 3D with the camera model and rotated into the gravity frame: for each
     sample, its horizontal distance from the camera and its height above the nearest (bottom)
@@ -57,7 +66,7 @@ from typing import Literal
 
 import numpy as np
 
-FeatureKind = Literal["raw", "shape", "steps", "structure", "geometry"]
+FeatureKind = Literal["raw", "shape", "steps", "structure", "upward", "geometry"]
 
 #: Number of samples of the raw profile in the real data set (a 376-row depth column).
 RAW_LENGTH = 376
@@ -254,6 +263,19 @@ def structure_features(profile_m: np.ndarray, max_m: float = 20.0) -> np.ndarray
     :func:`step_features` (11 values, see the module docstring)."""
     return np.concatenate([shape_features(profile_m, max_m=max_m)[list(STRUCTURE_SHAPE_INDEX)],
                            step_features(profile_m, max_m=max_m)])
+
+
+#: Indices of :func:`structure_features` kept by the ``upward`` kind: everything but the largest
+#: downward jump (index 4).
+UPWARD_INDEX = tuple(i for i in range(STRUCTURE_LENGTH) if i != 4)
+#: Number of ``upward`` features.
+UPWARD_LENGTH = len(UPWARD_INDEX)
+
+
+def upward_features(profile_m: np.ndarray, max_m: float = 20.0) -> np.ndarray:
+    """:func:`structure_features` without the largest downward jump (10 values, see the module
+    docstring)."""
+    return structure_features(profile_m, max_m=max_m)[list(UPWARD_INDEX)]
 
 
 def profile_points(profile_m: np.ndarray, rows_px: np.ndarray, cols_px: np.ndarray,
@@ -454,11 +476,12 @@ def profile_features(profile_m: np.ndarray, kind: FeatureKind = "shape", *,
     ----------
     profile_m : ndarray (N,)
         Depth along the midpoint line in metres, top of the image first; inf / 0 / NaN invalid.
-    kind : {"raw", "shape", "steps", "structure", "geometry"}
+    kind : {"raw", "shape", "steps", "structure", "upward", "geometry"}
         ``raw`` is the paper's feature (:func:`raw_features`), ``shape`` the scale-free
         descriptors (:func:`shape_features`), ``steps`` those plus the step-edge descriptors
         (:func:`steps_features`), ``structure`` ``steps`` without the reach quantiles
-        (:func:`structure_features`), ``geometry`` the gravity-frame one
+        (:func:`structure_features`), ``upward`` ``structure`` without the downward jump
+        (:func:`upward_features`), ``geometry`` the gravity-frame one
         (:func:`geometry_features`).
     rows_px, cols_px : ndarray (N,), optional
         Image coordinates of the samples (default: a full column 0..N-1 at ``cx``).
@@ -483,10 +506,12 @@ def profile_features(profile_m: np.ndarray, kind: FeatureKind = "shape", *,
         return steps_features(profile_m, max_m=max_m)
     if kind == "structure":
         return structure_features(profile_m, max_m=max_m)
+    if kind == "upward":
+        return upward_features(profile_m, max_m=max_m)
     if kind == "geometry":
         d, h = geometry_curves(profile_m, rows_px=rows_px, cols_px=cols_px, fx=fx, fy=fy, cx=cx,
                                cy=cy, gravity_cam=gravity_cam, prior_pitch_rad=prior_pitch_rad,
                                max_m=max_m)
         return geometry_features(d, h)
     raise ValueError(f"unknown feature kind {kind!r}; use 'raw', 'shape', 'steps', "
-                     "'structure' or 'geometry'")
+                     "'structure', 'upward' or 'geometry'")

@@ -19,6 +19,7 @@ from assistant.detect.classifier import (
     leave_one_sequence_out,
     rbf_kernel,
     report,
+    select_hyperparameters,
 )
 from assistant.errors import ImportFormatError, ModelError
 from assistant.types import StairCandidate
@@ -96,6 +97,21 @@ def test_grouped_evaluation_holds_whole_groups_out() -> None:
     assert rep["accuracy"] == 1.0 and rep["per_class"]["flat"]["accuracy"] == 1.0
 
 
+def test_inner_cv_keeps_always_train_rows_out_of_validation() -> None:
+    # Rows marked always_train never form a validation fold: with them split off, the number of
+    # folds is that of the other groups, and a grid point that fails only on them is not punished.
+    x, y = _blobs(n=40)
+    groups = np.tile(np.repeat(np.arange(4), 10), 3)
+    extra = groups == 3
+    c, g, table = select_hyperparameters(x, y, groups, Cs=(1.0,), gamma_factors=(1.0,),
+                                         n_splits=0, always_train=extra)
+    assert (c, g) == (1.0, 1.0 / x.shape[1]) and len(table) == 1
+    assert table[0]["balanced_accuracy"] > 0.8
+    with pytest.raises(ValueError, match="two sequences"):
+        select_hyperparameters(x, y, groups, Cs=(1.0,), gamma_factors=(1.0,), n_splits=0,
+                               always_train=groups >= 1)
+
+
 def test_shipped_model_loads_and_classifies_a_candidate() -> None:
     clf = StairClassifier.load(DEFAULT_MODEL_PATH)
     assert "command" in clf.meta and clf.meta["data_files"]
@@ -147,6 +163,29 @@ def test_cli_train_and_eval_on_a_small_profile_directory(tmp_path: Path) -> None
     assert set(rep) >= {"accuracy", "per_class", "confusion"}
     assert set(rep["per_class"]) == {"up", "down", "flat"}
     assert rep["accuracy"] > 0.9
+
+
+def test_cli_train_picks_the_feature_kind_by_cv_on_the_first_directory(tmp_path: Path) -> None:
+    real, sim = tmp_path / "real", tmp_path / "sim"
+    real.mkdir()
+    sim.mkdir()
+    for i in range(2):
+        for lab, name in enumerate(("upst", "downst", "open")):
+            _write_profiles(real / f"{name}{i}.txt.xz", lab, 9, seed=10 * i + lab)
+    for lab, name in enumerate(("up", "down", "flat")):
+        _write_profiles(sim / f"sim-{name}.txt.xz", lab, 6, seed=50 + lab)
+    from assistant.cli import main
+
+    model = tmp_path / "m.json"
+    assert main(["classifier", "train", "--data", str(real), "--data", str(sim), "--balance",
+                 "--features", "structure", "upward", "--cv-scope", "first",
+                 "--out", str(model)]) == 0
+    doc = json.loads(model.read_text())
+    cv = doc["meta"]["grouped_cv"]
+    assert set(cv["best_per_kind"]) == {"structure", "upward"}
+    assert doc["feature_kind"] == max(cv["best_per_kind"], key=cv["best_per_kind"].get)
+    assert "the other directories train in every fold" in cv["splits"]
+    assert doc["n_features"] == (11 if doc["feature_kind"] == "structure" else 10)
 
 
 def test_bad_profile_files_are_reported(tmp_path: Path) -> None:

@@ -13,6 +13,7 @@ from assistant.detect.profile import (
     SHAPE_LENGTH,
     STEP_LENGTH,
     STRUCTURE_LENGTH,
+    UPWARD_LENGTH,
     clean_profile,
     estimate_pitch_manhattan,
     fill_invalid,
@@ -26,6 +27,7 @@ from assistant.detect.profile import (
     step_features,
     steps_features,
     structure_features,
+    upward_features,
 )
 
 FY, CY, N = 400.0, 200.0, 400
@@ -215,3 +217,22 @@ def test_structure_features_tell_a_drop_from_a_floor() -> None:
     down = structure_features(column_profile(1.5, 25.0, "down", start_m=3.0))
     floor = structure_features(column_profile(1.5, 25.0))
     assert down[1] > 0.2 > floor[1]
+
+
+def test_upward_features_are_structure_without_the_downward_jump() -> None:
+    down = column_profile(1.5, 25.0, "down", start_m=3.0)
+    s, f = structure_features(down), upward_features(down)
+    assert f.shape == (UPWARD_LENGTH,) == (10,)
+    assert np.allclose(f[:4], s[:4]) and np.allclose(f[4:], s[5:])
+    assert np.allclose(profile_features(down, "upward"), f)
+
+
+def test_a_lintel_above_the_floor_is_a_downward_jump_that_upward_leaves_out() -> None:
+    # Something near at the top of the column (a lintel, 2.5 m away, over a floor that runs on)
+    # is a large downward jump: the descriptor ``upward`` drops. Everything else is shared.
+    floor = column_profile(1.5, 25.0)
+    lintel = floor.copy()
+    lintel[:40] = 2.5
+    s_floor, s_lintel = structure_features(floor), structure_features(lintel)
+    assert s_lintel[4] > s_floor[4] + 0.3
+    assert np.allclose(upward_features(lintel), np.delete(s_lintel, 4))

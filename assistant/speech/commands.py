@@ -149,8 +149,8 @@ class EnergySegmenter:
         0.25 s late (a soft first consonant is below the floor), and the template matcher and
         the noise estimate both need the audio before it; it costs no latency.
     start_quiet_s : float
-        Listening starts only after this long below the off level (after the 0.5 s warm-up):
-        an utterance already under way when listening starts is not opened mid-way.
+        Listening starts (after the 0.5 s warm-up) once this long in a row was below the off
+        level: an utterance already under way when listening starts is not opened mid-way.
     """
 
     frame_s = 0.01
@@ -254,11 +254,13 @@ class EnergySegmenter:
         result = None
         if not self._in:
             self.pre.append(fr)
-            if self._await_quiet and len(self.win) >= self.warmup:
+            if self._await_quiet:
                 # listening starts at a pause: `start_quiet` frames in a row below the off
-                # level (one quiet frame inside running speech is not a pause)
+                # level (one quiet frame inside running speech is not a pause), counted from
+                # the first frame, the warm-up included
                 self._quiet_run = self._quiet_run + 1 if s_db <= floor + self.off_db else 0
-                self._await_quiet = self._quiet_run < self.start_quiet
+                self._await_quiet = (len(self.win) < self.warmup
+                                     or self._quiet_run < self.start_quiet)
             elif len(self.win) >= self.warmup and s_db > floor + self.on_db:
                 self._in = True
                 self._seg = list(self.pre)

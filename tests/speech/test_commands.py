@@ -242,4 +242,7 @@ def test_listening_starts_at_a_pause(clips) -> None:  # noqa: ANN001
         segs += seg.feed(x[i:i + 1600])
     segs += seg.flush()
     t_word = (len(talk) + 16000) / sa.SAMPLE_RATE
-    assert len(segs) == 1 and abs(segs[0][0] + 0.49 - t_word) < 0.2
+    onsets = [s[0] + 0.01 * s[5] for s in segs]
+    # not opened in the first word (after the 0.5 s warm-up, at least 0.3 s of quiet is needed
+    # first), and the command after the sentence is found
+    assert min(onsets) >= 0.8 and any(abs(o - t_word) < 0.2 for o in onsets)

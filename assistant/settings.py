@@ -158,9 +158,13 @@ class EdgeThresholds:
     support_continue_m: float = _c(0.15, lo=0.01, hi=2.0, doc="the riser's plane is tested "
                                    "this far beyond the highest riser: a surface there (a wall, "
                                    "a shelf front) means no step (m)")
-    support_continue_parts: int = _c(3, lo=1, hi=20, doc="the riser goes on only where a "
+    support_continue_parts: int = _c(1, lo=1, hi=20, doc="the riser goes on only where a "
                                      "surface is on its plane in each of this many parts of a "
-                                     "bin")
+                                     "bin (1: anywhere in the bin. 3 keeps the first-riser "
+                                     "foot beside a side wall's end face on climb-up seed 2, "
+                                     "27/30 against 26/30 held out, but leaves 8 kit-negatives "
+                                     "frames with a chain of three step-like edges on a hedge; "
+                                     "chosen with kit-negatives in view)")
     support_bin_m: float = _c(0.3, lo=0.05, hi=10.0, doc="the tread is judged in bins about "
                               "this long along the edge; the edge keeps its longest stretch "
                               "of bins not seen empty")

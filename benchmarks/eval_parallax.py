@@ -32,7 +32,6 @@ import sys
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,17 +66,18 @@ def _pose_from_plane(n_cam: np.ndarray, h_m: float) -> np.ndarray:
 def surdis(step: int = 1) -> dict:
     from scipy.stats import spearmanr
 
-    from assistant.sensing.importers.surdis import read_voc
+    from assistant.sensing.importers.surdis import frame_numbers, read_gray_pair, read_voc
     from assistant.track.line_map import LineMap, line_distance_m
 
     settings = load_settings("surdis-assumed", user=None)
     rig = settings.rig
     cam = rig.camera
-    nums = sorted(int(p.stem.split("_")[-1]) for p in (SURDIS / "left").glob("l_img_*.png"))
+    nums = frame_numbers(SURDIS)
 
     def pair(i: int) -> tuple[np.ndarray, np.ndarray]:
-        return (cv2.imread(str(SURDIS / "left" / f"l_img_{i}.png"), cv2.IMREAD_GRAYSCALE),
-                cv2.imread(str(SURDIS / "right" / f"r_img_{i}.png"), cv2.IMREAD_GRAYSCALE))
+        left, right = read_gray_pair(SURDIS, i)
+        assert left is not None and right is not None, f"surdis-21 frame {i} unreadable"
+        return left, right
 
     al = estimate_pair_alignment((pair(i) for i in nums[::5]), cam)
     prior = mount_plane(cam, rig.mount.height_m, rig.mount.pitch_deg)

@@ -95,18 +95,19 @@ def surdis_parallax() -> list[tuple[int, list, object]]:
         estimate_pair_alignment,
         mount_plane,
     )
-    from assistant.sensing.importers.surdis import read_voc
+    from assistant.sensing.importers.surdis import frame_numbers, read_gray_pair, read_voc
     from assistant.settings import load_settings
     from tests.conftest import real_data
 
     root = real_data("surdis-21")
     rig = load_settings("surdis-assumed", user=None).rig
     cam = rig.camera
-    nums = sorted(int(p.stem.split("_")[-1]) for p in (root / "left").glob("l_img_*.png"))
+    nums = frame_numbers(root)
 
     def pair(i: int) -> tuple[np.ndarray, np.ndarray]:
-        return (cv2.imread(str(root / "left" / f"l_img_{i}.png"), cv2.IMREAD_GRAYSCALE),
-                cv2.imread(str(root / "right" / f"r_img_{i}.png"), cv2.IMREAD_GRAYSCALE))
+        left, right = read_gray_pair(root, i)
+        assert left is not None and right is not None, f"surdis-21 frame {i} unreadable"
+        return left, right
 
     al = estimate_pair_alignment((pair(i) for i in nums[::5]), cam)
     prior = mount_plane(cam, rig.mount.height_m, rig.mount.pitch_deg)

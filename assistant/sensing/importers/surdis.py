@@ -176,6 +176,20 @@ def stereo_ground_line(left: np.ndarray, right: np.ndarray, cy: float,
     return float(sol[0]), float(sol[1]), rms, len(rows), reversed_pair
 
 
+def frame_numbers(src: Path) -> list[int]:
+    """The frame numbers N of a SurDis sequence folder's ``left/l_img_N.png`` images, sorted."""
+    return sorted(int(m.group(1)) for p in (Path(src) / "left").iterdir()
+                  if (m := _NUM.search(p.name)))
+
+
+def read_gray_pair(src: Path, n: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Frame ``n``'s left and right images (uint8 gray, as stored; None where a file is missing
+    or unreadable)."""
+    src = Path(src)
+    return (cv2.imread(str(src / "left" / f"l_img_{n}.png"), cv2.IMREAD_GRAYSCALE),
+            cv2.imread(str(src / "right" / f"r_img_{n}.png"), cv2.IMREAD_GRAYSCALE))
+
+
 def read_voc(path: Path) -> list[LabelBox]:
     """The boxes of one PASCAL-VOC annotation file, as 0-based-pixel LabelBoxes."""
     try:
@@ -246,8 +260,7 @@ def import_surdis(src: str | Path, out: str | Path, *, rig: str | Path | Rig | N
     except (OSError, ValueError) as exc:
         raise ImportFormatError(f"{maps_path}: not a readable NPZ file ({exc})") from exc
     messages: list[str] = []
-    numbers = sorted(int(m.group(1)) for p in (src / "left").iterdir()
-                     if (m := _NUM.search(p.name)))
+    numbers = frame_numbers(src)
     if not numbers:
         raise ImportFormatError(f"{src / 'left'}: no l_img_N.png images")
     frames_in: list[int] = []
@@ -279,8 +292,7 @@ def import_surdis(src: str | Path, out: str | Path, *, rig: str | Path | Rig | N
         k_h, theta = map_scale_from_ground(a, b, cam.fy, cam.baseline_m, rig_obj.mount.height_m)
         k_height.append(k_h)
         pitches.append(math.degrees(theta))
-        left = cv2.imread(str(src / "left" / f"l_img_{n}.png"), cv2.IMREAD_GRAYSCALE)
-        right = cv2.imread(str(src / "right" / f"r_img_{n}.png"), cv2.IMREAD_GRAYSCALE)
+        left, right = read_gray_pair(src, n)
         if left is None or right is None or left.shape != m.shape or right.shape != m.shape:
             continue
         a_st, _b_st, rms_st, n_bands, rev = stereo_ground_line(left, right, cam.cy)
@@ -294,8 +306,7 @@ def import_surdis(src: str | Path, out: str | Path, *, rig: str | Path | Rig | N
 
     def _pairs() -> Iterator[tuple[np.ndarray, np.ndarray]]:
         for n in frames_in[::5]:
-            lp = cv2.imread(str(src / "left" / f"l_img_{n}.png"), cv2.IMREAD_GRAYSCALE)
-            rp = cv2.imread(str(src / "right" / f"r_img_{n}.png"), cv2.IMREAD_GRAYSCALE)
+            lp, rp = read_gray_pair(src, n)
             if lp is not None and rp is not None and lp.shape == rp.shape == (cam.height,
                                                                             cam.width):
                 yield lp, rp

@@ -40,7 +40,6 @@ sys.path.insert(0, str(ROOT))
 from assistant.detect.ground_parallax import (  # noqa: E402
     PairAlignment,
     detect_parallax_drops,
-    estimate_pair_alignment,
     mount_plane,
 )
 from assistant.settings import load_rig, load_settings  # noqa: E402
@@ -66,7 +65,12 @@ def _pose_from_plane(n_cam: np.ndarray, h_m: float) -> np.ndarray:
 def surdis(step: int = 1) -> dict:
     from scipy.stats import spearmanr
 
-    from assistant.sensing.importers.surdis import frame_numbers, read_gray_pair, read_voc
+    from assistant.sensing.importers.surdis import (
+        frame_numbers,
+        measure_pair_alignment,
+        read_gray_pair,
+        read_voc,
+    )
     from assistant.track.line_map import LineMap, line_distance_m
 
     settings = load_settings("surdis-assumed", user=None)
@@ -79,7 +83,7 @@ def surdis(step: int = 1) -> dict:
         assert left is not None and right is not None, f"surdis-21 frame {i} unreadable"
         return left, right
 
-    al = estimate_pair_alignment((pair(i) for i in nums[::5]), cam)
+    al = measure_pair_alignment(SURDIS, cam, nums)
     prior = mount_plane(cam, rig.mount.height_m, rig.mount.pitch_deg)
     lm = LineMap(settings.thresholds.line_map, cam)
     rows = []

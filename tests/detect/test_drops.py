@@ -92,10 +92,14 @@ def surdis_parallax() -> list[tuple[int, list, object]]:
     misalignment of the pair is measured on the sequence itself (every 5th pair)."""
     from assistant.detect.ground_parallax import (
         detect_parallax_drops,
-        estimate_pair_alignment,
         mount_plane,
     )
-    from assistant.sensing.importers.surdis import frame_numbers, read_gray_pair, read_voc
+    from assistant.sensing.importers.surdis import (
+        frame_numbers,
+        measure_pair_alignment,
+        read_gray_pair,
+        read_voc,
+    )
     from assistant.settings import load_settings
     from tests.conftest import real_data
 
@@ -109,7 +113,7 @@ def surdis_parallax() -> list[tuple[int, list, object]]:
         assert left is not None and right is not None, f"surdis-21 frame {i} unreadable"
         return left, right
 
-    al = estimate_pair_alignment((pair(i) for i in nums[::5]), cam)
+    al = measure_pair_alignment(root, cam, nums)
     prior = mount_plane(cam, rig.mount.height_m, rig.mount.pitch_deg)
     out = []
     for i in nums[::2]:

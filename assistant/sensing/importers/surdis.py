@@ -54,6 +54,7 @@ import re
 import xml.etree.ElementTree as ET
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -61,7 +62,18 @@ import numpy as np
 from assistant.errors import ImportFormatError
 from assistant.sensing.importers import ImportResult, require_dir, resolve_rig, staged_walk
 from assistant.sensing.walk import WalkWriter
-from assistant.types import FrameBundle, FrameTruth, LabelBox, Rig, SceneLabel, WalkTruth
+from assistant.types import (
+    CameraModel,
+    FrameBundle,
+    FrameTruth,
+    LabelBox,
+    Rig,
+    SceneLabel,
+    WalkTruth,
+)
+
+if TYPE_CHECKING:
+    from assistant.detect.ground_parallax import PairAlignment
 
 DEFAULT_RIG = "surdis-assumed"
 _NUM = re.compile(r"l_img_(\d+)\.png$")
@@ -190,6 +202,23 @@ def read_gray_pair(src: Path, n: int) -> tuple[np.ndarray | None, np.ndarray | N
             cv2.imread(str(src / "right" / f"r_img_{n}.png"), cv2.IMREAD_GRAYSCALE))
 
 
+def measure_pair_alignment(src: Path, camera: CameraModel, numbers: list[int],
+                           every: int = 5) -> PairAlignment:
+    """The pair's vertical alignment (:func:`assistant.detect.ground_parallax.
+    estimate_pair_alignment`) measured on every ``every``-th readable pair of the frames
+    ``numbers`` of the sequence folder ``src``. Raises ValueError when no pair can be measured."""
+    from assistant.detect.ground_parallax import estimate_pair_alignment
+
+    def pairs() -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        for n in numbers[::every]:
+            lp, rp = read_gray_pair(src, n)
+            if lp is not None and rp is not None and lp.shape == rp.shape == (camera.height,
+                                                                            camera.width):
+                yield lp, rp
+
+    return estimate_pair_alignment(pairs(), camera)
+
+
 def read_voc(path: Path) -> list[LabelBox]:
     """The boxes of one PASCAL-VOC annotation file, as 0-based-pixel LabelBoxes."""
     try:
@@ -302,17 +331,8 @@ def import_surdis(src: str | Path, out: str | Path, *, rig: str | Path | Rig | N
             heights.append(cam.baseline_m * math.cos(theta) / a_st)
     # ---- vertical misalignment of the pair (rows), measured on every 5th pair; host stereo and
     # the ground-parallax drop detector (assistant/detect/ground_parallax.py) need it
-    from assistant.detect.ground_parallax import estimate_pair_alignment
-
-    def _pairs() -> Iterator[tuple[np.ndarray, np.ndarray]]:
-        for n in frames_in[::5]:
-            lp, rp = read_gray_pair(src, n)
-            if lp is not None and rp is not None and lp.shape == rp.shape == (cam.height,
-                                                                            cam.width):
-                yield lp, rp
-
     try:
-        al = estimate_pair_alignment(_pairs(), cam)
+        al = measure_pair_alignment(src, cam, frames_in)
         alignment: dict | None = {
             "dy0_px": al.dy0_px, "mag": al.mag, "disparity_sign": al.disparity_sign,
             "pairs": al.pairs,

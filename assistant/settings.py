@@ -539,6 +539,18 @@ class StairModelThresholds:
                                    "the step the walker stands on)")
     chain_trim: bool = _c(True, doc="a chain that does not fit a next nosing is trimmed from "
                           "its lowest edge until it does (False: the link is dropped)")
+    complete_min_frames: int = _c(6, lo=1, hi=1000, doc="count complete: frames the places of "
+                                  "a next step beyond each end of a flight must have been in "
+                                  "view with no track there (StairModel, camera given)")
+    complete_max_depth_m: float = _c(5.0, lo=0.5, hi=50.0,
+                                     doc="count complete: such a place counts as seen this near")
+    complete_min_rows: float = _c(6.0, lo=0.0, hi=100.0, doc="count complete: image rows "
+                                  "between an end nosing and the next-step place (the detector "
+                                  "needs the tread between two nosings to separate them)")
+    complete_min_len_m: float = _c(0.3, lo=0.0, hi=10.0,
+                                   doc="count complete: visible length of the next-step place")
+    complete_p_miss: float = _c(0.5, lo=0.0, hi=1.0, doc="count complete: chance the detector "
+                                "misses a nosing in view on one frame (confidence 1 - p^frames)")
 
 
 @dataclass(frozen=True)

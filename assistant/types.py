@@ -272,6 +272,12 @@ class Staircase:
     axis_world: np.ndarray | None = None
     track_ids: tuple[int, ...] = ()
     recognition: dict | None = None
+    # added by the stair model (issue 6, session 5): True when both ends of the flight have
+    # been seen -- beyond its first and its last nosing the place of one more step was in the
+    # camera's view on enough frames with no edge there -- so ``n_steps`` is the whole count;
+    # False: ``n_steps`` is a lower bound ("at least N steps"). Its confidence is
+    # ``confidences["count_complete"]``.
+    count_complete: bool = False
 
     @property
     def n_steps(self) -> int:

@@ -87,7 +87,8 @@ def _old_modules(commit: str) -> tuple[type, type]:
 def _ab(seg_frames: list, th: Thresholds, cam, commit: str, floor_h: float) -> dict:
     """Line map + stair model, current vs ``commit``, interleaved frame by frame."""
     OldLM, OldSM = _old_modules(commit)
-    runs = {"current": (LineMap(th.line_map, cam), StairModel(th.stair_model)),
+    # the current model with the camera (count completeness), as the pipeline should build it
+    runs = {"current": (LineMap(th.line_map, cam), StairModel(th.stair_model, cam)),
             commit: (OldLM(th.line_map, cam), OldSM(th.stair_model))}
     wall: dict[str, list[float]] = {k: [] for k in runs}
     cpu: dict[str, list[float]] = {k: [] for k in runs}
@@ -192,7 +193,7 @@ def main() -> int:
             seg_frames.append((observe(edges, T, rng), T))
         lm_src = "synthetic edges (tests/track/test_stair_model.py), 10-step flight"
     lm = LineMap(th.line_map, cam)
-    model = StairModel(th.stair_model)
+    model = StairModel(th.stair_model, cam)
     ms_lm, ms_sm, n_seg, cpu_t = [], [], [], []
     for f, (segs, T) in enumerate(seg_frames):
         t0, c0 = time.perf_counter(), time.process_time()

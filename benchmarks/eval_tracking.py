@@ -78,6 +78,9 @@ SETS["main"] = SETS["main-a"] + SETS["main-b"]
 # session 4: fresh seeds never used to tune the stair model (held-out check)
 SETS["heldout"] = ([(s, k) for k in range(13, 19) for s in ("approach-up", "approach-down")]
                    + [(s, 3) for s in ("climb-up", "descend", "two-flights-landing")])
+# session 5: fresh seeds for the blind check of the count completeness (never looked at before)
+SETS["fresh5"] = ([(s, k) for k in (19, 20, 21) for s in ("approach-up", "approach-down")]
+                  + [(s, 4) for s in ("climb-up", "descend", "two-flights-landing")])
 # long flights (10-14 steps) walked over: the first seeds >= 3 whose flight has >= 13 steps
 # (chosen by length alone), for the count while climbing / descending
 SETS["long"] = [(s, k) for k in (9, 10, 11) for s in ("climb-up", "descend")]
@@ -276,6 +279,32 @@ def nosings_detected(st: dict, segs_cam: list[LineSegment3D], T_world_cam: np.nd
     return out
 
 
+def nosings_tracked(st: dict, tracks, T_true_est: np.ndarray, th_sm) -> np.ndarray:
+    """Which true nosings of ``st`` the line map holds a track for that the stair model may
+    use now (bool per nosing): a usable nosing track (valid, or established and out of view;
+    ``stair_model._usable``) whose midpoint, moved into the true world frame with
+    ``T_true_est`` (odometry drift removed at the current camera), lies within 0.08 m of the
+    nosing's line and within its lateral extent."""
+    from assistant.track.stair_model import _usable
+
+    out = np.zeros(len(st["nosings"]), dtype=bool)
+    A = T_true_est
+    for tr in tracks:
+        if tr.segment.kind == "concave" or not _usable(tr, th_sm):
+            continue
+        m = A[:3, :3] @ np.asarray(tr.segment.midpoint) + A[:3, 3]
+        for j, (a, b) in enumerate(st["nosings"]):
+            a, b = np.asarray(a), np.asarray(b)
+            u = b - a
+            L = float(np.linalg.norm(u))
+            u = u / L
+            v = m - a
+            al = float(v @ u)
+            if -0.1 <= al <= L + 0.1 and np.linalg.norm(v - al * u) < 0.08:
+                out[j] = True
+    return out
+
+
 VIEW_MIN_LEN_M = 0.25  # shortest visible part of a nosing that counts as seen
 VIEW_MIN_FRAMES = 3  # frames a nosing must have been seen on (the line map's n_min)
 VIEW_MIN_ROWS = 6.0  # stricter reading: tread rows visible between two nosings of a flight down
@@ -285,11 +314,13 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
                   th: Thresholds, poses: str) -> dict:
     rig = load_rig("oakd-helmet")
     lm = LineMap(th.line_map, rig.camera)
-    model = StairModel(th.stair_model)
-    rec: dict = {"table": [], "steps": [], "count": [], "count_said": [], "count_on": [],
-                 "dist": [],
+    # with the camera: the model sets the count completeness (Staircase.count_complete)
+    model = StairModel(th.stair_model, rig.camera)
+    rec: dict = {"complete": [], "table": [], "steps": [], "count": [], "count_said": [],
+                 "count_on": [], "dist": [],
                  "first_valid": {},
-                 "false_alarms": 0, "wrong_direction": 0, "ms_track": [], "count_frames": []}
+                 "false_alarms": 0, "wrong_direction": 0, "ms_track": [], "count_frames": [],
+                 "count_cause": []}
     seen = {str(st["id"]): np.zeros(len(st["nosings"]), dtype=np.int64)
             for st in truth["staircases"]}
     seen_rows = {k: v.copy() for k, v in seen.items()}
@@ -319,6 +350,11 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
             d_true = fr["dist"].get(sid)
             if sc.direction == st["direction"]:
                 reported.setdefault(sid, []).append(sc.n_steps)
+                ah = fr["ahead"].get(sid, 0)
+                phase = ("approach" if ah == st["n_steps"] else "on" if ah > 0 else "past")
+                rec["complete"].append((sid, f, st["n_steps"], sc.n_steps, bool(sc.count_complete),
+                                        float(sc.confidences.get("count_complete", 0.0)),
+                                        phase, ah, sc.steps_ahead, d_true))
             if sc.direction != st["direction"]:
                 # a walker who passed a flight and looks back at it sees the other direction
                 if fr["ahead"].get(str(st["id"]), 0) > 0:
@@ -371,6 +407,13 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
                 rec["count_frames"].append((sid, st["n_steps"], reported.get(sid, []),
                                             n_seen == st["n_steps"], n_seen,
                                             n_rows == st["n_steps"], n_det == st["n_steps"]))
+                # for the cause breakdown (``causes``): nosings in view now, seen (cumulative),
+                # detected (cumulative), held by a usable track of the map now
+                n_now = int(nosings_in_view(st, np.asarray(fr["T_true"]), rig.camera,
+                                            th.line_map).sum())
+                n_trk = int(nosings_tracked(st, tracks, T_true_est, th.stair_model).sum())
+                rec["count_cause"].append((sid, f, st["n_steps"], reported.get(sid, []),
+                                           n_now, n_seen, n_det, n_trk, round(d_true, 3)))
     # odometry drift
     Tt = [np.asarray(fr["T_true"]) for fr in frames]
     Tv = [np.asarray(fr["T_vo"]) for fr in frames]
@@ -559,6 +602,7 @@ def summarize(results: dict[str, tuple[dict, dict]], label: str) -> dict:
           f">= {VIEW_MIN_FRAMES} frames): {out['count']['detected_exact_staircases']}/"
           f"{len(det_sc)} staircases exact on >= 90 % of them; not exact: "
           f"{[(f'{k[0]}/{k[1]}', n, round(sh, 2)) for k, ok, n, sh in det_sc if not ok]}")
+    out["count"]["complete"] = summarize_complete(results)
     # distances
     dist = np.array([d for _, (_t, rec) in results.items() for d in rec["dist"]])
     out["distance"] = {}
@@ -639,6 +683,79 @@ def summarize(results: dict[str, tuple[dict, dict]], label: str) -> dict:
     return out
 
 
+def summarize_complete(results: dict[str, tuple[dict, dict]]) -> dict:
+    """The count-completeness figures (session 5).
+
+    - *claims*: every frame on which a staircase is reported (matched, right direction) with
+      ``count_complete``; right when its count is the true one (and, on the flight, its steps
+      ahead too). A wrong complete claim is the safety figure: "N steps" said when there
+      are more (or fewer).
+    - *truthful count said* (a further reading of the issue's step count, approach frames
+      0.5-3 m before the first step, flights <= 15 steps): a frame is truthful when the flight
+      is reported once and either complete with the exact count ("N steps") or not complete
+      with a count no larger than the truth ("at least N steps"); a staircase passes when
+      >= 90 % of its frames are. Also the share of these frames said complete and exact.
+    """
+    claims = [(name, c) for name, (_t, rec) in results.items() for c in rec.get("complete", [])
+              if c[4]]
+    out: dict = {}
+    for phase in ("approach", "on", "past", "all"):
+        cl = [(n, c) for n, c in claims if phase == "all" or c[6] == phase]
+        right = [c[3] == c[2] for _n, c in cl]
+        wrong = sorted({f"{n}/{c[0]}" for (n, c), r in zip(cl, right, strict=True) if not r})
+        # on the flight, steps ahead too (the model counts a step passed when the camera is
+        # over its edge, the truth when the walker is: they differ for a frame or two)
+        ahead = [c[8] == c[7] for _n, c in cl if c[6] == "on"]
+        ahead1 = [abs(c[8] - c[7]) <= 1 for _n, c in cl if c[6] == "on"]
+        out[phase] = {"claims": len(cl), "right": int(sum(right)),
+                      "share_right": float(np.mean(right)) if right else None,
+                      "wrong_staircases": wrong,
+                      "on_flight_ahead_exact": float(np.mean(ahead)) if ahead else None,
+                      "on_flight_ahead_within_1": float(np.mean(ahead1)) if ahead1 else None}
+    n_rep = sum(len(rec.get("complete", [])) for _n, (_t, rec) in results.items())
+    out["report_frames"] = n_rep
+    # approach frames 0.5-3 m: (walk, sid) -> per frame (n_true, [(n_est, complete)])
+    per: dict = {}
+    for name, (_t, rec) in results.items():
+        by_f: dict = {}
+        for c in rec.get("complete", []):
+            if c[6] == "approach":
+                by_f.setdefault((c[0], c[1]), []).append((c[3], c[4]))
+        for sid, f, n, *_rest in rec.get("count_cause", []):
+            if n <= 15:
+                per.setdefault((name, sid), []).append((n, by_f.get((sid, f), [])))
+    truthful_sc, frames_truth, frames_exact_complete, lower_ok = [], [], [], []
+    for key, v in per.items():
+        tr = [len(r) == 1 and ((r[0][1] and r[0][0] == n) or (not r[0][1] and r[0][0] <= n))
+              for n, r in v]
+        truthful_sc.append((key, float(np.mean(tr)) >= 0.9, float(np.mean(tr))))
+        frames_truth += tr
+        frames_exact_complete += [len(r) == 1 and r[0][1] and r[0][0] == n for n, r in v]
+        lower_ok += [len(r) == 1 and r[0][0] <= n for n, r in v]
+    out["truthful_staircases"] = len(truthful_sc)
+    out["truthful_pass"] = sum(1 for _k, ok, _s in truthful_sc if ok)
+    out["truthful_frames_share"] = float(np.mean(frames_truth)) if frames_truth else None
+    out["complete_exact_frames_share"] = (float(np.mean(frames_exact_complete))
+                                          if frames_exact_complete else None)
+    out["reported_not_above_truth_share"] = float(np.mean(lower_ok)) if lower_ok else None
+    out["truthful_failing"] = [(f"{k[0]}/{k[1]}", round(sh, 2)) for k, ok, sh in truthful_sc
+                               if not ok]
+    a = out["all"]
+    print(f"count complete claimed on {a['claims']} of {n_rep} report frames: count right on "
+          f"{a['right']} ({(a['share_right'] or 0) * 100:.1f} %; on the flight steps ahead exact "
+          f"{(a['on_flight_ahead_exact'] or 0) * 100:.1f} %, within one "
+          f"{(a['on_flight_ahead_within_1'] or 0) * 100:.1f} %); approach "
+          f"{out['approach']['right']}/{out['approach']['claims']}, on the flight "
+          f"{out['on']['right']}/{out['on']['claims']}, past {out['past']['right']}/"
+          f"{out['past']['claims']}; wrong on {a['wrong_staircases']}")
+    print(f"truthful count said (0.5-3 m; complete and exact, or 'at least N' with N <= true): "
+          f"{out['truthful_pass']}/{len(truthful_sc)} staircases on >= 90 % of frames "
+          f"({(out['truthful_frames_share'] or 0) * 100:.1f} % of frames; complete and exact "
+          f"{(out['complete_exact_frames_share'] or 0) * 100:.1f} %); failing: "
+          f"{out['truthful_failing']}")
+    return out
+
+
 def run_evaluate(args: argparse.Namespace) -> int:
     paths = sorted(CACHE.glob("*.npz"))
     paths = [p for p in paths if not p.name.endswith(".tmp.npz")]
@@ -677,6 +794,112 @@ def run_evaluate(args: argparse.Namespace) -> int:
     out = REPO / "benchmarks" / "results" / f"eval_tracking_{args.poses}{tag}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(summary, indent=2, default=str))
+    print(f"wrote {out}")
+    return 0
+
+
+CAUSES = ("geometry", "detector", "map", "model", "odometry")
+
+
+def frame_cause(n_true: int, rep: list[int], n_seen: int, n_det: int, n_trk_truth: int,
+                exact_truth: bool) -> str | None:
+    """Why the count on one approach frame is not exact (None when it is).
+
+    In order: a reported count above the truth is the model's (it invented a step);
+    ``geometry`` -- some nosing has not been in the camera's view (frustum, 0.4-6 m, not
+    hidden behind the nosing above on a flight down) on >= ``VIEW_MIN_FRAMES`` frames so far
+    (:func:`nosings_in_view` on the true poses), so no stage after the camera can count it;
+    ``detector`` -- every nosing was in view but the edge detector found some nosing on fewer
+    than ``VIEW_MIN_FRAMES`` frames (:func:`nosings_detected`); ``odometry`` -- the same
+    detections replayed with the true poses give the exact count; ``map`` -- with true poses,
+    some nosing the detector found has no usable track in the line map now (erased, not
+    valid, merged away); ``model`` -- every nosing has a usable track with true poses and the
+    stair model still mis-chains / mis-splits them."""
+    if len(rep) == 1 and rep[0] == n_true:
+        return None
+    if any(r > n_true for r in rep) and not exact_truth:
+        return "model"
+    if n_seen < n_true:
+        return "geometry"
+    if n_det < n_true:
+        return "detector"
+    if exact_truth:
+        return "odometry"
+    if n_trk_truth < n_true:
+        return "map"
+    return "model"
+
+
+def run_causes(args: argparse.Namespace) -> int:
+    """Per staircase of the evaluator's step-count metric (approach frames 0.5-3 m, <= 15
+    steps), the cause of each frame whose count is not exact (:func:`frame_cause`), and what
+    is reachable: the share of frames exact if every model / map / odometry fault were fixed
+    (geometry and detector remain), and if the detector's were fixed too."""
+    paths = sorted(p for p in CACHE.glob("*.npz") if not p.name.endswith(".tmp.npz"))
+    if args.prefer is not None:
+        newer = {p.name: p for p in sorted(args.prefer.resolve().glob("*.npz"))
+                 if not p.name.endswith(".tmp.npz")}
+        paths = sorted({**{p.name: p for p in paths}, **newer}.values(), key=lambda p: p.name)
+    th = Thresholds()
+    rows = []
+    for p in paths:
+        truth, frames, segs = load_cached(p)
+        if truth["scenario"] in NEGATIVE:
+            continue
+        rv = evaluate_walk(truth, frames, segs, th, "vo")
+        rt = evaluate_walk(truth, frames, segs, th, "truth")
+        tmap = {(c[0], c[1]): c for c in rt["count_cause"]}
+        per: dict[str, list] = {}
+        for c in rv["count_cause"]:
+            sid, f, n, rep, n_now, n_seen, n_det, _n_trk, d = c
+            ct = tmap[(sid, f)]
+            ex_t = len(ct[3]) == 1 and ct[3][0] == n
+            per.setdefault(sid, []).append(
+                (frame_cause(n, rep, n_seen, n_det, ct[7], ex_t), n, rep, n_now, n_seen,
+                 n_det, ct[7], d))
+        for sid, v in per.items():
+            n = v[0][1]
+            if n > 15:
+                continue
+            causes = {k: sum(1 for x in v if x[0] == k) for k in CAUSES}
+            exact = sum(1 for x in v if x[0] is None)
+            rows.append({"walk": p.stem, "sid": sid, "n_steps": n, "frames": len(v),
+                         "exact": exact, "share": exact / len(v), "causes": causes,
+                         "reach_model": (exact + causes["map"] + causes["model"]
+                                         + causes["odometry"]) / len(v),
+                         "reach_detector": 1.0 - causes["geometry"] / len(v),
+                         "seen_min": min(x[4] for x in v), "det_min": min(x[5] for x in v),
+                         "counts": sorted({(tuple(x[2]) if x[2] else ()) for x in v})[:6]})
+    ok = [r for r in rows if r["share"] >= 0.9]
+    bad = [r for r in rows if r["share"] < 0.9]
+    print(f"\nstep count (issue metric): {len(ok)}/{len(rows)} staircases exact on >= 90 % of "
+          "their approach frames 0.5-3 m")
+    print(f"{'walk/flight':30s} {'n':>3s} {'fr':>3s} {'exact':>6s} "
+          + " ".join(f"{k[:5]:>6s}" for k in CAUSES) + "  main cause   reach(model) "
+          "reach(det)")
+    for r in sorted(bad, key=lambda r: (r["walk"], r["sid"])):
+        main = max(CAUSES, key=lambda k: r["causes"][k])
+        print(f"{r['walk'] + '/' + r['sid']:30s} {r['n_steps']:3d} {r['frames']:3d} "
+              f"{r['share'] * 100:5.0f}% " + " ".join(f"{r['causes'][k]:6d}" for k in CAUSES)
+              + f"  {main:11s} {r['reach_model'] * 100:5.0f}%       "
+              f"{r['reach_detector'] * 100:5.0f}%")
+    tot = {k: sum(r["causes"][k] for r in bad) for k in CAUSES}
+    print("wrong frames on the failing staircases by cause: " + ", ".join(
+        f"{k} {v}" for k, v in tot.items()))
+    by_main: dict[str, int] = {}
+    for r in bad:
+        main = max(CAUSES, key=lambda k: r["causes"][k])
+        by_main[main] = by_main.get(main, 0) + 1
+    n_m = sum(1 for r in rows if r["reach_model"] >= 0.9)
+    n_d = sum(1 for r in rows if r["reach_detector"] >= 0.9)
+    print(f"failing staircases by main cause: {by_main}")
+    print(f"reachable: {n_m}/{len(rows)} with every map / model / odometry fault fixed; "
+          f"{n_d}/{len(rows)} with the detector's fixed too (the rest are geometry-bound)")
+    out = REPO / "benchmarks" / "results" / f"eval_tracking_causes_{CACHE.name}.json"
+    out.write_text(json.dumps({"rows": rows, "wrong_frames_by_cause": tot,
+                               "failing_by_main_cause": by_main,
+                               "reachable_model": n_m, "reachable_detector": n_d},
+                              indent=2, default=str))
     print(f"wrote {out}")
     return 0
 
@@ -973,14 +1196,16 @@ def main() -> int:
     v.add_argument("--poses", choices=["vo", "truth"], default="vo")
     v.add_argument("--compare-filters", action="store_true")
     sub.add_parser("real")
+    ca = sub.add_parser("causes", help="why the step count misses, per staircase")
     sy = sub.add_parser("synthetic")
     sy.add_argument("--walks", type=int, default=40)
-    for p in (e, v):
+    for p in (e, v, ca):
         p.add_argument("--cache", type=Path, default=None,
                        help=f"cache directory (default {CACHE.relative_to(REPO)})")
-    v.add_argument("--prefer", type=Path, default=None,
-                   help="second cache whose walks replace the same walks of --cache (e.g. "
-                        "out/track_eval_drops, re-extracted with drop heights)")
+    for p in (v, ca):
+        p.add_argument("--prefer", type=Path, default=None,
+                       help="second cache whose walks replace the same walks of --cache (e.g. "
+                            "out/track_eval_drops, re-extracted with drop heights)")
     args = ap.parse_args()
     if getattr(args, "cache", None) is not None:
         CACHE = args.cache.resolve()
@@ -990,6 +1215,8 @@ def main() -> int:
         return run_extract(args)
     if args.cmd == "evaluate":
         return run_evaluate(args)
+    if args.cmd == "causes":
+        return run_causes(args)
     return run_real()
 
 

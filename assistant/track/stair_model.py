@@ -59,6 +59,19 @@ Implementation notes (where this goes beyond the paper, and why):
   must lie across the walker's heading, like a kerb; on a flight, lone steps and the next
   flight are tested against the floor at its far end (:func:`_floor_beyond`), not against
   the step the walker stands on.
+- Session 5 (issue 6): *count complete* (:class:`StairModel` with a camera). A helmet camera
+  pitched 30 deg down sees 8-9 steps of a flight up from its foot, and a flight down is hidden
+  behind its top nosing until the walker is close, so ``n_steps`` is often a lower bound. The
+  count is complete when both ends of the flight have been seen: the place where one more
+  step would be, one tread and one riser beyond the last nosing (and before the first), was in
+  the camera's view (:func:`place_in_view`: frustum, depth range, enough image rows from the
+  end nosing to be told apart from it, and, beyond the far end, not hidden behind that nosing)
+  on ``complete_min_frames`` frames with no edge track there (:func:`place_empty`, young
+  tracks included); a flight's first step at the walker's floor (one riser above it going up,
+  at it going down) stands for the near end. This is negative evidence -- the detector found
+  nothing where it could have -- so its confidence is ``1 - complete_p_miss ** frames``
+  (``confidences["count_complete"]``), and ``Staircase.count_complete`` tells the speech
+  policy to say "N steps" rather than "at least N steps".
 - Every estimate carries a confidence in ``Staircase.confidences`` and an overall
   ``confidence``; the recognition stage (SVM class, escalator check) attaches through
   :func:`apply_recognition` and disagreements lower the confidence; :class:`StairModel`
@@ -78,6 +91,7 @@ import numpy as np
 from assistant.settings import StairModelThresholds
 from assistant.track.line_map import LineTrack
 from assistant.types import (
+    CameraModel,
     LineSegment3D,
     StairCandidate,
     Staircase,
@@ -87,7 +101,7 @@ from assistant.types import (
 )
 
 __all__ = ["StairModel", "fit_staircases", "apply_recognition", "recognition_from_candidates",
-           "walker_frame"]
+           "walker_frame", "next_step_place", "place_in_view", "place_empty"]
 
 _UP = np.array([0.0, 0.0, 1.0])
 
@@ -1022,6 +1036,175 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
     return result
 
 
+_PLACE_MIN_DEPTH_M = 0.4  # nearest depth the detector sees (the line map's view_min_depth_m)
+_PLACE_CONTEXT_M = 0.3  # an edge needs this much surface below it in the image (view_context_m)
+_PLACE_MARGIN_PX = 10.0  # image border margin (the line map's view_margin_px)
+
+
+def next_step_place(sc: Staircase, far: bool = True
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Where one more step of flight ``sc`` would have its nosing: beyond its last step in the
+    walking direction (``far``) or before its first (not ``far``).
+
+    Parameters
+    ----------
+    sc : Staircase
+        A flight of >= 2 steps with finite riser and tread and ``axis_world`` set.
+    far : bool
+
+    Returns
+    -------
+    (p0, p1, end) or None
+        World end points (3,) of the place -- the end step's nosing edge moved one tread along
+        the walking axis and one riser up (flight up) or down (flight down), or back by the same
+        before the first step -- and the end nosing's midpoint (3,). None when the flight has
+        fewer than two steps, no finite riser / tread, or its end step is the foot of a riser
+        whose nosing is unseen (a concave edge: that end is not seen).
+    """
+    if (sc.n_steps < 2 or sc.axis_world is None or not math.isfinite(sc.riser_m)
+            or not math.isfinite(sc.tread_m)):
+        return None
+    edge = sc.steps[-1 if far else 0].edge_world
+    if edge.kind == "concave":
+        return None
+    u = np.asarray(sc.axis_world, dtype=np.float64)
+    up = 1.0 if sc.direction == "up" else -1.0
+    sgn = 1.0 if far else -1.0
+    shift = sgn * (u * sc.tread_m + np.array([0.0, 0.0, up * sc.riser_m]))
+    p0 = np.asarray(edge.p0, dtype=np.float64)
+    p1 = np.asarray(edge.p1, dtype=np.float64)
+    return p0 + shift, p1 + shift, 0.5 * (p0 + p1)
+
+
+def place_in_view(p0: np.ndarray, p1: np.ndarray, end: np.ndarray, T_world_cam: np.ndarray,
+                  camera: CameraModel, th: StairModelThresholds, *, occluded_by_end: bool
+                  ) -> bool:
+    """Whether the edge detector could see an edge at the world segment ``p0``-``p1`` now.
+
+    The segment is clipped to the image (``_PLACE_MARGIN_PX`` from the border; at the bottom
+    also the image height of ``_PLACE_CONTEXT_M``, the surface a nosing needs below it) and to
+    depths ``_PLACE_MIN_DEPTH_M`` .. ``complete_max_depth_m``; at least ``complete_min_len_m``
+    must remain. Its midpoint must lie ``complete_min_rows`` image rows or more from the end
+    nosing's midpoint ``end`` (two nosings closer than that are not separated by the detector).
+    With ``occluded_by_end`` (the place beyond a flight's far end) the sight line to the
+    place's midpoint must pass above ``end`` (a flight down seen from above hides its lower
+    steps behind its top nosing until the walker is close).
+
+    Parameters
+    ----------
+    p0, p1, end : ndarray, shape (3,)
+        World points (m).
+    T_world_cam : ndarray, shape (4, 4)
+    camera : CameraModel
+    th : StairModelThresholds
+    occluded_by_end : bool
+    """
+    T = np.asarray(T_world_cam, dtype=np.float64)
+    R, t = T[:3, :3], T[:3, 3]
+    a = R.T @ (np.asarray(p0, dtype=np.float64) - t)
+    b = R.T @ (np.asarray(p1, dtype=np.float64) - t)
+    mid = 0.5 * (a + b)
+    if mid[2] <= _PLACE_MIN_DEPTH_M:
+        return False
+    m = _PLACE_MARGIN_PX
+    m_bot = m + camera.fy * _PLACE_CONTEXT_M / float(mid[2])
+    u0, u1 = (m - camera.cx) / camera.fx, (camera.width - 1 - m - camera.cx) / camera.fx
+    v0, v1 = (m - camera.cy) / camera.fy, (camera.height - 1 - m_bot - camera.cy) / camera.fy
+    # half-spaces n . p + off >= 0 in the camera frame
+    planes = ((1.0, 0.0, -u0, 0.0), (-1.0, 0.0, u1, 0.0), (0.0, 1.0, -v0, 0.0),
+              (0.0, -1.0, v1, 0.0), (0.0, 0.0, 1.0, -_PLACE_MIN_DEPTH_M),
+              (0.0, 0.0, -1.0, th.complete_max_depth_m))
+    d = b - a
+    t0, t1 = 0.0, 1.0
+    for nx, ny, nz, off in planes:
+        fa = nx * a[0] + ny * a[1] + nz * a[2] + off
+        fd = nx * d[0] + ny * d[1] + nz * d[2]
+        if abs(fd) < 1e-12:
+            if fa < 0:
+                return False
+            continue
+        tt = -fa / fd
+        if fd > 0:
+            t0 = max(t0, tt)
+        else:
+            t1 = min(t1, tt)
+        if t1 <= t0:
+            return False
+    if (t1 - t0) * float(np.linalg.norm(d)) < th.complete_min_len_m:
+        return False
+    e = R.T @ (np.asarray(end, dtype=np.float64) - t)
+    if e[2] <= 1e-6:
+        return False
+    if abs(camera.fy * (mid[1] / mid[2] - e[1] / e[2])) < th.complete_min_rows:
+        return False
+    if occluded_by_end:
+        # in the vertical plane through the camera and the place: the sight line to the place
+        # at the end nosing's horizontal distance must pass above the end nosing
+        pw = 0.5 * (np.asarray(p0, dtype=np.float64) + np.asarray(p1, dtype=np.float64))
+        ew = np.asarray(end, dtype=np.float64)
+        r_p = math.hypot(float(pw[0] - t[0]), float(pw[1] - t[1]))
+        r_e = math.hypot(float(ew[0] - t[0]), float(ew[1] - t[1]))
+        if r_p <= r_e:
+            return True
+        z_ray = float(t[2]) + (float(pw[2]) - float(t[2])) * r_e / r_p
+        if z_ray <= float(ew[2]) + 0.01:
+            return False
+    return True
+
+
+def place_empty(p0: np.ndarray, p1: np.ndarray, sc: Staircase, tracks: Sequence[LineTrack],
+                far: bool) -> bool:
+    """No edge track -- valid or young (a single detection counts) -- marks a step at the
+    place ``p0``-``p1`` (from :func:`next_step_place`): no nosing track of another flight or
+    none (not in ``sc.track_ids``) within half a riser in height and half a tread along the
+    walking axis of the place's midpoint, overlapping it laterally; beyond the top of a flight
+    up, no concave corner there either at the top nosing's height (the foot of one more
+    riser)."""
+    u = np.asarray(sc.axis_world, dtype=np.float64)[:2]
+    mid = 0.5 * (np.asarray(p0, dtype=np.float64) + np.asarray(p1, dtype=np.float64))
+    dvec = (np.asarray(p1, dtype=np.float64) - np.asarray(p0, dtype=np.float64))[:2]
+    L = float(np.linalg.norm(dvec))
+    if L <= 1e-9:
+        return False
+    dvec = dvec / L
+    lo, hi = sorted((float(np.asarray(p0)[:2] @ dvec), float(np.asarray(p1)[:2] @ dvec)))
+    own = set(sc.track_ids)
+    z_tol, s_tol = 0.5 * abs(sc.riser_m), 0.5 * abs(sc.tread_m)
+    foot = far and sc.direction == "up"
+    for tr in tracks:
+        if tr.id in own:
+            continue
+        seg = tr.segment
+        q0 = np.asarray(seg.p0, dtype=np.float64)
+        q1 = np.asarray(seg.p1, dtype=np.float64)
+        qm = 0.5 * (q0 + q1)
+        if seg.kind == "concave":
+            if not foot:
+                continue
+            dz = float(qm[2]) - (float(mid[2]) - sc.riser_m)
+        else:
+            dz = float(qm[2]) - float(mid[2])
+        if abs(dz) > z_tol or abs(float((qm[:2] - mid[:2]) @ u)) > s_tol:
+            continue
+        a, b = sorted((float(q0[:2] @ dvec), float(q1[:2] @ dvec)))
+        if min(hi, b) - max(lo, a) > 0.0:
+            return False
+    return True
+
+
+@dataclass
+class _EndEvidence:
+    """Count-completeness evidence of one staircase id over frames: for each end, the key of
+    the end (its track id and the step count) and the frames its next-step place was seen
+    empty since; whether the first step was found at the walker's floor."""
+
+    far_key: tuple = ()
+    far_frames: int = 0
+    near_key: tuple = ()
+    near_frames: int = 0
+    floor_ok: bool = False
+
+
 def apply_recognition(sc: Staircase, recognition: dict) -> Staircase:
     """Attach the recognition stage's verdict to a staircase; disagreement lowers confidence.
 
@@ -1155,13 +1338,27 @@ class StairModel:
       (``left_face_deg``: turned round to go back), or is ``left_forget_m`` away. Flights
       the walker walks away from (``|approach_deg| > behind_deg``) are not reported either.
 
+    - *Count completeness* (session 5, needs ``camera``). Per staircase id and per end of the
+      flight, the frames on which the place of one more step beyond that end
+      (:func:`next_step_place`) was in view (:func:`place_in_view`) and empty
+      (:func:`place_empty`); a track seen there resets them, and so does a new end (another
+      end track or step count). ``count_complete`` is set once both ends reach
+      ``complete_min_frames`` (the near end also counts as seen when, on an approach, the
+      first step was at the walker's floor), with ``confidences["count_complete"]`` =
+      ``1 - complete_p_miss ** frames`` (the fewer of the two ends' frames). Without a
+      camera the count is never claimed complete.
+
     Parameters
     ----------
     th : StairModelThresholds
+    camera : CameraModel, optional
+        The camera the edges come from (for the count completeness); None: never complete.
     """
 
-    def __init__(self, th: StairModelThresholds) -> None:
+    def __init__(self, th: StairModelThresholds, camera: CameraModel | None = None) -> None:
         self.th = th
+        self.camera = camera
+        self._ends: dict[int, _EndEvidence] = {}
         self.staircases: list[Staircase] = []
         self._fitted: list[Staircase] = []  # every staircase found (published or not)
         self._next_id = 0
@@ -1176,6 +1373,56 @@ class StairModel:
         self._on.clear()
         self._left.clear()
         self._kinds.clear()
+        self._ends.clear()
+
+    def _completeness(self, sc: Staircase, tracks: Sequence[LineTrack], T: np.ndarray,
+                      floor: float) -> Staircase:
+        """``sc`` with ``count_complete`` and ``confidences["count_complete"]`` from the end
+        evidence gathered for its id (updated with this frame)."""
+        th = self.th
+        ev = self._ends.setdefault(sc.id, _EndEvidence())
+        if sc.n_steps < 2 or not sc.track_ids:
+            ev.far_key, ev.far_frames, ev.near_key, ev.near_frames = (), 0, (), 0
+            conf = dict(sc.confidences)
+            conf["count_complete"] = 0.0
+            return dataclasses.replace(sc, count_complete=False, confidences=conf)
+        up = sc.direction == "up"
+        ids = sc.track_ids
+        for far in (True, False):
+            # an end is its end track (and, far, the step count: a step found in between
+            # may be a step found beyond); a new end starts afresh
+            key = (ids[-1] if up == far else ids[0], sc.n_steps if far else 0)
+            if (ev.far_key if far else ev.near_key) != key:
+                if far:
+                    ev.far_key, ev.far_frames = key, 0
+                else:
+                    ev.near_key, ev.near_frames, ev.floor_ok = key, 0, False
+            place = next_step_place(sc, far)
+            if place is None:
+                n = 0
+            else:
+                n = ev.far_frames if far else ev.near_frames
+                if not place_empty(place[0], place[1], sc, tracks, far):
+                    n = 0
+                elif place_in_view(place[0], place[1], place[2], T, self.camera, th,
+                                   occluded_by_end=far):
+                    n += 1
+            if far:
+                ev.far_frames = n
+            else:
+                ev.near_frames = n
+        if sc.flight == 0 and not sc.on_stairs and sc.steps_ahead == sc.n_steps:
+            z_first = float(np.asarray(sc.steps[0].edge_world.midpoint)[2])
+            want = floor + (sc.riser_m if up else 0.0)
+            if abs(z_first - want) <= 0.5 * abs(sc.riser_m):
+                ev.floor_ok = True
+        need = th.complete_min_frames
+        near = max(ev.near_frames, need) if ev.floor_ok else ev.near_frames
+        frames = min(ev.far_frames, near)
+        complete = frames >= need
+        conf = dict(sc.confidences)
+        conf["count_complete"] = float(1.0 - th.complete_p_miss ** frames) if frames else 0.0
+        return dataclasses.replace(sc, count_complete=complete, confidences=conf)
 
     def update(self, tracks: Sequence[LineTrack], T_world_cam: np.ndarray, *,
                recognition: dict | Sequence[StairCandidate] | None = None,
@@ -1208,6 +1455,11 @@ class StairModel:
                                next_id=self._next_id, floor_z=floor_z)
         if found:
             self._next_id = max(self._next_id, max(sc.id for sc in found) + 1)
+        if self.camera is not None:
+            T = np.asarray(T_world_cam, dtype=np.float64)
+            floor = (float(T[2, 3]) - th.camera_height_m if floor_z is None
+                     else float(floor_z))
+            found = [self._completeness(sc, tracks, T, floor) for sc in found]
         self._fitted = list(found)
         out: list[Staircase] = []
         present = {sc.id for sc in found}
@@ -1230,7 +1482,7 @@ class StairModel:
             if not sc.on_stairs and abs(sc.approach_deg) > th.behind_deg:
                 continue  # the walker walks away from it
             out.append(sc)
-        for d in (self._on, self._kinds):
+        for d in (self._on, self._kinds, self._ends):
             for k in [k for k in d if k not in present]:
                 del d[k]  # type: ignore[attr-defined]
         self._left &= present

@@ -743,3 +743,120 @@ def test_flight_broken_by_one_unseen_nosing_is_one_staircase() -> None:
     foot = next(i for i, e in enumerate(edges) if e.kind == "concave" and e.step == 3)
     bare = [t for t in tr if t.id != foot]
     assert len(fit_staircases(bare, camera_pose(0.0), TH, floor_z=0.0)) != 1
+
+
+# ------------------------------------------------------------------------------------------
+# count completeness (session 5): both ends of a flight seen
+# ------------------------------------------------------------------------------------------
+
+
+def _walk_complete(edges: list[SynthEdge], seed: int, y_end: float, steps: int = 60,
+                   camera: CameraModel | None = CAM) -> tuple[list, list[float]]:
+    """Like ``_walk`` with the camera given to the model (count completeness)."""
+    rng = np.random.default_rng(seed)
+    lm = LineMap(LineMapThresholds(), CAM)
+    model = StairModel(TH, camera)
+    results, ys = [], np.linspace(0.0, y_end, steps)
+    for f, y in enumerate(ys):
+        T = camera_pose(y, z=1.75 + 0.02 * np.sin(f * 0.8), pitch_deg=30 + 2 * np.sin(f * 0.5),
+                        roll_deg=1.5 * np.sin(f * 0.4), x=0.03 * np.sin(f * 0.4))
+        tracks = lm.update(observe(edges, T, rng), T, f)
+        results.append(model.update(tracks, T, floor_z=0.0))
+    return results, list(ys)
+
+
+def test_next_step_place_beyond_both_ends() -> None:
+    from assistant.track.stair_model import next_step_place
+
+    up = fit_staircases(perfect_tracks(make_stair(n=4, riser=0.17, tread=0.3, y0=3.0)),
+                        camera_pose(0.0), TH)[0]
+    p0, p1, end = next_step_place(up, far=True)
+    mid = 0.5 * (p0 + p1)
+    # beyond the top nosing (y = 3.0 + 3 * 0.3, z = 4 * 0.17): one tread on, one riser up
+    assert end == pytest.approx([0.0, 3.9, 0.68])
+    assert mid == pytest.approx([0.0, 4.2, 0.85])
+    q0, q1, first = next_step_place(up, far=False)
+    assert 0.5 * (q0 + q1) == pytest.approx([0.0, 2.7, 0.0])  # before the first: the floor
+    down = fit_staircases(perfect_tracks(make_stair(n=4, direction="down", y0=2.0)),
+                          camera_pose(0.0), TH)[0]
+    p0, p1, end = next_step_place(down, far=True)
+    assert 0.5 * (p0 + p1) == pytest.approx([0.0, 2.0 + 4 * 0.29, -4 * 0.17])
+    # a flight whose top step is the foot of an unseen riser has no seen far end
+    edges = [e for e in make_stair(n=2, riser=0.17, tread=0.30, y0=1.0)
+             if not (e.kind == "convex" and e.step == 1)]
+    sc = fit_staircases(perfect_tracks(edges), camera_pose(0.0), TH)[0]
+    assert next_step_place(sc, far=True) is None
+
+
+def test_place_beyond_a_flight_down_is_hidden_from_afar() -> None:
+    from assistant.track.stair_model import next_step_place, place_in_view
+
+    edges = make_stair(n=4, direction="down", riser=0.18, tread=0.26, y0=3.5)
+    sc = fit_staircases(perfect_tracks(edges), camera_pose(0.0), TH)[0]
+    p0, p1, end = next_step_place(sc, far=True)
+    # from 3.5 m before the top nosing the sight line to the bottom passes below the flight's
+    # last nosing (pitch 35 deg > the camera's 1.75 m over ~4.5 m): hidden
+    assert not place_in_view(p0, p1, end, camera_pose(0.0), CAM, TH, occluded_by_end=True)
+    # from 1.5 m before the top the lower floor is in sight
+    assert place_in_view(p0, p1, end, camera_pose(2.0), CAM, TH, occluded_by_end=True)
+    # from 0.5 m it has left the image at the bottom
+    assert not place_in_view(p0, p1, end, camera_pose(3.0), CAM, TH, occluded_by_end=True)
+    # behind the camera: never
+    assert not place_in_view(p0, p1, end, camera_pose(8.0), CAM, TH, occluded_by_end=True)
+
+
+def test_short_flight_up_is_complete_once_its_top_is_seen() -> None:
+    edges = make_stair(n=4, riser=0.17, tread=0.30, width=1.3, y0=5.5)
+    results, ys = _walk_complete(edges, 3, 3.5)
+    final = results[-1][0]
+    assert final.n_steps == 4 and final.count_complete
+    assert final.confidences["count_complete"] >= 1.0 - TH.complete_p_miss ** 6
+    # every frame said complete has the whole count
+    assert all(r[0].n_steps == 4 for r in results if r and r[0].count_complete)
+
+
+@pytest.mark.parametrize("direction", ["up", "down"])
+def test_long_flight_is_never_complete_while_its_far_end_is_unseen(direction: str) -> None:
+    # 14 steps: from 2.5 m the helmet camera (30 deg down) sees neither the top of the flight
+    # up nor the foot of the flight down
+    edges = make_stair(n=14, riser=0.17, tread=0.28, y0=6.0, direction=direction)
+    results, ys = _walk_complete(edges, 4, 3.5)
+    reported = [r[0] for r in results if r]
+    assert reported, "the flight is reported"
+    assert all(sc.n_steps < 14 for sc in reported)
+    assert not any(sc.count_complete for sc in reported)
+    assert all(sc.confidences["count_complete"] == 0.0 for sc in reported)
+
+
+def test_no_camera_never_complete() -> None:
+    edges = make_stair(n=4, riser=0.17, tread=0.30, width=1.3, y0=5.5)
+    results, _ = _walk_complete(edges, 3, 3.5, camera=None)
+    assert results[-1] and results[-1][0].n_steps == 4
+    assert not any(sc.count_complete for r in results for sc in r)
+
+
+def test_a_track_at_the_next_step_place_withdraws_the_complete_count() -> None:
+    from assistant.track.stair_model import next_step_place, place_empty
+
+    edges = make_stair(n=4, riser=0.17, tread=0.30, width=1.3, y0=2.0)
+    tracks = perfect_tracks(edges)
+    model = StairModel(TH, CAM)
+    T = camera_pose(0.0)
+    for _ in range(TH.complete_min_frames):
+        out = model.update(tracks, T, floor_z=0.0)
+    assert out[0].n_steps == 4 and out[0].count_complete
+    # a young nosing track (one detection, not valid) where a fifth step would be: not
+    # counted as a step yet, but the count is no longer complete
+    p0, p1, _ = next_step_place(out[0], far=True)
+    p0, p1 = p0 + np.array([0.0, 0.12, 0.03]), p1 + np.array([0.0, 0.12, 0.03])
+    assert not place_empty(p0, p1, out[0], [track(LineSegment3D(p0, p1, "convex", "world", 1),
+                                                    99, n=1)], True)
+    # ... placed where no flight continues it exactly (0.12 m off): the flight stays at 4
+    young = LineTrack(99, LineSegment3D(p0, p1, "convex", "world", 1), 1, 0, False, 1, 0,
+                      (("convex", 1),), (False, False), True)
+    out = model.update(tracks + [young], T, floor_z=0.0)
+    assert out[0].n_steps == 4 and not out[0].count_complete
+    # the place seen empty again: complete after complete_min_frames more frames, not before
+    for k in range(TH.complete_min_frames):
+        out = model.update(tracks, T, floor_z=0.0)
+        assert out[0].count_complete == (k == TH.complete_min_frames - 1)

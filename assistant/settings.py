@@ -76,8 +76,14 @@ class GravityThresholds:
                                 doc="gyro-bias gain of the floor term (like gyro_bias_gain)")
     floor_accel_tau_s: float = _c(8.0, lo=0.01, hi=1000.0,
                                   doc="accelerometer time constant while the floor is used")
-    floor_hold_s: float = _c(0.5, lo=0.0, hi=10.0,
-                             doc="the floor counts as seen for this long after its last use")
+    floor_hold_s: float = _c(2.0, lo=0.0, hi=10.0,
+                             doc="the floor counts as seen for this long after its last use "
+                                 "(the gyro carries the floor's correction; the walker's "
+                                 "stop at the stairs, 1-2 s, tilts the accelerometer)")
+    floor_min_spread_m: float = _c(0.2, lo=0.0, hi=10.0,
+                                   doc="floor fit used only if its inliers' spread (std) along "
+                                       "the narrower in-plane direction is at least this (a "
+                                       "stair tread is ~0.08 m; 0: no test)")
 
 
 @dataclass(frozen=True)
@@ -324,6 +330,16 @@ class EscalatorThresholds:
     proposal_depth_rel: float = _c(0.05, lo=0.0, hi=10.0,
                                    doc="a moving corner's 5x5 depth spread / depth at most this "
                                        "(not on a depth edge)")
+    edge_candidates: bool = _c(True, doc="regions are also started on the edge detector's "
+                               "stair edges (assistant/detect/edge_candidates.py: the steps of a "
+                               "down escalator seen from above, where Hough finds none; issue 5)")
+    edge_kinds: list[str] = _c(["convex", "drop"], doc="edge kinds that start regions")
+    edge_min_len_px: float = _c(10.0, lo=0.0, hi=4000.0,
+                                doc="shortest edge (image length, 640x480 px) that starts one")
+    edge_max_depth_m: float = _c(8.0, lo=0.1, hi=100.0, doc="and at most this far (mean depth)")
+    edge_max_tilt_deg: float = _c(20.0, lo=0.0, hi=90.0,
+                                  doc="and within this of the horizontal plane (gravity frame)")
+    edge_max_regions: int = _c(3, lo=0, hi=100, doc="regions from edges per frame")
 
 
 @dataclass(frozen=True)
@@ -382,6 +398,18 @@ class OdometryThresholds:
     keyframe_max_deg: float = _c(20.0, lo=0.1, hi=180.0, doc="new keyframe after this rotation")
     keyframe_depth_window_px: int = _c(7, lo=1, hi=31,
                                        doc="keyframe depth averaged in 1/Z over this window")
+    keyframe_retry_frames: int = _c(3, lo=0, hi=1000,
+                                    doc="a frame whose pose is not measured keeps the keyframe "
+                                        "(while its features are tracked) for up to this many "
+                                        "frames in a row (0: new keyframe at once)")
+    bob_min_hz: float = _c(1.2, lo=0.1, hi=10.0,
+                           doc="walking model: lowest step frequency of the head bob fitted")
+    bob_max_hz: float = _c(2.6, lo=0.1, hi=10.0,
+                           doc="walking model: highest step frequency of the head bob fitted")
+    vertical_window_s: float = _c(1.2, lo=0.0, hi=10.0,
+                                  doc="walking model: the predicted vertical velocity is the "
+                                      "slope of the measured heights over this window (the head "
+                                      "bob averages out; 0: constant velocity)")
 
 
 @dataclass(frozen=True)
@@ -617,6 +645,15 @@ class SpeechThresholds:
                                    doc="fused distance lead over the next command needed to fire")
     command_template_k: int = _c(1, lo=1, hi=10,
                                  doc="nearest templates averaged per command (template matcher)")
+    command_classifier_weight: float = _c(0.0, lo=0.0, hi=50.0,
+                                          doc="weight of the classifier's -ln(posterior) in "
+                                              "the fused command score")
+    command_classifier_min_posterior: float = _c(0.0, lo=0.0, hi=1.0,
+                                                 doc="classifier posterior a command needs to "
+                                                     "fire")
+    command_classifier_max_reject: float = _c(1.01, lo=0.0, hi=1.01,
+                                              doc="classifier reject posterior from which "
+                                                  "nothing fires (above 1: never)")
     command_min_confidence: float = _c(0.4, lo=0.0, hi=1.0,
                                        doc="recogniser posterior needed to act on a command")
     echo_guard_s: float = _c(0.4, lo=0.0, hi=5.0,

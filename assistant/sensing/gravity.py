@@ -134,12 +134,20 @@ class FloorFit:
         RANSAC inliers among the candidate points.
     inlier_fraction : float
         ``inliers`` over the number of candidates.
+    spread_m : float
+        Standard deviation of the refined inliers along the plane's *narrower* in-plane
+        direction (the square root of the second largest eigenvalue of their scatter matrix),
+        metres. The plane's tilt about the other in-plane direction is fixed only by this
+        spread: a disparity bias ``b`` at the strip's edges tilts it by about ``b / spread``.
+        A stair tread is a 0.25-0.30 m strip (spread about 0.08 m); the floor in front of a
+        walker spans metres.
     """
 
     normal_cam: np.ndarray
     distance_m: float
     inliers: int
     inlier_fraction: float
+    spread_m: float = float("inf")
 
 
 def strided_points(depth_m: np.ndarray, camera: CameraModel, stride_px: int,
@@ -233,7 +241,12 @@ def fit_floor(points: np.ndarray, prior_gravity_cam: np.ndarray, *, max_deviatio
         normal = -normal
     if normal @ g < cos_dev:
         return None
-    return FloorFit(normal, distance, int(counts[k]), float(counts[k]) / len(cand))
+    # the inliers' extent in the plane: eigenvalues of the 3x3 scatter, ascending; the middle
+    # one is the variance along the narrower in-plane direction
+    q = cand[inl]
+    ev = np.linalg.eigvalsh(np.cov(q.T)) if len(q) > 3 else np.zeros(3)
+    return FloorFit(normal, distance, int(counts[k]), float(counts[k]) / len(cand),
+                    float(np.sqrt(max(float(ev[1]), 0.0))))
 
 
 class ImuGravityFilter:
@@ -409,7 +422,9 @@ class ImuGravityFilter:
         t = self.last_timestamp_ns
         dt = 0.0 if self._floor_ns is None else min(max((t - self._floor_ns) * 1e-9, 0.0), 0.5)
         self._floor_ns = t
-        if fit is None:
+        if fit is None or fit.spread_m < th.floor_min_spread_m:
+            # a narrow strip (a stair tread, near the stairs) fixes its tilt across the strip
+            # only weakly: its normal is no measurement of gravity (see FloorFit.spread_m)
             return
         n_imu = self.R_cam_imu.T @ fit.normal_cam
         e = _cross3(n_imu, self.g_imu)

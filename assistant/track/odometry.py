@@ -74,6 +74,7 @@ keyframe; tracking against a keyframe, not frame to frame, keeps drift down.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -84,7 +85,8 @@ from assistant.settings import OdometryThresholds
 from assistant.types import CameraModel, ImuSample
 
 __all__ = ["OdometryResult", "VisualOdometry", "world_from_gravity", "integrate_gyro", "so3_exp",
-           "rotation_angle_deg", "smoothed_depth", "translation_given_rotation"]
+           "rotation_angle_deg", "smoothed_depth", "translation_given_rotation",
+           "vertical_trend_mps", "predicted_height_change"]
 
 
 @dataclass(frozen=True)
@@ -215,6 +217,111 @@ def integrate_gyro(samples: Sequence[ImuSample], t0_ns: int, t1_ns: int,
     for w, dt in zip(w_mid, dts, strict=True):
         R = R @ so3_exp(w * dt)
     return R
+
+
+def vertical_trend_mps(heights: Sequence[tuple[float, float]], min_span_s: float
+                       ) -> float | None:
+    """Vertical velocity of the walking model: the slope of a straight line fitted to the
+    measured camera heights of the last window, m/s.
+
+    A walking head moves up and down by a few centimetres once per step (the vertical
+    oscillation of the centre of mass, about 2-5 cm peak to peak at 1.6-2 steps per second;
+    Saunders, Inman & Eberhart, "The major determinants in normal and pathological gait",
+    J. Bone Joint Surg. 35-A(3), 1953; Orendurff et al., "The effect of walking speed on
+    center of mass displacement", J. Rehabil. Res. Dev. 41(6A), 2004) on top of the slow
+    climb of a ramp or a flight. The bob's velocity (about +-0.15 m/s in the simulator)
+    reverses every quarter of a second, so carrying the last measured vertical velocity
+    through frames where vision fails (a constant-velocity model) lifts or sinks the head by
+    its full rate for the whole gap, and the next keyframe is taken at that wrong height
+    (crossing seed 1: +0.3 m over 12 m). Over a window of a second or more (two steps or
+    more) the bob averages out and the least-squares slope of height over time is the trend.
+
+    Parameters
+    ----------
+    heights : sequence of (time_s, z_m)
+        Measured camera heights (world z), oldest first.
+    min_span_s : float
+        Fewer than 3 samples or a shorter time span give None (no trend yet).
+
+    Returns
+    -------
+    float or None
+        The slope, m/s.
+    """
+    if len(heights) < 3:
+        return None
+    a = np.asarray(heights, dtype=np.float64)
+    t = a[:, 0] - a[-1, 0]
+    if float(-t[0]) < min_span_s:
+        return None
+    tc = t - t.mean()
+    den = float(tc @ tc)
+    if den <= 0:
+        return None
+    return float(tc @ (a[:, 1] - a[:, 1].mean()) / den)
+
+
+def predicted_height_change(heights: Sequence[tuple[float, float]], t0_s: float, t1_s: float,
+                            min_span_s: float, min_hz: float, max_hz: float,
+                            step_hz: float = 0.05) -> float | None:
+    """Change of the camera height from ``t0_s`` to ``t1_s`` by the walking model: a trend plus
+    one harmonic of the step frequency fitted to the recent measured heights.
+
+    The model ``z(t) = a + b t + c cos(w t) + d sin(w t)`` is fitted by least squares for every
+    step frequency ``w / 2 pi`` on a grid from ``min_hz`` to ``max_hz`` (the cadence of walking
+    is 1.6-2.2 steps per second, and the vertical head motion has one cycle per step;
+    Saunders, Inman & Eberhart 1953; Grieve & Gear, "The relationships between length of
+    stride, step frequency, time of swing and speed of walking", Ergonomics 9(5), 1966), and
+    the frequency with the smallest residual is kept (the periodogram peak of a sinusoid in a
+    linear trend; Quinn & Hannan, *The Estimation and Tracking of Frequency*, 2001, Sec. 2.1).
+    If the harmonic explains less than half of the detrended variance (standing, turning, an
+    irregular gait) only the trend is used (:func:`vertical_trend_mps`).
+
+    Parameters
+    ----------
+    heights : sequence of (time_s, z_m)
+        Measured camera heights, oldest first.
+    t0_s, t1_s : float
+        The interval to predict (usually the previous and the current frame's times).
+    min_span_s : float
+        The samples must span at least this long (else None).
+    min_hz, max_hz, step_hz : float
+        The frequency grid, Hz.
+
+    Returns
+    -------
+    float or None
+        ``z(t1) - z(t0)``, metres; None without enough samples.
+    """
+    trend = vertical_trend_mps(heights, min_span_s)
+    if trend is None:
+        return None
+    a = np.asarray(heights, dtype=np.float64)
+    t = a[:, 0] - a[-1, 0]
+    z = a[:, 1]
+    A0 = np.stack([np.ones_like(t), t], axis=1)
+    c0, *_ = np.linalg.lstsq(A0, z, rcond=None)
+    r0 = z - A0 @ c0
+    var0 = float(r0 @ r0)
+    best: tuple[float, float, np.ndarray] | None = None
+    if len(t) >= 8 and var0 > 0:
+        for f in np.arange(min_hz, max_hz + 1e-9, step_hz):
+            w = 2.0 * np.pi * f
+            A = np.stack([np.ones_like(t), t, np.cos(w * t), np.sin(w * t)], axis=1)
+            c, *_ = np.linalg.lstsq(A, z, rcond=None)
+            r = z - A @ c
+            sse = float(r @ r)
+            if best is None or sse < best[0]:
+                best = (sse, w, c)
+    u0, u1 = t0_s - a[-1, 0], t1_s - a[-1, 0]
+    if best is None or best[0] > 0.5 * var0:
+        return trend * (t1_s - t0_s)
+    _, w, c = best
+
+    def model(u: float) -> float:
+        return float(c[1] * u + c[2] * np.cos(w * u) + c[3] * np.sin(w * u))
+
+    return model(u1) - model(u0)
 
 
 def smoothed_depth(depth_m: np.ndarray, window_px: int) -> np.ndarray:
@@ -359,8 +466,12 @@ class VisualOdometry:
         self._obj: np.ndarray | None = None  # (N, 3) keyframe-frame 3D points
         self._kf_count = 0
         self._vel = np.zeros(3)  # world translation per second
+        # measured camera heights (time s, z m) of the last ``vertical_window_s``: the walking
+        # model's vertical trend (see :func:`vertical_trend_mps`)
+        self._heights: deque[tuple[float, float]] = deque()
         self._last_ok_ts: int | None = None  # time of the last measured pose
         self._last_ok_c: np.ndarray | None = None
+        self._failed = 0  # frames in a row whose pose was not measured
         self.bias_cam = np.zeros(3)
         self.P = np.zeros((9, 9))
         self._last_sample: ImuSample | None = None
@@ -542,7 +653,14 @@ class VisualOdometry:
         R_pred = self._predict(R_prev_cur, dt)
         T_pred = T_prev.copy()
         T_pred[:3, :3] = R_pred
-        T_pred[:3, 3] = T_prev[:3, 3] + self._vel * dt
+        v_pred = self._vel.copy()
+        if th.vertical_window_s > 0:
+            # walking model: the head's height is a trend (ramps, stairs) plus a zero-mean
+            # bob; only the trend is predictable through frames where vision fails
+            trend = vertical_trend_mps(self._heights, th.vertical_window_s * 0.5)
+            if trend is not None:
+                v_pred[2] = trend
+        T_pred[:3, 3] = T_prev[:3, 3] + v_pred * dt
         # ---- track features from the previous image
         n_track = 0
         ok, reason, n_inl, quality = False, "", 0, 0.0
@@ -646,6 +764,13 @@ class VisualOdometry:
                 R_new = self._apply(dx, R_new)
         T_new = np.eye(4)
         T_new[:3, :3] = R_new
+        if not ok and th.vertical_window_s > 0:
+            # the pose is predicted: the height from the walking model (trend + head bob)
+            dz = predicted_height_change(self._heights, self._prev_ts * 1e-9,
+                                         timestamp_ns * 1e-9, th.vertical_window_s * 0.5,
+                                         th.bob_min_hz, th.bob_max_hz)
+            if dz is not None:
+                t_new[2] = T_prev[2, 3] + dz
         T_new[:3, 3] = t_new
         if ok:
             # velocity between measured poses: after a predicted stretch, the correction of
@@ -656,6 +781,10 @@ class VisualOdometry:
             else:
                 v = (T_new[:3, 3] - T_prev[:3, 3]) / dt
             self._vel = 0.7 * self._vel + 0.3 * v
+            t_s = timestamp_ns * 1e-9
+            self._heights.append((t_s, float(T_new[2, 3])))
+            while self._heights and self._heights[0][0] < t_s - th.vertical_window_s:
+                self._heights.popleft()
             self._last_ok_ts = timestamp_ns
             self._last_ok_c = T_new[:3, 3].copy()
         self._T_world_cam = T_new
@@ -664,7 +793,16 @@ class VisualOdometry:
         moved = np.linalg.norm(T_new[:3, 3] - self._T_world_kf[:3, 3])  # type: ignore[index]
         turned = rotation_angle_deg(T_new[:3, :3].T @ self._T_world_kf[:3, :3])  # type: ignore[index]
         n_left = 0 if self._pts is None else len(self._pts)
-        if (not ok or n_left < max(th.min_features * 2, th.keyframe_keep * self._kf_count)
+        self._failed = 0 if ok else self._failed + 1
+        # a frame whose pose PnP could not measure (too few inliers, or rejected by a gate)
+        # keeps the keyframe while enough of its features are still tracked: the next frame is
+        # measured against the keyframe's known pose again, so the predicted poses of the gap
+        # (constant velocity, walking model) leave no error behind. A new keyframe taken at a
+        # predicted pose would carry the prediction's error into every later pose.
+        retry = (not ok and self._failed <= th.keyframe_retry_frames
+                 and n_track >= th.min_features)
+        thin = n_left < max(th.min_features * 2, th.keyframe_keep * self._kf_count)
+        if ((not ok and not retry) or (ok and thin)
                 or moved > th.keyframe_max_m or turned > th.keyframe_max_deg):
             self._new_keyframe(gray, depth)
             kf = True

@@ -330,16 +330,6 @@ class EscalatorThresholds:
     proposal_depth_rel: float = _c(0.05, lo=0.0, hi=10.0,
                                    doc="a moving corner's 5x5 depth spread / depth at most this "
                                        "(not on a depth edge)")
-    edge_candidates: bool = _c(True, doc="regions are also started on the edge detector's "
-                               "stair edges (assistant/detect/edge_candidates.py: the steps of a "
-                               "down escalator seen from above, where Hough finds none; issue 5)")
-    edge_kinds: list[str] = _c(["convex", "drop"], doc="edge kinds that start regions")
-    edge_min_len_px: float = _c(10.0, lo=0.0, hi=4000.0,
-                                doc="shortest edge (image length, 640x480 px) that starts one")
-    edge_max_depth_m: float = _c(8.0, lo=0.1, hi=100.0, doc="and at most this far (mean depth)")
-    edge_max_tilt_deg: float = _c(20.0, lo=0.0, hi=90.0,
-                                  doc="and within this of the horizontal plane (gravity frame)")
-    edge_max_regions: int = _c(3, lo=0, hi=100, doc="regions from edges per frame")
 
 
 @dataclass(frozen=True)
@@ -645,15 +635,6 @@ class SpeechThresholds:
                                    doc="fused distance lead over the next command needed to fire")
     command_template_k: int = _c(1, lo=1, hi=10,
                                  doc="nearest templates averaged per command (template matcher)")
-    command_classifier_weight: float = _c(0.0, lo=0.0, hi=50.0,
-                                          doc="weight of the classifier's -ln(posterior) in "
-                                              "the fused command score")
-    command_classifier_min_posterior: float = _c(0.0, lo=0.0, hi=1.0,
-                                                 doc="classifier posterior a command needs to "
-                                                     "fire")
-    command_classifier_max_reject: float = _c(1.01, lo=0.0, hi=1.01,
-                                              doc="classifier reject posterior from which "
-                                                  "nothing fires (above 1: never)")
     command_min_confidence: float = _c(0.4, lo=0.0, hi=1.0,
                                        doc="recogniser posterior needed to act on a command")
     echo_guard_s: float = _c(0.4, lo=0.0, hi=5.0,

@@ -435,7 +435,7 @@ class Pipeline:
             slot.obj = cls(th.line_map, cam)
         elif name == "stair_model":
             cls = self._need(slot, "StairModel")
-            slot.obj = cls(th.stair_model)
+            slot.obj = cls(th.stair_model, cam)
         elif name == "speech_policy":
             cls = self._need(slot, "SpeechPolicy")
             self._need(slot, "WorldState")

@@ -241,3 +241,33 @@ def test_floor_term_ignores_a_ramp_and_needs_a_camera() -> None:
     with_cam.update(per_frame[29])
     with_cam.update(per_frame[30], ramp, camera=CAMERA)
     assert with_cam.last_floor is not None and not with_cam.floor_used
+
+
+def test_floor_term_ignores_a_narrow_strip() -> None:
+    """Near the stairs the floor fit can land on one tread: a strip 0.28 m deep, whose tilt
+    across the strip its inliers fix only weakly (approach-up seed 10: 0.7-1.8 deg off). The
+    inliers' spread across the strip (about 0.08 m) is far below a floor's, and the filter does
+    not use such a fit; the same camera over the open floor does."""
+    T = camera_pose(1.7, 30.0)
+    strip: list = [(2, 0.0, (-0.9, 0.9), (2.0, 2.28))]  # one tread-sized patch of level ground
+    z_strip = _disparity_noise(render(strip, T), 0.1, 0)
+    z_floor = _disparity_noise(render(FLOOR, T), 0.1, 0)
+    g = gravity_cam(T)
+    rng = np.random.default_rng(0)
+    kw = dict(max_deviation_deg=10.0, inlier_m=0.03, iterations=30, max_points=4000, rng=rng)
+    fs = fit_floor(strided_points(z_strip, CAMERA, 8, 4.0), g, **kw)  # type: ignore[arg-type]
+    ff = fit_floor(strided_points(z_floor, CAMERA, 8, 4.0), g, **kw)  # type: ignore[arg-type]
+    assert fs is not None and ff is not None
+    assert 0.05 < fs.spread_m < 0.1  # a uniform 0.28 m strip: 0.28 / sqrt(12) = 0.081 m
+    assert ff.spread_m > 0.5
+    per_frame, _ = _accelerating_walk(seconds=2.0)
+    on_strip = ImuGravityFilter(np.eye(3), TH, camera=CAMERA)
+    on_floor = ImuGravityFilter(np.eye(3), TH, camera=CAMERA)
+    used_strip = used_floor = 0
+    for s in per_frame[:20]:
+        on_strip.update(s, z_strip)
+        on_floor.update(s, z_floor)
+        used_strip += on_strip.floor_used
+        used_floor += on_floor.floor_used
+    assert on_strip.last_floor is not None and used_strip == 0
+    assert used_floor >= 18

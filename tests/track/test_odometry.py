@@ -247,3 +247,27 @@ def test_motion_gate_rejects_a_jump_and_recovers() -> None:
         r = loose.update(gray, depth, ts, gyro=gyro)
         prev = (ts, T)
     assert r.ok and np.linalg.norm(r.T_world_cam[:3, 3] - walk[10][1][:3, 3]) > 0.3
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_surdis_down_step_held_by_one_line_map_track() -> None:
+    """surdis-21 (issue 6, real data): with the odometry's poses the line map holds the
+    down-step in one track over the sequence, and the walker's distance to it falls as they
+    approach. Assumed calibration (SurDis publishes none): the surdis-assumed rig, f = 350 px,
+    principal point at the image centre, baseline 0.03 m. Without odometry (a gravity-aligned
+    pose per frame from the ground plane) the edge broke into several tracks."""
+    from benchmarks.eval_surdis_tracking import evaluate
+    from tests.conftest import real_data
+
+    res = evaluate(real_data("surdis-21"), baseline=True)
+    s = res["odometry"]["summary"]
+    assert res["in_box_frames"] >= 40
+    assert s["frames"] >= 30  # one track holds the in-box drop on most frames
+    assert s["longest_run_frames"] >= 30
+    assert s["span_frames"] >= 40  # of the sequence's 50
+    assert s["spearman_track_distance"] <= -0.9
+    first, last = s["track_distance_first_last_m"]
+    assert first - last >= 0.4
+    b = res["ground_plane_pose"]["summary"]
+    assert b["frames"] < s["frames"]

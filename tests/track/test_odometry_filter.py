@@ -8,9 +8,11 @@ from assistant.settings import OdometryThresholds
 from assistant.track.odometry import (
     VisualOdometry,
     integrate_gyro,
+    predicted_height_change,
     rotation_angle_deg,
     so3_exp,
     translation_given_rotation,
+    vertical_trend_mps,
 )
 from assistant.types import ImuSample
 from tests.track.test_odometry import CAM, _gyro, _walk, render
@@ -106,3 +108,33 @@ def test_photometric_gain_keeps_tracks_through_an_exposure_change() -> None:
         inliers[on] = out
     assert inliers[True][2] > 0.8 * inliers[True][1]
     assert inliers[False][2] < 0.5 * inliers[False][1]
+
+
+def _bob(t: np.ndarray, slope: float, f_hz: float = 1.8, amp_m: float = 0.02) -> np.ndarray:
+    """Head height of a walker: a trend plus the once-per-step bob."""
+    return 1.7 + slope * t + amp_m * np.sin(2 * np.pi * f_hz * t + 0.4)
+
+
+def test_walking_model_predicts_the_head_bob_through_a_gap() -> None:
+    """Heights measured at 20 fps for 1.2 s, then vision fails for 0.2 s. The constant-velocity
+    prediction (the last measured vertical velocity) is off by the bob's full rate over the
+    gap; the trend alone by the bob's displacement; trend + harmonic by about nothing."""
+    rng = np.random.default_rng(0)
+    for slope in (0.0, 0.25):  # flat ground and a climb
+        t = np.arange(0.0, 1.2, 0.05)
+        z = _bob(t, slope) + 0.001 * rng.standard_normal(len(t))
+        hist = list(zip(t.tolist(), z.tolist(), strict=True))
+        assert abs(vertical_trend_mps(hist, 0.6) - slope) < 0.04  # type: ignore[operator]
+        t0, t1 = float(t[-1]), float(t[-1]) + 0.2
+        true = float(_bob(np.array([t1]), slope)[0] - _bob(np.array([t0]), slope)[0])
+        cv = (z[-1] - z[-2]) / 0.05 * 0.2  # constant velocity from the last two poses
+        pred = predicted_height_change(hist, t0, t1, 0.6, 1.2, 2.6)
+        assert pred is not None
+        assert abs(pred - true) < 0.004
+        assert abs(cv - true) > 3 * abs(pred - true)
+    # too short a history: no model
+    assert predicted_height_change([(0.0, 1.7), (0.05, 1.7), (0.1, 1.7)], 0.1, 0.15, 0.6,
+                                   1.2, 2.6) is None
+    # no bob (standing): the trend, zero
+    flat = [(0.05 * k, 1.7) for k in range(30)]
+    assert abs(predicted_height_change(flat, 1.45, 1.5, 0.6, 1.2, 2.6)) < 1e-9  # type: ignore[arg-type]

@@ -36,8 +36,14 @@ it is not the sensor noise). The fix is a second, acceleration-free gravity meas
   state is rotated toward it, ``g <- exp(-[a (n x g)]x) g`` with ``a = Δt / floor_tau_s``, the
   same complementary correction as the accelerometer's with the floor as the measurement
   (Mahony et al. 2008, Sec. V: several vector measurements, each with its own gain). While the
-  floor is seen the accelerometer's time constant becomes ``floor_accel_tau_s``. This is the
+  floor is seen, and for ``floor_hold_s`` after (the gyro carries its correction; the walker's
+  stop at the foot of a flight tilts the accelerometer for 1-2 s just when the floor leaves
+  the view), the accelerometer's time constant is ``floor_accel_tau_s``. This is the
   ground-plane tracking Harms et al. propose without an IMU, used as an aid to it.
+  A fit whose inliers form a narrow strip (``FloorFit.spread_m`` below
+  ``floor_min_spread_m``: one stair tread, 0.28 m deep, which the fit finds once the walker
+  stands at the stairs) is not used: its tilt across the strip is fixed only by the strip's
+  depth, and on approach-up seed 10 such fits were 0.7-1.8 deg off.
 
 :class:`GroundPlaneGravity` fits a plane to floor points by RANSAC, with candidate points
 restricted to pixels whose 3D point lies low along the previous gravity estimate and whose

@@ -62,9 +62,16 @@ the gyro:
    & Fraundorfer, "Visual Odometry Part II", IEEE RAM 2012, Sec. "Outlier removal": motion
    constraints to reject wrong solutions). On approach-up seed 8 RANSAC PnP once accepted a
    0.33 m backward step during a 0.07 m forward one (8.4 % drift of that walk).
-   When vision fails the pose is predicted: bias-corrected gyro rotation, constant velocity
-   (the velocity is taken between measured poses, so the correction after a predicted stretch
-   does not become a velocity spike).
+   When vision fails the pose is predicted: bias-corrected gyro rotation, constant horizontal
+   velocity (taken between measured poses, so the correction after a predicted stretch does
+   not become a velocity spike) and the height from the *walking model*
+   (:func:`predicted_height_change`: a trend plus one harmonic of the step frequency, fitted
+   to the measured heights of the last ``vertical_window_s``). Carrying the head bob's last
+   vertical velocity through the gap lifted crossing seed 1 by 0.3 m over 12 m.
+   *Keyframe retry*: a frame whose pose is not measured keeps the keyframe for up to
+   ``keyframe_retry_frames`` frames while its features are still tracked, so the next frame is
+   measured against the keyframe's known pose and the prediction's error of the gap is not
+   frozen into a keyframe taken at a predicted pose.
 
 The world frame is built from the first frame: z up from the initial gravity (or the given
 initial pose), the camera's initial heading is +y, origin at the first camera centre.

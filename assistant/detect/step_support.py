@@ -37,11 +37,25 @@ empty is no evidence against it.
 
 Second, a riser ends: a step's riser is at most ``support_riser_max_m`` high, so its own
 vertical plane beyond that (above the foot of a riser, below a nosing, over
-``support_continue_m``) is open air, and the rays through it go on to the tread behind or the
-floor (large positive excess). On a wall, a shelf front or a hedge the same rectangle lies on
-the surface itself: its median excess is within the allowance either way, in each of
-``support_continue_parts`` parts of a bin (*the riser goes on*; the end face of a side wall or
-a handrail post at a flight's side covers one part, not all).
+``support_continue_m``) is not a surface: above a riser's foot the rays go on to the tread
+behind (large positive excess), below a nosing they stop on the lower steps in front (large
+negative excess). On a wall, a shelf front or a hedge the same rectangle lies on the surface
+itself. *The riser goes on* in a bin when
+
+- the median excess of all the bin's rays is within the allowance either way (a surface on
+  the plane over most of the bin), and
+- none of its ``support_continue_parts`` parts is seen *off* the plane: a part whose median
+  excess is beyond ``support_off_plane_m`` (in front or behind) shows open air or the steps in
+  front over that part.
+
+The second clause is the clutter test for rough surfaces. A hedge or a bush is a vertical
+surface with a relief of +-0.1 m (leaves, twigs): its parts scatter about the plane by up to
+that much, one in front, one behind (a yawed or bumpy surface), while the bin as a whole
+lies on it; it goes on. The end face of a side wall or a handrail post at a flight's side
+covers part of a bin, and the part beside it is open to the tread behind, 0.2-0.5 m beyond
+the plane (for a ray descending at alpha the excess is about (y - r) / sin(alpha) at a
+height y above the riser's foot, r the riser; y - r >= 0.13 m here): it does not go on, and
+the riser foot beside it is kept. (``support_continue_parts`` = 1: the first clause alone.)
 
 Both tests are made in bins of ``support_bin_m`` along the edge. A bin where the tread in front
 is missing or the riser goes on is not part of a step; the edge keeps its longest run of
@@ -80,6 +94,8 @@ class TreadSupport:
     riser_n_rays, riser_median_excess_m, riser_median_depth_m : ndarray, shape (B, K)
         The same for the riser's own vertical plane beyond the highest riser (above a concave
         edge, below a convex one), each bin split into K equal parts.
+    riser_bin_n_rays, riser_bin_median_excess_m, riser_bin_median_depth_m : ndarray, shape (B,)
+        The same rays per bin (all K parts together); None: taken from the parts (K = 1).
     """
 
     bin_edges_m: np.ndarray
@@ -90,6 +106,9 @@ class TreadSupport:
     riser_n_rays: np.ndarray
     riser_median_excess_m: np.ndarray
     riser_median_depth_m: np.ndarray
+    riser_bin_n_rays: np.ndarray | None = None
+    riser_bin_median_excess_m: np.ndarray | None = None
+    riser_bin_median_depth_m: np.ndarray | None = None
 
     @staticmethod
     def _allowance(z: np.ndarray, th: EdgeThresholds) -> np.ndarray:
@@ -107,17 +126,26 @@ class TreadSupport:
         return np.all(empty, axis=0)
 
     def riser_continues(self, th: EdgeThresholds) -> np.ndarray:
-        """(B,) bool: in each of the K parts of bin b the riser's vertical plane beyond the
-        highest riser is seen and a surface is on it (median excess within the allowance
-        either way). All K parts: the surface spans the bin, as a wall or a shelf front does;
-        the end face of a side wall or a handrail post beside a flight does not."""
+        """(B,) bool: in bin b the riser's vertical plane beyond the highest riser is seen
+        (``support_min_rays``) and a surface is on it (the median excess of the bin's rays
+        within the allowance either way), and no part of the bin that is seen has its median
+        excess beyond ``support_off_plane_m`` either way. A wall, a shelf front or a hedge
+        (relief +-0.1 m) spans the bin; the end face of a side wall or a handrail post
+        beside a flight leaves a part open to the tread behind."""
         if self.riser_n_rays.size == 0:
             return np.zeros(len(self.bin_edges_m) - 1, dtype=bool)
-        allow = self._allowance(self.riser_median_depth_m, th)
+        if self.riser_bin_n_rays is None:
+            n_b, e_b, z_b = (self.riser_n_rays[:, 0], self.riser_median_excess_m[:, 0],
+                             self.riser_median_depth_m[:, 0])
+        else:
+            n_b, e_b, z_b = (self.riser_bin_n_rays, self.riser_bin_median_excess_m,
+                             self.riser_bin_median_depth_m)
+        allow = self._allowance(z_b, th)
         with np.errstate(invalid="ignore"):
-            occ = ((self.riser_n_rays >= th.support_min_rays)
-                   & (np.abs(self.riser_median_excess_m) <= allow))
-        return np.all(occ, axis=1)
+            on = (n_b >= th.support_min_rays) & (np.abs(e_b) <= allow)
+            off = ((self.riser_n_rays >= th.support_min_rays)
+                   & (np.abs(self.riser_median_excess_m) > th.support_off_plane_m))
+        return on & ~np.any(off, axis=1)
 
     def contradicted_bins(self, th: EdgeThresholds) -> np.ndarray:
         """(B,) bool: not a step edge in bin b (the tread in front is empty, or the riser goes
@@ -282,8 +310,17 @@ def _rect_bins(depth: np.ndarray, camera: CameraModel, centre: np.ndarray, axes:
     """Per bin of ``edges`` along the edge: rays, median excess and median depth of one
     rectangle (:func:`_plane_rays`); no rays when it is (partly) behind the camera or outside
     the image."""
-    nb = len(edges) - 1
-    empty = (np.zeros(nb, dtype=np.int64), np.full(nb, np.nan), np.full(nb, np.nan))
+    return _rect_bins_multi(depth, camera, centre, axes, s_half, axis, value, lo, hi,
+                            (edges,), stride)[0]
+
+
+def _rect_bins_multi(depth: np.ndarray, camera: CameraModel, centre: np.ndarray,
+                     axes: np.ndarray, s_half: float, axis: int, value: float, lo: float,
+                     hi: float, edges_list: tuple[np.ndarray, ...], stride: int
+                     ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """:func:`_rect_bins` for several binnings of the same rays (cast once)."""
+    empties = [(np.zeros(len(e) - 1, dtype=np.int64), np.full(len(e) - 1, np.nan),
+                np.full(len(e) - 1, np.nan)) for e in edges_list]
     pts = []
     for a in (-s_half, s_half):
         for b in (lo, hi):
@@ -293,18 +330,18 @@ def _rect_bins(depth: np.ndarray, camera: CameraModel, centre: np.ndarray, axes:
             pts.append(c)
     corners = np.array(pts) @ axes + centre
     if np.any(corners[:, 2] <= 0.05):
-        return empty
+        return empties
     u = camera.fx * corners[:, 0] / corners[:, 2] + camera.cx
     v = camera.fy * corners[:, 1] / corners[:, 2] + camera.cy
     u0, u1 = int(np.floor(u.min())), int(np.ceil(u.max()))
     v0, v1 = int(np.floor(v.min())), int(np.ceil(v.max()))
     h, w = depth.shape
     if u1 < 0 or v1 < 0 or u0 >= w or v0 >= h:
-        return empty
+        return empties
     ex, zs, along = _plane_rays(depth, max(1, int(stride)), float(camera.fx), float(camera.fy),
                                 float(camera.cx), float(camera.cy), centre, axes, s_half, axis,
                                 float(value), float(lo), float(hi), u0, u1, v0, v1)
-    return _bin_medians(along, ex, zs, edges)
+    return [_bin_medians(along, ex, zs, e) for e in edges_list]
 
 
 def front_tread_support(p0: np.ndarray, p1: np.ndarray, kind: str, depth_m: np.ndarray,
@@ -358,11 +395,16 @@ def front_tread_support(p0: np.ndarray, p1: np.ndarray, kind: str, depth_m: np.n
     r0, r1 = th.support_riser_max_m, th.support_riser_max_m + th.support_continue_m
     h_lo, h_hi = (r0, r1) if kind == "concave" else (-r1, -r0)
     k = max(1, int(th.support_continue_parts))
+    if k == 1:
+        rn, re, rz = _rect_bins(depth, camera, centre, axes, s_half, 1, 0.0, h_lo, h_hi, edges,
+                                stride)
+        return TreadSupport(edges, heights, n_rays, med_e, med_z, rn.reshape(n_bins, 1),
+                            re.reshape(n_bins, 1), rz.reshape(n_bins, 1))
     fine = np.linspace(-s_half, s_half, n_bins * k + 1)
-    rn, re, rz = _rect_bins(depth, camera, centre, axes, s_half, 1, 0.0, h_lo, h_hi, fine,
-                            stride)
+    (rn, re, rz), (bn, be, bz) = _rect_bins_multi(depth, camera, centre, axes, s_half, 1, 0.0,
+                                                  h_lo, h_hi, (fine, edges), stride)
     return TreadSupport(edges, heights, n_rays, med_e, med_z, rn.reshape(n_bins, k),
-                        re.reshape(n_bins, k), rz.reshape(n_bins, k))
+                        re.reshape(n_bins, k), rz.reshape(n_bins, k), bn, be, bz)
 
 
 def trim_to_support(seg: LineSegment3D, support: TreadSupport, th: EdgeThresholds,

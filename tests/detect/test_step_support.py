@@ -18,6 +18,7 @@ from assistant.settings import EdgeThresholds
 from assistant.types import LineSegment3D
 from tests.detect.stair_scene import (
     CAMERA,
+    Rect,
     bookcase,
     camera_pose,
     gravity_cam,
@@ -143,6 +144,100 @@ def test_the_foot_of_a_wall_is_not_a_riser_foot() -> None:
     old = detect_edges(z, g, CAMERA, OFF, floor_height_m=1.6)
     assert any(s.kind == "concave" for s in old.segments)
     assert not any(s.kind == "concave" for s in res.segments)
+
+
+def _hedge(T: np.ndarray, y0: float, yaw_slope: float, relief_m: float, seed: int,
+           clump: Rect | None = None) -> np.ndarray:
+    """Depth of a floor and a hedge-like vertical surface facing the walker near y = y0.
+
+    The surface is a height field over the plane y = y0: in cells of 0.1 x 0.1 m (x, z) it
+    lies at ``y0 + yaw_slope * x + U(-relief_m, relief_m)`` (a yawed, leafy face, a clump per
+    cell). Each wall pixel's ray is cut with its cell's offset plane. ``clump``: one more
+    rectangle (a twig or leaf cluster sticking out of the face).
+    """
+    rects: list[Rect] = [(2, 0.0, (-30.0, 30.0), (-30.0, 30.0)), (1, y0, (-3.0, 3.0), (0.0, 2.4))]
+    z = render(rects + ([clump] if clump else []), T)
+    h, w = z.shape
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    rays = np.stack([(u - CAMERA.cx) / CAMERA.fx, (v - CAMERA.cy) / CAMERA.fy,
+                     np.ones_like(u)], axis=-1) @ T[:3, :3].T
+    o = T[:3, 3]
+    hit = o + rays * z[..., None]
+    wall = np.isfinite(z) & (np.abs(hit[..., 1] - y0) < 1e-6) & (hit[..., 2] > 1e-3)
+    rng = np.random.default_rng(seed)
+    bumps = rng.uniform(-relief_m, relief_m, size=(60, 24))
+    ix = np.clip(((hit[..., 0] + 3.0) / 0.1).astype(int), 0, 59)
+    iz = np.clip((hit[..., 2] / 0.1).astype(int), 0, 23)
+    off = yaw_slope * hit[..., 0] + bumps[ix, iz]
+    t = (y0 + off - o[1]) / rays[..., 1]
+    out = np.where(wall, t, z)
+    return out.astype(np.float32)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_hedge_is_a_wall_that_goes_on(seed: int) -> None:
+    """A hedge (kit-negatives): a vertical face with a leafy relief, here yawed 27 deg
+    against a 0.3 m convex edge on it (the edge found along a clump). Below the edge the
+    riser's plane lies on the hedge over each bin, but its parts scatter about the plane by
+    more than the stereo allowance, one in front, one behind, so a rule that wants every part
+    on the plane (``support_continue_parts`` 3 of session 4) keeps the edge, and the edges of
+    such clumps chained into staircases on kit-negatives. The relief is less than
+    ``support_off_plane_m``: the riser goes on, the edge is dropped."""
+    T = camera_pose(1.6, 20.0)
+    y0 = 3.0
+    # a leaf cluster sticking out 0.25 m, 0.2 m below the edge: a "tread" seen in front
+    clump = (2, 1.0, (-0.3, 0.3), (y0 - 0.25, y0))
+    z = _hedge(T, y0, yaw_slope=0.5, relief_m=0.04, seed=seed, clump=clump)
+    g = gravity_cam(T)
+    e = to_camera(np.array([[-0.15, y0, 1.2], [0.15, y0, 1.2]]), T)
+    sup = front_tread_support(e[0], e[1], "convex", z, CAMERA, g, TH)
+    assert not sup.front_empty(TH).any()
+    allow = TH.support_excess_m + TH.support_excess_rel * sup.riser_median_depth_m ** 2
+    assert sup.riser_median_excess_m.shape == (1, 3)
+    assert sup.riser_n_rays.min() >= TH.support_min_rays
+    # the parts are off the plane by more than stereo noise: not "on it" part by part ...
+    assert np.any(np.abs(sup.riser_median_excess_m) > allow)
+    assert (sup.riser_median_excess_m.min() < -allow.max()
+            and sup.riser_median_excess_m.max() > allow.max())
+    # ... but within a hedge's relief, and the bins as a whole lie on it
+    assert np.all(np.abs(sup.riser_median_excess_m) < TH.support_off_plane_m)
+    assert sup.riser_continues(TH).all()
+    assert sup.contradicted(TH)
+    assert trim_to_support(LineSegment3D(p0=e[0], p1=e[1], kind="convex"), sup, TH, CAMERA,
+                           g) is None
+
+
+def test_a_riser_foot_beside_a_side_walls_end_face_is_kept() -> None:
+    """The first riser's foot runs on along the foot of a side wall's end face, flush with the
+    riser (climb-up seed 2). A 0.3 m segment two thirds along the end face: the bin as a whole
+    has a surface on the riser's plane above 0.30 m (the end face), which alone (session 4,
+    ``support_continue_parts`` 1) dropped the segment. The third beside the end face is open
+    to the steps behind, 0.2-0.5 m beyond the plane: the riser does not go on, it is kept."""
+    rects, _ = stairs("up", n=4, width=1.6)
+    y0 = 2.0
+    # a side wall on the right of the flight, 0.3 m thick, its end face in the first riser's
+    # plane
+    rects += [(1, y0, (0.8, 1.1), (0.0, 2.0)), (0, 0.8, (y0, y0 + 3.0), (0.0, 2.0)),
+              (0, 1.1, (y0, y0 + 3.0), (0.0, 2.0))]
+    T = camera_pose(1.6, 30.0)
+    z = render(rects, T, noise_rel=0.002, seed=3)
+    g = gravity_cam(T)
+    e = to_camera(np.array([[0.7, y0, 0.0], [1.0, y0, 0.0]]), T)
+    sup = front_tread_support(e[0], e[1], "concave", z, CAMERA, g, TH)
+    assert sup.riser_median_excess_m.shape == (1, 3)
+    assert not sup.front_empty(TH).any()  # the floor is in front
+    # the bin's median lies on the end face (what the median rule alone went by) ...
+    assert abs(float(sup.riser_bin_median_excess_m[0])) < 0.03
+    # ... the part over the flight is open beyond the plane
+    assert sup.riser_median_excess_m[0, 0] > TH.support_off_plane_m
+    assert not sup.riser_continues(TH).any()
+    assert not sup.contradicted(TH)
+    seg = LineSegment3D(p0=e[0], p1=e[1], kind="concave")
+    assert trim_to_support(seg, sup, TH, CAMERA, g) is seg
+    # the foot of the end face alone (all three parts on the face) is a wall's foot: dropped
+    e2 = to_camera(np.array([[0.8, y0, 0.0], [1.1, y0, 0.0]]), T)
+    sup2 = front_tread_support(e2[0], e2[1], "concave", z, CAMERA, g, TH)
+    assert sup2.riser_continues(TH).all() and sup2.contradicted(TH)
 
 
 def test_a_segment_along_a_terrace_front_is_cut_to_the_flight() -> None:

@@ -334,27 +334,6 @@ class EscalatorThresholds:
     proposal_depth_rel: float = _c(0.05, lo=0.0, hi=10.0,
                                    doc="a moving corner's 5x5 depth spread / depth at most this "
                                        "(not on a depth edge)")
-    edge_candidates: bool = _c(True, doc="regions are also started on the edge detector's "
-                               "stair edges (assistant/detect/edge_candidates.py: the steps of a "
-                               "down escalator seen from above, where Hough finds none; issue 5)")
-    edge_kinds: list[str] = _c(["convex", "drop"], doc="edge kinds that start regions")
-    edge_min_len_px: float = _c(10.0, lo=0.0, hi=4000.0,
-                                doc="shortest edge (image length, 640x480 px) that starts one")
-    edge_max_depth_m: float = _c(8.0, lo=0.1, hi=100.0, doc="and at most this far (mean depth)")
-    edge_max_tilt_deg: float = _c(20.0, lo=0.0, hi=90.0,
-                                  doc="and within this of the horizontal plane (gravity frame)")
-    edge_max_regions: int = _c(3, lo=0, hi=100, doc="regions from edges per frame")
-    drop_candidates: bool = _c(True, doc="regions are also started where a level surface "
-                               "ends in a drop in the depth map (edge_candidates.drop_regions: "
-                               "the top of a down escalator; issue 5)")
-    drop_level_m: float = _c(0.05, lo=0.0, hi=1.0,
-                             doc="height spread of the level surface before such a drop")
-    drop_min_below_m: float = _c(0.5, lo=0.0, hi=10.0,
-                                 doc="the level surface at least this far below the camera")
-    drop_min_width_px: float = _c(24.0, lo=1.0, hi=4000.0,
-                                  doc="narrowest drop run (640x480 px) that starts a region")
-    drop_max_depth_m: float = _c(6.5, lo=0.1, hi=100.0,
-                                 doc="the level surface before such a drop at most this far")
 
 
 @dataclass(frozen=True)
@@ -585,14 +564,8 @@ class StairModelThresholds:
     complete_min_frames: int = _c(6, lo=1, hi=1000, doc="count complete: frames the places of "
                                   "a next step beyond each end of a flight must have been in "
                                   "view with no track there (StairModel, camera given)")
-    complete_min_depth_m: float = _c(1.5, lo=0.0, hi=50.0,
-                                     doc="count complete: such a place counts as seen this far "
-                                         "(depth; nearer, at the image bottom, the detector finds "
-                                         "38-79 % of the nosings in view)")
-    complete_max_depth_m: float = _c(4.5, lo=0.5, hi=50.0,
-                                     doc="count complete: and this near (beyond 4.5 m the "
-                                         "detector finds 60 % (down) - 80 % (up) of the nosings "
-                                         "in view per frame, beyond 5 m 37-58 %)")
+    complete_max_depth_m: float = _c(5.0, lo=0.5, hi=50.0,
+                                     doc="count complete: such a place counts as seen this near")
     complete_min_rows: float = _c(6.0, lo=0.0, hi=100.0, doc="count complete: image rows "
                                   "between an end nosing and the next-step place (the detector "
                                   "needs the tread between two nosings to separate them)")
@@ -666,15 +639,6 @@ class SpeechThresholds:
                                    doc="fused distance lead over the next command needed to fire")
     command_template_k: int = _c(1, lo=1, hi=10,
                                  doc="nearest templates averaged per command (template matcher)")
-    command_classifier_weight: float = _c(0.0, lo=0.0, hi=50.0,
-                                          doc="weight of the classifier's -ln(posterior) in "
-                                              "the fused command score")
-    command_classifier_min_posterior: float = _c(0.0, lo=0.0, hi=1.0,
-                                                 doc="classifier posterior a command needs to "
-                                                     "fire")
-    command_classifier_max_reject: float = _c(1.01, lo=0.0, hi=1.01,
-                                              doc="classifier reject posterior from which "
-                                                  "nothing fires (above 1: never)")
     command_min_confidence: float = _c(0.4, lo=0.0, hi=1.0,
                                        doc="recogniser posterior needed to act on a command")
     echo_guard_s: float = _c(0.4, lo=0.0, hi=5.0,

@@ -564,8 +564,14 @@ class StairModelThresholds:
     complete_min_frames: int = _c(6, lo=1, hi=1000, doc="count complete: frames the places of "
                                   "a next step beyond each end of a flight must have been in "
                                   "view with no track there (StairModel, camera given)")
-    complete_max_depth_m: float = _c(5.0, lo=0.5, hi=50.0,
-                                     doc="count complete: such a place counts as seen this near")
+    complete_min_depth_m: float = _c(1.5, lo=0.0, hi=50.0,
+                                     doc="count complete: such a place counts as seen this far "
+                                         "(depth; nearer, at the image bottom, the detector finds "
+                                         "38-79 % of the nosings in view)")
+    complete_max_depth_m: float = _c(4.5, lo=0.5, hi=50.0,
+                                     doc="count complete: and this near (beyond 4.5 m the "
+                                         "detector finds 60 % (down) - 80 % (up) of the nosings "
+                                         "in view per frame, beyond 5 m 37-58 %)")
     complete_min_rows: float = _c(6.0, lo=0.0, hi=100.0, doc="count complete: image rows "
                                   "between an end nosing and the next-step place (the detector "
                                   "needs the tread between two nosings to separate them)")

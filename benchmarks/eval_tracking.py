@@ -81,6 +81,10 @@ SETS["heldout"] = ([(s, k) for k in range(13, 19) for s in ("approach-up", "appr
 # session 5: fresh seeds for the blind check of the count completeness (never looked at before)
 SETS["fresh5"] = ([(s, k) for k in (19, 20, 21) for s in ("approach-up", "approach-down")]
                   + [(s, 4) for s in ("climb-up", "descend", "two-flights-landing")])
+# a second fresh set, rendered after fresh5 had been looked at (the depth limit of the count
+# completeness was set from the tuning walks' detection rates after fresh5 showed a miss at 5 m)
+SETS["fresh6"] = ([(s, k) for k in (22, 23, 24) for s in ("approach-up", "approach-down")]
+                  + [(s, 5) for s in ("climb-up", "descend", "two-flights-landing")])
 # long flights (10-14 steps) walked over: the first seeds >= 3 whose flight has >= 13 steps
 # (chosen by length alone), for the count while climbing / descending
 SETS["long"] = [(s, k) for k in (9, 10, 11) for s in ("climb-up", "descend")]

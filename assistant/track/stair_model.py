@@ -1081,10 +1081,13 @@ def place_in_view(p0: np.ndarray, p1: np.ndarray, end: np.ndarray, T_world_cam: 
                   ) -> bool:
     """Whether the edge detector could see an edge at the world segment ``p0``-``p1`` now.
 
-    The segment is clipped to the image (``_PLACE_MARGIN_PX`` from the border; at the bottom
-    also the image height of ``_PLACE_CONTEXT_M``, the surface a nosing needs below it) and to
-    depths ``_PLACE_MIN_DEPTH_M`` .. ``complete_max_depth_m``; at least ``complete_min_len_m``
-    must remain. Its midpoint must lie ``complete_min_rows`` image rows or more from the end
+    The segment's middle must lie at a depth of ``complete_min_depth_m`` ..
+    ``complete_max_depth_m`` (where the detector finds >= 80 % of the nosings in view on a
+    frame: measured on the tuning walks, see the settings); the segment is clipped to the image
+    (``_PLACE_MARGIN_PX`` from the border; at the bottom also the image height of
+    ``_PLACE_CONTEXT_M``, the surface a nosing needs below it) and to depths
+    ``_PLACE_MIN_DEPTH_M`` .. ``complete_max_depth_m``; at least ``complete_min_len_m`` must
+    remain. Its midpoint must lie ``complete_min_rows`` image rows or more from the end
     nosing's midpoint ``end`` (two nosings closer than that are not separated by the detector).
     With ``occluded_by_end`` (the place beyond a flight's far end) the sight line to the
     place's midpoint must pass above ``end`` (a flight down seen from above hides its lower
@@ -1104,8 +1107,8 @@ def place_in_view(p0: np.ndarray, p1: np.ndarray, end: np.ndarray, T_world_cam: 
     a = R.T @ (np.asarray(p0, dtype=np.float64) - t)
     b = R.T @ (np.asarray(p1, dtype=np.float64) - t)
     mid = 0.5 * (a + b)
-    if mid[2] <= _PLACE_MIN_DEPTH_M:
-        return False
+    if not th.complete_min_depth_m <= mid[2] <= th.complete_max_depth_m:
+        return False  # the place's middle where the detector finds most nosings in view
     m = _PLACE_MARGIN_PX
     m_bot = m + camera.fy * _PLACE_CONTEXT_M / float(mid[2])
     u0, u1 = (m - camera.cx) / camera.fx, (camera.width - 1 - m - camera.cx) / camera.fx

@@ -898,9 +898,10 @@ class App:
             text = "no stairs ahead"
         else:
             s = min(res.staircases, key=lambda s: s.first_step_distance_m)
-            text = (f"{s.steps_ahead} steps {s.direction}" if name == "how_many_steps" else
-                    f"stairs {s.direction}, {s.first_step_distance_m:.0f} metres, "
-                    f"{s.n_steps} steps")
+            least = "" if s.count_complete else "at least "
+            text = (f"{least}{s.steps_ahead} steps {s.direction}" if name == "how_many_steps"
+                    else f"stairs {s.direction}, {s.first_step_distance_m:.0f} metres, "
+                    f"{least}{s.n_steps} steps")
         return Announcement(ts, "status", 1, text, True)
 
     def _processing_loop(self) -> None:

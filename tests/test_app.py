@@ -636,7 +636,7 @@ def test_how_many_steps_command_answers_with_steps_left(settings: Settings) -> N
     stairs = Staircase(id=1, steps=tuple(Step(0.17, 0.29, 1.0, edge) for _ in range(8)),
                        direction="up", kind="fixed", first_step_distance_m=0.0,
                        bearing_deg=0.0, approach_deg=0.0, steps_ahead=5, confidence=0.9,
-                       on_stairs=True)
+                       on_stairs=True, count_complete=True)
     fp = FakePipeline()
     fp.slots["speech_policy"] = SimpleNamespace(
         obj=SpeechPolicy(settings.user, settings.thresholds.speech), available=True)

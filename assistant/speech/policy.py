@@ -116,6 +116,7 @@ class StairMemory:
     announced: bool = False
     band: int = 0
     n_steps: int = -1
+    count_complete: bool = False
     danger_said: bool = False
     last_said_ns: int | None = None
     last_seen_ns: int = 0
@@ -207,13 +208,24 @@ class SpeechPolicy:
             parts.append(tpl.distance(lang, s.first_step_distance_m, self.user.units))
         # a single deep drop: its steps are not resolved yet, so no count is said
         if topic == "stairs" and self.user.verbosity != "minimal" and s.n_steps > 1:
-            parts.append(tpl.plural(lang, "steps", s.n_steps))
+            parts.append(self._count_text(s))
         slight = (self.th.bearing_side_deg if self.user.verbosity == "minimal"
                   else self.th.bearing_slight_deg)
         parts.append(tpl.bearing(lang, s.bearing_deg, slight, self.th.bearing_side_deg))
         return tpl.join(lang, parts)
 
-    def _steps_left_text(self, n: int) -> str:
+    def _count_text(self, s: Staircase) -> str:
+        """"12 steps" when the stair model has seen both ends of the flight
+        (``count_complete``), else the honest lower bound "at least 8 steps"."""
+        key = "steps" if s.count_complete else "steps_at_least"
+        return tpl.plural(self._lang(), key, s.n_steps)
+
+    def _steps_left_text(self, n: int, complete: bool = True) -> str:
+        """"5 steps left" / "last step"; with the flight's end not yet seen, "at least 5 steps
+        left" and never "last step" (a walker told "last step" on a longer flight steps out
+        expecting the floor)."""
+        if not complete:
+            return tpl.plural(self._lang(), "steps_left_at_least", n)
         if n == 1:
             return tpl.phrase(self._lang(), "last_step")
         return tpl.plural(self._lang(), "steps_left", n)
@@ -317,16 +329,16 @@ class SpeechPolicy:
                        key=lambda s: s.first_step_distance_m)
         if ev == "how_many_steps":
             if on:
-                return self._steps_left_text(on[0].steps_ahead)
+                return self._steps_left_text(on[0].steps_ahead, on[0].count_complete)
             if ahead:
-                return tpl.plural(lang, "steps", ahead[0].n_steps)
+                return self._count_text(ahead[0])
             return tpl.phrase(lang, "no_stairs")
         # status
         parts: list[str] = []
         if on:
             s = on[0]
             parts += [tpl.phrase(lang, "on_stairs", direction=tpl.phrase(lang, s.direction)),
-                      self._steps_left_text(s.steps_ahead)]
+                      self._steps_left_text(s.steps_ahead, s.count_complete)]
         elif ahead:
             parts.append(self.describe(ahead[0]))
         else:
@@ -390,6 +402,7 @@ class SpeechPolicy:
                 self._emit(out, now, "landing", ROUTINE, text)
                 am = mem.stairs[a.id]
                 am.announced, am.last_said_ns, am.n_steps = True, now, a.n_steps
+                am.count_complete = a.count_complete
                 am.band = distance_band(a.first_step_distance_m, self.marks_m)
                 m.on_stairs, m.left_ns = False, now
             elif not nxt and self._may_say("end_of_stairs", ROUTINE, now):
@@ -414,7 +427,8 @@ class SpeechPolicy:
                           or (v == "detailed" and (n <= 10 or n in th.steps_left_marks)))
                 pr = WARNING if n == 1 else ROUTINE
                 if wanted and self._may_say("steps_left", pr, now):
-                    self._emit(out, now, "steps_left", pr, self._steps_left_text(n))
+                    self._emit(out, now, "steps_left", pr,
+                               self._steps_left_text(n, s.count_complete))
                     m.steps_left_said = n
                 elif not wanted:
                     m.steps_left_said = n
@@ -433,7 +447,7 @@ class SpeechPolicy:
                 text = tpl.phrase(lang, "danger", what=self.describe(s))
                 self._emit(out, now, stair_topic(s), DANGER, text, interrupt=True)
                 m.danger_said, m.announced, m.last_said_ns = True, True, now
-                m.n_steps = s.n_steps
+                m.n_steps, m.count_complete = s.n_steps, s.count_complete
                 m.band = max(m.band, distance_band(d, self.marks_m))
 
         # 4. the nearest staircase ahead (when not on a flight): meaningful changes only
@@ -450,7 +464,8 @@ class SpeechPolicy:
                 reason = "new"
             elif band > m.band:
                 reason = "closer"
-            elif (s.n_steps != m.n_steps and self.user.verbosity != "minimal"
+            elif ((s.n_steps, s.count_complete) != (m.n_steps, m.count_complete)
+                  and self.user.verbosity != "minimal"
                   and stair_topic(s) == "stairs"):  # only a flight's count is said
                 reason = "steps"
             elif (self.user.verbosity != "minimal" and m.last_said_ns is not None
@@ -460,6 +475,7 @@ class SpeechPolicy:
             if reason is not None and self._may_say(topic, ROUTINE, now):
                 self._emit(out, now, topic, ROUTINE, self.describe(s))
                 m.announced, m.last_said_ns, m.n_steps = True, now, s.n_steps
+                m.count_complete = s.count_complete
                 m.band = max(m.band, band)
 
         # 5. forget what has not been seen for a while

@@ -16,19 +16,13 @@ S = 1_000_000_000  # ns per second
 
 def stair(d: float, *, n: int = 12, direction: str = "down", kind: str = "fixed",
           on: bool = False, ahead: int | None = None, bearing: float = 0.0, sid: int = 1,
-          conf: float = 0.9, flight: int = 0) -> Staircase:
-    return Staircase(id=sid, steps=(), direction=direction, kind=kind,  # type: ignore[arg-type]
-                     first_step_distance_m=d, bearing_deg=bearing, approach_deg=0.0,
-                     steps_ahead=n if ahead is None else ahead, confidence=conf,
-                     on_stairs=on, flight=flight) if n == 0 else _with_steps(
-        sid, n, direction, kind, d, bearing, n if ahead is None else ahead, conf, on, flight)
-
-
-def _with_steps(sid, n, direction, kind, d, bearing, ahead, conf, on, flight) -> Staircase:  # noqa: ANN001
-    # n_steps is len(steps); the policy only counts them
+          conf: float = 0.9, flight: int = 0, complete: bool = True) -> Staircase:
+    # n_steps is len(steps); the policy only counts them. ``complete``: the stair model has
+    # seen both ends of the flight (Staircase.count_complete)
     return Staircase(id=sid, steps=tuple([None] * n), direction=direction,  # type: ignore[arg-type]
                      kind=kind, first_step_distance_m=d, bearing_deg=bearing, approach_deg=0.0,
-                     steps_ahead=ahead, confidence=conf, on_stairs=on, flight=flight)
+                     steps_ahead=n if ahead is None else ahead, confidence=conf,
+                     on_stairs=on, flight=flight, count_complete=complete)
 
 
 def policy(**user_kw: object) -> SpeechPolicy:
@@ -281,3 +275,28 @@ def test_a_deep_single_drop_is_stairs_down_not_a_kerb() -> None:
     near = dataclasses.replace(stair(1.0, n=1), riser_m=0.93)
     out = run(policy(), [(0.0, (near,))])
     assert out[-1].priority == DANGER and out[-1].text == "careful, stairs down, 1 metre"
+
+
+def test_an_incomplete_count_is_said_as_a_lower_bound() -> None:
+    """While the stair model has not seen the far end of a flight, its count is a lower bound:
+    "at least 8 steps"; the countdown never says "last step" (a walker would step out expecting
+    the floor); completing the count is news and is said once."""
+    p = policy()
+    out = run(p, [(0.0, (stair(3.5, n=8, direction="up", complete=False),)),
+                  (1.0, (stair(3.4, n=8, direction="up", complete=False),)),
+                  (20.0, (stair(3.3, n=12, direction="up", complete=True),)),
+                  (21.0, (stair(3.2, n=12, direction="up", complete=True),))])
+    assert [a.text for a in out] == ["stairs up, 4 metres, at least 8 steps",
+                                     "stairs up, 3 metres, 12 steps"]
+    q = policy()
+    frames = [(1.0 * i, (stair(0.0, n=8, on=True, ahead=8 - i, complete=False),))
+              for i in range(8)]
+    texts = [a.text for a in run(q, frames)]
+    assert "last step" not in texts
+    assert texts[-1] == "at least 1 step left"
+    assert "at least 5 steps left" in texts
+    r = policy()
+    r.decide(WorldState(0, (stair(2.5, n=6, complete=False),)))
+    reply = r.decide(WorldState(S, (stair(2.4, n=6, complete=False),),
+                                events=("how_many_steps",)))
+    assert reply[0].text == "at least 6 steps"

@@ -145,6 +145,9 @@ class EdgeThresholds:
                                   "plane (off: the boundary pixels' own depth)")
     foreshortened_window: bool = _c(True, doc="flat side of the matched filter foreshortened "
                                     "like a tread (off: eq. 4 on both sides)")
+    foreshortened_riser: bool = _c(True, doc="vertical side of the matched filter "
+                                   "foreshortened like a riser seen from above, close to a "
+                                   "flight (off: eq. 4 on that side)")
     tread_support: bool = _c(True, doc="drop convex/concave edges whose tread in front is seen "
                              "to be empty space (detect/step_support.py; off: keep all)")
     support_tread_m: float = _c(0.2, lo=0.02, hi=2.0, doc="shortest tread: the tested part of "
@@ -334,6 +337,31 @@ class EscalatorThresholds:
     proposal_depth_rel: float = _c(0.05, lo=0.0, hi=10.0,
                                    doc="a moving corner's 5x5 depth spread / depth at most this "
                                        "(not on a depth edge)")
+    edge_candidates: bool = _c(True, doc="regions are also started on the edge detector's "
+                               "stair edges (assistant/detect/edge_candidates.py: the steps of a "
+                               "down escalator seen from above, where Hough finds none; issue 5)")
+    edge_kinds: list[str] = _c(["convex", "drop"], doc="edge kinds that start regions")
+    edge_min_len_px: float = _c(10.0, lo=0.0, hi=4000.0,
+                                doc="shortest edge (image length, 640x480 px) that starts one")
+    edge_max_depth_m: float = _c(8.0, lo=0.1, hi=100.0, doc="and at most this far (mean depth)")
+    edge_max_tilt_deg: float = _c(20.0, lo=0.0, hi=90.0,
+                                  doc="and within this of the horizontal plane (gravity frame)")
+    edge_max_regions: int = _c(3, lo=0, hi=100, doc="regions from edges per frame")
+    edge_clip_span: bool = _c(False, doc="an edge region is clipped to its edges' extent")
+    edge_rise_confirm: bool = _c(True, doc="a region only edges found is called moving only "
+                                 "when the steps' rise (rise_min_t, rise_min_mps) agrees with "
+                                 "the direction")
+    drop_candidates: bool = _c(False, doc="regions are also started where a level surface "
+                               "ends in a drop in the depth map (edge_candidates.drop_regions: "
+                               "the top of a down escalator; issue 5)")
+    drop_level_m: float = _c(0.05, lo=0.0, hi=1.0,
+                             doc="height spread of the level surface before such a drop")
+    drop_min_below_m: float = _c(0.5, lo=0.0, hi=10.0,
+                                 doc="the level surface at least this far below the camera")
+    drop_min_width_px: float = _c(24.0, lo=1.0, hi=4000.0,
+                                  doc="narrowest drop run (640x480 px) that starts a region")
+    drop_max_depth_m: float = _c(6.5, lo=0.1, hi=100.0,
+                                 doc="the level surface before such a drop at most this far")
 
 
 @dataclass(frozen=True)
@@ -630,7 +658,10 @@ class SpeechThresholds:
                                doc="a staircase unseen this long is announced afresh")
     stale_after_s: float = _c(3.0, lo=0.1, hi=60.0,
                               doc="routine messages waiting longer than this are dropped")
-    command_min_s: float = _c(0.15, lo=0.0, hi=5.0, doc="shortest utterance taken as a command")
+    command_min_s: float = _c(0.05, lo=0.0, hi=5.0,
+                              doc="shortest utterance taken as a command (in babble a weak "
+                                  "word may rise above the floor for 50 ms only; the "
+                                  "classifier's reject class judges short noise bursts)")
     command_max_s: float = _c(2.0, lo=0.1, hi=10.0, doc="longest utterance taken as a command")
     command_quiet_before_s: float = _c(0.45, lo=0.0, hi=0.49,
                                        doc="quiet needed before a command's onset (at most the "
@@ -645,6 +676,15 @@ class SpeechThresholds:
                                    doc="fused distance lead over the next command needed to fire")
     command_template_k: int = _c(1, lo=1, hi=10,
                                  doc="nearest templates averaged per command (template matcher)")
+    command_classifier_weight: float = _c(0.0, lo=0.0, hi=50.0,
+                                          doc="weight of the classifier's -ln(posterior) in "
+                                              "the fused command score")
+    command_classifier_min_posterior: float = _c(0.0, lo=0.0, hi=1.0,
+                                                 doc="classifier posterior a command needs to "
+                                                     "fire")
+    command_classifier_max_reject: float = _c(1.01, lo=0.0, hi=1.01,
+                                              doc="classifier reject posterior from which "
+                                                  "nothing fires (above 1: never)")
     command_min_confidence: float = _c(0.4, lo=0.0, hi=1.0,
                                        doc="recogniser posterior needed to act on a command")
     echo_guard_s: float = _c(0.4, lo=0.0, hi=5.0,

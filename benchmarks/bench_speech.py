@@ -22,6 +22,12 @@
    chunk in which the command fired (segmentation hang-over) + the wall time of that
    ``process`` call (recognition), i.e. when ``on_command`` ran -- the app pauses/resumes in it.
    The CPU time (``time.thread_time``) of that call is reported beside it.
+4. **Recogniser CPU per second of audio** -- the summed CPU time (``time.thread_time``) of all
+   ``process`` calls divided by the audio length, for the street stream of 3. and for two
+   busier ones: commands in babble, and 60 s of non-command speech in babble (every isolated
+   word-like piece is decoded, template-matched and classified); below 1 s/s it keeps up in
+   real time on one core. The slowest single 100 ms chunk is reported too (the microphone
+   queue holds 10 s of audio, so a slow chunk delays but loses nothing).
 
 Usage::
 
@@ -183,10 +189,12 @@ def command_latency(seed: int) -> dict:
     lst = CommandListener(UserSettings(), lambda name, conf: fired.append((name, 0.0)))
     chunk = int(0.1 * SAMPLE_RATE)
     lat, cpu, correct = [], [], 0
+    cpu_total = 0.0
     for i in range(0, len(x), chunk):
         t0, c0 = time.perf_counter(), time.thread_time()
         got = lst.process(x[i:i + chunk])
         wall, cpu_s = time.perf_counter() - t0, time.thread_time() - c0
+        cpu_total += cpu_s
         t_audio_end = (i + len(x[i:i + chunk])) / SAMPLE_RATE
         for r in got:
             m = [t for t in truth if t[1] - 0.3 < r.time_s < t[2] + 0.5]
@@ -195,7 +203,41 @@ def command_latency(seed: int) -> dict:
                 lat.append((t_audio_end - m[0][2] + wall) * 1e3)
                 cpu.append(cpu_s * 1e3)
     return {"commands": len(truth), "recognised": correct, "engine": lst.engine_name,
-            "summary": _stats(lat), "cpu_of_firing_call": _stats(cpu)}
+            "summary": _stats(lat), "cpu_of_firing_call": _stats(cpu),
+            "cpu_s_per_audio_s": cpu_total / (len(x) / SAMPLE_RATE)}
+
+
+def recogniser_cpu(seed: int, seconds: float = 60.0) -> dict:
+    """CPU time (``time.thread_time``) of ``CommandListener.process`` per second of audio, and
+    the slowest single call, on streams that keep the recogniser busy: commands in babble at
+    10 dB and non-command speech in babble at 10 dB (every isolated word-like piece is decoded,
+    matched and classified)."""
+    rng = np.random.default_rng(seed + 500)
+    items = [(c, sa.espeak(sa.command_phrase(c), v, 160))
+             for v in sa.VOICES[:2] for c in COMMANDS.values()]
+    bab = sa.babble(40.0, rng)
+    cmd_x, _ = sa.command_stream(items, bab, 10.0)
+    parts, n = [], 0
+    while n < seconds * SAMPLE_RATE:
+        y = sa.espeak(sa.SENTENCES[int(rng.integers(len(sa.SENTENCES)))], sa.VOICES[0], 160)
+        parts += [y.astype(np.float64), np.zeros(int(rng.uniform(0.3, 1.5) * SAMPLE_RATE))]
+        n += len(parts[-1]) + len(parts[-2])
+    neg_x = sa.mix_at_snr(np.concatenate(parts)[: int(seconds * SAMPLE_RATE)], bab, 10.0)
+    out = {}
+    chunk = int(0.1 * SAMPLE_RATE)
+    for name, x in (("commands_in_babble", cmd_x), ("speech_in_babble", neg_x)):
+        lst = CommandListener(UserSettings(), lambda name, conf: None)
+        calls = []
+        for i in range(0, len(x), chunk):
+            c0 = time.thread_time()
+            lst.process(x[i:i + chunk])
+            calls.append(time.thread_time() - c0)
+        dur = len(x) / SAMPLE_RATE
+        out[name] = {"audio_s": round(dur, 1), "cpu_s": round(sum(calls), 2),
+                     "cpu_s_per_audio_s": round(sum(calls) / dur, 3),
+                     "slowest_call_ms": round(1e3 * max(calls), 1),
+                     "utterances_decoded": len(lst.recognizer.decode_s)}
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -209,6 +251,7 @@ def main(argv: list[str] | None = None) -> int:
         res["walk"] = walk_latency(args.scenarios, args.seed)
     res["speech_stage"] = speech_stage_latency()
     res["command_to_effect"] = command_latency(args.seed)
+    res["recogniser_cpu"] = recogniser_cpu(args.seed)
 
     def row(name: str, s: dict, target: str) -> None:
         if not s.get("n"):
@@ -237,6 +280,11 @@ def main(argv: list[str] | None = None) -> int:
     row(f"command end of word -> on_command ({c['engine']}, {c['recognised']}/"
         f"{c['commands']} recognised)", c["summary"], "<= 1000")
     row("    CPU time of that process() call (thread_time)", c["cpu_of_firing_call"], "")
+    print(f"recogniser CPU per second of audio: street commands "
+          f"{c['cpu_s_per_audio_s']:.3f} s/s; "
+          + "; ".join(f"{k} {v['cpu_s_per_audio_s']:.3f} s/s (slowest 100 ms chunk "
+                      f"{v['slowest_call_ms']:.0f} ms, {v['utterances_decoded']} utterances "
+                      f"in {v['audio_s']:g} s)" for k, v in res["recogniser_cpu"].items()))
     for sc, text in res.get("walk", {}).get("timelines", {}).items():
         print(f"\nannouncement timeline of {sc} (walk time, priority, topic, text):\n{text}")
     RESULTS.mkdir(exist_ok=True)

@@ -25,6 +25,7 @@ Prints a table per command and condition and writes ``benchmarks/results/eval_co
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import sys
@@ -36,12 +37,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from assistant.settings import SpeechThresholds  # noqa: E402
 from assistant.speech import synth_audio as sa  # noqa: E402
 from assistant.speech.commands import (  # noqa: E402
     COMMANDS,
-    PARTIAL,
     CommandRecognizer,
     Recognition,
+    fuse_decision,
     recognize_samples,
 )
 from assistant.speech.wordmatch import k_mean  # noqa: E402
@@ -77,50 +79,52 @@ def negative_stream(duration_s: float, rng: np.random.Generator,
     return np.concatenate(parts)[: int(duration_s * sa.SAMPLE_RATE)]
 
 
-def _fused(t: dict, w: float, margin: float, dmax: float, vote_conf: float, k: int
-           ) -> str | None:
-    """The decision of ``CommandRecognizer._fuse`` on one traced utterance."""
+def _decide(t: dict, th: SpeechThresholds) -> str | None:
+    """The decision of ``CommandRecognizer`` (``fuse_decision``) on one traced utterance."""
     if not t["dists"]:
         return None
-    voted = COMMANDS.get(t["text"]) or PARTIAL.get(t["text"])
-    if t["conf"] < vote_conf:
-        voted = None
-    dist = k_mean(t["near"], k) if t.get("near") else t["dists"]
-    f = {c: d - (w if c == voted else 0.0) for c, d in dist.items()}
-    o = sorted(f, key=f.__getitem__)
-    if f[o[0]] > dmax or f[o[1]] - f[o[0]] < margin:
-        return None
-    return o[0]
+    dist = k_mean(t["near"], th.command_template_k) if t.get("near") else t["dists"]
+    return fuse_decision(t["text"], t["conf"], dist, t.get("post"), th)[0]
 
 
-def tune(traces: dict[str, tuple[list, list]]) -> None:
-    """Grid over the fusion thresholds on these (training) traces; objective: mean recognition
-    rate over the conditions minus 0.03 per false trigger."""
+def tune(traces: dict[str, tuple[list, list]], base: SpeechThresholds) -> None:
+    """Grid over the fusion thresholds on these (training) traces; objective: the worst
+    condition's recognition rate minus 0.03 per false trigger."""
     rows = []
-    grid = itertools.product((0.0, 0.5, 1.0, 1.5, 2.0, 3.0), (0.25, 0.5, 0.75, 1.0, 1.5),
-                             (9.0, 10.0, 11.0, 12.0, 13.0, 1e9), (0.0, 0.3, 0.5), (1, 2, 3, 5, 8))
-    for w, margin, dmax, vc, k in grid:
+    with_post = any(t.get("post") for _, tr in traces.values() for t in tr)
+    clf_grid = (itertools.product((0.0, 0.5, 1.0, 2.0, 3.0, 5.0, 8.0, 50.0),
+                                  (0.0, 0.3, 0.5, 0.7), (0.3, 0.5, 0.7, 0.9, 1.01))
+                if with_post else [(0.0, 0.0, 1.01)])
+    grid = itertools.product((0.0, 1.0, 2.0), (0.0, 0.5, 1.0), (9.5, 11.0, 1e9), clf_grid)
+    for w, margin, dmax, (cw, pmin, rmax) in grid:
+        th = dataclasses.replace(base, command_vote_weight=w, command_min_margin=margin,
+                                 command_max_distance=dmax, command_classifier_weight=cw,
+                                 command_classifier_min_posterior=pmin,
+                                 command_classifier_max_reject=rmax)
         res: dict[str, float] = {}
         for cond, (truth, tr) in traces.items():
+            dec = [_decide(t, th) for t in tr]
             if cond.startswith("neg_"):
-                res[cond] = sum(1 for t in tr if _fused(t, w, margin, dmax, vc, k))
+                res[cond] = sum(1 for d in dec if d)
                 continue
             ok = 0
             for name, s0, s1 in truth:
-                m = [t for t in tr if t["start_s"] < s1 + 0.3 and t["end_s"] > s0 - 0.3]
-                fired = [f for f in (_fused(t, w, margin, dmax, vc, k) for t in m) if f]
+                fired = [d for t, d in zip(tr, dec, strict=True)
+                         if d and t["start_s"] < s1 + 0.3 and t["end_s"] > s0 - 0.3]
                 ok += len(fired) == 1 and fired[0] == name
             res[cond] = ok / max(1, len(truth))
         rates = [v for c, v in res.items() if not c.startswith("neg_")]
         ft = sum(v for c, v in res.items() if c.startswith("neg_"))
-        rows.append((min(rates) - 0.03 * ft, w, margin, dmax, vc, k, res))
+        rows.append((min(rates) - 0.03 * ft, w, margin, dmax, cw, pmin, rmax, res))
     rows.sort(key=lambda r: -r[0])
     print("\nfusion grid on this split (objective = worst condition's rate - 0.03 per false "
-          "trigger; vote weight, margin, max distance, vote confidence, k; results):")
-    for r in rows[:10]:
-        print(f"  {r[0]:.3f}  w={r[1]} margin={r[2]} dmax={r[3]:g} vote_conf={r[4]} k={r[5]}  "
+          "trigger; vote weight, margin, max distance, classifier weight, min posterior, max "
+          "reject; results):")
+    for r in rows[:15]:
+        print(f"  {r[0]:.3f}  w={r[1]} margin={r[2]} dmax={r[3]:g} clf_w={r[4]} "
+              f"pmin={r[5]} rmax={r[6]}  "
               + ", ".join(f"{c} {v:.3f}" if isinstance(v, float) else f"{c} {v}"
-                          for c, v in r[6].items()))
+                          for c, v in r[7].items()))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -139,7 +143,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--traces", default=None, metavar="OUT.json",
                     help="also write every decoded utterance (decoder output, template "
                          "distances) and the truth, for offline tuning")
+    ap.add_argument("--model", default="auto",
+                    help="command classifier NPZ (default: the shipped model; 'none': without)")
     args = ap.parse_args(argv)
+    classifier = None if args.model == "none" else args.model
     if args.seed is None:
         args.seed = 1 if args.split == "test" else 101
     if not sa.have_espeak():
@@ -163,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         order = list(items)
         rng.shuffle(order)
         x, truth = sa.command_stream(order, nz, args.snr_db)
-        rec = CommandRecognizer(engine=args.engine)
+        rec = CommandRecognizer(engine=args.engine, classifier=classifier)
         engine_name, reason = rec.engine_name, rec.reason
         got = recognize_samples(x, rec)
         traces[cond] = (truth, list(rec.trace))
@@ -179,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         nz = noises[cond]
         assert nz is not None
         y = sa.mix_at_snr(speech, nz, args.snr_db)
-        rec = CommandRecognizer(engine=args.engine)
+        rec = CommandRecognizer(engine=args.engine, classifier=classifier)
         got = recognize_samples(y, rec)
         traces["neg_" + cond] = ([], list(rec.trace))
         neg[cond] = {"seconds": args.neg_seconds, "false_triggers": len(got),
@@ -206,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
           + ", ".join(f"{c} noise {neg[c]['false_triggers']} {neg[c]['fired']}" for c in neg))
     print(f"(took {time.time() - t0:.0f} s)")
     if args.tune:
-        tune(traces)
+        tune(traces, SpeechThresholds())
     if args.traces:
         Path(args.traces).write_text(json.dumps(
             {c: {"truth": t, "trace": [{k: v for k, v in u.items()} for u in tr]}

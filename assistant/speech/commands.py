@@ -35,14 +35,21 @@ How an utterance becomes a command
    the segment is Wiener-filtered with the noise spectrum of its own lead-in
    (:mod:`assistant.speech.denoise`), cut from 0.3 s before the detected onset (in babble the
    onset is detected up to 0.25 s late; the subsequence DTW finds where the word starts) to
-   50 ms after the offset, and matched by MFCC (speech-gated CMN) + subsequence DTW against
+   0.3 s after the offset (a weak word's offset is detected early in babble), and matched by
+   MFCC (speech-gated CMN) + subsequence DTW against
    command templates -- built in: espeak-ng voices disjoint from the evaluation's, each made
    clean, in street noise at 10 dB and in three babbles (talkers: the template voices) at 5,
    10 and 15 dB (:func:`espeak_templates`, multi-condition templates).
-   Late fusion (:meth:`CommandRecognizer.
-   _fuse`): the decoder's word, when its posterior is at least ``command_vote_min_confidence``,
-   gets ``command_vote_weight`` off its template distance; the nearest command fires if its
-   fused distance is at most ``command_max_distance`` and it leads the next by
+3c. **Classifier** (:mod:`assistant.speech.wordnet`): a small MLP trained here on
+   noise-augmented espeak-ng speech (``benchmarks/train_command_classifier.py``; the model ships
+   as ``assistant/models/command_wordnet.npz`` with its model card) gives posteriors over the
+   commands and a *reject* class for the same Wiener-filtered query.
+   Late fusion (:func:`fuse_decision`): the decoder's word, when its posterior is at least
+   ``command_vote_min_confidence``, gets ``command_vote_weight`` off its template distance, and
+   every command ``command_classifier_weight * -ln(classifier posterior)`` on; the best command
+   fires unless the classifier rejects (reject posterior >= ``command_classifier_max_reject``,
+   or its posterior of the command < ``command_classifier_min_posterior``), its template
+   distance exceeds ``command_max_distance`` or it leads the next by less than
    ``command_min_margin``. The thresholds were chosen on a training set of voices and noises
    (``benchmarks/eval_commands.py --split train --tune``), never on the test set. Without
    espeak-ng (no templates) the decoder decides alone, with the coverage and confidence rules
@@ -76,7 +83,7 @@ import numpy as np
 
 from assistant.errors import RecognizerError
 from assistant.settings import SpeechThresholds, UserSettings
-from assistant.speech import denoise, wordmatch
+from assistant.speech import denoise, wordmatch, wordnet
 
 log = logging.getLogger(__name__)
 
@@ -507,7 +514,8 @@ class CommandRecognizer:
     def __init__(self, user: UserSettings | None = None, th: SpeechThresholds | None = None, *,
                  engine: str | None = None, min_coverage: float = 0.35,
                  matcher: wordmatch.TemplateMatcher | None | str = "auto",
-                 enhance: bool = True, query_lead_frames: int = 30) -> None:
+                 enhance: bool = True, query_lead_frames: int = 30, query_tail_frames: int = 30,
+                 classifier: wordnet.WordNet | None | str = "auto") -> None:
         self.user = user or UserSettings()
         self.th = th or SpeechThresholds()
         self.engine, self.reason = make_engine(self.user, engine)
@@ -533,10 +541,26 @@ class CommandRecognizer:
         if self.matcher is not None:
             self.reason += (f"; fused with {len(self.matcher.templates)} command templates "
                             f"(MFCC + DTW)")
+        if classifier == "auto":
+            try:
+                classifier = wordnet.WordNet.load()
+            except RecognizerError as exc:
+                classifier = None
+                self.reason += f"; without the command classifier ({exc})"
+                log.warning("voice commands without the classifier: %s", exc)
+        elif isinstance(classifier, str):
+            classifier = wordnet.WordNet.load(classifier)
+        self.classifier = classifier
+        if self.classifier is not None:
+            self.reason += "; verified by the command classifier (MLP, reject class)"
         #: per decoded utterance: decoder text/posterior, template distances (for tuning)
         self.trace: collections.deque[dict[str, Any]] = collections.deque(maxlen=1000)
         self.enhance = bool(enhance)
         self.query_lead_frames = int(query_lead_frames)
+        #: audio after the detected offset in the query: all the segmenter keeps (0.3 s); in
+        #: babble the offset of a weak word is detected early (a short detection is only the
+        #: loudest syllable), and the matcher and classifier need the rest of the word
+        self.query_tail_frames = int(query_tail_frames)
 
     def feed(self, pcm: np.ndarray, *, muted: bool = False,
              speaking_text: str | None = None) -> list[Recognition]:
@@ -555,9 +579,14 @@ class CommandRecognizer:
                 out.append(r)
         return out
 
-    def _utterance(self, start_s: float, end_s: float, samples: np.ndarray, speech_frames: int,
-                   muted: bool, pre_frames: int, speaking_text: str | None = None
-                   ) -> Recognition | None:
+    def isolate(self, start_s: float, end_s: float, samples: np.ndarray, speech_frames: int,
+                muted: bool, pre_frames: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """Steps 1-2 of the module doc for one segment of :class:`EnergySegmenter`: None (the
+        reason recorded in :attr:`rejections`) unless it is a short utterance said on its own;
+        else ``(samples, enhanced)``: the segment with the self-noise floor added, and the
+        query part of it, Wiener filtered (what the template matcher and the classifier see:
+        from ``query_lead_frames`` before the onset to ``query_tail_frames`` after the
+        offset)."""
         dur = speech_frames * EnergySegmenter.frame_s
         if muted:
             self.rejections.append(Rejection("app speaking", start_s, end_s))
@@ -576,7 +605,6 @@ class CommandRecognizer:
             self.rejections.append(Rejection(f"speech {quiet_s:.2f} s before: not said on its "
                                              "own", start_s, end_s))
             return None
-        t0 = time.perf_counter()
         # a microphone never delivers digital silence; files (and synthetic audio) may, and
         # exact zeros upset the recogniser's cepstral mean normalisation: add a self-noise floor
         # of a few LSB (about -80 dBFS)
@@ -585,23 +613,39 @@ class CommandRecognizer:
         samples = np.clip(np.round(noisy), -32768, 32767).astype(np.int16)
         # the noise estimate: the pre-roll up to 20 ms before the onset
         lead = samples[: max(pre_frames - 2, 1) * self.segmenter.n]
-        text, conf, span = self.engine.decode(samples)
         clean = (denoise.wiener_enhance(samples, denoise.noise_spectrum(lead)) if self.enhance
                  else samples)
-        m = self._match(clean, start_s, end_s, pre_frames)
+        hop = self.segmenter.n
+        on = max(0, pre_frames - self.query_lead_frames) * hop
+        off = min(len(clean), int(round((end_s - start_s) / EnergySegmenter.frame_s)
+                                  + self.query_tail_frames) * hop)
+        return samples, clean[on:off]
+
+    def _utterance(self, start_s: float, end_s: float, samples: np.ndarray, speech_frames: int,
+                   muted: bool, pre_frames: int, speaking_text: str | None = None
+                   ) -> Recognition | None:
+        dur = speech_frames * EnergySegmenter.frame_s
+        t0 = time.perf_counter()
+        got_iso = self.isolate(start_s, end_s, samples, speech_frames, muted, pre_frames)
+        if got_iso is None:
+            return None
+        samples, query = got_iso
+        text, conf, span = self.engine.decode(samples)
+        m = self._match(query)
+        post = self.classifier.posterior(query) if self.classifier is not None else None
         self.decode_s.append(time.perf_counter() - t0)
         self.trace.append({"start_s": start_s, "end_s": end_s, "dur": dur, "text": text,
                            "conf": conf, "span": span, "frames": speech_frames,
                            "dtw": m.command if m else None, "dist": m.distance if m else None,
                            "margin": m.margin if m else None,
                            "dists": m.distances if m else None,
-                           "near": m.nearest if m else None})
+                           "near": m.nearest if m else None, "post": post})
         if m is not None:
-            got = self._fuse(text, conf, m, start_s, end_s)
+            got = self._fuse(text, conf, m, post, start_s, end_s)
             if got is None:
                 return None
             cmd, conf = got
-            engine = f"{self.engine_name}+templates"
+            engine = f"{self.engine_name}+templates" + ("+classifier" if post else "")
         else:
             cmd = COMMANDS.get(text) or PARTIAL.get(text)
             engine = self.engine_name
@@ -624,49 +668,72 @@ class CommandRecognizer:
             return None
         return Recognition(cmd, conf, end_s, start_s, engine, phrase)
 
-    def _fuse(self, text: str, conf: float, m: wordmatch.Match, start_s: float, end_s: float
-              ) -> tuple[str, float] | None:
-        """Late fusion of the grammar decoder and the template matcher (module doc, step 3b):
-        the decoder's word, when its posterior reaches ``command_vote_min_confidence``, has its
-        template distance lowered by ``command_vote_weight``; the command of the smallest fused
-        distance is taken if that distance is at most ``command_max_distance`` and leads the
-        next command by ``command_min_margin``. Returns (command, confidence in [0, 1]) or None
-        (the rejection is recorded)."""
-        th = self.th
-        voted = COMMANDS.get(text) or PARTIAL.get(text)
-        if conf < th.command_vote_min_confidence:
-            voted = None
-        dist = wordmatch.k_mean(m.nearest, th.command_template_k) if m.nearest else m.distances
-        fused = {c: d - (th.command_vote_weight if c == voted else 0.0)
-                 for c, d in dist.items()}
-        order = sorted(fused, key=fused.__getitem__)
-        best = order[0]
-        margin = fused[order[1]] - fused[best] if len(order) > 1 else math.inf
-        if fused[best] > th.command_max_distance:
-            self.rejections.append(Rejection(f"unlike every command (distance "
-                                             f"{fused[best]:.1f})", start_s, end_s, text, conf))
+    def _fuse(self, text: str, conf: float, m: wordmatch.Match, post: dict[str, float] | None,
+              start_s: float, end_s: float) -> tuple[str, float] | None:
+        """:func:`fuse_decision` on this utterance; the rejection (if any) is recorded."""
+        dist = (wordmatch.k_mean(m.nearest, self.th.command_template_k) if m.nearest
+                else m.distances)
+        cmd, c, why = fuse_decision(text, conf, dist, post, self.th)
+        if cmd is None:
+            self.rejections.append(Rejection(why, start_s, end_s, text, conf))
             return None
-        if margin < th.command_min_margin:
-            self.rejections.append(Rejection(f"{best} or {order[1]}? (margin {margin:.2f})",
-                                             start_s, end_s, text, conf))
-            return None
-        # a confidence for display: the margin mapped to [0, 1] (1 = twice the required margin)
-        return best, float(min(1.0, margin / (2.0 * max(th.command_min_margin, 1e-6))))
+        return cmd, c
 
-
-    def _match(self, samples: np.ndarray, start_s: float, end_s: float, pre_frames: int
-               ) -> wordmatch.Match | None:
-        """Template match of the segment's speech part, noise subtracted (wordmatch): from
-        ``query_lead_frames`` before the onset (the detected onset is late in babble; the
-        subsequence DTW finds where the word starts) to 50 ms after the offset."""
+    def _match(self, query: np.ndarray) -> wordmatch.Match | None:
+        """Template match of the segment's query part (:meth:`isolate`): the word may start up
+        to ~25 frames after the detected onset (babble), which is ``query_lead_frames`` into
+        the query; the subsequence DTW finds where."""
         if self.matcher is None:
             return None
-        hop = self.segmenter.n
-        on = max(0, pre_frames - self.query_lead_frames) * hop
-        off = min(len(samples), int(round((end_s - start_s) / EnergySegmenter.frame_s) + 5) * hop)
-        q = wordmatch.mfcc(samples[on:off])
-        # the word may start up to ~25 frames after the detected onset (babble)
-        return self.matcher.match(q, slack=self.query_lead_frames + 25)
+        return self.matcher.match(wordmatch.mfcc(query), slack=self.query_lead_frames + 25)
+
+
+def fuse_decision(text: str, conf: float, dist: dict[str, float],
+                  post: dict[str, float] | None, th: SpeechThresholds
+                  ) -> tuple[str | None, float, str]:
+    """Late fusion of the grammar decoder, the template matcher and the classifier (module doc,
+    step 3b): ``(command, confidence in [0, 1], "")`` or ``(None, 0, reason)``.
+
+    ``text``/``conf``: the decoder's word and posterior; ``dist``: per command the template
+    distance (mean of the k nearest); ``post``: the classifier's posteriors
+    (:mod:`assistant.speech.wordnet`, with ``"reject"``) or None. Per command the fused score is
+    ``dist - command_vote_weight * [decoder's word, posterior >= command_vote_min_confidence]
+    - command_classifier_weight * ln(posterior)``, a log-linear combination of the experts (the
+    product-of-experts rule, Kittler et al. 1998, "On combining classifiers", IEEE TPAMI 20(3),
+    Sec. 2.1, with weights). The best command fires unless the classifier's reject posterior is
+    at least ``command_classifier_max_reject``, its posterior of the command is below
+    ``command_classifier_min_posterior``, the voted template distance exceeds
+    ``command_max_distance``, or the fused score leads the next command's by less than
+    ``command_min_margin``.
+    """
+    voted = COMMANDS.get(text) or PARTIAL.get(text)
+    if conf < th.command_vote_min_confidence:
+        voted = None
+    if not dist:
+        return None, 0.0, "no templates"
+    tmpl = {c: d - (th.command_vote_weight if c == voted else 0.0) for c, d in dist.items()}
+    fused = dict(tmpl)
+    if post is not None:
+        w = th.command_classifier_weight
+        fused = {c: d - w * math.log(max(post.get(c, 0.0), 1e-4)) for c, d in tmpl.items()}
+    order = sorted(fused, key=fused.__getitem__)
+    best = order[0]
+    margin = fused[order[1]] - fused[best] if len(order) > 1 else math.inf
+    if post is not None:
+        p_rej = post.get(wordnet.REJECT, 0.0)
+        if p_rej >= th.command_classifier_max_reject:
+            return None, 0.0, f"classifier: not a command (reject posterior {p_rej:.2f})"
+        if post.get(best, 0.0) < th.command_classifier_min_posterior:
+            return None, 0.0, (f"classifier: {best} only at posterior "
+                               f"{post.get(best, 0.0):.2f}")
+    if tmpl[best] > th.command_max_distance:
+        return None, 0.0, f"unlike every command (distance {tmpl[best]:.1f})"
+    if margin < th.command_min_margin:
+        return None, 0.0, f"{best} or {order[1]}? (margin {margin:.2f})"
+    if post is not None:
+        return best, float(post.get(best, 0.0)), ""
+    # a confidence for display: the margin mapped to [0, 1] (1 = twice the required margin)
+    return best, float(min(1.0, margin / (2.0 * max(th.command_min_margin, 1e-6)))), ""
 
 
 def read_wav_16k(path: str | Path) -> np.ndarray:
@@ -871,6 +938,16 @@ def probe(user: UserSettings | None = None) -> list[tuple[str, bool, str]]:
                      f"(espeak-ng voices {', '.join(TEMPLATE_VOICES)}), fused with the decoder"))
     except RecognizerError as exc:
         rows.append(("command templates", False, f"{exc}; the grammar decoder decides alone"))
+    try:
+        net = wordnet.WordNet.load()
+        made = net.meta.get("made", "unknown date")
+        n_vo = len(net.meta.get("data", {}).get("voices", []))
+        rows.append(("command classifier", True,
+                     f"{wordnet.DEFAULT_MODEL.name}: MLP {net.meta.get('hidden', '?')} over "
+                     f"{len(net.mean)} features, {len(net.classes)} classes (reject included), "
+                     f"trained {made} on {n_vo} espeak-ng voices"))
+    except RecognizerError as exc:
+        rows.append(("command classifier", False, f"{exc}; templates and decoder decide"))
     try:
         import sounddevice as sd
 

@@ -58,21 +58,79 @@ SENTENCES = (
     "Good morning, how are you today?",
 )
 
+#: sentences for *training* the command classifier only (babble and the reject class): none
+#: holds a command word, none is in :data:`SENTENCES` (the evaluation's)
+TRAIN_SENTENCES = (
+    "The river runs past the old mill and under the stone bridge.",
+    "I usually take the early train when I visit my parents.",
+    "Put the plates in the cupboard next to the glasses.",
+    "Our team won the match after a long and tiring game.",
+    "The museum has a large collection of old maps and clocks.",
+    "Would you like some tea or would you prefer juice.",
+    "The road was closed for repairs all through the summer.",
+    "My brother works at a hospital on the other side of town.",
+    "We need more paper for the printer in the office.",
+    "The garden looks lovely after the rain last night.",
+    "She plays the piano every evening after dinner.",
+    "The hotel room had a view of the harbour and the boats.",
+    "Turn left at the church and then go straight on.",
+    "I forgot my umbrella at the cinema on Friday.",
+    "The baby slept through the whole journey.",
+    "There are twelve eggs in the box on the shelf.",
+    "He fixed the broken chair with glue and a few nails.",
+    "The market opens early on Sunday mornings.",
+    "Can you tell me where the nearest pharmacy is.",
+    "The cat is sleeping on the warm window ledge.",
+    "We had fish and chips by the seaside.",
+    "The doctor said I should drink more water.",
+    "This jacket is too small for me now.",
+    "The concert was cancelled because the singer was ill.",
+    "They are building a new school near the park.",
+    "I lost my gloves somewhere between here and the bank.",
+    "Thank you very much for your help.",
+    "Sure, I can do that this afternoon.",
+    "Maybe we could meet on Tuesday instead.",
+    "Excuse me, is this seat taken.",
+    "Right, let me think about it.",
+    "The phone rang twice and then it went quiet.",
+)
+
+#: single words and short phrases said on their own, for the classifier's reject class (some
+#: sound like a command: "pass", "stock", "report", "lower"); none is a command
+NONCOMMAND_WORDS = (
+    "yes", "no", "okay", "hello", "thanks", "sorry", "please", "wait", "left", "right",
+    "straight", "go", "come", "here", "there", "where", "what", "why", "now", "later",
+    "pass", "pose", "paws", "cause", "ease", "rose", "resort", "reason", "result", "assume",
+    "stock", "stuck", "top", "step", "stairs", "stay", "start", "station", "statue", "state",
+    "report", "repair", "repeal", "reply", "retreat", "quiet", "quite", "queer",
+    "quicker", "water", "lower", "louse", "ladder", "powder", "chowder", "many",
+    "money", "honey", "how much", "how are you", "steps", "stepping", "hey", "hi", "bye",
+    "morning", "evening", "coffee", "bus", "train", "door", "window", "table", "phone",
+    "listen", "look", "careful", "watch out", "excuse me", "one", "two", "three", "four",
+    "five", "seven", "ten", "twenty", "fine", "good", "great", "nice", "maybe", "never",
+    "always", "shop", "street", "corner", "music", "pizza", "banana", "tomorrow", "sister",
+    "doctor", "picture", "famous", "pillow", "yellow", "lemon",
+)
+
 
 def have_espeak() -> bool:
     return shutil.which("espeak-ng") is not None
 
 
-def espeak(text: str, voice: str = "en-us", rate_wpm: int = 160) -> np.ndarray:
-    """``text`` spoken by espeak-ng as int16 samples at 16 kHz.
+def espeak(text: str, voice: str = "en-us", rate_wpm: int = 160, pitch: int | None = None
+           ) -> np.ndarray:
+    """``text`` spoken by espeak-ng as int16 samples at 16 kHz (``pitch``: espeak-ng's ``-p``,
+    0-99, default the voice's own).
 
     Raises FileNotFoundError when espeak-ng is not installed, RuntimeError when it fails.
     """
     exe = shutil.which("espeak-ng")
     if exe is None:
         raise FileNotFoundError("espeak-ng is not installed (apt-get install espeak-ng)")
-    res = subprocess.run([exe, "--stdout", "-v", voice, "-s", str(int(rate_wpm)), text],
-                         capture_output=True, timeout=60)
+    cmd = [exe, "--stdout", "-v", voice, "-s", str(int(rate_wpm))]
+    if pitch is not None:
+        cmd += ["-p", str(int(pitch))]
+    res = subprocess.run([*cmd, text], capture_output=True, timeout=60)
     if res.returncode != 0:
         raise RuntimeError(f"espeak-ng failed for voice {voice}: {res.stderr.decode()[-200:]}")
     with wave.open(BytesIO(_fix_stream_header(res.stdout)), "rb") as w:
@@ -122,10 +180,12 @@ def mix_at_snr(speech: np.ndarray, noise: np.ndarray, snr_db: float) -> np.ndarr
 
 
 def babble(duration_s: float, rng: np.random.Generator, n_talkers: int = 5,
-           voices: tuple[str, ...] = VOICES) -> np.ndarray:
+           voices: tuple[str, ...] = VOICES, sentences: tuple[str, ...] = SENTENCES
+           ) -> np.ndarray:
     """Overlapped espeak-ng speech of random sentences by ``n_talkers`` talkers (float64).
 
-    Each talker is a track of random :data:`SENTENCES` (none holds a command word) in voices
+    Each talker is a track of random ``sentences`` (default :data:`SENTENCES`, the
+    evaluation's; none holds a command word) in voices
     drawn from ``voices``, at 140-200 wpm, each sentence scaled to unit active power and followed
     by 0-0.1 s of silence; the tracks start at random offsets within the first second and are
     summed. The evaluation's babble uses the default :data:`VOICES` (the test voices and one
@@ -137,7 +197,7 @@ def babble(duration_s: float, rng: np.random.Generator, n_talkers: int = 5,
     for k in range(n_talkers):
         track = np.zeros(0)
         while len(track) < n:
-            sent = SENTENCES[int(rng.integers(len(SENTENCES)))]
+            sent = sentences[int(rng.integers(len(sentences)))]
             v = voices[(k + int(rng.integers(len(voices)))) % len(voices)]
             x = espeak(sent, v, int(rng.integers(140, 200))).astype(np.float64)
             x /= np.sqrt(active_power(x)) + 1e-9

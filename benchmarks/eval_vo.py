@@ -65,6 +65,23 @@ def heading_deg(R: np.ndarray) -> float:
     return float(np.degrees(np.arctan2(R[0, 2], R[1, 2])))
 
 
+def yaw_err_deg(R_est: np.ndarray, R_true: np.ndarray) -> float:
+    """The attitude error's rotation about world z (degrees): ``log(R_est R_true^T)_z``.
+
+    Unlike :func:`heading_deg` of the optical axis, this has no share of the tilt (roll and
+    pitch) error: with the optical axis ``b`` below the horizon, a tilt error ``e`` about the
+    horizontal viewing direction turns the axis's azimuth by ``e tan(b)`` (the camera looking
+    down at the foot of a flight, ``b`` = 30-50 deg). Reported beside the heading, not instead.
+    """
+    E = np.asarray(R_est, float) @ np.asarray(R_true, float).T
+    c = np.clip((np.trace(E) - 1.0) / 2.0, -1.0, 1.0)
+    ang = float(np.arccos(c))
+    if ang < 1e-12:
+        return 0.0
+    axis = np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]]) / (2 * np.sin(ang))
+    return float(np.degrees(ang * axis[2]))
+
+
 def run_walk(scenario: str, seed: int, poses_dir: Path | None = None,
              sources: tuple[str, ...] = SOURCES, baseline: types.ModuleType | None = None
              ) -> dict:
@@ -142,6 +159,9 @@ def run_walk(scenario: str, seed: int, poses_dir: Path | None = None,
                      "t_err_xyz_m": (Tv[:3, 3] - Tt[:3, 3]).tolist(),
                      "heading_err_deg": h_err,
                      "heading_deg_per_10m": abs(h_err) / max(walked, 1e-9) * 10.0,
+                     "yaw_err_deg": yaw_err_deg(Tv[:3, :3], Tt[:3, :3]),
+                     "yaw_deg_per_10m": abs(yaw_err_deg(Tv[:3, :3], Tt[:3, :3]))
+                     / max(walked, 1e-9) * 10.0,
                      "rot_err_deg": rotation_angle_deg(Tv[:3, :3].T @ Tt[:3, :3]),
                      "ok_share": ok[name] / walk.n_frames}
     for name in filters:
@@ -162,7 +182,12 @@ def summarize(rows: list[dict]) -> dict:
                    "t_err_pct_median": float(np.median(t)),
                    "walks_over_2pct": int((t > 2.0).sum()),
                    "heading_deg_per_10m_mean": float(h.mean()),
-                   "heading_deg_per_10m_max": float(h.max())}
+                   "heading_deg_per_10m_max": float(h.max()),
+                   "walks_over_1deg_per_10m": int((h > 1.0).sum())}
+        if "yaw_deg_per_10m" in rows[0][name]:
+            y = np.array([r[name]["yaw_deg_per_10m"] for r in rows])
+            s[name] |= {"yaw_deg_per_10m_mean": float(y.mean()),
+                        "yaw_deg_per_10m_max": float(y.max())}
         if name in ("imu", "imu+floor"):
             e = np.concatenate([r[name]["gravity_errors_deg"] for r in rows])
             s[name]["gravity_median_deg"] = float(np.median(e))

@@ -375,6 +375,9 @@ class Pipeline:
         self._prior = nominal_gravity_cam(self.rig.mount.pitch_deg)
         self.slots: dict[str, _Slot] = {}
         self._escalator_context = EscalatorContext(self.th.escalator_context)
+        # the previous frame's stair edges, for the escalator check (it runs beside this
+        # frame's edge job; edge_candidates.edge_regions)
+        self._prev_edges: tuple[LineSegment3D, ...] = ()
         self._build()
 
     # ------------------------------------------------------------------ building
@@ -470,6 +473,7 @@ class Pipeline:
                 gslot.reason = f"could not be rebuilt: {type(exc).__name__}: {exc}"
         self._last_gravity = None
         self._escalator_context = EscalatorContext(self.th.escalator_context)
+        self._prev_edges = ()
 
     def warm_up(self) -> float:
         """Run every stage once on a synthetic frame, then forget it; returns seconds taken.
@@ -744,7 +748,8 @@ class Pipeline:
             roll = roll_from_gravity(gravity.gravity_cam) if gravity is not None else 0.0
             states = self._run("escalator", timings, warnings, idx, _call, esc.obj.update,
                                gray, candidates, ts, gyro_cam, roll_rad=roll, depth_m=depth,
-                               gravity_cam=None if gravity is None else gravity.gravity_cam)
+                               gravity_cam=None if gravity is None else gravity.gravity_cam,
+                               edge_segments=self._prev_edges)
             if states:
                 moved = {tuple(st.candidate.bbox_px): st.candidate for st in states
                          if getattr(st, "candidate", None) is not None}
@@ -776,6 +781,7 @@ class Pipeline:
             edges, e_timings, e_warnings = edge_job.result()
             timings.update(e_timings)
             warnings.extend(e_warnings)
+        self._prev_edges = edges
         staircases: tuple[Staircase, ...] = ()
         lm, sm = self.slots["line_map"], self.slots["stair_model"]
         if not lm.available:

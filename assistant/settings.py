@@ -337,9 +337,11 @@ class EscalatorThresholds:
     proposal_depth_rel: float = _c(0.05, lo=0.0, hi=10.0,
                                    doc="a moving corner's 5x5 depth spread / depth at most this "
                                        "(not on a depth edge)")
-    edge_candidates: bool = _c(True, doc="regions are also started on the edge detector's "
+    edge_candidates: bool = _c(False, doc="regions are also started on the edge detector's "
                                "stair edges (assistant/detect/edge_candidates.py: the steps of a "
-                               "down escalator seen from above, where Hough finds none; issue 5)")
+                               "down escalator seen from above, where Hough finds none; off: "
+                               "+1 escalator window but +1 wrong direction on the 46-window dev "
+                               "set, issue 5)")
     edge_kinds: list[str] = _c(["convex", "drop"], doc="edge kinds that start regions")
     edge_min_len_px: float = _c(10.0, lo=0.0, hi=4000.0,
                                 doc="shortest edge (image length, 640x480 px) that starts one")
@@ -353,7 +355,8 @@ class EscalatorThresholds:
                                  "the direction")
     drop_candidates: bool = _c(False, doc="regions are also started where a level surface "
                                "ends in a drop in the depth map (edge_candidates.drop_regions: "
-                               "the top of a down escalator; issue 5)")
+                               "the top of a down escalator; off: -2 escalator windows on the "
+                               "dev set, many drops where the simulated floor ends, issue 5)")
     drop_level_m: float = _c(0.05, lo=0.0, hi=1.0,
                              doc="height spread of the level surface before such a drop")
     drop_min_below_m: float = _c(0.5, lo=0.0, hi=10.0,

@@ -45,6 +45,7 @@ sys.path.insert(0, str(ROOT))
 
 from assistant.commands.classifier import featurize, load_profile_dir  # noqa: E402
 from assistant.detect.classifier import StairClassifier, select_hyperparameters  # noqa: E402
+from assistant.detect.edges import detect_edges  # noqa: E402
 from assistant.detect.hough import find_candidates  # noqa: E402
 from assistant.pipeline import roll_from_gravity  # noqa: E402
 from assistant.sensing.simulate import (  # noqa: E402
@@ -146,6 +147,10 @@ def main() -> int:
     ap.add_argument("--no-svm", action="store_true",
                     help="candidates unlabelled (faster; the tracker decides flights from the "
                          "depth whenever depth and gravity are given, as here)")
+    ap.add_argument("--edges", choices=("previous", "current", "none"), default="previous",
+                    help="stair edges given to the tracker (detect_edges, as the pipeline "
+                         "calls it): the previous frame's (the pipeline's wiring: the edge job "
+                         "runs beside this frame's candidates), this frame's, or none")
     ap.add_argument("--render-only", action="store_true",
                     help="only render the windows into --cache (no evaluation)")
     args = ap.parse_args()
@@ -196,16 +201,22 @@ def main() -> int:
             tr = EscalatorTracker(st.thresholds.escalator, cam, st.rig.fps)
             first_ok = first_wrong = None
             moving_frames = 0
+            prev_edges: tuple = ()
             for k in range(len(z["ts"])):
                 gray, depth, grav = z["gray"][k], z["depth"][k].astype(np.float32), z["gravity"][k]
                 roll = roll_from_gravity(grav)
+                edges: tuple = ()
+                if args.edges != "none":
+                    edges = detect_edges(depth, grav, cam, st.thresholds.edges).segments
                 cands = find_candidates(gray, depth, cam, st.thresholds.candidates,
                                         roll_rad=roll)
                 if clf is not None:
                     cands = [clf.classify(cc, cam, grav) for cc in cands]
                 t1, c1 = time.perf_counter(), time.thread_time()
                 states = tr.update(gray, cands, int(z["ts"][k]), z["gyro"][k], roll_rad=roll,
-                                   depth_m=depth, gravity_cam=grav)
+                                   depth_m=depth, gravity_cam=grav,
+                                   edge_segments=edges if args.edges == "current" else prev_edges)
+                prev_edges = edges
                 upd_ms.append((time.perf_counter() - t1) * 1e3)
                 upd_cpu.append((time.thread_time() - c1) * 1e3)
                 el = float((z["ts"][k] - z["ts"][0]) * 1e-9)

@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from assistant.detect.edge_candidates import drop_regions, edge_regions
 from assistant.detect.escalator import (
     Box,
     apply_motion,
@@ -67,7 +68,7 @@ from assistant.detect.escalator import (
 )
 from assistant.detect.hough import pixel_scale
 from assistant.settings import EscalatorThresholds
-from assistant.types import CameraModel, StairCandidate
+from assistant.types import CameraModel, LineSegment3D, StairCandidate
 
 
 @dataclass(frozen=True)
@@ -136,6 +137,7 @@ class RegionTrack:
     bbox: Box | None = None  # last associated candidate's box (the flight's extent)
     flight_moving: str | None = None  # the flight class when it was first found moving
     drops: deque = field(default_factory=deque)  # (timestamp_ns, level surface ends in a drop)
+    from_edges: bool = False  # started by an edge region and never matched by a candidate
 
     def slope(self) -> float:
         """Median incline slope (height / horizontal distance) over the kept frames, NaN when
@@ -204,6 +206,7 @@ class EscalatorTracker:
     def update(self, gray: np.ndarray, candidates: Sequence[StairCandidate], timestamp_ns: int,
                /, gyro_radps: object = None, *, roll_rad: float = 0.0,
                depth_m: np.ndarray | None = None, gravity_cam: np.ndarray | None = None,
+               edge_segments: Sequence[LineSegment3D] = (),
                **also: object) -> list[EscalatorState]:
         """Advance by one frame.
 
@@ -224,6 +227,12 @@ class EscalatorTracker:
             Gravity (down) in the camera frame. With ``depth_m`` it gives each region's incline,
             which decides which regions are flights (and their class) independently of the
             classifier label; without it only regions the classifier calls up / down are tested.
+        edge_segments : sequence of LineSegment3D, optional
+            Stair edges of the edge detector (camera frame, with image end points; the pipeline
+            passes the previous frame's, computed beside this frame's candidates). With
+            ``th.edge_candidates`` they start regions where no candidate is
+            (:func:`~assistant.detect.edge_candidates.edge_regions`), tested like the others
+            once their surface is a flight.
 
         also
             Only ``timestamp_ns`` (the same value again, as the pipeline passes it) is accepted.
@@ -313,6 +322,7 @@ class EscalatorTracker:
             if ci in matched:
                 tr = self.tracks[matched[ci]]
                 tr.region = regions[ci]
+                tr.from_edges = False
             else:
                 tr = RegionTrack(self._next_id, regions[ci], ts)
                 self._next_id += 1
@@ -327,7 +337,13 @@ class EscalatorTracker:
         # Regions proposed by moving corners: a region without a candidate this frame nearby
         # moves there and is seen again; else a new region starts.
         proposed: set[int] = set()
-        for r in self.proposals:
+        n_motion = len(self.proposals)
+        boxes = list(self.proposals)
+        if th.edge_candidates and edge_segments:
+            boxes += edge_regions(edge_segments, th, w, h, gravity_cam)
+        if th.drop_candidates and have_depth:
+            boxes += drop_regions(depth_m, K, gravity_cam, th)
+        for i_box, r in enumerate(boxes):
             cu, cv = (r[0] + r[2]) / 2.0, (r[1] + r[3]) / 2.0
             near = [t for t in self.tracks if t.track_id not in cand_of_track
                     and t.track_id not in proposed
@@ -335,12 +351,14 @@ class EscalatorTracker:
             if any(math.hypot(cu - t.center[0], cv - t.center[1]) <= th.match_px * s
                    for t in self.tracks if t.track_id in cand_of_track):
                 continue  # a candidate's region is already there
+            if near and i_box >= n_motion:
+                continue  # an edge region only starts a region where none is
             if near:
                 tr = min(near, key=lambda t: math.hypot(cu - t.center[0], cv - t.center[1]))
                 if tr.track_id not in tested:
                     tr.region = r
             else:
-                tr = RegionTrack(self._next_id, r, ts)
+                tr = RegionTrack(self._next_id, r, ts, from_edges=i_box >= n_motion)
                 self._next_id += 1
                 self.tracks.append(tr)
             tr.last_seen_ns = ts
@@ -516,6 +534,14 @@ class EscalatorTracker:
             d = travel_direction(mean, flight)[1]
             if d is not None and d != ("up" if rise.rate_px_s > 0 else "down"):
                 moving = False
+        if moving and not t.moving and t.from_edges and th.edge_rise_confirm and not (
+                rise.n >= th.min_window_frames and abs(rise.t) >= th.rise_min_t
+                and abs(rise.rate_px_s) >= th.rise_min_mps
+                and travel_direction(mean, flight)[1] == ("up" if rise.rate_px_s > 0
+                                                          else "down")):
+            # a region only the edges found (no image-line candidate) must also show the
+            # steps rising or sinking the way its direction says
+            moving = False
         if moving and not t.moving:
             t.flight_moving = flight
         elif not moving:

@@ -1,0 +1,99 @@
+"""Escalator test regions from stair edges and from drops in the depth map (edge_candidates)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from assistant.detect.edge_candidates import drop_regions, edge_regions, usable_edges
+from assistant.pipeline import nominal_gravity_cam, synthetic_floor_depth
+from assistant.settings import EscalatorThresholds
+from assistant.track.escalator_tracker import EscalatorTracker
+from assistant.types import CameraModel, LineSegment3D
+
+CAM = CameraModel(fx=441.25, fy=441.25, cx=320.0, cy=200.0, width=640, height=400,
+                  baseline_m=0.075)
+G_LEVEL = np.array([0.0, 1.0, 0.0])  # camera level: gravity along +y
+
+
+def seg(u0: float, u1: float, v: float, z: float = 4.0, kind: str = "convex",
+        dv: float = 0.0, dy_m: float = 0.0) -> LineSegment3D:
+    """A segment seen at depth ``z`` between image columns u0..u1 on row v (level camera)."""
+    def back(u: float, vv: float) -> np.ndarray:
+        return np.array([(u - CAM.cx) / CAM.fx * z, (vv - CAM.cy) / CAM.fy * z, z])
+
+    p0, p1 = back(u0, v), back(u1, v + dv)
+    p1[1] += dy_m
+    return LineSegment3D(p0, p1, kind, uv0=(u0, v), uv1=(u1, v + dv))  # type: ignore[arg-type]
+
+
+def test_edge_regions_filter_and_group() -> None:
+    th = EscalatorThresholds()
+    good = [seg(280, 360, 150), seg(285, 355, 170, z=3.8)]  # two stacked nosings
+    bad = [seg(100, 104, 100),  # too short (4 px)
+           seg(400, 480, 300, z=12.0),  # too far
+           seg(500, 560, 80, kind="concave"),  # not a kind that starts regions
+           seg(100, 160, 300, dy_m=0.5)]  # steep in 3D: not a step edge
+    assert usable_edges(bad, th, 640, 400, G_LEVEL) == []
+    regions = edge_regions(good + bad, th, 640, 400, G_LEVEL)
+    assert len(regions) == 1
+    u0, v0, u1, v1 = regions[0]
+    s = math.hypot(640, 400) / 800.0
+    assert abs((u0 + u1) / 2 - 320) <= 3 and abs((v0 + v1) / 2 - 160) <= 3
+    assert abs((u1 - u0) - 150 * s) <= 2 and abs((v1 - v0) - 50 * s) <= 2
+    # clipped to the edges' extent on request
+    clipped = edge_regions(good, dataclasses.replace(th, edge_clip_span=True), 640, 400)
+    assert clipped[0][0] >= 280 and clipped[0][2] <= 361
+
+
+def test_edge_regions_separate_groups_and_limit() -> None:
+    th = EscalatorThresholds()
+    segs = [seg(40, 120, 100), seg(300, 380, 250, z=3.0), seg(500, 600, 60, z=6.0)]
+    assert len(edge_regions(segs, th, 640, 400, G_LEVEL)) == 3
+    two = edge_regions(segs, th, 640, 400, G_LEVEL, max_regions=2)
+    assert len(two) == 2
+    assert two[0][0] >= 450  # the longest edge first
+    assert edge_regions([], th, 640, 400) == []
+
+
+def test_drop_regions_floor_that_ends() -> None:
+    th = EscalatorThresholds()
+    pitch = 25.0
+    g = nominal_gravity_cam(pitch)
+    floor = synthetic_floor_depth(CAM, 1.5, pitch)
+    # horizontal distance of each pixel's floor point; beyond 4 m the floor is gone (no depth)
+    v = np.arange(CAM.height, dtype=np.float64)
+    ry = (v - CAM.cy) / CAM.fy
+    fwd = np.array([0.0, -g[2], g[1]])
+    dist = floor * (ry * fwd[1] + fwd[2])[:, None]
+    ends = floor.copy()
+    ends[dist > 4.0] = np.nan
+    regions = drop_regions(ends, CAM.K, g, th)
+    assert len(regions) == 1
+    u0, v0, u1, v1 = regions[0]
+    v_edge = int(np.nanmax(np.where(np.isnan(ends[:, 320]))[0]))  # last row without floor
+    assert v0 <= v_edge + 4 <= v1
+    assert v_edge - v0 < (v1 - v0) / 2  # most of the region is the level surface before it
+    # the floor that goes on (to the depth range) is no drop
+    assert drop_regions(floor, CAM.K, g, th) == []
+    # a floor that ends beyond drop_max_depth_m: not looked at
+    far = floor.copy()
+    far[dist > 7.0] = np.nan
+    assert drop_regions(far, CAM.K, g, th) == []
+
+
+def test_tracker_starts_regions_on_edges_only_when_enabled() -> None:
+    rng = np.random.default_rng(0)
+    gray = rng.integers(0, 255, (400, 640), dtype=np.uint8)
+    segs = [seg(280, 360, 150)]
+    off = EscalatorTracker(EscalatorThresholds(), CAM, 15.0)
+    assert off.update(gray, [], 0, edge_segments=segs) == []
+    on = EscalatorTracker(dataclasses.replace(EscalatorThresholds(), edge_candidates=True),
+                          CAM, 15.0)
+    states = on.update(gray, [], 0, edge_segments=segs)
+    assert len(states) == 1 and states[0].candidate is None and not states[0].moving
+    assert on.tracks[0].from_edges
+    # the same place again: the region is kept, not duplicated
+    assert len(on.update(gray, [], 66_666_667, edge_segments=segs)) == 1

@@ -48,7 +48,12 @@ from assistant.detect.extract import (
     sample_points,
     unstride,
 )
-from assistant.detect.matched_filter import flat_window_px, matched_filter_costs, window_px
+from assistant.detect.matched_filter import (
+    flat_window_px,
+    matched_filter_costs,
+    riser_window_px,
+    window_px,
+)
 from assistant.detect.normals import normal_components, points_and_height, sanitize_depth
 from assistant.detect.orientation import orientation_from_components, unit_gravity
 from assistant.detect.step_support import front_tread_support, trim_to_support
@@ -148,7 +153,10 @@ def detect_edges(depth_m: np.ndarray, gravity_cam: np.ndarray, camera: CameraMod
     # I_δ cannot resolve a shorter flat run)
     s_flat = (flat_window_px(s_px, camera, g, st, max(th.window_min_px, th.normal_window_px))
               if th.foreshortened_window else None)
-    costs = matched_filter_costs(i_delta, s_px, th.min_valid_fraction, s_flat)
+    # the vertical side foreshortened like a riser seen from above (close to a flight)
+    s_vert = (riser_window_px(s_px, camera, g, st, max(th.window_min_px, th.normal_window_px))
+              if th.foreshortened_riser else None)
+    costs = matched_filter_costs(i_delta, s_px, th.min_valid_fraction, s_flat, s_vert)
     timings["costs"] = (time.perf_counter() - t) * 1e3
     cpu["costs"] = (time.thread_time() - c) * 1e3
 

@@ -27,7 +27,9 @@ of ``s_p / 2`` rows then reaches over the tread into the next riser: the cost of
 edge rises to ~0.25, above any threshold. The flat half (below for C1, above for C2) is
 therefore shortened by the foreshortening of a horizontal surface against a vertical one at
 that pixel (at most eq. 4, at least one normal box), so that both halves cover about the same
-metric length of their own surfaces.
+metric length of their own surfaces. Close to a flight, looking down at it, it is the other
+way round: the riser is foreshortened against the tread, and :func:`riser_window_px` shortens
+the vertical half in the same way (``EdgeThresholds.foreshortened_riser``).
 
 Vectorised with column-wise cumulative sums of I_δ, I_δ² and the valid count: each half-window
 sum is one difference of two gathered cumulative sums, so the cost is O(1) per pixel for any s_p
@@ -98,10 +100,13 @@ def window_px(camera: CameraModel, h_m: float, *, depth_m: np.ndarray | None = N
 
 @numba.njit(cache=True, nogil=True)
 def _flat_window_kernel(s_px: np.ndarray, g: np.ndarray, cx: float, cy: float, fx: float,
-                        fy: float, stride: int, s_min: int) -> np.ndarray:
+                        fy: float, stride: int, s_min: int, vertical: bool = False
+                        ) -> np.ndarray:
     """Flat-side template length per pixel: ``s_p`` times the foreshortening ratio of a
     horizontal to a vertical surface at that pixel's ray, at most ``s_p``, at least ``s_min``
-    (int32 (H, W); 0 where ``s_p`` is 0). Column j of ``s_px`` is image column ``j * stride``."""
+    (int32 (H, W); 0 where ``s_p`` is 0). Column j of ``s_px`` is image column ``j * stride``.
+    ``vertical``: the vertical side instead, ``s_p`` times the inverse ratio (a riser seen
+    from above against the tread), at most ``s_p``, at least ``s_min``."""
     h, w = s_px.shape
     out = np.zeros((h, w), dtype=np.int32)
     for j in range(w):
@@ -123,7 +128,10 @@ def _flat_window_kernel(s_px: np.ndarray, g: np.ndarray, cx: float, cy: float, f
             # rows per metre (times Z / fy) of each displacement: |t_y - t_z y'| / |t|
             kv = abs(tv1 - tv2 * yp) / max(nv, 1e-12)
             kh = abs(th1 - th2 * yp) / max(nh, 1e-12)
-            ratio = 1.0 if kv < 1e-12 else min(kh / kv, 1.0)
+            if vertical:
+                ratio = 1.0 if kh < 1e-12 else min(kv / kh, 1.0)
+            else:
+                ratio = 1.0 if kv < 1e-12 else min(kh / kv, 1.0)
             r = np.rint(s * ratio)
             if r < s_min:
                 r = s_min
@@ -172,9 +180,33 @@ def flat_window_px(s_px: np.ndarray, camera: CameraModel, gravity_cam: np.ndarra
                                max(1, int(stride)), int(s_min))
 
 
+def riser_window_px(s_px: np.ndarray, camera: CameraModel, gravity_cam: np.ndarray,
+                    stride: int = 1, s_min: int = 2) -> np.ndarray:
+    """Template length on the vertical side of an edge, foreshortened like a riser seen from
+    above.
+
+    The counterpart of :func:`flat_window_px`: close to a flight, looking down at it, the
+    treads are seen nearly face on and a riser projects onto fewer rows than a tread of the
+    same metric length; a vertical half window of ``s_p / 2`` rows then reaches over the riser
+    onto the next tread, and the cost of a true edge rises above any threshold (the first
+    steps at the foot of a flight, 0.7-1.2 m ahead). The vertical half spans ``s_p`` times the
+    inverse of the tread-to-riser foreshortening ratio (at most 1: where the riser is seen at
+    least as well as the tread, eq. 4 is kept). At every pixel at most one of the two halves
+    is shortened.
+
+    Parameters and returns as :func:`flat_window_px`.
+    """
+    g = np.asarray(gravity_cam, dtype=np.float64).reshape(3)
+    g = g / np.linalg.norm(g)
+    return _flat_window_kernel(np.ascontiguousarray(s_px, dtype=np.int32), g, float(camera.cx),
+                               float(camera.cy), float(camera.fx), float(camera.fy),
+                               max(1, int(stride)), int(s_min), True)
+
+
 @numba.njit(cache=True, nogil=True)
 def _costs_kernel(i_delta: np.ndarray, s_px: np.ndarray, s_flat: np.ndarray,
-                  min_valid_fraction: np.float32) -> tuple[np.ndarray, np.ndarray]:
+                  min_valid_fraction: np.float32, s_vert: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """C1 and C2 (eqs. 2-3) from column cumulative sums of I_δ, I_δ² and the valid count.
 
     Parameters
@@ -184,9 +216,10 @@ def _costs_kernel(i_delta: np.ndarray, s_px: np.ndarray, s_flat: np.ndarray,
     s_px : ndarray, shape (H, W), int32
         Template length per pixel; half window ``max(1, (s + 1) // 2)``, 0 = skip.
     s_flat : ndarray, shape (H, W), int32
-        Template length on the flat side (below for C1, above for C2); the vertical side
-        uses ``s_px``.
+        Template length on the flat side (below for C1, above for C2).
     min_valid_fraction : float32
+    s_vert : ndarray, shape (H, W), int32
+        Template length on the vertical side (``s_px`` for eq. 4 as in the paper).
 
     Returns
     -------
@@ -220,7 +253,7 @@ def _costs_kernel(i_delta: np.ndarray, s_px: np.ndarray, s_flat: np.ndarray,
                 c1[v, u] = nan
                 c2[v, u] = nan
                 continue
-            half = max((s + 1) // 2, 1)
+            half = max((s_vert[v, u] + 1) // 2, 1)
             half_fl = max((s_flat[v, u] + 1) // 2, 1)
             # C1: flat below (half_fl), vertical above (half); C2: vertical below, flat above
             c1[v, u] = nan
@@ -255,7 +288,8 @@ def _costs_kernel(i_delta: np.ndarray, s_px: np.ndarray, s_flat: np.ndarray,
 
 def matched_filter_costs(i_delta: np.ndarray, s_px: np.ndarray,
                          min_valid_fraction: float = 0.5,
-                         s_flat_px: np.ndarray | None = None) -> MatchedFilterCosts:
+                         s_flat_px: np.ndarray | None = None,
+                         s_vert_px: np.ndarray | None = None) -> MatchedFilterCosts:
     """C1 and C2 of eqs. 2-3 with a per-pixel window.
 
     Parameters
@@ -270,6 +304,8 @@ def matched_filter_costs(i_delta: np.ndarray, s_px: np.ndarray,
     s_flat_px : ndarray, shape (H, W), int, optional
         Template length on the flat side of the edge (:func:`flat_window_px`); None = ``s_px``
         on both sides (eq. 4 as in the paper).
+    s_vert_px : ndarray, shape (H, W), int, optional
+        Template length on the vertical side (:func:`riser_window_px`); None = ``s_px``.
 
     Returns
     -------
@@ -277,8 +313,10 @@ def matched_filter_costs(i_delta: np.ndarray, s_px: np.ndarray,
     """
     s = np.ascontiguousarray(s_px, dtype=np.int32)
     sf = s if s_flat_px is None else np.ascontiguousarray(s_flat_px, dtype=np.int32)
-    if sf.shape != s.shape:
-        raise ValueError(f"matched_filter_costs: s_flat_px is {sf.shape}, s_px is {s.shape}")
+    sv = s if s_vert_px is None else np.ascontiguousarray(s_vert_px, dtype=np.int32)
+    if sf.shape != s.shape or sv.shape != s.shape:
+        raise ValueError(f"matched_filter_costs: s_flat_px is {sf.shape}, s_vert_px is "
+                         f"{sv.shape}, s_px is {s.shape}")
     c1, c2 = _costs_kernel(np.asarray(i_delta, dtype=np.float32), s, sf,
-                           np.float32(min_valid_fraction))
+                           np.float32(min_valid_fraction), sv)
     return MatchedFilterCosts(c1=c1, c2=c2, s_px=s)

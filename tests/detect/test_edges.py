@@ -36,6 +36,37 @@ def _best(segments, true_cam: np.ndarray, kind: str) -> tuple[float, float] | No
     return min(errs) if errs else None
 
 
+def test_first_steps_seen_from_above_match_the_template() -> None:
+    """Standing at the foot of a flight, looking down 60 deg: the first riser projects onto
+    fewer rows than eq. 4's window, which then reaches over it onto the tread above, and the
+    cost of the first riser's foot and nosing rises several times above that of an edge seen
+    face on (the close-range misses on the simulated approach walks). With the vertical side
+    foreshortened like the riser (``foreshortened_riser``) both are as good as the others."""
+    rects, edges = stairs("up", n=5, y0=0.8)
+    T = camera_pose(1.6, 60.0)
+    z = render(rects, T, noise_rel=0.002, seed=4)
+    g = gravity_cam(T)
+
+    def costs(th: EdgeThresholds) -> list[float]:
+        d = detect_edges(z, g, CAMERA, th, floor_height_m=1.6, want_debug=True).debug
+        assert d is not None
+        out = []
+        for e, kind in edges[:4]:
+            m = to_camera(e, T).mean(axis=0)
+            u = int(CAMERA.fx * m[0] / m[2] + CAMERA.cx)
+            v = int(round(CAMERA.fy * m[1] / m[2] + CAMERA.cy))
+            c = d["c1" if kind == "concave" else "c2"]
+            out.append(float(np.nanmin(c[max(v - 3, 0):v + 4, u])))
+        return out
+
+    old = costs(replace(TH, foreshortened_riser=False))
+    new = costs(TH)
+    face_on = max(old[2:])  # the second step, seen less steeply
+    assert min(old[:2]) > 2.5 * face_on
+    assert max(new) < 1.5 * face_on
+    assert max(new[:2]) < 0.5 * min(old[:2])
+
+
 @pytest.mark.parametrize("noise", [0.0, 0.002])
 def test_all_steps_of_an_ascending_flight(noise: float) -> None:
     rects, edges = stairs("up", n=5)
@@ -198,8 +229,9 @@ def test_cityu_steps_riser_and_tread() -> None:
 
 @pytest.mark.realdata
 def test_kit_negatives_no_staircase() -> None:
-    """kit-negatives (stated calibration): no frame has a staircase-like set of edges that
-    starts at the floor (see tests.detect.stair_scene.step_chains)."""
+    """kit-negatives (stated calibration): no frame has a staircase-like set of edges (three
+    edges a stair model could chain, see tests.detect.stair_scene.step_chains), from the
+    floor or not."""
     import cv2
 
     from assistant.sensing.stereo import depth_from_disparity
@@ -211,7 +243,7 @@ def test_kit_negatives_no_staircase() -> None:
     cam = s.rig.camera
     files = sorted(real_data("kit-negatives").glob("*.rect.disp.png"))
     assert files
-    floor_chains = []
+    floor_chains, chains = [], []
     for f in files:
         png = cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
         d = png.astype(np.float32) / 256.0
@@ -219,10 +251,13 @@ def test_kit_negatives_no_staircase() -> None:
         z = depth_from_disparity(d, cam)
         g = _ground_gravity(z, cam, s.thresholds.gravity, s.rig.mount.pitch_deg)
         res = detect_edges(z, g, cam, s.thresholds.edges, disparity_px=d)
-        _, _, floor_chain = step_chains(res.segments, g)
+        _, chain, floor_chain = step_chains(res.segments, g)
         if floor_chain:
             floor_chains.append(f.name)
+        if chain:
+            chains.append(f.name)
     assert floor_chains == []
+    assert chains == []
 
 
 def _rdp_python(points: np.ndarray, epsilon: float) -> list[int]:

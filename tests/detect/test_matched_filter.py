@@ -7,16 +7,23 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from assistant.detect.matched_filter import flat_window_px, matched_filter_costs, window_px
+from assistant.detect.matched_filter import (
+    flat_window_px,
+    matched_filter_costs,
+    riser_window_px,
+    window_px,
+)
 from tests.detect.stair_scene import CAMERA
 
 
 def _reference(i_delta: np.ndarray, s_px: np.ndarray, frac: float,
-               s_flat: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+               s_flat: np.ndarray | None = None,
+               s_vert: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """Direct loop over pixels of eqs. 2-3 (the definition, slow); the flat side (below for
-    C1, above for C2) spans ``s_flat`` if given."""
+    C1, above for C2) spans ``s_flat`` if given, the vertical side ``s_vert``."""
     h, w = i_delta.shape
     s_flat = s_px if s_flat is None else s_flat
+    s_vert = s_px if s_vert is None else s_vert
     c1 = np.full((h, w), np.nan)
     c2 = np.full((h, w), np.nan)
 
@@ -34,7 +41,7 @@ def _reference(i_delta: np.ndarray, s_px: np.ndarray, frac: float,
             s = int(s_px[v, u])
             if s <= 0:
                 continue
-            half = max((s + 1) // 2, 1)
+            half = max((int(s_vert[v, u]) + 1) // 2, 1)
             half_flat = max((int(s_flat[v, u]) + 1) // 2, 1)
             ab = window(v, u, half, half_flat)
             if ab is not None:
@@ -92,6 +99,46 @@ def test_flat_window_is_the_tread_foreshortening() -> None:
     v, u = int(cam.cy + 0.5), int(cam.cx + 0.5)
     assert abs(sf[v, u] - 40 * np.tan(p)) <= 1.0
     assert np.all(sf <= 40) and np.all(sf >= 2)
+
+
+def test_riser_window_equals_definition() -> None:
+    rng = np.random.default_rng(2)
+    i = rng.random((40, 13)).astype(np.float32)
+    i[rng.random(i.shape) < 0.15] = np.nan
+    s = rng.integers(0, 12, size=i.shape).astype(np.int32)
+    sf = np.minimum(s, rng.integers(1, 12, size=i.shape)).astype(np.int32)
+    sv = np.minimum(s, rng.integers(1, 12, size=i.shape)).astype(np.int32)
+    out = matched_filter_costs(i, s, 0.5, sf, sv)
+    r1, r2 = _reference(i, s, 0.5, sf, sv)
+    for got, ref in ((out.c1, r1), (out.c2, r2)):
+        np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))
+        ok = np.isfinite(ref)
+        np.testing.assert_allclose(got[ok], ref[ok], atol=1e-5)
+
+
+def test_riser_window_is_the_inverse_foreshortening() -> None:
+    """Level camera: the vertical side is shortened only where a tread is seen better than a
+    riser (more than 45 deg below the horizon), to s_p / tan(depression); pitched down 60 deg
+    (looking down at the first steps of a flight) the image centre gets s_p / tan(60 deg), and
+    where the flat side is shortened the vertical one is not."""
+    cam = CAMERA
+    g = np.array([0.0, 1.0, 0.0])
+    s = np.full((cam.height, cam.width // 4), 40, np.int32)
+    sv = riser_window_px(s, cam, g, stride=4, s_min=2)
+    sf = flat_window_px(s, cam, g, stride=4, s_min=2)
+    for v in (0, 150, 199, 250, 300, 399):
+        for j in (0, 40, 80, 159):
+            xp = (4 * j - cam.cx) / cam.fx
+            t = abs(v - cam.cy) / cam.fy / np.hypot(1.0, xp)
+            ratio = 1.0 if t < 1e-12 else min(1.0 / t, 1.0)
+            assert sv[v, j] == max(2, int(np.rint(40 * ratio)))
+    assert np.all((sv == 40) | (sf == 40))
+    p = np.radians(60.0)
+    g = np.array([0.0, np.cos(p), np.sin(p)])
+    sv = riser_window_px(np.full((cam.height, cam.width), 40, np.int32), cam, g)
+    v, u = int(cam.cy + 0.5), int(cam.cx + 0.5)
+    assert abs(sv[v, u] - 40 / np.tan(p)) <= 1.0
+    assert np.all(sv <= 40) and np.all(sv >= 2)
 
 
 def test_step_profiles_give_minima_at_the_edge() -> None:

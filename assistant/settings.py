@@ -592,6 +592,9 @@ class StairModelThresholds:
                                    "the step the walker stands on)")
     chain_trim: bool = _c(True, doc="a chain that does not fit a next nosing is trimmed from "
                           "its lowest edge until it does (False: the link is dropped)")
+    young_drop_check: bool = _c(True, doc="a nosing whose measured drop height is less than "
+                                "the flight's riser minus Δh_stair neither extends a flight down "
+                                "(young tracks) nor stays its lowest step")
     complete_min_frames: int = _c(6, lo=1, hi=1000, doc="count complete: frames the places of "
                                   "a next step beyond each end of a flight must have been in "
                                   "view with no track there (StairModel, camera given)")

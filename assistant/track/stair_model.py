@@ -624,6 +624,13 @@ def _extend_flight(flight: list[_Edge], young: Sequence[_Edge], up: bool,
             run = sign * float((o.mid[:2] - end.mid[:2]) @ axis)
             if abs(dz - riser) > th.dh_stair_m or abs(run - tread) > th.tread_tol_m:
                 continue
+            h = o.track.drop_height_m
+            if th.young_drop_check and h is not None and h < riser - th.dh_stair_m:
+                # the drop detector measured less than a riser below it: no nosing of this
+                # flight (descend seed 5: a drop of 0.09 m at the foot of a flight of 0.19 m
+                # risers, its position one step beyond in the drifted odometry frame, was
+                # counted as a twelfth step of eleven)
+                continue
             if _overlap_m(end, o) < min(th.min_overlap_m, th.min_overlap_frac * o.length):
                 continue
             cost = abs(dz - riser) / th.dh_stair_m + abs(run - tread) / th.tread_tol_m
@@ -636,6 +643,25 @@ def _extend_flight(flight: list[_Edge], young: Sequence[_Edge], up: bool,
             out.append(best)
         else:
             out.insert(0, best)
+    return out
+
+
+def _trim_shallow_foot(flight: list[_Edge], th: StairModelThresholds) -> list[_Edge]:
+    """A flight seen from above (nosings sorted by height, > 2) without its lowest nosings
+    whose drop detector measured less than a riser below them (``LineTrack.drop_height_m``
+    below the flight's riser minus Δh_stair): the last nosing of a flight down has the floor
+    one riser below it, so an edge with a shallower drop is none of its steps (descend seed 5:
+    a drop of 0.09-0.11 m at the foot of a flight of 0.19 m risers, one step beyond it in the
+    drifted odometry frame, chained as a twelfth step of eleven). Kept at two nosings."""
+    riser, _ = _slope(np.array([e.z for e in flight]))
+    if not np.isfinite(riser):
+        return flight
+    out = list(flight)
+    while len(out) > 2:
+        h = out[0].track.drop_height_m
+        if h is None or h >= riser - th.dh_stair_m:
+            break
+        out = out[1:]
     return out
 
 
@@ -983,6 +1009,13 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
                 flights[-1] = _extend_flight(flights[-1], free, True, th)
             if th.young_extend and len(flights[0]) >= 2 and floor > flights[0][-1].z - 0.05:
                 flights[0] = _extend_flight(flights[0], free, False, th)
+        if th.young_drop_check:
+            # flights the walker looks down (above their foot, facing it): not a drop too
+            # shallow for a riser as their lowest step
+            fwd = walker_frame(T)[1]
+            flights = [_trim_shallow_foot(f, th) if len(f) > 2 and floor > f[0].z + 0.05
+                       and float(fwd @ (f[0].mid[:2] - f[-1].mid[:2])) > 0.0 else f
+                       for f in flights]
         built: list[Staircase] = []
         for f in flights:
             if (len(f) == 2 and _angle_between_lines(f[0].d_h, f[1].d_h)

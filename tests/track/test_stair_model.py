@@ -860,3 +860,24 @@ def test_a_track_at_the_next_step_place_withdraws_the_complete_count() -> None:
     for k in range(TH.complete_min_frames):
         out = model.update(tracks, T, floor_z=0.0)
         assert out[0].count_complete == (k == TH.complete_min_frames - 1)
+
+
+def test_shallow_drop_at_the_foot_of_a_flight_down_is_no_step() -> None:
+    # a flight of 5 down seen from its top; one step's place beyond its foot, an edge whose
+    # drop detector measured 0.09 m below it (the floor's edge, noise at the riser's foot): no
+    # sixth step of a flight of 0.17 m risers (descend seed 5 said twelve steps of eleven)
+    edges = make_stair(n=5, direction="down", y0=2.0)
+    tracks = [dataclasses.replace(t, drop_height_m=0.17, n_drop_heights=6)
+              for t in perfect_tracks(edges)]
+    foot = edges[-1]
+    shift = np.array([0.0, 0.29, -0.17])
+    extra = LineTrack(50, LineSegment3D(foot.p0 + shift, foot.p1 + shift, "drop", "world", 6),
+                      6, 0, True, 6, 0, (("drop", 6),), (False, False), True,
+                      drop_height_m=0.09, n_drop_heights=6)
+    T = camera_pose(0.0)
+    assert fit_staircases(tracks + [extra], T, TH)[0].n_steps == 5
+    # with the drop of a riser it is a sixth step; and the check can be turned off
+    deep = dataclasses.replace(extra, drop_height_m=0.17)
+    assert fit_staircases(tracks + [deep], T, TH)[0].n_steps == 6
+    off = dataclasses.replace(TH, young_drop_check=False)
+    assert fit_staircases(tracks + [extra], T, off)[0].n_steps == 6

@@ -350,9 +350,9 @@ class EscalatorThresholds:
                                   doc="and within this of the horizontal plane (gravity frame)")
     edge_max_regions: int = _c(3, lo=0, hi=100, doc="regions from edges per frame")
     edge_clip_span: bool = _c(False, doc="an edge region is clipped to its edges' extent")
-    edge_rise_confirm: bool = _c(True, doc="a region only edges found is called moving only "
+    edge_rise_confirm: bool = _c(True, doc="a region the edges started is called moving only "
                                  "when the steps' rise (rise_min_t, rise_min_mps) agrees with "
-                                 "the direction")
+                                 "the direction (without: 3 wrong directions on the dev set)")
     drop_candidates: bool = _c(False, doc="regions are also started where a level surface "
                                "ends in a drop in the depth map (edge_candidates.drop_regions: "
                                "the top of a down escalator; off: -2 escalator windows on the "

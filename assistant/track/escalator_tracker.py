@@ -27,7 +27,11 @@ contradicts a significant rise over the window is withdrawn (``rise_check``: ste
 belong to an up escalator whichever end they are seen from). With ``motion_proposals`` the
 walker's motion is also measured on frames without a flight to test (every
 ``proposal_every``-th), and clusters of static corners moving against it start regions
-(``moving_regions``) that are then tested like the candidates' regions.
+(``moving_regions``) that are then tested like the candidates' regions. With
+``edge_candidates`` the stair edges of the edge detector (the pipeline passes the previous
+frame's) start regions where none is (:mod:`assistant.detect.edge_candidates`); such a region
+is called moving only when the steps' rise agrees with its direction (``edge_rise_confirm``).
+With ``drop_candidates`` level surfaces that end in a drop in the depth map do the same.
 
 State is explicit (filterpy style): ``tracks`` and ``prev_gray`` are plain attributes; ``reset()``
 forgets them.
@@ -137,7 +141,7 @@ class RegionTrack:
     bbox: Box | None = None  # last associated candidate's box (the flight's extent)
     flight_moving: str | None = None  # the flight class when it was first found moving
     drops: deque = field(default_factory=deque)  # (timestamp_ns, level surface ends in a drop)
-    from_edges: bool = False  # started by an edge region and never matched by a candidate
+    from_edges: bool = False  # started by an edge region (its surface history is the edges')
 
     def slope(self) -> float:
         """Median incline slope (height / horizontal distance) over the kept frames, NaN when
@@ -322,7 +326,6 @@ class EscalatorTracker:
             if ci in matched:
                 tr = self.tracks[matched[ci]]
                 tr.region = regions[ci]
-                tr.from_edges = False
             else:
                 tr = RegionTrack(self._next_id, regions[ci], ts)
                 self._next_id += 1
@@ -539,8 +542,9 @@ class EscalatorTracker:
                 and abs(rise.rate_px_s) >= th.rise_min_mps
                 and travel_direction(mean, flight)[1] == ("up" if rise.rate_px_s > 0
                                                           else "down")):
-            # a region only the edges found (no image-line candidate) must also show the
-            # steps rising or sinking the way its direction says
+            # a region the edges started (its flight class is from the edge region's surface,
+            # even once a candidate joins it) must also show the steps rising or sinking the
+            # way its direction says
             moving = False
         if moving and not t.moving:
             t.flight_moving = flight

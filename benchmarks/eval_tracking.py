@@ -24,6 +24,16 @@ Two stages, so that the expensive part runs once:
   negative walk is a false alarm;
 - odometry drift: final translation error / distance walked, heading error per 10 m.
 
+Session 5 readings (added; the issue's step-count metric above is unchanged):
+
+- count completeness (:func:`summarize_complete`): how often a frame that reports a staircase
+  with ``count_complete`` has the true count (the safety figure), and a "truthful count said"
+  reading of the 0.5-3 m approach frames (complete and exact, or "at least N" with N <= true);
+- ``causes``: per staircase of the step-count metric, why each approach frame's count is not
+  exact -- geometry (a nosing never in the camera's view), detector (in view, not found),
+  map (found, no usable track), model (tracked, mis-chained), odometry (exact with true
+  poses) -- and how many staircases each fix could reach (:func:`frame_cause`).
+
 ``--compare-filters`` evaluates the line map's filters (mean, weighted_mean, kalman) on the same
 cache. ``--real`` runs the real-data checks.
 
@@ -33,6 +43,7 @@ Usage::
     .venv/bin/python benchmarks/eval_tracking.py evaluate [--poses vo|truth] [--compare-filters]
         [--cache DIR] [--prefer out/track_eval_drops]
     .venv/bin/python benchmarks/eval_tracking.py real
+    .venv/bin/python benchmarks/eval_tracking.py causes [--cache DIR] [--prefer DIR]
 """
 
 from __future__ import annotations

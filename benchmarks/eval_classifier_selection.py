@@ -9,7 +9,9 @@ held-out sequence is predicted. The held-out sequence never influences which kin
 
 Training side of each fold: the other real files (every ``--stride``-th row) plus every
 ``--also-train`` directory (sources balanced to equal total weight), as in
-``assistant classifier eval --also-train``.
+``assistant classifier eval --also-train``. ``--extra-weight W1 W2 ...`` multiplies the total
+weight of the ``--also-train`` rows by each factor in turn (1 = equal to the real rows); the
+factor is chosen with the kind by the same inner CV, so it too never sees the held-out sequence.
 
 Usage::
 
@@ -51,6 +53,9 @@ def main(argv: list[str] | None = None) -> int:
                          "score all of them (session 3); 'real': they split the real files "
                          "only, the --also-train files are on the training side of every inner "
                          "fold, and only real rows are scored")
+    ap.add_argument("--extra-weight", type=float, nargs="+", default=[1.0],
+                    help="factors of the --also-train rows' total weight (relative to the real "
+                         "rows) to choose from by the inner CV (default: 1)")
     ap.add_argument("--json", type=Path, required=True)
     args = ap.parse_args(argv)
     t0 = time.time()
@@ -76,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
         tr, te = (g != held) & keep, g == held
         src = np.concatenate([np.zeros(int(tr.sum()), int), np.ones(len(ye), int)])
         totals = np.bincount(src).astype(float)
-        w = (totals.max() / np.maximum(totals, 1.0))[src]
+        w0 = (totals.max() / np.maximum(totals, 1.0))[src]
         Y = np.concatenate([y[tr], ye])
         G = np.concatenate([g[tr], ge])
         best = None
@@ -85,34 +90,42 @@ def main(argv: list[str] | None = None) -> int:
             f, fe = feats[k]
             F = np.vstack([f[tr], fe])
             real_only = args.inner_scope == "real"
-            c, gam, table = select_hyperparameters(
-                F, Y, G, feature_kind=k, sample_weight=w,  # type: ignore[arg-type]
-                n_splits=args.inner, always_train=(src == 1) if real_only else None,
-                score_groups=(src == 0) if real_only or args.inner <= 0 else None)
-            s = max(r["balanced_accuracy"] for r in table)
-            scores[k] = s
+            best_k = None
+            for ew in args.extra_weight:
+                w = np.where(src == 1, w0 * ew, w0)
+                c, gam, table = select_hyperparameters(
+                    F, Y, G, feature_kind=k, sample_weight=w,  # type: ignore[arg-type]
+                    n_splits=args.inner, always_train=(src == 1) if real_only else None,
+                    score_groups=(src == 0) if real_only or args.inner <= 0 else None)
+                s = max(r["balanced_accuracy"] for r in table)
+                scores[f"{k} x{ew:g}" if len(args.extra_weight) > 1 else k] = s
+                if best_k is None or s > best_k[0]:
+                    best_k = (s, c, gam, ew, w)
+            assert best_k is not None
+            s, c, gam, ew, w = best_k
             # Every kind is also fitted and applied, for the per-kind (not nested) figures.
             clf_k = StairClassifier.fit(F, Y, C=c, gamma=gam, feature_kind=k,  # type: ignore[arg-type]
                                         sample_weight=w)
             pred_kind[k][te] = np.argmax(clf_k.decision_function(feats[k][0][te]), axis=1)
             if best is None or s > best[0]:
-                best = (s, k, c, gam)
+                best = (s, k, c, gam, ew)
         assert best is not None
-        _, k, c, gam = best
+        _, k, c, gam, ew = best
         pred[te] = pred_kind[k][te]
         folds.append({"file": seqs[int(held)][0], "chosen_kind": k, "C": c, "gamma": gam,
-                      "inner_balanced_accuracy": scores,
+                      "extra_weight": ew, "inner_balanced_accuracy": scores,
                       "accuracy": float(np.mean(pred[te] == y[te])),
                       "confusion_row": np.bincount(pred[te], minlength=3).tolist(),
                       "accuracy_per_kind": {kk: float(np.mean(pred_kind[kk][te] == y[te]))
                                             for kk in args.kinds}})
-        print(f"{seqs[int(held)][0]:>16}: kind {k:9s} C={c:g} gamma={gam:.4g} "
+        print(f"{seqs[int(held)][0]:>16}: kind {k:9s} C={c:g} gamma={gam:.4g} x{ew:g} "
               f"accuracy {folds[-1]['accuracy']:.3f}  inner {scores}", flush=True)
     rep = report(confusion_matrix(y, pred), NAMES)
     rep["per_kind_not_nested"] = {
         kk: report(confusion_matrix(y, pk), NAMES) for kk, pk in pred_kind.items()}
     rep.update({"mode": "leave-one-sequence-out; feature kind and (C, gamma) chosen by grouped "
-                        "CV inside each fold", "kinds": args.kinds, "train_stride": args.stride,
+                        "CV inside each fold", "kinds": args.kinds,
+                "extra_weights": args.extra_weight, "train_stride": args.stride,
                 "inner_cv": ("LeaveOneGroupOut" if args.inner <= 0 else
                              f"GroupKFold({args.inner})") + " by file",
                 "inner_scope": args.inner_scope,

@@ -9,7 +9,8 @@ out.
 ``train`` fits the shipped model: features, (C, gamma) by cross-validation grouped by file, then
 one fit on all files; the JSON records the command, the data files (with SHA-256) and the CV table.
 ``--data`` may be repeated (e.g. the real profiles and simulated ones written by ``export-sim``);
-``--balance`` gives every source the same total weight.
+``--balance`` gives every source the same total weight; ``--extra-weight`` then scales the total
+weight of the directories after the first (several factors: chosen by the grouped CV).
 ``eval`` without ``--model`` runs the nested leave-one-sequence-out evaluation (the held-out
 figure); with ``--model`` it applies that model unchanged to every file in ``--data``.
 """
@@ -250,6 +251,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                    help="feature kind (see assistant/detect/profile.py); with several, the one "
                         "with the best grouped-CV score is used (as in "
                         "benchmarks/eval_classifier_selection.py)")
+    t.add_argument("--extra-weight", type=float, nargs="+", default=[1.0],
+                   help="with --balance: factors of the total weight of the directories after "
+                        "the first (1 = equal to the first); with several, the one with the best "
+                        "grouped-CV score is used, as the kind is (default: 1)")
     t.add_argument("--cv-scope", choices=("all", "first"), default="all",
                    help="'all': the grouped CV that picks C, gamma (and the kind) splits every "
                         "file; 'first': it splits the files of the first --data directory only, "
@@ -407,22 +412,25 @@ def run(args: argparse.Namespace) -> int:
         first = None
         best: tuple | None = None
         kind_scores = {}
+        extra_ws = list(dict.fromkeys(args.extra_weight)) if args.balance else [1.0]
         for kind in kinds:
             f, y, g = featurize(seqs, kind)
             src = np.asarray(source)[g]
-            if args.balance and len(dirs) > 1:
-                totals = np.bincount(src).astype(float)
-                weights = (totals.max() / totals)[src]
             if args.cv_scope == "first" and len(dirs) > 1:
                 first = src == 0
-            c, gamma, table = select_hyperparameters(
-                f, y, g, feature_kind=kind, sample_weight=weights,  # type: ignore[arg-type]
-                always_train=None if first is None else ~first, score_groups=first)
-            kind_scores[kind] = max(r["balanced_accuracy"] for r in table)
-            if best is None or kind_scores[kind] > best[0]:
-                best = (kind_scores[kind], kind, f, y, g, c, gamma, table)
+            for ew in extra_ws:
+                if args.balance and len(dirs) > 1:
+                    totals = np.bincount(src).astype(float)
+                    weights = (totals.max() / totals)[src] * np.where(src > 0, ew, 1.0)
+                c, gamma, table = select_hyperparameters(
+                    f, y, g, feature_kind=kind, sample_weight=weights,  # type: ignore[arg-type]
+                    always_train=None if first is None else ~first, score_groups=first)
+                key = kind if len(extra_ws) == 1 else f"{kind} x{ew:g}"
+                kind_scores[key] = max(r["balanced_accuracy"] for r in table)
+                if best is None or kind_scores[key] > best[0]:
+                    best = (kind_scores[key], kind, f, y, g, c, gamma, table, weights, ew)
         assert best is not None
-        _, kind, f, y, g, c, gamma, table = best
+        _, kind, f, y, g, c, gamma, table, weights, extra_w = best
         manifests = {str(d): json.loads((Path(d) / "manifest.json").read_text())
                      for d in dirs if (Path(d) / "manifest.json").exists()}
         meta = {
@@ -431,6 +439,7 @@ def run(args: argparse.Namespace) -> int:
             "data_dir": [str(d) for d in dirs],
             "data_manifests": manifests,
             "balanced_sources": bool(weights is not None),
+            "extra_weight": float(extra_w) if weights is not None else None,
             "row_stride": int(args.stride),
             "data_files": [{"file": n, "rows_used": int(len(yy)),
                             "sha256": _sha256(Path(n))} for n, _, yy in seqs],
@@ -447,7 +456,8 @@ def run(args: argparse.Namespace) -> int:
                                   meta=meta, sample_weight=weights)
         jpath, npath = clf.save(args.out)
         print(f"trained on {len(y)} profiles from {len(seqs)} files: C={c:g} gamma={gamma:.4g} "
-              f"features={kind} (CV per kind {kind_scores}) ({time.time() - t0:.0f} s)")
+              f"features={kind} extra weight x{extra_w:g} (CV per choice {kind_scores}) "
+              f"({time.time() - t0:.0f} s)")
         if args.heldout:
             _print_cm("held-out (leave one sequence out):", meta["heldout"])
         print(f"wrote {jpath} and {npath}")

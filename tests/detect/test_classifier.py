@@ -188,6 +188,42 @@ def test_cli_train_picks_the_feature_kind_by_cv_on_the_first_directory(tmp_path:
     assert doc["n_features"] == (11 if doc["feature_kind"] == "structure" else 10)
 
 
+def test_cli_train_picks_the_extra_source_weight_by_cv(tmp_path: Path) -> None:
+    real, sim = tmp_path / "real", tmp_path / "sim"
+    real.mkdir()
+    sim.mkdir()
+    for i in range(2):
+        for lab, name in enumerate(("upst", "downst", "open")):
+            _write_profiles(real / f"{name}{i}.txt.xz", lab, 9, seed=10 * i + lab)
+    for lab, name in enumerate(("up", "down", "flat")):
+        _write_profiles(sim / f"sim-{name}.txt.xz", lab, 30, seed=50 + lab)
+    from assistant.cli import main
+
+    model = tmp_path / "m.json"
+    assert main(["classifier", "train", "--data", str(real), "--data", str(sim), "--balance",
+                 "--features", "upward", "--extra-weight", "1", "3", "--stride", "1",
+                 "--out", str(model)]) == 0
+    doc = json.loads(model.read_text())
+    scores = doc["meta"]["grouped_cv"]["best_per_kind"]
+    assert set(scores) == {"upward x1", "upward x3"}
+    chosen = max(scores, key=scores.get)
+    assert doc["meta"]["extra_weight"] == float(chosen.split("x")[1])
+    # The factor really reaches the fit: the simulated rows' weight is the real rows' times it.
+    one = tmp_path / "one.json"
+    assert main(["classifier", "train", "--data", str(real), "--data", str(sim), "--balance",
+                 "--features", "upward", "--extra-weight", "3", "--stride", "1",
+                 "--out", str(one)]) == 0
+    three = StairClassifier.load(one)
+    assert json.loads(one.read_text())["meta"]["extra_weight"] == 3.0
+    base = tmp_path / "base.json"
+    assert main(["classifier", "train", "--data", str(real), "--data", str(sim), "--balance",
+                 "--features", "upward", "--stride", "1", "--out", str(base)]) == 0
+    plain = StairClassifier.load(base)
+    assert plain.meta["extra_weight"] == 1.0
+    x = np.vstack([m.support_vectors for m in plain.machines])
+    assert not np.allclose(three.decision_function(x), plain.decision_function(x))
+
+
 def test_bad_profile_files_are_reported(tmp_path: Path) -> None:
     p = tmp_path / "x.csv"
     p.write_text("1,2,3\n")

@@ -664,31 +664,28 @@ class SpeechThresholds:
                                doc="a staircase unseen this long is announced afresh")
     stale_after_s: float = _c(3.0, lo=0.1, hi=60.0,
                               doc="routine messages waiting longer than this are dropped")
-    command_min_s: float = _c(0.05, lo=0.0, hi=5.0,
-                              doc="shortest utterance taken as a command (in babble a weak "
-                                  "word may rise above the floor for 50 ms only; the "
-                                  "classifier's reject class judges short noise bursts)")
+    command_min_s: float = _c(0.15, lo=0.0, hi=5.0, doc="shortest utterance taken as a command")
     command_max_s: float = _c(2.0, lo=0.1, hi=10.0, doc="longest utterance taken as a command")
     command_quiet_before_s: float = _c(0.45, lo=0.0, hi=0.49,
                                        doc="quiet needed before a command's onset (at most the "
                                            "segmenter's 0.5 s pre-roll)")
-    command_vote_weight: float = _c(2.0, lo=0.0, hi=50.0,
+    command_vote_weight: float = _c(1.0, lo=0.0, hi=50.0,
                                     doc="template distance bonus of the decoder's word (fusion)")
     command_vote_min_confidence: float = _c(0.3, lo=0.0, hi=1.0,
                                             doc="decoder posterior needed for its vote to count")
-    command_max_distance: float = _c(9.5, lo=0.0, hi=1000.0,
+    command_max_distance: float = _c(11.0, lo=0.0, hi=1000.0,
                                      doc="fused template distance above which nothing fires")
-    command_min_margin: float = _c(1.0, lo=0.0, hi=100.0,
+    command_min_margin: float = _c(0.5, lo=0.0, hi=100.0,
                                    doc="fused distance lead over the next command needed to fire")
     command_template_k: int = _c(1, lo=1, hi=10,
                                  doc="nearest templates averaged per command (template matcher)")
-    command_classifier_weight: float = _c(0.0, lo=0.0, hi=50.0,
+    command_classifier_weight: float = _c(2.0, lo=0.0, hi=50.0,
                                           doc="weight of the classifier's -ln(posterior) in "
                                               "the fused command score")
     command_classifier_min_posterior: float = _c(0.0, lo=0.0, hi=1.0,
                                                  doc="classifier posterior a command needs to "
                                                      "fire")
-    command_classifier_max_reject: float = _c(1.01, lo=0.0, hi=1.01,
+    command_classifier_max_reject: float = _c(0.99, lo=0.0, hi=1.01,
                                               doc="classifier reject posterior from which "
                                                   "nothing fires (above 1: never)")
     command_min_confidence: float = _c(0.4, lo=0.0, hi=1.0,

@@ -34,7 +34,8 @@ Usage::
     .venv/bin/python benchmarks/bench_speech.py [--scenarios approach-down escalator-up]
                                                 [--skip-walk]
 
-Prints a table and writes ``benchmarks/results/speech.json``.
+Prints a table and writes ``benchmarks/results/speech.json`` (``speech_commands.json`` with
+``--skip-walk``).
 """
 
 from __future__ import annotations
@@ -288,7 +289,9 @@ def main(argv: list[str] | None = None) -> int:
     for sc, text in res.get("walk", {}).get("timelines", {}).items():
         print(f"\nannouncement timeline of {sc} (walk time, priority, topic, text):\n{text}")
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "speech.json").write_text(json.dumps(res, indent=2))
+    # a run without the walk does not overwrite the full results
+    name = "speech_commands.json" if args.skip_walk else "speech.json"
+    (RESULTS / name).write_text(json.dumps(res, indent=2))
     return 0
 
 

@@ -14,10 +14,15 @@ names it. False triggers: 60 s of non-command sentences (espeak-ng, random voice
 pauses) mixed with babble and with street noise at 10 dB SNR; every recognition is a false
 trigger.
 
+The command classifier (``assistant/models/command_wordnet.npz``, trained by
+``benchmarks/train_command_classifier.py`` on voices, noises and sentences disjoint from both
+splits) is used unless ``--model none``; ``--tune`` (or ``--tune-from`` saved ``--traces``) also
+grids its fusion weights.
+
 Usage::
 
     .venv/bin/python benchmarks/eval_commands.py [--quick] [--engine pocketsphinx]
-    .venv/bin/python benchmarks/eval_commands.py --split train --tune
+    .venv/bin/python benchmarks/eval_commands.py --split train --neg-seconds 120 --tune
 
 Prints a table per command and condition and writes ``benchmarks/results/eval_commands.json``.
 """
@@ -92,10 +97,10 @@ def tune(traces: dict[str, tuple[list, list]], base: SpeechThresholds) -> None:
     condition's recognition rate minus 0.03 per false trigger."""
     rows = []
     with_post = any(t.get("post") for _, tr in traces.values() for t in tr)
-    clf_grid = (itertools.product((0.0, 0.5, 1.0, 2.0, 3.0, 5.0, 8.0, 50.0),
-                                  (0.0, 0.3, 0.5, 0.7), (0.3, 0.5, 0.7, 0.9, 1.01))
+    clf_grid = (list(itertools.product((0.0, 1.0, 2.0, 4.0), (0.0, 0.3, 0.5),
+                                       (0.9, 0.97, 0.99, 1.01)))
                 if with_post else [(0.0, 0.0, 1.01)])
-    grid = itertools.product((0.0, 1.0, 2.0), (0.0, 0.5, 1.0), (9.5, 11.0, 1e9), clf_grid)
+    grid = itertools.product((1.0, 2.0), (0.0, 0.5, 1.0), (9.5, 11.0, 12.0, 1e9), clf_grid)
     for w, margin, dmax, (cw, pmin, rmax) in grid:
         th = dataclasses.replace(base, command_vote_weight=w, command_min_margin=margin,
                                  command_max_distance=dmax, command_classifier_weight=cw,
@@ -145,8 +150,14 @@ def main(argv: list[str] | None = None) -> int:
                          "distances) and the truth, for offline tuning")
     ap.add_argument("--model", default="auto",
                     help="command classifier NPZ (default: the shipped model; 'none': without)")
+    ap.add_argument("--tune-from", default=None, metavar="TRACES.json",
+                    help="only run the threshold grid on traces written by --traces")
     args = ap.parse_args(argv)
     classifier = None if args.model == "none" else args.model
+    if args.tune_from:
+        saved = json.loads(Path(args.tune_from).read_text())
+        tune({c: (v["truth"], v["trace"]) for c, v in saved.items()}, SpeechThresholds())
+        return 0
     if args.seed is None:
         args.seed = 1 if args.split == "test" else 101
     if not sa.have_espeak():

@@ -143,8 +143,8 @@ def sentence_stream(voices: list[str], rng: np.random.Generator, duration_s: flo
     return np.concatenate(parts)
 
 
-def build_data(seed: int, n_voices: int, log: list[str], draws: int = 2
-               ) -> dict[str, np.ndarray]:
+def build_data(seed: int, n_voices: int, log: list[str], draws: int = 2,
+               speed: bool = False) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(seed)
     voices = training_voices(n_voices, rng)
     t0 = time.time()
@@ -157,12 +157,12 @@ def build_data(seed: int, n_voices: int, log: list[str], draws: int = 2
     for vi, v in enumerate(voices):
         for _ in range(draws):
             r, p = int(rng.choice(RATES)), int(rng.integers(30, 71))
-            f = float(rng.choice(SPEED_PERTURB))
+            f = float(rng.choice(SPEED_PERTURB)) if speed else 1.0
             for phrase, cmd in COMMANDS.items():
                 tokens.append((cmd, _perturb(_word(sa.espeak(phrase, v, r, p)), f), vi))
         for w in rng.choice(len(sa.NONCOMMAND_WORDS), 8 * draws, replace=False):
             r, p = int(rng.choice(RATES)), int(rng.integers(30, 71))
-            f = float(rng.choice(SPEED_PERTURB))
+            f = float(rng.choice(SPEED_PERTURB)) if speed else 1.0
             word = _word(sa.espeak(sa.NONCOMMAND_WORDS[int(w)], v, r, p))
             tokens.append((wordnet.REJECT, _perturb(word, f), vi))
     print(f"{len(tokens)} tokens in {len(voices)} voices ({time.time() - t0:.0f} s)", flush=True)
@@ -233,9 +233,12 @@ def _noise(kind: str, babbles: list[np.ndarray], streets: list[np.ndarray],
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--voices", type=int, default=44)
+    ap.add_argument("--voices", type=int, default=36)
     ap.add_argument("--draws", type=int, default=2,
                     help="(rate, pitch, speed) draws of the commands per voice")
+    ap.add_argument("--speed-perturb", action="store_true",
+                    help="speed-perturb the tokens (SPEED_PERTURB; tried: worse on the "
+                         "validation voices, not used for the shipped model)")
     ap.add_argument("--hidden", type=int, nargs="+", default=[128])
     ap.add_argument("--alpha", type=float, default=1e-3)
     ap.add_argument("--max-iter", type=int, default=300)
@@ -247,12 +250,13 @@ def main(argv: list[str] | None = None) -> int:
         print("train_command_classifier: espeak-ng is not installed")
         return 1
     CACHE.mkdir(parents=True, exist_ok=True)
-    data_path = CACHE / f"wordnet_data_s{args.seed}_v{args.voices}_d{args.draws}_sp.npz"
+    data_path = CACHE / (f"wordnet_data_s{args.seed}_v{args.voices}_d{args.draws}"
+                         f"{'_sp' if args.speed_perturb else ''}.npz")
     log: list[str] = []
     if data_path.exists() and not args.rebuild:
         d = dict(np.load(data_path, allow_pickle=False))
     else:
-        d = build_data(args.seed, args.voices, log, args.draws)
+        d = build_data(args.seed, args.voices, log, args.draws, args.speed_perturb)
         np.savez_compressed(data_path, **d)
     y = d["y"]
     classes = [*COMMANDS.values(), wordnet.REJECT]
@@ -316,7 +320,8 @@ def fit_and_save(d: dict[str, np.ndarray], classes: list[str], args: argparse.Na
         "data": {"seed": args.seed, "voices": [str(v) for v in d["voices"]],
                  "validation_voices": [str(d["voices"][i]) for i in sorted(val_voices)],
                  "excluded_variants": list(EXCLUDED_VARIANTS), "rates_wpm": list(RATES),
-                 "pitch": [30, 70], "speed_perturbation": list(SPEED_PERTURB),
+                 "pitch": [30, 70], "speed_perturbation": (list(SPEED_PERTURB)
+                                                              if args.speed_perturb else None),
                  "draws_per_voice": args.draws, "conditions": [list(c) for c in CONDITIONS],
                  "babble": f"{N_NOISES} x {NOISE_S:g} s, seeds 1000-{999 + N_NOISES}, 5 talkers"
                            " in the training voices, synth_audio.TRAIN_SENTENCES",

@@ -35,8 +35,7 @@ How an utterance becomes a command
    the segment is Wiener-filtered with the noise spectrum of its own lead-in
    (:mod:`assistant.speech.denoise`), cut from 0.3 s before the detected onset (in babble the
    onset is detected up to 0.25 s late; the subsequence DTW finds where the word starts) to
-   0.3 s after the offset (a weak word's offset is detected early in babble), and matched by
-   MFCC (speech-gated CMN) + subsequence DTW against
+   50 ms after the offset, and matched by MFCC (speech-gated CMN) + subsequence DTW against
    command templates -- built in: espeak-ng voices disjoint from the evaluation's, each made
    clean, in street noise at 10 dB and in three babbles (talkers: the template voices) at 5,
    10 and 15 dB (:func:`espeak_templates`, multi-condition templates).
@@ -514,7 +513,7 @@ class CommandRecognizer:
     def __init__(self, user: UserSettings | None = None, th: SpeechThresholds | None = None, *,
                  engine: str | None = None, min_coverage: float = 0.35,
                  matcher: wordmatch.TemplateMatcher | None | str = "auto",
-                 enhance: bool = True, query_lead_frames: int = 30, query_tail_frames: int = 30,
+                 enhance: bool = True, query_lead_frames: int = 30, query_tail_frames: int = 5,
                  classifier: wordnet.WordNet | None | str = "auto") -> None:
         self.user = user or UserSettings()
         self.th = th or SpeechThresholds()
@@ -557,9 +556,10 @@ class CommandRecognizer:
         self.trace: collections.deque[dict[str, Any]] = collections.deque(maxlen=1000)
         self.enhance = bool(enhance)
         self.query_lead_frames = int(query_lead_frames)
-        #: audio after the detected offset in the query: all the segmenter keeps (0.3 s); in
-        #: babble the offset of a weak word is detected early (a short detection is only the
-        #: loudest syllable), and the matcher and classifier need the rest of the word
+        #: audio after the detected offset in the query (10 ms frames; the segmenter keeps
+        #: 0.3 s). 30 with ``command_min_s`` 0.05 s (to catch weak words whose offset is
+        #: detected early in babble) was tried: more babble commands reached the decision
+        #: but false triggers could not be held at 0 on the train split
         self.query_tail_frames = int(query_tail_frames)
 
     def feed(self, pcm: np.ndarray, *, muted: bool = False,

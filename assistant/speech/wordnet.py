@@ -6,7 +6,7 @@ perceptron that maps the time-normalised cepstra of one isolated utterance to a 
 the eight commands and *reject* (anything else: other words, pieces of running speech, noise).
 
 - **Input** (:func:`segment_features`): the utterance as the recogniser isolates it (Wiener
-  filtered, :mod:`assistant.speech.denoise`; from 0.3 s before the detected onset to 0.3 s after
+  filtered, :mod:`assistant.speech.denoise`; from 0.3 s before the detected onset to 50 ms after
   the offset), MFCCs with speech-gated CMN and deltas (:func:`assistant.speech.wordmatch.mfcc`),
   cut to the word -- the frames from the first to the last whose smoothed energy is within
   ``span_db`` of the loudest -- and resampled to a fixed number of time bins by averaging

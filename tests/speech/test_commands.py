@@ -86,8 +86,10 @@ def test_grammar_decoder_alone_still_works(clips) -> None:  # noqa: ANN001
     got = recognize_samples(x, rec)
     assert rec.matcher is None and rate(got, truth) >= 0.85
     assert {g.engine for g in got} == {"pocketsphinx"}
-    fused = recognize_samples(x, CommandRecognizer())
+    fused = recognize_samples(x, CommandRecognizer(classifier=None))
     assert {g.engine for g in fused} == {"pocketsphinx+templates"}
+    fused = recognize_samples(x, CommandRecognizer())
+    assert {g.engine for g in fused} == {"pocketsphinx+templates+classifier"}
 
 
 def test_running_speech_never_fires(street) -> None:  # noqa: ANN001
@@ -174,6 +176,8 @@ def test_wav_file_and_listen_command(tmp_path, clips, capsys) -> None:  # noqa: 
     assert main(["listen", "--file", str(path)]) == 0
     out = capsys.readouterr().out
     assert "engine: pocketsphinx" in out and "pause" in out and "confidence=" in out
+    # the shipped classifier is loaded and takes part in the decision
+    assert "command classifier" in out and "engine=pocketsphinx+templates+classifier" in out
 
 
 def test_wrong_wav_format_is_explained(tmp_path) -> None:  # noqa: ANN001

@@ -122,7 +122,7 @@ def test_fusion_without_classifier_is_the_template_rule() -> None:
     dist = {c: 12.0 for c in COMMANDS.values()}
     dist["pause"] = 8.0
     assert fuse_decision("", 0.0, dist, None, th)[0] == "pause"
-    dist["stop"] = 8.5  # within the margin
+    dist["stop"] = 8.3  # within the margin
     assert fuse_decision("", 0.0, dist, None, th)[0] is None
     # the decoder's vote breaks the tie
     assert fuse_decision("stop", 0.9, dist, None, th)[0] == "stop"

@@ -167,6 +167,26 @@ def is_kerb(s: Staircase) -> bool:
     return not (math.isfinite(s.riser_m) and s.riser_m > KERB_MAX_RISER_M)
 
 
+INCOMPLETE_COUNT_GROWTH = 2
+"""An incomplete count ("at least N steps") is said again only when it has grown by this many:
+while the walker nears a flight its lower bound grows step by step from frame to frame."""
+
+
+def count_is_news(s: Staircase, m: StairMemory) -> bool:
+    """Whether the step count of ``s`` is worth saying again, given what was said (``m``).
+
+    A count that completes, or a complete count that changes, is news; so is any change of a
+    count that was said as complete. An incomplete count ("at least N") is news only when it
+    grows by :data:`INCOMPLETE_COUNT_GROWTH`; a count falling back to incomplete at the same N
+    is not.
+    """
+    if s.count_complete:
+        return not m.count_complete or s.n_steps != m.n_steps
+    if m.count_complete:
+        return s.n_steps != m.n_steps
+    return s.n_steps >= m.n_steps + INCOMPLETE_COUNT_GROWTH
+
+
 def stair_topic(s: Staircase) -> str:
     """The announcement topic of a staircase: ``escalator``, ``kerb`` (one step no higher than
     a kerb) or ``stairs`` (a flight, or a single drop too deep for a kerb)."""
@@ -464,9 +484,8 @@ class SpeechPolicy:
                 reason = "new"
             elif band > m.band:
                 reason = "closer"
-            elif ((s.n_steps, s.count_complete) != (m.n_steps, m.count_complete)
-                  and self.user.verbosity != "minimal"
-                  and stair_topic(s) == "stairs"):  # only a flight's count is said
+            elif (self.user.verbosity != "minimal" and stair_topic(s) == "stairs"
+                  and count_is_news(s, m)):  # only a flight's count is said
                 reason = "steps"
             elif (self.user.verbosity != "minimal" and m.last_said_ns is not None
                   and now - m.last_said_ns >= th.repeat_interval_s * 1e9):

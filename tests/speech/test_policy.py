@@ -300,3 +300,15 @@ def test_an_incomplete_count_is_said_as_a_lower_bound() -> None:
     reply = r.decide(WorldState(S, (stair(2.4, n=6, complete=False),),
                                 events=("how_many_steps",)))
     assert reply[0].text == "at least 6 steps"
+
+
+def test_an_incomplete_count_growing_step_by_step_is_not_a_flood() -> None:
+    """'at least 4' -> 5 -> 6 as the walker nears is one message per two steps of growth; a count
+    falling back to incomplete at the same N is not news; a complete count that changes is."""
+    p = policy(repeat_interval_s=60.0)
+    seq = [(4, False), (5, False), (6, False), (6, True), (6, False), (7, True)]
+    frames = [(3.0 * i, (stair(3.5, n=n, direction="up", complete=c),))
+              for i, (n, c) in enumerate(seq)]
+    assert [a.text for a in run(p, frames)] == [
+        "stairs up, 4 metres, at least 4 steps", "stairs up, 4 metres, at least 6 steps",
+        "stairs up, 4 metres, 6 steps", "stairs up, 4 metres, 7 steps"]

@@ -11,9 +11,10 @@ one escalator flips between "escalator" and "stairs" from frame to frame.
 This stage keeps what a walker would keep in mind: *there is an escalator here*. For every
 staircase the stair model reports as an escalator it remembers (world frame) the first step's
 centre, the horizontal axis into the escalator, its width and its kind. A later staircase whose
-first step lies in that footprint -- along the axis from ``before_m`` before the first step to
-``length_m`` beyond it, and within the half width plus ``lateral_margin_m`` of the axis -- whose
-axis agrees within ``axis_tol_deg`` and whose direction is the escalator's own, is the same
+first step lies in that footprint -- along the axis from ``before_m`` before its entry (the
+nearest step edge seen in it) to ``length_m`` beyond the first step, and within the half width
+plus ``lateral_margin_m`` of the axis -- whose axis agrees within ``axis_tol_deg`` and whose
+direction is the escalator's own, is the same
 escalator: it gets the escalator's kind and *its id*, so the announcement policy's memory (said
 once, danger once) carries over. A staircase going the other way is never absorbed: a down
 flight beside an up escalator is reported as what it is, and an "escalator" whose kind
@@ -90,7 +91,14 @@ class EscalatorContext:
         """Whether a world point is in the footprint (along the axis from ``from_m``, default
         ``-before_m``, to ``length_m``; within the half width plus the margin)."""
         along, lateral = footprint_coords(memo, p_world)
-        lo = -self.th.before_m if from_m is None else from_m
+        if from_m is None:
+            # the footprint starts before_m before its entry: the nearest step edge seen, which
+            # comes nearer than the first recognised one as the walker approaches (an edge
+            # 0.4 m before the entry of an escalator first recognised 1.3 m further in is the
+            # same escalator, not a new one to warn about again)
+            lo = min(0.0, footprint_coords(memo, memo.entry_world)[0]) - self.th.before_m
+        else:
+            lo = from_m
         return (lo <= along <= self.th.length_m
                 and lateral <= memo.half_width_m + self.th.lateral_margin_m)
 

@@ -166,3 +166,19 @@ def test_a_contradictory_escalator_is_not_remembered() -> None:
     assert out[0].kind == "escalator_up" and ctx.memos == []
     out = ctx.update([stairs(5, "fixed", direction="down", y=6.0)], pose(0.0), S)
     assert [(s.id, s.kind) for s in out] == [(5, "fixed")]
+
+
+def test_the_footprint_starts_before_the_nearest_entry_seen() -> None:
+    """An escalator first recognised on a step edge 1.3 m in: as the walker nears, its entry
+    comes nearer; a staircase found 0.4 m before that entry (1.7 m before the first edge) is the
+    same escalator, keeps its id, and its danger message is not said twice (mixed-walk seed 1)."""
+    ctx = EscalatorContext()
+    policy = SpeechPolicy(UserSettings(), SpeechThresholds())
+    said = []
+    ctx.update([stairs(5, "escalator_up", direction="up", y=5.0)], pose(2.9), 0)
+    out = ctx.update([stairs(5, "escalator_up", direction="up", y=3.7)], pose(2.3), S)
+    said += policy.decide(WorldState(S, out))
+    out = ctx.update([stairs(8, "escalator_up", direction="up", y=3.3)], pose(2.4), 2 * S)
+    assert [s.id for s in out] == [5]
+    said += policy.decide(WorldState(2 * S, out))
+    assert sum(a.priority == 0 for a in said) == 1

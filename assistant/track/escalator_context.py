@@ -164,9 +164,14 @@ class EscalatorContext:
             memo = self._memo_for(s)
             if s.kind != "fixed" and s.direction != _RIDE_DIRECTION.get(s.kind):
                 # an "up" escalator whose steps go down from the walker (or the reverse) is
-                # not one they can ride: the kind is doubtful, remember nothing
-                out.append(s)
-                continue
+                # not one they can ride: the kind is doubtful, remember nothing. Inside a
+                # remembered escalator going the staircase's way it is that escalator (riding
+                # an up escalator, its moving steps once read as "escalator down, half a
+                # metre": a false danger message); elsewhere it is passed on as it is
+                if memo is None:
+                    out.append(s)
+                    continue
+                s = dataclasses.replace(s, kind="fixed")
             if s.kind != "fixed":
                 if memo is None or memo.kind != s.kind:
                     if memo is not None:  # the stair model now says another kind: believe it

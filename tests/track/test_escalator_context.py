@@ -182,3 +182,16 @@ def test_the_footprint_starts_before_the_nearest_entry_seen() -> None:
     assert [s.id for s in out] == [5]
     said += policy.decide(WorldState(2 * S, out))
     assert sum(a.priority == 0 for a in said) == 1
+
+
+def test_a_contradictory_kind_inside_a_remembered_escalator_is_that_escalator() -> None:
+    """Riding an up escalator, the stair model once called its moving steps (going up from the
+    walker) an 'escalator down': inside the up escalator's footprint that doubtful kind is the
+    remembered escalator, and no false 'careful, escalator going down' is said."""
+    ctx = EscalatorContext()
+    policy = SpeechPolicy(UserSettings(), SpeechThresholds())
+    ctx.update([stairs(5, "escalator_up", direction="up", y=5.0)], pose(0.0), 0)
+    out = ctx.update([stairs(10, "escalator_down", direction="up", y=5.5)], pose(4.6), S)
+    assert [(s.id, s.kind) for s in out] == [(5, "escalator_up")]
+    said = policy.decide(WorldState(S, out))
+    assert not any("going down" in a.text for a in said)

@@ -631,8 +631,12 @@ class CommandRecognizer:
             return None
         samples, query = got_iso
         text, conf, span = self.engine.decode(samples)
-        m = self._match(query)
-        post = self.classifier.posterior(query) if self.classifier is not None else None
+        # one MFCC pass serves the template match and the classifier
+        use = self.matcher is not None or self.classifier is not None
+        feat = wordmatch.mfcc(query) if use else None
+        m = self._match(feat)
+        post = (self.classifier.posterior(query, mfcc=feat) if self.classifier is not None
+                else None)
         self.decode_s.append(time.perf_counter() - t0)
         self.trace.append({"start_s": start_s, "end_s": end_s, "dur": dur, "text": text,
                            "conf": conf, "span": span, "frames": speech_frames,
@@ -679,13 +683,13 @@ class CommandRecognizer:
             return None
         return cmd, c
 
-    def _match(self, query: np.ndarray) -> wordmatch.Match | None:
-        """Template match of the segment's query part (:meth:`isolate`): the word may start up
-        to ~25 frames after the detected onset (babble), which is ``query_lead_frames`` into
-        the query; the subsequence DTW finds where."""
-        if self.matcher is None:
+    def _match(self, feat: np.ndarray | None) -> wordmatch.Match | None:
+        """Template match of the MFCCs of the segment's query part (:meth:`isolate`): the word
+        may start up to ~25 frames after the detected onset (babble), which is
+        ``query_lead_frames`` into the query; the subsequence DTW finds where."""
+        if self.matcher is None or feat is None:
             return None
-        return self.matcher.match(wordmatch.mfcc(query), slack=self.query_lead_frames + 25)
+        return self.matcher.match(feat, slack=self.query_lead_frames + 25)
 
 
 def fuse_decision(text: str, conf: float, dist: dict[str, float],

@@ -79,14 +79,16 @@ def time_bins(feat: np.ndarray, n_bins: int = N_BINS) -> np.ndarray:
     return out
 
 
-def segment_features(query: np.ndarray, n_bins: int = N_BINS, span_db: float = SPAN_DB
-                     ) -> np.ndarray:
+def segment_features(query: np.ndarray, n_bins: int = N_BINS, span_db: float = SPAN_DB,
+                     mfcc: np.ndarray | None = None) -> np.ndarray:
     """The network input for one isolated utterance, shape (n_bins * 26 + 1,), float32.
 
     ``query``: int16 or float samples at 16 kHz, already Wiener filtered (module docstring).
+    ``mfcc``: ``wordmatch.mfcc(query)`` when the caller has it already (the recogniser's
+    template match computes it for the same query).
     """
     x = np.asarray(query, dtype=np.float64).ravel()
-    c = wordmatch.mfcc(x)
+    c = wordmatch.mfcc(x) if mfcc is None else mfcc
     e_db = 10.0 * np.log10(wordmatch.power_frames(x).sum(axis=1) + 1.0)
     i0, i1 = word_span(e_db[: len(c)], span_db)
     if i1 < i0:
@@ -135,9 +137,10 @@ class WordNet:
         p /= p.sum(axis=1, keepdims=True)
         return p[0] if one else p
 
-    def posterior(self, query: np.ndarray) -> dict[str, float]:
-        """Posterior per class of one isolated, Wiener-filtered utterance."""
-        p = self.predict_proba(segment_features(query))
+    def posterior(self, query: np.ndarray, mfcc: np.ndarray | None = None) -> dict[str, float]:
+        """Posterior per class of one isolated, Wiener-filtered utterance (``mfcc``: its
+        ``wordmatch.mfcc``, if already computed)."""
+        p = self.predict_proba(segment_features(query, mfcc=mfcc))
         return {c: float(v) for c, v in zip(self.classes, p, strict=True)}
 
     def save(self, path: str | Path) -> None:

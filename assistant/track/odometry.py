@@ -306,9 +306,8 @@ def predicted_height_change(heights: Sequence[tuple[float, float]], t0_s: float,
     a = np.asarray(heights, dtype=np.float64)
     t = a[:, 0] - a[-1, 0]
     z = a[:, 1]
-    A0 = np.stack([np.ones_like(t), t], axis=1)
-    c0, *_ = np.linalg.lstsq(A0, z, rcond=None)
-    r0 = z - A0 @ c0
+    # residual of the straight line whose slope is the trend (its least-squares fit)
+    r0 = (z - z.mean()) - trend * (t - t.mean())
     var0 = float(r0 @ r0)
     best: tuple[float, float, np.ndarray] | None = None
     if len(t) >= 8 and var0 > 0:

@@ -282,15 +282,22 @@ def nosings_detected(st: dict, segs_cam: list[LineSegment3D], T_world_cam: np.nd
         if g.kind == "concave":
             continue
         m = R @ (0.5 * (np.asarray(g.p0) + np.asarray(g.p1))) + t
-        for j, (a, b) in enumerate(st["nosings"]):
-            a, b = np.asarray(a), np.asarray(b)
-            u = b - a
-            L = float(np.linalg.norm(u))
-            u = u / L
-            v = m - a
-            al = float(v @ u)
-            if -0.1 <= al <= L + 0.1 and np.linalg.norm(v - al * u) < tol_m:
-                out[j] = True
+        out |= _near_nosings(m, st["nosings"], tol_m)
+    return out
+
+
+def _near_nosings(m: np.ndarray, nosings, tol_m: float) -> np.ndarray:  # noqa: ANN001
+    """Per true nosing (a, b): whether the world point ``m`` lies within ``tol_m`` of its line
+    and within its lateral extent (0.1 m slack at each end)."""
+    out = np.zeros(len(nosings), dtype=bool)
+    for j, (a, b) in enumerate(nosings):
+        a, b = np.asarray(a), np.asarray(b)
+        u = b - a
+        L = float(np.linalg.norm(u))
+        u = u / L
+        v = m - a
+        al = float(v @ u)
+        out[j] = -0.1 <= al <= L + 0.1 and np.linalg.norm(v - al * u) < tol_m
     return out
 
 
@@ -308,15 +315,7 @@ def nosings_tracked(st: dict, tracks, T_true_est: np.ndarray, th_sm) -> np.ndarr
         if tr.segment.kind == "concave" or not _usable(tr, th_sm):
             continue
         m = A[:3, :3] @ np.asarray(tr.segment.midpoint) + A[:3, 3]
-        for j, (a, b) in enumerate(st["nosings"]):
-            a, b = np.asarray(a), np.asarray(b)
-            u = b - a
-            L = float(np.linalg.norm(u))
-            u = u / L
-            v = m - a
-            al = float(v @ u)
-            if -0.1 <= al <= L + 0.1 and np.linalg.norm(v - al * u) < 0.08:
-                out[j] = True
+        out |= _near_nosings(m, st["nosings"], 0.08)
     return out
 
 

@@ -165,7 +165,9 @@ def test_cli_train_and_eval_on_a_small_profile_directory(tmp_path: Path) -> None
     assert rep["accuracy"] > 0.9
 
 
-def test_cli_train_picks_the_feature_kind_by_cv_on_the_first_directory(tmp_path: Path) -> None:
+def _real_and_sim_dirs(tmp_path: Path, n_sim: int) -> tuple[Path, Path]:
+    """Two real-like sequences per class (9 profiles each) and one simulated file per class
+    (``n_sim`` profiles each), in directories ``real`` and ``sim``."""
     real, sim = tmp_path / "real", tmp_path / "sim"
     real.mkdir()
     sim.mkdir()
@@ -173,7 +175,12 @@ def test_cli_train_picks_the_feature_kind_by_cv_on_the_first_directory(tmp_path:
         for lab, name in enumerate(("upst", "downst", "open")):
             _write_profiles(real / f"{name}{i}.txt.xz", lab, 9, seed=10 * i + lab)
     for lab, name in enumerate(("up", "down", "flat")):
-        _write_profiles(sim / f"sim-{name}.txt.xz", lab, 6, seed=50 + lab)
+        _write_profiles(sim / f"sim-{name}.txt.xz", lab, n_sim, seed=50 + lab)
+    return real, sim
+
+
+def test_cli_train_picks_the_feature_kind_by_cv_on_the_first_directory(tmp_path: Path) -> None:
+    real, sim = _real_and_sim_dirs(tmp_path, 6)
     from assistant.cli import main
 
     model = tmp_path / "m.json"
@@ -189,14 +196,7 @@ def test_cli_train_picks_the_feature_kind_by_cv_on_the_first_directory(tmp_path:
 
 
 def test_cli_train_picks_the_extra_source_weight_by_cv(tmp_path: Path) -> None:
-    real, sim = tmp_path / "real", tmp_path / "sim"
-    real.mkdir()
-    sim.mkdir()
-    for i in range(2):
-        for lab, name in enumerate(("upst", "downst", "open")):
-            _write_profiles(real / f"{name}{i}.txt.xz", lab, 9, seed=10 * i + lab)
-    for lab, name in enumerate(("up", "down", "flat")):
-        _write_profiles(sim / f"sim-{name}.txt.xz", lab, 30, seed=50 + lab)
+    real, sim = _real_and_sim_dirs(tmp_path, 30)
     from assistant.cli import main
 
     model = tmp_path / "m.json"

@@ -124,6 +124,12 @@ class StairMemory:
     steps_left_said: int | None = None
     left_ns: int | None = None
 
+    def said(self, s: Staircase, now_ns: int) -> None:
+        """Record that ``s`` was just described: when, and the count (and its completeness)
+        the description gave."""
+        self.announced, self.last_said_ns = True, now_ns
+        self.n_steps, self.count_complete = s.n_steps, s.count_complete
+
 
 @dataclass
 class SpeechMemory:
@@ -421,8 +427,7 @@ class SpeechPolicy:
                 text = tpl.phrase(lang, "landing_then", what=self.describe(a, with_distance=False))
                 self._emit(out, now, "landing", ROUTINE, text)
                 am = mem.stairs[a.id]
-                am.announced, am.last_said_ns, am.n_steps = True, now, a.n_steps
-                am.count_complete = a.count_complete
+                am.said(a, now)
                 am.band = distance_band(a.first_step_distance_m, self.marks_m)
                 m.on_stairs, m.left_ns = False, now
             elif not nxt and self._may_say("end_of_stairs", ROUTINE, now):
@@ -466,8 +471,8 @@ class SpeechPolicy:
             if is_danger(s, th.danger_distance_m) and not m.danger_said:
                 text = tpl.phrase(lang, "danger", what=self.describe(s))
                 self._emit(out, now, stair_topic(s), DANGER, text, interrupt=True)
-                m.danger_said, m.announced, m.last_said_ns = True, True, now
-                m.n_steps, m.count_complete = s.n_steps, s.count_complete
+                m.danger_said = True
+                m.said(s, now)
                 m.band = max(m.band, distance_band(d, self.marks_m))
 
         # 4. the nearest staircase ahead (when not on a flight): meaningful changes only
@@ -493,8 +498,7 @@ class SpeechPolicy:
             topic = stair_topic(s)
             if reason is not None and self._may_say(topic, ROUTINE, now):
                 self._emit(out, now, topic, ROUTINE, self.describe(s))
-                m.announced, m.last_said_ns, m.n_steps = True, now, s.n_steps
-                m.count_complete = s.count_complete
+                m.said(s, now)
                 m.band = max(m.band, band)
 
         # 5. forget what has not been seen for a while

@@ -633,6 +633,12 @@ class EscalatorContextThresholds:
     riding_after_m: float = _c(-0.6, lo=-10.0, hi=10.0,
                                doc="the walker past this (along the axis from the first step) "
                                    "is riding")
+    board_m: float = _c(0.8, lo=0.0, hi=10.0,
+                        doc="the walker this near the entry has boarded (rides until they step "
+                            "back before_m, leave its width, pass length_m or ride_max_s)")
+    ride_max_s: float = _c(60.0, lo=0.0, hi=3600.0,
+                           doc="a ride ends this long after boarding (the odometry sees a rider "
+                               "standing still)")
 
 
 @dataclass(frozen=True)

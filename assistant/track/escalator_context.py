@@ -19,10 +19,12 @@ escalator: it gets the escalator's kind and *its id*, so the announcement policy
 once, danger once) carries over. A staircase going the other way is never absorbed: a down
 flight beside an up escalator is reported as what it is, and an "escalator" whose kind
 contradicts its direction (an up escalator whose steps go down from the walker) is remembered
-not at all. While the walker's own position is in
-the footprint past the entry comb they are riding: the escalator is then marked ``on_stairs``
-(with no step countdown), so it is not announced as "ahead" again. A footprint not seen for
-``hold_s`` is forgotten.
+not at all. Once the walker's own position reaches the entry (within ``board_m``) they
+have boarded, and they ride until they step back, leave its width or walk off its far end, or
+``ride_max_s`` has passed (:meth:`EscalatorContext._board`): the odometry cannot say more on
+the moving steps, which it takes for the static scene. While riding, the escalator is marked
+``on_stairs`` (with no step countdown), so it is not announced as "ahead" again. A footprint
+not seen for ``hold_s`` (and not being ridden) is forgotten.
 
 State is explicit (:attr:`EscalatorContext.memos`) and the update is a pure function of it,
 the staircases, the pose and the time.
@@ -59,6 +61,11 @@ class EscalatorMemo:
     last_seen_ns: int
     entry_world: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
     """(3,) the nearest escalator step edge seen so far (on the axis): its entry."""
+    boarded_ns: int | None = None
+    """When the walker reached its entry (boarded), None while they have not."""
+    approached: bool = False
+    """The walker was seen more than ``board_m`` before its entry (only then can they board:
+    an escalator first recognised at the walker's feet is still announced)."""
 
     def __post_init__(self) -> None:
         if not np.any(self.entry_world):
@@ -136,6 +143,37 @@ class EscalatorContext:
         self.memos.append(m)
         return m
 
+    def _board(self, memo: EscalatorMemo, cam_world: np.ndarray, now_ns: int) -> None:
+        """Boarding and riding, from the walker's position (``cam_world``) and the time.
+
+        The walker boards when they come within ``board_m`` of the escalator's entry (or past
+        ``riding_after_m`` from its first step), inside its width; within ``board_m`` only
+        after having been seen further away first (an escalator recognised only at the
+        walker's feet is announced, not taken as boarded). From then on they ride,
+        whatever the odometry says next: on the moving steps it sees the walker standing
+        still, because the steps fill the view and a steady ride gives the IMU nothing, so the
+        position stays just before the entry for the whole ride. The ride ends when the walker
+        is seen ``before_m`` back from the entry (they stepped back), outside its width or past
+        ``length_m`` (walked off its far end), or ``ride_max_s`` after boarding. While riding
+        the escalator is kept (not forgotten after ``hold_s``: the steps may leave the view).
+        """
+        th = self.th
+        along, lateral = footprint_coords(memo, cam_world)
+        a_entry = min(0.0, footprint_coords(memo, memo.entry_world)[0])
+        width_ok = lateral <= memo.half_width_m + th.lateral_margin_m
+        board_from = min(a_entry - th.board_m, th.riding_after_m)
+        if memo.boarded_ns is None:
+            if along < board_from:
+                memo.approached = True
+            elif (width_ok and along <= th.length_m
+                  and (memo.approached or along >= th.riding_after_m)):
+                memo.boarded_ns = now_ns
+        elif (not width_ok or along < a_entry - th.before_m or along > th.length_m
+              or now_ns - memo.boarded_ns > th.ride_max_s * 1e9):
+            memo.boarded_ns = None
+        if memo.boarded_ns is not None:
+            memo.last_seen_ns = now_ns
+
     def update(self, staircases: Sequence[Staircase], pose_world_cam: np.ndarray | None,
                timestamp_ns: int) -> tuple[Staircase, ...]:
         """Apply the remembered escalators to this frame's staircases.
@@ -202,11 +240,13 @@ class EscalatorContext:
             out.append(s)
         if pose_world_cam is not None:
             cam = np.asarray(pose_world_cam, np.float64)[:3, 3]
+            for memo in self.memos:
+                self._board(memo, cam, now)
             for i, s in enumerate(out):
                 memo = next((m for m in self.memos if m.id == s.id), None)
                 if memo is None:
                     continue
-                if self._inside(memo, cam, from_m=th.riding_after_m):
+                if memo.boarded_ns is not None:
                     out[i] = dataclasses.replace(s, on_stairs=True, steps_ahead=0)
         # one staircase per escalator: the nearest
         best: dict[int, Staircase] = {}

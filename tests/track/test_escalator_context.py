@@ -195,3 +195,57 @@ def test_a_contradictory_kind_inside_a_remembered_escalator_is_that_escalator() 
     assert [(s.id, s.kind) for s in out] == [(5, "escalator_up")]
     said = policy.decide(WorldState(S, out))
     assert not any("going down" in a.text for a in said)
+
+
+def test_a_rider_the_odometry_sees_standing_still_hears_no_ahead_reminders() -> None:
+    """Riding, the odometry sees the walker standing half a metre before the entry (the moving
+    steps fill the view; mixed-walk seed 1, 56.7 s and 64.7 s): once they reached the entry
+    they have boarded, and 'escalator going up, half a metre' is not said again as a reminder
+    while the stair model keeps reporting the steps ahead."""
+    ctx = EscalatorContext()
+    pol = SpeechPolicy(UserSettings(), SpeechThresholds())
+    said: list[tuple[float, str]] = []
+    t = 0
+    # approach: first recognised on a step edge 1.3 m in (y = 6.3), the entry seen at 5.0
+    for wy in np.linspace(0.0, 4.5, 28):
+        y = 6.3 if wy < 2.0 else 5.0
+        out = ctx.update([stairs(5, "escalator_up", direction="up", y=y, walker_y=wy)],
+                         pose(wy), t)
+        said += [(t / S, a.text) for a in pol.decide(WorldState(t, out))]
+        t += S // 3
+    boarded_at = t / S
+    # riding for 30 s: the pose stays at 4.5, the steps are seen moving 0.5-0.9 m ahead
+    for k in range(90):
+        y = 5.0 + 0.1 * (k % 5)
+        out = ctx.update([stairs(5 if k % 3 else 11, "escalator_up", direction="up", y=y,
+                                 walker_y=4.5)], pose(4.5), t)
+        assert all(s.on_stairs and s.steps_ahead == 0 for s in out), out
+        said += [(t / S, a.text) for a in pol.decide(WorldState(t, out))]
+        t += S // 3
+    assert any("escalator going up" in x for _, x in said), said
+    assert not [x for ts, x in said if ts > boarded_at + 1.0], said
+    # stepping back off the comb ends the ride: the escalator is ahead again
+    out = ctx.update([stairs(5, "escalator_up", direction="up", y=5.0, walker_y=3.0)],
+                     pose(3.0), t)
+    assert not any(s.on_stairs for s in out)
+
+
+def test_an_escalator_first_recognised_at_the_walkers_feet_is_not_taken_as_boarded() -> None:
+    """Recognised only 0.7 m before the entry (within board_m), the escalator is still announced
+    as ahead (with its danger message), not silenced as a ride."""
+    ctx = EscalatorContext()
+    pol = SpeechPolicy(UserSettings(), SpeechThresholds())
+    out = ctx.update([stairs(5, "escalator_down", y=5.0, walker_y=4.3)], pose(4.3), 0)
+    assert not any(s.on_stairs for s in out)
+    said = [a.text for a in pol.decide(WorldState(0, out))]
+    assert any("careful" in x and "escalator going down" in x for x in said), said
+
+
+def test_a_ride_ends_after_ride_max_s() -> None:
+    th = EscalatorContextThresholds(ride_max_s=10.0)
+    ctx = EscalatorContext(th)
+    ctx.update([stairs(5, "escalator_up", direction="up", y=5.0)], pose(0.0), 0)
+    out = ctx.update([stairs(5, "escalator_up", direction="up", y=5.0)], pose(4.5), S)
+    assert out[0].on_stairs
+    out = ctx.update([stairs(5, "escalator_up", direction="up", y=5.0)], pose(4.5), 12 * S)
+    assert not out[0].on_stairs

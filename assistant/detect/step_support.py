@@ -196,6 +196,9 @@ def _plane_rays(depth: np.ndarray, stride: int, fx: float, fy: float, cx: float,
     Returns (excess, depth, along), (N,) float64: ``Z - t`` with t the ray's depth at the
     rectangle and Z the measured depth; Z; and ``c_0`` where the ray meets the rectangle, for
     the N rays with a finite depth.
+
+    The detector uses :func:`_rect_rays` (the same rays, scanned inside the rectangle's image
+    outline only); this whole-box scan is its reference in the tests.
     """
     h, w = depth.shape
     other = 3 - axis
@@ -275,7 +278,8 @@ def tread_heights(kind: str, th: EdgeThresholds) -> np.ndarray:
 def _bin_medians(along: np.ndarray, excess: np.ndarray, depth: np.ndarray, edges: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Count, median excess and median depth of the rays in each bin ``edges[b] <= along <
-    edges[b + 1]`` (the last bin closed); NaN medians for empty bins."""
+    edges[b + 1]`` (the last bin closed); NaN medians for empty bins. (Reference of
+    :func:`_bin_medians_sorted`, which the detector uses.)"""
     nb = edges.size - 1
     counts = np.zeros(nb, dtype=np.int64)
     med_e = np.full(nb, np.nan)
@@ -304,44 +308,170 @@ def _bin_medians(along: np.ndarray, excess: np.ndarray, depth: np.ndarray, edges
     return counts, med_e, med_z
 
 
-def _rect_bins(depth: np.ndarray, camera: CameraModel, centre: np.ndarray, axes: np.ndarray,
-               s_half: float, axis: int, value: float, lo: float, hi: float,
-               edges: np.ndarray, stride: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per bin of ``edges`` along the edge: rays, median excess and median depth of one
-    rectangle (:func:`_plane_rays`); no rays when it is (partly) behind the camera or outside
-    the image."""
-    return _rect_bins_multi(depth, camera, centre, axes, s_half, axis, value, lo, hi,
-                            (edges,), stride)[0]
+@numba.njit(cache=True, nogil=True)
+def _rect_rays(depth: np.ndarray, stride: int, fx: float, fy: float, cx: float, cy: float,
+               centre: np.ndarray, axes: np.ndarray, s_half: float, axis: int, value: float,
+               lo: float, hi: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rays of :func:`_plane_rays` for one whole rectangle, scanned row by row inside its
+    image outline only.
 
+    The rectangle's four corners are projected; none may be within 0.05 m of the camera plane
+    (else no rays: the rectangle is (partly) behind the camera). A planar rectangle in front
+    of the camera projects to a convex quadrilateral, so in each image row the pixels whose
+    ray meets it form one run of columns: the run is found from the quadrilateral's edges
+    (with a margin of two pixels) and only its pixels get the exact ray-rectangle test of
+    :func:`_plane_rays`. Same rays as :func:`_plane_rays` over the corners' bounding box, in
+    row-major order (the medians taken from them do not depend on the order).
 
-def _rect_bins_multi(depth: np.ndarray, camera: CameraModel, centre: np.ndarray,
-                     axes: np.ndarray, s_half: float, axis: int, value: float, lo: float,
-                     hi: float, edges_list: tuple[np.ndarray, ...], stride: int
-                     ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """:func:`_rect_bins` for several binnings of the same rays (cast once)."""
-    empties = [(np.zeros(len(e) - 1, dtype=np.int64), np.full(len(e) - 1, np.nan),
-                np.full(len(e) - 1, np.nan)) for e in edges_list]
-    pts = []
-    for a in (-s_half, s_half):
-        for b in (lo, hi):
-            c = [a, 0.0, 0.0]
-            c[axis] = value
-            c[3 - axis] = b
-            pts.append(c)
-    corners = np.array(pts) @ axes + centre
-    if np.any(corners[:, 2] <= 0.05):
-        return empties
-    u = camera.fx * corners[:, 0] / corners[:, 2] + camera.cx
-    v = camera.fy * corners[:, 1] / corners[:, 2] + camera.cy
-    u0, u1 = int(np.floor(u.min())), int(np.ceil(u.max()))
-    v0, v1 = int(np.floor(v.min())), int(np.ceil(v.max()))
+    Returns (excess, depth, along), (N,) float64, as :func:`_plane_rays`.
+    """
     h, w = depth.shape
+    other = 3 - axis
+    cu = np.empty(4)
+    cv = np.empty(4)
+    # corners in cyclic order: (-s, lo), (-s, hi), (s, hi), (s, lo)
+    sa = (-s_half, -s_half, s_half, s_half)
+    sb = (lo, hi, hi, lo)
+    for i in range(4):
+        cc = np.zeros(3)
+        cc[axis] = value
+        cc[other] = sb[i]
+        cc[0] = sa[i]
+        x = cc[0] * axes[0, 0] + cc[1] * axes[1, 0] + cc[2] * axes[2, 0] + centre[0]
+        y = cc[0] * axes[0, 1] + cc[1] * axes[1, 1] + cc[2] * axes[2, 1] + centre[1]
+        z = cc[0] * axes[0, 2] + cc[1] * axes[1, 2] + cc[2] * axes[2, 2] + centre[2]
+        if z <= 0.05:
+            return np.empty(0), np.empty(0), np.empty(0)
+        cu[i] = fx * x / z + cx
+        cv[i] = fy * y / z + cy
+    u0, u1 = int(np.floor(cu.min())), int(np.ceil(cu.max()))
+    v0, v1 = int(np.floor(cv.min())), int(np.ceil(cv.max()))
     if u1 < 0 or v1 < 0 or u0 >= w or v0 >= h:
-        return empties
-    ex, zs, along = _plane_rays(depth, max(1, int(stride)), float(camera.fx), float(camera.fy),
-                                float(camera.cx), float(camera.cy), centre, axes, s_half, axis,
-                                float(value), float(lo), float(hi), u0, u1, v0, v1)
-    return [_bin_medians(along, ex, zs, e) for e in edges_list]
+        return np.empty(0), np.empty(0), np.empty(0)
+    c0 = np.empty(3)
+    for k in range(3):
+        c0[k] = centre[0] * axes[k, 0] + centre[1] * axes[k, 1] + centre[2] * axes[k, 2]
+    ua = ((max(u0, 0) + stride - 1) // stride) * stride
+    ub = min(u1, w - 1)
+    va, vb = max(v0, 0), min(v1, h - 1)
+    n_max = max((ub - ua) // stride + 1, 0) * max(vb - va + 1, 0)
+    excess = np.empty(n_max, dtype=np.float64)
+    zs = np.empty(n_max, dtype=np.float64)
+    along = np.empty(n_max, dtype=np.float64)
+    vmin, vmax = cv.min(), cv.max()
+    m = 0
+    for v in range(va, vb + 1):
+        # the run of columns of this row inside the quadrilateral (row clamped to its span)
+        vq = min(max(float(v), vmin), vmax)
+        qa = np.inf
+        qb = -np.inf
+        for i in range(4):
+            j = (i + 1) % 4
+            pa, pb = cv[i], cv[j]
+            if (pa <= vq <= pb) or (pb <= vq <= pa):
+                if pb == pa:
+                    xa, xb = cu[i], cu[j]
+                else:
+                    xa = cu[i] + (vq - pa) * (cu[j] - cu[i]) / (pb - pa)
+                    xb = xa
+                qa = min(qa, xa, xb)
+                qb = max(qb, xa, xb)
+        if qa > qb:
+            continue
+        ra = max(ua, ((max(int(np.floor(qa)) - 2, 0) + stride - 1) // stride) * stride)
+        rb = min(ub, int(np.ceil(qb)) + 2)
+        ry = (v - cy) / fy
+        for u in range(ra, rb + 1, stride):
+            z = depth[v, u]
+            if not np.isfinite(z):
+                continue
+            rx = (u - cx) / fx
+            rdn = rx * axes[axis, 0] + ry * axes[axis, 1] + axes[axis, 2]
+            if abs(rdn) < 1e-12:
+                continue
+            t = (value + c0[axis]) / rdn
+            if t <= 0.0:
+                continue
+            cs = t * (rx * axes[0, 0] + ry * axes[0, 1] + axes[0, 2]) - c0[0]
+            co = t * (rx * axes[other, 0] + ry * axes[other, 1] + axes[other, 2]) - c0[other]
+            if abs(cs) > s_half or co < lo or co > hi:
+                continue
+            excess[m] = z - t
+            zs[m] = z
+            along[m] = cs
+            m += 1
+    return excess[:m], zs[:m], along[:m]
+
+
+@numba.njit(cache=True, nogil=True)
+def _bin_medians_sorted(along: np.ndarray, excess: np.ndarray, depth: np.ndarray,
+                        edges: np.ndarray, counts: np.ndarray, med_e: np.ndarray,
+                        med_z: np.ndarray) -> None:
+    """:func:`_bin_medians` into the given output arrays (``counts`` zeros, medians NaN on
+    entry), in one counting sort of the rays by bin instead of one pass per bin."""
+    nb = edges.size - 1
+    idx = np.empty(along.size, dtype=np.int64)
+    for i in range(along.size):
+        k = np.searchsorted(edges, along[i], side="right") - 1
+        if k == nb and along[i] <= edges[nb]:
+            k = nb - 1
+        idx[i] = k
+        if 0 <= k < nb:
+            counts[k] += 1
+    start = np.zeros(nb + 1, dtype=np.int64)
+    for b in range(nb):
+        start[b + 1] = start[b] + counts[b]
+    pos = start[:-1].copy()
+    ex = np.empty(start[nb])
+    zz = np.empty(start[nb])
+    for i in range(along.size):
+        k = idx[i]
+        if 0 <= k < nb:
+            ex[pos[k]] = excess[i]
+            zz[pos[k]] = depth[i]
+            pos[k] += 1
+    for b in range(nb):
+        if counts[b] > 0:
+            med_e[b] = np.median(ex[start[b]:start[b + 1]])
+            med_z[b] = np.median(zz[start[b]:start[b + 1]])
+
+
+@numba.njit(cache=True, nogil=True)
+def _support_kernel(depth: np.ndarray, stride: int, fx: float, fy: float, cx: float,
+                    cy: float, centre: np.ndarray, axes: np.ndarray, s_half: float,
+                    heights: np.ndarray, o_lo: float, o_hi: float, edges: np.ndarray,
+                    h_lo: float, h_hi: float, fine: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                               np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every rectangle of :func:`front_tread_support` in one compiled call.
+
+    The tread planes (horizontal, at each of ``heights``, from ``o_lo`` to ``o_hi`` along the
+    edge's horizontal normal) binned by ``edges``; the riser's own vertical plane (offset 0,
+    from ``h_lo`` to ``h_hi`` in height) binned by ``fine`` (its K parts per bin) and by
+    ``edges``. Returns (n_rays, median_excess, median_depth) of the tread planes, (P, B), then
+    the same of the riser's parts, (B K,), then of its bins, (B,).
+    """
+    nb = edges.size - 1
+    p = heights.size
+    n_rays = np.zeros((p, nb), dtype=np.int64)
+    med_e = np.full((p, nb), np.nan)
+    med_z = np.full((p, nb), np.nan)
+    for i in range(p):
+        ex, zs, al = _rect_rays(depth, stride, fx, fy, cx, cy, centre, axes, s_half, 2,
+                                heights[i], o_lo, o_hi)
+        _bin_medians_sorted(al, ex, zs, edges, n_rays[i], med_e[i], med_z[i])
+    nf = fine.size - 1
+    rn = np.zeros(nf, dtype=np.int64)
+    re = np.full(nf, np.nan)
+    rz = np.full(nf, np.nan)
+    bn = np.zeros(nb, dtype=np.int64)
+    be = np.full(nb, np.nan)
+    bz = np.full(nb, np.nan)
+    ex, zs, al = _rect_rays(depth, stride, fx, fy, cx, cy, centre, axes, s_half, 1, 0.0,
+                            h_lo, h_hi)
+    _bin_medians_sorted(al, ex, zs, fine, rn, re, rz)
+    _bin_medians_sorted(al, ex, zs, edges, bn, be, bz)
+    return n_rays, med_e, med_z, rn, re, rz, bn, be, bz
 
 
 def front_tread_support(p0: np.ndarray, p1: np.ndarray, kind: str, depth_m: np.ndarray,
@@ -384,25 +514,21 @@ def front_tread_support(p0: np.ndarray, p1: np.ndarray, kind: str, depth_m: np.n
     edges = np.linspace(-s_half, s_half, n_bins + 1)
     o_lo, o_hi = -float(th.support_tread_m), -float(th.support_near_m)
     depth = np.ascontiguousarray(depth_m, dtype=np.float32)
-    n_rays = np.zeros((len(heights), n_bins), dtype=np.int64)
-    med_e = np.full((len(heights), n_bins), np.nan)
-    med_z = np.full((len(heights), n_bins), np.nan)
-    for i, hh in enumerate(heights):
-        n_rays[i], med_e[i], med_z[i] = _rect_bins(depth, camera, centre, axes, s_half, 2,
-                                                   float(hh), o_lo, o_hi, edges, stride)
     # the riser's own plane (offset 0) from the highest riser on, upwards (concave) or
-    # downwards (convex)
+    # downwards (convex), in K parts per bin
     r0, r1 = th.support_riser_max_m, th.support_riser_max_m + th.support_continue_m
     h_lo, h_hi = (r0, r1) if kind == "concave" else (-r1, -r0)
     k = max(1, int(th.support_continue_parts))
+    fine = edges if k == 1 else np.linspace(-s_half, s_half, n_bins * k + 1)
+    n_rays, med_e, med_z, rn, re, rz, bn, be, bz = _support_kernel(
+        depth, max(1, int(stride)), float(camera.fx), float(camera.fy), float(camera.cx),
+        float(camera.cy), np.ascontiguousarray(centre, dtype=np.float64),
+        np.ascontiguousarray(axes, dtype=np.float64), float(s_half),
+        np.ascontiguousarray(heights, dtype=np.float64), o_lo, o_hi, edges, float(h_lo),
+        float(h_hi), fine)
     if k == 1:
-        rn, re, rz = _rect_bins(depth, camera, centre, axes, s_half, 1, 0.0, h_lo, h_hi, edges,
-                                stride)
         return TreadSupport(edges, heights, n_rays, med_e, med_z, rn.reshape(n_bins, 1),
                             re.reshape(n_bins, 1), rz.reshape(n_bins, 1))
-    fine = np.linspace(-s_half, s_half, n_bins * k + 1)
-    (rn, re, rz), (bn, be, bz) = _rect_bins_multi(depth, camera, centre, axes, s_half, 1, 0.0,
-                                                  h_lo, h_hi, (fine, edges), stride)
     return TreadSupport(edges, heights, n_rays, med_e, med_z, rn.reshape(n_bins, k),
                         re.reshape(n_bins, k), rz.reshape(n_bins, k), bn, be, bz)
 

@@ -9,7 +9,10 @@ import pytest
 
 from assistant.detect.edges import detect_edges
 from assistant.detect.step_support import (
+    _bin_medians,
     _plane_rays,
+    _rect_rays,
+    _support_kernel,
     edge_frame,
     front_tread_support,
     trim_to_support,
@@ -298,6 +301,56 @@ def test_plane_rays_equal_numpy() -> None:
         np.testing.assert_allclose(got[1], zz[ok], rtol=0, atol=1e-6)
         np.testing.assert_allclose(got[2], cs[ok], rtol=0, atol=1e-9)
         assert len(got[0]) > 50
+
+
+def test_outline_scan_equals_box_scan() -> None:
+    """The row-run scan of one rectangle (:func:`_rect_rays`) casts the same rays as the scan
+    of its corners' bounding box (:func:`_plane_rays`), and the one-call kernel gives the same
+    bins and medians, for tread and riser planes near and far, strides 1 and 2."""
+    rng = np.random.default_rng(4)
+    T = camera_pose(1.6, 30.0)
+    z = render(stairs("up", n=3)[0], T, noise_rel=0.002, seed=5)
+    z[rng.random(z.shape) < 0.1] = np.nan
+    g = gravity_cam(T)
+    n_checked = 0
+    for e_w in [e[0] for e in stairs("up", n=3)[1]]:
+        e = to_camera(e_w, T)
+        for yaw in (0.0, 0.4):  # the edge turned about gravity: an oblique rectangle
+            mid = 0.5 * (e[0] + e[1])
+            c, s = np.cos(yaw), np.sin(yaw)
+            up = -g / np.linalg.norm(g)
+            k = np.array([[0, -up[2], up[1]], [up[2], 0, -up[0]], [-up[1], up[0], 0]])
+            rot = np.eye(3) + s * k + (1 - c) * k @ k
+            p0, p1 = mid + rot @ (e[0] - mid), mid + rot @ (e[1] - mid)
+            centre, axes, s_half = edge_frame(p0, p1, g)
+            edges = np.linspace(-s_half, s_half, 4)
+            fine = np.linspace(-s_half, s_half, 10)
+            heights = -np.arange(0.06, 0.3001, 0.02)
+            for stride in (1, 2):
+                rects = [(2, h, -0.2, -0.08) for h in heights] + [(1, 0.0, -0.45, -0.3)]
+                ref = []
+                for axis, value, lo, hi in rects:
+                    got = _rect_rays(z, stride, CAMERA.fx, CAMERA.fy, CAMERA.cx, CAMERA.cy,
+                                     centre, axes, s_half, axis, value, lo, hi)
+                    box = _plane_rays(z, stride, CAMERA.fx, CAMERA.fy, CAMERA.cx, CAMERA.cy,
+                                      centre, axes, s_half, axis, value, lo, hi, 0,
+                                      CAMERA.width, 0, CAMERA.height)
+                    for a, b in zip(got, box, strict=True):
+                        np.testing.assert_array_equal(np.sort(a), np.sort(b))
+                    n_checked += len(got[0])
+                    ref.append(box)
+                out = _support_kernel(z, stride, CAMERA.fx, CAMERA.fy, CAMERA.cx, CAMERA.cy,
+                                      centre, axes, s_half, heights, -0.2, -0.08, edges,
+                                      -0.45, -0.3, fine)
+                for i in range(len(heights)):
+                    want = _bin_medians(ref[i][2], ref[i][0], ref[i][1], edges)
+                    for a, b in zip(out[:3], want, strict=True):
+                        np.testing.assert_array_equal(a[i], b)
+                for part, bins in ((out[3:6], fine), (out[6:9], edges)):
+                    want = _bin_medians(ref[-1][2], ref[-1][0], ref[-1][1], bins)
+                    for a, b in zip(part, want, strict=True):
+                        np.testing.assert_array_equal(a, b)
+    assert n_checked > 1000
 
 
 def test_vertical_segment_and_bad_kind() -> None:

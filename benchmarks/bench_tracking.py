@@ -62,7 +62,8 @@ def _sim_frames(n: int) -> tuple[list, str] | None:
 
 
 def _old_modules(commit: str) -> tuple[type, type]:
-    """``LineMap`` and ``StairModel`` as of ``commit`` (imported from ``git show`` copies)."""
+    """``LineMap`` and ``StairModel`` as of ``commit`` (imported from ``git show`` copies), or
+    from the checkout or ``git archive`` tree at the directory ``commit`` names."""
     import importlib.util
     import subprocess
     import tempfile
@@ -70,8 +71,12 @@ def _old_modules(commit: str) -> tuple[type, type]:
     tmp = Path(tempfile.mkdtemp(prefix="bench_tracking_ab_"))
     classes = []
     for name in ("line_map", "stair_model"):
-        src = subprocess.run(["git", "show", f"{commit}:assistant/track/{name}.py"], cwd=REPO,
-                             capture_output=True, text=True, check=True).stdout
+        tree = Path(commit)
+        if (tree / "assistant" / "track").is_dir():
+            src = (tree / "assistant" / "track" / f"{name}.py").read_text()
+        else:
+            src = subprocess.run(["git", "show", f"{commit}:assistant/track/{name}.py"],
+                                 cwd=REPO, capture_output=True, text=True, check=True).stdout
         src = src.replace("from assistant.track.line_map import", "from ab_line_map import")
         path = tmp / f"ab_{name}.py"
         path.write_text(src)
@@ -86,10 +91,14 @@ def _old_modules(commit: str) -> tuple[type, type]:
 
 def _ab(seg_frames: list, th: Thresholds, cam, commit: str, floor_h: float) -> dict:
     """Line map + stair model, current vs ``commit``, interleaved frame by frame."""
+    import inspect
+
     OldLM, OldSM = _old_modules(commit)
-    # the current model with the camera (count completeness), as the pipeline should build it
+    # both models with the camera (count completeness) where the old one takes it, as the
+    # pipeline builds them
+    old_cam = (cam,) if "camera" in inspect.signature(OldSM).parameters else ()
     runs = {"current": (LineMap(th.line_map, cam), StairModel(th.stair_model, cam)),
-            commit: (OldLM(th.line_map, cam), OldSM(th.stair_model))}
+            commit: (OldLM(th.line_map, cam), OldSM(th.stair_model, *old_cam))}
     wall: dict[str, list[float]] = {k: [] for k in runs}
     cpu: dict[str, list[float]] = {k: [] for k in runs}
     for f, (segs, T) in enumerate(seg_frames):
@@ -100,7 +109,8 @@ def _ab(seg_frames: list, th: Thresholds, cam, commit: str, floor_h: float) -> d
             sm.update(lm.update(segs, T, f), T, floor_z=float(T[2, 3]) - floor_h)
             cpu[k].append((time.thread_time() - c0) * 1e3)
             wall[k].append((time.perf_counter() - t0) * 1e3)
-    return {k: _stats(wall[k]) | {"cpu_median_ms": float(np.median(cpu[k]))} for k in runs}
+    return {k: _stats(wall[k]) | {"cpu_median_ms": float(np.median(cpu[k])),
+                                  "cpu_mean_ms": float(np.mean(cpu[k]))} for k in runs}
 
 
 def _cached_segments(path: Path, n: int) -> list:
@@ -123,7 +133,8 @@ def main() -> int:
     ap.add_argument("--source", choices=["auto", "synthetic"], default="auto")
     ap.add_argument("--segments", type=Path, default=None,
                     help="an eval_tracking cache (.npz): its segments and poses, no odometry")
-    ap.add_argument("--ab", default=None, help="also time line map + stair model at COMMIT")
+    ap.add_argument("--ab", default=None, help="also time line map + stair model at COMMIT "
+                    "(or from a `git archive` tree at that directory), interleaved")
     args = ap.parse_args()
     th = Thresholds()
     rig = load_rig("oakd-helmet")
@@ -205,6 +216,10 @@ def main() -> int:
         ms_lm.append((t1 - t0) * 1e3)
         ms_sm.append((t2 - t1) * 1e3)
         n_seg.append(len(segs))
+    ab = None
+    if args.ab:
+        # the same frames through the current code and the code at --ab, call by call
+        ab = _ab(seg_frames, th, cam, args.ab, float(rig.mount.height_m))
     results["line_map"] = _stats(ms_lm) | {"source": lm_src}
     results["stair_model"] = _stats(ms_sm) | {"source": lm_src}
     results["line_map+stair_model"] = _stats([a + b for a, b in zip(ms_lm, ms_sm, strict=True)]
@@ -218,11 +233,20 @@ def main() -> int:
         print(f"{k:24s} {v['median_ms']:10.2f} {v['p90_ms']:8.2f} {cs} {v['n']:5d}  "
               f"{v['source']}")
     print("(wall-clock medians; 'cpu ms' = process CPU time, less sensitive to a shared machine)")
+    if ab is not None:
+        print(f"\nline map + stair model A/B on the same {len(seg_frames)} frames, interleaved "
+              "call by call (thread CPU time per call):")
+        print(f"{'code':24s} {'median ms':>10s} {'p90 ms':>8s} {'cpu median':>11s} "
+              f"{'cpu mean':>9s}")
+        for k, v in ab.items():
+            print(f"{k[-24:]:24s} {v['median_ms']:10.2f} {v['p90_ms']:8.2f} "
+                  f"{v['cpu_median_ms']:11.2f} {v['cpu_mean_ms']:9.2f}")
     out = REPO / "benchmarks" / "results" / "tracking.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"machine": platform.processor() or platform.machine(),
                                "python": platform.python_version(), "opencv": cv2.__version__,
-                               "image": f"{cam.width}x{cam.height}", "results": results},
+                               "image": f"{cam.width}x{cam.height}", "results": results,
+                               "ab": ab, "ab_code": args.ab},
                               indent=2))
     print(f"wrote {out}")
     return 0

@@ -108,20 +108,42 @@ SETS["long"] = [(s, k) for k in (9, 10, 11) for s in ("climb-up", "descend")]
 
 def extract(scenario: str, seed: int, out: Path) -> None:
     """Render one walk, detect edges, run odometry; cache everything in ``out``."""
-    from assistant.detect.edges import detect_edges
-    from assistant.sensing.gravity import ImuGravityFilter
     from assistant.sensing.simulate import make_walk
 
     rig = load_rig("oakd-helmet")
+    walk = make_walk(scenario, seed, rig=rig)
+    _extract_frames(rig, (walk.frame(k) for k in range(walk.n_frames)), walk.scene.staircases,
+                    scenario, seed, bool(walk.truth.negative) if hasattr(walk, "truth")
+                    else scenario in NEGATIVE, out)
+
+
+def extract_walk_dir(path: Path, out: Path) -> None:
+    """Like :func:`extract` on a walk already rendered to a directory (``assistant
+    simulate``, run_suite's walks: e.g. the mixed walk, ``out/suite-full/sim/mixed-walk-s1``)
+    read with :class:`~assistant.sensing.walk.WalkReader`; its own rig."""
+    from assistant.sensing.walk import WalkReader
+
+    r = WalkReader(path)
+    wt = r.walk_truth
+    if wt is None:
+        raise SystemExit(f"{path}: no truth.json; only simulated walks can be evaluated")
+    frames = ((r.frame(i), r.frame_truth(i)) for i in range(len(r)))
+    _extract_frames(r.rig, frames, wt.staircases, wt.scenario, int(wt.seed or 0),
+                    bool(wt.negative), out)
+
+
+def _extract_frames(rig, frame_iter, staircases, scenario: str, seed: int,  # noqa: ANN001
+                    negative: bool, out: Path) -> None:
+    from assistant.detect.edges import detect_edges
+    from assistant.sensing.gravity import ImuGravityFilter
+
     th = Thresholds()
     cam = rig.camera
-    walk = make_walk(scenario, seed, rig=rig)
     gf = ImuGravityFilter(rig.R_cam_imu, th.gravity, camera=cam)
     vo: VisualOdometry | None = None
     segs, frames = [], []
     ms_vo, ms_edges = [], []
-    for k in range(walk.n_frames):
-        fb, ft = walk.frame(k)
+    for k, (fb, ft) in enumerate(frame_iter):
         g = gf.update(fb.imu, fb.depth_m, camera=cam)  # the floor term, as in the pipeline
         grav = g.gravity_cam if g is not None else ft.gravity_cam
         t0 = time.perf_counter()
@@ -149,14 +171,13 @@ def extract(scenario: str, seed: int, out: Path) -> None:
             "in_view": list(ft.in_view), "in_range": list(ft.in_range),
         })
     truth = {
-        "scenario": scenario, "seed": seed, "negative": bool(walk.truth.negative)
-        if hasattr(walk, "truth") else scenario in NEGATIVE,
+        "scenario": scenario, "seed": seed, "negative": negative,
         "staircases": [{
             "id": st.id, "direction": st.direction, "kind": st.kind, "n_steps": st.n_steps,
             "riser_m": st.riser_m, "tread_m": st.tread_m, "width_m": st.width_m,
             "pitch_deg": st.pitch_deg, "flight": st.flight,
             "nosings": [s.nosing_world.tolist() for s in st.steps]}
-            for st in walk.scene.staircases],
+            for st in staircases],
         "ms_vo": ms_vo, "ms_edges": ms_edges,
     }
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -919,6 +940,17 @@ def run_causes(args: argparse.Namespace) -> int:
 
 
 def run_extract(args: argparse.Namespace) -> int:
+    if args.walk:
+        for path in args.walk:
+            wt = json.loads((path / "truth.json").read_text()) if (path / "truth.json").exists() \
+                else {}
+            out = CACHE / f"{wt.get('scenario', path.name)}-{wt.get('seed', 0)}.npz"
+            if out.exists() and not args.force:
+                continue
+            t0 = time.time()
+            extract_walk_dir(path, out)
+            print(f"{out.name} (from {path}): {time.time() - t0:.0f} s", flush=True)
+        return 0
     todo = SETS[args.set]
     if args.order == "interleave":  # one of each scenario first, so early results are mixed
         by: dict[str, list] = {}
@@ -1206,6 +1238,9 @@ def main() -> int:
     e.add_argument("--order", choices=["interleave", "given"], default="interleave")
     e.add_argument("--only", default="", help="comma-separated scenarios")
     e.add_argument("--force", action="store_true")
+    e.add_argument("--walk", type=Path, nargs="*", default=[],
+                   help="rendered walk directories to cache instead of --set (e.g. the mixed "
+                        "walk: out/suite-full/sim/mixed-walk-s1)")
     v = sub.add_parser("evaluate")
     v.add_argument("--poses", choices=["vo", "truth"], default="vo")
     v.add_argument("--compare-filters", action="store_true")

@@ -66,6 +66,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba
 import numpy as np
 
 from assistant.settings import LineMapThresholds
@@ -73,6 +74,62 @@ from assistant.types import CameraModel, EdgeKind, LineSegment3D
 
 __all__ = ["LineMap", "LineTrack", "kind_group", "segment_to_world", "line_distance_m",
            "width_ends"]
+
+
+@numba.njit(cache=True, nogil=True)
+def _association(mid: np.ndarray, p0: np.ndarray, p1: np.ndarray, d_obs: np.ndarray,
+                 C: np.ndarray, D: np.ndarray, LO: np.ndarray, HI: np.ndarray,
+                 G: np.ndarray, group: int, cos_gate: float, max_gap: float,
+                 max_dist: float) -> tuple[int, float]:
+    """The track a world segment associates with, and its distance to the nearest track.
+
+    Parameters
+    ----------
+    mid, p0, p1, d_obs : ndarray, shape (3,)
+        The segment's midpoint, end points (m) and unit direction.
+    C, D : ndarray, shape (n, 3)
+        Tracks' line points (m) and unit directions.
+    LO, HI : ndarray, shape (n,)
+        Tracks' extents along ``D`` from ``C`` (m; inf when unknown).
+    G : ndarray, shape (n,)
+        Tracks' kind groups (0 nosing, 1 concave); ``group`` is the segment's.
+    cos_gate, max_gap, max_dist : float
+        The association gates (``associate_max_deg`` as a cosine, ``associate_max_gap_m``,
+        ``associate_max_m``).
+
+    Returns
+    -------
+    (best, min_dist)
+        Index of the track of the segment's group with the smallest perpendicular distance
+        of the midpoint to its line among those within the gates (-1: none), and
+        ``min_dist``, the smallest hypot(perpendicular distance, gap along the line) to any
+        track of the group (inf: none) -- the d_min test of a new track.
+    """
+    best = -1
+    best_d = np.inf
+    min_dist = np.inf
+    for k in range(C.shape[0]):
+        if G[k] != group:
+            continue
+        vx, vy, vz = mid[0] - C[k, 0], mid[1] - C[k, 1], mid[2] - C[k, 2]
+        dx, dy, dz = D[k, 0], D[k, 1], D[k, 2]
+        along = vx * dx + vy * dy + vz * dz
+        dist = math.sqrt(max(vx * vx + vy * vy + vz * vz - along * along, 0.0))
+        ta = (p0[0] - C[k, 0]) * dx + (p0[1] - C[k, 1]) * dy + (p0[2] - C[k, 2]) * dz
+        tb = (p1[0] - C[k, 0]) * dx + (p1[1] - C[k, 1]) * dy + (p1[2] - C[k, 2]) * dz
+        if ta > tb:
+            ta, tb = tb, ta
+        gap = max(0.0, max(ta - HI[k], LO[k] - tb))
+        if not math.isfinite(gap):
+            gap = 0.0
+        h = math.hypot(dist, gap)
+        if h < min_dist:
+            min_dist = h
+        # several pieces of one edge in one frame all go to its track (hits count once)
+        if (abs(dx * d_obs[0] + dy * d_obs[1] + dz * d_obs[2]) >= cos_gate and gap <= max_gap
+                and dist < max_dist and dist < best_d):
+            best, best_d = k, dist
+    return best, min_dist
 
 
 _MAX_END_OBS = 64  # end observations kept per track end (median of these)
@@ -240,6 +297,7 @@ class _TrackState:
     missed_in_view: int = 0
     in_view: bool = False
     pub: tuple | None = None  # (n_det, published segment, kind counts) cache
+    pub_track: tuple | None = None  # ((n_det, hits, in_view), LineTrack) cache
     ext_cache: tuple | None = None  # extent() cache, cleared whenever the extents change
 
     @property
@@ -500,11 +558,13 @@ class LineMap:
         HI = np.array([e[1] for e in ext], dtype=np.float64)
         G = np.array([1 if s.group == "concave" else 0 for s in self._tracks], dtype=np.int64)
         # all segments at once: world end points, depth, clipped ends, noise, weight
-        segs = [g for g in segments_cam
-                if np.all(np.isfinite(g.p0)) and np.all(np.isfinite(g.p1))]
-        n_seg = len(segs)
-        P0 = np.array([g.p0 for g in segs], dtype=np.float64).reshape(n_seg, 3)
-        P1 = np.array([g.p1 for g in segs], dtype=np.float64).reshape(n_seg, 3)
+        segs = list(segments_cam)
+        P0 = np.array([g.p0 for g in segs], dtype=np.float64).reshape(len(segs), 3)
+        P1 = np.array([g.p1 for g in segs], dtype=np.float64).reshape(len(segs), 3)
+        finite = np.isfinite(P0).all(axis=1) & np.isfinite(P1).all(axis=1)
+        if not finite.all():
+            segs = [g for g, ok in zip(segs, finite, strict=True) if ok]
+            P0, P1 = P0[finite], P1[finite]
         is_cam = np.array([g.frame == "camera" for g in segs], dtype=bool)
         Pc0 = np.where(is_cam[:, None], P0, (P0 - t) @ R)  # camera frame
         Pc1 = np.where(is_cam[:, None], P1, (P1 - t) @ R)
@@ -530,25 +590,9 @@ class LineMap:
             drop_m = seg.drop_height_m
             mid = 0.5 * (p0 + p1)
             d_obs = (p1 - p0) / lengths[i]
-            best_k = -1
-            min_dist = np.inf
-            if len(G):
-                v = mid - C
-                along = np.einsum("ij,ij->i", v, D)
-                dist = np.sqrt(np.maximum(np.einsum("ij,ij->i", v, v) - along * along, 0.0))
-                ta = np.einsum("ij,ij->i", p0 - C, D)
-                tb = np.einsum("ij,ij->i", p1 - C, D)
-                ta, tb = np.minimum(ta, tb), np.maximum(ta, tb)
-                gap = np.maximum(0.0, np.maximum(ta - HI, LO - tb))
-                gap = np.where(np.isfinite(gap), gap, 0.0)
-                same = G == group
-                if same.any():
-                    min_dist = float(np.min(np.hypot(dist, gap)[same]))
-                # several pieces of one edge in one frame all go to its track (hits count once)
-                ok = (same & (np.abs(D @ d_obs) >= self._cos_gate)
-                      & (gap <= th.associate_max_gap_m) & (dist < th.associate_max_m))
-                if ok.any():
-                    best_k = int(np.argmin(np.where(ok, dist, np.inf)))
+            best_k, min_dist = _association(mid, p0, p1, d_obs, C, D, LO, HI, G, group,
+                                            self._cos_gate, th.associate_max_gap_m,
+                                            th.associate_max_m)
             if best_k >= 0:
                 best = self._tracks[best_k]
                 self._associate(best, seg.kind, p0, p1, clip0, clip1, w, sigma, frame_index,
@@ -607,17 +651,22 @@ class LineMap:
         hi = np.array([e[1] for e in ext])
         mid = C + D * np.where(np.isfinite(lo + hi), 0.5 * (lo + hi), 0.0)[:, None]
         G = np.array([s.group == "concave" for s in tracks])
+        # [i, j]: track j's midpoint within merge_m of track i's line, same group, parallel
+        # (every pair at once from the tracks as they were before any fold this frame)
+        V = mid[None, :, :] - C[:, None, :]
+        along = np.einsum("ijk,ik->ij", V, D)
+        dist = np.sqrt(np.maximum(np.einsum("ijk,ijk->ij", V, V) - along**2, 0.0))
+        near = ((dist < th.merge_m) & (G[:, None] == G[None, :])
+                & (np.abs(D @ D.T) >= self._cos_gate))
+        near &= np.triu(np.ones((n, n), dtype=bool), 1)
+        if not near.any():
+            return tracks
         gone: set[int] = set()
-        for i in range(n):
+        for i in np.nonzero(near.any(axis=1))[0]:
             if i in gone:
                 continue
-            v = mid - C[i]
-            along = v @ D[i]
-            dist = np.sqrt(np.maximum(np.einsum("ij,ij->i", v, v) - along**2, 0.0))
-            cand = np.nonzero((dist < th.merge_m) & (G == G[i]) & (np.abs(D @ D[i])
-                                                                 >= self._cos_gate))[0]
-            for j in cand:
-                if j <= i or j in gone:
+            for j in np.nonzero(near[i])[0]:
+                if j in gone:
                     continue
                 a, b = tracks[i], tracks[j]
                 older, younger = (a, b) if a.first_seen <= b.first_seen else (b, a)
@@ -681,6 +730,7 @@ class LineMap:
         into.resid_sq += other.resid_sq
         into.missed_in_view = min(into.missed_in_view, other.missed_in_view)
         into.pub = None
+        into.pub_track = None
         into.ext_cache = None
 
     # ----------------------------------------------------------------------------------------
@@ -702,6 +752,11 @@ class LineMap:
                 trim = (max(0.0, wlo - lo), max(0.0, hi - whi))
             s.pub = (s.n_det, seg, tuple(sorted(s.kind_counts.items())), drop, trim)
         hits = len(s.hits)
-        return LineTrack(s.id, s.pub[1], s.n_det, s.last_seen, hits >= self.th.n_min, hits,
-                         s.first_seen, s.pub[2], (lo_clipped, hi_clipped), s.in_view,
-                         s.pub[3], s.drop_n, s.pub[4])
+        key = (s.n_det, hits, s.in_view)
+        if s.pub_track is not None and s.pub_track[0] == key:
+            return s.pub_track[1]  # nothing it shows has changed since the last frame
+        out = LineTrack(s.id, s.pub[1], s.n_det, s.last_seen, hits >= self.th.n_min, hits,
+                        s.first_seen, s.pub[2], (lo_clipped, hi_clipped), s.in_view,
+                        s.pub[3], s.drop_n, s.pub[4])
+        s.pub_track = (key, out)
+        return out

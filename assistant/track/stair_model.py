@@ -116,6 +116,7 @@ class _Edge:
     length: float
     z: float
     group: str
+    tilt: float = 0.0  # |sin| of the edge's angle to the horizontal
 
 
 def _as_edge(t: LineTrack) -> _Edge | None:
@@ -127,12 +128,13 @@ def _as_edge(t: LineTrack) -> _Edge | None:
         return None
     d_h = d[:2] / max(math.hypot(float(d[0]), float(d[1])), 1e-9)
     return _Edge(t, 0.5 * (p0 + p1), d_h, p0, p1, n, float(0.5 * (p0[2] + p1[2])),
-                 "concave" if t.segment.kind == "concave" else "nosing")
+                 "concave" if t.segment.kind == "concave" else "nosing", abs(float(d[2])) / n)
 
 
 def _angle_between_lines(a: np.ndarray, b: np.ndarray) -> float:
     """Angle (radians) between two undirected horizontal lines."""
-    return float(np.arccos(np.clip(abs(float(a @ b)), 0.0, 1.0)))
+    return math.acos(min(max(abs(float(a[0]) * float(b[0]) + float(a[1]) * float(b[1])), 0.0),
+                         1.0))
 
 
 def walker_frame(T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -428,15 +430,16 @@ def _slope(y: np.ndarray) -> tuple[float, float]:
     n = y.size
     if n < 2:
         return float("nan"), float("inf")
-    x = np.arange(n, dtype=np.float64)
-    A = np.stack([x, np.ones(n)], axis=1)
-    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    # the normal equations of y = a x + b in closed form (x = 0..n-1, centred)
+    x = np.arange(n, dtype=np.float64) - 0.5 * (n - 1)
+    sxx = float(x @ x)
+    yc = y - float(y.mean())
+    slope = float(x @ yc) / sxx
     if n < 3:
-        return float(coef[0]), 0.02
-    resid = y - A @ coef
+        return slope, 0.02
+    resid = yc - slope * x
     s2 = float(resid @ resid) / (n - 2)
-    se = float(np.sqrt(s2 / float(((x - x.mean()) ** 2).sum())))
-    return float(coef[0]), se
+    return slope, math.sqrt(s2 / sxx)
 
 
 def _build(flight: list[_Edge], concave: list[_Edge], T_world_cam: np.ndarray,
@@ -928,10 +931,13 @@ def _floor_beyond(sc: Staircase) -> float:
     return z - riser
 
 
-def _young_edges(tracks: Sequence[LineTrack], max_tilt: float) -> list[_Edge]:
-    """Every track of the map as an edge, confirmed or not (horizontal ones)."""
-    return [e for e in (_as_edge(t) for t in tracks) if e is not None
-            and abs(float(e.track.segment.direction[2])) <= max_tilt]
+def _young_edges(tracks: Sequence[LineTrack], max_tilt: float,
+                 known: dict[int, _Edge] | None = None) -> list[_Edge]:
+    """Every track of the map as an edge, confirmed or not (horizontal ones); ``known``: edges
+    already made of some tracks (by track id)."""
+    known = known or {}
+    return [e for e in (known.get(t.id) or _as_edge(t) for t in tracks) if e is not None
+            and e.tilt <= max_tilt]
 
 
 def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
@@ -968,13 +974,17 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
     cam = T[:3, 3]
     max_tilt = np.sin(np.radians(th.max_edge_tilt_deg))
     edges: list[_Edge] = []
+    known: dict[int, _Edge] = {}  # edges made so far, by track id (for _young_edges)
     for t in tracks:
         if not _usable(t, th):
             continue
         e = _as_edge(t)
-        if e is None or e.length < th.min_edge_length_m:
+        if e is None:
             continue
-        if abs(float(t.segment.direction[2])) > max_tilt:
+        known[t.id] = e
+        if e.length < th.min_edge_length_m:
+            continue
+        if e.tilt > max_tilt:
             continue
         if _point_segment_dist_2d(cam[:2], e.p0[:2], e.p1[:2]) > th.max_range_m:
             continue
@@ -988,7 +998,7 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
     pending: list[list[Staircase]] = []  # each chain's flights, nearest first
     chains = _chains(nos, th, cam)
     if th.bridge_gaps and len(chains) >= 2:
-        young = _young_edges(tracks, max_tilt)
+        young = _young_edges(tracks, max_tilt, known)
         chains = _bridge_gaps(chains, nos, young, th)
     # tracks in some chain: not taken again by another flight's far-end extension
     chained = frozenset(nos[k].track.id for chain in chains for k, _ in chain)
@@ -1001,7 +1011,7 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
         in_chain = frozenset(e.track.id for f in flights for e in f)
         if th.young_extend and (len(flights[0]) >= 2 or len(flights[-1]) >= 2):
             if young is None:
-                young = _young_edges(tracks, max_tilt)
+                young = _young_edges(tracks, max_tilt, known)
             free = [e for e in young if e.track.id not in chained]
             # new steps come into view at the far end: the top of a flight up (the walker
             # below its lowest nosing), the bottom of a flight down (above its highest)
@@ -1051,7 +1061,7 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
         out.extend(dataclasses.replace(sc, flight=i) for i, sc in enumerate(built))
     for e in lone:
         if young is None:
-            young = _young_edges(tracks, max_tilt)
+            young = _young_edges(tracks, max_tilt, known)
         one = _build_single(e, concave, T, th, ahead_floor, young)
         if one is not None:
             out.append(one)
@@ -1189,13 +1199,22 @@ def place_in_view(p0: np.ndarray, p1: np.ndarray, end: np.ndarray, T_world_cam: 
 
 
 def place_empty(p0: np.ndarray, p1: np.ndarray, sc: Staircase, tracks: Sequence[LineTrack],
-                far: bool) -> bool:
+                far: bool, spread_k: float = 0.0,
+                arrays: tuple[np.ndarray, ...] | None = None) -> bool:
     """No edge track -- valid or young (a single detection counts) -- marks a step at the
     place ``p0``-``p1`` (from :func:`next_step_place`): no nosing track of another flight or
     none (not in ``sc.track_ids``) within half a riser in height and half a tread along the
     walking axis of the place's midpoint, overlapping it laterally; beyond the top of a flight
     up, no concave corner there either at the top nosing's height (the foot of one more
-    riser)."""
+    riser).
+
+    ``spread_k`` widens both tolerances by that many times each track's RMS spread
+    (``segment.residual``, the detections' distance to the track line): a track that has
+    absorbed the detections of two edges (the first nosing and a false drop edge at the foot
+    of its riser, mixed-walk seed 1 flight #9) lies between them, and the detections at the
+    place are inside its spread although its line is more than half a riser away.
+    ``arrays``: :func:`_track_arrays` of ``tracks``, when already made this frame.
+    """
     u = np.asarray(sc.axis_world, dtype=np.float64)[:2]
     mid = 0.5 * (np.asarray(p0, dtype=np.float64) + np.asarray(p1, dtype=np.float64))
     dvec = (np.asarray(p1, dtype=np.float64) - np.asarray(p0, dtype=np.float64))[:2]
@@ -1204,28 +1223,33 @@ def place_empty(p0: np.ndarray, p1: np.ndarray, sc: Staircase, tracks: Sequence[
         return False
     dvec = dvec / L
     lo, hi = sorted((float(np.asarray(p0)[:2] @ dvec), float(np.asarray(p1)[:2] @ dvec)))
-    own = set(sc.track_ids)
+    ids, Q0, Q1, concave, resid = arrays if arrays is not None else _track_arrays(tracks)
+    if ids.size == 0:
+        return True
     z_tol, s_tol = 0.5 * abs(sc.riser_m), 0.5 * abs(sc.tread_m)
     foot = far and sc.direction == "up"
-    for tr in tracks:
-        if tr.id in own:
-            continue
-        seg = tr.segment
-        q0 = np.asarray(seg.p0, dtype=np.float64)
-        q1 = np.asarray(seg.p1, dtype=np.float64)
-        qm = 0.5 * (q0 + q1)
-        if seg.kind == "concave":
-            if not foot:
-                continue
-            dz = float(qm[2]) - (float(mid[2]) - sc.riser_m)
-        else:
-            dz = float(qm[2]) - float(mid[2])
-        if abs(dz) > z_tol or abs(float((qm[:2] - mid[:2]) @ u)) > s_tol:
-            continue
-        a, b = sorted((float(q0[:2] @ dvec), float(q1[:2] @ dvec)))
-        if min(hi, b) - max(lo, a) > 0.0:
-            return False
-    return True
+    QM = 0.5 * (Q0 + Q1)
+    # a concave corner marks the place only beyond the top of a flight up, one riser lower
+    dz = QM[:, 2] - (float(mid[2]) - np.where(concave, sc.riser_m, 0.0))
+    spread = spread_k * resid
+    a, b = Q0[:, :2] @ dvec, Q1[:, :2] @ dvec
+    hit = ((foot | ~concave) & ~np.isin(ids, sc.track_ids)
+           & (np.abs(dz) <= z_tol + spread)
+           & (np.abs((QM[:, :2] - mid[:2]) @ u) <= s_tol + spread)
+           & (np.minimum(hi, np.maximum(a, b)) - np.maximum(lo, np.minimum(a, b)) > 0.0))
+    return not bool(hit.any())
+
+
+def _track_arrays(tracks: Sequence[LineTrack]) -> tuple[np.ndarray, ...]:
+    """(ids (n,), p0 (n, 3), p1 (n, 3), concave (n,) bool, RMS spread (n,) m; non-finite
+    spread as 0) of the tracks, for :func:`place_empty`."""
+    n = len(tracks)
+    ids = np.array([t.id for t in tracks], dtype=np.int64)
+    Q0 = np.array([t.segment.p0 for t in tracks], dtype=np.float64).reshape(n, 3)
+    Q1 = np.array([t.segment.p1 for t in tracks], dtype=np.float64).reshape(n, 3)
+    concave = np.array([t.segment.kind == "concave" for t in tracks], dtype=bool)
+    resid = np.array([t.segment.residual for t in tracks], dtype=np.float64)
+    return ids, Q0, Q1, concave, np.where(np.isfinite(resid), resid, 0.0)
 
 
 @dataclass
@@ -1402,6 +1426,7 @@ class StairModel:
         self._on: dict[int, StairDirection] = {}  # flights the walker is / was on
         self._left: set[int] = set()  # flights the walker left at their end
         self._kinds: dict[int, _KindEvidence] = {}
+        self._newest_frame: int | None = None  # newest detection frame seen (count complete)
 
     def reset(self) -> None:
         self.staircases = []
@@ -1410,11 +1435,15 @@ class StairModel:
         self._left.clear()
         self._kinds.clear()
         self._ends.clear()
+        self._newest_frame = None
 
     def _completeness(self, sc: Staircase, tracks: Sequence[LineTrack], T: np.ndarray,
-                      floor: float) -> Staircase:
+                      floor: float, by_id: dict[int, LineTrack], frame: int | None,
+                      arrays: tuple[np.ndarray, ...]) -> Staircase:
         """``sc`` with ``count_complete`` and ``confidences["count_complete"]`` from the end
-        evidence gathered for its id (updated with this frame)."""
+        evidence gathered for its id (updated with this frame). ``by_id``: the tracks by id;
+        ``frame``: the newest detection's frame index if a detection arrived with this update
+        (None: nothing was detected, no frame counts)."""
         th = self.th
         ev = self._ends.setdefault(sc.id, _EndEvidence())
         if sc.n_steps < 2 or not sc.track_ids:
@@ -1424,10 +1453,12 @@ class StairModel:
             return dataclasses.replace(sc, count_complete=False, confidences=conf)
         up = sc.direction == "up"
         ids = sc.track_ids
+        approach = sc.flight == 0 and not sc.on_stairs and sc.steps_ahead == sc.n_steps
         for far in (True, False):
             # an end is its end track (and, far, the step count: a step found in between
             # may be a step found beyond); a new end starts afresh
-            key = (ids[-1] if up == far else ids[0], sc.n_steps if far else 0)
+            end_id = ids[-1] if up == far else ids[0]
+            key = (end_id, sc.n_steps if far else 0)
             if (ev.far_key if far else ev.near_key) != key:
                 if far:
                     ev.far_key, ev.far_frames = key, 0
@@ -1438,22 +1469,39 @@ class StairModel:
                 n = 0
             else:
                 n = ev.far_frames if far else ev.near_frames
-                if not place_empty(place[0], place[1], sc, tracks, far):
+                end_tr = by_id.get(end_id)
+                # the frame counts only when the detector found the end nosing on it: it sees
+                # edges at that depth and incidence now (no frame without detections counts)
+                seen_now = (not th.complete_end_detected
+                            or (frame is not None and end_tr is not None
+                                and end_tr.last_seen_frame == frame))
+                if not place_empty(place[0], place[1], sc, tracks, far,
+                                   th.complete_spread_k, arrays):
                     n = 0
-                elif place_in_view(place[0], place[1], place[2], T, self.camera, th,
-                                   occluded_by_end=far):
+                elif seen_now and place_in_view(place[0], place[1], place[2], T, self.camera,
+                                                th, occluded_by_end=far):
                     n += 1
             if far:
                 ev.far_frames = n
             else:
                 ev.near_frames = n
-        if sc.flight == 0 and not sc.on_stairs and sc.steps_ahead == sc.n_steps:
+        if approach:
             z_first = float(np.asarray(sc.steps[0].edge_world.midpoint)[2])
             want = floor + (sc.riser_m if up else 0.0)
             if abs(z_first - want) <= 0.5 * abs(sc.riser_m):
                 ev.floor_ok = True
+            elif th.complete_floor_check:
+                # approaching the flight from its floor, its first step is not where a first
+                # step would be (one riser above the floor going up, at it going down): a
+                # step before it is missing (or the floor is not known), whatever the place
+                # before it showed (mixed-walk seed 1 flight #9: its first nosing's track was
+                # dragged to the floor by false drop edges, and the place looked empty)
+                ev.floor_ok, ev.near_frames = False, 0
         need = th.complete_min_frames
-        near = max(ev.near_frames, need) if ev.floor_ok else ev.near_frames
+        if approach and th.complete_floor_check:
+            near = need if ev.floor_ok else 0
+        else:
+            near = max(ev.near_frames, need) if ev.floor_ok else ev.near_frames
         frames = min(ev.far_frames, near)
         complete = frames >= need
         conf = dict(sc.confidences)
@@ -1495,7 +1543,13 @@ class StairModel:
             T = np.asarray(T_world_cam, dtype=np.float64)
             floor = (float(T[2, 3]) - th.camera_height_m if floor_z is None
                      else float(floor_z))
-            found = [self._completeness(sc, tracks, T, floor) for sc in found]
+            by_id = {t.id: t for t in tracks}
+            newest = max((t.last_seen_frame for t in tracks), default=None)
+            frame = newest if newest is not None and newest != self._newest_frame else None
+            self._newest_frame = newest
+            arrays = _track_arrays(tracks) if found else ()
+            found = [self._completeness(sc, tracks, T, floor, by_id, frame, arrays)
+                     for sc in found]
         self._fitted = list(found)
         out: list[Staircase] = []
         present = {sc.id for sc in found}

@@ -839,10 +839,11 @@ def test_a_track_at_the_next_step_place_withdraws_the_complete_count() -> None:
     from assistant.track.stair_model import next_step_place, place_empty
 
     edges = make_stair(n=4, riser=0.17, tread=0.30, width=1.3, y0=2.0)
-    tracks = perfect_tracks(edges)
     model = StairModel(TH, CAM)
     T = camera_pose(0.0)
+    frame = iter(range(1, 1000))
     for _ in range(TH.complete_min_frames):
+        tracks = _seen_on(perfect_tracks(edges), next(frame))
         out = model.update(tracks, T, floor_z=0.0)
     assert out[0].n_steps == 4 and out[0].count_complete
     # a young nosing track (one detection, not valid) where a fifth step would be: not
@@ -852,14 +853,97 @@ def test_a_track_at_the_next_step_place_withdraws_the_complete_count() -> None:
     assert not place_empty(p0, p1, out[0], [track(LineSegment3D(p0, p1, "convex", "world", 1),
                                                     99, n=1)], True)
     # ... placed where no flight continues it exactly (0.12 m off): the flight stays at 4
-    young = LineTrack(99, LineSegment3D(p0, p1, "convex", "world", 1), 1, 0, False, 1, 0,
+    f = next(frame)
+    young = LineTrack(99, LineSegment3D(p0, p1, "convex", "world", 1), 1, f, False, 1, f,
                       (("convex", 1),), (False, False), True)
-    out = model.update(tracks + [young], T, floor_z=0.0)
+    out = model.update(_seen_on(perfect_tracks(edges), f) + [young], T, floor_z=0.0)
     assert out[0].n_steps == 4 and not out[0].count_complete
     # the place seen empty again: complete after complete_min_frames more frames, not before
     for k in range(TH.complete_min_frames):
-        out = model.update(tracks, T, floor_z=0.0)
+        out = model.update(_seen_on(perfect_tracks(edges), next(frame)), T, floor_z=0.0)
         assert out[0].count_complete == (k == TH.complete_min_frames - 1)
+    # frames on which nothing was detected (the same tracks, no new detection) do not count
+    model = StairModel(TH, CAM)
+    tracks = _seen_on(perfect_tracks(edges), 1)
+    for _ in range(3 * TH.complete_min_frames):
+        out = model.update(tracks, T, floor_z=0.0)
+    assert not out[0].count_complete
+
+
+def _seen_on(tracks: list[LineTrack], frame: int) -> list[LineTrack]:
+    """The tracks as the line map publishes them after a frame that detected each of them."""
+    return [dataclasses.replace(t, last_seen_frame=frame) for t in tracks]
+
+
+def test_absorbed_first_nosing_does_not_complete_the_near_end() -> None:
+    """Mixed-walk seed 1, flight #9 (6 steps up, said "5 steps" as complete): the detector
+    found every nosing, but false drop edges at the foot of the first riser shared the first
+    nosing's track (convex and drop edges share tracks) and dragged it 0.11 m down to
+    z = 0.03 (RMS spread 0.06 m). The model dropped that track; the place of one more step
+    before its new first step -- the first nosing itself -- was then 'empty' (no track within
+    half a riser) for 6 frames, and the count of 5 was claimed complete. Two tests now refuse
+    it: the track's spread covers the place, and the first step lies two risers above the
+    walker's floor."""
+    from assistant.track.stair_model import next_step_place, place_empty
+
+    riser, tread = 0.139, 0.364
+    edges = make_stair(n=6, riser=riser, tread=tread, width=1.53, y0=2.5)
+    nosings = [e for e in edges if e.kind == "convex"]
+    concave = [e for e in edges if e.kind == "concave"]
+    first = nosings[0]
+    # the corrupted track: on the first nosing's line 0.11 m down, detections spread 0.06 m,
+    # twice as long (the floor line runs beyond the flight)
+    low = np.array([0.0, -0.04, -0.11])
+    wide = (first.p1 - first.p0) * 0.5
+    absorbed = LineTrack(90, LineSegment3D(first.p0 + low - wide, first.p1 + low + wide, "drop",
+                                           "world", 60, 0.06), 60, 0, True, 15, 0,
+                         (("convex", 20), ("drop", 40)), (False, False), True)
+    kept = [track(LineSegment3D(e.p0, e.p1, e.kind, "world", 10), i)  # type: ignore[arg-type]
+            for i, e in enumerate(nosings[1:] + concave[1:])]
+    T = camera_pose(0.0)
+    tracks = kept + [absorbed]
+    sc = fit_staircases(tracks, T, TH, floor_z=0.0)[0]
+    assert sc.n_steps == 5  # the first nosing is not a step of the model
+    q0, q1, _ = next_step_place(sc, far=False)
+    # the old test: nothing within half a riser of the first nosing's place
+    assert place_empty(q0, q1, sc, tracks, False)
+    assert not place_empty(q0, q1, sc, tracks, False, TH.complete_spread_k)
+    # the whole model: never complete, with either test alone
+    for th in (TH, dataclasses.replace(TH, complete_spread_k=0.0),
+               dataclasses.replace(TH, complete_floor_check=False)):
+        model = StairModel(th, CAM)
+        for f in range(1, 4 * th.complete_min_frames):
+            ys = min(0.02 * f, 0.5)
+            out = model.update(_seen_on(tracks, f), camera_pose(ys), floor_z=0.0)
+            assert out and out[0].n_steps == 5 and not out[0].count_complete
+    # the old rule (both tests off) claims the count complete: what the walk said
+    old = dataclasses.replace(TH, complete_spread_k=0.0, complete_floor_check=False)
+    model = StairModel(old, CAM)
+    claims = [model.update(_seen_on(tracks, f), camera_pose(min(0.02 * f, 0.5)),
+                           floor_z=0.0)[0].count_complete
+              for f in range(1, 4 * old.complete_min_frames)]
+    assert claims[-1]
+
+
+def test_a_first_step_two_risers_above_the_floor_is_never_complete() -> None:
+    # a flight up whose first nosing was never tracked at all (no track anywhere near it):
+    # the place before its second nosing shows nothing, but that nosing is two risers above
+    # the walker's floor, so a step before it is missing
+    edges = make_stair(n=5, riser=0.17, tread=0.30, width=1.3, y0=2.5)
+    nosings = [e for e in edges if e.kind == "convex"]
+    concave = [e for e in edges if e.kind == "concave"]
+    kept = [track(LineSegment3D(e.p0, e.p1, e.kind, "world", 10), i)  # type: ignore[arg-type]
+            for i, e in enumerate(nosings[1:] + concave[1:])]
+    model = StairModel(TH, CAM)
+    for f in range(1, 4 * TH.complete_min_frames):
+        out = model.update(_seen_on(kept, f), camera_pose(min(0.02 * f, 0.5)), floor_z=0.0)
+        assert out and out[0].n_steps == 4 and not out[0].count_complete
+    # the whole flight: complete (its first step is one riser above the floor)
+    model = StairModel(TH, CAM)
+    full = perfect_tracks(edges)
+    for f in range(1, 4 * TH.complete_min_frames):
+        out = model.update(_seen_on(full, f), camera_pose(min(0.02 * f, 0.5)), floor_z=0.0)
+    assert out[0].n_steps == 5 and out[0].count_complete
 
 
 def test_shallow_drop_at_the_foot_of_a_flight_down_is_no_step() -> None:

@@ -48,12 +48,7 @@ from assistant.detect.extract import (
     sample_points,
     unstride,
 )
-from assistant.detect.matched_filter import (
-    flat_window_px,
-    matched_filter_costs,
-    riser_window_px,
-    window_px,
-)
+from assistant.detect.matched_filter import matched_filter_costs, window_maps
 from assistant.detect.normals import normal_components, points_and_height, sanitize_depth
 from assistant.detect.orientation import orientation_from_components, unit_gravity
 from assistant.detect.step_support import front_tread_support, trim_to_support
@@ -147,15 +142,15 @@ def detect_edges(depth_m: np.ndarray, gravity_cam: np.ndarray, camera: CameraMod
     cpu["orientation"] = (time.thread_time() - c) * 1e3
 
     t, c = time.perf_counter(), time.thread_time()
-    s_px = window_px(camera, th.h_m, depth_m=zs, disparity_px=ds,
-                     s_min=th.window_min_px, s_max=th.window_max_px)
-    # the flat side foreshortened like a tread (beyond eq. 4; at least one normal box long:
-    # I_δ cannot resolve a shorter flat run)
-    s_flat = (flat_window_px(s_px, camera, g, st, max(th.window_min_px, th.normal_window_px))
-              if th.foreshortened_window else None)
-    # the vertical side foreshortened like a riser seen from above (close to a flight)
-    s_vert = (riser_window_px(s_px, camera, g, st, max(th.window_min_px, th.normal_window_px))
-              if th.foreshortened_riser else None)
+    # eq. 4, with the flat side foreshortened like a tread (beyond eq. 4; at least one normal
+    # box long: I_δ cannot resolve a shorter flat run) and the vertical side like a riser seen
+    # from above (close to a flight): the three window maps in one pass
+    s_px, s_flat, s_vert = window_maps(camera, th.h_m, g, depth_m=zs, disparity_px=ds,
+                                       s_min=th.window_min_px, s_max=th.window_max_px,
+                                       stride=st,
+                                       side_min=max(th.window_min_px, th.normal_window_px),
+                                       flat=th.foreshortened_window,
+                                       vert=th.foreshortened_riser)
     costs = matched_filter_costs(i_delta, s_px, th.min_valid_fraction, s_flat, s_vert)
     timings["costs"] = (time.perf_counter() - t) * 1e3
     cpu["costs"] = (time.thread_time() - c) * 1e3

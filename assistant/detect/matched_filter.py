@@ -35,7 +35,8 @@ Vectorised with column-wise cumulative sums of I_δ, I_δ² and the valid count:
 sum is one difference of two gathered cumulative sums, so the cost is O(1) per pixel for any s_p
 and there is no Python loop over pixels. The sums and the per-pixel gather are one compiled pass
 (numba, :func:`_costs_kernel`), in float32 in the order of the array expressions it replaced;
-the window of eq. 4 is computed in the same way (:func:`_window_kernel`).
+the window of eq. 4 and both foreshortened side windows are one compiled pass too
+(:func:`window_maps`).
 """
 
 from __future__ import annotations
@@ -201,6 +202,124 @@ def riser_window_px(s_px: np.ndarray, camera: CameraModel, gravity_cam: np.ndarr
     return _flat_window_kernel(np.ascontiguousarray(s_px, dtype=np.int32), g, float(camera.cx),
                                float(camera.cy), float(camera.fx), float(camera.fy),
                                max(1, int(stride)), int(s_min), True)
+
+
+@numba.njit(cache=True, nogil=True)
+def _windows_kernel(x: np.ndarray, k: np.float32, inverse: bool, s_min: int, s_max: int,
+                    g: np.ndarray, cx: float, cy: float, fx: float, fy: float, stride: int,
+                    side_min: int, flat: bool, vert: bool
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The window of eq. 4 (:func:`_window_kernel`) and both foreshortened side windows
+    (:func:`_flat_window_kernel`, flat and vertical) in one row-major pass.
+
+    The foreshortening ratio of a pixel depends on its column plane (constants per column,
+    computed once) and its row; both side windows come from the same two rates ``kv``, ``kh``.
+    Same values as the three kernels one after the other. Returns (s_px, s_flat, s_vert), int32
+    (H, W); a side window that is not asked for (``flat`` / ``vert`` False) is ``s_px`` itself.
+    """
+    h, w = x.shape
+    s_out = np.zeros((h, w), dtype=np.int32)
+    f_out = np.zeros((h, w), dtype=np.int32) if flat else s_out
+    v_out = np.zeros((h, w), dtype=np.int32) if vert else s_out
+    lo = np.float32(s_min)
+    hi = np.float32(s_max)
+    th1 = np.empty(w)
+    th2 = np.empty(w)
+    tv1 = np.empty(w)
+    tv2 = np.empty(w)
+    nh = np.empty(w)
+    nv = np.empty(w)
+    for j in range(w):
+        # the plane of image column u through the camera centre: X - x' Z = 0, normal n
+        xp = (j * stride - cx) / fx
+        nn = np.sqrt(1.0 + xp * xp)
+        n0, n2 = 1.0 / nn, -xp / nn
+        # in it: the horizontal direction t_h = g x n and the vertical one t_v (g projected)
+        a0, a1, a2 = g[1] * n2, g[2] * n0 - g[0] * n2, -g[1] * n0
+        gn = g[0] * n0 + g[2] * n2
+        b0, b1, b2 = g[0] - gn * n0, g[1], g[2] - gn * n2
+        th1[j], th2[j] = a1, a2
+        tv1[j], tv2[j] = b1, b2
+        nh[j] = max(np.sqrt(a0 * a0 + a1 * a1 + a2 * a2), 1e-12)
+        nv[j] = max(np.sqrt(b0 * b0 + b1 * b1 + b2 * b2), 1e-12)
+    for v in range(h):
+        yp = (v - cy) / fy
+        for j in range(w):
+            d = x[v, j]
+            if not (np.isfinite(d) and d > 0.0):
+                continue
+            sf = k / d if inverse else d * k
+            r = np.rint(sf)
+            if r < lo:
+                r = lo
+            elif r > hi:
+                r = hi
+            s = np.int32(r)
+            s_out[v, j] = s
+            if not (flat or vert) or s <= 0:
+                continue
+            # rows per metre (times Z / fy) of each displacement: |t_y - t_z y'| / |t|
+            kv = abs(tv1[j] - tv2[j] * yp) / nv[j]
+            kh = abs(th1[j] - th2[j] * yp) / nh[j]
+            if flat:
+                ratio = 1.0 if kv < 1e-12 else min(kh / kv, 1.0)
+                q = np.rint(s * ratio)
+                if q < side_min:
+                    q = side_min
+                if q > s:
+                    q = s
+                f_out[v, j] = np.int32(q)
+            if vert:
+                ratio = 1.0 if kh < 1e-12 else min(kv / kh, 1.0)
+                q = np.rint(s * ratio)
+                if q < side_min:
+                    q = side_min
+                if q > s:
+                    q = s
+                v_out[v, j] = np.int32(q)
+    return s_out, f_out, v_out
+
+
+def window_maps(camera: CameraModel, h_m: float, gravity_cam: np.ndarray, *,
+                depth_m: np.ndarray | None = None, disparity_px: np.ndarray | None = None,
+                s_min: int = 2, s_max: int = 120, stride: int = 1, side_min: int = 2,
+                flat: bool = True, vert: bool = True
+                ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """:func:`window_px` (eq. 4), :func:`flat_window_px` and :func:`riser_window_px` in one
+    pass (:func:`_windows_kernel`), with the same values.
+
+    Parameters
+    ----------
+    camera, h_m, depth_m, disparity_px, s_min, s_max
+        As :func:`window_px` (``depth_m`` / ``disparity_px`` on the columns 0, stride, ...).
+    gravity_cam : ndarray, shape (3,)
+        Gravity (down) in the camera frame.
+    stride : int
+        Column ``j`` of the maps is image column ``j * stride``.
+    side_min : int
+        Shortest side window (px).
+    flat, vert : bool
+        Compute the flat-side / vertical-side window.
+
+    Returns
+    -------
+    s_px, s_flat, s_vert : ndarray, shape (H, W'), int32
+        ``s_flat`` / ``s_vert`` None when not asked for.
+    """
+    if disparity_px is not None and camera.baseline_m > 0:
+        x, k, inverse = (np.ascontiguousarray(disparity_px, dtype=np.float32),
+                         np.float32(h_m / camera.baseline_m), False)
+    elif depth_m is not None:
+        x, k, inverse = (np.ascontiguousarray(depth_m, dtype=np.float32),
+                         np.float32(camera.fy * h_m), True)
+    else:
+        raise ValueError("window_maps needs depth_m, or disparity_px with camera.baseline_m > 0")
+    g = np.asarray(gravity_cam, dtype=np.float64).reshape(3)
+    g = g / np.linalg.norm(g)
+    s, sf, sv = _windows_kernel(x, k, inverse, int(s_min), int(s_max), g, float(camera.cx),
+                                float(camera.cy), float(camera.fx), float(camera.fy),
+                                max(1, int(stride)), int(side_min), bool(flat), bool(vert))
+    return s, (sf if flat else None), (sv if vert else None)
 
 
 @numba.njit(cache=True, nogil=True)

@@ -11,6 +11,7 @@ from assistant.detect.matched_filter import (
     flat_window_px,
     matched_filter_costs,
     riser_window_px,
+    window_maps,
     window_px,
 )
 from tests.detect.stair_scene import CAMERA
@@ -240,3 +241,29 @@ def test_window_kernel_equals_formula() -> None:
         ok = np.isfinite(z) & (z > 0)
         ref = np.where(ok, np.clip(np.rint(np.float32(CAMERA.fy * 0.2) / z), 3, 50), 0)
     np.testing.assert_array_equal(s, ref.astype(np.int32))
+
+
+@pytest.mark.parametrize("pitch_deg,stride", [(0.0, 1), (30.0, 2), (60.0, 2), (-20.0, 3)])
+def test_window_maps_equal_the_three_windows(pitch_deg: float, stride: int) -> None:
+    """The one-pass window maps are exactly eq. 4, the flat and the riser window."""
+    rng = np.random.default_rng(int(pitch_deg) + 100)
+    h, w = 60, 80
+    d = (rng.random((h, w)) * 90).astype(np.float32)
+    d[rng.random(d.shape) < 0.2] = np.nan
+    d[0, :4] = [0.0, -1.0, np.inf, 1e-6]
+    a = np.radians(pitch_deg)
+    g = np.array([0.05, np.cos(a), np.sin(a)])
+    with np.errstate(divide="ignore"):
+        z = np.float32(CAMERA.fx * CAMERA.baseline_m) / d
+    for src in ("disparity", "depth"):
+        kw = {"disparity_px": d} if src == "disparity" else {"depth_m": z}
+        with np.errstate(divide="ignore"):
+            s0 = window_px(CAMERA, 0.2, s_min=2, s_max=120, **kw)
+            s, sf, sv = window_maps(CAMERA, 0.2, g, s_min=2, s_max=120, stride=stride,
+                                    side_min=7, **kw)
+        np.testing.assert_array_equal(s, s0)
+        np.testing.assert_array_equal(sf, flat_window_px(s0, CAMERA, g, stride, 7))
+        np.testing.assert_array_equal(sv, riser_window_px(s0, CAMERA, g, stride, 7))
+        _, nf, nv = window_maps(CAMERA, 0.2, g, s_min=2, s_max=120, stride=stride,
+                                side_min=7, flat=False, vert=False, **kw)
+        assert nf is None and nv is None

@@ -162,23 +162,88 @@ class TreadSupport:
 
     def kept_span(self, th: EdgeThresholds) -> tuple[float, float] | None:
         """(from, to) metres from the midpoint: the longest run of bins not contradicted (a
-        step seen, or not enough seen to tell); None when every bin is contradicted."""
-        e = self.contradicted_bins(th)
-        best: tuple[int, int] | None = None
-        i = 0
-        while i < len(e):
-            if e[i]:
-                i += 1
-                continue
-            j = i
-            while j + 1 < len(e) and not e[j + 1]:
-                j += 1
-            if best is None or j - i > best[1] - best[0]:
-                best = (i, j)
-            i = j + 1
-        if best is None:
+        step seen, or not enough seen to tell); None when every bin is contradicted.
+
+        The same rules as :meth:`contradicted_bins`, in one compiled call
+        (:func:`_kept_bins`)."""
+        has_bins = self.riser_bin_n_rays is not None
+        empty_i = np.zeros(0, dtype=np.int64)
+        empty_f = np.zeros(0)
+        found, i0, i1 = _kept_bins(
+            len(self.bin_edges_m) - 1, self.n_rays, self.median_excess_m, self.median_depth_m,
+            np.ascontiguousarray(self.riser_n_rays), np.ascontiguousarray(
+                self.riser_median_excess_m), np.ascontiguousarray(self.riser_median_depth_m),
+            self.riser_bin_n_rays if has_bins else empty_i,
+            self.riser_bin_median_excess_m if has_bins else empty_f,
+            self.riser_bin_median_depth_m if has_bins else empty_f, has_bins,
+            int(th.support_min_rays), float(th.support_excess_m), float(th.support_excess_rel),
+            float(th.support_off_plane_m))
+        if not found:
             return None
-        return float(self.bin_edges_m[best[0]]), float(self.bin_edges_m[best[1] + 1])
+        return float(self.bin_edges_m[i0]), float(self.bin_edges_m[i1 + 1])
+
+
+@numba.njit(cache=True, nogil=True)
+def _kept_bins(nb: int, n_rays: np.ndarray, med_e: np.ndarray, med_z: np.ndarray,
+               rn: np.ndarray, re: np.ndarray, rz: np.ndarray, bn: np.ndarray,
+               be: np.ndarray, bz: np.ndarray, has_bins: bool, min_rays: int,
+               excess_m: float, excess_rel: float, off_plane_m: float
+               ) -> tuple[bool, int, int]:
+    """:meth:`TreadSupport.contradicted_bins` and the longest run of the other bins, compiled.
+
+    ``n_rays``/``med_e``/``med_z`` (P, B): the tread planes; ``rn``/``re``/``rz`` (B, K): the
+    riser's parts; ``bn``/``be``/``bz`` (B,): its bins (``has_bins``; else part 0). A bin is
+    contradicted when every tread plane is seen and empty (median excess above
+    ``excess_m + excess_rel Z^2``, NaN depth as 0), or the riser goes on (the bin seen, its
+    median excess within that allowance either way, and no seen part beyond
+    ``off_plane_m``). Returns (found, first, last) of the first longest run of bins not
+    contradicted.
+    """
+    bad = np.zeros(nb, dtype=np.bool_)
+    p = n_rays.shape[0]
+    if n_rays.size > 0:
+        for b in range(nb):
+            all_empty = True
+            for i in range(p):
+                z = med_z[i, b]
+                if np.isnan(z):
+                    z = 0.0
+                allow = excess_m + excess_rel * z * z
+                if not (n_rays[i, b] >= min_rays and med_e[i, b] > allow):
+                    all_empty = False
+                    break
+            bad[b] = all_empty
+    if rn.size > 0:
+        k = rn.shape[1]
+        for b in range(nb):
+            if has_bins:
+                n_b, e_b, z_b = bn[b], be[b], bz[b]
+            else:
+                n_b, e_b, z_b = rn[b, 0], re[b, 0], rz[b, 0]
+            if np.isnan(z_b):
+                z_b = 0.0
+            allow = excess_m + excess_rel * z_b * z_b
+            on = n_b >= min_rays and abs(e_b) <= allow
+            off = False
+            for j in range(k):
+                if rn[b, j] >= min_rays and abs(re[b, j]) > off_plane_m:
+                    off = True
+            if on and not off:
+                bad[b] = True
+    best0 = -1
+    best1 = -1
+    i = 0
+    while i < nb:
+        if bad[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < nb and not bad[j + 1]:
+            j += 1
+        if best0 < 0 or j - i > best1 - best0:
+            best0, best1 = i, j
+        i = j + 1
+    return best0 >= 0, best0, best1
 
 
 @numba.njit(cache=True, nogil=True)
@@ -238,6 +303,13 @@ def _plane_rays(depth: np.ndarray, stride: int, fx: float, fy: float, cx: float,
     return excess[:m], zs[:m], along[:m]
 
 
+def _bin_limits(s_half: float, n: int) -> np.ndarray:
+    """``np.linspace(-s_half, s_half, n + 1)`` (the same arithmetic, without its overhead)."""
+    y = np.arange(n + 1, dtype=np.float64) * ((s_half - -s_half) / n) + -s_half
+    y[-1] = s_half
+    return y
+
+
 def edge_frame(p0: np.ndarray, p1: np.ndarray, g: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, float] | None:
     """Gravity frame of an edge: (midpoint, axes, half length).
@@ -254,7 +326,8 @@ def edge_frame(p0: np.ndarray, p1: np.ndarray, g: np.ndarray
     if nrm < 1e-9:
         return None
     d_h /= nrm
-    n_a = np.cross(up, d_h)
+    n_a = np.array([up[1] * d_h[2] - up[2] * d_h[1], up[2] * d_h[0] - up[0] * d_h[2],
+                    up[0] * d_h[1] - up[1] * d_h[0]])  # up x d_h
     centre = 0.5 * (a + b)
     if float(n_a @ centre) < 0:
         n_a = -n_a
@@ -511,7 +584,7 @@ def front_tread_support(p0: np.ndarray, p1: np.ndarray, kind: str, depth_m: np.n
                             r.astype(np.int64), r, r)
     centre, axes, s_half = fr
     n_bins = max(1, int(2.0 * s_half / th.support_bin_m))
-    edges = np.linspace(-s_half, s_half, n_bins + 1)
+    edges = _bin_limits(s_half, n_bins)
     o_lo, o_hi = -float(th.support_tread_m), -float(th.support_near_m)
     depth = np.ascontiguousarray(depth_m, dtype=np.float32)
     # the riser's own plane (offset 0) from the highest riser on, upwards (concave) or
@@ -519,7 +592,7 @@ def front_tread_support(p0: np.ndarray, p1: np.ndarray, kind: str, depth_m: np.n
     r0, r1 = th.support_riser_max_m, th.support_riser_max_m + th.support_continue_m
     h_lo, h_hi = (r0, r1) if kind == "concave" else (-r1, -r0)
     k = max(1, int(th.support_continue_parts))
-    fine = edges if k == 1 else np.linspace(-s_half, s_half, n_bins * k + 1)
+    fine = edges if k == 1 else _bin_limits(s_half, n_bins * k)
     n_rays, med_e, med_z, rn, re, rz, bn, be, bz = _support_kernel(
         depth, max(1, int(stride)), float(camera.fx), float(camera.fy), float(camera.cx),
         float(camera.cy), np.ascontiguousarray(centre, dtype=np.float64),

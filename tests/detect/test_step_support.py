@@ -9,6 +9,7 @@ import pytest
 
 from assistant.detect.edges import detect_edges
 from assistant.detect.step_support import (
+    TreadSupport,
     _bin_medians,
     _plane_rays,
     _rect_rays,
@@ -351,6 +352,32 @@ def test_outline_scan_equals_box_scan() -> None:
                     for a, b in zip(part, want, strict=True):
                         np.testing.assert_array_equal(a, b)
     assert n_checked > 1000
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_kept_span_equals_the_bin_rules(seed: int) -> None:
+    """The compiled kept span is the longest run of :meth:`contradicted_bins`' other bins."""
+    rng = np.random.default_rng(seed)
+    for _ in range(40):
+        nb, p, k = int(rng.integers(1, 9)), int(rng.integers(1, 14)), int(rng.integers(1, 4))
+
+        def arr(*shape: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            n = rng.integers(0, 60, shape).astype(np.int64)
+            e = rng.normal(0.0, 0.2, shape)
+            z = rng.uniform(0.5, 5.0, shape)
+            e[n == 0] = np.nan
+            z[n == 0] = np.nan
+            return n, e, z
+
+        sup = TreadSupport(np.linspace(-1.0, 1.0, nb + 1), np.zeros(p), *arr(p, nb),
+                           *arr(nb, k), *(arr(nb) if k > 1 else (None, None, None)))
+        bad = sup.contradicted_bins(TH)
+        runs = [(i, j) for i in range(nb) for j in range(i, nb) if not bad[i:j + 1].any()]
+        want = None
+        if runs:
+            i, j = max(runs, key=lambda r: (r[1] - r[0], -r[0]))
+            want = (sup.bin_edges_m[i], sup.bin_edges_m[j + 1])
+        assert sup.kept_span(TH) == want
 
 
 def test_vertical_segment_and_bad_kind() -> None:

@@ -9,10 +9,15 @@ so horizontal surfaces (treads, floor) have δ = 0 and vertical ones (risers, wa
 The orientation image is δ normalised to [0, 1]: ``I_δ = 2 δ / π`` (0 = flat, 1 = vertical),
 NaN where the normal is invalid. The absolute value makes the result independent of the normal's
 sign convention.
+
+:func:`orientation_from_components` (the detector's path) computes ``|n · g| / |n|`` in one
+compiled pass (numba, :func:`_cos_kernel`, float32 in the order of the array expressions it
+replaced) and takes the arccos of the whole image with numpy: the same values.
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 
@@ -50,6 +55,36 @@ def orientation_image(normals: np.ndarray, gravity_cam: np.ndarray) -> np.ndarra
     return (deviation_angle(normals, gravity_cam) * np.float32(2.0 / np.pi)).astype(np.float32)
 
 
+@numba.njit(cache=True, nogil=True)
+def _cos_kernel(nx: np.ndarray, ny: np.ndarray, nz: np.ndarray, g0: np.float32,
+                g1: np.float32, g2: np.float32) -> np.ndarray:
+    """``clip(|n · g| / |n|, 0, 1)`` per pixel of (H, W) float32 components, float32, NaN
+    where a component is NaN or ``|n|`` is 0 (the float32 operations of the array code)."""
+    h, w = nx.shape
+    out = np.empty((h, w), dtype=np.float32)
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    for v in range(h):
+        for u in range(w):
+            a, b, c = nx[v, u], ny[v, u], nz[v, u]
+            dot = a * g0
+            dot += b * g1
+            dot += c * g2
+            dot = abs(dot)
+            nn = a * a
+            nn += b * b
+            nn += c * c
+            nn = np.sqrt(nn)
+            x = dot / nn if nn != zero else (np.float32(np.nan) if dot == zero or
+                                             np.isnan(dot) else np.float32(np.inf))
+            if x < zero:
+                x = zero
+            elif x > one:
+                x = one
+            out[v, u] = x
+    return out
+
+
 def orientation_from_components(nx: np.ndarray, ny: np.ndarray, nz: np.ndarray,
                                 gravity_cam: np.ndarray) -> np.ndarray:
     """I_δ from un-normalised normal components (faster path of :func:`orientation_image`).
@@ -66,17 +101,9 @@ def orientation_from_components(nx: np.ndarray, ny: np.ndarray, nz: np.ndarray,
         I_δ = 2 arccos(|n · g| / |n|) / π in [0, 1], NaN invalid.
     """
     g = unit_gravity(gravity_cam).astype(np.float32)
-    dot = nx * g[0]
-    dot += ny * g[1]
-    dot += nz * g[2]
-    np.abs(dot, out=dot)
-    nn = nx * nx
-    nn += ny * ny
-    nn += nz * nz
-    np.sqrt(nn, out=nn)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        dot /= nn
-    np.clip(dot, 0.0, 1.0, out=dot)
+    dot = _cos_kernel(np.ascontiguousarray(nx, dtype=np.float32),
+                      np.ascontiguousarray(ny, dtype=np.float32),
+                      np.ascontiguousarray(nz, dtype=np.float32), g[0], g[1], g[2])
     np.arccos(dot, out=dot)
     dot *= np.float32(2.0 / np.pi)
     return dot

@@ -58,3 +58,30 @@ def test_stairs_treads_flat_risers_vertical() -> None:
 def test_bad_gravity_raises(bad: np.ndarray) -> None:
     with pytest.raises(ValueError, match="gravity_cam"):
         unit_gravity(bad)
+
+
+def test_compiled_cosine_equals_array_expressions() -> None:
+    """The one-pass I_δ equals the float32 array expressions it replaced, NaN and zero
+    normals included."""
+    rng = np.random.default_rng(7)
+    nx, ny, nz = (rng.normal(size=(50, 60)).astype(np.float32) for _ in range(3))
+    nx[rng.random(nx.shape) < 0.1] = np.nan
+    nx[0, :3] = ny[0, :3] = nz[0, :3] = 0.0
+    g_in = np.array([0.1, 0.9, 0.4])
+    g = unit_gravity(g_in).astype(np.float32)
+    dot = nx * g[0]
+    dot += ny * g[1]
+    dot += nz * g[2]
+    np.abs(dot, out=dot)
+    nn = nx * nx
+    nn += ny * ny
+    nn += nz * nz
+    np.sqrt(nn, out=nn)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dot /= nn
+    np.clip(dot, 0.0, 1.0, out=dot)
+    np.arccos(dot, out=dot)
+    dot *= np.float32(2.0 / np.pi)
+    got = orientation_from_components(nx, ny, nz, g_in)
+    assert got.dtype == np.float32
+    np.testing.assert_array_equal(got, dot)

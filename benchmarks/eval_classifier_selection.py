@@ -12,6 +12,9 @@ Training side of each fold: the other real files (every ``--stride``-th row) plu
 ``assistant classifier eval --also-train``. ``--extra-weight W1 W2 ...`` multiplies the total
 weight of the ``--also-train`` rows by each factor in turn (1 = equal to the real rows); the
 factor is chosen with the kind by the same inner CV, so it too never sees the held-out sequence.
+``--cv-score domains`` (session 6) scores each inner grid point by the mean of the real rows' and
+the extra rows' balanced accuracies instead of all validation rows together, as
+``assistant classifier train --cv-score domains`` does for the shipped model.
 
 Usage::
 
@@ -56,6 +59,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--extra-weight", type=float, nargs="+", default=[1.0],
                     help="factors of the --also-train rows' total weight (relative to the real "
                          "rows) to choose from by the inner CV (default: 1)")
+    ap.add_argument("--cv-score", choices=("rows", "domains"), default="rows",
+                    help="'rows' (sessions 3-5): an inner fold's score is the balanced accuracy of "
+                         "all its validation rows; 'domains': the mean of the real rows' and the "
+                         "--also-train rows' balanced accuracies, so the simulated sensor counts "
+                         "as much as the real one in the choice (see select_hyperparameters)")
     ap.add_argument("--json", type=Path, required=True)
     args = ap.parse_args(argv)
     t0 = time.time()
@@ -96,7 +104,8 @@ def main(argv: list[str] | None = None) -> int:
                 c, gam, table = select_hyperparameters(
                     F, Y, G, feature_kind=k, sample_weight=w,  # type: ignore[arg-type]
                     n_splits=args.inner, always_train=(src == 1) if real_only else None,
-                    score_groups=(src == 0) if real_only or args.inner <= 0 else None)
+                    score_groups=(src == 0) if real_only or args.inner <= 0 else None,
+                    domains=src if args.cv_score == "domains" else None)
                 s = max(r["balanced_accuracy"] for r in table)
                 scores[f"{k} x{ew:g}" if len(args.extra_weight) > 1 else k] = s
                 if best_k is None or s > best_k[0]:
@@ -128,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
                 "extra_weights": args.extra_weight, "train_stride": args.stride,
                 "inner_cv": ("LeaveOneGroupOut" if args.inner <= 0 else
                              f"GroupKFold({args.inner})") + " by file",
-                "inner_scope": args.inner_scope,
+                "inner_scope": args.inner_scope, "cv_score": args.cv_score,
                 "also_train": [str(d) for d in args.also_train], "data_dir": str(args.data),
                 "per_sequence": folds, "command": " ".join([Path(sys.argv[0]).name] +
                                                            sys.argv[1:]),

@@ -10,7 +10,10 @@ out.
 one fit on all files; the JSON records the command, the data files (with SHA-256) and the CV table.
 ``--data`` may be repeated (e.g. the real profiles and simulated ones written by ``export-sim``);
 ``--balance`` gives every source the same total weight; ``--extra-weight`` then scales the total
-weight of the directories after the first (several factors: chosen by the grouped CV).
+weight of the directories after the first (several factors: chosen by the grouped CV);
+``--cv-score domains`` scores the CV by the mean of the first directory's and the other
+directories' balanced accuracies, so the simulated sensor the pipeline runs on counts as much as
+the real profile set in the choice.
 ``eval`` without ``--model`` runs the nested leave-one-sequence-out evaluation (the held-out
 figure); with ``--model`` it applies that model unchanged to every file in ``--data``.
 """
@@ -259,6 +262,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
                    help="'all': the grouped CV that picks C, gamma (and the kind) splits every "
                         "file; 'first': it splits the files of the first --data directory only, "
                         "the other directories train in every fold and are not scored")
+    t.add_argument("--cv-score", choices=("rows", "domains"), default="rows",
+                   help="'rows': a CV fold's score is the balanced accuracy of all its validation "
+                        "rows; 'domains': the mean of the first --data directory's and the other "
+                        "directories' balanced accuracies (the real sensor and the simulated one "
+                        "count equally in the choice of C, gamma, kind and extra weight)")
     t.add_argument("--heldout", action="store_true",
                    help="also run the nested leave-one-sequence-out evaluation and store it")
     t.add_argument("--stride", type=int, default=3,
@@ -424,7 +432,8 @@ def run(args: argparse.Namespace) -> int:
                     weights = (totals.max() / totals)[src] * np.where(src > 0, ew, 1.0)
                 c, gamma, table = select_hyperparameters(
                     f, y, g, feature_kind=kind, sample_weight=weights,  # type: ignore[arg-type]
-                    always_train=None if first is None else ~first, score_groups=first)
+                    always_train=None if first is None else ~first, score_groups=first,
+                    domains=(src > 0).astype(int) if args.cv_score == "domains" else None)
                 key = kind if len(extra_ws) == 1 else f"{kind} x{ew:g}"
                 kind_scores[key] = max(r["balanced_accuracy"] for r in table)
                 if best is None or kind_scores[key] > best[0]:
@@ -444,7 +453,8 @@ def run(args: argparse.Namespace) -> int:
             "data_files": [{"file": n, "rows_used": int(len(yy)),
                             "sha256": _sha256(Path(n))} for n, _, yy in seqs],
             "labels_in_data": list(NAMES),
-            "grouped_cv": {"splits": "GroupKFold(3) by file"
+            "grouped_cv": {"score": args.cv_score,
+                           "splits": "GroupKFold(3) by file"
                            + (f" of {dirs[0]} (the other directories train in every fold)"
                               if first is not None else ""),
                            "table": table, "best_per_kind": kind_scores},

@@ -279,7 +279,8 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
                            n_splits: int = 3, feature_kind: FeatureKind = "steps",
                            sample_weight: np.ndarray | None = None,
                            score_groups: np.ndarray | None = None,
-                           always_train: np.ndarray | None = None
+                           always_train: np.ndarray | None = None,
+                           domains: np.ndarray | None = None
                            ) -> tuple[float, float, list[dict]]:
     """Choose (C, gamma) by cross-validation grouped by sequence, maximising balanced accuracy.
 
@@ -293,6 +294,11 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
     ``always_train`` (n,) bool, optional: these rows are on the training side of every fold and
     never validated (e.g. simulated walks that only help training); the folds split the other
     rows' groups only.
+    ``domains`` (n,) int, optional: the data source of each row (e.g. 0 real sensor, 1
+    simulated). Then a grid point's score is the mean over domains of that domain's balanced
+    accuracy (averaged over the folds that validate rows of it), so every sensor counts
+    equally whatever its number of rows or groups; without it, the score is the mean over folds
+    of the balanced accuracy of all validated rows together.
 
     Returns
     -------
@@ -321,6 +327,7 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
         for gf in gamma_factors:
             g = gf / d
             scores = []
+            per_domain: dict[int, list[float]] = {}
             for tr, te in folds:
                 if len(np.unique(y[tr])) < len(LABELS):
                     continue
@@ -328,10 +335,21 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
                                           feature_kind=feature_kind,
                                           sample_weight=None if sample_weight is None
                                           else sample_weight[tr])
-                cm = confusion_matrix(y[te], _predict_idx(clf, features[te]))
-                scores.append(balanced_accuracy(cm))
+                p = _predict_idx(clf, features[te])
+                scores.append(balanced_accuracy(confusion_matrix(y[te], p)))
+                if domains is not None:
+                    dte = np.asarray(domains)[te]
+                    for dm in np.unique(dte):
+                        sel = dte == dm
+                        per_domain.setdefault(int(dm), []).append(
+                            balanced_accuracy(confusion_matrix(y[te][sel], p[sel])))
+            if domains is not None and per_domain:
+                scores = [float(np.mean(v)) for v in per_domain.values()]
             s = float(np.mean(scores)) if scores else float("nan")
-            table.append({"C": c, "gamma": g, "balanced_accuracy": s})
+            row = {"C": c, "gamma": g, "balanced_accuracy": s}
+            if domains is not None:
+                row["per_domain"] = {str(k): float(np.mean(v)) for k, v in per_domain.items()}
+            table.append(row)
             if scores and s > best[0]:
                 best = (s, c, g)
     return best[1], best[2], table

@@ -112,6 +112,28 @@ def test_inner_cv_keeps_always_train_rows_out_of_validation() -> None:
                                always_train=groups >= 1)
 
 
+def test_domain_score_weighs_each_sensor_equally() -> None:
+    # Two sources: a large, easy one (domain 0) and a small one whose labels are noise for a
+    # narrow kernel. With ``domains`` the score is the mean of the two domains' balanced
+    # accuracies, each averaged over its folds, not the balanced accuracy of all rows together.
+    x, y = _blobs(n=60)
+    rng = np.random.default_rng(1)
+    small = rng.normal(0, 3, (30, x.shape[1]))
+    ys = rng.integers(0, 3, 30)
+    xx, yy = np.vstack([x, small]), np.r_[y, ys]
+    groups = np.r_[np.tile(np.repeat(np.arange(4), 15), 3), np.repeat([4, 5, 6], 10)]
+    dom = np.r_[np.zeros(len(y), int), np.ones(30, int)]
+    _, _, plain = select_hyperparameters(xx, yy, groups, Cs=(1.0,), gamma_factors=(1.0,),
+                                         n_splits=3)
+    _, _, table = select_hyperparameters(xx, yy, groups, Cs=(1.0,), gamma_factors=(1.0,),
+                                         n_splits=3, domains=dom)
+    per = table[0]["per_domain"]
+    assert set(per) == {"0", "1"}
+    assert table[0]["balanced_accuracy"] == pytest.approx((per["0"] + per["1"]) / 2)
+    assert per["0"] > 0.8 > per["1"]  # the noise domain pulls the domain score down ...
+    assert table[0]["balanced_accuracy"] < plain[0]["balanced_accuracy"]  # ... more than rows
+
+
 def test_shipped_model_loads_and_classifies_a_candidate() -> None:
     clf = StairClassifier.load(DEFAULT_MODEL_PATH)
     assert "command" in clf.meta and clf.meta["data_files"]

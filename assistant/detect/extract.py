@@ -103,13 +103,15 @@ def otsu_threshold(values: np.ndarray, n_bins: int = 256, lo: float = 0.0,
 
 
 @numba.njit(cache=True, nogil=True)
-def _mask_and_relabel(labels: np.ndarray, mask: np.ndarray, n: int, min_region_px: int) -> int:
+def _mask_and_relabel(labels: np.ndarray, mask: np.ndarray, n: int, min_region_px: int,
+                      r0: int, r1: int, c0: int, c1: int) -> int:
     """In place: 0 outside ``mask``, regions under ``min_region_px`` pixels to 0, the others
-    renumbered 1..k in label order. ``labels`` (H, W) int32 holds 0..n. Returns k."""
-    h, w = labels.shape
+    renumbered 1..k in label order. ``labels`` (H, W) int32 holds 0..n, all of its non-zero
+    labels inside the rows ``r0:r1`` and columns ``c0:c1`` (only that box is visited).
+    Returns k."""
     counts = np.zeros(n + 1, dtype=np.int64)
-    for v in range(h):
-        for u in range(w):
+    for v in range(r0, r1):
+        for u in range(c0, c1):
             if not mask[v, u]:
                 labels[v, u] = 0
             else:
@@ -120,8 +122,8 @@ def _mask_and_relabel(labels: np.ndarray, mask: np.ndarray, n: int, min_region_p
         if counts[r] >= min_region_px:
             k += 1
             remap[r] = k
-    for v in range(h):
-        for u in range(w):
+    for v in range(r0, r1):
+        for u in range(c0, c1):
             labels[v, u] = remap[labels[v, u]]
     return k
 
@@ -142,16 +144,19 @@ def label_regions(mask: np.ndarray, min_region_px: int) -> tuple[np.ndarray, int
     contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     labels = np.zeros(mask.shape, dtype=np.int32)
     n = 0
+    x0, y0, x1, y1 = mask.shape[1], mask.shape[0], 0, 0
     for c in contours:
         x, y, w, h = cv2.boundingRect(c)
         if w * h < min_region_px and max(w, h) * 2 < min_region_px:
             continue
         n += 1
         cv2.drawContours(labels, [c], -1, n, thickness=cv2.FILLED)
+        x0, y0, x1, y1 = min(x0, x), min(y0, y), max(x1, x + w), max(y1, y + h)
     if n == 0:
         return labels, 0
+    # only the filled contours' bounding box holds labels: mask and relabel inside it
     n_kept = _mask_and_relabel(labels, np.ascontiguousarray(mask, dtype=np.bool_), n,
-                               min_region_px)
+                               min_region_px, y0, y1, x0, x1)
     return labels, n_kept
 
 
@@ -221,17 +226,13 @@ def fit_line_2d(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
 
 
 @numba.njit(cache=True, nogil=True)
-def _group_by_label(labels: np.ndarray, n_regions: int, cost: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Pixels of regions 1..n grouped by label, raster order within a region (counting sort).
-
-    Returns rows, columns (int64), cost (float64, NaN as +inf) of the labelled pixels and
-    ``bounds`` (n + 1,): region r (1-based) is ``bounds[r - 1]:bounds[r]``.
-    """
-    h, w = labels.shape
+def _group_in_box(labels: np.ndarray, n_regions: int, cost: np.ndarray, r0: int, r1: int,
+                  c0: int, c1: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_group_by_label` of the rows ``r0:r1`` and columns ``c0:c1`` only (every label
+    lies inside that box); image coordinates, the same raster order."""
     counts = np.zeros(n_regions + 1, dtype=np.int64)
-    for v in range(h):
-        for u in range(w):
+    for v in range(r0, r1):
+        for u in range(c0, c1):
             counts[labels[v, u]] += 1
     bounds = np.zeros(n_regions + 1, dtype=np.int64)
     for r in range(1, n_regions + 1):
@@ -241,8 +242,8 @@ def _group_by_label(labels: np.ndarray, n_regions: int, cost: np.ndarray
     vv = np.empty(total, dtype=np.int64)
     uu = np.empty(total, dtype=np.int64)
     cst = np.empty(total, dtype=np.float64)
-    for v in range(h):
-        for u in range(w):
+    for v in range(r0, r1):
+        for u in range(c0, c1):
             r = labels[v, u]
             if r > 0:
                 k = pos[r - 1]
@@ -252,6 +253,18 @@ def _group_by_label(labels: np.ndarray, n_regions: int, cost: np.ndarray
                 cst[k] = np.inf if np.isnan(c) else c
                 pos[r - 1] = k + 1
     return vv, uu, cst, bounds
+
+
+@numba.njit(cache=True, nogil=True)
+def _group_by_label(labels: np.ndarray, n_regions: int, cost: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Pixels of regions 1..n grouped by label, raster order within a region (counting sort).
+
+    Returns rows, columns (int64), cost (float64, NaN as +inf) of the labelled pixels and
+    ``bounds`` (n + 1,): region r (1-based) is ``bounds[r - 1]:bounds[r]``.
+    """
+    h, w = labels.shape
+    return _group_in_box(labels, n_regions, cost, 0, h, 0, w)
 
 
 def _neighbour_costs(cost: np.ndarray, v: np.ndarray, u: np.ndarray,
@@ -515,8 +528,14 @@ def region_pieces(labels: np.ndarray, n_regions: int, cost: np.ndarray, rdp_epsi
     if n_regions == 0:
         return []
     cost_c = np.ascontiguousarray(cost)
-    vv, uu, cst, bounds = _group_by_label(np.ascontiguousarray(labels, dtype=np.int32),
-                                          n_regions, cost_c)
+    lab = np.ascontiguousarray(labels, dtype=np.int32)
+    # group the pixels inside the labels' bounding box only (same raster order)
+    rows = np.flatnonzero(lab.any(axis=1))
+    cols = np.flatnonzero(lab.any(axis=0))
+    if rows.size == 0:
+        return []
+    r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+    vv, uu, cst, bounds = _group_in_box(lab, n_regions, cost_c, r0, r1, c0, c1)
     pts, starts, ends, resid = _pieces_kernel(vv, uu, cst, bounds, cost_c,
                                               float(rdp_epsilon_px), int(min_piece_px),
                                               bool(subpixel), float(outlier_px))

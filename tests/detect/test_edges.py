@@ -292,6 +292,7 @@ def test_compiled_rdp_equals_recursive_reference(seed: int, n: int, eps: float) 
 def test_compiled_helpers_equal_numpy() -> None:
     from assistant.detect.extract import (
         _group_by_label,
+        _group_in_box,
         _histogram,
         _mask_and_relabel,
         _median,
@@ -317,8 +318,16 @@ def test_compiled_helpers_equal_numpy() -> None:
     remap = np.zeros(7, np.int32)
     remap[keep] = np.arange(1, keep.sum() + 1)
     got = labels.copy()
-    assert _mask_and_relabel(got, mask, 6, 120) == int(keep.sum())
+    assert _mask_and_relabel(got, mask, 6, 120, 0, 30, 0, 40) == int(keep.sum())
     np.testing.assert_array_equal(got, remap[want])
+    # ... visiting only the box that holds the labels
+    boxed = np.zeros((50, 70), np.int32)
+    boxed[10:40, 20:60] = labels
+    bmask = np.zeros(boxed.shape, bool)
+    bmask[10:40, 20:60] = mask
+    assert _mask_and_relabel(boxed, bmask, 6, 120, 10, 40, 20, 60) == int(keep.sum())
+    np.testing.assert_array_equal(boxed[10:40, 20:60], remap[want])
+    assert not boxed[:10].any() and not boxed[40:].any()
     # grouping: as nonzero + stable argsort by label
     cost = rng.random(labels.shape).astype(np.float32)
     cost[::3, ::4] = np.nan
@@ -330,6 +339,14 @@ def test_compiled_helpers_equal_numpy() -> None:
     np.testing.assert_array_equal(cst, np.nan_to_num(cost[rv, ru], nan=np.inf)[order])
     np.testing.assert_array_equal(bounds, np.searchsorted(labels[rv, ru][order],
                                                           np.arange(1, 8)))
+    # ... in the box that holds every label only: the same groups
+    big = np.zeros((50, 70), np.int32)
+    big[10:40, 20:60] = labels
+    bcost = np.zeros(big.shape, np.float32)
+    bcost[10:40, 20:60] = cost
+    for a, b in zip(_group_in_box(big, 6, bcost, 10, 40, 20, 60),
+                    (vv + 10, uu + 20, cst, bounds), strict=True):
+        np.testing.assert_array_equal(a, b)
     # running median of 5 (ends repeated) and the partition median
     x = rng.standard_normal(23)
     ref5 = np.median(np.lib.stride_tricks.sliding_window_view(np.pad(x, 2, mode="edge"), 5),

@@ -622,6 +622,50 @@ def fit_line_3d(points: np.ndarray, inlier_m: float = 0.03) -> tuple[np.ndarray,
     return c + d * t_in.min(), c + d * t_in.max(), keep
 
 
+@numba.njit(cache=True, nogil=True)
+def _floor_near_values(height_m: np.ndarray, i_delta: np.ndarray, depth_m: np.ndarray,
+                       flat_max: np.float32, max_depth_m: np.float32, bin_m: float,
+                       stride: int, min_count: int) -> np.ndarray:
+    """The heights of :func:`estimate_floor_height` within ±2 bins of its densest bin.
+
+    On every ``stride``-th row and column: the finite negative heights of the horizontal
+    pixels (I_δ below ``flat_max``) nearer than ``max_depth_m``, in raster order; their 2 cm
+    bins from the lowest one (``int((h - lo) / bin_m)``, float32 as the array code); the
+    values within ``2 bin_m`` of the first fullest bin's centre. Empty when fewer than
+    ``min_count`` values qualify.
+    """
+    h, w = height_m.shape
+    vals = np.empty(((h + stride - 1) // stride) * ((w + stride - 1) // stride),
+                    dtype=np.float32)
+    n = 0
+    for v in range(0, h, stride):
+        for u in range(0, w, stride):
+            x = height_m[v, u]
+            if i_delta[v, u] < flat_max and depth_m[v, u] < max_depth_m and np.isfinite(x) \
+                    and x < 0:
+                vals[n] = x
+                n += 1
+    if n < min_count:
+        return vals[:0]
+    vals = vals[:n]
+    lo = vals.min()
+    b32 = np.float32(bin_m)
+    idx = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        idx[i] = np.int64((vals[i] - lo) / b32)
+    counts = np.bincount(idx)
+    k = int(np.argmax(counts))
+    centre = np.float32(np.float64(lo) + (k + 0.5) * bin_m)
+    lim = np.float32(2 * bin_m)
+    m = 0
+    near = np.empty(n, dtype=np.float32)
+    for i in range(n):
+        if abs(vals[i] - centre) <= lim:
+            near[m] = vals[i]
+            m += 1
+    return near[:m]
+
+
 def estimate_floor_height(height_m: np.ndarray, i_delta: np.ndarray, depth_m: np.ndarray,
                           flat_max: float = 0.15, max_depth_m: float = 5.0,
                           bin_m: float = 0.02, stride: int = 2) -> float | None:
@@ -629,20 +673,16 @@ def estimate_floor_height(height_m: np.ndarray, i_delta: np.ndarray, depth_m: np
 
     The floor is taken as the most populated 2 cm height bin among horizontal pixels (I_δ below
     ``flat_max``) nearer than ``max_depth_m``, refined by the mean within ±2 bins. None if there
-    are too few horizontal pixels.
+    are too few horizontal pixels. One compiled pass (:func:`_floor_near_values`) and numpy's
+    mean of the values kept.
     """
-    hh = height_m[::stride, ::stride]
-    ok = ((i_delta[::stride, ::stride] < flat_max) & (depth_m[::stride, ::stride] < max_depth_m)
-          & np.isfinite(hh))
-    v = hh[ok]
-    v = v[v < 0]
-    if v.size < 50:
+    near = _floor_near_values(np.ascontiguousarray(height_m, dtype=np.float32),
+                              np.ascontiguousarray(i_delta, dtype=np.float32),
+                              np.ascontiguousarray(depth_m, dtype=np.float32),
+                              np.float32(flat_max), np.float32(max_depth_m), float(bin_m),
+                              max(1, int(stride)), 50)
+    if near.size == 0:
         return None
-    lo = float(v.min())
-    idx = ((v - lo) / bin_m).astype(np.int64)
-    k = int(np.argmax(np.bincount(idx)))
-    centre = lo + (k + 0.5) * bin_m
-    near = v[np.abs(v - centre) <= 2 * bin_m]
     return float(near.mean())
 
 

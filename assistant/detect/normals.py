@@ -348,13 +348,15 @@ def _points_height_kernel(z: np.ndarray, x: np.ndarray, y: np.ndarray, g: np.nda
         yv = y[v]
         for u in range(w):
             zz = z[v, u]
+            p[v, u, 0] = zz * x[u]
+            p[v, u, 1] = zz * yv
+            p[v, u, 2] = zz
+        for j in range(ws):
+            u = j * stride
+            zz = z[v, u]
             px = zz * x[u]
             py = zz * yv
-            p[v, u, 0] = px
-            p[v, u, 1] = py
-            p[v, u, 2] = zz
-            if u % stride == 0:
-                hs[v, u // stride] = -(px * g[0] + py * g[1] + zz * g[2])
+            hs[v, j] = -(px * g[0] + py * g[1] + zz * g[2])
     return p, hs
 
 

@@ -16,6 +16,11 @@ and prediction is plain numpy:
 
 which reproduces ``SVC.decision_function`` (tested). Hyper-parameters (C, gamma) are chosen by
 cross-validation grouped by sequence (:func:`select_hyperparameters`), never a random row split.
+When the training rows come from two sensors (the real profile set and the simulated OAK-D
+candidates the pipeline runs on), the CV can score each sensor's balanced accuracy separately
+and average them (``domains``), so the choice serves both; scoring all rows together let the
+real set's ten sequences pick a near-linear machine that called a third of the held-out
+simulated negatives stairs (session 6).
 
 File I/O (:meth:`StairClassifier.save` / :meth:`StairClassifier.load`) happens once, when the
 pipeline is built; per-frame calls (:meth:`StairClassifier.predict`,

@@ -217,6 +217,23 @@ def test_cli_train_picks_the_feature_kind_by_cv_on_the_first_directory(tmp_path:
     assert doc["n_features"] == (11 if doc["feature_kind"] == "structure" else 10)
 
 
+def test_cli_train_scores_the_cv_per_domain(tmp_path: Path) -> None:
+    real, sim = _real_and_sim_dirs(tmp_path, 6)
+    from assistant.cli import main
+
+    model = tmp_path / "m.json"
+    assert main(["classifier", "train", "--data", str(real), "--data", str(sim), "--balance",
+                 "--features", "upward", "--cv-score", "domains", "--stride", "1",
+                 "--out", str(model)]) == 0
+    cv = json.loads(model.read_text())["meta"]["grouped_cv"]
+    assert cv["score"] == "domains"
+    for row in cv["table"]:  # real (0) and simulated (1) rows are both validated and scored
+        if np.isfinite(row["balanced_accuracy"]):
+            assert set(row["per_domain"]) == {"0", "1"}
+            assert row["balanced_accuracy"] == pytest.approx(
+                (row["per_domain"]["0"] + row["per_domain"]["1"]) / 2)
+
+
 def test_cli_train_picks_the_extra_source_weight_by_cv(tmp_path: Path) -> None:
     real, sim = _real_and_sim_dirs(tmp_path, 30)
     from assistant.cli import main

@@ -365,6 +365,29 @@ class EscalatorThresholds:
                                   doc="narrowest drop run (640x480 px) that starts a region")
     drop_max_depth_m: float = _c(6.5, lo=0.1, hi=100.0,
                                  doc="the level surface before such a drop at most this far")
+    motion3d: bool = _c(True, doc="the steps' own 3D velocity along the flight's incline "
+                        "(depth of both frames, walker's motion removed) is positive evidence "
+                        "besides eq. 4 (escalator.step_displacement; issue 5)")
+    motion3d_min_mps: float = _c(0.15, lo=0.0, hi=10.0,
+                                 doc="|mean velocity along the incline| needed, m/s; tuned")
+    motion3d_min_t: float = _c(5.0, lo=0.0, hi=100.0,
+                               doc="and its t statistic over the window (fixed flights walked "
+                                   "towards reached 3.4 and 4.6 on the tuning seeds); tuned")
+    motion3d_walker_rel: float = _c(0.5, lo=0.0, hi=10.0,
+                                    doc="and at least this share of the walker's own speed (a "
+                                        "fixed flight walked towards read 0.3-0.4 m/s at 1.2 m/s)"
+                                        "; tuned")
+    motion3d_min_frames: int = _c(8, lo=2, hi=1000,
+                                  doc="frame pairs the 3D test needs (fixed flights walked "
+                                      "towards gave |t| > 4 on their first 4 pairs); tuned")
+    measure_unknown: bool = _c(True, doc="regions of unknown class (not inclined, no drop) are "
+                               "measured too (their rates are there when their class comes; "
+                               "tuning seeds 23 -> 26 of 32 escalator windows, extra seeds "
+                               "27 -> 27 of 36, no fixed flight called moving, issue 5)")
+    motion3d_any_region: bool = _c(False, doc="such regions may also be called moving by their "
+                                   "steps' 3D rise alone (direction: its sign)")
+    motion3d_min_rise_mps: float = _c(0.1, lo=0.0, hi=10.0,
+                                      doc="|mean rise| that calls such a region moving, m/s")
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,9 @@ Targets (issue 5): >= 90 % of escalator windows called moving with the right dir
 The summary counts, per window kind (walking / standing) and direction, the windows recognised
 within 1.5 s, the wrong-direction windows and the fixed-stair false calls, overall and per seed
 set: seeds up to ``--tuned-max`` (escalator-up 0-9, escalator-down 0-5, fixed 0-7: the seeds
-the thresholds were set on) are "tuning", the others "held_out".
+the thresholds were set on) are "tuning", the others "held_out". Session 6 also tuned on
+extra seeds rendered for it (escalator-up 40-45, escalator-down 36-47, fixed 38-45; pass
+``--tuned-max 99 99 99`` for them).
 
 Usage::
 

@@ -26,12 +26,16 @@ removed first, point by point with depth ("depth-aware"):
    (:func:`midline_flow_residual`) removes the same predicted motion pixel by pixel.
 3. Over frames, :func:`motion_test` is a sequential test of the rates (mean after a 3-MAD
    cut, t statistic, sign agreement).
-4. Ours, not the paper's: with the depth of both frames, the step features' rise in the gravity
-   frame (:func:`step_rise`: each feature's previous 3D point moved by the walker's rigid
-   motion, against its 3D point where it was tracked) says the travel direction without the
-   flight's class: steps on the incline of an up escalator rise, on a down one they sink. The
-   tracker withdraws a verdict whose flight class contradicts a significant rise
-   (:func:`rise_test`).
+4. Ours, not the paper's: with the depth of both frames, the step features' own 3D motion
+   (:func:`step_displacement`: each feature's previous 3D point moved by the walker's rigid
+   motion, against its 3D point where it was tracked; the tracker subtracts the static
+   corners' same displacement, which is the walker's translation error). Its rise in the
+   gravity frame (:func:`step_rise`) says the travel direction without the flight's class:
+   steps on the incline of an up escalator rise, on a down one they sink; the tracker
+   withdraws a verdict whose flight class contradicts a significant rise (:func:`rise_test`).
+   Its velocity along the flight's incline (:func:`incline_velocity`) is positive evidence
+   beside eq. 4: eq. 4 is the image-vertical rate, which vanishes when the steps move along
+   the line of sight (a down escalator seen from its top), the 3D velocity does not.
 5. Ours: regions can also be proposed by their motion instead of by image lines
    (:func:`moving_regions`): the static corners tracked for the walker's motion that do not
    follow it (residual from :func:`static_prediction`, off depth edges, :func:`depth_smooth`)
@@ -510,7 +514,9 @@ class FrameMotion:
     features used, ``ego`` how the walker's motion was removed ("affine", "gyro" or "none"),
     ``flow_px`` the Farnebäck second opinion (median residual vertical flow on the midpoint line,
     NaN when not computed), ``rise_m`` the median rise of the step features between the frames
-    in the gravity frame (metres, + = up; :func:`step_rise`, NaN without both depths).
+    in the gravity frame (metres, + = up; :func:`step_rise`, NaN without both depths),
+    ``away_m`` their median horizontal displacement away from the walker
+    (:func:`step_displacement`).
     """
 
     displacement_px: float
@@ -518,6 +524,7 @@ class FrameMotion:
     ego: str
     flow_px: float = float("nan")
     rise_m: float = float("nan")
+    away_m: float = float("nan")
 
 
 def background_corners(gray: np.ndarray, region: Box, th: EscalatorThresholds) -> np.ndarray:
@@ -852,32 +859,99 @@ def moving_regions(p_prev: np.ndarray, p_cur: np.ndarray, pred: np.ndarray,
     return out
 
 
-def step_rise(p_prev: np.ndarray, p_cur: np.ndarray, motion: WalkerMotion, K: np.ndarray,
-              depth_prev: np.ndarray, depth_cur: np.ndarray, gravity_cam: np.ndarray
-              ) -> tuple[float, int]:
-    """How far tracked step features rose between two frames, in the gravity frame: each
-    feature's 3D point of the previous frame (``depth_prev``), moved by the walker's rigid
-    ``motion`` into the current camera, is compared with its 3D point where it was tracked
-    (``depth_cur``); the median of the differences along up (``-gravity_cam``), metres.
+@dataclass(frozen=True)
+class StepDisplacement:
+    """How tracked step features moved in 3D between two frames, the walker's motion removed
+    (:func:`step_displacement`): medians over the features, metres, in the gravity frame.
 
-    Escalator steps on the incline rise on an up escalator and sink on a down one, whichever
-    end the walker sees them from; fixed steps and the level steps at the ends do not move
-    vertically. Stereo noise makes one frame pair weak evidence; the tracker sums it over its
-    window. Returns (median rise, features used); NaN with fewer than 3.
+    ``rise_m`` is along up (``-gravity``), ``away_m`` along the horizontal viewing direction
+    (the optical axis with its gravity part removed: + = away from the walker), ``n`` the
+    features used. NaN with fewer than 3 features.
     """
+
+    rise_m: float
+    away_m: float
+    n: int
+
+
+def horizontal_forward(gravity_cam: np.ndarray) -> np.ndarray | None:
+    """Unit horizontal viewing direction in the camera frame: the optical axis (0, 0, 1) with
+    its part along gravity removed; None when gravity is invalid or the camera looks straight
+    down."""
     g = np.asarray(gravity_cam, dtype=np.float64).reshape(3)
     ng = float(np.linalg.norm(g))
-    if not motion.rigid or len(p_prev) == 0 or not ng > 0:
-        return float("nan"), 0
+    if not math.isfinite(ng) or ng <= 0:
+        return None
+    g = g / ng
+    fh = np.array([0.0, 0.0, 1.0]) - g[2] * g
+    nf = float(np.linalg.norm(fh))
+    return fh / nf if nf > 1e-6 else None
+
+
+def step_displacement(p_prev: np.ndarray, p_cur: np.ndarray, motion: WalkerMotion,
+                      K: np.ndarray, depth_prev: np.ndarray, depth_cur: np.ndarray,
+                      gravity_cam: np.ndarray) -> StepDisplacement:
+    """The step features' own 3D displacement between two frames (ours, the depth-aware
+    extension of Munoz et al. 2016, Sec. 3.2, eq. 4).
+
+    Each feature's 3D point of the previous frame (``p_prev`` back-projected with
+    ``depth_prev``) is moved by the walker's rigid ``motion`` into the current camera, where a
+    *static* point would be; the difference to its 3D point where it was tracked (``p_cur``
+    with ``depth_cur``) is the feature's own motion. Its medians along up (``-gravity_cam``)
+    and along the horizontal viewing direction (:func:`horizontal_forward`) are returned.
+
+    Eq. 4 measures the steps' image-vertical motion, which vanishes when they move along the
+    line of sight (a down escalator seen from its top); their 3D motion does not: on the
+    incline it is along the flight's slope (:func:`incline_velocity`), on the level steps at
+    the ends horizontal along the axis. Fixed steps do not move (stereo noise only).
+    """
+    nan = StepDisplacement(float("nan"), float("nan"), 0)
+    g = np.asarray(gravity_cam, dtype=np.float64).reshape(3)
+    ng = float(np.linalg.norm(g))
+    fh = horizontal_forward(g)
+    if not motion.rigid or len(p_prev) == 0 or not ng > 0 or fh is None:
+        return nan
     X0 = backproject(p_prev, depth_prev, K)
     X1 = backproject(p_cur, depth_cur, K)
     ok = np.isfinite(X0).all(axis=1) & np.isfinite(X1).all(axis=1)
     if ok.sum() < 3:
-        return float("nan"), int(ok.sum())
+        return StepDisplacement(float("nan"), float("nan"), int(ok.sum()))
     R, _ = cv2.Rodrigues(np.asarray(motion.rvec, dtype=np.float64))
     X0c = X0[ok] @ R.T + np.asarray(motion.tvec, dtype=np.float64).reshape(1, 3)
-    rise = -(X1[ok] - X0c) @ (g / ng)
-    return float(np.median(rise)), int(ok.sum())
+    D = X1[ok] - X0c
+    return StepDisplacement(float(np.median(-D @ (g / ng))), float(np.median(D @ fh)),
+                            int(ok.sum()))
+
+
+def incline_velocity(away_mps: np.ndarray, rise_mps: np.ndarray, slope: float) -> np.ndarray:
+    """Velocity (m/s) along a flight's incline, + = away from the walker along the flight:
+    the away and rise rates of :func:`step_displacement` projected on the unit vector
+    ``(1, slope) / sqrt(1 + slope^2)`` (horizontal away, up) of a flight of that ``slope``
+    (height over horizontal distance, + = rising away from the walker; 0 for the level steps
+    at an escalator's ends).
+
+    Positive: the steps move away from the walker along the flight, the sign convention of a
+    negative eq. 4 rate (:func:`travel_direction`), but measured in 3D, so it does not vanish
+    when the steps move along the line of sight.
+    """
+    b = float(slope) if math.isfinite(slope) else 0.0
+    return (np.asarray(away_mps, np.float64) + b * np.asarray(rise_mps, np.float64)) / \
+        math.sqrt(1.0 + b * b)
+
+
+def step_rise(p_prev: np.ndarray, p_cur: np.ndarray, motion: WalkerMotion, K: np.ndarray,
+              depth_prev: np.ndarray, depth_cur: np.ndarray, gravity_cam: np.ndarray
+              ) -> tuple[float, int]:
+    """How far tracked step features rose between two frames, in the gravity frame: the
+    ``rise_m`` of :func:`step_displacement` (median, metres, + = up) and the features used.
+
+    Escalator steps on the incline rise on an up escalator and sink on a down one, whichever
+    end the walker sees them from; fixed steps and the level steps at the ends do not move
+    vertically. Stereo noise makes one frame pair weak evidence; the tracker sums it over its
+    window. NaN with fewer than 3 features.
+    """
+    d = step_displacement(p_prev, p_cur, motion, K, depth_prev, depth_cur, gravity_cam)
+    return d.rise_m, d.n
 
 
 def step_motion(prev: np.ndarray, cur: np.ndarray, region: Box, motion: WalkerMotion,
@@ -891,7 +965,8 @@ def step_motion(prev: np.ndarray, cur: np.ndarray, region: Box, motion: WalkerMo
     otherwise), tracked from there with one-level KLT inside a crop around the region
     (forward-backward checked), and the mean gravity-vertical residual (tracked - predicted)
     is eq. 4: zero for fixed steps, the steps' own image motion on a running escalator. With
-    ``depth_cur`` and ``gravity_cam`` as well, ``rise_m`` is their rise (:func:`step_rise`).
+    ``depth_cur`` and ``gravity_cam`` as well, ``rise_m`` and ``away_m`` are their own 3D
+    displacement (:func:`step_displacement`).
     """
     h, w = prev.shape[:2]
     s = pixel_scale(w, h)
@@ -918,11 +993,12 @@ def step_motion(prev: np.ndarray, cur: np.ndarray, region: Box, motion: WalkerMo
     disp, n = mean_vertical_displacement(guess[ok], p1[ok], None, roll_rad)
     if n < th.min_step_points:
         disp = float("nan")
-    rise = float("nan")
+    rise = away = float("nan")
     if (depth_cur is not None and gravity_cam is not None and depth_prev is not None
             and K is not None and motion.rigid and math.isfinite(disp)):
-        rise = step_rise(pts[ok], p1[ok], motion, K, depth_prev, depth_cur, gravity_cam)[0]
-    return FrameMotion(disp, n, motion.kind, rise_m=rise)
+        d3 = step_displacement(pts[ok], p1[ok], motion, K, depth_prev, depth_cur, gravity_cam)
+        rise, away = d3.rise_m, d3.away_m
+    return FrameMotion(disp, n, motion.kind, rise_m=rise, away_m=away)
 
 
 def midline_flow(prev: np.ndarray, cur: np.ndarray, region: Box, roll_rad: float = 0.0,

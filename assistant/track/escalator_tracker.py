@@ -24,7 +24,11 @@ rigid (an image-plane fallback that ignores the parallax of walking) are not evi
 With depth on both frames each frame pair also gives the step features' rise in the gravity
 frame (``step_rise``); a moving verdict whose direction (flight class + sign of the rate)
 contradicts a significant rise over the window is withdrawn (``rise_check``: steps that rise
-belong to an up escalator whichever end they are seen from). With ``motion_proposals`` the
+belong to an up escalator whichever end they are seen from). With ``motion3d`` the steps'
+3D velocity along the flight's incline (relative to the static corners' own 3D displacement,
+the walker's translation error) is a second, positive test beside eq. 4 over the same window
+(``motion3d_min_mps``, ``motion3d_min_t``, ``motion3d_min_frames``): it does not vanish when
+the steps move along the line of sight, where eq. 4 does. With ``motion_proposals`` the
 walker's motion is also measured on frames without a flight to test (every
 ``proposal_every``-th), and clusters of static corners moving against it start regions
 (``moving_regions``) that are then tested like the candidates' regions. With
@@ -51,11 +55,13 @@ import numpy as np
 from assistant.detect.edge_candidates import drop_regions, edge_regions
 from assistant.detect.escalator import (
     Box,
+    StepDisplacement,
     apply_motion,
     drop_beyond,
     flight_corridor,
     flight_slope,
     gyro_homography,
+    incline_velocity,
     klt,
     midline_flow_residual,
     motion_test,
@@ -65,6 +71,7 @@ from assistant.detect.escalator import (
     slope_class,
     static_corners,
     static_prediction,
+    step_displacement,
     step_motion,
     steps_region,
     travel_direction,
@@ -132,7 +139,9 @@ class RegionTrack:
     track_id: int
     region: Box
     last_seen_ns: int
-    # (timestamp_ns, rate_px_s, flow_px_s, rise_mps)
+    # (timestamp_ns, rate_px_s, flow_px_s, rise_mps, away_mps, rise_mps, walker_mps): away and
+    # the second rise are the steps' 3D motion relative to the static background's
+    # (escalator.step_displacement), walker_mps the walker's own speed (|translation| / dt)
     rates: deque = field(default_factory=deque)
     labels: Counter = field(default_factory=Counter)
     # (timestamp_ns, incline slope of the surface, its class "up" / "down" / None)
@@ -201,6 +210,8 @@ class EscalatorTracker:
         self.bg_pts: np.ndarray | None = None
         self.last_ego = "none"
         self.last_t: np.ndarray | None = None  # last rigid translation of the walker, m/frame
+        # the static corners' own 3D displacement in the last frame pair (translation error)
+        self.bg_displacement: StepDisplacement | None = None
         # regions proposed this frame by corners moving against the walker's motion
         self.proposals: list[Box] = []
         self._frame = 0  # frame pairs seen (proposals without a flight every proposal_every)
@@ -268,10 +279,13 @@ class EscalatorTracker:
         have_depth = (depth_m is not None and gravity_cam is not None and K is not None
                       and depth_m.shape == gray.shape)
         if self.prev_gray is not None and self.prev_gray.shape == gray.shape and dt > 0:
-            # Only flights are tested (and can be escalators): regions whose surface is inclined
-            # like a flight (depth + gravity), or else that the classifier calls up / down; at
-            # most th.max_regions of them per frame, the steadiest flights first.
-            flights = [t for t in self.tracks if self._flight_of(t) is not None]
+            # Only flights can be escalators: regions whose surface is inclined like a flight
+            # (depth + gravity), or else that the classifier calls up / down. With depth and
+            # th.measure_unknown, regions of unknown class are measured too (after the flights),
+            # so that their rates are there when their class comes. At most th.max_regions per
+            # frame, the steadiest flights first.
+            flights = [t for t in self.tracks if self._flight_of(t) is not None
+                       or ((th.measure_unknown or th.motion3d_any_region) and have_depth)]
             flights.sort(key=lambda t: -self._support(t))
             flights = flights[:th.max_regions]
             # With depth, the walker's motion is also measured on frames without a flight to
@@ -281,7 +295,9 @@ class EscalatorTracker:
                        and len(flights) < th.max_regions
                        and (bool(flights) or self._frame % th.proposal_every == 0))
             if flights or propose:
-                motion = self._walker_motion(gray, flights, K, gyro, dt, roll_rad, propose)
+                motion = self._walker_motion(gray, flights, K, gyro, dt, roll_rad, propose,
+                                             depth_m if have_depth else None, gravity_cam)
+                bg3 = self.bg_displacement
                 for tr in flights:
                     fm = step_motion(self.prev_gray, gray, tr.region, motion, th,
                                      roll_rad=roll_rad, K=K, depth_prev=self.prev_depth,
@@ -296,8 +312,16 @@ class EscalatorTracker:
                     rigid_needed = self.prev_depth is not None and K is not None
                     if math.isfinite(fm.displacement_px) and (motion.rigid
                                                               or not rigid_needed):
+                        # the steps' 3D motion relative to the static background's (a
+                        # translation error of the walker's motion moves every static point
+                        # by the same 3D vector)
+                        away3, rise3 = fm.away_m, fm.rise_m
+                        if bg3 is not None and math.isfinite(bg3.away_m):
+                            away3, rise3 = away3 - bg3.away_m, rise3 - bg3.rise_m
+                        walker = (float(np.linalg.norm(motion.tvec)) / dt if motion.rigid
+                                  else float("nan"))
                         tr.rates.append((ts, fm.displacement_px / dt / s, flow / dt / s,
-                                         fm.rise_m / dt))
+                                         fm.rise_m / dt, away3 / dt, rise3 / dt, walker))
                     if th.propagate_regions:
                         tr.region = propagate_region(tr.region, motion, w, h, K,
                                                      self.prev_depth)
@@ -394,12 +418,19 @@ class EscalatorTracker:
 
     def _walker_motion(self, gray: np.ndarray, flights: list[RegionTrack],
                        K: np.ndarray | None, gyro: np.ndarray | None, dt: float,
-                       roll_rad: float = 0.0, propose: bool = False):
+                       roll_rad: float = 0.0, propose: bool = False,
+                       depth_m: np.ndarray | None = None,
+                       gravity_cam: np.ndarray | None = None):
         """Track the static corners (outside the flights' corridors) from the previous frame
         into ``gray`` and fit the walker's motion to them; keeps the tracked corners for the
         next frame and re-detects them when fewer than half are left. With ``propose``, the
         corners that move against that motion propose regions (``self.proposals``,
-        :func:`~assistant.detect.escalator.moving_regions`)."""
+        :func:`~assistant.detect.escalator.moving_regions`). With this frame's ``depth_m`` and
+        ``gravity_cam``, ``self.bg_displacement`` is the static corners' own 3D displacement
+        (:func:`~assistant.detect.escalator.step_displacement` of the corners that follow the
+        motion): zero but for the error of the fitted translation, which moves every static
+        point alike, the steps' too."""
+        self.bg_displacement = None
         th = self.th
         prev = self.prev_gray
         assert prev is not None
@@ -434,6 +465,10 @@ class EscalatorTracker:
             pred = static_prediction(bg[ok], motion, K, self.prev_depth)
             err = np.linalg.norm(pred - b1[ok], axis=1)
             keep[np.flatnonzero(ok)[err > 3.0 * th.ego_reproj_px * s]] = False
+            if (motion.rigid and depth_m is not None and gravity_cam is not None
+                    and self.prev_depth is not None and K is not None):
+                self.bg_displacement = step_displacement(
+                    bg[keep], b1[keep], motion, K, self.prev_depth, depth_m, gravity_cam)
             if propose and motion.rigid:
                 self.proposals = moving_regions(
                     bg[ok], b1[ok], pred, th, w, h, roll_rad=roll_rad, depth_prev=self.prev_depth,
@@ -496,6 +531,48 @@ class EscalatorTracker:
         n_drop = sum(bool(d) for _, d in t.drops)
         return 1000 * (n_incl + n_drop) + t.labels["up"] + t.labels["down"]
 
+    def _motion3d(self, t: RegionTrack, flight: str | None) -> tuple[str | None, float]:
+        """The 3D test (ours; the depth-aware extension of eq. 4): ("up" / "down", an eq. 4-like
+        rate whose sign says away / towards) when the steps' mean velocity along the flight's
+        incline (:func:`~assistant.detect.escalator.incline_velocity` of their away and rise
+        rates relative to the static background's; the region's median slope, level for a
+        flight known from a drop) is at least ``motion3d_min_mps`` (and ``motion3d_walker_rel``
+        times the walker's median speed over the window) with a t statistic of
+        ``motion3d_min_t`` and the sign agreement ``sign_consistency`` over at least
+        ``motion3d_min_frames`` frame pairs; for a region of unknown class (with
+        ``motion3d_any_region``) the same on its rise alone (``motion3d_min_rise_mps``: rising
+        steps are an up escalator, sinking ones a down one). Else (None, NaN)."""
+        th = self.th
+        if not th.motion3d or len(t.rates) < max(th.min_window_frames, th.motion3d_min_frames):
+            return None, float("nan")
+        s_px = th.motion_threshold_px_s  # the returned rate is scaled to pass the eq. 4 test
+        # the residual's error grows with the walker's own motion (depth errors times their
+        # translation): the threshold grows with their median speed over the window
+        walker = [x[6] for x in t.rates if math.isfinite(x[6])]
+        rel = th.motion3d_walker_rel * (float(statistics.median(walker)) if walker else 0.0)
+        if flight is None:
+            if not th.motion3d_any_region:
+                return None, float("nan")
+            rt = rise_test(np.array([x[5] for x in t.rates]))
+            if (rt.n >= th.motion3d_min_frames and abs(rt.t) >= th.motion3d_min_t
+                    and abs(rt.rate_px_s) >= max(th.motion3d_min_rise_mps, rel)
+                    and rt.agree >= th.sign_consistency):
+                # steps rising are an up escalator, sinking a down one; with the class taken
+                # from the rise, "away" (a negative rate) gives that direction
+                return ("up" if rt.rate_px_s > 0 else "down"), -2.0 * s_px
+            return None, float("nan")
+        b = t.slope()
+        if not math.isfinite(b) or slope_class(b, th) is None:
+            b = 0.0  # level steps (a drop beyond), or an unmeasured incline
+        v = incline_velocity(np.array([x[4] for x in t.rates]),
+                             np.array([x[5] for x in t.rates]), b)
+        mt = motion_test(v)
+        if (mt.n >= th.motion3d_min_frames and abs(mt.rate_px_s) >= max(th.motion3d_min_mps, rel)
+                and abs(mt.t) >= th.motion3d_min_t and mt.agree >= th.sign_consistency):
+            rate = -math.copysign(2.0 * s_px, mt.rate_px_s)  # away (v > 0) = negative rate
+            return travel_direction(rate, flight)[1], rate
+        return None, float("nan")
+
     def _state(self, t: RegionTrack, cand: StairCandidate | None) -> EscalatorState:
         th = self.th
         label = None
@@ -530,18 +607,28 @@ class EscalatorTracker:
                       and abs(mean) > th.motion_threshold_px_s and abs(mt.t) >= th.min_t
                       and frac >= th.sign_consistency and flow_ok)
         rise = rise_test(np.array([x[3] for x in t.rates]))
+        # Ours (depth-aware extension of eq. 4): the steps' own 3D velocity along the flight's
+        # incline is positive evidence too; it does not vanish when they move along the line
+        # of sight, where eq. 4 does (a down escalator seen from its top). A region whose
+        # class is unknown (not inclined, no drop) may be called moving by its steps' rise
+        # alone (th.motion3d_any_region).
+        m3, rate3 = self._motion3d(t, flight)
+        drate = mean  # the rate whose sign gives away / towards (eq. 4, or the 3D test's)
+        if m3 is not None and not moving:
+            moving, drate, frac = True, rate3, max(frac, th.sign_consistency)
+            flight = flight if flight is not None else m3
         if moving and th.rise_check and rise.n >= th.min_window_frames \
                 and abs(rise.t) >= th.rise_min_t and abs(rise.rate_px_s) >= th.rise_min_mps:
             # the steps rise (or sink) in the gravity frame: an up (down) escalator whichever
             # end it is seen from; a flight class that says otherwise is not trusted
-            d = travel_direction(mean, flight)[1]
+            d = travel_direction(drate, flight)[1]
             if d is not None and d != ("up" if rise.rate_px_s > 0 else "down"):
                 moving = False
         if moving and not t.moving and t.from_edges and th.edge_rise_confirm and not (
                 rise.n >= th.min_window_frames and abs(rise.t) >= th.rise_min_t
                 and abs(rise.rate_px_s) >= th.rise_min_mps
-                and travel_direction(mean, flight)[1] == ("up" if rise.rate_px_s > 0
-                                                          else "down")):
+                and travel_direction(drate, flight)[1] == ("up" if rise.rate_px_s > 0
+                                                           else "down")):
             # a region the edges started (its flight class is from the edge region's surface,
             # even once a candidate joins it) must also show the steps rising or sinking the
             # way its direction says
@@ -551,11 +638,11 @@ class EscalatorTracker:
         elif not moving:
             t.flight_moving = None
         t.moving = bool(moving)
-        strength = 1.0 - math.exp(-abs(mean) / max(th.motion_threshold_px_s, 1e-9))
+        strength = 1.0 - math.exp(-abs(drate) / max(th.motion_threshold_px_s, 1e-9))
         coverage = min(1.0, n / max(th.min_window_frames, 1))
         conf = float(strength * frac * coverage) if moving else float(
             (1.0 - strength) * coverage)
-        motion, direction = travel_direction(mean, flight) if moving else (None, None)
+        motion, direction = travel_direction(drate, flight) if moving else (None, None)
         if cand is not None:
             cand = dataclasses.replace(cand, moving=bool(moving), motion=direction)
         return EscalatorState(t.track_id, t.region, bool(moving), direction, motion, conf, mean,

@@ -513,7 +513,8 @@ def test_tracker_withdraws_a_direction_the_steps_rise_contradicts() -> None:
         rng = np.random.default_rng(0)
         # steps rising in the image (moving away) on a region inclined like a down flight
         t.rates = deque((k, -12.0 + rng.normal(0, 1.0), float("nan"),
-                         rise_mps + rng.normal(0, 0.05)) for k in range(10))
+                         rise_mps + rng.normal(0, 0.05), float("nan"), float("nan"), 0.0)
+                        for k in range(10))
         t.slopes = deque((k, -0.6, "down") for k in range(10))
         return tr._state(t, None)
 
@@ -540,3 +541,107 @@ def test_tracker_motion_proposals_start_a_region_on_moving_steps() -> None:
         seen += tr.proposals
     assert seen, "no region proposed on the moving band"
     assert all(r[0] < 360 and r[2] > 280 and r[1] < 230 and r[3] > 150 for r in seen)
+
+
+def test_step_displacement_measures_the_steps_own_3d_motion() -> None:
+    """Steps of a down escalator seen from its top move away and down along a 30 deg incline,
+    almost along the line of sight; the walker steps 3 cm forward meanwhile. The static
+    prediction removes the walker's step; what is left is the steps' own motion."""
+    from assistant.detect.escalator import WalkerMotion, incline_velocity, step_displacement
+
+    grav = np.array([0.0, 9.81, 0.0])  # camera level: up is -y, horizontal forward is +z
+    rng = np.random.default_rng(3)
+    X = np.column_stack([rng.uniform(-0.5, 0.5, 12), rng.uniform(0.8, 1.4, 12),
+                         rng.uniform(3.0, 5.0, 12)])
+    a = math.radians(30.0)
+    own = 0.04 * np.array([0.0, math.sin(a), math.cos(a)])  # 4 cm away and down the incline
+    walker = np.array([0.0, 0.0, 0.03])  # the walker 3 cm forward: points come 3 cm nearer
+    X1 = X + own - walker
+
+    def project(P: np.ndarray) -> np.ndarray:
+        return np.column_stack([CAM.fx * P[:, 0] / P[:, 2] + CAM.cx,
+                                CAM.fy * P[:, 1] / P[:, 2] + CAM.cy])
+
+    def depth_of(P: np.ndarray) -> np.ndarray:
+        d = np.full((H, W), np.nan, np.float32)
+        uv = np.rint(project(P)).astype(int)
+        for (u, v), z in zip(uv, P[:, 2], strict=True):
+            d[v - 1:v + 2, u - 1:u + 2] = z
+        return d
+
+    p0 = np.rint(project(X)).astype(float)  # on the depth pixels' centres
+    X = np.column_stack([(p0[:, 0] - CAM.cx) / CAM.fx * X[:, 2],
+                         (p0[:, 1] - CAM.cy) / CAM.fy * X[:, 2], X[:, 2]])
+    X1 = X + own - walker
+    p1 = project(X1)
+    d0, d1 = depth_of(X), depth_of(X1)
+    motion = WalkerMotion("pnp", rvec=np.zeros((3, 1)), tvec=-walker.reshape(3, 1))
+    d = step_displacement(p0, p1, motion, CAM.K, d0, d1, grav)
+    assert d.n == 12
+    assert d.away_m == pytest.approx(0.04 * math.cos(a), abs=0.006)
+    assert d.rise_m == pytest.approx(-0.04 * math.sin(a), abs=0.006)
+    # along the down flight's incline (slope -tan 30): the full 4 cm, away (+)
+    v = incline_velocity(np.array([d.away_m]), np.array([d.rise_m]), -math.tan(a))
+    assert v[0] == pytest.approx(0.04, abs=0.006)
+    # fixed steps: the walker's own step is all the image motion, nothing is left
+    fixed = step_displacement(p0, project(X - walker), motion, CAM.K, d0, depth_of(X - walker),
+                              grav)
+    assert abs(fixed.away_m) < 0.006 and abs(fixed.rise_m) < 0.006
+    # without a rigid walker motion there is nothing to compare with
+    assert math.isnan(step_displacement(p0, p1, WalkerMotion("none"), CAM.K, d0, d1, grav).away_m)
+
+
+def test_incline_velocity_projects_on_the_flight() -> None:
+    from assistant.detect.escalator import incline_velocity
+
+    b = math.tan(math.radians(30.0))
+    # an up escalator moving away: away cos 30, rise sin 30 -> +1 along the up flight
+    assert incline_velocity(np.array([math.cos(math.radians(30.0))]),
+                            np.array([0.5]), b)[0] == pytest.approx(1.0)
+    # level steps: only the away part counts; NaN slope is level
+    assert incline_velocity(np.array([0.4]), np.array([0.3]), float("nan"))[0] == \
+        pytest.approx(0.4)
+
+
+def test_tracker_3d_evidence_calls_steps_moving_along_the_line_of_sight() -> None:
+    """A down flight whose steps move away along the line of sight: eq. 4 sees no vertical
+    image motion, the 3D test sees them moving down the incline (and nothing on fixed steps)."""
+    from collections import deque
+
+    from assistant.track.escalator_tracker import RegionTrack
+
+    def state(speed_mps: float, on: bool, walker_mps: float = 0.0):
+        th = dataclasses.replace(TH, motion3d=on)
+        tr = EscalatorTracker(th, CAM)
+        t = RegionTrack(0, (250, 150, 400, 200), 0)
+        rng = np.random.default_rng(1)
+        a = math.radians(30.0)
+        rise = [-speed_mps * math.sin(a) + rng.normal(0, 0.08) for _ in range(10)]
+        t.rates = deque((k, rng.normal(0, 2.0), float("nan"), rise[k],
+                         speed_mps * math.cos(a) + rng.normal(0, 0.15), rise[k], walker_mps)
+                        for k in range(10))
+        t.slopes = deque((k, -math.tan(a), "down") for k in range(10))
+        return tr._state(t, None)
+
+    assert not state(0.5, False).moving  # eq. 4 alone: the image-vertical rate is ~0
+    s = state(0.5, True)
+    assert s.moving and s.direction == "down" and s.motion == "away"
+    assert not state(0.0, True).moving  # fixed steps: noise only
+    assert state(-0.4, True).direction == "up"  # coming towards the walker up the incline
+    # walking at 1.2 m/s the 3D residual is too uncertain for 0.4 m/s: eq. 4 must decide
+    assert not state(0.4, True, walker_mps=1.2).moving
+
+
+def test_tracker_measures_unknown_regions_but_never_calls_them_moving() -> None:
+    """A level region (no flight) whose texture scrolls: with ``measure_unknown`` its rates are
+    gathered (ready for when it turns out a flight), but without a class it is no escalator."""
+    flat_depth, g = _plane_depth(0.0, pitch_deg=10.0)
+    for measure in (True, False):
+        tr = EscalatorTracker(dataclasses.replace(TH, measure_unknown=measure), CAM)
+        st = []
+        for k in range(20):
+            t = k / 15
+            st = tr.update(frame(-30.0 * t), [candidate("none")], int(t * 1e9),
+                           np.zeros(3), depth_m=flat_depth, gravity_cam=g)
+        assert st[0].flight is None and not st[0].moving
+        assert (st[0].n_pairs > 0) is measure

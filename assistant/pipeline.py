@@ -763,9 +763,11 @@ class Pipeline:
         if not od.available:
             warnings.append(f"stage_absent: odometry ({od.reason})")
         elif gray is not None and depth is not None:
+            # the gravity's quality sets how hard roll and pitch are held to it (issue 6)
             r = self._run("odometry", timings, warnings, idx, _call, od.obj.update, gray, depth,
                           ts, imu=tuple(frame.imu), R_cam_imu=self.rig.R_cam_imu,
-                          gravity_cam=None if gravity is None else gravity.gravity_cam)
+                          gravity_cam=None if gravity is None else gravity.gravity_cam,
+                          gravity_quality=None if gravity is None else gravity.quality)
             if r is not None and getattr(r, "ok", True) is False:
                 warnings.append(f"odometry_predicted: frame {idx} pose predicted, not measured "
                                 f"({getattr(r, 'reason', '')})")

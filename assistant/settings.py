@@ -84,6 +84,16 @@ class GravityThresholds:
                                    doc="floor fit used only if its inliers' spread (std) along "
                                        "the narrower in-plane direction is at least this (a "
                                        "stair tread is ~0.08 m; 0: no test)")
+    quality_floor_deg: float = _c(0.27, lo=0.01, hi=90.0,
+                                  doc="IMU filter quality: rms gravity error on a frame whose "
+                                      "floor corrected it (quality 1)")
+    quality_accel_deg: float = _c(0.8, lo=0.01, hi=90.0,
+                                  doc="IMU filter quality: rms gravity error without the floor "
+                                      "(accelerometer only; quality floor/accel)")
+    quality_tau_s: float = _c(0.7, lo=0.0, hi=100.0,
+                              doc="IMU filter quality: the expected error rises from the floor's "
+                                  "to the accelerometer's with this time constant after the "
+                                  "floor's last use")
 
 
 @dataclass(frozen=True)
@@ -408,7 +418,7 @@ class OdometryThresholds:
     lk_levels: int = _c(3, lo=0, hi=8, doc="Lucas-Kanade pyramid levels")
     fb_max_px: float = _c(0.3, lo=0.01, hi=50.0, doc="forward-backward LK error limit")
     min_inliers: int = _c(15, lo=4, hi=10000, doc="PnP inliers needed for a measured pose")
-    gyro_gate_deg: float = _c(1.0, lo=0.0, hi=180.0,
+    gyro_gate_deg: float = _c(0.5, lo=0.0, hi=180.0,
                               doc="PnP rotation rejected this far from the gyro prediction")
     translation_gate_m: float = _c(0.15, lo=0.0, hi=100.0,
                                    doc="PnP position rejected this far from the constant-"
@@ -416,9 +426,9 @@ class OdometryThresholds:
     translation_gate_mps: float = _c(2.0, lo=0.0, hi=100.0,
                                      doc="the motion gate widens by this per second since the "
                                          "last measured pose")
-    gravity_sigma_deg: float = _c(1.0, lo=0.0, hi=90.0,
+    gravity_sigma_deg: float = _c(0.3, lo=0.0, hi=90.0,
                                   doc="attitude filter: noise of one frame's gravity estimate "
-                                      "(0: gravity unused)")
+                                      "of quality 1, divided by the quality (0: gravity unused)")
     gyro_noise_dps_rthz: float = _c(0.02, lo=0.0, hi=10.0,
                                     doc="attitude filter: gyro rate noise density, deg/s/sqrt(Hz)"
                                         " (BMI270: 0.008)")
@@ -440,6 +450,18 @@ class OdometryThresholds:
                                           "before Lucas-Kanade (auto-exposure changes)")
     gravity_max_deg: float = _c(10.0, lo=0.0, hi=180.0,
                                 doc="gravity disagreeing more than this is ignored")
+    accel_velocity_gain: float = _c(0.5, lo=0.0, hi=1.0,
+                                    doc="velocity: accelerometer-propagated, pulled toward the "
+                                        "measured velocity by this gain per measured frame (0: "
+                                        "no accelerometer; smoothed measured velocity and the "
+                                        "walking model)")
+    gravity_min_quality: float = _c(0.5, lo=0.0, hi=1.0,
+                                    doc="attitude filter: a gravity estimate of lower quality is "
+                                        "not used (its noise is gravity_sigma_deg / quality)")
+    gravity_default_quality: float = _c(0.3, lo=0.001, hi=1.0,
+                                        doc="attitude filter: the quality assumed when the "
+                                            "caller passes none (0.3 with gravity_sigma_deg 0.3: "
+                                            "1 deg, the weighting of sessions 4-5)")
     keyframe_keep: float = _c(0.5, lo=0.0, hi=1.0,
                               doc="new keyframe when fewer than this share of features remain")
     keyframe_max_m: float = _c(1.0, lo=0.01, hi=100.0, doc="new keyframe after this motion")

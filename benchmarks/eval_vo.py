@@ -19,12 +19,17 @@ Targets (issue 6): translation error <= 2 % of the distance walked, heading <= 1
 
 ``--sources`` runs a subset of the three; ``--baseline REV`` adds ``imu+floor@base``, the
 odometry of commit ``REV`` on the ``imu+floor`` gravity (an A/B on the same frames).
+``--frame-cache DIR`` keeps every rendered walk in ``DIR/<walk>.npz`` (gray, depth, IMU, true
+pose and gravity; about 0.3 MB per frame) and replays it from there on the next run: the
+renderer takes ~175 ms a frame, the odometry and gravity ~15 ms, so iterations on the odometry
+run ten times faster on identical frames. The figures do not change (same arrays, bit for bit).
 
 Usage::
 
     nice -n 15 .venv/bin/python benchmarks/eval_vo.py [--walks approach-up:1 crossing:1 ...]
         [--sources imu+floor truth] [--baseline f9fd898~1]
         [--out benchmarks/results/eval_vo.json] [--poses-dir out/vo/poses]
+        [--frame-cache out/vo/frames]
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ from assistant.sensing.gravity import ImuGravityFilter, angle_deg  # noqa: E402
 from assistant.sensing.simulate import make_walk  # noqa: E402
 from assistant.settings import Thresholds, load_rig  # noqa: E402
 from assistant.track.odometry import VisualOdometry, rotation_angle_deg  # noqa: E402
+from assistant.types import ImuSample, Rig  # noqa: E402
 from benchmarks.bench_odometry import load_baseline  # noqa: E402
 
 POSITIVE = ("approach-up", "approach-down", "climb-up", "descend", "two-flights-landing")
@@ -82,9 +88,66 @@ def yaw_err_deg(R_est: np.ndarray, R_true: np.ndarray) -> float:
     return float(np.degrees(ang * axis[2]))
 
 
+def _render(scenario: str, seed: int, rig: Rig) -> dict[str, np.ndarray]:
+    """Render a walk into arrays (the frames ``run_walk`` uses), for :func:`walk_frames`."""
+    walk = make_walk(scenario, seed, rig=rig)
+    cols: dict[str, list] = {k: [] for k in ("left", "depth", "ts", "T_true", "g_true",
+                                             "imu_count", "imu_ts", "imu_acc", "imu_gyro")}
+    for k in range(walk.n_frames):
+        fb, ft = walk.frame(k)
+        cols["left"].append(fb.left)
+        cols["depth"].append(fb.depth_m)
+        cols["ts"].append(fb.timestamp_ns)
+        cols["T_true"].append(ft.pose_world_cam)
+        cols["g_true"].append(ft.gravity_cam)
+        cols["imu_count"].append(len(fb.imu))
+        cols["imu_ts"].extend(s.timestamp_ns for s in fb.imu)
+        cols["imu_acc"].extend(s.accel_mps2 for s in fb.imu)
+        cols["imu_gyro"].extend(s.gyro_radps for s in fb.imu)
+    out = {k: np.asarray(v) for k, v in cols.items()}
+    out["imu_ts"] = out["imu_ts"].astype(np.int64).reshape(-1)
+    out["imu_acc"] = out["imu_acc"].astype(np.float64).reshape(-1, 3)
+    out["imu_gyro"] = out["imu_gyro"].astype(np.float64).reshape(-1, 3)
+    out["frame_ns0"] = np.asarray(int(walk.frame_ns[0]))
+    return out
+
+
+def walk_frames(scenario: str, seed: int, rig: Rig, cache_dir: Path | None = None
+                ) -> tuple[int, list[tuple[types.SimpleNamespace, types.SimpleNamespace]]]:
+    """The frames of a walk as ``(frame_ns0, [(frame, truth), ...])``.
+
+    ``frame`` has ``left`` (H, W) uint8, ``depth_m`` (H, W) float32 metres, ``timestamp_ns`` and
+    ``imu`` (tuple of :class:`ImuSample`); ``truth`` has ``pose_world_cam`` (4, 4) and
+    ``gravity_cam`` (3,). Rendered by the simulator, or read from ``cache_dir/<walk>.npz``
+    (written on the first render when ``cache_dir`` is given)."""
+    path = None if cache_dir is None else cache_dir / f"{scenario}-{seed}.npz"
+    if path is not None and path.exists():
+        with np.load(path) as z:
+            a = {k: z[k] for k in z.files}
+    else:
+        a = _render(scenario, seed, rig)
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp.npz")
+            np.savez_compressed(tmp, **a)
+            tmp.replace(path)
+    ends = np.cumsum(a["imu_count"])
+    frames = []
+    for k in range(len(a["ts"])):
+        i0, i1 = int(ends[k] - a["imu_count"][k]), int(ends[k])
+        imu = tuple(ImuSample(int(a["imu_ts"][i]), tuple(float(x) for x in a["imu_acc"][i]),
+                              tuple(float(x) for x in a["imu_gyro"][i]))  # type: ignore[arg-type]
+                    for i in range(i0, i1))
+        frames.append((types.SimpleNamespace(left=a["left"][k], depth_m=a["depth"][k],
+                                             timestamp_ns=int(a["ts"][k]), imu=imu),
+                       types.SimpleNamespace(pose_world_cam=a["T_true"][k],
+                                             gravity_cam=a["g_true"][k])))
+    return int(a["frame_ns0"]), frames
+
+
 def run_walk(scenario: str, seed: int, poses_dir: Path | None = None,
-             sources: tuple[str, ...] = SOURCES, baseline: types.ModuleType | None = None
-             ) -> dict:
+             sources: tuple[str, ...] = SOURCES, baseline: types.ModuleType | None = None,
+             frame_cache: Path | None = None, use_quality: bool = True) -> dict:
     """Render one walk and run the odometry once per gravity source; return its figures.
 
     With ``poses_dir`` the per-frame poses of every source are written to
@@ -93,11 +156,15 @@ def run_walk(scenario: str, seed: int, poses_dir: Path | None = None,
 
     With ``baseline`` (an odometry module, e.g. of an older commit) one more source,
     ``imu+floor@base``, runs that module's odometry on the ``imu+floor`` gravity: an A/B of
-    two odometries on identical frames."""
+    two odometries on identical frames. ``frame_cache``: see :func:`walk_frames`.
+
+    The odometry gets each filter's ``GravityEstimate.quality`` (as the pipeline passes it;
+    ``use_quality=False``: not passed, every estimate weighted alike as before session 6)."""
     rig = load_rig("oakd-helmet")
     th = Thresholds()
     cam = rig.camera
-    walk = make_walk(scenario, seed, rig=rig)
+    frame_ns0, frames = walk_frames(scenario, seed, rig, frame_cache)
+    n_frames = len(frames)
     filters = {"imu": ImuGravityFilter(rig.R_cam_imu, th.gravity),
                "imu+floor": ImuGravityFilter(rig.R_cam_imu, th.gravity, camera=cam)}
     filters = {k: v for k, v in filters.items() if k in sources}
@@ -110,16 +177,17 @@ def run_walk(scenario: str, seed: int, poses_dir: Path | None = None,
     T_last: dict[str, np.ndarray] = {}
     T_all: dict[str, list[np.ndarray]] = {k: [] for k in sources}
     ok_all: dict[str, list[bool]] = {k: [] for k in sources}
-    for k in range(walk.n_frames):
-        fb, ft = walk.frame(k)
+    for fb, ft in frames:
         T_true.append(ft.pose_world_cam)
         grav = {"truth": ft.gravity_cam}
+        qual: dict[str, float | None] = {"truth": None}
         for name, f in filters.items():
             c0 = time.thread_time()
             est = f.update(fb.imu, fb.depth_m) if name == "imu+floor" else f.update(fb.imu)
             cpu_ms[name].append((time.thread_time() - c0) * 1e3)
             grav[name] = est.gravity_cam if est is not None else ft.gravity_cam
-            if est is not None and fb.timestamp_ns - int(walk.frame_ns[0]) >= 1_000_000_000:
+            qual[name] = est.quality if est is not None and use_quality else None
+            if est is not None and fb.timestamp_ns - frame_ns0 >= 1_000_000_000:
                 g_err[name].append(angle_deg(est.gravity_cam, ft.gravity_cam))
         if "imu+floor" in filters:
             floor_used += int(filters["imu+floor"].floor_used)
@@ -135,8 +203,9 @@ def run_walk(scenario: str, seed: int, poses_dir: Path | None = None,
                     vos[name] = VisualOdometry(cam, th.odometry,
                                                initial_T_world_cam=ft.pose_world_cam)
             gsrc = "imu+floor" if name == BASE else name
+            extra = {} if name == BASE else {"gravity_quality": qual[gsrc]}
             r = vos[name].update(fb.left, fb.depth_m, fb.timestamp_ns, imu=fb.imu,
-                                 gravity_cam=grav[gsrc], R_cam_imu=rig.R_cam_imu)
+                                 gravity_cam=grav[gsrc], R_cam_imu=rig.R_cam_imu, **extra)
             ok[name] += int(r.ok)
             T_last[name] = r.T_world_cam
             T_all[name].append(r.T_world_cam)
@@ -148,8 +217,8 @@ def run_walk(scenario: str, seed: int, poses_dir: Path | None = None,
                             **{f"ok_{n}": np.asarray(ok_all[n]) for n in sources})
     walked = float(sum(np.linalg.norm(T_true[i + 1][:3, 3] - T_true[i][:3, 3])
                        for i in range(len(T_true) - 1)))
-    out: dict = {"scenario": scenario, "seed": seed, "frames": walk.n_frames,
-                 "walked_m": walked, "floor_used_share": floor_used / walk.n_frames}
+    out: dict = {"scenario": scenario, "seed": seed, "frames": n_frames,
+                 "walked_m": walked, "floor_used_share": floor_used / n_frames}
     Tt = T_true[-1]
     for name in sources:
         Tv = T_last[name]
@@ -163,7 +232,7 @@ def run_walk(scenario: str, seed: int, poses_dir: Path | None = None,
                      "yaw_deg_per_10m": abs(yaw_err_deg(Tv[:3, :3], Tt[:3, :3]))
                      / max(walked, 1e-9) * 10.0,
                      "rot_err_deg": rotation_angle_deg(Tv[:3, :3].T @ Tt[:3, :3]),
-                     "ok_share": ok[name] / walk.n_frames}
+                     "ok_share": ok[name] / n_frames}
     for name in filters:
         e = np.asarray(g_err[name])
         out[name]["gravity_median_deg"] = float(np.median(e)) if e.size else float("nan")
@@ -209,6 +278,10 @@ def main(argv: list[str] | None = None) -> int:
                          "(source imu+floor@base; needs imu+floor in --sources)")
     ap.add_argument("--poses-dir", type=Path, default=None,
                     help="write every walk's per-frame poses here (npz per walk)")
+    ap.add_argument("--frame-cache", type=Path, default=None,
+                    help="keep rendered walks here (npz per walk) and replay them on later runs")
+    ap.add_argument("--ignore-quality", action="store_true",
+                    help="do not pass the gravity estimate's quality to the odometry")
     args = ap.parse_args(argv)
     walks = WALKS if args.walks is None else [
         (w.split(":")[0], int(w.split(":")[1])) for w in args.walks]
@@ -223,7 +296,8 @@ def main(argv: list[str] | None = None) -> int:
     hdr = " ".join(f"{n + ' %':>10s} {'deg/10m':>7s}" for n in sources)
     print(f"{'walk':24s} {'frames':>6s} {'walked':>6s} {hdr} {'g median':>9s}")
     for sc, seed in walks:
-        r = run_walk(sc, seed, args.poses_dir, sources, baseline)
+        r = run_walk(sc, seed, args.poses_dir, sources, baseline, args.frame_cache,
+                     not args.ignore_quality)
         rows.append(r)
         cols = " ".join(f"{r[n]['t_err_pct']:10.2f} {r[n]['heading_deg_per_10m']:7.2f}"
                         for n in sources)

@@ -45,6 +45,17 @@ it is not the sensor noise). The fix is a second, acceleration-free gravity meas
   stands at the stairs) is not used: its tilt across the strip is fixed only by the strip's
   depth, and on approach-up seed 10 such fits were 0.7-1.8 deg off.
 
+*Quality* (``GravityEstimate.quality`` of this filter): the ratio ``e_floor / e(t)`` of the
+rms error on a frame whose floor corrected the state (``quality_floor_deg``) to the expected
+rms error ``t`` seconds after the floor's last correction, ``e(t) = e_acc - (e_acc - e_floor)
+exp(-t / quality_tau_s)``, rising toward the accelerometer-only error ``quality_accel_deg``.
+On the simulated walks (approach-up seeds 1, 2 and 10 with the floor term) the error was
+0.27 deg rms on frames with the floor, 0.49 within 0.2 s of its last use, 0.54 within 0.5 s,
+0.63 within 1 s and 0.8 after: the walker's stop at the foot of a flight tilts the
+accelerometer just when the floor leaves the view. (The share of accepted accelerometer
+samples, the quality before session 6, was 1.0 on exactly those frames: standing still, every
+sample passes the gate.) The odometry divides its gravity noise by this quality.
+
 :class:`GroundPlaneGravity` fits a plane to floor points by RANSAC, with candidate points
 restricted to pixels whose 3D point lies low along the previous gravity estimate and whose
 plane hypotheses must stay within ``max_prior_deviation_deg`` of it; the normal is refined by least
@@ -445,8 +456,16 @@ class ImuGravityFilter:
         self._floor_used_ns = t
 
     def _quality(self) -> float:
-        n = self.accepted + self.rejected
-        return 1.0 if n == 0 else 0.5 + 0.5 * self.accepted / n
+        """Expected error ratio ``e_floor / e(t)`` of the estimate (see the module docstring,
+        *quality*): 1 on a frame whose floor corrected the state, falling toward
+        ``quality_floor_deg / quality_accel_deg`` as the time ``t`` since then grows."""
+        th = self.th
+        e0, e1 = th.quality_floor_deg, max(th.quality_accel_deg, th.quality_floor_deg)
+        if self._floor_used_ns is None or self.last_timestamp_ns is None:
+            return e0 / e1
+        t = max((self.last_timestamp_ns - self._floor_used_ns) * 1e-9, 0.0)
+        e = e1 - (e1 - e0) * float(np.exp(-t / max(th.quality_tau_s, 1e-6)))
+        return e0 / e
 
     def _estimate(self, quality: float, source: str = "imu") -> GravityEstimate:
         assert self.g_imu is not None

@@ -45,8 +45,15 @@ the gyro:
      (:func:`translation_given_rotation`): yaw and sideways motion are nearly ambiguous in PnP.
    - Gravity update: the gravity estimate in the world, ``R g``, should be (0, 0, -1);
      residual ``R g - (0, 0, -1)``, Jacobian ``[[d]x, 0, 0]`` (rank 2: no heading), noise
-     ``gravity_sigma_deg``. This keeps roll and pitch honest and, through the filter's
-     correlations, estimates two of the three bias components.
+     ``gravity_sigma_deg / quality`` with the estimate's ``GravityEstimate.quality`` (the
+     pipeline passes it; for the IMU filter it is the floor-aided error over the expected
+     error, see :mod:`assistant.sensing.gravity`), skipped below ``gravity_min_quality``.
+     This keeps roll and pitch honest and, through the filter's correlations, estimates two
+     of the three bias components. Why the quality: with one fixed noise (1 deg) the attitude
+     followed the floor-aided gravity (0.27 deg rms) too loosely while walking and the
+     accelerometer-only gravity of the stop at the stairs (0.8 deg) too closely; on
+     approach-up seed 10, looking 30-50 deg down at the first step, that tilt leaked into the
+     optical axis's heading (1.05 deg per 10 m, the evaluator's heading).
 
    Why: the simulated gyro (the OAK-D's BMI270 model) has a bias of about 0.2 deg/s per axis,
    which the old odometry never estimated; it used the gyro only as a gate, took the rotation
@@ -55,16 +62,25 @@ the gyro:
    rotation between keyframes and PnP only removes the slow drift.
    *Gyro gate*: a PnP rotation further than ``gyro_gate_deg`` from the (bias-corrected) gyro
    prediction is rejected: on the zebra crossing (stripes on dark asphalt) PnP gave per-frame
-   rotation errors of 0.7-3.3 deg.
+   rotation errors of 0.7-3.3 deg. Good frames disagree by 0.05-0.15 deg; a 1 deg gate let
+   through a 20-inlier solution 0.8 deg off on crossing seed 41 whose centre was 5 cm short
+   of the true 8 cm step (the stripes' repeated corners mistracked alike), so the gate is
+   0.5 deg. Before the accelerometer carried the velocity, the smoothed velocity lagged the
+   walker's gait start by 10-15 % and the predicted frames of the crossing's vision gaps fell
+   0.1-0.12 m short over the walk (crossing seeds 1 and 41).
    *Motion gate*: a walking head cannot jump. A PnP position further than
    ``translation_gate_m + translation_gate_mps * t`` from the constant-velocity prediction
    (``t``: time since the last measured pose) is rejected like a gyro-gate failure (Scaramuzza
    & Fraundorfer, "Visual Odometry Part II", IEEE RAM 2012, Sec. "Outlier removal": motion
    constraints to reject wrong solutions). On approach-up seed 8 RANSAC PnP once accepted a
    0.33 m backward step during a 0.07 m forward one (8.4 % drift of that walk).
-   When vision fails the pose is predicted: bias-corrected gyro rotation, constant horizontal
-   velocity (taken between measured poses, so the correction after a predicted stretch does
-   not become a velocity spike) and the height from the *walking model*
+   When vision fails the pose is predicted: bias-corrected gyro rotation, the horizontal
+   velocity carried by the accelerometer (:meth:`VisualOdometry._world_accel`: the specific
+   force rotated into the world, gravity added back; a complementary filter pulls it toward
+   the velocity between measured poses with ``accel_velocity_gain`` per measured frame, so the
+   correction after a predicted stretch does not become a velocity spike; Higgins, "A
+   comparison of complementary and Kalman filtering", IEEE TAES 11(3), 1975) and the height
+   from the *walking model*
    (:func:`predicted_height_change`: a trend plus one harmonic of the step frequency, fitted
    to the measured heights of the last ``vertical_window_s``). Carrying the head bob's last
    vertical velocity through the gap lifted crossing seed 1 by 0.3 m over 12 m.
@@ -90,6 +106,11 @@ import numpy as np
 
 from assistant.settings import OdometryThresholds
 from assistant.types import CameraModel, ImuSample
+
+G_MPS2 = 9.80665  # standard gravity
+# a walking head's horizontal acceleration stays within about +-3 m/s^2 (heel strikes); a frame
+# whose mean reads more than this is a wrong IMU extrinsic or a knock, not walking
+MAX_WALK_ACCEL_MPS2 = 5.0
 
 __all__ = ["OdometryResult", "VisualOdometry", "world_from_gravity", "integrate_gyro", "so3_exp",
            "rotation_angle_deg", "smoothed_depth", "translation_given_rotation",
@@ -589,11 +610,34 @@ class VisualOdometry:
         self._T_world_kf = Tk
         return R
 
+    def _world_accel(self, samples: Sequence, R_ci: np.ndarray,
+                     R_prev_cur: np.ndarray | None) -> np.ndarray | None:
+        """The camera's mean linear acceleration over the frame interval, world frame, m/s^2.
+
+        The accelerometer measures the specific force ``f = R_imu_world (a - g)`` with
+        ``g = (0, 0, -9.80665)`` (Titterton & Weston, *Strapdown Inertial Navigation
+        Technology*, 2nd ed., Sec. 3.2), so ``a = R_world_cam R_cam_imu f + g``; the mean of
+        the interval's samples is rotated by the attitude at mid-interval (half the gyro
+        rotation). None without accelerometer samples, or when the result exceeds
+        ``MAX_WALK_ACCEL_MPS2`` (no walking head accelerates so; e.g. a wrong ``R_cam_imu``)."""
+        if not samples or not isinstance(samples[0], ImuSample):
+            return None
+        f = np.array([s.accel_mps2 for s in samples], dtype=np.float64)
+        f = f[np.all(np.isfinite(f), axis=1)]
+        if not len(f):
+            return None
+        R = self._T_world_cam[:3, :3]  # type: ignore[index]
+        if R_prev_cur is not None:
+            R = R @ so3_exp(0.5 * _log(R_prev_cur))
+        a = R @ (R_ci @ f.mean(axis=0)) + np.array([0.0, 0.0, -G_MPS2])
+        return a if float(np.linalg.norm(a)) <= MAX_WALK_ACCEL_MPS2 else None
+
     # ------------------------------------------------------------------------------------
     def update(self, gray: np.ndarray, depth_m: np.ndarray, timestamp_ns: int, *,
                gyro: Sequence[ImuSample] | Sequence[Sequence[float]] = (),
                gravity_cam: np.ndarray | None = None, R_cam_imu: np.ndarray | None = None,
-               imu: Sequence[ImuSample] | None = None) -> OdometryResult:
+               imu: Sequence[ImuSample] | None = None,
+               gravity_quality: float | None = None) -> OdometryResult:
         """Estimate the pose of this frame.
 
         Parameters
@@ -612,6 +656,12 @@ class VisualOdometry:
             IMU-to-camera rotation (default identity).
         imu : sequence of ImuSample, optional
             Alias of ``gyro`` (the pipeline passes the frame's IMU samples this way).
+        gravity_quality : float, optional
+            ``GravityEstimate.quality`` of ``gravity_cam``, in (0, 1]: the gravity update's
+            noise is ``gravity_sigma_deg / quality`` (quality 1: the floor-aided error level of
+            :class:`assistant.sensing.gravity.ImuGravityFilter`); below
+            ``gravity_min_quality`` the gravity is not used. None:
+            ``gravity_default_quality``.
 
         Returns
         -------
@@ -660,13 +710,23 @@ class VisualOdometry:
         T_pred = T_prev.copy()
         T_pred[:3, :3] = R_pred
         v_pred = self._vel.copy()
+        a_w = (self._world_accel(samples, R_ci, R_prev_cur)
+               if th.accel_velocity_gain > 0 else None)
+        if a_w is not None:
+            # the accelerometer carries the horizontal velocity between measured poses (gait
+            # start): the constant-acceleration step; the height stays with the walking model
+            a_w[2] = 0.0
+            v_pred = self._vel + a_w * dt
         if th.vertical_window_s > 0:
             # walking model: the head's height is a trend (ramps, stairs) plus a zero-mean
             # bob; only the trend is predictable through frames where vision fails
             trend = vertical_trend_mps(self._heights, th.vertical_window_s * 0.5)
             if trend is not None:
                 v_pred[2] = trend
-        T_pred[:3, 3] = T_prev[:3, 3] + v_pred * dt
+        T_pred[:3, 3] = T_prev[:3, 3] + (v_pred * dt if a_w is None else
+                                         (self._vel + 0.5 * a_w * dt) * dt)
+        if a_w is not None:
+            T_pred[2, 3] = T_prev[2, 3] + v_pred[2] * dt
         # ---- track features from the previous image
         n_track = 0
         ok, reason, n_inl, quality = False, "", 0, 0.0
@@ -757,6 +817,12 @@ class VisualOdometry:
         else:
             reason = f"only {n_track} features tracked"
         # ---- gravity keeps roll and pitch honest (a vector measurement of the attitude)
+        if gravity_quality is None:
+            q_g = th.gravity_default_quality
+        else:
+            q_g = float(gravity_quality)
+            if not np.isfinite(q_g) or q_g < max(th.gravity_min_quality, 1e-3):
+                g = None  # too poor to hold roll and pitch to
         if g is not None and th.gravity_sigma_deg > 0:
             down = np.array([0.0, 0.0, -1.0])
             m = R_new @ g
@@ -765,7 +831,7 @@ class VisualOdometry:
                     < th.gravity_max_deg:
                 H = np.zeros((3, 9))
                 H[:, 0:3] = _skew(down)
-                sg = np.radians(th.gravity_sigma_deg)
+                sg = np.radians(th.gravity_sigma_deg / min(q_g, 1.0))
                 dx = self._kalman(r_g, H, np.eye(3) * sg * sg)
                 R_new = self._apply(dx, R_new)
         T_new = np.eye(4)
@@ -785,14 +851,24 @@ class VisualOdometry:
                 span = (timestamp_ns - self._last_ok_ts) * 1e-9
                 v = (T_new[:3, 3] - self._last_ok_c) / span
             else:
+                span = dt
                 v = (T_new[:3, 3] - T_prev[:3, 3]) / dt
-            self._vel = 0.7 * self._vel + 0.3 * v
+            if a_w is not None:
+                # complementary velocity filter: the accelerometer's prediction, pulled
+                # toward the measured mean velocity of the span (moved to its end)
+                gk = th.accel_velocity_gain
+                vh = v_pred + gk * (v + 0.5 * a_w * span - v_pred)
+                self._vel = np.array([vh[0], vh[1], 0.7 * self._vel[2] + 0.3 * v[2]])
+            else:
+                self._vel = 0.7 * self._vel + 0.3 * v
             t_s = timestamp_ns * 1e-9
             self._heights.append((t_s, float(T_new[2, 3])))
             while self._heights and self._heights[0][0] < t_s - th.vertical_window_s:
                 self._heights.popleft()
             self._last_ok_ts = timestamp_ns
             self._last_ok_c = T_new[:3, 3].copy()
+        elif a_w is not None:
+            self._vel = np.array([v_pred[0], v_pred[1], self._vel[2]])
         self._T_world_cam = T_new
         # ---- keyframe management
         kf = False

@@ -271,3 +271,29 @@ def test_floor_term_ignores_a_narrow_strip() -> None:
         used_floor += on_floor.floor_used
     assert on_strip.last_floor is not None and used_strip == 0
     assert used_floor >= 18
+
+
+def test_quality_falls_with_the_time_since_the_floor() -> None:
+    """Quality 1 on frames whose floor corrected the filter; once the floor is gone it falls
+    monotonically toward quality_floor_deg / quality_accel_deg, which an IMU-only filter
+    reports throughout (the expected error of the accelerometer-only estimate)."""
+    per_frame, T = _accelerating_walk(seconds=6.0)
+    floor_depth = _disparity_noise(render(FLOOR, T), 0.1, 0)
+    no_floor = np.full_like(floor_depth, np.nan)
+    with_floor = ImuGravityFilter(np.eye(3), TH, camera=CAMERA)
+    imu_only = ImuGravityFilter(np.eye(3), TH)
+    low = TH.quality_floor_deg / TH.quality_accel_deg
+    q_on, q_off = [], []
+    for k, s in enumerate(per_frame):
+        b = imu_only.update(s)
+        a = with_floor.update(s, floor_depth if k < 45 else no_floor)
+        if k > 0:
+            assert b is not None and b.quality == pytest.approx(low)
+        if 10 <= k < 45:
+            assert with_floor.floor_used
+            q_on.append(a.quality)
+        elif k >= 45:
+            q_off.append(a.quality)
+    assert min(q_on) == pytest.approx(1.0)
+    assert all(x > y for x, y in zip(q_off, q_off[1:], strict=False))
+    assert q_off[0] < 1.0 and q_off[-1] == pytest.approx(low, abs=0.02)

@@ -93,12 +93,15 @@ def _walk(n: int = 40, speed: float = 1.2, fps: float = 15.0, turn_deg_s: float 
 
 
 def _gyro(T0: np.ndarray, T1: np.ndarray, t0: int, t1: int, n: int = 13) -> list[ImuSample]:
-    """Constant-rate gyro samples (IMU frame = camera frame) taking T0's rotation to T1's."""
+    """Constant-rate gyro samples (IMU frame = camera frame) taking T0's rotation to T1's; the
+    accelerometer reads gravity's specific force in T1's camera frame (no linear
+    acceleration)."""
     R = T0[:3, :3].T @ T1[:3, :3]
     w, _ = cv2.Rodrigues(R)
     rate = w.ravel() / ((t1 - t0) * 1e-9)
     ts = np.linspace(t0, t1, n + 1)[1:].astype(np.int64)
-    return [ImuSample(int(t), (0.0, 0.0, 9.81), tuple(rate)) for t in ts]
+    f = tuple(T1[:3, :3].T @ np.array([0.0, 0.0, 9.80665]))
+    return [ImuSample(int(t), f, tuple(rate)) for t in ts]
 
 
 def test_helpers() -> None:

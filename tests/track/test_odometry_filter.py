@@ -1,4 +1,5 @@
-"""The odometry's attitude filter: gyro integration, gyro-bias estimation, photometric gain."""
+"""The odometry's attitude filter: gyro integration, gyro-bias estimation, photometric gain;
+the gravity quality's weight; the accelerometer-carried velocity."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from assistant.track.odometry import (
     vertical_trend_mps,
 )
 from assistant.types import ImuSample
-from tests.track.test_odometry import CAM, _gyro, _walk, render
+from tests.track.test_odometry import CAM, _gyro, _walk, pose, render
 
 
 def _ramp_samples(t0: int, t1: int, h_ns: int, a: float) -> list[ImuSample]:
@@ -138,3 +139,66 @@ def test_walking_model_predicts_the_head_bob_through_a_gap() -> None:
     # no bob (standing): the trend, zero
     flat = [(0.05 * k, 1.7) for k in range(30)]
     assert abs(predicted_height_change(flat, 1.45, 1.5, 0.6, 1.2, 2.6)) < 1e-9  # type: ignore[arg-type]
+
+
+def _accelerating(n: int, fps: float = 15.0, v0: float = 0.5, a: float = 0.6):
+    """A walker speeding up along +y (gait start) at constant attitude: frames and, per frame,
+    IMU samples whose accelerometer reads the specific force of that motion."""
+    out = []
+    for k in range(n):
+        t = k / fps
+        out.append((int(round(t * 1e9)), pose(0.0, v0 * t + 0.5 * a * t * t, 1.7, 0.0, 25.0)))
+    R = out[0][1][:3, :3]
+    f = tuple(R.T @ np.array([0.0, a, 9.80665]))  # R_cam_world (a_world - g_world)
+
+    def imu(t0: int, t1: int) -> list[ImuSample]:
+        return [ImuSample(int(t), f, (0.0, 0.0, 0.0))
+                for t in np.linspace(t0, t1, 14)[1:].astype(np.int64)]
+    return out, imu
+
+
+def test_accelerometer_carries_the_velocity_through_a_gap() -> None:
+    """A walker accelerating at 0.6 m/s^2; vision fails for the last 6 frames (0.4 s). The
+    smoothed velocity between measured poses lags the speed-up and the predicted track falls
+    short; the accelerometer-carried velocity does not."""
+    walk, imu = _accelerating(36)
+    err = {}
+    for gain in (0.0, 0.5):
+        vo = VisualOdometry(CAM, OdometryThresholds(accel_velocity_gain=gain),
+                            initial_T_world_cam=walk[0][1])
+        prev = walk[0][0]
+        for k, (ts, T) in enumerate(walk):
+            gray, depth = render(T)
+            if k >= 30:
+                gray = np.full_like(gray, 128)
+                depth = np.full_like(depth, np.nan)
+            r = vo.update(gray, depth, ts, imu=imu(prev, ts) if ts > prev else [])
+            prev = ts
+        assert not r.ok
+        err[gain] = float(np.linalg.norm(r.T_world_cam[:3, 3] - walk[-1][1][:3, 3]))
+    assert err[0.5] < 0.02, err
+    assert err[0.0] > 2 * err[0.5], err
+
+
+def test_gravity_quality_weights_the_gravity_update() -> None:
+    """A standing camera given a gravity 2 deg off the truth: the attitude leans toward it
+    more with quality 1 than with quality 0.6, and not at all below gravity_min_quality
+    (the same as without gravity)."""
+    T = pose(0.0, 0.0, 1.7, 0.0, 25.0)
+    g_true = T[:3, :3].T @ np.array([0.0, 0.0, -1.0])
+    g_off = so3_exp(np.radians([2.0, 0.0, 0.0])) @ g_true
+    gray, depth = render(T)
+    th = OdometryThresholds(initial_attitude_sigma_deg=0.05)  # a confident start
+    tilt = {}
+    for q in (1.0, 0.6, 0.4, None):
+        vo = VisualOdometry(CAM, th, initial_T_world_cam=T)
+        for k in range(8):
+            ts = int(k * 1e9 / 15)
+            if q is None:
+                r = vo.update(gray, depth, ts, imu=_gyro(T, T, ts - 66_666_666, ts) if k else [])
+            else:
+                r = vo.update(gray, depth, ts, gravity_cam=g_off, gravity_quality=q,
+                              imu=_gyro(T, T, ts - 66_666_666, ts) if k else [])
+        tilt[q] = rotation_angle_deg(r.T_world_cam[:3, :3].T @ T[:3, :3])
+    assert tilt[1.0] > 1.5 * tilt[0.6] > 0.0, tilt
+    assert tilt[0.4] == tilt[None] < 0.05, tilt

@@ -403,3 +403,140 @@ def test_far_steps_seen_at_a_grazing_angle() -> None:
         found[flag] = sum(_best(res.segments, e, kind) is not None for e, kind in far)
     assert found[True] == len(far)
     assert found[False] < len(far)
+
+
+def _region_pieces_reference(labels, n_regions, cost, eps, min_piece_px):  # noqa: ANN001, ANN202
+    """The per-region loop of Sec. III C in array expressions (the code the compiled
+    :func:`_pieces_kernel` replaced, session 5)."""
+    from assistant.detect.extract import (
+        Piece2D,
+        _axis_minima,
+        _group_by_label,
+        _neighbour_costs,
+        _on_chain,
+    )
+    vv, uu, cst, bounds = _group_by_label(labels, n_regions, cost)
+    pieces = []
+    for r in range(n_regions):
+        a, b = bounds[r], bounds[r + 1]
+        pu, pv = uu[a:b], vv[a:b]
+        if b - a < min_piece_px or max(int(pu.max() - pu.min()),
+                                       int(pv.max() - pv.min())) + 1 < min_piece_px:
+            continue
+        pts = np.stack([pu, pv], axis=1).astype(np.float64)
+        c, d, _ = fit_line_2d(pts)
+        sel = _axis_minima(pts, cst[a:b], c, d)
+        if len(sel) < min_piece_px:
+            continue
+        chain = pts[sel].copy()
+        axis = 1 if abs(d[0]) >= abs(d[1]) else 0
+        cm, c0, cp = _neighbour_costs(cost, pv[sel], pu[sel], axis)
+        den = cm - 2.0 * c0 + cp
+        with np.errstate(divide="ignore", invalid="ignore"):
+            off = np.where(den > 1e-9, 0.5 * (cm - cp) / den, 0.0)
+        chain[:, axis] += np.clip(off, -0.5, 0.5)
+        if len(chain) >= 5:
+            chain = chain[_on_chain(chain, c, d, 1.5)]
+        if len(chain) < min_piece_px:
+            continue
+        verts = rdp_indices(chain, eps)
+        spans: list[list[int]] = []
+        for i0, i1 in zip(verts[:-1], verts[1:], strict=True):
+            if spans and fit_line_2d(chain[spans[-1][0]:i1 + 1])[2] <= 0.5 * eps:
+                spans[-1][1] = i1
+            else:
+                spans.append([i0, i1])
+        for i0, i1 in spans:
+            seg = chain[i0:i1 + 1]
+            if len(seg) < min_piece_px:
+                continue
+            lc, ld, res = fit_line_2d(seg)
+            tt = (seg - lc) @ ld
+            e0, e1 = lc + ld * tt.min(), lc + ld * tt.max()
+            pieces.append(Piece2D(seg, (float(e0[0]), float(e0[1])),
+                                  (float(e1[0]), float(e1[1])), res))
+    return pieces
+
+
+def _segment_reference(pc, kind, points3d, g, th, camera, s_px, stride):  # noqa: ANN001, ANN202
+    """One piece of ``pieces_to_segments`` in array expressions (the code the compiled
+    :func:`_piece_segment_nb` replaced, session 5): (p0, p1, support) or None."""
+    from assistant.detect.extract import fit_line_3d, refine_with_planes, sample_points
+    ends = sample_points(points3d, np.concatenate([pc.points_uv[:3], pc.points_uv[-3:]]),
+                         interpolate=False)
+    e0 = ends[:3][np.all(np.isfinite(ends[:3]), axis=1)]
+    e1 = ends[3:][np.all(np.isfinite(ends[3:]), axis=1)]
+    if len(e0) and len(e1) and np.linalg.norm(e1.mean(0) - e0.mean(0)) < \
+            0.6 * th.min_segment_length_m:
+        return None
+    p_all = sample_points(points3d, pc.points_uv, interpolate=kind != "drop")
+    p = p_all[np.all(np.isfinite(p_all), axis=1)]
+    if len(p) < th.min_piece_px:
+        return None
+    fit = fit_line_3d(p)
+    if fit is None:
+        return None
+    p0, p1, keep = fit
+    if int(keep.sum()) < max(th.min_piece_px, 0.6 * len(p)):
+        return None
+    d_in = np.linalg.norm(np.cross(p[keep] - p0, p1 - p0), axis=1) / max(
+        float(np.linalg.norm(p1 - p0)), 1e-9)
+    zmid = float(np.median(p[keep][:, 2]))
+    if np.median(d_in) > th.max_line_residual_m + th.max_line_residual_rel * zmid ** 2:
+        return None
+    length = float(np.linalg.norm(p1 - p0))
+    if length < th.min_segment_length_m or abs(float((p1 - p0) / length @ g)) > np.sin(
+            np.radians(th.max_tilt_deg)):
+        return None
+    vi = int(np.clip(np.rint(np.median(pc.points_uv[:, 1])), 0, s_px.shape[0] - 1))
+    ui = int(np.clip(np.rint(np.median(pc.points_uv[:, 0]) / stride), 0, s_px.shape[1] - 1))
+    b1 = float(np.clip(s_px[vi, ui] / 4.0, 3.0, 10.0))
+    ref = refine_with_planes(p0, p1, kind, pc, points3d, g, camera, (2.0, 2.0 + b1),
+                             piece_points3d=p_all)
+    if ref is not None:
+        p0, p1 = ref
+    if 0.5 * (p0[2] + p1[2]) > th.max_depth_m:
+        return None
+    return p0, p1, int(keep.sum())
+
+
+def test_compiled_chain_equals_array_code() -> None:
+    """Regions to pieces (:func:`_pieces_kernel`) and pieces to 3D segments
+    (:func:`_piece_segment_nb`) give what the array code gave, on a noisy rendered flight
+    (convex, concave and drop-labelled pieces)."""
+    from assistant.detect.extract import pieces_to_segments, region_pieces
+    from assistant.detect.matched_filter import matched_filter_costs, window_px
+    from assistant.detect.normals import normal_components, points_and_height
+    from assistant.detect.orientation import orientation_from_components
+
+    T = camera_pose(1.6, 30.0)
+    z = render(stairs("up", n=5)[0], T, noise_rel=0.003, seed=11)
+    z[np.random.default_rng(2).random(z.shape) < 0.03] = np.nan
+    g = gravity_cam(T)
+    nx, ny, nz = normal_components(z, CAMERA, (TH.normal_window_u_px, TH.normal_window_px),
+                                   TH.max_rel_jump)
+    i_delta = orientation_from_components(nx, ny, nz, g)
+    s_px = window_px(CAMERA, TH.h_m, depth_m=z)
+    costs = matched_filter_costs(i_delta, s_px, TH.min_valid_fraction)
+    pts3d, _ = points_and_height(z, CAMERA, g)
+    n_segs = 0
+    for cost in (costs.c1, costs.c2):
+        labels, n = label_regions(cost < min(otsu_threshold(cost), TH.max_cost),
+                                  TH.min_region_px)
+        got = region_pieces(labels, n, cost, TH.rdp_epsilon_px, TH.min_piece_px)
+        want = _region_pieces_reference(labels, n, cost, TH.rdp_epsilon_px, TH.min_piece_px)
+        assert len(got) == len(want) > 0
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_allclose(a.points_uv, b.points_uv, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(a.uv0 + a.uv1, b.uv0 + b.uv1, rtol=0, atol=1e-9)
+            assert a.residual_px == pytest.approx(b.residual_px, abs=1e-9)
+        for kind in ("convex", "concave", "drop"):
+            segs = pieces_to_segments(got, kind, pts3d, g, None, TH, CAMERA, s_px)
+            ref = [r for r in (_segment_reference(pc, kind, pts3d, g, TH, CAMERA, s_px, 1)
+                               for pc in got) if r is not None]
+            assert len(segs) == len(ref)
+            for s, (p0, p1, support) in zip(segs, ref, strict=True):
+                np.testing.assert_allclose(np.r_[s.p0, s.p1], np.r_[p0, p1], rtol=0, atol=1e-9)
+                assert s.support == support
+            n_segs += len(segs)
+    assert n_segs > 5

@@ -658,15 +658,14 @@ class StairModelThresholds:
                                    doc="count complete: visible length of the next-step place")
     complete_p_miss: float = _c(0.5, lo=0.0, hi=1.0, doc="count complete: chance the detector "
                                 "misses a nosing in view on one frame (confidence 1 - p^frames)")
-    complete_spread_k: float = _c(2.0, lo=0.0, hi=10.0, doc="count complete: a track marks a "
-                                  "next-step place within half a riser / tread plus this many "
-                                  "times its detections' RMS spread (a track that absorbed two "
-                                  "edges lies between them)")
     complete_end_detected: bool = _c(True, doc="count complete: a frame counts for an end only "
                                      "when that end's nosing was detected on it")
     complete_floor_check: bool = _c(True, doc="count complete: approaching a flight from its "
                                     "floor, the near end is seen only when the first step is at "
                                     "that floor (one riser above it going up, at it going down)")
+    complete_floor_min_m: float = _c(0.8, lo=0.0, hi=10.0, doc="count complete: that floor "
+                                     "test only while the first step is this far (nearer, the "
+                                     "walker may be stepping onto an unseen first step)")
 
 
 @dataclass(frozen=True)

@@ -72,8 +72,8 @@ import numpy as np
 from assistant.settings import LineMapThresholds
 from assistant.types import CameraModel, EdgeKind, LineSegment3D
 
-__all__ = ["LineMap", "LineTrack", "kind_group", "segment_to_world", "line_distance_m",
-           "width_ends"]
+__all__ = ["LineMap", "LineTrack", "Tracks", "kind_group", "segment_to_world",
+           "line_distance_m", "width_ends"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -230,6 +230,17 @@ class LineTrack:
     drop_height_m: float | None = None
     n_drop_heights: int = 0
     width_trim_m: tuple[float, float] = (0.0, 0.0)
+
+
+class Tracks(tuple):
+    """What :meth:`LineMap.update` returns: the tracks (a tuple of :class:`LineTrack`, used as
+    one) and, as ``detections``, that frame's edge segments in the world frame -- every one
+    the map was given and kept as long enough, associated, opening a track or dropped as a
+    duplicate alike: ``(p0 (n, 3), p1 (n, 3), concave (n,) bool)``. The stair model's count
+    completeness looks for an edge at a next-step place among them, whatever the tracks made
+    of it (a track may have absorbed it and lie elsewhere)."""
+
+    detections: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 def width_ends(t: LineTrack) -> tuple[np.ndarray, np.ndarray]:
@@ -397,16 +408,20 @@ class LineMap:
         return (far | (z <= 1e-6) | (u < m) | (v < m) | (u > cam.width - 1 - m)
                 | (v > cam.height - 1 - m))
 
-    def _in_view_all(self, R_cw: np.ndarray, t_cw: np.ndarray) -> np.ndarray:
-        """Track centres inside the image (with margin) within the depth range (bool array)."""
+    def _in_view_all(self, R_cw: np.ndarray, t_cw: np.ndarray,
+                     lines: tuple[np.ndarray, ...] | None = None) -> np.ndarray:
+        """Track centres inside the image (with margin) within the depth range (bool array).
+        ``lines``: the tracks' (C, D, LO, HI) arrays when already made (:meth:`update`)."""
         if not self._tracks:
             return np.zeros(0, dtype=bool)
-        mids = []
-        for s in self._tracks:
-            lo, hi, _, _ = s.extent()
-            ok = np.isfinite(lo) and np.isfinite(hi)
-            mids.append(s.c + s.d * (0.5 * (lo + hi)) if ok else s.c)
-        P = np.asarray(mids) @ R_cw.T + t_cw
+        if lines is None:
+            ext = [s.extent() for s in self._tracks]
+            lines = (np.array([s.c for s in self._tracks]), np.array([s.d for s in self._tracks]),
+                     np.array([e[0] for e in ext]), np.array([e[1] for e in ext]))
+        C, D, LO, HI = lines
+        half = 0.5 * (LO + HI)
+        mids = C + D * np.where(np.isfinite(LO) & np.isfinite(HI), half, 0.0)[:, None]
+        P = mids @ R_cw.T + t_cw
         z = P[:, 2]
         cam, m = self.camera, self.th.view_margin_px
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -537,8 +552,9 @@ class LineMap:
 
         Returns
         -------
-        tuple of LineTrack
-            All tracks after the update, ``valid`` ones first-class for the stair model.
+        Tracks
+            All tracks after the update (a tuple of LineTrack), ``valid`` ones first-class for
+            the stair model; ``.detections`` holds this frame's segments in the world frame.
         """
         T = np.asarray(T_world_cam, dtype=np.float64)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
@@ -611,7 +627,7 @@ class LineMap:
                 G = np.append(G, group)
         # book-keeping: T_p window, field of view, erase rule
         keep: list[_TrackState] = []
-        in_view = self._in_view_all(R_cw, t_cw)
+        in_view = self._in_view_all(R_cw, t_cw, (C, D, LO, HI))
         for s, iv in zip(self._tracks, in_view, strict=True):
             while s.hits and s.hits[0] <= frame_index - th.t_p_frames:
                 s.hits.popleft()
@@ -629,7 +645,11 @@ class LineMap:
             keep = keep[: th.max_tracks]
             keep.sort(key=lambda s: s.id)
         self._tracks = keep
-        return self.tracks
+        out = Tracks(self._publish(s) for s in keep)
+        used = lengths >= max(th.min_length_m, 1e-12)
+        out.detections = (W0[used], W1[used],
+                          np.array([g.kind == "concave" for g in segs], dtype=bool)[used])
+        return out
 
     def _merge_converged(self, tracks: list[_TrackState]) -> list[_TrackState]:
         """Merge tracks of one kind group that have converged onto the same line.

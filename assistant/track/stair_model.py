@@ -72,6 +72,25 @@ Implementation notes (where this goes beyond the paper, and why):
   nothing where it could have -- so its confidence is ``1 - complete_p_miss ** frames``
   (``confidences["count_complete"]``), and ``Staircase.count_complete`` tells the speech
   policy to say "N steps" rather than "at least N steps".
+- Session 6 (issue 6): the count completeness was claimed one short on mixed-walk seed 1
+  (flight #9, 6 steps up, "5 steps"). The detector found every nosing; false drop edges at
+  the foot of the first riser shared the first nosing's track (convex and drop edges share
+  tracks) and dragged it 0.11 m down, the model dropped it, and the place of one more step
+  before the new first step -- the first nosing itself -- had no track within half a riser,
+  so the near end looked seen. The negative evidence is now tested against what the detector
+  gave on the frame, not only against the map: (1) an edge *detected* at the place on this
+  frame (the line map's ``Tracks.detections``) occupies it whatever track it went to; (2) a
+  frame counts for an end only when that end's nosing was detected on it (the detector sees
+  edges at that depth and incidence now; frames without any detection count for nothing);
+  (3) positive geometric evidence for the near end of an approached flight: its first step
+  must be where a first step would be from the walker's floor (one riser above it going up,
+  at it going down); a first step half a riser or more beyond that means a step before it
+  is missing, and the near end is not seen however empty its place looks -- this also holds
+  when a nosing was never detected at all (misses of one nosing are correlated frame to
+  frame, so ``1 - p^frames`` does not bound them). The floor test is made only while the
+  first step is ``complete_floor_min_m`` away: nearer, the walker may already be stepping
+  onto an unseen first step, and the floor estimate rises with the head (that set the near
+  end as seen on flight #9 in the old rule, and on the up escalator #2 of the same walk).
 - Every estimate carries a confidence in ``Staircase.confidences`` and an overall
   ``confidence``; the recognition stage (SVM class, escalator check) attaches through
   :func:`apply_recognition` and disagreements lower the confidence; :class:`StairModel`
@@ -200,6 +219,7 @@ def _chains(nos: list[_Edge], th: StairModelThresholds,
     order = sorted(range(n), key=lambda i: nos[i].z)
     rank = {i: r for r, i in enumerate(order)}
     link: dict[tuple[int, int], tuple[float, float, bool, float]] = {}
+    dots = cos_ok = None
     if n >= 2:
         # every pair at once: rise, run along i's axis, orientation, lateral overlap
         Z = np.array([e.z for e in nos])
@@ -211,14 +231,17 @@ def _chains(nos: list[_Edge], th: StairModelThresholds,
         dz = Z[None, :] - Z[:, None]  # [i, j] = z_j - z_i
         axis = np.stack([-Dh[:, 1], Dh[:, 0]], axis=1)
         ds = np.einsum("ijk,ik->ij", M[None, :, :] - M[:, None, :], axis)
-        cos = np.abs(Dh @ Dh.T)
+        dots = Dh @ Dh.T
+        cos = np.abs(dots)
+        # the orientation test of _consistent for every pair at once
+        cos_ok = cos > np.cos(np.radians(tol[:, None] + tol[None, :]))
         a0, a1 = np.einsum("ik,ik->i", P0, Dh), np.einsum("ik,ik->i", P1, Dh)
         b0, b1 = Dh @ P0.T, Dh @ P1.T  # [i, j] = end of j along i's direction
         overlap = (np.minimum(np.maximum(a0, a1)[:, None], np.maximum(b0, b1))
                    - np.maximum(np.minimum(a0, a1)[:, None], np.minimum(b0, b1)))
         run = np.abs(ds)
         ok = ((dz >= th.riser_min_m) & (dz <= th.dh_step_m)
-              & (cos > np.cos(np.radians(tol[:, None] + tol[None, :])))
+              & cos_ok
               & (run >= th.tread_min_m) & (run <= th.landing_max_m)
               & (overlap >= th.min_overlap_m)
               & (overlap >= th.min_overlap_frac * np.minimum(L[:, None], L[None, :])))
@@ -243,10 +266,10 @@ def _chains(nos: list[_Edge], th: StairModelThresholds,
             # (mixed-walk seed 1, flight #9: said as two flights with a landing between)
             m = 0
             while (th.chain_trim and m < len(chain) - 2 and len(chain) - m > len(cand)
-                   and not _consistent(chain[m:], nos, link, th, tol)):
+                   and not _consistent(chain[m:], nos, link, th, tol, dots, cos_ok)):
                 m += 1
             chain = chain[m:] if th.chain_trim else chain
-            if len(chain) > len(cand) and _consistent(chain, nos, link, th, tol):
+            if len(chain) > len(cand) and _consistent(chain, nos, link, th, tol, dots, cos_ok):
                 cand = chain
         best[j] = cand
     chains: list[list[int]] = []
@@ -256,14 +279,13 @@ def _chains(nos: list[_Edge], th: StairModelThresholds,
             chain = [k for k in chain if k not in used]
             # a chain that lost members must be re-checked link by link
             ok = all((a, b) in link for a, b in zip(chain, chain[1:], strict=False))
-            if not chain or not ok or not _consistent(chain, nos, link, th, tol):
+            if not chain or not ok or not _consistent(chain, nos, link, th, tol, dots, cos_ok):
                 continue
         used.update(chain)
         chains.append(chain)
     # join fragments of one flight that the strict consistency test split (noisy far tracks):
     # the top of one links to the bottom of the other and the whole passes a relaxed test
-    relaxed = dataclasses.replace(th, dh_stair_m=th.dh_stair_m * th.join_relax,
-                                  tread_tol_m=th.tread_tol_m * th.join_relax)
+    relaxed = _relaxed(th) if len(chains) > 1 else th
     joined = True
     while joined and len(chains) > 1:
         joined = False
@@ -273,7 +295,7 @@ def _chains(nos: list[_Edge], th: StairModelThresholds,
                 if a == b or (chains[a][-1], chains[b][0]) not in link:
                     continue
                 cand = chains[a] + chains[b]
-                if _consistent(cand, nos, link, relaxed, tol):
+                if _consistent(cand, nos, link, relaxed, tol, dots, cos_ok):
                     chains[a] = cand
                     del chains[b]
                     joined = True
@@ -288,10 +310,28 @@ def _chains(nos: list[_Edge], th: StairModelThresholds,
     return out
 
 
+_RELAXED: dict[int, tuple[StairModelThresholds, StairModelThresholds]] = {}
+
+
+def _relaxed(th: StairModelThresholds) -> StairModelThresholds:
+    """``th`` with Δh_stair and tread_tol_m widened by ``join_relax`` (made once per ``th``)."""
+    got = _RELAXED.get(id(th))
+    if got is None or got[0] is not th:
+        got = (th, dataclasses.replace(th, dh_stair_m=th.dh_stair_m * th.join_relax,
+                                       tread_tol_m=th.tread_tol_m * th.join_relax))
+        if len(_RELAXED) > 16:
+            _RELAXED.clear()
+        _RELAXED[id(th)] = got
+    return got[1]
+
+
 def _consistent(chain: list[int], nos: list[_Edge], link: dict, th: StairModelThresholds,
-                tol: np.ndarray | None = None) -> bool:
+                tol: np.ndarray | None = None, dots: np.ndarray | None = None,
+                cos_ok: np.ndarray | None = None) -> bool:
     """Risers within Δh_stair of their median, treads within tread_tol_m (both widened by
-    ``noise_k`` times the links' standard error), one run direction."""
+    ``noise_k`` times the links' standard error), one run direction. ``dots`` (n, n): the
+    edges' horizontal direction dot products, and ``cos_ok`` (n, n): the pairs within the
+    orientation tolerance ``tol``, when already computed (:func:`_chains`)."""
     if len(chain) < 2:
         return True
     steps = [link[(a, b)] for a, b in zip(chain, chain[1:], strict=False)]
@@ -300,8 +340,13 @@ def _consistent(chain: list[int], nos: list[_Edge], link: dict, th: StairModelTh
     # arbitrary (fixed at its creation): express every run along the first edge's normal, or
     # a flight with one track the other way round splits in two (seen on descend seed 2)
     ref = nos[chain[0]].d_h
-    ds = [s[1] * (1.0 if float(ref @ nos[a].d_h) >= 0.0 else -1.0)
-          for s, a in zip(steps, chain, strict=False)]
+    if dots is not None:
+        row = dots[chain[0]]
+        ds = [s[1] * (1.0 if row[a] >= 0.0 else -1.0)
+              for s, a in zip(steps, chain, strict=False)]
+    else:
+        ds = [s[1] * (1.0 if float(ref @ nos[a].d_h) >= 0.0 else -1.0)
+              for s, a in zip(steps, chain, strict=False)]
     if not (all(x > 0 for x in ds) or all(x < 0 for x in ds)):
         return False
     # tolerances widen with the links' own noise (tracks far away are still uncertain)
@@ -317,6 +362,9 @@ def _consistent(chain: list[int], nos: list[_Edge], link: dict, th: StairModelTh
     if tol is None:
         cos_lim = float(np.cos(np.radians(th.do_stair_deg)))
         return all(abs(float(ref @ nos[k].d_h)) > cos_lim for k in chain)
+    if cos_ok is not None:
+        row_ok = cos_ok[chain[0]]
+        return all(row_ok[k] for k in chain)
     t0 = float(tol[chain[0]])
     return all(abs(float(ref @ nos[k].d_h)) > math.cos(math.radians(t0 + float(tol[k])))
                for k in chain)
@@ -1199,21 +1247,23 @@ def place_in_view(p0: np.ndarray, p1: np.ndarray, end: np.ndarray, T_world_cam: 
 
 
 def place_empty(p0: np.ndarray, p1: np.ndarray, sc: Staircase, tracks: Sequence[LineTrack],
-                far: bool, spread_k: float = 0.0,
-                arrays: tuple[np.ndarray, ...] | None = None) -> bool:
-    """No edge track -- valid or young (a single detection counts) -- marks a step at the
-    place ``p0``-``p1`` (from :func:`next_step_place`): no nosing track of another flight or
-    none (not in ``sc.track_ids``) within half a riser in height and half a tread along the
-    walking axis of the place's midpoint, overlapping it laterally; beyond the top of a flight
-    up, no concave corner there either at the top nosing's height (the foot of one more
-    riser).
+                far: bool, arrays: tuple[np.ndarray, ...] | None = None,
+                detections: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> bool:
+    """No edge track -- valid or young (a single detection counts) -- and no edge detected on
+    this frame marks a step at the place ``p0``-``p1`` (from :func:`next_step_place`): no
+    nosing edge (a track of another flight or none: not in ``sc.track_ids``; or a detection)
+    within half a riser in height and half a tread along the walking axis of the place's
+    midpoint, overlapping it laterally; beyond the top of a flight up, no concave corner
+    there either at the top nosing's height (the foot of one more riser).
 
-    ``spread_k`` widens both tolerances by that many times each track's RMS spread
-    (``segment.residual``, the detections' distance to the track line): a track that has
-    absorbed the detections of two edges (the first nosing and a false drop edge at the foot
-    of its riser, mixed-walk seed 1 flight #9) lies between them, and the detections at the
-    place are inside its spread although its line is more than half a riser away.
-    ``arrays``: :func:`_track_arrays` of ``tracks``, when already made this frame.
+    ``detections``: this frame's segments in the world frame (``Tracks.detections`` of the
+    line map: p0 (n, 3), p1 (n, 3), concave (n,)). An edge detected at the place makes it
+    occupied whatever the map made of it: on mixed-walk seed 1 (flight #9) the first
+    nosing was detected on every frame, but false drop edges at the foot of its riser shared
+    its track (convex and drop edges share tracks) and dragged it 0.11 m down, so no track
+    lay at the place of one more step before the model's first step -- the first nosing
+    itself -- and the count was claimed complete one short. ``arrays``:
+    :func:`_track_arrays` of ``tracks``, when already made this frame.
     """
     u = np.asarray(sc.axis_world, dtype=np.float64)[:2]
     mid = 0.5 * (np.asarray(p0, dtype=np.float64) + np.asarray(p1, dtype=np.float64))
@@ -1223,33 +1273,38 @@ def place_empty(p0: np.ndarray, p1: np.ndarray, sc: Staircase, tracks: Sequence[
         return False
     dvec = dvec / L
     lo, hi = sorted((float(np.asarray(p0)[:2] @ dvec), float(np.asarray(p1)[:2] @ dvec)))
-    ids, Q0, Q1, concave, resid = arrays if arrays is not None else _track_arrays(tracks)
-    if ids.size == 0:
-        return True
     z_tol, s_tol = 0.5 * abs(sc.riser_m), 0.5 * abs(sc.tread_m)
     foot = far and sc.direction == "up"
-    QM = 0.5 * (Q0 + Q1)
-    # a concave corner marks the place only beyond the top of a flight up, one riser lower
-    dz = QM[:, 2] - (float(mid[2]) - np.where(concave, sc.riser_m, 0.0))
-    spread = spread_k * resid
-    a, b = Q0[:, :2] @ dvec, Q1[:, :2] @ dvec
-    hit = ((foot | ~concave) & ~np.isin(ids, sc.track_ids)
-           & (np.abs(dz) <= z_tol + spread)
-           & (np.abs((QM[:, :2] - mid[:2]) @ u) <= s_tol + spread)
-           & (np.minimum(hi, np.maximum(a, b)) - np.maximum(lo, np.minimum(a, b)) > 0.0))
-    return not bool(hit.any())
+
+    def marked(Q0: np.ndarray, Q1: np.ndarray, concave: np.ndarray) -> np.ndarray:
+        QM = 0.5 * (Q0 + Q1)
+        # a concave corner marks the place only beyond the top of a flight up, a riser lower
+        dz = QM[:, 2] - (float(mid[2]) - np.where(concave, sc.riser_m, 0.0))
+        a, b = Q0[:, :2] @ dvec, Q1[:, :2] @ dvec
+        return ((foot | ~concave) & (np.abs(dz) <= z_tol)
+                & (np.abs((QM[:, :2] - mid[:2]) @ u) <= s_tol)
+                & (np.minimum(hi, np.maximum(a, b)) - np.maximum(lo, np.minimum(a, b)) > 0.0))
+
+    ids, Q0, Q1, concave = arrays if arrays is not None else _track_arrays(tracks)
+    if ids.size:
+        own = (ids[:, None] == np.asarray(sc.track_ids, dtype=np.int64)[None, :]).any(axis=1)
+        if bool((marked(Q0, Q1, concave) & ~own).any()):
+            return False
+    if detections is not None and len(detections[0]):
+        if bool(marked(*detections).any()):
+            return False
+    return True
 
 
 def _track_arrays(tracks: Sequence[LineTrack]) -> tuple[np.ndarray, ...]:
-    """(ids (n,), p0 (n, 3), p1 (n, 3), concave (n,) bool, RMS spread (n,) m; non-finite
-    spread as 0) of the tracks, for :func:`place_empty`."""
+    """(ids (n,), p0 (n, 3), p1 (n, 3), concave (n,) bool) of the tracks, for
+    :func:`place_empty`."""
     n = len(tracks)
     ids = np.array([t.id for t in tracks], dtype=np.int64)
     Q0 = np.array([t.segment.p0 for t in tracks], dtype=np.float64).reshape(n, 3)
     Q1 = np.array([t.segment.p1 for t in tracks], dtype=np.float64).reshape(n, 3)
     concave = np.array([t.segment.kind == "concave" for t in tracks], dtype=bool)
-    resid = np.array([t.segment.residual for t in tracks], dtype=np.float64)
-    return ids, Q0, Q1, concave, np.where(np.isfinite(resid), resid, 0.0)
+    return ids, Q0, Q1, concave
 
 
 @dataclass
@@ -1263,6 +1318,7 @@ class _EndEvidence:
     near_key: tuple = ()
     near_frames: int = 0
     floor_ok: bool = False
+    floor_contra: bool = False  # the first step lay a riser or more beyond the floor's first
 
 
 def apply_recognition(sc: Staircase, recognition: dict) -> Staircase:
@@ -1401,12 +1457,14 @@ class StairModel:
     - *Count completeness* (session 5, needs ``camera``). Per staircase id and per end of the
       flight, the frames on which the place of one more step beyond that end
       (:func:`next_step_place`) was in view (:func:`place_in_view`) and empty
-      (:func:`place_empty`); a track seen there resets them, and so does a new end (another
-      end track or step count). ``count_complete`` is set once both ends reach
-      ``complete_min_frames`` (the near end also counts as seen when, on an approach, the
-      first step was at the walker's floor), with ``confidences["count_complete"]`` =
-      ``1 - complete_p_miss ** frames`` (the fewer of the two ends' frames). Without a
-      camera the count is never claimed complete.
+      (:func:`place_empty`, tracks and this frame's detections) on a frame that detected
+      that end's nosing; a track or detection there resets them, and so does a new end
+      (another end track or step count); an approached flight whose first step lies a riser
+      beyond the walker's floor has no near end seen (session 6). ``count_complete`` is
+      set once both ends reach ``complete_min_frames`` (the near end also counts as seen
+      when, on an approach, the first step was at the walker's floor), with
+      ``confidences["count_complete"]`` = ``1 - complete_p_miss ** frames`` (the fewer of
+      the two ends' frames). Without a camera the count is never claimed complete.
 
     Parameters
     ----------
@@ -1439,11 +1497,14 @@ class StairModel:
 
     def _completeness(self, sc: Staircase, tracks: Sequence[LineTrack], T: np.ndarray,
                       floor: float, by_id: dict[int, LineTrack], frame: int | None,
-                      arrays: tuple[np.ndarray, ...]) -> Staircase:
+                      arrays: tuple[np.ndarray, ...],
+                      detections: tuple[np.ndarray, np.ndarray, np.ndarray] | None
+                      ) -> Staircase:
         """``sc`` with ``count_complete`` and ``confidences["count_complete"]`` from the end
         evidence gathered for its id (updated with this frame). ``by_id``: the tracks by id;
         ``frame``: the newest detection's frame index if a detection arrived with this update
-        (None: nothing was detected, no frame counts)."""
+        (None: nothing was detected, no frame counts); ``detections``: this frame's world
+        segments (``Tracks.detections``; None: the tracks alone)."""
         th = self.th
         ev = self._ends.setdefault(sc.id, _EndEvidence())
         if sc.n_steps < 2 or not sc.track_ids:
@@ -1464,6 +1525,7 @@ class StairModel:
                     ev.far_key, ev.far_frames = key, 0
                 else:
                     ev.near_key, ev.near_frames, ev.floor_ok = key, 0, False
+                    ev.floor_contra = False
             place = next_step_place(sc, far)
             if place is None:
                 n = 0
@@ -1475,8 +1537,7 @@ class StairModel:
                 seen_now = (not th.complete_end_detected
                             or (frame is not None and end_tr is not None
                                 and end_tr.last_seen_frame == frame))
-                if not place_empty(place[0], place[1], sc, tracks, far,
-                                   th.complete_spread_k, arrays):
+                if not place_empty(place[0], place[1], sc, tracks, far, arrays, detections):
                     n = 0
                 elif seen_now and place_in_view(place[0], place[1], place[2], T, self.camera,
                                                 th, occluded_by_end=far):
@@ -1485,21 +1546,25 @@ class StairModel:
                 ev.far_frames = n
             else:
                 ev.near_frames = n
-        if approach:
+        if approach and sc.first_step_distance_m >= th.complete_floor_min_m:
+            # (nearer, the walker may be stepping onto a first step the model has not got:
+            # the floor estimate rises with the head, mixed-walk seed 1 flight #9)
             z_first = float(np.asarray(sc.steps[0].edge_world.midpoint)[2])
             want = floor + (sc.riser_m if up else 0.0)
-            if abs(z_first - want) <= 0.5 * abs(sc.riser_m):
-                ev.floor_ok = True
-            elif th.complete_floor_check:
-                # approaching the flight from its floor, its first step is not where a first
-                # step would be (one riser above the floor going up, at it going down): a
-                # step before it is missing (or the floor is not known), whatever the place
-                # before it showed (mixed-walk seed 1 flight #9: its first nosing's track was
-                # dragged to the floor by false drop edges, and the place looked empty)
-                ev.floor_ok, ev.near_frames = False, 0
+            # how far the first step lies beyond where a first step would be, in the flight's
+            # direction (up: above, down: below), in risers
+            beyond = (z_first - want if up else want - z_first) / max(abs(sc.riser_m), 1e-3)
+            if abs(beyond) <= 0.5:
+                ev.floor_ok, ev.floor_contra = True, False
+            elif beyond > 0.5 and th.complete_floor_check:
+                # a step before it is missing, whatever the place before it showed (mixed-walk
+                # seed 1 flight #9: its first nosing's track was dragged to the floor by false
+                # drop edges and the place looked empty; a nosing never detected at all would
+                # look the same)
+                ev.floor_ok, ev.floor_contra, ev.near_frames = False, True, 0
         need = th.complete_min_frames
-        if approach and th.complete_floor_check:
-            near = need if ev.floor_ok else 0
+        if ev.floor_contra:
+            near = 0
         else:
             near = max(ev.near_frames, need) if ev.floor_ok else ev.near_frames
         frames = min(ev.far_frames, near)
@@ -1548,7 +1613,8 @@ class StairModel:
             frame = newest if newest is not None and newest != self._newest_frame else None
             self._newest_frame = newest
             arrays = _track_arrays(tracks) if found else ()
-            found = [self._completeness(sc, tracks, T, floor, by_id, frame, arrays)
+            detections = getattr(tracks, "detections", None)
+            found = [self._completeness(sc, tracks, T, floor, by_id, frame, arrays, detections)
                      for sc in found]
         self._fitted = list(found)
         out: list[Staircase] = []

@@ -878,12 +878,13 @@ def _seen_on(tracks: list[LineTrack], frame: int) -> list[LineTrack]:
 def test_absorbed_first_nosing_does_not_complete_the_near_end() -> None:
     """Mixed-walk seed 1, flight #9 (6 steps up, said "5 steps" as complete): the detector
     found every nosing, but false drop edges at the foot of the first riser shared the first
-    nosing's track (convex and drop edges share tracks) and dragged it 0.11 m down to
-    z = 0.03 (RMS spread 0.06 m). The model dropped that track; the place of one more step
-    before its new first step -- the first nosing itself -- was then 'empty' (no track within
-    half a riser) for 6 frames, and the count of 5 was claimed complete. Two tests now refuse
-    it: the track's spread covers the place, and the first step lies two risers above the
+    nosing's track (convex and drop edges share tracks) and dragged it 0.11 m down. The model
+    dropped that track; the place of one more step before its new first step -- the first
+    nosing itself -- had no track within half a riser for 6 frames, and the count of 5 was
+    claimed complete. Two tests now refuse it: the first nosing detected at the place on
+    this frame (the line map's detections), and the first step lying two risers above the
     walker's floor."""
+    from assistant.track.line_map import Tracks
     from assistant.track.stair_model import next_step_place, place_empty
 
     riser, tread = 0.139, 0.364
@@ -891,8 +892,8 @@ def test_absorbed_first_nosing_does_not_complete_the_near_end() -> None:
     nosings = [e for e in edges if e.kind == "convex"]
     concave = [e for e in edges if e.kind == "concave"]
     first = nosings[0]
-    # the corrupted track: on the first nosing's line 0.11 m down, detections spread 0.06 m,
-    # twice as long (the floor line runs beyond the flight)
+    # the corrupted track: on the first nosing's line 0.11 m down, twice as long (the floor
+    # line runs beyond the flight)
     low = np.array([0.0, -0.04, -0.11])
     wide = (first.p1 - first.p0) * 0.5
     absorbed = LineTrack(90, LineSegment3D(first.p0 + low - wide, first.p1 + low + wide, "drop",
@@ -900,29 +901,50 @@ def test_absorbed_first_nosing_does_not_complete_the_near_end() -> None:
                          (("convex", 20), ("drop", 40)), (False, False), True)
     kept = [track(LineSegment3D(e.p0, e.p1, e.kind, "world", 10), i)  # type: ignore[arg-type]
             for i, e in enumerate(nosings[1:] + concave[1:])]
+    # what the detector gave on each frame: every nosing, the first one too
+    det = (np.array([e.p0 for e in nosings]), np.array([e.p1 for e in nosings]),
+           np.zeros(len(nosings), dtype=bool))
+
+    def frame_tracks(f: int, with_detections: bool = True) -> Tracks:
+        out = Tracks(_seen_on(kept + [absorbed], f))
+        out.detections = det if with_detections else None
+        return out
+
     T = camera_pose(0.0)
-    tracks = kept + [absorbed]
-    sc = fit_staircases(tracks, T, TH, floor_z=0.0)[0]
+    sc = fit_staircases(frame_tracks(1), T, TH, floor_z=0.0)[0]
     assert sc.n_steps == 5  # the first nosing is not a step of the model
     q0, q1, _ = next_step_place(sc, far=False)
-    # the old test: nothing within half a riser of the first nosing's place
-    assert place_empty(q0, q1, sc, tracks, False)
-    assert not place_empty(q0, q1, sc, tracks, False, TH.complete_spread_k)
+    # the tracks alone show nothing at the first nosing's place; the detections do
+    assert place_empty(q0, q1, sc, frame_tracks(1), False)
+    assert not place_empty(q0, q1, sc, frame_tracks(1), False, detections=det)
     # the whole model: never complete, with either test alone
-    for th in (TH, dataclasses.replace(TH, complete_spread_k=0.0),
-               dataclasses.replace(TH, complete_floor_check=False)):
+    no_floor = dataclasses.replace(TH, complete_floor_check=False)
+    for th, with_det in ((TH, True), (TH, False), (no_floor, True)):
         model = StairModel(th, CAM)
         for f in range(1, 4 * th.complete_min_frames):
-            ys = min(0.02 * f, 0.5)
-            out = model.update(_seen_on(tracks, f), camera_pose(ys), floor_z=0.0)
+            out = model.update(frame_tracks(f, with_det), camera_pose(min(0.02 * f, 0.5)),
+                               floor_z=0.0)
             assert out and out[0].n_steps == 5 and not out[0].count_complete
-    # the old rule (both tests off) claims the count complete: what the walk said
-    old = dataclasses.replace(TH, complete_spread_k=0.0, complete_floor_check=False)
-    model = StairModel(old, CAM)
-    claims = [model.update(_seen_on(tracks, f), camera_pose(min(0.02 * f, 0.5)),
+    # the old rule (tracks only, no floor test) claims the count complete: what the walk said
+    model = StairModel(no_floor, CAM)
+    claims = [model.update(frame_tracks(f, False), camera_pose(min(0.02 * f, 0.5)),
                            floor_z=0.0)[0].count_complete
-              for f in range(1, 4 * old.complete_min_frames)]
+              for f in range(1, 4 * TH.complete_min_frames)]
     assert claims[-1]
+
+
+def test_line_map_returns_the_frames_detections_in_the_world() -> None:
+    lm = LineMap(LineMapThresholds(), CAM)
+    T = camera_pose(1.0)
+    segs = observe(make_stair(n=3, y0=4.0), T, np.random.default_rng(2))
+    out = lm.update(segs, T, 0)
+    assert isinstance(out, tuple) and out.detections is not None
+    p0, p1, concave = out.detections
+    kept = [g for g in segs if g.length_m >= LineMapThresholds().min_length_m]
+    assert p0.shape == (len(kept), 3) and concave.shape == (len(kept),)
+    want = np.array([T[:3, :3] @ np.asarray(g.p0) + T[:3, 3] for g in kept])
+    assert np.allclose(np.sort(p0, axis=0), np.sort(want, axis=0))
+    assert concave.sum() == sum(g.kind == "concave" for g in kept)
 
 
 def test_a_first_step_two_risers_above_the_floor_is_never_complete() -> None:

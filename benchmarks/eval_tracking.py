@@ -37,9 +37,16 @@ Session 5 readings (added; the issue's step-count metric above is unchanged):
 ``--compare-filters`` evaluates the line map's filters (mean, weighted_mean, kalman) on the same
 cache. ``--real`` runs the real-data checks.
 
+Session 6: ``extract --walk DIR ...`` caches walks already rendered to a directory (run_suite's
+walks), e.g. the mixed walk, whose flight #9 was claimed complete one short (now a case of the
+count-completeness safety figure: ``extract --cache out/stepcount/track_eval_mixed --walk
+out/suite-full/sim/mixed-walk-s1`` then ``evaluate --cache out/stepcount/track_eval_mixed``).
+
 Usage::
 
     .venv/bin/python benchmarks/eval_tracking.py extract --set main
+    .venv/bin/python benchmarks/eval_tracking.py extract --walk out/suite-full/sim/mixed-walk-s1
+        --cache out/stepcount/track_eval_mixed
     .venv/bin/python benchmarks/eval_tracking.py evaluate [--poses vo|truth] [--compare-filters]
         [--cache DIR] [--prefer out/track_eval_drops]
     .venv/bin/python benchmarks/eval_tracking.py real

@@ -84,6 +84,10 @@ class GravityThresholds:
                                    doc="floor fit used only if its inliers' spread (std) along "
                                        "the narrower in-plane direction is at least this (a "
                                        "stair tread is ~0.08 m; 0: no test)")
+    floor_acc_agree_deg: float = _c(3.0, lo=0.0, hi=45.0,
+                                    doc="floor normal used only within this of the "
+                                        "accelerometer-only gravity as well (a parallel state "
+                                        "the floor never corrects; 0: no such test)")
     quality_floor_deg: float = _c(0.27, lo=0.01, hi=90.0,
                                   doc="IMU filter quality: rms gravity error on a frame whose "
                                       "floor corrected it (quality 1)")

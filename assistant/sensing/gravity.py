@@ -45,6 +45,14 @@ it is not the sensor noise). The fix is a second, acceleration-free gravity meas
   stands at the stairs) is not used: its tilt across the strip is fixed only by the strip's
   depth, and on approach-up seed 10 such fits were 0.7-1.8 deg off.
 
+*Ramp vet*: the floor is used only if its normal also lies within ``floor_acc_agree_deg`` of
+an accelerometer-only state (the same gyro propagation and accelerometer correction at
+``complementary_tau_s``, never corrected by the floor). Checked against its own state alone,
+the floor term followed a gentle ramp step by step: the foot of the ramp (part floor, part
+incline, 1.5 deg) pulled the state, the ramp itself (4.5 deg) then lay within
+``floor_agree_deg`` of it, and on ramp seed 43 the estimate ended 4 deg off (p95 4.0 -> 1.2 deg
+with the vet; the 50 other cached walks: median 0.255 -> 0.254, p95 0.746 -> 0.737 deg).
+
 *Quality* (``GravityEstimate.quality`` of this filter): the ratio ``e_floor / e(t)`` of the
 rms error on a frame whose floor corrected the state (``quality_floor_deg``) to the expected
 rms error ``t`` seconds after the floor's last correction, ``e(t) = e_acc - (e_acc - e_floor)
@@ -285,6 +293,8 @@ class ImuGravityFilter:
     g_imu : ndarray, shape (3,) or None
         State: unit gravity direction (pointing down) in the IMU frame; None until the first
         accelerometer sample initialises it.
+    g_acc : ndarray, shape (3,) or None
+        State: the accelerometer-only gravity (no floor term), which vets the floor.
     bias_imu : ndarray, shape (3,)
         State: gyro bias estimate, rad/s.
     last_timestamp_ns : int or None
@@ -307,6 +317,7 @@ class ImuGravityFilter:
         self.camera = camera
         self.rng = np.random.default_rng(seed)
         self.g_imu: np.ndarray | None = None
+        self.g_acc: np.ndarray | None = None
         self.bias_imu = np.zeros(3)
         self.last_timestamp_ns: int | None = None
         self.accepted = 0
@@ -318,6 +329,7 @@ class ImuGravityFilter:
 
     def reset(self) -> None:
         self.g_imu = None
+        self.g_acc = None
         self.bias_imu = np.zeros(3)
         self.last_timestamp_ns = None
         self.last_floor = None
@@ -332,6 +344,7 @@ class ImuGravityFilter:
         if not np.isfinite(n) or n < 1e-6:
             return False
         self.g_imu = -f / n
+        self.g_acc = self.g_imu.copy()
         self.last_timestamp_ns = int(samples[-1].timestamp_ns)
         return True
 
@@ -378,6 +391,11 @@ class ImuGravityFilter:
         ang_gate = np.radians(self.th.accel_angle_gate_deg)
         acc_ok = rej = 0
         g = self.g_imu
+        ga = self.g_acc if self.g_acc is not None else g.copy()
+        kp_acc = 1.0 / self.th.complementary_tau_s
+        # the accelerometer-only state is needed only to vet the floor term
+        floor_on = (self.th.floor_tau_s > 0 and self.th.floor_acc_agree_deg > 0
+                    and (depth_m is not None or floor_points_cam is not None))
         b = self.bias_imu
         t_prev = self.last_timestamp_ns
         for s in samples:
@@ -389,6 +407,7 @@ class ImuGravityFilter:
                 dt = 1.0  # long gap: do not integrate a gyro reading over it
             t_prev = t
             w = np.asarray(s.gyro_radps, dtype=np.float64) - b
+            wa = w
             f = np.asarray(s.accel_mps2, dtype=np.float64)
             fn = float(np.linalg.norm(f))
             if fn > 1e-6 and abs(fn - G_MPS2) < gate:
@@ -398,13 +417,22 @@ class ImuGravityFilter:
                 weight = 1.0 if ang <= ang_gate else (ang_gate / ang) ** 2
                 w = w + kp * weight * e
                 b = b - ki * weight * e * dt
+                if floor_on:
+                    ea = _cross3(meas, ga)
+                    anga = float(np.arcsin(min(1.0, float(np.linalg.norm(ea)))))
+                    wta = 1.0 if anga <= ang_gate else (ang_gate / anga) ** 2
+                    wa = wa + kp_acc * wta * ea
                 acc_ok += 1
             else:
                 rej += 1
             g = _rotate(g, -w * dt)
             g = g / np.linalg.norm(g)
+            if floor_on:
+                ga = _rotate(ga, -wa * dt)
+                ga = ga / np.linalg.norm(ga)
         self.bias_imu = b
         self.g_imu = g
+        self.g_acc = ga
         self.last_timestamp_ns = t_prev
         self.accepted, self.rejected = acc_ok, rej
         if depth_m is not None or floor_points_cam is not None:
@@ -448,6 +476,14 @@ class ImuGravityFilter:
         ang = float(np.arcsin(min(1.0, float(np.linalg.norm(e)))))
         if ang > np.radians(th.floor_agree_deg) or dt <= 0:
             return
+        if th.floor_acc_agree_deg > 0 and self.g_acc is not None:
+            # a gentle ramp (4-5 deg) agrees with a state the floor term has already pulled
+            # toward it: vet the floor against the accelerometer-only state too, which the
+            # floor never moves (ramp seed 43: the state followed the ramp to 4 deg off)
+            ea = _cross3(n_imu, self.g_acc)
+            if float(np.arcsin(min(1.0, float(np.linalg.norm(ea))))) > np.radians(
+                    th.floor_acc_agree_deg):
+                return
         a = min(1.0, dt / th.floor_tau_s)
         g = _rotate(self.g_imu, -a * e)
         self.g_imu = g / np.linalg.norm(g)

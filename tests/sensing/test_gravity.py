@@ -297,3 +297,32 @@ def test_quality_falls_with_the_time_since_the_floor() -> None:
     assert min(q_on) == pytest.approx(1.0)
     assert all(x > y for x, y in zip(q_off, q_off[1:], strict=False))
     assert q_off[0] < 1.0 and q_off[-1] == pytest.approx(low, abs=0.02)
+
+
+def test_floor_term_does_not_follow_a_gentle_ramp() -> None:
+    """A level floor, then a floor seen 1.5 deg off (the foot of a ramp, part floor part
+    incline), 3 deg, then 4.5 deg off (the ramp itself), each within floor_agree_deg of a state
+    already pulled toward the last. Vetted only against its own state the floor term follows
+    the ramp step by step (ramp seed 43: 4 deg off); vetted also against the
+    accelerometer-only state, which the floor never moves, it lets the ramp itself go."""
+    import dataclasses
+
+    per_frame, T = _accelerating_walk(seconds=9.0)
+    per_frame = per_frame[:20] + per_frame[60:]  # skip the gait start: the IMU at rest
+    g_true = gravity_cam(T)
+    flat = _disparity_noise(render(FLOOR, T), 0.1, 0)
+    foot = _disparity_noise(render(FLOOR, camera_pose(1.7, 31.5)), 0.1, 1)
+    mid = _disparity_noise(render(FLOOR, camera_pose(1.7, 33.0)), 0.1, 3)
+    ramp = _disparity_noise(render(FLOOR, camera_pose(1.7, 34.5)), 0.1, 2)
+    err = {}
+    for vet in (0.0, TH.floor_acc_agree_deg):
+        f = ImuGravityFilter(np.eye(3), dataclasses.replace(TH, floor_acc_agree_deg=vet),
+                             camera=CAMERA)
+        e = []
+        for k, s in enumerate(per_frame):
+            est = f.update(s, flat if k < 15 else foot if k < 35 else mid if k < 55 else ramp)
+            e.append(angle_deg(est.gravity_cam, g_true))
+        err[vet] = max(e)
+    assert err[0.0] > 3.5, err  # followed the ramp nearly all the way
+    # the foot and the 3 deg stretch lie within the vet's 3 deg and are partly followed
+    assert err[TH.floor_acc_agree_deg] < 2.5, err

@@ -394,10 +394,12 @@ class EscalatorThresholds:
     motion3d_min_frames: int = _c(8, lo=2, hi=1000,
                                   doc="frame pairs the 3D test needs (fixed flights walked "
                                       "towards gave |t| > 4 on their first 4 pairs); tuned")
-    measure_unknown: bool = _c(True, doc="regions of unknown class (not inclined, no drop) are "
+    measure_unknown: bool = _c(False, doc="regions of unknown class (not inclined, no drop) are "
                                "measured too (their rates are there when their class comes; "
                                "tuning seeds 23 -> 26 of 32 escalator windows, extra seeds "
-                               "27 -> 27 of 36, no fixed flight called moving, issue 5)")
+                               "27 -> 27 of 36, held out 24 -> 26 of 40, fresh 31 -> 34, fresh2 "
+                               "23 -> 25; off: the KLT update's median CPU 1.95 -> 7.93 ms, "
+                               "bench_escalator A/B, loaded; issue 5)")
     motion3d_any_region: bool = _c(False, doc="such regions may also be called moving by their "
                                    "steps' 3D rise alone (direction: its sign)")
     motion3d_min_rise_mps: float = _c(0.1, lo=0.0, hi=10.0,

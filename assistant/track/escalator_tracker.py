@@ -28,7 +28,9 @@ belong to an up escalator whichever end they are seen from). With ``motion3d`` t
 3D velocity along the flight's incline (relative to the static corners' own 3D displacement,
 the walker's translation error) is a second, positive test beside eq. 4 over the same window
 (``motion3d_min_mps``, ``motion3d_min_t``, ``motion3d_min_frames``): it does not vanish when
-the steps move along the line of sight, where eq. 4 does. With ``motion_proposals`` the
+the steps move along the line of sight, where eq. 4 does. With ``measure_unknown`` regions
+of unknown class are measured too (off by default: it costs the KLT update several ms). With
+``motion_proposals`` the
 walker's motion is also measured on frames without a flight to test (every
 ``proposal_every``-th), and clusters of static corners moving against it start regions
 (``moving_regions``) that are then tested like the candidates' regions. With

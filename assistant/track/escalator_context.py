@@ -14,13 +14,14 @@ centre, the horizontal axis into the escalator, its width and its kind. A later 
 first step lies in that footprint -- along the axis from ``before_m`` before its entry (the
 nearest step edge seen in it) to ``length_m`` beyond the first step, and within the half width
 plus ``lateral_margin_m`` of the axis -- whose axis agrees within ``axis_tol_deg`` and whose
-direction is the escalator's own, is the same
-escalator: it gets the escalator's kind and *its id*, so the announcement policy's memory (said
-once, danger once) carries over. A staircase going the other way is never absorbed: a down
-flight beside an up escalator is reported as what it is, and an "escalator" whose kind
-contradicts its direction (an up escalator whose steps go down from the walker) is remembered
-not at all. Once the walker's own position reaches the entry (within ``board_m``) they
-have boarded, and they ride until they step back, leave its width or walk off its far end, or
+direction is the escalator's own, is the same escalator: it gets the escalator's kind and *its
+id*, so the announcement policy's memory (said once, danger once) carries over. A staircase
+going the other way is never absorbed: a down flight beside an up escalator is reported as what
+it is, and an "escalator" whose kind contradicts its direction (an up escalator whose steps go
+down from the walker) is remembered not at all, and outside a remembered escalator it is
+reported as a fixed staircase going its own direction (the depth geometry wins over the motion
+test). Once the walker's own position reaches the entry (within ``board_m``) they have boarded,
+and they ride until they step back, leave its width or walk off its far end, or
 ``ride_max_s`` has passed (:meth:`EscalatorContext._board`): the odometry cannot say more on
 the moving steps, which it takes for the static scene. While riding, the escalator is marked
 ``on_stairs`` (with no step countdown), so it is not announced as "ahead" again. A footprint
@@ -205,9 +206,14 @@ class EscalatorContext:
                 # not one they can ride: the kind is doubtful, remember nothing. Inside a
                 # remembered escalator going the staircase's way it is that escalator (riding
                 # an up escalator, its moving steps once read as "escalator down, half a
-                # metre": a false danger message); elsewhere it is passed on as it is
+                # metre": a false danger message). Elsewhere the geometry wins over the motion
+                # test: it is a fixed staircase going its own direction (mixed-walk seed 1, a
+                # kerb down whose drop edge the tracker saw "moving up" was said as "careful,
+                # escalator going up, 1 metre")
                 if memo is None:
-                    out.append(s)
+                    rec = dict(s.recognition or {})
+                    rec["escalator_contradicted"] = s.kind
+                    out.append(dataclasses.replace(s, kind="fixed", recognition=rec))
                     continue
                 s = dataclasses.replace(s, kind="fixed")
             if s.kind != "fixed":

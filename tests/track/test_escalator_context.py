@@ -163,9 +163,27 @@ def test_a_contradictory_escalator_is_not_remembered() -> None:
     was descending) must not turn the next down staircase into an escalator."""
     ctx = EscalatorContext()
     out = ctx.update([stairs(1, "escalator_up", direction="down")], pose(0.0), 0)
-    assert out[0].kind == "escalator_up" and ctx.memos == []
+    assert (out[0].kind, out[0].direction) == ("fixed", "down") and ctx.memos == []
+    assert out[0].recognition["escalator_contradicted"] == "escalator_up"
     out = ctx.update([stairs(5, "fixed", direction="down", y=6.0)], pose(0.0), S)
     assert [(s.id, s.kind) for s in out] == [(5, "fixed")]
+
+
+@pytest.mark.parametrize(("kind", "direction", "n", "expected"),
+                         [("escalator_up", "down", 1, "kerb down"),
+                          ("escalator_down", "up", 6, "stairs up")])
+def test_a_contradictory_escalator_is_said_as_its_geometry(kind: str, direction: str, n: int,
+                                                           expected: str) -> None:
+    """Mixed-walk seed 1, 107.4 s: the escalator tracker saw a kerb's drop edge 'moving up' and
+    the stair model called the kerb down an up escalator; it was said as 'careful, escalator
+    going up, 1 metre'. Outside any remembered escalator the geometry's direction is said."""
+    ctx = EscalatorContext()
+    policy = SpeechPolicy(UserSettings(), SpeechThresholds())
+    s = dataclasses.replace(stairs(17, kind, direction=direction, y=1.0), steps=(None,) * n)
+    out = ctx.update([s], pose(0.0), 0)
+    said = [a.text for a in policy.decide(WorldState(0, out))]
+    assert any(expected in x for x in said), said
+    assert not any("escalator" in x for x in said), said
 
 
 def test_the_footprint_starts_before_the_nearest_entry_seen() -> None:

@@ -58,6 +58,48 @@ class MatchedFilterCosts:
     s_px: np.ndarray  # half window s_p in pixels (int32, 0 where depth invalid)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _half_window(d: float, k: np.float32, inverse: bool, lo: np.float32,
+                 hi: np.float32) -> np.int32:
+    """Eq. 4 at one pixel: ``rint(k / d)`` (depth) or ``rint(k * d)`` (disparity) clipped to
+    [lo, hi]; 0 where ``d`` is not finite or <= 0."""
+    if not (np.isfinite(d) and d > 0.0):
+        return np.int32(0)
+    r = np.rint(k / d if inverse else d * k)
+    if r < lo:
+        r = lo
+    elif r > hi:
+        r = hi
+    return np.int32(r)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _column_rates(g: np.ndarray, xp: float) -> tuple[float, float, float, float, float, float]:
+    """The plane of an image column (``X - x' Z = 0``, normal n) and gravity ``g``: the
+    (y, z) components of its horizontal direction t_h = g x n and of its vertical one t_v
+    (g projected), and their norms (at least 1e-12): (th1, th2, tv1, tv2, |t_h|, |t_v|)."""
+    nn = np.sqrt(1.0 + xp * xp)
+    n0, n2 = 1.0 / nn, -xp / nn
+    a0, a1, a2 = g[1] * n2, g[2] * n0 - g[0] * n2, -g[1] * n0
+    gn = g[0] * n0 + g[2] * n2
+    b0, b1, b2 = g[0] - gn * n0, g[1], g[2] - gn * n2
+    return (a1, a2, b1, b2, max(np.sqrt(a0 * a0 + a1 * a1 + a2 * a2), 1e-12),
+            max(np.sqrt(b0 * b0 + b1 * b1 + b2 * b2), 1e-12))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _side_window(s: int, num: float, den: float, s_min: int) -> np.int32:
+    """A side template length: ``rint(s * min(num / den, 1))`` (ratio 1 when ``den`` is ~0),
+    at least ``s_min`` and at most ``s``."""
+    ratio = 1.0 if den < 1e-12 else min(num / den, 1.0)
+    r = np.rint(s * ratio)
+    if r < s_min:
+        r = s_min
+    if r > s:
+        r = s
+    return np.int32(r)
+
+
 @numba.njit(cache=True, nogil=True)
 def _window_kernel(x: np.ndarray, k: np.float32, inverse: bool, s_min: int,
                    s_max: int) -> np.ndarray:
@@ -69,16 +111,7 @@ def _window_kernel(x: np.ndarray, k: np.float32, inverse: bool, s_min: int,
     hi = np.float32(s_max)
     for v in range(h):
         for u in range(w):
-            d = x[v, u]
-            if not (np.isfinite(d) and d > 0.0):
-                continue
-            s = k / d if inverse else d * k
-            r = np.rint(s)
-            if r < lo:
-                r = lo
-            elif r > hi:
-                r = hi
-            out[v, u] = np.int32(r)
+            out[v, u] = _half_window(x[v, u], k, inverse, lo, hi)
     return out
 
 
@@ -111,34 +144,18 @@ def _flat_window_kernel(s_px: np.ndarray, g: np.ndarray, cx: float, cy: float, f
     h, w = s_px.shape
     out = np.zeros((h, w), dtype=np.int32)
     for j in range(w):
-        # the plane of image column u through the camera centre: X - x' Z = 0, normal n
-        xp = (j * stride - cx) / fx
-        nn = np.sqrt(1.0 + xp * xp)
-        n0, n2 = 1.0 / nn, -xp / nn
-        # in it: the horizontal direction t_h = g x n and the vertical one t_v (g projected)
-        th0, th1, th2 = g[1] * n2, g[2] * n0 - g[0] * n2, -g[1] * n0
-        gn = g[0] * n0 + g[2] * n2
-        tv0, tv1, tv2 = g[0] - gn * n0, g[1], g[2] - gn * n2
-        nh = np.sqrt(th0 * th0 + th1 * th1 + th2 * th2)
-        nv = np.sqrt(tv0 * tv0 + tv1 * tv1 + tv2 * tv2)
+        # the plane of image column u through the camera centre
+        th1, th2, tv1, tv2, nh, nv = _column_rates(g, (j * stride - cx) / fx)
         for v in range(h):
             s = s_px[v, j]
             if s <= 0:
                 continue
             yp = (v - cy) / fy
             # rows per metre (times Z / fy) of each displacement: |t_y - t_z y'| / |t|
-            kv = abs(tv1 - tv2 * yp) / max(nv, 1e-12)
-            kh = abs(th1 - th2 * yp) / max(nh, 1e-12)
-            if vertical:
-                ratio = 1.0 if kh < 1e-12 else min(kv / kh, 1.0)
-            else:
-                ratio = 1.0 if kv < 1e-12 else min(kh / kv, 1.0)
-            r = np.rint(s * ratio)
-            if r < s_min:
-                r = s_min
-            if r > s:
-                r = s
-            out[v, j] = np.int32(r)
+            kv = abs(tv1 - tv2 * yp) / nv
+            kh = abs(th1 - th2 * yp) / nh
+            out[v, j] = (_side_window(s, kv, kh, s_min) if vertical
+                         else _side_window(s, kh, kv, s_min))
     return out
 
 
@@ -230,53 +247,24 @@ def _windows_kernel(x: np.ndarray, k: np.float32, inverse: bool, s_min: int, s_m
     nh = np.empty(w)
     nv = np.empty(w)
     for j in range(w):
-        # the plane of image column u through the camera centre: X - x' Z = 0, normal n
-        xp = (j * stride - cx) / fx
-        nn = np.sqrt(1.0 + xp * xp)
-        n0, n2 = 1.0 / nn, -xp / nn
-        # in it: the horizontal direction t_h = g x n and the vertical one t_v (g projected)
-        a0, a1, a2 = g[1] * n2, g[2] * n0 - g[0] * n2, -g[1] * n0
-        gn = g[0] * n0 + g[2] * n2
-        b0, b1, b2 = g[0] - gn * n0, g[1], g[2] - gn * n2
-        th1[j], th2[j] = a1, a2
-        tv1[j], tv2[j] = b1, b2
-        nh[j] = max(np.sqrt(a0 * a0 + a1 * a1 + a2 * a2), 1e-12)
-        nv[j] = max(np.sqrt(b0 * b0 + b1 * b1 + b2 * b2), 1e-12)
+        # the plane of image column u through the camera centre
+        th1[j], th2[j], tv1[j], tv2[j], nh[j], nv[j] = _column_rates(g, (j * stride - cx) / fx)
     for v in range(h):
         yp = (v - cy) / fy
         for j in range(w):
-            d = x[v, j]
-            if not (np.isfinite(d) and d > 0.0):
+            s = _half_window(x[v, j], k, inverse, lo, hi)
+            if s <= 0:
                 continue
-            sf = k / d if inverse else d * k
-            r = np.rint(sf)
-            if r < lo:
-                r = lo
-            elif r > hi:
-                r = hi
-            s = np.int32(r)
             s_out[v, j] = s
-            if not (flat or vert) or s <= 0:
+            if not (flat or vert):
                 continue
             # rows per metre (times Z / fy) of each displacement: |t_y - t_z y'| / |t|
             kv = abs(tv1[j] - tv2[j] * yp) / nv[j]
             kh = abs(th1[j] - th2[j] * yp) / nh[j]
             if flat:
-                ratio = 1.0 if kv < 1e-12 else min(kh / kv, 1.0)
-                q = np.rint(s * ratio)
-                if q < side_min:
-                    q = side_min
-                if q > s:
-                    q = s
-                f_out[v, j] = np.int32(q)
+                f_out[v, j] = _side_window(s, kh, kv, side_min)
             if vert:
-                ratio = 1.0 if kh < 1e-12 else min(kv / kh, 1.0)
-                q = np.rint(s * ratio)
-                if q < side_min:
-                    q = side_min
-                if q > s:
-                    q = s
-                v_out[v, j] = np.int32(q)
+                v_out[v, j] = _side_window(s, kv, kh, side_min)
     return s_out, f_out, v_out
 
 

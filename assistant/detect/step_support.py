@@ -246,6 +246,27 @@ def _kept_bins(nb: int, n_rays: np.ndarray, med_e: np.ndarray, med_z: np.ndarray
     return best0 >= 0, best0, best1
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _ray_hit(rx: float, ry: float, axes: np.ndarray, c0: np.ndarray, axis: int, other: int,
+             value: float, s_half: float, lo: float, hi: float) -> tuple[float, float]:
+    """Where the ray of normalised image point (rx, ry) meets the rectangle of
+    :func:`_plane_rays` (``c0``: the centre in the rectangle's coordinates): (t, c_0), the
+    ray's depth and the position along the edge; t = -1 when it misses (parallel to the plane,
+    behind the camera, or outside the rectangle)."""
+    # coordinate k of the ray point at depth t: t * rd_k - c0[k]
+    rdn = rx * axes[axis, 0] + ry * axes[axis, 1] + axes[axis, 2]
+    if abs(rdn) < 1e-12:
+        return -1.0, 0.0
+    t = (value + c0[axis]) / rdn
+    if t <= 0.0:
+        return -1.0, 0.0
+    cs = t * (rx * axes[0, 0] + ry * axes[0, 1] + axes[0, 2]) - c0[0]
+    co = t * (rx * axes[other, 0] + ry * axes[other, 1] + axes[other, 2]) - c0[other]
+    if abs(cs) > s_half or co < lo or co > hi:
+        return -1.0, 0.0
+    return t, cs
+
+
 @numba.njit(cache=True, nogil=True)
 def _plane_rays(depth: np.ndarray, stride: int, fx: float, fy: float, cx: float, cy: float,
                 centre: np.ndarray, axes: np.ndarray, s_half: float, axis: int, value: float,
@@ -285,16 +306,8 @@ def _plane_rays(depth: np.ndarray, stride: int, fx: float, fy: float, cx: float,
             if not np.isfinite(z):
                 continue
             ry = (v - cy) / fy
-            # coordinate k of the ray point at depth t: t * rd_k - c0[k]
-            rdn = rx * axes[axis, 0] + ry * axes[axis, 1] + axes[axis, 2]
-            if abs(rdn) < 1e-12:
-                continue
-            t = (value + c0[axis]) / rdn
+            t, cs = _ray_hit(rx, ry, axes, c0, axis, other, value, s_half, lo, hi)
             if t <= 0.0:
-                continue
-            cs = t * (rx * axes[0, 0] + ry * axes[0, 1] + axes[0, 2]) - c0[0]
-            co = t * (rx * axes[other, 0] + ry * axes[other, 1] + axes[other, 2]) - c0[other]
-            if abs(cs) > s_half or co < lo or co > hi:
                 continue
             excess[m] = z - t
             zs[m] = z
@@ -459,15 +472,8 @@ def _rect_rays(depth: np.ndarray, stride: int, fx: float, fy: float, cx: float, 
             if not np.isfinite(z):
                 continue
             rx = (u - cx) / fx
-            rdn = rx * axes[axis, 0] + ry * axes[axis, 1] + axes[axis, 2]
-            if abs(rdn) < 1e-12:
-                continue
-            t = (value + c0[axis]) / rdn
+            t, cs = _ray_hit(rx, ry, axes, c0, axis, other, value, s_half, lo, hi)
             if t <= 0.0:
-                continue
-            cs = t * (rx * axes[0, 0] + ry * axes[0, 1] + axes[0, 2]) - c0[0]
-            co = t * (rx * axes[other, 0] + ry * axes[other, 1] + axes[other, 2]) - c0[other]
-            if abs(cs) > s_half or co < lo or co > hi:
                 continue
             excess[m] = z - t
             zs[m] = z

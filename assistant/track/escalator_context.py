@@ -198,6 +198,8 @@ class EscalatorContext:
         now = int(timestamp_ns)
         th = self.th
         self.memos = [m for m in self.memos if now - m.last_seen_ns <= th.hold_s * 1e9]
+        cam = (None if pose_world_cam is None
+               else np.asarray(pose_world_cam, np.float64)[:3, 3])
         out: list[Staircase] = []
         for s in staircases:
             memo = self._memo_for(s)
@@ -236,16 +238,14 @@ class EscalatorContext:
             rec = dict(s.recognition or {})
             rec["escalator_context"] = True
             s = dataclasses.replace(s, id=memo.id, kind=memo.kind, recognition=rec)
-            if pose_world_cam is not None:
+            if cam is not None:
                 # the distance is to the fixed entry, not to whichever moving step edge is
                 # nearest now (it jumps by a step's length as the steps move)
-                cam = np.asarray(pose_world_cam, np.float64)[:3, 3]
                 d = float(np.hypot(*(memo.entry_world[:2] - cam[:2])))
                 s = dataclasses.replace(s, first_step_distance_m=d,
                                         first_step_world=memo.entry_world.copy())
             out.append(s)
-        if pose_world_cam is not None:
-            cam = np.asarray(pose_world_cam, np.float64)[:3, 3]
+        if cam is not None:
             for memo in self.memos:
                 self._board(memo, cam, now)
             for i, s in enumerate(out):

@@ -211,9 +211,10 @@ def _orient_tol_deg(nos: list[_Edge], cam: np.ndarray | None,
     return np.minimum(base + th.orient_noise_k * sig, 0.5 * th.orient_max_deg)
 
 
-def _chains(nos: list[_Edge], th: StairModelThresholds,
-            cam: np.ndarray | None = None) -> list[list[tuple[int, bool]]]:
-    """Longest consistent nosing chains; each item is (edge index, link-before-is-landing)."""
+def _chains(nos: list[_Edge], th: StairModelThresholds, cam: np.ndarray | None = None,
+            relaxed: StairModelThresholds | None = None) -> list[list[tuple[int, bool]]]:
+    """Longest consistent nosing chains; each item is (edge index, link-before-is-landing).
+    ``relaxed``: :func:`relaxed_thresholds` of ``th`` when already made."""
     n = len(nos)
     tol = _orient_tol_deg(nos, cam, th)
     order = sorted(range(n), key=lambda i: nos[i].z)
@@ -285,7 +286,8 @@ def _chains(nos: list[_Edge], th: StairModelThresholds,
         chains.append(chain)
     # join fragments of one flight that the strict consistency test split (noisy far tracks):
     # the top of one links to the bottom of the other and the whole passes a relaxed test
-    relaxed = _relaxed(th) if len(chains) > 1 else th
+    if len(chains) > 1 and relaxed is None:
+        relaxed = relaxed_thresholds(th)
     joined = True
     while joined and len(chains) > 1:
         joined = False
@@ -310,19 +312,11 @@ def _chains(nos: list[_Edge], th: StairModelThresholds,
     return out
 
 
-_RELAXED: dict[int, tuple[StairModelThresholds, StairModelThresholds]] = {}
-
-
-def _relaxed(th: StairModelThresholds) -> StairModelThresholds:
-    """``th`` with Δh_stair and tread_tol_m widened by ``join_relax`` (made once per ``th``)."""
-    got = _RELAXED.get(id(th))
-    if got is None or got[0] is not th:
-        got = (th, dataclasses.replace(th, dh_stair_m=th.dh_stair_m * th.join_relax,
-                                       tread_tol_m=th.tread_tol_m * th.join_relax))
-        if len(_RELAXED) > 16:
-            _RELAXED.clear()
-        _RELAXED[id(th)] = got
-    return got[1]
+def relaxed_thresholds(th: StairModelThresholds) -> StairModelThresholds:
+    """``th`` with Δh_stair and tread_tol_m widened by ``join_relax`` (the test for joining
+    chains across a gap; :class:`StairModel` makes it once)."""
+    return dataclasses.replace(th, dh_stair_m=th.dh_stair_m * th.join_relax,
+                               tread_tol_m=th.tread_tol_m * th.join_relax)
 
 
 def _consistent(chain: list[int], nos: list[_Edge], link: dict, th: StairModelThresholds,
@@ -990,8 +984,8 @@ def _young_edges(tracks: Sequence[LineTrack], max_tilt: float,
 
 def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
                    th: StairModelThresholds, *, previous: Sequence[Staircase] = (),
-                   next_id: int | None = None, floor_z: float | None = None
-                   ) -> list[Staircase]:
+                   next_id: int | None = None, floor_z: float | None = None,
+                   relaxed: StairModelThresholds | None = None) -> list[Staircase]:
     """Steps and staircases from the current line tracks (Harms et al. 2015, Sec. III E).
 
     Parameters
@@ -1011,6 +1005,8 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
         default: camera height minus ``th.camera_height_m``. A flight whose first step is not
         within ``th.first_step_window_m`` of it (a shelf, a table) is rejected while the walker
         approaches it (on the flight the gate does not apply; later flights are not gated).
+    relaxed : StairModelThresholds, optional
+        :func:`relaxed_thresholds` of ``th``, when already made (saves remaking it per frame).
 
     Returns
     -------
@@ -1044,7 +1040,7 @@ def fit_staircases(tracks: Sequence[LineTrack], T_world_cam: np.ndarray,
     out: list[Staircase] = []
     lone: list[_Edge] = []  # lone nosings: kerbs or single steps, tested after the flights
     pending: list[list[Staircase]] = []  # each chain's flights, nearest first
-    chains = _chains(nos, th, cam)
+    chains = _chains(nos, th, cam, relaxed)
     if th.bridge_gaps and len(chains) >= 2:
         young = _young_edges(tracks, max_tilt, known)
         chains = _bridge_gaps(chains, nos, young, th)
@@ -1476,6 +1472,7 @@ class StairModel:
     def __init__(self, th: StairModelThresholds, camera: CameraModel | None = None) -> None:
         self.th = th
         self.camera = camera
+        self._relaxed = relaxed_thresholds(th)
         self._ends: dict[int, _EndEvidence] = {}
         self.staircases: list[Staircase] = []
         self._fitted: list[Staircase] = []  # every staircase found (published or not)
@@ -1601,7 +1598,7 @@ class StairModel:
         th = self.th
         self.timestamp_ns = timestamp_ns
         found = fit_staircases(tracks, T_world_cam, th, previous=self._fitted,
-                               next_id=self._next_id, floor_z=floor_z)
+                               next_id=self._next_id, floor_z=floor_z, relaxed=self._relaxed)
         if found:
             self._next_id = max(self._next_id, max(sc.id for sc in found) + 1)
         if self.camera is not None:

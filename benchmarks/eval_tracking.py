@@ -106,6 +106,15 @@ SETS["fresh6"] = ([(s, k) for k in (22, 23, 24) for s in ("approach-up", "approa
 # long flights (10-14 steps) walked over: the first seeds >= 3 whose flight has >= 13 steps
 # (chosen by length alone), for the count while climbing / descending
 SETS["long"] = [(s, k) for k in (9, 10, 11) for s in ("climb-up", "descend")]
+# session 7: the 39 tuning walks of out/track_eval ("main" + "more") in one set, to rebuild that
+# cache (19 of its walks were rendered in session 1 before the simulator's motion changes of
+# 3309482 / 40198dd / a410d41 and no longer match the simulator's poses)
+SETS["tuning"] = SETS["main"] + SETS["more"]
+# session 7: a blind set rendered for the final figures, seeds never used before by any
+# evaluator or helper (approach 71-73; flights and two negatives 71)
+SETS["blind7"] = ([(s, k) for k in (71, 72, 73) for s in ("approach-up", "approach-down")]
+                  + [(s, 71) for s in ("climb-up", "descend", "two-flights-landing",
+                                        "shelving", "ramp")])
 
 
 # ------------------------------------------------------------------------------------------
@@ -186,12 +195,77 @@ def _extract_frames(rig, frame_iter, staircases, scenario: str, seed: int,  # no
             "nosings": [s.nosing_world.tolist() for s in st.steps]}
             for st in staircases],
         "ms_vo": ms_vo, "ms_edges": ms_edges,
+        "simulator": simulator_fingerprint(),
     }
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".tmp.npz")
     np.savez_compressed(tmp, segs=np.asarray(segs, dtype=np.float64).reshape(-1, 15),
                         meta=json.dumps({"truth": truth, "frames": frames}))
     tmp.replace(out)
+
+
+def simulator_fingerprint() -> str:
+    """SHA-256 (first 16 hex digits) of the simulator's sources (``assistant/sensing/simulate/
+    *.py``), stored in every cache extracted since session 7: a cache made by another simulator
+    (its poses, scenes, noise) is told apart without rendering (:func:`check_cache`)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for f in sorted((REPO / "assistant" / "sensing" / "simulate").glob("*.py")):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def check_cache(path: Path, tol_m: float = 1e-4) -> dict:
+    """Compare one cached walk with the simulator as it is now: the frame count and, frame by
+    frame, the cached true pose against ``make_walk(scenario, seed).pose(k)`` (the trajectory
+    only, nothing is rendered), and the stored simulator fingerprint.
+
+    Session 7: 24 walks of ``out/track_eval`` (all of "main": "main-a" / "main-b", extracted by two
+    processes started at 12:51 on 2026-12-13) were rendered with the simulator of that time:
+    their poses match a ``git archive`` of ea0a5a9 to the bit, and differ from 9148f2f on
+    (heel-strike transients, 9-25 mm) and more after the continuous head motion, terraces and
+    foot heights (3309482, a410d41, 40198dd: up to 1.9 m on ramp-1, frame counts up to 35
+    apart), all deliberate simulator changes made while those processes ran; the 15 walks of
+    "more", extracted after 13:38, match today's simulator to the bit."""
+    from assistant.sensing.simulate import make_walk
+
+    d = np.load(path)
+    meta = json.loads(str(d["meta"]))
+    truth, frames = meta["truth"], meta["frames"]
+    out = {"walk": path.stem, "frames_cache": len(frames)}
+    stored = truth.get("simulator")
+    out["fingerprint"] = ("match" if stored == simulator_fingerprint() else
+                          "absent" if stored is None else "differs")
+    if truth.get("scenario") is None or truth.get("seed") is None:
+        out["status"] = "no scenario/seed"
+        return out
+    w = make_walk(truth["scenario"], int(truth["seed"]))
+    n = min(len(frames), w.n_frames)
+    err = np.array([np.linalg.norm(np.asarray(frames[k]["T_true"])[:3, 3] - w.pose(k)[:3, 3])
+                    for k in range(n)])
+    out.update({"frames_now": int(w.n_frames), "pose_err_max_m": float(err.max()),
+                "pose_err_median_m": float(np.median(err))})
+    out["status"] = ("ok" if len(frames) == w.n_frames and err.max() <= tol_m else "stale")
+    return out
+
+
+def run_check(args: argparse.Namespace) -> int:
+    """``check``: which cached walks no longer match the simulator (exit status 1 if any)."""
+    paths = sorted(p for p in CACHE.glob("*.npz") if not p.name.endswith(".tmp.npz"))
+    rows = [check_cache(p) for p in paths]
+    for r in rows:
+        print(f"{r['walk']:28s} {r['status']:6s} frames {r['frames_cache']:4d} / "
+              f"{r.get('frames_now', -1):4d}  pose error max {r.get('pose_err_max_m', np.nan):.3f}"
+              f" m, median {r.get('pose_err_median_m', np.nan):.3f} m; fingerprint "
+              f"{r['fingerprint']}")
+    stale = [r["walk"] for r in rows if r["status"] != "ok"]
+    print(f"{len(rows) - len(stale)}/{len(rows)} cached walks match the simulator; stale: {stale}")
+    out = REPO / "benchmarks" / "results" / f"eval_tracking_check_{CACHE.name}.json"
+    out.write_text(json.dumps(rows, indent=2))
+    print(f"wrote {out}")
+    return 1 if stale else 0
 
 
 def load_cached(path: Path) -> tuple[dict, list[dict], list[list[LineSegment3D]]]:
@@ -1253,9 +1327,10 @@ def main() -> int:
     v.add_argument("--compare-filters", action="store_true")
     sub.add_parser("real")
     ca = sub.add_parser("causes", help="why the step count misses, per staircase")
+    ck = sub.add_parser("check", help="which cached walks no longer match the simulator")
     sy = sub.add_parser("synthetic")
     sy.add_argument("--walks", type=int, default=40)
-    for p in (e, v, ca):
+    for p in (e, v, ca, ck):
         p.add_argument("--cache", type=Path, default=None,
                        help=f"cache directory (default {CACHE.relative_to(REPO)})")
     for p in (v, ca):
@@ -1273,6 +1348,8 @@ def main() -> int:
         return run_evaluate(args)
     if args.cmd == "causes":
         return run_causes(args)
+    if args.cmd == "check":
+        return run_check(args)
     return run_real()
 
 

@@ -215,7 +215,9 @@ class StairCandidate:
     ``lines_px`` is (N, 4) float (u0, v0, u1, v1) of the parallel step lines; ``midline_px`` the
     (u0, v0, u1, v1) vertical line through their midpoints; ``profile_m`` the depth (metres, NaN
     invalid) sampled along it, top first; ``bbox_px`` (u_min, v_min, u_max, v_max).
-    ``label`` is set by the classifier ("up" | "down" | "none"), with ``score`` in [0, 1].
+    ``label`` is set by the classifier ("up" | "down" | "none"), with ``score`` in [0, 1];
+    ``class_probs`` its calibrated posterior over ("up", "down", "none") (for the temporal
+    filter, assistant/track/recognition_filter.py).
     """
 
     lines_px: np.ndarray
@@ -226,6 +228,7 @@ class StairCandidate:
     score: float = 0.0
     moving: bool | None = None
     motion: str | None = None
+    class_probs: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -364,11 +367,32 @@ class FrameTruth:
 
 
 @dataclass(frozen=True)
+class LedgeTruth:
+    """A drop edge that is no staircase: the open edge of a floor over a lower level (a
+    gallery's end beside a down escalator, a slab edge), world frame, metres.
+
+    ``edge_world`` is the (2, 3) array of the top edge's end points; ``drop_m`` the height of
+    the drop below it (a storey, not a step); ``guard_height_m`` the height of the balustrade
+    along the edge (0 = open) and ``guard_material`` what it is made of (``"glass"`` has no
+    texture for a stereo camera: the edge can be seen without its rail). A staircase reported
+    there is a real drop, neither a staircase nor a false report (the evaluator counts it
+    apart: ``assistant.eval.metrics``). Ids are the walk's own, apart from the staircases'.
+    """
+
+    id: int
+    edge_world: np.ndarray
+    drop_m: float
+    guard_height_m: float = 0.0
+    guard_material: str = ""
+
+
+@dataclass(frozen=True)
 class WalkTruth:
-    """Walk-level ground truth."""
+    """Walk-level ground truth (``ledges``: drop edges that are no staircases)."""
 
     scenario: str
     seed: int | None
     staircases: tuple[StaircaseTruth, ...] = ()
     negative: bool = False
     notes: str = ""
+    ledges: tuple[LedgeTruth, ...] = ()

@@ -36,8 +36,15 @@ and, when both bearings are known, |bearing_pred - bearing_true| <= rule.bearing
 pairs are assigned greedily in order of (class differs, |d_pred - d_true|, true id, predicted id):
 a pair of the same class (direction and kind) always wins over a pair of another class, then the
 closer distance wins. Geometry errors are taken over all matched pairs (the class error is counted
-by the confusion matrix, not by dropping the geometry). A reported id never matched in any frame
-of a walk whose truth can judge it is a *false staircase*.
+by the confusion matrix, not by dropping the geometry). A report that matches no first step but
+fits another step of a true staircase is *on* it (a misplaced first step). A report that fits
+neither but lies on a labelled *ledge* (``WalkTruth.ledges``: a drop edge that is no staircase,
+such as a gallery's end beside a down escalator, a storey above the lower level behind a glass
+rail) is a *ledge report* (:func:`on_ledge`): a real drop, not a phantom, but no staircase
+either. A reported id never matched, never on a true staircase and never on a ledge in any frame
+of a walk whose truth can judge it is a *false staircase*; ids only ever on a ledge are counted
+apart (``ledge_reports``), and ``false_staircases_with_ledges`` is the count under the rule
+without ledges (both figures are reported).
 
 Frame-level detection truth: a frame is *positive* when a true staircase with steps still ahead
 is in range (``FrameTruth.in_range`` and ``steps_ahead``), or, for walks whose truth has no
@@ -64,6 +71,7 @@ from assistant.types import (
     Announcement,
     CameraModel,
     FrameTruth,
+    LedgeTruth,
     StaircaseTruth,
     WalkTruth,
 )
@@ -71,7 +79,7 @@ from assistant.types import (
 STAIR_CLASSES: tuple[str, ...] = ("up", "down", "escalator_up", "escalator_down")
 LABELS: tuple[str, ...] = tuple(SCENE_LABELS)
 #: announcement topics that tell the walker a staircase is there (its *first* announcement)
-ANNOUNCE_TOPICS: frozenset[str] = frozenset({"stairs", "escalator", "kerb"})
+ANNOUNCE_TOPICS: frozenset[str] = frozenset({"stairs", "escalator", "kerb", "drop"})
 NAN = float("nan")
 
 
@@ -393,6 +401,44 @@ def on_staircase(
     return (best[1], best[2]) if best is not None else None
 
 
+def on_ledge(
+    pred: PredictedStaircase, truth: FrameTruth, ledges: Sequence[LedgeTruth],
+    rule: MatchRule = MatchRule(),
+) -> int | None:
+    """Whether a report that matched no staircase lies on a labelled ledge (a drop edge that is
+    no staircase, :class:`~assistant.types.LedgeTruth`).
+
+    The reported first step is placed where the report says it is: at its first-step distance
+    from the camera along its bearing, horizontally in the gravity-aligned world. The report is
+    on a ledge when that point lies within ``max(rule.distance_abs_m, rule.distance_rel * d)``
+    of the ledge's edge segment (horizontal distance; the same gates as the matching). Returns
+    the nearest such ledge's id, or None (also without a pose, a finite distance and bearing, or
+    ledges).
+    """
+    if (not ledges or truth.pose_world_cam is None
+            or not math.isfinite(pred.first_step_distance_m)
+            or not math.isfinite(pred.bearing_deg)):
+        return None
+    T = np.asarray(truth.pose_world_cam, dtype=np.float64)
+    fwd = T[:3, 2][:2]
+    n = float(np.linalg.norm(fwd))
+    if n < 1e-6:  # looking straight down or up: heading undefined
+        return None
+    f = fwd / n
+    r = np.array([f[1], -f[0]])  # right of the heading (bearing positive = right)
+    b = math.radians(pred.bearing_deg)
+    d = float(pred.first_step_distance_m)
+    p = T[:2, 3] + d * (math.cos(b) * f + math.sin(b) * r)
+    gate = max(rule.distance_abs_m, rule.distance_rel * d)
+    best: tuple[float, int] | None = None
+    for lg in ledges:
+        e = np.asarray(lg.edge_world, dtype=np.float64)
+        dd = _horizontal_point_segment_distance(p, e[0], e[1])
+        if dd <= gate and (best is None or dd < best[0]):
+            best = (dd, lg.id)
+    return best[1] if best is not None else None
+
+
 # --------------------------------------------------------------------------------------------
 # Per-walk score
 # --------------------------------------------------------------------------------------------
@@ -405,7 +451,11 @@ class WalkScore:
     ``confusion[i][j]`` counts frames of true class ``LABELS[i]`` predicted as ``LABELS[j]``.
     ``matches`` holds one row per matched (frame, reported, true) triple with signed errors;
     ``staircases`` one row per relevant true staircase (timeliness); ``false_ids`` the reported
-    ids never matched; ``timings_ms`` per stage the list over frames.
+    ids never matched, never on a true staircase and never on a ledge; ``ledge_ids`` those never
+    matched nor on a staircase but on a labelled ledge (:func:`on_ledge`) on some frame;
+    ``ledges`` one row per frame and report on a ledge; ``false_frames`` frames with a report
+    associated with nothing, ``false_frames_with_ledges`` the same without the ledges (a ledge
+    report counts as false); ``timings_ms`` per stage the list over frames.
     """
 
     name: str
@@ -430,6 +480,9 @@ class WalkScore:
     staircases: list[dict] = field(default_factory=list)
     false_ids: list[int] = field(default_factory=list)
     false_frames: int = 0
+    ledge_ids: list[int] = field(default_factory=list)
+    ledges: list[dict] = field(default_factory=list)
+    false_frames_with_ledges: int = 0
     reported_ids: list[int] = field(default_factory=list)
     announcements: list[dict] = field(default_factory=list)
     timings_ms: dict[str, list[float]] = field(default_factory=dict)
@@ -537,6 +590,8 @@ def score_walk(
     first_ann: dict[int, tuple[int, float]] = {}
     pred_matched: dict[int, Counter] = defaultdict(Counter)
     pred_on: dict[int, Counter] = defaultdict(Counter)
+    pred_ledge: dict[int, Counter] = defaultdict(Counter)
+    ledges = tuple(walk_truth.ledges) if walk_truth is not None else ()
     first_assoc: dict[int, tuple[int, float]] = {}
     pred_seen_with_truth: set[int] = set()
     reported: set[int] = set()
@@ -631,6 +686,19 @@ def score_walk(
                         "first_step_distance_m": next(
                             (c.distance_m for c in cands if c.id == hit[0]), None)})
             assoc_here = {**on_here, **matched_here}
+            ledge_here: dict[int, int] = {}
+            for s in p.staircases:
+                if s.id in assoc_here:
+                    continue
+                lid = on_ledge(s, t, ledges, options.rule)
+                if lid is not None:
+                    ledge_here[s.id] = lid
+                    pred_ledge[s.id][lid] += 1
+                    sc.ledges.append({"walk": name, "index": p.index, "pred_id": s.id,
+                                      "ledge_id": lid, "pred_label": s.label,
+                                      "n_steps": s.n_steps,
+                                      "riser_m": _none_if_nan(s.riser_m),
+                                      "pred_distance_m": s.first_step_distance_m})
             for tid in set(assoc_here.values()):
                 if tid not in first_assoc:
                     first_assoc[tid] = (p.index, next(
@@ -638,7 +706,9 @@ def score_walk(
             row["matched"] = sorted([pid, tid] for pid, tid in matched_here.items())
             row["on"] = sorted([pid, tid] for pid, tid in on_here.items())
             if sc.judge_false and any(s.id not in assoc_here for s in p.staircases):
-                sc.false_frames += 1
+                sc.false_frames_with_ledges += 1
+                if any(s.id not in assoc_here and s.id not in ledge_here for s in p.staircases):
+                    sc.false_frames += 1
             # announcements -> first announced
             ann_topics = [a for a in p.announcements if a.topic in ANNOUNCE_TOPICS]
             if ann_topics:
@@ -708,9 +778,11 @@ def score_walk(
                 "priority": int(a.priority), "text": a.text, "truth": row["truth"],
             })
     sc.reported_ids = sorted(reported)
-    sc.false_ids = (sorted(i for i in pred_seen_with_truth
-                           if not pred_matched.get(i) and not pred_on.get(i))
-                    if sc.judge_false else [])
+    unmatched = (sorted(i for i in pred_seen_with_truth
+                        if not pred_matched.get(i) and not pred_on.get(i))
+                 if sc.judge_false else [])
+    sc.false_ids = [i for i in unmatched if not pred_ledge.get(i)]
+    sc.ledge_ids = [i for i in unmatched if pred_ledge.get(i)]
     for tid in sorted(relevant):
         st = stairs.get(tid)
         rep = first_assoc.get(tid)
@@ -891,9 +963,10 @@ def summarize(scores: Sequence[WalkScore], options: ScoreOptions = DEFAULT_OPTIO
                "missed": None, "never_reported": None, "announced_median_m": None,
                f"announced_at_least_{options.announce_ahead_m:g}m_rate": None}
 
-    # false staircases: reported ids never matched, on walks with truth
+    # false staircases: reported ids never matched, on walks with truth (ledge reports apart)
     judged = [s for s in truth_walks if s.judge_false]
     false_st = sum(len(s.false_ids) for s in judged) if judged else None
+    ledge_st = sum(len(s.ledge_ids) for s in judged) if judged else None
     neg = [s for s in truth_walks if s.negative]
 
     # announcements
@@ -958,6 +1031,13 @@ def summarize(scores: Sequence[WalkScore], options: ScoreOptions = DEFAULT_OPTIO
         "detection": det,
         "false_staircases": false_st,
         "false_staircase_frames": sum(s.false_frames for s in judged) if judged else None,
+        "ledge_reports": ({
+            "staircases": ledge_st,
+            "frames": sum(len({r["index"] for r in s.ledges}) for s in judged),
+        } if judged else None),
+        "false_staircases_with_ledges": (false_st + ledge_st) if judged else None,
+        "false_staircase_frames_with_ledges": (sum(s.false_frames_with_ledges for s in judged)
+                                               if judged else None),
         "misplaced_first_step": ({
             "frames": sum(len(s.misplaced) for s in judged),
             "staircases": sum(len({m["pred_id"] for m in s.misplaced} - {

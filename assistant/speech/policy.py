@@ -13,8 +13,15 @@ Priorities, lower is more urgent: ``DANGER`` (0) interrupts whatever is being sa
 ``ROUTINE`` (2) for stairs ahead, steps left, landings, end of stairs, kerbs; ``INFO`` (3) for
 system news.
 
-- Danger: a descending fixed staircase (>= 2 steps) or any escalator whose first step is within
-  ``danger_distance_m`` -> ``"careful, stairs down, 1 metre, 12 steps"`` with ``interrupt=True``,
+- Words: a flight is "stairs up / down", a single step no higher than a kerb "kerb down" /
+  "step up", a single step *down* measured deeper than any kerb or step a "drop" (topic
+  ``drop``, switched with ``stairs``): the top of a flight whose lower nosings are not seen yet,
+  or a ledge -- a gallery's end over the lower level, a storey down behind a glass rail the
+  camera does not see. "Kerb down" would invite a step down a storey, "stairs" a flight that is
+  not there; "drop" says what the camera measured and nothing more.
+- Danger: a descending fixed staircase (>= 2 steps, or a drop) or any escalator whose first
+  step is within ``danger_distance_m`` -> ``"careful, stairs down, 1 metre, 12 steps"`` with
+  ``interrupt=True``,
   once per staircase (re-armed when the walker backs off beyond the distance plus
   ``distance_hysteresis_m``). Danger messages ignore the per-topic switches: a user cannot switch
   off the warning that prevents a fall.
@@ -193,12 +200,27 @@ def count_is_news(s: Staircase, m: StairMemory) -> bool:
     return s.n_steps >= m.n_steps + INCOMPLETE_COUNT_GROWTH
 
 
+def is_drop(s: Staircase) -> bool:
+    """One fixed step down measured deeper than :data:`KERB_MAX_RISER_M`: a drop, no kerb and
+    (yet) no flight."""
+    return (s.kind == "fixed" and s.n_steps == 1 and s.direction == "down"
+            and math.isfinite(s.riser_m) and s.riser_m > KERB_MAX_RISER_M)
+
+
 def stair_topic(s: Staircase) -> str:
     """The announcement topic of a staircase: ``escalator``, ``kerb`` (one step no higher than
-    a kerb) or ``stairs`` (a flight, or a single drop too deep for a kerb)."""
+    a kerb), ``drop`` (one step down deeper than any kerb: :func:`is_drop`) or ``stairs`` (a
+    flight, or a single step up too high for a kerb)."""
     if s.kind != "fixed":
         return "escalator"
-    return "kerb" if is_kerb(s) else "stairs"
+    if is_kerb(s):
+        return "kerb"
+    return "drop" if is_drop(s) else "stairs"
+
+
+#: the user's switch (``UserSettings.announcements``) a topic answers to, where it has none of
+#: its own: a drop was said as "stairs down" before it had its own words
+_SWITCH: dict[str, str] = {"drop": "stairs"}
 
 
 class SpeechPolicy:
@@ -227,6 +249,8 @@ class SpeechPolicy:
             head = tpl.phrase(lang, "escalator", direction=tpl.phrase(lang, d))
         elif topic == "kerb":
             head = tpl.phrase(lang, "kerb_down" if s.direction == "down" else "kerb_up")
+        elif topic == "drop":
+            head = tpl.phrase(lang, "drop")
         else:
             head = tpl.phrase(lang, "stairs", direction=tpl.phrase(lang, s.direction))
         parts = [head]
@@ -261,7 +285,7 @@ class SpeechPolicy:
     # ----------------------------------------------------------------------------------------
 
     def _enabled(self, topic: str) -> bool:
-        return bool(self.user.announcements.get(topic, True))
+        return bool(self.user.announcements.get(_SWITCH.get(topic, topic), True))
 
     def _may_say(self, topic: str, priority: int, now_ns: int) -> bool:
         """Switch and rate checks (danger, warnings and replies are never rate limited)."""

@@ -29,6 +29,7 @@ from assistant.types import (
     CameraModel,
     FrameTruth,
     LabelBox,
+    LedgeTruth,
     LineSegment3D,
     Staircase,
     StaircaseTruth,
@@ -409,3 +410,34 @@ def test_report_on_a_later_step_is_misplaced_not_false() -> None:
     assert s["misplaced_first_step"]["staircases"] == 1
     assert s["misplaced_first_step"]["median_distance_err_m"] == pytest.approx(1.5)
     assert s["geometry"]["riser_cm"]["n"] == 0 and s["geometry"]["riser_cm"]["mean"] is None
+
+
+def test_report_on_a_guarded_ledge_is_counted_apart_not_as_false() -> None:
+    """A one-step drop reported where the truth labels a ledge (a gallery's end, a storey above
+    the lower level behind a glass rail: escalator-down seed 1) is a ledge report, not a false
+    staircase; the old rule's figure is kept beside it. A report elsewhere stays false."""
+    ledge = LedgeTruth(0, np.array([[-3.5, 8.0, 0.0], [-0.7, 8.0, 0.0]]), 3.3, 1.0, "glass")
+    wt = WalkTruth("escalator-down", 1, (DOWN,), ledges=(ledge,))
+    T = _pose_at(0.0, 5.0)
+    ft = FrameTruth(0, 0, pose_world_cam=T, in_view=(2,), in_range=(2,),
+                    first_step_distance_m={2: 0.5}, steps_ahead={2: 5}, label="down")
+    # 3.4 m at 28 deg left: (-1.6, 8.0), on the ledge's edge
+    on = PredictedStaircase(id=9, label="down", first_step_distance_m=3.4,
+                            bearing_deg=-28.0, n_steps=1, riser_m=0.2)
+    off = PredictedStaircase(id=10, label="down", first_step_distance_m=3.4,
+                             bearing_deg=28.0, n_steps=1)  # (1.6, 8.0): nothing there
+    sc = score_walk([FramePrediction(0, 0, (on,))], [ft], wt)
+    assert sc.false_ids == [] and sc.ledge_ids == [9] and sc.false_frames == 0
+    assert sc.false_frames_with_ledges == 1
+    assert sc.ledges[0]["ledge_id"] == 0 and sc.ledges[0]["riser_m"] == pytest.approx(0.2)
+    s = summarize([sc])
+    assert s["false_staircases"] == 0 and s["false_staircases_with_ledges"] == 1
+    assert s["ledge_reports"] == {"staircases": 1, "frames": 1}
+    sc2 = score_walk([FramePrediction(0, 0, (off,))], [ft], wt)
+    assert sc2.false_ids == [10] and sc2.ledge_ids == [] and sc2.false_frames == 1
+    # without the ledge in the truth the same report is false (the rule before ledges)
+    sc3 = score_walk([FramePrediction(0, 0, (on,))], [ft], WalkTruth("escalator-down", 1,
+                                                                     (DOWN,)))
+    assert sc3.false_ids == [9]
+    # a ledge report never stands for a staircase: it is no announced or reported staircase
+    assert [r["id"] for r in sc.staircases] == [2] and sc.staircases[0]["pred_ids"] == []

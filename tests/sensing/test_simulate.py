@@ -649,3 +649,42 @@ def test_escalator_edges_follow_from_snapshot_and_speed(small_rig):
             inner = sim[2:-2].mean(axis=1)  # away from the transitions at both ends
             d = np.linalg.norm(inner[:, None, :] - mid_rec[None, :, :], axis=2).min(axis=1)
             assert np.all(d < 0.03), (name, t, d.max())
+
+
+def test_a_down_escalators_gallery_ends_are_labelled_ledges_not_staircases():
+    """Beside a down escalator each gallery ends half way along the incline in a storey-high
+    drop behind a 1 m glass rail: the truth names both as ledges (no staircase) exactly where
+    the walkable floor drops from the gallery to the lower level, and the walk truth carries
+    them through JSON."""
+    from assistant.sensing.simulate.scene import Escalator, add_escalator
+    from assistant.sensing.walk import to_jsonable, truth_from_jsonable
+    from assistant.types import WalkTruth
+
+    b = SceneBuilder(np.random.default_rng(1))
+    place = Placement((0.3, 5.0, 0.0), 0.25)
+    esc = Escalator(place, width_m=0.8, rise_m=-3.5, speed_mps=0.5, stair_id=4)
+    add_escalator(b, esc)
+    scene = b.build("t", False)
+    assert [s.id for s in scene.staircases] == [4]
+    assert len(scene.ledges) == 2 and {lg.id for lg in scene.ledges} == {0, 1}
+    y_gal = esc.flat_m + 0.5 * esc.run_m
+    for lg in scene.ledges:
+        assert lg.drop_m == pytest.approx(3.5)
+        assert lg.guard_height_m == 1.0 and lg.guard_material == "glass"
+        e = lg.edge_world
+        assert e.shape == (2, 3) and np.allclose(e[:, 2], 0.0)
+        mid = e.mean(0)
+        ax = place.vector(np.array([0.0, 1.0, 0.0]))
+        # just before the edge the gallery floor (z = 0), just beyond it the lower level
+        h = scene.ground_height(np.stack([mid - 0.1 * ax, mid + 0.1 * ax])[:, :2])
+        assert h[0] == pytest.approx(0.0) and h[1] == pytest.approx(-3.5)
+        # the edge is the gallery's end, beside the escalator (not on its width)
+        local = place.R.T @ (mid - np.asarray(place.origin))
+        assert local[1] == pytest.approx(y_gal) and abs(local[0]) > esc.width_m / 2 + 0.15
+    wt = WalkTruth("t", 0, scene.staircases, ledges=scene.ledges)
+    back = truth_from_jsonable(WalkTruth, to_jsonable(wt))
+    assert np.array_equal(back.ledges[1].edge_world, scene.ledges[1].edge_world)
+    # an up escalator's upper slab edges are guarded ledges too (a storey above the ground)
+    b2 = SceneBuilder(np.random.default_rng(1))
+    add_escalator(b2, Escalator(Placement(), width_m=1.0, rise_m=3.0, speed_mps=0.5))
+    assert [lg.drop_m for lg in b2.build("u", False).ledges] == [3.0, 3.0]

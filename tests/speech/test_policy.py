@@ -264,17 +264,30 @@ def test_timeline_format() -> None:
     assert fmt_timeline([]) == "(nothing said)"
 
 
-def test_a_deep_single_drop_is_stairs_down_not_a_kerb() -> None:
-    """A lone drop of 0.9 m (the top of a flight whose lower nosings are not separated yet)
-    must not be understated as "kerb down"; no step count is said while it is unknown."""
+def test_a_deep_single_drop_is_a_drop_not_a_kerb_nor_stairs() -> None:
+    """A lone drop of 0.9 m (the top of a flight whose lower nosings are not separated yet, or
+    a ledge: a gallery's end a storey above the lower level) must not be understated as "kerb
+    down", nor called a flight that may not be there: it is a "drop", no step count, danger
+    within reach; the stairs switch governs it. Once its nosings chain into a flight (same id)
+    the flight is news and is said with its count."""
     deep = dataclasses.replace(stair(3.0, n=1), riser_m=0.93)
     out = run(policy(), [(0.0, (deep,))])
-    assert [(a.topic, a.text) for a in out] == [("stairs", "stairs down, 3 metres")]
+    assert [(a.topic, a.text) for a in out] == [("drop", "drop, 3 metres")]
+    storey = dataclasses.replace(stair(3.0, n=1, bearing=-20.0), riser_m=3.3)
+    assert [a.text for a in run(policy(), [(0.0, (storey,))])] == ["drop, 3 metres, slightly left"]
     kerb = dataclasses.replace(stair(3.0, n=1), riser_m=0.15)
     assert [a.text for a in run(policy(), [(0.0, (kerb,))])] == ["kerb down, 3 metres"]
     near = dataclasses.replace(stair(1.0, n=1), riser_m=0.93)
     out = run(policy(), [(0.0, (near,))])
-    assert out[-1].priority == DANGER and out[-1].text == "careful, stairs down, 1 metre"
+    assert out[-1].priority == DANGER and out[-1].text == "careful, drop, 1 metre"
+    # the stairs switch off: the routine drop message goes with it, the danger never does
+    off = {t: t != "stairs" for t in ANNOUNCEMENT_TOPICS}
+    assert run(policy(announcements=off), [(0.0, (deep,))]) == []
+    assert run(policy(announcements=off), [(0.0, (near,))])[-1].priority == DANGER
+    # the top of a flight: the drop first, then the flight when its nosings chain
+    flight = dataclasses.replace(stair(2.6, n=5, complete=False), riser_m=0.18)
+    out = run(policy(), [(0.0, (deep,)), (2.0, (flight,))])
+    assert [a.text for a in out] == ["drop, 3 metres", "stairs down, 3 metres, at least 5 steps"]
 
 
 def test_an_incomplete_count_is_said_as_a_lower_bound() -> None:

@@ -18,6 +18,10 @@ Ground-truth conventions (see also :mod:`.scene`)
   the walker's order; ``nosing_world`` is the top edge of each riser. For escalators the steps
   are a snapshot of the inclined part at t = 0 (they move along the incline at the speed);
   per-frame visibility uses the moving edges (``Escalator.edges_at``).
+- ``WalkTruth.ledges``: drop edges that are no staircases (:class:`assistant.types.LedgeTruth`):
+  the end of each gallery beside a down escalator and the upper slab's edges beside an up one,
+  storey-high drops behind a 1 m glass balustrade. A report there is a real drop (said as one),
+  neither a staircase nor a false report.
 - ``FrameTruth``: ``pose_world_cam``, ``gravity_cam`` (unit, down); ``in_view``: at least three
   points sampled along nosings project into the image unoccluded (exact depth); ``in_range``:
   also within min(6 m, rig depth max) of camera depth; ``steps_ahead``: all steps before the first
@@ -192,7 +196,7 @@ class SimulatedWalk:
         self.last_timings: dict[str, float] = {}
         self.truth = WalkTruth(scenario=scenario, seed=self.seed,
                                staircases=self.scene.staircases, negative=self.scene.negative,
-                               notes=self.notes)
+                               notes=self.notes, ledges=self.scene.ledges)
 
     # ------------------------------------------------------------------------------------
     @property

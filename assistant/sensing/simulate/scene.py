@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from assistant.sensing.simulate.textures import MAT, MATERIALS, TINTS
-from assistant.types import StaircaseTruth, StairKind, StepTruth
+from assistant.types import LedgeTruth, StaircaseTruth, StairKind, StepTruth
 
 # --------------------------------------------------------------------------------------------
 # Faces
@@ -154,7 +154,21 @@ class SceneBuilder:
         self._sets: list[FaceSet] = []
         self.staircases: list[StaircaseTruth] = []
         self.escalators: list[Escalator] = []
+        self.ledges: list[LedgeTruth] = []
         self._obj = 0
+
+    def ledge(self, place: Placement, a: tuple[float, float, float],
+              b: tuple[float, float, float], drop_m: float, guard_height_m: float = 0.0,
+              guard_material: str = "") -> LedgeTruth:
+        """Label a drop edge that is no staircase (local end points ``a``, ``b`` of its top
+        edge; ``drop_m`` below it): truth only, nothing is built or drawn, no random draw."""
+        lt = LedgeTruth(id=len(self.ledges),
+                        edge_world=np.stack([place.point(np.asarray(a, np.float64)),
+                                             place.point(np.asarray(b, np.float64))]),
+                        drop_m=float(drop_m), guard_height_m=float(guard_height_m),
+                        guard_material=guard_material)
+        self.ledges.append(lt)
+        return lt
 
     def _attrs(self, verts: np.ndarray, normals: np.ndarray, material: str, albedo: float,
                walkable: bool, jitter: float = 0.06, tint: tuple[float, float, float] | None = None
@@ -213,7 +227,8 @@ class SceneBuilder:
         ld = np.asarray(light_dir, np.float64)
         return Scene(name=name, faces=FaceSet.concat(self._sets), escalators=list(self.escalators),
                      staircases=tuple(self.staircases), negative=negative, background=background,
-                     light_dir=ld / np.linalg.norm(ld), ambient=ambient, notes=notes)
+                     light_dir=ld / np.linalg.norm(ld), ambient=ambient, notes=notes,
+                     ledges=tuple(self.ledges))
 
 
 # --------------------------------------------------------------------------------------------
@@ -234,6 +249,8 @@ class Scene:
     light_dir: np.ndarray = field(default_factory=lambda: np.array([0.3, -0.5, 0.8]))
     ambient: float = 0.55
     notes: str = ""
+    ledges: tuple[LedgeTruth, ...] = ()
+    """Drop edges that are no staircases (truth only; :class:`assistant.types.LedgeTruth`)."""
 
     def faces_at(self, t_s: float) -> FaceSet:
         """Static faces plus the moving ones at time ``t_s`` (seconds since the walk started)."""
@@ -673,6 +690,8 @@ def add_escalator(b: SceneBuilder, esc: Escalator, exit_hall_m: float = 6.0,
         for lo_x, hi_x in ((-w / 2 - 3.0, -w / 2 - 0.2), (w / 2 + 0.2, w / 2 + 3.0)):
             b.box(p, (lo_x, y_in1, H), (hi_x, y_in1 + rail_t, H + rail_h), "glass", 1.0,
                   walkable=False)
+            # truth: the slab edge is a storey-high drop behind its glass rail, no staircase
+            b.ledge(p, (lo_x, y_in1, H), (hi_x, y_in1, H), H, rail_h, "glass")
         # the ground floor goes on beside the escalator and under the upper level (without
         # it the floor would end in a hole at the entry comb: a false "drop")
         for lo_x, hi_x in ((-w / 2 - 3.0, -w / 2 - 0.15), (w / 2 + 0.15, w / 2 + 3.0)):
@@ -687,6 +706,9 @@ def add_escalator(b: SceneBuilder, esc: Escalator, exit_hall_m: float = 6.0,
             b.box(p, (lo_x, 0.0, -0.3), (hi_x, y_gal, 0.0), "concrete", 0.9)
             b.box(p, (lo_x, y_gal - rail_t, 0.0), (hi_x, y_gal, rail_h), "glass", 1.0,
                   walkable=False)
+            # truth: the gallery's end is a storey-high drop to the lower level behind its
+            # glass rail (the camera sees the edge, seldom the glass): a ledge, no staircase
+            b.ledge(p, (lo_x, y_gal, 0.0), (hi_x, y_gal, 0.0), -H, rail_h, "glass")
         for x_out in (-w / 2 - 3.0, w / 2 + 3.0 - rail_t):
             b.box(p, (x_out, 0.0, 0.0), (x_out + rail_t, y_exit, rail_h), "glass", 1.0,
                   walkable=False)

@@ -693,8 +693,15 @@ class EscalatorContextThresholds:
                                doc="the walker past this (along the axis from the first step) "
                                    "is riding")
     board_m: float = _c(0.8, lo=0.0, hi=10.0,
-                        doc="the walker this near the entry has boarded (rides until they step "
-                            "back before_m, leave its width, pass length_m or ride_max_s)")
+                        doc="the walker this near the entry is at it (waiting or boarding; "
+                            "rides only on evidence: on_steps_m, carried_rise_m)")
+    on_steps_m: float = _c(0.6, lo=0.0, hi=10.0,
+                           doc="the walker this near the entry (the incline's first step edge) "
+                               "stands on the moving steps: riding (the flat steps beyond the "
+                               "comb run >= 0.8 m, EN 115-1)")
+    carried_rise_m: float = _c(0.1, lo=0.0, hi=10.0,
+                               doc="the walker at the entry whose height changed this much in "
+                                   "the escalator's direction is carried: riding")
     ride_max_s: float = _c(60.0, lo=0.0, hi=3600.0,
                            doc="a ride ends this long after boarding (the odometry sees a rider "
                                "standing still)")

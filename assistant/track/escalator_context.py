@@ -20,12 +20,23 @@ going the other way is never absorbed: a down flight beside an up escalator is r
 it is, and an "escalator" whose kind contradicts its direction (an up escalator whose steps go
 down from the walker) is remembered not at all, and outside a remembered escalator it is
 reported as a fixed staircase going its own direction (the depth geometry wins over the motion
-test). Once the walker's own position reaches the entry (within ``board_m``) they have boarded,
-and they ride until they step back, leave its width or walk off its far end, or
-``ride_max_s`` has passed (:meth:`EscalatorContext._board`): the odometry cannot say more on
-the moving steps, which it takes for the static scene. While riding, the escalator is marked
-``on_stairs`` (with no step countdown), so it is not announced as "ahead" again. A footprint
-not seen for ``hold_s`` (and not being ridden) is forgotten.
+test). Riding needs evidence of riding (:meth:`EscalatorContext._board`). A walker who comes
+within ``board_m`` of the entry is *at* it -- waiting there, or about to board -- and is not
+taken as riding for that alone: the escalator stays ahead, said within the policy's limits
+(the danger message once, reminders at most every ``repeat_interval_s``). They ride once the
+odometry places them on the moving steps -- within ``on_steps_m`` of the entry, which is the
+first step edge of the incline: the flat run of steps between the comb plate and the incline is
+at least 0.8 m (EN 115-1, 5.7.2.2), so a walker that near it stands past the comb, on the steps,
+where nobody waits (``on_steps_m`` < 0.8 m leaves room for odometry and entry errors) -- or
+carries them up or down by ``carried_rise_m`` in the escalator's own direction since they came
+to the entry (an odometry that follows the ride, as it does on escalator-down seed 1, sees the
+walker sink or rise at the ride's vertical speed; nobody changes level standing at an entry).
+A rider whom the odometry sees standing still on the steps (it may take the moving steps that
+fill the view for the static scene) stays where it last placed them, on the steps, and rides
+on. The ride ends when they step back, leave its width or walk off its far end, or
+``ride_max_s`` has passed. While riding, the escalator is marked ``on_stairs`` (with no step
+countdown), so it is not announced as "ahead" again. A footprint not seen for ``hold_s`` (and
+not being ridden) is forgotten.
 
 State is explicit (:attr:`EscalatorContext.memos`) and the update is a pure function of it,
 the staircases, the pose and the time.
@@ -63,7 +74,10 @@ class EscalatorMemo:
     entry_world: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
     """(3,) the nearest escalator step edge seen so far (on the axis): its entry."""
     boarded_ns: int | None = None
-    """When the walker reached its entry (boarded), None while they have not."""
+    """When the walker began to ride it (on evidence of riding), None while they do not."""
+    at_entry_z: float | None = None
+    """The walker's height (world z, m) when they came within ``board_m`` of its entry, None
+    while they are not there (the reference of the carried-up-or-down evidence)."""
     approached: bool = False
     """The walker was seen more than ``board_m`` before its entry (only then can they board:
     an escalator first recognised at the walker's feet is still announced)."""
@@ -147,31 +161,51 @@ class EscalatorContext:
     def _board(self, memo: EscalatorMemo, cam_world: np.ndarray, now_ns: int) -> None:
         """Boarding and riding, from the walker's position (``cam_world``) and the time.
 
-        The walker boards when they come within ``board_m`` of the escalator's entry (or past
-        ``riding_after_m`` from its first step), inside its width; within ``board_m`` only
-        after having been seen further away first (an escalator recognised only at the
-        walker's feet is announced, not taken as boarded). From then on they ride,
-        whatever the odometry says next: on the moving steps it sees the walker standing
-        still, because the steps fill the view and a steady ride gives the IMU nothing, so the
-        position stays just before the entry for the whole ride. The ride ends when the walker
-        is seen ``before_m`` back from the entry (they stepped back), outside its width or past
-        ``length_m`` (walked off its far end), or ``ride_max_s`` after boarding. While riding
-        the escalator is kept (not forgotten after ``hold_s``: the steps may leave the view).
+        Only a walker seen further away first can board (an escalator recognised only at the
+        walker's feet is announced, not taken as ridden). Within ``board_m`` of the entry,
+        inside its width, they are *at* the entry (:attr:`EscalatorMemo.at_entry_z` keeps
+        their height then); they *ride* (:attr:`EscalatorMemo.boarded_ns`) only on evidence:
+
+        - on the steps: within ``on_steps_m`` of the entry (the incline's first step edge,
+          at least 0.8 m of flat steps beyond the comb plate, EN 115-1, 5.7.2.2), or past
+          ``riding_after_m`` from its first recognised step;
+        - carried: their height changed by ``carried_rise_m`` in the escalator's direction
+          since they came to the entry.
+
+        From then on they ride, whatever the odometry says next: on the moving steps it may
+        see the walker standing still (the steps fill the view, a steady ride gives the IMU
+        nothing), so the position stays where it placed them for the whole ride. The ride ends
+        when the walker is seen ``before_m`` back from the entry (they stepped back), outside
+        its width or past ``length_m`` (walked off its far end), or ``ride_max_s`` after
+        boarding. While riding the escalator is kept (not forgotten after ``hold_s``: the
+        steps may leave the view). A walker at the entry without evidence (waiting) keeps it
+        ahead.
         """
         th = self.th
         along, lateral = footprint_coords(memo, cam_world)
         a_entry = min(0.0, footprint_coords(memo, memo.entry_world)[0])
         width_ok = lateral <= memo.half_width_m + th.lateral_margin_m
         board_from = min(a_entry - th.board_m, th.riding_after_m)
+        z = float(cam_world[2])
         if memo.boarded_ns is None:
             if along < board_from:
                 memo.approached = True
+                memo.at_entry_z = None
             elif (width_ok and along <= th.length_m
                   and (memo.approached or along >= th.riding_after_m)):
-                memo.boarded_ns = now_ns
+                if memo.at_entry_z is None:
+                    memo.at_entry_z = z
+                sign = 1.0 if memo.kind == "escalator_up" else -1.0
+                on_steps = (along >= min(a_entry - th.on_steps_m, th.riding_after_m))
+                carried = sign * (z - memo.at_entry_z) >= th.carried_rise_m
+                if on_steps or carried:
+                    memo.boarded_ns = now_ns
+            else:
+                memo.at_entry_z = None
         elif (not width_ok or along < a_entry - th.before_m or along > th.length_m
               or now_ns - memo.boarded_ns > th.ride_max_s * 1e9):
             memo.boarded_ns = None
+            memo.at_entry_z = None
         if memo.boarded_ns is not None:
             memo.last_seen_ns = now_ns
 

@@ -267,3 +267,94 @@ def test_a_ride_ends_after_ride_max_s() -> None:
     assert out[0].on_stairs
     out = ctx.update([stairs(5, "escalator_up", direction="up", y=5.0)], pose(4.5), 12 * S)
     assert not out[0].on_stairs
+
+
+def pose_z(y: float, z: float) -> np.ndarray:
+    T = pose(y)
+    T[2, 3] = z
+    return T
+
+
+def test_a_walker_waiting_at_the_entry_is_not_taken_as_riding() -> None:
+    """A walker who stops 0.75 m before an up escalator's entry (within board_m, before the
+    comb plate: the flat steps beyond the comb run >= 0.8 m) and waits there 30 s has not
+    boarded: the escalator stays ahead, the danger message is said once and the reminders keep
+    to the policy's limits (one per repeat_interval_s, never two within min_gap_s)."""
+    ctx = EscalatorContext()
+    th = SpeechThresholds()
+    pol = SpeechPolicy(UserSettings(), th)
+    said: list[tuple[float, int, str]] = []
+    t = 0
+    for wy in np.linspace(0.0, 4.25, 26):  # the entry (the first riser) at y = 5.0
+        out = ctx.update([stairs(5, "escalator_up", direction="up", y=5.0, walker_y=wy)],
+                         pose(wy), t)
+        said += [(t / S, a.priority, a.text) for a in pol.decide(WorldState(t, out))]
+        t += S // 3
+    arrived = t / S
+    for k in range(90):  # waiting: the steps come out of the comb and move away
+        y = 5.0 + 0.1 * (k % 5)
+        out = ctx.update([stairs(5, "escalator_up", direction="up", y=y, walker_y=4.25)],
+                         pose(4.25), t)
+        assert out and not any(s.on_stairs for s in out), out
+        said += [(t / S, a.priority, a.text) for a in pol.decide(WorldState(t, out))]
+        t += S // 3
+    assert sum("careful, escalator going up" in x for _, _, x in said) == 1, said
+    waiting = [(ts, x) for ts, _, x in said if ts > arrived]
+    assert waiting and all("escalator going up" in x for _, x in waiting), said
+    n_max = int(30.0 / th.repeat_interval_s) + 1
+    assert 2 <= len(waiting) <= n_max, waiting
+    gaps = np.diff([ts for ts, _ in waiting])
+    assert np.all(gaps >= th.repeat_interval_s - 1e-6), waiting
+
+
+def test_boarding_rides_on_evidence_carried_or_on_the_steps() -> None:
+    """From the same place 0.75 m before the entry the walker boards: an odometry that follows
+    the ride sees them carried up (height +0.1 m) and forward; they ride (the escalator on
+    the stairs, nothing said of it as ahead) until they walk off its far end. A walker the
+    odometry places on the moving steps (within on_steps_m of the entry) rides too, even
+    seen standing still there."""
+    ctx = EscalatorContext()
+    pol = SpeechPolicy(UserSettings(), SpeechThresholds())
+    said: list[tuple[float, str]] = []
+    t = 0
+    for wy in np.linspace(0.0, 4.25, 26):
+        out = ctx.update([stairs(5, "escalator_up", direction="up", y=5.0, walker_y=wy)],
+                         pose(wy), t)
+        said += [(t / S, a.text) for a in pol.decide(WorldState(t, out))]
+        t += S // 3
+    out = ctx.update([stairs(5, "escalator_up", direction="up", y=5.0, walker_y=4.25)],
+                     pose(4.25), t)
+    assert not any(s.on_stairs for s in out)  # at the entry, not yet riding
+    # carried: the odometry rises 0.09 m per frame pair (0.27 m/s) but moves along only
+    # 0.02 m (it partly takes the moving steps for the static scene)
+    riding_from = None
+    for k in range(1, 40):
+        t += S // 3
+        wy, z = 4.25 + 0.02 * k, 1.7 + 0.09 * k
+        out = ctx.update([stairs(5, "escalator_up", direction="up", y=5.0 + 0.1 * (k % 4),
+                                 walker_y=wy)], pose_z(wy, z), t)
+        if riding_from is None and all(s.on_stairs for s in out):
+            riding_from = k
+        said += [(t / S, a.text) for a in pol.decide(WorldState(t, out))]
+    assert riding_from == 2, riding_from  # 0.18 m up: carried (0.09 m is not yet evidence)
+    assert all(s.on_stairs and s.steps_ahead == 0 for s in out)
+    assert not [x for ts, x in said if ts > t / S - 12.0], said
+    # walked off the far end (length_m beyond the first step): the ride is over
+    out = ctx.update([stairs(5, "escalator_up", direction="up", y=5.0, walker_y=20.0)],
+                     pose_z(20.0, 5.0), t + S)
+    assert not any(s.on_stairs for s in out)
+    # on the steps: 0.5 m before the entry, seen standing still there
+    ctx2 = EscalatorContext()
+    ctx2.update([stairs(5, "escalator_down", y=5.0)], pose(0.0), 0)
+    out = ctx2.update([stairs(5, "escalator_down", y=5.0, walker_y=4.5)], pose(4.5), S)
+    assert out[0].on_stairs
+    # carried the wrong way (rising at a down escalator) is no evidence
+    ctx3 = EscalatorContext()
+    ctx3.update([stairs(5, "escalator_down", y=5.0)], pose(0.0), 0)
+    ctx3.update([stairs(5, "escalator_down", y=5.0, walker_y=4.25)], pose(4.25), S)
+    out = ctx3.update([stairs(5, "escalator_down", y=5.0, walker_y=4.25)],
+                      pose_z(4.25, 2.0), 2 * S)
+    assert not out[0].on_stairs
+    out = ctx3.update([stairs(5, "escalator_down", y=5.0, walker_y=4.25)],
+                      pose_z(4.25, 1.55), 3 * S)
+    assert out[0].on_stairs

@@ -158,8 +158,11 @@ def distance_band(distance_m: float, marks_m: Sequence[float]) -> int:
 
 def is_danger(s: Staircase, danger_distance_m: float) -> bool:
     """A descending flight (>= 2 steps, or one drop deeper than a kerb) or an escalator whose
-    first step is within reach."""
+    first step is within reach (not a drop beside the escalator the walker rides: it is behind
+    the escalator's balustrade, ``recognition["beside_ridden_escalator"]``)."""
     if s.on_stairs or not math.isfinite(s.first_step_distance_m):
+        return False
+    if (s.recognition or {}).get("beside_ridden_escalator"):
         return False
     if s.first_step_distance_m > danger_distance_m:
         return False
@@ -174,8 +177,9 @@ flight (or a ledge) seen before its lower nosings separate, and "kerb down" woul
 
 
 def is_kerb(s: Staircase) -> bool:
-    """One fixed step no higher than :data:`KERB_MAX_RISER_M` (or of unknown height)."""
-    if s.kind != "fixed" or s.n_steps != 1:
+    """One fixed step no higher than :data:`KERB_MAX_RISER_M` (or of unknown height), and no
+    drop (:func:`is_drop`)."""
+    if s.kind != "fixed" or s.n_steps != 1 or is_drop(s):
         return False
     return not (math.isfinite(s.riser_m) and s.riser_m > KERB_MAX_RISER_M)
 
@@ -201,10 +205,15 @@ def count_is_news(s: Staircase, m: StairMemory) -> bool:
 
 
 def is_drop(s: Staircase) -> bool:
-    """One fixed step down measured deeper than :data:`KERB_MAX_RISER_M`: a drop, no kerb and
-    (yet) no flight."""
-    return (s.kind == "fixed" and s.n_steps == 1 and s.direction == "down"
-            and math.isfinite(s.riser_m) and s.riser_m > KERB_MAX_RISER_M)
+    """One fixed step down measured deeper than :data:`KERB_MAX_RISER_M`, or lying beside a
+    down escalator (``recognition["beside_escalator"]``: the upper floor's edge over the lower
+    level, whatever depth was measured; :mod:`assistant.track.escalator_context`): a drop, no
+    kerb and (yet) no flight."""
+    if s.kind != "fixed" or s.n_steps != 1 or s.direction != "down":
+        return False
+    if (s.recognition or {}).get("beside_escalator") is not None:
+        return True
+    return math.isfinite(s.riser_m) and s.riser_m > KERB_MAX_RISER_M
 
 
 def stair_topic(s: Staircase) -> str:

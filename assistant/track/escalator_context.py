@@ -38,6 +38,17 @@ on. The ride ends when they step back, leave its width or walk off its far end, 
 countdown), so it is not announced as "ahead" again. A footprint not seen for ``hold_s`` (and
 not being ridden) is forgotten.
 
+A single step down the stair model finds *beside* a remembered down escalator -- outside its
+footprint but within ``beside_m`` of its side, between its entry and its far end, at the level
+of its entry, across the same axis -- is the edge of the upper floor over the lower level the
+escalator goes down to (a gallery's end, a storey above the lower level behind a glass rail
+the stereo camera does not see), whatever depth the drop detector measured there (it read 0.10
+m for the 3.3 m gallery end of escalator-down seed 1, and "kerb down, 3 metres" was said). It is
+marked ``recognition["beside_escalator"]`` (the escalator's id) and said as a drop, not a kerb
+(:func:`assistant.speech.policy.is_drop`); while the walker rides that escalator
+(``recognition["beside_ridden_escalator"]``) it is behind the escalator's balustrade, out of
+their reach: said, but no danger message.
+
 State is explicit (:attr:`EscalatorContext.memos`) and the update is a pure function of it,
 the staircases, the pose and the time.
 
@@ -139,6 +150,26 @@ class EscalatorContext:
             return None
         for m in self.memos:
             if (m.direction == s.direction and self._inside(m, s.first_step_world)
+                    and self._axis_agrees(m, s.axis_world)):
+                return m
+        return None
+
+    def _beside(self, s: Staircase) -> EscalatorMemo | None:
+        """The remembered down escalator a single fixed step down lies beside (see the module
+        docstring), or None."""
+        if (s.kind != "fixed" or s.direction != "down" or s.n_steps != 1
+                or s.first_step_world is None):
+            return None
+        for m in self.memos:
+            if m.kind != "escalator_down":
+                continue
+            along, lateral = footprint_coords(m, s.first_step_world)
+            a_entry = min(0.0, footprint_coords(m, m.entry_world)[0])
+            side = m.half_width_m + self.th.lateral_margin_m
+            if (a_entry <= along <= self.th.length_m
+                    and side < lateral <= m.half_width_m + self.th.beside_m
+                    and abs(float(s.first_step_world[2]) - float(m.entry_world[2]))
+                    <= self.th.beside_level_m
                     and self._axis_agrees(m, s.axis_world)):
                 return m
         return None
@@ -261,6 +292,11 @@ class EscalatorContext:
                     out.append(s)
                     continue
             elif memo is None:
+                side = self._beside(s)
+                if side is not None:
+                    rec = dict(s.recognition or {})
+                    rec["beside_escalator"] = side.id
+                    s = dataclasses.replace(s, recognition=rec)
                 out.append(s)
                 continue
             memo.last_seen_ns = now
@@ -282,7 +318,13 @@ class EscalatorContext:
         if cam is not None:
             for memo in self.memos:
                 self._board(memo, cam, now)
+            ridden = {m.id for m in self.memos if m.boarded_ns is not None}
             for i, s in enumerate(out):
+                rec = s.recognition or {}
+                if rec.get("beside_escalator") in ridden:  # behind its balustrade: no danger
+                    out[i] = dataclasses.replace(s, recognition={**rec,
+                                                                 "beside_ridden_escalator": True})
+                    continue
                 memo = next((m for m in self.memos if m.id == s.id), None)
                 if memo is None:
                     continue

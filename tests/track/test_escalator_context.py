@@ -358,3 +358,53 @@ def test_boarding_rides_on_evidence_carried_or_on_the_steps() -> None:
     out = ctx3.update([stairs(5, "escalator_down", y=5.0, walker_y=4.25)],
                       pose_z(4.25, 1.55), 3 * S)
     assert out[0].on_stairs
+
+
+def test_a_kerb_beside_a_down_escalator_is_said_as_a_drop() -> None:
+    """Escalator-down seed 1: beside the down escalator the gallery ends 2.5 m past its entry,
+    2 m off its axis, a storey above the lower level behind a glass rail; the drop detector
+    measured 0.10 m there and "kerb down, 3 metres, slightly left" was said once the walker
+    boarded. Beside a remembered down escalator, at its entry's level, across its axis, such a
+    step is the upper floor's edge: a drop (no danger message while the walker rides the
+    escalator: it is behind the balustrade). Elsewhere a kerb stays a kerb."""
+    def kerb(sid: int, x: float, y: float, walker_y: float, z: float = 0.0) -> Staircase:
+        s = stairs(sid, "fixed", "down", y=y, x=x, walker_y=walker_y, n=1)
+        return dataclasses.replace(s, steps=(None,), riser_m=0.10,  # type: ignore[arg-type]
+                                   bearing_deg=float(np.degrees(np.arctan2(x, y - walker_y))),
+                                   first_step_world=np.array([x, y, z]))
+
+    ctx = EscalatorContext()
+    pol = SpeechPolicy(UserSettings(), SpeechThresholds())
+    said: list[str] = []
+    t = 0
+    for wy in np.linspace(0.0, 4.5, 28):  # approach, board (within on_steps_m)
+        out = ctx.update([stairs(1, "escalator_down", y=5.0, walker_y=wy)], pose(wy), t)
+        said += [a.text for a in pol.decide(WorldState(t, out))]
+        t += S // 3
+    assert all(s.on_stairs for s in out)
+    rode: list[tuple[int, str]] = []
+    for k in range(12):  # riding; the gallery's end at (-2.0, 7.5) comes nearer
+        wy = 4.5 + 0.35 * k
+        out = ctx.update([stairs(1, "escalator_down", y=5.0, walker_y=wy),
+                          kerb(8, -2.0, 7.5, wy)], pose(wy), t)
+        k8 = next(s for s in out if s.id == 8)
+        assert k8.recognition["beside_escalator"] == 1
+        assert k8.recognition["beside_ridden_escalator"]
+        rode += [(a.priority, a.text) for a in pol.decide(WorldState(t, out))]
+        t += S // 3
+    assert rode and rode[0][1] == "drop, 4 metres, slightly left", rode
+    assert not any("kerb" in x for _, x in rode) and all(p > 0 for p, _ in rode), rode
+    # not beside it: too far off its axis, at another level, or before its entry -- a kerb
+    for far in (kerb(9, -6.0, 7.5, 4.5), kerb(9, -2.0, 7.5, 4.5, z=-3.0),
+                kerb(9, -2.0, 3.5, 4.5)):
+        o = ctx.update([stairs(1, "escalator_down", y=5.0, walker_y=4.5), far], pose(4.5), t)
+        assert "beside_escalator" not in (next(s for s in o if s.id == 9).recognition or {})
+    fresh = SpeechPolicy(UserSettings(), SpeechThresholds())
+    assert [a.text for a in fresh.decide(WorldState(0, (kerb(9, -2.0, 7.5, 4.5),)))] == [
+        "kerb down, 4 metres, slightly left"]
+    # beside an up escalator nothing changes
+    ctx2 = EscalatorContext()
+    ctx2.update([stairs(1, "escalator_up", direction="up", y=5.0)], pose(0.0), 0)
+    o = ctx2.update([stairs(1, "escalator_up", direction="up", y=5.0, walker_y=3.0),
+                     kerb(8, -2.0, 7.5, 3.0)], pose(3.0), S)
+    assert "beside_escalator" not in (next(s for s in o if s.id == 8).recognition or {})

@@ -534,6 +534,9 @@ class LineMapThresholds:
                                doc="LineTrack.width_ends: each end this quantile of the track's "
                                    "observed ends, outwards (the stair model's width; 0: the "
                                    "extent's ends)")
+    direction_weight_length: bool = _c(
+        True, doc="weighted_mean: each detection's direction weighted by its squared length too "
+                  "(a line's direction error grows as noise / length; session 7)")
 
 
 @dataclass(frozen=True)

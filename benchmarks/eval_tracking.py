@@ -436,7 +436,7 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
                  "count_on": [], "dist": [],
                  "first_valid": {},
                  "false_alarms": 0, "wrong_direction": 0, "ms_track": [], "count_frames": [],
-                 "count_cause": []}
+                 "count_cause": [], "arrive": [], "left_on": []}
     seen = {str(st["id"]): np.zeros(len(st["nosings"]), dtype=np.int64)
             for st in truth["staircases"]}
     seen_rows = {k: v.copy() for k, v in seen.items()}
@@ -449,6 +449,7 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
             seen_rows[str(st["id"])] += nosings_in_view(st, Tt, rig.camera, th.line_map,
                                                         VIEW_MIN_ROWS)
         reported: dict[str, list[int]] = {}
+        reported_ahead: dict[str, list[int]] = {}
         T = np.asarray(fr["T_vo"] if poses == "vo" else fr["T_true"])
         t0 = time.perf_counter()
         tracks = lm.update(segs[f], T, f)
@@ -466,6 +467,7 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
             d_true = fr["dist"].get(sid)
             if sc.direction == st["direction"]:
                 reported.setdefault(sid, []).append(sc.n_steps)
+                reported_ahead.setdefault(sid, []).append(sc.steps_ahead)
                 ah = fr["ahead"].get(sid, 0)
                 phase = ("approach" if ah == st["n_steps"] else "on" if ah > 0 else "past")
                 rec["complete"].append((sid, f, st["n_steps"], sc.n_steps, bool(sc.count_complete),
@@ -510,6 +512,15 @@ def evaluate_walk(truth: dict, frames: list[dict], segs: list[list[LineSegment3D
             sid = str(st["id"])
             if 0 < fr["ahead"].get(sid, 0) < st["n_steps"]:
                 rec["count_on"].append((sid, st["n_steps"], reported.get(sid, [])))
+                # session 7: the steps left said while climbing / descending
+                rec["left_on"].append((sid, f, st["n_steps"], fr["ahead"][sid],
+                                       reported.get(sid, []), reported_ahead.get(sid, [])))
+            d_arr = fr["dist"].get(sid)
+            if (d_arr is not None and d_arr < 0.5
+                    and fr["ahead"].get(sid, 0) == st["n_steps"]):
+                # session 7: the walker at the first step (within 0.5 m, none passed yet)
+                rec["arrive"].append((sid, f, st["n_steps"], reported.get(sid, []),
+                                      round(float(d_arr), 3)))
         # every approach frame within 3 m, reported or not: (sid, true n, reported counts,
         # every nosing seen on >= VIEW_MIN_FRAMES frames so far, nosings seen so far)
         for st in truth["staircases"]:
@@ -719,6 +730,7 @@ def summarize(results: dict[str, tuple[dict, dict]], label: str) -> dict:
           f"{len(det_sc)} staircases exact on >= 90 % of them; not exact: "
           f"{[(f'{k[0]}/{k[1]}', n, round(sh, 2)) for k, ok, n, sh in det_sc if not ok]}")
     out["count"]["complete"] = summarize_complete(results)
+    out["count"]["arrival"] = summarize_arrival(results)
     # distances
     dist = np.array([d for _, (_t, rec) in results.items() for d in rec["dist"]])
     out["distance"] = {}
@@ -796,6 +808,73 @@ def summarize(results: dict[str, tuple[dict, dict]], label: str) -> dict:
     ms = np.concatenate([np.asarray(rec["ms_track"]) for _, (_t, rec) in results.items()])
     out["ms_track_median"] = float(np.median(ms))
     print(f"line map + stair model: median {np.median(ms):.2f} ms / frame")
+    return out
+
+
+def summarize_arrival(results: dict[str, tuple[dict, dict]]) -> dict:
+    """Session 7 readings of the step count beside the issue's (0.5-3 m approach frames,
+    unchanged above): the count the walker has when reaching the first step, and the steps
+    left while on the flight. Flights of <= 15 steps.
+
+    - *at the first step*: the last approach frame (no step passed yet) with the walker
+      within 0.5 m of the first step's edge -- what was said as the walker steps on; exact
+      when the flight is reported once with the true count; also the share of all approach
+      frames within 0.5 m that are exact (a staircase passes at >= 90 %).
+    - *steps left on the flight*: every frame with some steps passed and some ahead; the
+      flight reported once with ``steps_ahead`` equal to the truth, or within one (the model
+      counts a step passed when the camera is over its edge, the truth when the body is); a
+      staircase passes when >= 90 % of its frames are within one.
+    """
+    last: dict = {}
+    near: dict = {}
+    for name, (_t, rec) in results.items():
+        for sid, f, n, rep, d in rec.get("arrive", []):
+            if n > 15:
+                continue
+            key = (name, sid)
+            ok = len(rep) == 1 and rep[0] == n
+            near.setdefault(key, []).append(ok)
+            if key not in last or f > last[key][0]:
+                last[key] = (f, ok, n, tuple(rep), d)
+    left: dict = {}
+    for name, (_t, rec) in results.items():
+        for sid, _f, n, ah, _rep, rep_ah in rec.get("left_on", []):
+            if n > 15:
+                continue
+            one = len(rep_ah) == 1
+            left.setdefault((name, sid), []).append(
+                (one and rep_ah[0] == ah, one and abs(rep_ah[0] - ah) <= 1))
+    out = {
+        "at_first_step_staircases": len(last),
+        "at_first_step_exact": sum(1 for v in last.values() if v[1]),
+        "at_first_step_detail": {f"{k[0]}/{k[1]}": {"n": v[2], "said": list(v[3]),
+                                                     "d_m": v[4], "exact": v[1]}
+                                 for k, v in sorted(last.items())},
+        "within_0_5m_pass": sum(1 for v in near.values() if np.mean(v) >= 0.9),
+        "within_0_5m_staircases": len(near),
+        "left_staircases": len(left),
+        "left_exact_pass": sum(1 for v in left.values()
+                               if np.mean([a for a, _b in v]) >= 0.9),
+        "left_within_1_pass": sum(1 for v in left.values()
+                                  if np.mean([b for _a, b in v]) >= 0.9),
+        "left_frames_exact": (float(np.mean([a for v in left.values() for a, _b in v]))
+                              if left else None),
+        "left_frames_within_1": (float(np.mean([b for v in left.values() for _a, b in v]))
+                                 if left else None),
+        "left_detail": {f"{k[0]}/{k[1]}": [round(float(np.mean([a for a, _b in v])), 3),
+                                           round(float(np.mean([b for _a, b in v])), 3), len(v)]
+                        for k, v in sorted(left.items())},
+    }
+    miss = [(k, v["n"], v["said"]) for k, v in out["at_first_step_detail"].items()
+            if not v["exact"]]
+    print(f"step count at the first step (last approach frame within 0.5 m): "
+          f"{out['at_first_step_exact']}/{len(last)} staircases exact; on >= 90 % of the "
+          f"frames within 0.5 m: {out['within_0_5m_pass']}/{len(near)}; not exact (truth, "
+          f"said): {miss}")
+    print(f"steps left on the flight: {out['left_within_1_pass']}/{len(left)} staircases within"
+          f" one on >= 90 % of their frames ({out['left_exact_pass']} exact); frames exact "
+          f"{(out['left_frames_exact'] or 0) * 100:.1f} %, within one "
+          f"{(out['left_frames_within_1'] or 0) * 100:.1f} %")
     return out
 
 

@@ -460,12 +460,25 @@ class LineMap:
             s.kf = kf
         s.w_sum = w
         s.c_sum = w * c
-        s.d_sum = w * d
+        s.d_sum = self._dir_weight(w, p0, p1) * d
         self._add_extent(s, float((p0 - s.c) @ s.d), float((p1 - s.c) @ s.d), clip0, clip1)
         s.hits.append(frame)
         s.n_det = 1
         _add_drop(s, drop_m)
         self._tracks.append(s)
+
+    def _dir_weight(self, w: float, p0: np.ndarray, p1: np.ndarray) -> float:
+        """Weight of one detection's direction in the running average: its position weight
+        ``w``, times its squared length (m^2) with ``direction_weight_length`` on the
+        ``weighted_mean`` filter. A segment's direction error is about its end points' noise
+        over its length (:meth:`_dir_sigma`), so a 0.3 m piece of a nosing seen obliquely
+        (+-15 deg) must not turn the track as much as the 1 m detection beside it (session 7:
+        approach-up seed 1, a flight turned 27 deg, its first two nosing tracks 15 deg apart
+        and not chained until 2.2 m). The paper's ``mean`` filter stays unweighted."""
+        if self.th.filter != "weighted_mean" or not self.th.direction_weight_length:
+            return w
+        d = p1 - p0
+        return w * float(d @ d)
 
     @staticmethod
     def _dir_sigma(sigma: float, p0: np.ndarray, p1: np.ndarray) -> float:
@@ -516,7 +529,7 @@ class LineMap:
         else:
             s.w_sum += w
             s.c_sum += w * c_obs
-            s.d_sum += w * d_obs
+            s.d_sum += self._dir_weight(w, p0, p1) * d_obs
             new_c = s.c_sum / s.w_sum
             new_d = s.d_sum / np.sqrt(s.d_sum @ s.d_sum)
         # re-express the extents in the updated line parameters

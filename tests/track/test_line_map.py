@@ -213,3 +213,30 @@ def test_bad_pose_message() -> None:
     lm = LineMap(TH, CAM)
     with pytest.raises(ValueError, match="frame 3"):
         lm.update([], np.full((4, 4), np.nan), 3)
+
+
+def test_short_oblique_pieces_do_not_turn_a_long_track() -> None:
+    """weighted_mean: a detection's direction counts by its squared length too (session 7).
+    One 1 m detection of a nosing and four 0.3 m pieces of it 8 deg off (within the
+    association gate; a stair seen obliquely): the track's direction stays within 2.5 deg of
+    the long detection's, where the unweighted average turns it by about 6 deg (approach-up
+    seed 1: the flight's first two nosing tracks 15 deg apart failed the two-nosing
+    orientation test)."""
+    T = camera_pose(0.0)
+    c = np.array([0.0, 3.0, 0.17])
+    u = np.array([1.0, 0.0, 0.0])
+    a = np.radians(8.0)
+    v = np.array([np.cos(a), np.sin(a), 0.0])
+
+    def heading(th: LineMapThresholds) -> float:
+        lm = LineMap(th, CAM)
+        segs = [_cam_seg(T, c - 0.5 * u, c + 0.5 * u)] + [
+            _cam_seg(T, c + x * u - 0.15 * v, c + x * u + 0.15 * v) for x in (-0.3, -0.1, 0.1, 0.3)]
+        for f, s in enumerate(segs):
+            tracks = lm.update([s], T, f)
+        assert len(tracks) == 1
+        d = tracks[0].segment.direction
+        return float(np.degrees(np.arctan2(abs(d[1]), abs(d[0]))))
+
+    assert heading(TH) < 2.5
+    assert heading(dataclasses.replace(TH, direction_weight_length=False)) > 5.0

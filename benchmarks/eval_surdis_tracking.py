@@ -118,7 +118,7 @@ def detect_sequence(data: Path, settings: Settings) -> list[dict]:
         cpu = time.process_time() - c0
         inside = [q for q in res.drops if boxes and _in_box(q, boxes[0])]
         plane = res.plane.normal_and_height(cam) if res.plane is not None else None
-        out.append({"frame": i, "drops": res.drops, "box": bool(boxes),
+        out.append({"frame": i, "drops": res.drops, "box": bool(boxes), "boxes": boxes,
                     "in_box": min(inside, key=lambda q: q.distance_m) if inside else None,
                     "plane": plane, "cpu_s": cpu})
     return out
@@ -211,14 +211,22 @@ def summarize(run: dict, t_p: int) -> dict:
                           for f, a, b in zip(fr, dt, dd, strict=True)]}
 
 
-def evaluate(data: Path, baseline: bool = True, work: Path | None = None) -> dict:
-    """Run the whole measurement on a SurDis sequence folder; returns the JSON-able result."""
+def evaluate(data: Path, baseline: bool = True, work: Path | None = None,
+             det: list[dict] | None = None, walk: Path | None = None) -> dict:
+    """Run the whole measurement on a SurDis sequence folder; returns the JSON-able result.
+
+    ``det`` is :func:`detect_sequence`'s output for ``data`` and ``walk`` a walk already imported
+    from it by :func:`import_surdis`, when the caller has them (the tests share both between
+    modules); otherwise both are made here, the walk in a temporary folder under ``work``."""
     settings = load_settings("surdis-assumed", user=None)
     cam = settings.rig.camera
-    det = detect_sequence(data, settings)
+    if det is None:
+        det = detect_sequence(data, settings)
     with tempfile.TemporaryDirectory(dir=work) as tmp:
-        walk = Path(tmp) / "surdis-walk"
-        imp = import_surdis(data, walk)
+        messages: list[str] = []
+        if walk is None:
+            walk = Path(tmp) / "surdis-walk"
+            messages = list(import_surdis(data, walk).messages)
         reader = WalkReader(walk, streams=("depth", "left"))
         if len(reader) != len(det):
             raise ValueError(f"{walk}: {len(reader)} imported frames, {len(det)} pairs read")
@@ -227,7 +235,7 @@ def evaluate(data: Path, baseline: bool = True, work: Path | None = None) -> dic
     out = {
         "assumed_calibration": {"rig": settings.rig.name, "fx_px": cam.fx, "fy_px": cam.fy,
                                 "cx_px": cam.cx, "cy_px": cam.cy, "baseline_m": cam.baseline_m},
-        "import_messages": list(imp.messages),
+        "import_messages": messages,
         "frames": len(det), "boxed_frames": sum(r["box"] for r in det),
         "in_box_frames": sum(r["in_box"] is not None for r in det),
         "parallax_cpu_s_median": float(np.median([r["cpu_s"] for r in det])),

@@ -83,44 +83,16 @@ def test_drop_mask_one_pixel_per_column_and_far_side_lower() -> None:
 
 
 @pytest.fixture(scope="module")
-def surdis_parallax() -> list[tuple[int, list, object]]:
-    """surdis-21, every second frame: (frame number, down_steps boxes, ParallaxResult).
+def surdis_parallax(surdis_detections: list[dict]) -> list[tuple[int, list, list]]:
+    """surdis-21, every second frame: (frame number, down_steps boxes, the frame's drops).
 
+    The detections are the session's shared run of the ground-parallax detector
+    (``tests.conftest.surdis_detections``: :func:`detect_parallax_drops` on each raw pair).
     Assumed calibration (SurDis publishes none): the surdis-assumed rig, f = 350 px, principal
     point at the image centre, baseline 0.03 m (the DUO MLX's published baseline); the nominal
     mount (1.0 m, pitch 19 deg) only seeds the per-frame ground-plane fit. The vertical
-    misalignment of the pair is measured on the sequence itself (every 5th pair)."""
-    from assistant.detect.ground_parallax import (
-        detect_parallax_drops,
-        mount_plane,
-    )
-    from assistant.sensing.importers.surdis import (
-        frame_numbers,
-        measure_pair_alignment,
-        read_gray_pair,
-        read_voc,
-    )
-    from assistant.settings import load_settings
-    from tests.conftest import real_data
-
-    root = real_data("surdis-21")
-    rig = load_settings("surdis-assumed", user=None).rig
-    cam = rig.camera
-    nums = frame_numbers(root)
-
-    def pair(i: int) -> tuple[np.ndarray, np.ndarray]:
-        left, right = read_gray_pair(root, i)
-        assert left is not None and right is not None, f"surdis-21 frame {i} unreadable"
-        return left, right
-
-    al = measure_pair_alignment(root, cam, nums)
-    prior = mount_plane(cam, rig.mount.height_m, rig.mount.pitch_deg)
-    out = []
-    for i in nums[::2]:
-        boxes = [b for b in read_voc(root / "annotations" / f"l_img_{i}.xml")
-                 if b.label == "down_steps"]
-        out.append((i, boxes, detect_parallax_drops(*pair(i), cam, al, prior)))
-    return out
+    misalignment of the pair is measured on the sequence itself."""
+    return [(r["frame"], r["boxes"], r["drops"]) for r in surdis_detections[::2]]
 
 
 def _in_box(q: object, b: object) -> bool:
@@ -138,11 +110,11 @@ def test_surdis_down_step_in_box(surdis_parallax: list) -> None:
     step must measure as a real step (5-20 cm) on the assumed baseline."""
     n = hits = 0
     heights = []
-    for _i, boxes, res in surdis_parallax:
+    for _i, boxes, drops in surdis_parallax:
         if not boxes:
             continue
         n += 1
-        inside = [q for q in res.drops if _in_box(q, boxes[0])]
+        inside = [q for q in drops if _in_box(q, boxes[0])]
         hits += bool(inside)
         if inside:
             heights.append(inside[0].drop_height_m)
@@ -194,8 +166,8 @@ def test_surdis_down_step_distance_decreases(surdis_parallax: list) -> None:
     correlation of distance with time is <= -0.8."""
     from scipy.stats import spearmanr
 
-    per_frame = [(i, [q.distance_m for q in res.drops if not boxes or _in_box(q, boxes[0])])
-                 for i, boxes, res in surdis_parallax]
+    per_frame = [(i, [q.distance_m for q in drops if not boxes or _in_box(q, boxes[0])])
+                 for i, boxes, drops in surdis_parallax]
     track = max(follow_nearest(per_frame), key=len)
     frames = np.array([t[0] for t in track])
     dist = np.array([t[1] for t in track])

@@ -72,15 +72,6 @@ def test_scene_label_prefers_down() -> None:
                        ) == "down"
 
 
-@pytest.fixture(scope="module")
-def surdis_walk(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    src = real_data("surdis-21")
-    out = tmp_path_factory.mktemp("surdis") / "walk"
-    res = import_surdis(src, out)
-    assert res.n_frames == 50
-    return src, out
-
-
 def test_surdis_real(surdis_walk: tuple[Path, Path]) -> None:
     src, out = surdis_walk
     r = WalkReader(out, skip_bad=False)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -254,16 +256,17 @@ def test_motion_gate_rejects_a_jump_and_recovers() -> None:
 
 @pytest.mark.realdata
 @pytest.mark.slow
-def test_surdis_down_step_held_by_one_line_map_track() -> None:
+def test_surdis_down_step_held_by_one_line_map_track(
+        surdis_detections: list[dict], surdis_walk: tuple[Path, Path]) -> None:
     """surdis-21 (issue 6, real data): with the odometry's poses the line map holds the
     down-step in one track over the sequence, and the walker's distance to it falls as they
     approach. Assumed calibration (SurDis publishes none): the surdis-assumed rig, f = 350 px,
     principal point at the image centre, baseline 0.03 m. Without odometry (a gravity-aligned
     pose per frame from the ground plane) the edge broke into several tracks."""
     from benchmarks.eval_surdis_tracking import evaluate
-    from tests.conftest import real_data
 
-    res = evaluate(real_data("surdis-21"), baseline=True)
+    src, walk = surdis_walk
+    res = evaluate(src, baseline=True, det=surdis_detections, walk=walk)
     s = res["odometry"]["summary"]
     assert res["in_box_frames"] >= 40
     assert s["frames"] >= 30  # one track holds the in-box drop on most frames

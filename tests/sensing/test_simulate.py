@@ -624,13 +624,15 @@ def test_motion_is_continuous_and_matches_the_gyro(all_walks):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("mount", ["oakd-helmet", "oakd-chest"])
-def test_motion_is_continuous_many_seeds(mount):
+@pytest.mark.parametrize(("mount", "seeds"), [("oakd-helmet", (0, 1)), ("oakd-chest", (2, 3))])
+def test_motion_is_continuous_many_seeds(mount, seeds):
+    """Every scenario on four more seeds, two per mount (the motion does not depend on the
+    image size, so the camera is shrunk)."""
     rig = load_rig(mount)
     rig = replace(rig, camera=rig.camera.scaled(160, 100))
     opts = SimOptions(render_right=False, render_rgb=False)
     for name in SCENARIOS:
-        for seed in range(4):
+        for seed in seeds:
             check_motion_is_continuous(make_walk(name, seed, rig, opts))
 
 

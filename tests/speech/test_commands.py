@@ -86,9 +86,15 @@ def test_grammar_decoder_alone_still_works(clips) -> None:  # noqa: ANN001
     got = recognize_samples(x, rec)
     assert rec.matcher is None and rate(got, truth) >= 0.85
     assert {g.engine for g in got} == {"pocketsphinx"}
-    fused = recognize_samples(x, CommandRecognizer(classifier=None))
+    # the engine each recogniser reports: three commands are enough (the quiet-room test
+    # measures the fused recogniser on the whole stream)
+    few, few_truth = sa.command_stream(clips[:3], None, 0.0)
+    few = sa.mix_at_snr(few, np.random.default_rng(0).standard_normal(len(few)), 40.0)
+    fused = recognize_samples(few, CommandRecognizer(classifier=None))
+    assert len(fused) == len(few_truth)
     assert {g.engine for g in fused} == {"pocketsphinx+templates"}
-    fused = recognize_samples(x, CommandRecognizer())
+    fused = recognize_samples(few, CommandRecognizer())
+    assert len(fused) == len(few_truth)
     assert {g.engine for g in fused} == {"pocketsphinx+templates+classifier"}
 
 

@@ -705,6 +705,12 @@ class EscalatorContextThresholds:
     carried_rise_m: float = _c(0.1, lo=0.0, hi=10.0,
                                doc="the walker at the entry whose height changed this much in "
                                    "the escalator's direction is carried: riding")
+    beside_m: float = _c(4.0, lo=0.0, hi=50.0,
+                         doc="a single step down outside a down escalator's footprint, this "
+                             "far from its axis beyond its half width, is the upper floor's "
+                             "edge beside it: said as a drop")
+    beside_level_m: float = _c(0.5, lo=0.0, hi=10.0,
+                               doc="... when it lies this near the level of the entry")
     ride_max_s: float = _c(60.0, lo=0.0, hi=3600.0,
                            doc="a ride ends this long after boarding (the odometry sees a rider "
                                "standing still)")
@@ -729,12 +735,6 @@ class SpeechThresholds:
     bearing_slight_deg: float = _c(10.0, lo=0.0, hi=90.0, doc="from here: 'slightly left'")
     bearing_side_deg: float = _c(35.0, lo=0.0, hi=180.0, doc="from here: 'on your left'")
     steps_left_marks: list = _c([5, 3, 2], doc="steps left that are said (normal verbosity)")
-    beside_m: float = _c(4.0, lo=0.0, hi=50.0,
-                         doc="a single step down outside a down escalator's footprint, this "
-                             "far from its axis beyond its half width, is the upper floor's "
-                             "edge beside it: said as a drop")
-    beside_level_m: float = _c(0.5, lo=0.0, hi=10.0,
-                               doc="... when it lies this near the level of the entry")
     min_confidence: float = _c(0.0, lo=0.0, hi=1.0, doc="staircases below this are not said")
     left_flight_guard_s: float = _c(10.0, lo=0.0, hi=600.0,
                                     doc="a flight the walker just left is not announced again "

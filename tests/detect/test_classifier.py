@@ -279,11 +279,12 @@ def test_bad_profile_files_are_reported(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_real_profiles_held_out_by_sequence_beat_the_raw_baseline() -> None:
-    """Nested leave-one-sequence-out on the 10 real sequences, 'structure' features (the
-    shipped kind), training on every 4th row (about 2 min on a quiet machine)."""
+    """Nested leave-one-sequence-out on the 10 real sequences, 'structure' features, training
+    on every 8th row (consecutive rows are near-duplicates; every 4th row reads 0.83, every 8th
+    0.80, in a third of the time)."""
     seqs = cmd.load_profile_dir(real_data("stair-profiles"))
     f, y, g = cmd.featurize(seqs, "structure")
-    res = leave_one_sequence_out(f, y, g, feature_kind="structure", train_stride=4)
+    res = leave_one_sequence_out(f, y, g, feature_kind="structure", train_stride=8)
     # The plain RBF SVM on the raw 376 values reaches about 0.60 with whole files held out;
     # 'steps' reached 0.77 and 'structure' 0.81 at stride 3 (issue 5 target 0.90, not met).
     assert res["accuracy"] > 0.76

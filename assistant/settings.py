@@ -404,6 +404,30 @@ class EscalatorThresholds:
                                    "steps' 3D rise alone (direction: its sign)")
     motion3d_min_rise_mps: float = _c(0.1, lo=0.0, hi=10.0,
                                       doc="|mean rise| that calls such a region moving, m/s")
+    motion3d_veto: bool = _c(False, doc="a region eq. 4 calls moving one way and the 3D "
+                             "test the other is not moving (issue 5)")
+    incline_candidates: bool = _c(True, doc="regions are also started where the depth map "
+                                  "shows a surface inclined like a flight "
+                                  "(edge_candidates.incline_regions; fresh2 23 -> 32 of 40 "
+                                  "escalator windows, fixed 1 -> 0 of 20; issue 5)")
+    incline_stride_px: int = _c(8, lo=1, hi=100, doc="grid step of the incline map (640x480 "
+                                "px, scaled)")
+    incline_block: int = _c(4, lo=2, hi=100, doc="block of grid pixels (rows and columns) whose "
+                            "points give one incline")
+    incline_min_share: float = _c(0.25, lo=0.0, hi=1.0, doc="valid share of such a block")
+    incline_max_resid_m: float = _c(0.1, lo=0.0, hi=10.0, doc="RMS distance of its points "
+                                    "from the fitted incline (along the rays) at most this plus")
+    incline_resid_rel: float = _c(0.004, lo=0.0, hi=10.0, doc="this times its depth squared "
+                                  "(stereo noise), m / m^2")
+    incline_max_depth_m: float = _c(8.5, lo=0.1, hi=100.0, doc="its mean depth at most this")
+    incline_min_cells: int = _c(3, lo=1, hi=100000,
+                                doc="grid pixels of inclined blocks that make a region")
+    incline_max_regions: int = _c(2, lo=0, hi=100, doc="regions from inclines per frame")
+    incline_cover: float = _c(0.5, lo=0.0, hi=1.0, doc="an inclined region covering this "
+                              "share of a region already there (of the smaller) is that region")
+    incline_rise_confirm: bool = _c(True, doc="a region the inclines started (and no candidate "
+                                    "has joined) is called moving only when the steps' rise "
+                                    "agrees with its direction (as edge_rise_confirm)")
 
 
 @dataclass(frozen=True)

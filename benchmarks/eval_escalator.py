@@ -59,6 +59,7 @@ from assistant.sensing.simulate import (  # noqa: E402
 from assistant.sensing.simulate.render import rasterize  # noqa: E402
 from assistant.settings import load_settings  # noqa: E402
 from assistant.track.escalator_tracker import EscalatorTracker  # noqa: E402
+from assistant.types import StairCandidate  # noqa: E402
 
 OPT = SimOptions(render_right=False, render_rgb=False)
 
@@ -129,6 +130,43 @@ def windows(scenario: str, seed: int, n: int, cache: Path | None) -> dict[str, d
     return out
 
 
+def window_candidates(z: dict, cam, th_candidates, path: Path | None) -> list[list]:
+    """``find_candidates`` (true gravity roll) of every frame of a window, unlabelled; kept in
+    ``path`` (NPZ: the candidates' arrays per frame) when given, and read from it when it
+    exists and was made from the same number of frames (the candidates do not depend on the
+    escalator thresholds, so runs that only change those need not redo them)."""
+    n = len(z["ts"])
+    if path is not None and path.exists():
+        c = np.load(path)
+        if int(c["n_frames"]) == n:
+            out: list[list] = [[] for _ in range(n)]
+            for i in range(int(c["n"])):
+                out[int(c[f"frame_{i}"])].append(StairCandidate(
+                    c[f"lines_{i}"], tuple(float(x) for x in c[f"mid_{i}"]),
+                    tuple(int(x) for x in c[f"bbox_{i}"]), c[f"profile_{i}"]))
+            return out
+    out = []
+    for k in range(n):
+        depth = z["depth"][k].astype(np.float32)
+        out.append(find_candidates(z["gray"][k], depth, cam, th_candidates,
+                                   roll_rad=roll_from_gravity(z["gravity"][k])))
+    if path is not None:
+        arr: dict[str, np.ndarray] = {"n_frames": np.array(n)}
+        i = 0
+        for k, cs in enumerate(out):
+            for c in cs:
+                arr[f"frame_{i}"] = np.array(k)
+                arr[f"lines_{i}"] = np.asarray(c.lines_px)
+                arr[f"mid_{i}"] = np.asarray(c.midline_px, float)
+                arr[f"bbox_{i}"] = np.asarray(c.bbox_px, int)
+                arr[f"profile_{i}"] = np.asarray(c.profile_m)
+                i += 1
+        arr["n"] = np.array(i)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(path, **arr)
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--profiles", type=Path, default=ROOT / "out" / "sim-profiles",
@@ -153,6 +191,9 @@ def main() -> int:
                     help="stair edges given to the tracker (detect_edges, as the pipeline "
                          "calls it): the previous frame's (the pipeline's wiring: the edge job "
                          "runs beside this frame's candidates), this frame's, or none")
+    ap.add_argument("--cand-cache", type=Path, default=None,
+                    help="keep each window's Hough candidates here (they do not depend on the "
+                         "escalator thresholds; the same candidates as computed afresh)")
     ap.add_argument("--render-only", action="store_true",
                     help="only render the windows into --cache (no evaluation)")
     args = ap.parse_args()
@@ -200,6 +241,10 @@ def main() -> int:
         truth = {"escalator-up": "up", "escalator-down": "down"}.get(scen)
         for kind, z in windows(scen, seed, args.frames, args.cache).items():
             clf = model_for(seed)
+            all_cands = window_candidates(
+                z, cam, st.thresholds.candidates,
+                None if args.cand_cache is None
+                else args.cand_cache / f"cand_{scen}_{seed}_{kind}.npz")
             tr = EscalatorTracker(st.thresholds.escalator, cam, st.rig.fps)
             first_ok = first_wrong = None
             moving_frames = 0
@@ -210,8 +255,7 @@ def main() -> int:
                 edges: tuple = ()
                 if args.edges != "none":
                     edges = detect_edges(depth, grav, cam, st.thresholds.edges).segments
-                cands = find_candidates(gray, depth, cam, st.thresholds.candidates,
-                                        roll_rad=roll)
+                cands = all_cands[k]
                 if clf is not None:
                     cands = [clf.classify(cc, cam, grav) for cc in cands]
                 t1, c1 = time.perf_counter(), time.thread_time()

@@ -262,3 +262,183 @@ def drop_regions(depth_m: np.ndarray, K: np.ndarray, gravity_cam: np.ndarray,
     out.sort(key=lambda x: -x[0])
     n = th.edge_max_regions if max_regions is None else int(max_regions)
     return [b for _, b in out[:n]]
+
+
+def incline_map(depth_m: np.ndarray, K: np.ndarray, gravity_cam: np.ndarray, *,
+                stride_px: int = 4, block: tuple[int, int] = (8, 8)
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Incline of the surface around every grid pixel, from the depth map alone.
+
+    The points of a block of ``block`` = (rows, columns) grid pixels (every ``stride_px``-th
+    row and column) are expressed, as in :func:`assistant.detect.escalator.flight_slope`, by
+    their horizontal distance along the viewing direction ``d = X . f_h`` and their height
+    ``h = -X . g`` in the gravity frame. Stereo depth noise (and the disparity quantisation,
+    which makes terraces of a floor) moves a point along its viewing ray only, so in a
+    block's frame (``a`` along the block's mean ray in the (d, h) plane, ``p`` across it) the
+    noise is in ``a`` alone, and the regression of ``a`` on ``p`` is unbiased by it (errors in
+    the dependent variable only). The fitted direction, turned back into (d, h), is the
+    surface's slope: a floor gives ~0 however obliquely it is seen, a flight its incline (a
+    block spans a few steps, treads and risers alike), a wall facing the walker a very large
+    value. The sums of d, h, d^2, d h, h^2 and of the rays over the valid points are
+    box-filtered over the grid, so every block costs the same few operations.
+
+    Parameters
+    ----------
+    depth_m : (H, W) float depth, metres, NaN / <= 0 invalid
+    K : (3, 3) camera matrix
+    gravity_cam : (3,) gravity (down) in the camera frame, any length > 0
+    stride_px : grid step, pixels
+    block : (rows, columns) of grid pixels in one block
+
+    Returns
+    -------
+    slope : (Hg, Wg) float32
+        Height over horizontal distance of the block's surface, NaN where undetermined (fewer
+        than 8 valid points).
+    share : (Hg, Wg) float32
+        Valid share of the block's points.
+    mean_z : (Hg, Wg) float32
+        Mean depth of its valid points, metres.
+    resid : (Hg, Wg) float32
+        RMS distance of its points from the fitted line along the rays, metres (a flight:
+        its steps' sawtooth and the noise; a depth edge in the block: much more).
+    grid : (2, max(Hg, Wg)) int64
+        Image columns (row 0) and rows (row 1) of the grid pixels, padded with -1:
+        ``arange(stride_px // 2, W, stride_px)`` and the same for the rows.
+    """
+    import cv2  # local: only needed here
+
+    g = np.asarray(gravity_cam, dtype=np.float64).reshape(3)
+    ng = float(np.linalg.norm(g))
+    h_img, w_img = depth_m.shape
+    st = int(stride_px)
+    us = np.arange(st // 2, w_img, st)
+    vs = np.arange(st // 2, h_img, st)
+    shape = (len(vs), len(us))
+    grid = np.full((2, max(shape)), -1, np.int64)
+    grid[0, :len(us)] = us
+    grid[1, :len(vs)] = vs
+    nan = np.full(shape, np.nan)
+    if not math.isfinite(ng) or ng <= 0:
+        return nan, np.zeros(shape), nan, nan, grid
+    g = g / ng
+    fh = np.array([0.0, 0.0, 1.0]) - g[2] * g
+    nf = float(np.linalg.norm(fh))
+    if nf < 1e-6:
+        return nan, np.zeros(shape), nan, nan, grid
+    fh /= nf
+    z = np.array(depth_m[st // 2::st, st // 2::st], dtype=np.float32)
+    ok = np.isfinite(z) & (z > 0)
+    z[~ok] = 0.0
+    m = ok.astype(np.float32)
+    xn = ((us - K[0, 2]) / K[0, 0]).astype(np.float32)
+    yn = ((vs - K[1, 2]) / K[1, 1]).astype(np.float32)
+    # per unit depth: height (-ray . g) and horizontal distance (ray . f_h)
+    hr = -(xn[None, :] * np.float32(g[0]) + yn[:, None] * np.float32(g[1]) + np.float32(g[2]))
+    dr = xn[None, :] * np.float32(fh[0]) + yn[:, None] * np.float32(fh[1]) + np.float32(fh[2])
+    h = hr * z
+    d = dr * z
+    kb = (int(block[1]), int(block[0]))  # cv2 ksize is (width, height)
+
+    def box(a: np.ndarray) -> np.ndarray:
+        return cv2.boxFilter(a, cv2.CV_32F, kb, normalize=True, borderType=cv2.BORDER_CONSTANT)
+
+    # block means (over all its grid pixels; divided by the valid share below)
+    share = box(m)
+    md, mh, mz = box(d), box(h), box(z)
+    mdd, mdh, mhh = box(d * d), box(d * h), box(h * h)
+    cr, sr = box(dr * m), box(hr * m)  # the block's mean ray in the (d, h) plane
+    with np.errstate(invalid="ignore", divide="ignore"):
+        q = np.maximum(share, np.float32(1e-6))
+        md, mh, mz = md / q, mh / q, mz / q
+        var_d = mdd / q - md * md
+        var_h = mhh / q - mh * mh
+        cov = mdh / q - md * mh
+        nr = np.hypot(cr, sr)
+        c, s = cr / nr, sr / nr
+        # a = c d + s h (along the ray), p = -s d + c h (across it)
+        cs = c * s
+        var_p = s * s * var_d - 2 * cs * cov + c * c * var_h
+        var_a = c * c * var_d + 2 * cs * cov + s * s * var_h
+        cov_ap = cs * (var_h - var_d) + (c * c - s * s) * cov
+        beta = cov_ap / var_p
+        good = (share * np.float32(block[0] * block[1]) >= 7.5) & (var_p > 1e-8)
+        slope = np.where(good, (s * beta + c) / (c * beta - s), np.nan)
+        resid = np.where(good, np.sqrt(np.maximum(var_a - beta * cov_ap, 0.0)), np.nan)
+        mean_z = np.where(share > 0, mz, np.nan)
+    return slope, share, mean_z, resid, grid
+
+
+def incline_regions(depth_m: np.ndarray, K: np.ndarray, gravity_cam: np.ndarray,
+                    th: EscalatorThresholds, *, max_regions: int | None = None
+                    ) -> list[tuple[Box, int]]:
+    """Test regions where the depth map shows a surface inclined like a flight.
+
+    Hough lines are where the image has contrast, and on a floor with tiles or a texture that
+    is everywhere; the escalator's steps give few of them, seen from afar or from its top
+    (issue 5: in the missed windows no test region lay on the escalator). The depth map shows
+    the flight's incline directly. :func:`incline_map` gives the slope around every grid pixel;
+    those whose slope lies in the flight range of ``th`` (``incline_min_deg`` ..
+    ``incline_max_deg``, the test the tracker applies to a region's surface), with at least
+    ``incline_min_share`` of the block valid and within ``incline_max_depth_m``, are grouped
+    into connected components (8-neighbourhood). A component of at least
+    ``incline_min_cells`` grid pixels gives a region ``region_w_px`` x ``region_h_px`` (the
+    paper's 150x50 at 640x480, scaled) centred on its centroid, clipped horizontally to the
+    component's columns (the steps between an escalator's balustrades are narrower than the
+    region) and to the image; its class is the sign of the median slope.
+
+    Parameters
+    ----------
+    depth_m : (H, W) float depth, metres, NaN / <= 0 invalid
+    K : (3, 3) camera matrix
+    gravity_cam : (3,) gravity (down) in the camera frame
+    th : EscalatorThresholds
+    max_regions : keep at most this many (largest components first); default
+        ``th.incline_max_regions``
+
+    Returns
+    -------
+    list of ((u0, v0, u1, v1) box clipped to the image, component size in grid pixels),
+    largest first.
+    """
+    import cv2  # local: only needed here
+
+    stride_px = max(1, int(round(th.incline_stride_px * pixel_scale(*depth_m.shape[::-1]))))
+    slope, share, mean_z, resid, _ = incline_map(
+        depth_m, K, gravity_cam, stride_px=stride_px, block=(th.incline_block, th.incline_block))
+    lo = math.tan(math.radians(th.incline_min_deg))
+    hi = math.tan(math.radians(th.incline_max_deg))
+    with np.errstate(invalid="ignore"):
+        a = np.abs(slope)
+        mask = ((a >= lo) & (a <= hi) & (share >= th.incline_min_share)
+                & (mean_z <= th.incline_max_depth_m)
+                & (resid <= th.incline_max_resid_m + th.incline_resid_rel * mean_z ** 2))
+    if not mask.any():
+        return []
+    h_img, w_img = depth_m.shape
+    n_lab, _, stats, cent = cv2.connectedComponentsWithStats(mask.astype(np.uint8),
+                                                             connectivity=8)
+    s = pixel_scale(w_img, h_img)
+    hw, hh = th.region_w_px * s / 2.0, th.region_h_px * s / 2.0
+    st = int(stride_px)
+    n = th.incline_max_regions if max_regions is None else int(max_regions)
+    area = stats[1:, cv2.CC_STAT_AREA]
+    out: list[tuple[Box, int]] = []
+    for i in 1 + np.argsort(-area, kind="stable"):
+        size = int(stats[i, cv2.CC_STAT_AREA])
+        if size < th.incline_min_cells or len(out) >= n:
+            break
+        # grid index -> pixel: u = st // 2 + st * j
+        uc = st // 2 + st * float(cent[i, 0])
+        vc = st // 2 + st * float(cent[i, 1])
+        left = int(stats[i, cv2.CC_STAT_LEFT])
+        u_lo = st // 2 + st * left - st / 2.0
+        u_hi = st // 2 + st * (left + int(stats[i, cv2.CC_STAT_WIDTH]) - 1) + st / 2.0
+        u0, u1 = max(uc - hw, u_lo), min(uc + hw, u_hi)
+        if u1 - u0 < 8:
+            u0, u1 = uc - 4, uc + 4
+        box = (int(max(0, math.floor(u0))), int(max(0, math.floor(vc - hh))),
+               int(min(w_img, math.ceil(u1))), int(min(h_img, math.ceil(vc + hh))))
+        if box[2] - box[0] >= 8 and box[3] - box[1] >= 8:
+            out.append((box, size))
+    return out

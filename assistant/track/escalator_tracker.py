@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from assistant.detect.edge_candidates import drop_regions, edge_regions
+from assistant.detect.edge_candidates import drop_regions, edge_regions, incline_regions
 from assistant.detect.escalator import (
     Box,
     StepDisplacement,
@@ -153,6 +153,8 @@ class RegionTrack:
     flight_moving: str | None = None  # the flight class when it was first found moving
     drops: deque = field(default_factory=deque)  # (timestamp_ns, level surface ends in a drop)
     from_edges: bool = False  # started by an edge region (its surface history is the edges')
+    # started by an inclined region of the depth map and not yet joined by a candidate
+    from_inclines: bool = False
 
     def slope(self) -> float:
         """Median incline slope (height / horizontal distance) over the kept frames, NaN when
@@ -171,6 +173,16 @@ def _widen(box: Box, frac: float, width: int, height: int) -> Box:
     u0, _, u1, _ = box
     m = frac * (u1 - u0)
     return (int(max(0, u0 - m)), 0, int(min(width, u1 + m)), int(height))
+
+
+def _cover(a: Box, b: Box) -> float:
+    """Share of the smaller of two boxes that lies inside the other."""
+    iw = min(a[2], b[2]) - max(a[0], b[0])
+    ih = min(a[3], b[3]) - max(a[1], b[1])
+    if iw <= 0 or ih <= 0:
+        return 0.0
+    small = min((a[2] - a[0]) * (a[3] - a[1]), (b[2] - b[0]) * (b[3] - b[1]))
+    return iw * ih / max(small, 1)
 
 
 def _mean_rate(gyro: object) -> np.ndarray | None:
@@ -352,6 +364,7 @@ class EscalatorTracker:
             if ci in matched:
                 tr = self.tracks[matched[ci]]
                 tr.region = regions[ci]
+                tr.from_inclines = False  # a candidate's region now
             else:
                 tr = RegionTrack(self._next_id, regions[ci], ts)
                 self._next_id += 1
@@ -393,6 +406,24 @@ class EscalatorTracker:
             tr.last_seen_ns = ts
             proposed.add(tr.track_id)
             if have_depth and tr.track_id not in tested:
+                self._measure_surface(tr, depth_m, K, gravity_cam, ts)
+        # Regions where the depth map shows an incline like a flight's: one that covers a
+        # region already there refreshes it (moves an idle one there), else a region starts.
+        if th.incline_candidates and have_depth:
+            for r in (b for b, _ in incline_regions(depth_m, K, gravity_cam, th)):
+                cover = [t for t in self.tracks if _cover(t.region, r) >= th.incline_cover]
+                if any(t.track_id in cand_of_track or t.track_id in tested
+                       or t.track_id in proposed for t in cover):
+                    continue
+                if cover:
+                    tr = max(cover, key=lambda t: _cover(t.region, r))
+                    tr.region = r
+                else:
+                    tr = RegionTrack(self._next_id, r, ts, from_inclines=True)
+                    self._next_id += 1
+                    self.tracks.append(tr)
+                tr.last_seen_ns = ts
+                proposed.add(tr.track_id)
                 self._measure_surface(tr, depth_m, K, gravity_cam, ts)
         # A tested flight not detected this frame, moved with the walker's motion, stays
         # alive while its surface is still inclined like a flight.
@@ -616,6 +647,12 @@ class EscalatorTracker:
         # alone (th.motion3d_any_region).
         m3, rate3 = self._motion3d(t, flight)
         drate = mean  # the rate whose sign gives away / towards (eq. 4, or the 3D test's)
+        if (moving and th.motion3d_veto and m3 is not None and flight is not None
+                and travel_direction(mean, flight)[1] != m3):
+            # eq. 4 and the steps' own 3D velocity along the incline say opposite directions:
+            # neither is trusted
+            moving = False
+            m3 = None
         if m3 is not None and not moving:
             moving, drate, frac = True, rate3, max(frac, th.sign_consistency)
             flight = flight if flight is not None else m3
@@ -626,14 +663,17 @@ class EscalatorTracker:
             d = travel_direction(drate, flight)[1]
             if d is not None and d != ("up" if rise.rate_px_s > 0 else "down"):
                 moving = False
-        if moving and not t.moving and t.from_edges and th.edge_rise_confirm and not (
+        confirm = ((t.from_edges and th.edge_rise_confirm)
+                   or (t.from_inclines and th.incline_rise_confirm))
+        if moving and not t.moving and confirm and not (
                 rise.n >= th.min_window_frames and abs(rise.t) >= th.rise_min_t
                 and abs(rise.rate_px_s) >= th.rise_min_mps
                 and travel_direction(drate, flight)[1] == ("up" if rise.rate_px_s > 0
                                                            else "down")):
             # a region the edges started (its flight class is from the edge region's surface,
-            # even once a candidate joins it) must also show the steps rising or sinking the
-            # way its direction says
+            # even once a candidate joins it), or an inclined region of the depth map no
+            # candidate has joined, must also show the steps rising or sinking the way its
+            # direction says
             moving = False
         if moving and not t.moving:
             t.flight_moving = flight

@@ -7,7 +7,13 @@ import math
 
 import numpy as np
 
-from assistant.detect.edge_candidates import drop_regions, edge_regions, usable_edges
+from assistant.detect.edge_candidates import (
+    drop_regions,
+    edge_regions,
+    incline_map,
+    incline_regions,
+    usable_edges,
+)
 from assistant.pipeline import nominal_gravity_cam, synthetic_floor_depth
 from assistant.settings import EscalatorThresholds
 from assistant.track.escalator_tracker import EscalatorTracker
@@ -97,3 +103,78 @@ def test_tracker_starts_regions_on_edges_only_when_enabled() -> None:
     assert on.tracks[0].from_edges
     # the same place again: the region is kept, not duplicated
     assert len(on.update(gray, [], 66_666_667, edge_segments=segs)) == 1
+
+
+def incline_depth(start_m: float = 4.0, deg: float = 30.0, cam_h: float = 1.5,
+                  noise_rel: float = 0.0, seed: int = 0, u_span: tuple[int, int] = (240, 400)
+                  ) -> np.ndarray:
+    """Depth of a level camera ``cam_h`` above a floor; in columns ``u_span`` a flight rising at
+    ``deg`` from ``start_m`` ahead (a ramp through the step nosings); depth noise of
+    ``noise_rel`` * z^2 (stereo: along the rays)."""
+    v = (np.arange(CAM.height) + 0.5 - CAM.cy) / CAM.fy
+    y = np.broadcast_to(v[:, None], (CAM.height, CAM.width))
+    with np.errstate(divide="ignore"):
+        z_floor = np.where(y > 1e-6, cam_h / y, np.nan)
+        t = math.tan(math.radians(deg))
+        z_ramp = (cam_h + start_m * t) / (y + t)
+    z = z_floor.copy()
+    u = np.arange(CAM.width)
+    cols = (u >= u_span[0]) & (u < u_span[1])
+    ramp = (z_ramp >= start_m) & ((z_ramp - start_m) * t <= 3.0) & cols[None, :]
+    z = np.where(ramp & ~(z_floor < start_m), z_ramp, z)
+    z = np.where(z > 10.0, np.nan, z)
+    rng = np.random.default_rng(seed)
+    return (z * (1 + noise_rel * z * rng.standard_normal(z.shape))).astype(np.float32)
+
+
+def test_incline_map_measures_a_flight_and_keeps_a_noisy_floor_level() -> None:
+    th = EscalatorThresholds()
+    d = incline_depth(noise_rel=0.004)
+    slope, share, mean_z, resid, grid = incline_map(d, CAM.K, G_LEVEL, stride_px=8, block=(4, 4))
+    us, vs = grid[0, :slope.shape[1]], grid[1, :slope.shape[0]]
+    # on the flight (columns 260-380, rows that see it within 4.5-8 m): ~30 deg
+    z_mid = d[np.ix_(vs, us)]
+    on = (us[None, :] > 270) & (us[None, :] < 370) & (z_mid > 4.8) & (z_mid < 7.5) \
+        & np.isfinite(slope)
+    assert on.sum() >= 5
+    assert abs(np.degrees(np.arctan(np.median(slope[on]))) - 30.0) < 6.0
+    # the floor, seen obliquely with depth noise along the rays: level, nowhere a flight
+    floor = (vs[:, None] > 220) & ((us[None, :] < 200) | (us[None, :] > 440)) & np.isfinite(slope)
+    lo = math.tan(math.radians(th.incline_min_deg))
+    assert np.all(np.abs(slope[floor]) < lo)
+    inner = floor & (vs[:, None] > 300) & (vs[:, None] < 360) & (us[None, :] > 40) \
+        & (us[None, :] < 180)
+    assert inner.sum() >= 20
+    assert np.all(share[inner] > 0.9)
+    limit = th.incline_max_resid_m + th.incline_resid_rel * mean_z[inner] ** 2
+    assert np.all(resid[inner] <= limit)
+
+
+def test_incline_regions_lie_on_the_flight_only() -> None:
+    th = EscalatorThresholds()
+    regions = incline_regions(incline_depth(noise_rel=0.004), CAM.K, G_LEVEL, th)
+    assert regions
+    (u0, v0, u1, v1), size = regions[0]
+    assert size >= th.incline_min_cells
+    assert u0 >= 230 and u1 <= 410  # on the flight's columns
+    assert 128 <= (v0 + v1) / 2 <= 365  # and rows
+    assert incline_regions(incline_depth(u_span=(0, 0), noise_rel=0.004), CAM.K, G_LEVEL,
+                           th) == []
+    assert incline_regions(incline_depth(), CAM.K, np.zeros(3), th) == []
+
+
+def test_tracker_starts_regions_on_inclines_only_when_enabled() -> None:
+    d = incline_depth(noise_rel=0.002)
+    gray = np.full(d.shape, 128, np.uint8)
+    for on in (False, True):
+        th = dataclasses.replace(EscalatorThresholds(), incline_candidates=on)
+        tr = EscalatorTracker(th, CAM, 15.0)
+        states = tr.update(gray, [], 0, depth_m=d, gravity_cam=G_LEVEL)
+        if not on:
+            assert states == []
+            continue
+        assert states and all(s.flight == "up" for s in states)
+        # the next frame's inclined region is the same region, not a new one
+        ids = {s.track_id for s in states}
+        states2 = tr.update(gray, [], 66_000_000, depth_m=d, gravity_cam=G_LEVEL)
+        assert {s.track_id for s in states2} == ids

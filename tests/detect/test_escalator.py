@@ -412,7 +412,8 @@ def test_tracker_keeps_a_tested_region_without_candidates_while_it_is_a_flight()
     # The candidate is found on the first two frames only (Hough misses the far steps after):
     # the region is kept (moved with the walker's motion) and the steps are called moving.
     up_depth, g = _plane_depth(0.6, pitch_deg=10.0)
-    th = dataclasses.replace(TH, keep_s=0.2)
+    # (the inclined plane would also start regions of its own: not the point here)
+    th = dataclasses.replace(TH, keep_s=0.2, incline_candidates=False)
     for propagate in (True, False):
         tr = EscalatorTracker(dataclasses.replace(th, propagate_regions=propagate), CAM)
         st = []

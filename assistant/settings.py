@@ -810,6 +810,20 @@ class RuntimeThresholds:
 
 
 @dataclass(frozen=True)
+class RecognitionFilterThresholds:
+    """Temporal filter of the stair classifier's class posteriors
+    (assistant/track/recognition_filter.py; HMM forward recursion, Rabiner 1989, eqs. 19-20)."""
+
+    enabled: bool = _c(True, doc="filter the classifier's verdict over the frame stream")
+    switch_rate_per_s: float = _c(0.77, lo=0.0, hi=1000.0, lo_open=True,
+                                  doc="rate at which the class ahead changes (h = 1 - "
+                                      "exp(-rate dt); 0.77/s is h = 0.05 per frame at 15 fps)")
+    reset_after_s: float = _c(2.0, lo=0.0, hi=600.0,
+                              doc="a gap with no classified candidate this long restarts the "
+                                  "filter from the uniform belief")
+
+
+@dataclass(frozen=True)
 class Thresholds:
     gravity: GravityThresholds = field(default_factory=GravityThresholds)
     edges: EdgeThresholds = field(default_factory=EdgeThresholds)
@@ -822,6 +836,8 @@ class Thresholds:
         default_factory=EscalatorContextThresholds)
     speech: SpeechThresholds = field(default_factory=SpeechThresholds)
     runtime: RuntimeThresholds = field(default_factory=RuntimeThresholds)
+    recognition_filter: RecognitionFilterThresholds = field(
+        default_factory=RecognitionFilterThresholds)
 
 
 # --------------------------------------------------------------------------------------------

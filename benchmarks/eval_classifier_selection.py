@@ -16,6 +16,20 @@ factor is chosen with the kind by the same inner CV, so it too never sees the he
 the extra rows' balanced accuracies instead of all validation rows together, as
 ``assistant classifier train --cv-score domains`` does for the shipped model.
 
+Session 7: the temporal filter. In each fold, the chosen model's softmax temperature is fitted
+on *out-of-fold* decision values of the training side (grouped folds as the inner CV,
+:func:`~assistant.detect.classifier.fit_temperature`); the held-out sequence's calibrated
+posteriors are then run, in frame order, through the causal recursive Bayes filter of
+:mod:`assistant.track.recognition_filter` (switch probability per frame from ``--filter-rate``
+and ``--filter-fps``, fixed before any filtered figure was seen; the uniform belief at the
+sequence's first frame). The JSON then holds both figures: ``accuracy`` etc. per profile (the
+SVM alone, unchanged), and ``filtered`` per frame. Because every real sequence holds one class,
+the filtered figure is also given on *spliced streams* (``filtered_spliced``): all held-out
+sequences' posteriors concatenated in random orders and filtered without a reset, so every
+class change costs what the filter's stickiness costs; the frames each change takes to be
+followed are reported (``switch_latency_frames``), and a sensitivity table over the switch
+probability (``filter_sensitivity``, reported, not used to choose).
+
 Usage::
 
     nice -n 15 .venv/bin/python benchmarks/eval_classifier_selection.py \\
@@ -37,9 +51,60 @@ from assistant.commands.classifier import NAMES, featurize, load_profile_dir
 from assistant.detect.classifier import (
     StairClassifier,
     confusion_matrix,
+    fit_temperature,
+    out_of_fold_decisions,
     report,
     select_hyperparameters,
+    softmax_probabilities,
 )
+from assistant.track.recognition_filter import forward_filter, switch_probability
+
+SENSITIVITY_H = (0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5)
+
+
+def calibration_weights(y: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Sample weights of the temperature fit: the training weights ``w`` with every class given
+    the same total (the SVM is class-balanced, so its posteriors are for a uniform prior)."""
+    out = np.asarray(w, dtype=np.float64).copy()
+    for k in np.unique(y):
+        sel = y == k
+        out[sel] /= out[sel].sum()
+    return out
+
+
+def spliced_streams(probs: np.ndarray, y: np.ndarray, g: np.ndarray, h: float,
+                    n_orders: int = 20, seed: int = 0) -> dict:
+    """Filter the held-out posteriors of all sequences concatenated in ``n_orders`` random
+    orders (no reset at the joins): accuracy per order and over all, and the frames after each
+    join until the filtered class first equals the new sequence's class."""
+    rng = np.random.default_rng(seed)
+    groups = np.unique(g)
+    cms, lat, accs = np.zeros((3, 3), np.int64), [], []
+    for _ in range(n_orders):
+        order = rng.permutation(groups)
+        idx = np.concatenate([np.flatnonzero(g == gi) for gi in order])
+        post = forward_filter(probs[idx], h)
+        fp = np.argmax(post, axis=1)
+        cm = confusion_matrix(y[idx], fp)
+        cms += cm
+        accs.append(float(np.trace(cm) / cm.sum()))
+        start = 0
+        for j, gi in enumerate(order):
+            n = int(np.sum(g == gi))
+            if j > 0 and y[idx][start] != y[idx][start - 1]:
+                hit = np.flatnonzero(fp[start:start + n] == y[idx][start])
+                lat.append(int(hit[0]) if hit.size else n)
+            start += n
+    rep = report(cms, NAMES)
+    rep["orders"] = n_orders
+    rep["accuracy_per_order"] = {"min": min(accs), "median": float(np.median(accs)),
+                                 "max": max(accs)}
+    lat_a = np.asarray(lat, float)
+    rep["switch_latency_frames"] = {"n_class_changes": int(lat_a.size),
+                                    "median": float(np.median(lat_a)),
+                                    "p90": float(np.percentile(lat_a, 90)),
+                                    "max": float(lat_a.max())}
+    return rep
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -64,6 +129,15 @@ def main(argv: list[str] | None = None) -> int:
                          "all its validation rows; 'domains': the mean of the real rows' and the "
                          "--also-train rows' balanced accuracies, so the simulated sensor counts "
                          "as much as the real one in the choice (see select_hyperparameters)")
+    ap.add_argument("--filter-rate", type=float, default=0.77,
+                    help="class switching rate of the temporal filter, per second (the "
+                         "pipeline's default, RecognitionFilterThresholds.switch_rate_per_s)")
+    ap.add_argument("--filter-fps", type=float, default=15.0,
+                    help="frame rate assumed for the profile sequences (their own is not "
+                         "documented; the pipeline's walks run at 15 fps)")
+    ap.add_argument("--save-decisions", type=Path, default=None,
+                    help="write the held-out decision values, labels, files and temperatures "
+                         "(NPZ)")
     ap.add_argument("--json", type=Path, required=True)
     args = ap.parse_args(argv)
     t0 = time.time()
@@ -83,7 +157,11 @@ def main(argv: list[str] | None = None) -> int:
     for gi in np.unique(g):
         keep[np.flatnonzero(g == gi)[::max(1, args.stride)]] = True
     pred = np.full(len(y), -1)
+    dec = np.full((len(y), 3), np.nan)
+    probs = np.full((len(y), 3), np.nan)
+    temps = np.full(len(y), np.nan)
     pred_kind = {k: np.full(len(y), -1) for k in args.kinds}
+    dec_kind: dict[str, np.ndarray] = {}
     folds = []
     for held in np.unique(g):
         tr, te = (g != held) & keep, g == held
@@ -115,21 +193,67 @@ def main(argv: list[str] | None = None) -> int:
             # Every kind is also fitted and applied, for the per-kind (not nested) figures.
             clf_k = StairClassifier.fit(F, Y, C=c, gamma=gam, feature_kind=k,  # type: ignore[arg-type]
                                         sample_weight=w)
-            pred_kind[k][te] = np.argmax(clf_k.decision_function(feats[k][0][te]), axis=1)
+            dec_kind[k] = clf_k.decision_function(feats[k][0][te])
+            pred_kind[k][te] = np.argmax(dec_kind[k], axis=1)
             if best is None or s > best[0]:
-                best = (s, k, c, gam, ew)
+                best = (s, k, c, gam, ew, w)
         assert best is not None
-        _, k, c, gam, ew = best
+        _, k, c, gam, ew, w = best
         pred[te] = pred_kind[k][te]
+        dec[te] = dec_kind[k]
+        # calibration: the temperature from out-of-fold decisions of the training side only
+        F = np.vstack([feats[k][0][tr], feats[k][1]])
+        oof = out_of_fold_decisions(F, Y, G, C=c, gamma=gam, n_splits=max(args.inner, 2),
+                                    feature_kind=k, sample_weight=w)  # type: ignore[arg-type]
+        ok = np.all(np.isfinite(oof), axis=1)
+        temp = fit_temperature(oof[ok], Y[ok], calibration_weights(Y[ok], w[ok]))
+        temps[te] = temp
+        probs[te] = softmax_probabilities(dec[te], temp)
+        h = switch_probability(args.filter_rate, 1.0 / args.filter_fps)
+        fpred = np.argmax(forward_filter(probs[te], h), axis=1)
         folds.append({"file": seqs[int(held)][0], "chosen_kind": k, "C": c, "gamma": gam,
-                      "extra_weight": ew, "inner_balanced_accuracy": scores,
+                      "extra_weight": ew, "temperature": temp,
+                      "filtered_accuracy": float(np.mean(fpred == y[te])),
+                      "inner_balanced_accuracy": scores,
                       "accuracy": float(np.mean(pred[te] == y[te])),
                       "confusion_row": np.bincount(pred[te], minlength=3).tolist(),
                       "accuracy_per_kind": {kk: float(np.mean(pred_kind[kk][te] == y[te]))
                                             for kk in args.kinds}})
         print(f"{seqs[int(held)][0]:>16}: kind {k:9s} C={c:g} gamma={gam:.4g} x{ew:g} "
-              f"accuracy {folds[-1]['accuracy']:.3f}  inner {scores}", flush=True)
+              f"accuracy {folds[-1]['accuracy']:.3f} filtered {folds[-1]['filtered_accuracy']:.3f} "
+              f"T={temp:.3g}  inner {scores}", flush=True)
     rep = report(confusion_matrix(y, pred), NAMES)
+    h = switch_probability(args.filter_rate, 1.0 / args.filter_fps)
+    fpred = np.full(len(y), -1)
+    sens = {}
+    for hh in sorted(set(SENSITIVITY_H) | {h}):
+        fp = np.full(len(y), -1)
+        for gi in np.unique(g):
+            sel = g == gi
+            fp[sel] = np.argmax(forward_filter(probs[sel], hh), axis=1)
+        if hh == h:
+            fpred = fp
+        sp = spliced_streams(probs, y, g, hh)
+        sens[f"{hh:.4g}"] = {"per_sequence_reset": float(np.mean(fp == y)),
+                             "spliced": sp["accuracy"],
+                             "spliced_per_class": {n: sp["per_class"][n]["accuracy"]
+                                                   for n in NAMES},
+                             "switch_latency_median_frames":
+                                 sp["switch_latency_frames"]["median"]}
+    nll = -np.mean(np.log(np.maximum(probs[np.arange(len(y)), y], 1e-12)))
+    rep["calibration"] = {"method": "temperature scaling on out-of-fold training decisions "
+                                    "(per fold)", "held_out_nll": float(nll),
+                          "held_out_nll_uncalibrated": float(-np.mean(np.log(np.maximum(
+                              softmax_probabilities(dec)[np.arange(len(y)), y], 1e-12))))}
+    rep["filtered"] = report(confusion_matrix(y, fpred), NAMES)
+    rep["filtered"]["switch_prob_per_frame"] = h
+    rep["filtered"]["definition"] = ("causal recursive Bayes filter over each held-out "
+                                     "sequence's calibrated posteriors, uniform belief at its "
+                                     "first frame")
+    rep["filtered_spliced"] = spliced_streams(probs, y, g, h)
+    rep["filter_sensitivity"] = sens
+    rep["filter"] = {"rate_per_s": args.filter_rate, "fps": args.filter_fps,
+                     "switch_prob_per_frame": h}
     rep["per_kind_not_nested"] = {
         kk: report(confusion_matrix(y, pk), NAMES) for kk, pk in pred_kind.items()}
     rep.update({"mode": "leave-one-sequence-out; feature kind and (C, gamma) chosen by grouped "
@@ -149,7 +273,17 @@ def main(argv: list[str] | None = None) -> int:
     for i, n in enumerate(NAMES):
         print(f"{n:>14} " + " ".join(f"{v:>6d}" for v in rep["confusion"][i])
               + f"   {rep['per_class'][n]['accuracy']:.3f}")
-    print(f"overall accuracy {rep['accuracy']:.3f}; wrote {args.json}")
+    print(f"overall accuracy {rep['accuracy']:.3f} (per profile)")
+    for name, r in (("filtered, per sequence", rep["filtered"]),
+                    ("filtered, spliced streams", rep["filtered_spliced"])):
+        print(f"{name}: accuracy {r['accuracy']:.3f} "
+              + " ".join(f"{n} {r['per_class'][n]['accuracy']:.3f}" for n in NAMES))
+    print(f"switch latency (frames): {rep['filtered_spliced']['switch_latency_frames']}")
+    if args.save_decisions is not None:
+        args.save_decisions.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(args.save_decisions, decision=dec, y=y, group=g, temperature=temps,
+                            files=np.array([n for n, _, _ in seqs]))
+    print(f"wrote {args.json}")
     return 0
 
 

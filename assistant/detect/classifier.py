@@ -22,6 +22,15 @@ and average them (``domains``), so the choice serves both; scoring all rows toge
 real set's ten sequences pick a near-linear machine that called a third of the held-out
 simulated negatives stairs (session 6).
 
+Calibration (session 7): the one-vs-rest decision values are not probabilities. The model keeps
+one softmax temperature ``T`` (Guo et al., "On calibration of modern neural networks", ICML 2017,
+Sec. 4.2, temperature scaling; the multi-class form of Platt 1999 scaling), fitted by
+:func:`fit_temperature` to minimise the negative log-likelihood of *out-of-fold* decision values
+(:func:`out_of_fold_decisions`, the same grouped folds as the hyper-parameter search), so that
+:meth:`StairClassifier.predict_proba` = softmax(f(x) / T) can be combined over frames by the
+temporal filter (:mod:`assistant.track.recognition_filter`). ``T`` rescales all classes alike,
+so the arg-max label is unchanged.
+
 File I/O (:meth:`StairClassifier.save` / :meth:`StairClassifier.load`) happens once, when the
 pipeline is built; per-frame calls (:meth:`StairClassifier.predict`,
 :meth:`StairClassifier.classify`) are pure.
@@ -90,6 +99,9 @@ class StairClassifier:
     labels : tuple of str
     meta : dict
         How the model was made (command, data, hyper-parameters, CV scores).
+    temperature : float
+        Softmax temperature of :meth:`predict_proba` (1 = the plain softmax of the decision
+        values; fitted out of fold by :func:`fit_temperature`).
     """
 
     feature_kind: FeatureKind
@@ -99,6 +111,7 @@ class StairClassifier:
     machines: tuple[BinarySvm, ...]
     labels: tuple[str, ...] = LABELS
     meta: dict = field(default_factory=dict)
+    temperature: float = 1.0
 
     # ------------------------------------------------------------------ training
     @classmethod
@@ -150,13 +163,16 @@ class StairClassifier:
             out[:, k] = rbf_kernel(xs, m.support_vectors, self.gamma) @ m.dual_coef + m.intercept
         return out
 
+    def predict_proba(self, features: np.ndarray) -> np.ndarray:
+        """Calibrated class posteriors (n, n_labels): softmax of the decision values divided by
+        :attr:`temperature`."""
+        return softmax_probabilities(self.decision_function(features), self.temperature)
+
     def predict(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Labels (n,) of str and scores (n,) in [0, 1] (softmax of the decision values, taken
-        at the winning class)."""
-        d = self.decision_function(features)
-        e = np.exp(d - d.max(axis=1, keepdims=True))
-        p = e / e.sum(axis=1, keepdims=True)
-        k = np.argmax(d, axis=1)
+        """Labels (n,) of str and scores (n,) in [0, 1] (the calibrated posterior,
+        :meth:`predict_proba`, at the winning class)."""
+        p = self.predict_proba(features)
+        k = np.argmax(p, axis=1)
         return np.asarray(self.labels, dtype=object)[k], p[np.arange(len(k)), k]
 
     def features(self, profile_m: np.ndarray, *, camera: CameraModel | None = None,
@@ -174,8 +190,8 @@ class StairClassifier:
 
     def classify(self, candidate: StairCandidate | np.ndarray, camera: CameraModel | None = None,
                  gravity_cam: np.ndarray | None = None) -> StairCandidate | tuple[str, float]:
-        """Label one candidate (returns a copy with ``label`` / ``score`` set), or one bare
-        profile (returns ``(label, score)``)."""
+        """Label one candidate (returns a copy with ``label`` / ``score`` / ``class_probs``
+        set), or one bare profile (returns ``(label, score)``)."""
         if isinstance(candidate, StairCandidate):
             rows = cols = None
             prof = np.asarray(candidate.profile_m, dtype=np.float64)
@@ -185,8 +201,10 @@ class StairClassifier:
                 cols, rows = u0 + t * (u1 - u0), v0 + t * (v1 - v0)
             f = self.features(prof, camera=camera, rows_px=rows, cols_px=cols,
                               gravity_cam=gravity_cam)
-            lab, sc = self.predict(f[None, :])
-            return dataclasses.replace(candidate, label=str(lab[0]), score=float(sc[0]))
+            p = self.predict_proba(f[None, :])[0]
+            k = int(np.argmax(p))
+            return dataclasses.replace(candidate, label=self.labels[k], score=float(p[k]),
+                                       class_probs=tuple(float(v) for v in p))
         f = self.features(np.asarray(candidate, dtype=np.float64))
         lab, sc = self.predict(f[None, :])
         return str(lab[0]), float(sc[0])
@@ -206,6 +224,7 @@ class StairClassifier:
         np.savez_compressed(npath, **arrays)
         doc = {"format": FORMAT, "labels": list(self.labels), "feature_kind": self.feature_kind,
                "gamma": self.gamma, "n_features": int(self.scaler_mean.size),
+               "temperature": self.temperature,
                "arrays": npath.name, "meta": self.meta}
         jpath.write_text(json.dumps(doc, indent=2, default=_json_default) + "\n")
         return jpath, npath
@@ -246,7 +265,69 @@ class StairClassifier:
                 m.support_vectors.shape[1] != mean.size for m in machines):
             raise ModelError(f"{npath}: array shapes disagree with {jpath.name}; retrain")
         return cls(doc["feature_kind"], mean.astype(np.float64), scale.astype(np.float64),
-                   float(doc["gamma"]), machines, labels, dict(doc.get("meta", {})))
+                   float(doc["gamma"]), machines, labels, dict(doc.get("meta", {})),
+                   _temperature(doc, jpath))
+
+
+def _temperature(doc: dict, jpath: Path) -> float:
+    """The model's softmax temperature; models saved before session 7 have none (plain
+    softmax, 1.0)."""
+    t = doc.get("temperature", 1.0)
+    if not isinstance(t, (int, float)) or not math.isfinite(t) or t <= 0:
+        raise ModelError(f"{jpath}: temperature {t!r} is not a positive number; retrain")
+    return float(t)
+
+
+def softmax_probabilities(decision: np.ndarray, temperature: float = 1.0) -> np.ndarray:
+    """Row-wise softmax of ``decision`` (n, K) / ``temperature``: (n, K), rows sum to 1."""
+    d = np.atleast_2d(np.asarray(decision, dtype=np.float64)) / float(temperature)
+    e = np.exp(d - d.max(axis=1, keepdims=True))
+    return e / e.sum(axis=1, keepdims=True)
+
+
+def fit_temperature(decision: np.ndarray, y: np.ndarray,
+                    sample_weight: np.ndarray | None = None,
+                    bounds: tuple[float, float] = (0.02, 50.0)) -> float:
+    """Temperature scaling (Guo et al. 2017, Sec. 4.2): the ``T`` in ``bounds`` minimising the
+    (weighted) mean negative log-likelihood of labels ``y`` (n,) under softmax(decision / T),
+    ``decision`` (n, K) out-of-fold decision values. A bounded scalar search in log T."""
+    from scipy.optimize import minimize_scalar
+
+    d = np.asarray(decision, dtype=np.float64)
+    yy = np.asarray(y, dtype=int)
+    w = np.ones(len(yy)) if sample_weight is None else np.asarray(sample_weight, np.float64)
+    w = w / w.sum()
+
+    def nll(log_t: float) -> float:
+        z = d / math.exp(log_t)
+        z = z - z.max(axis=1, keepdims=True)
+        lse = np.log(np.exp(z).sum(axis=1))
+        return float(np.sum(w * (lse - z[np.arange(len(yy)), yy])))
+
+    r = minimize_scalar(nll, bounds=(math.log(bounds[0]), math.log(bounds[1])),
+                        method="bounded", options={"xatol": 1e-4})
+    return float(math.exp(r.x))
+
+
+def out_of_fold_decisions(features: np.ndarray, y: np.ndarray, groups: np.ndarray, *, C: float,
+                          gamma: float, n_splits: int = 3, feature_kind: FeatureKind = "steps",
+                          sample_weight: np.ndarray | None = None) -> np.ndarray:
+    """Decision values (n, K) of every row from a model that never saw its group:
+    ``GroupKFold(n_splits)`` over ``groups`` (the folds of :func:`select_hyperparameters`),
+    one fit per fold at (C, gamma). Rows of a fold whose training side lacks a class are NaN."""
+    from sklearn.model_selection import GroupKFold
+
+    out = np.full((len(y), len(LABELS)), np.nan)
+    splits = min(n_splits, len(np.unique(groups)))
+    for tr, te in GroupKFold(n_splits=splits).split(features, y, groups):
+        if len(np.unique(y[tr])) < len(LABELS):
+            continue
+        clf = StairClassifier.fit(features[tr], y[tr], C=C, gamma=gamma,
+                                  feature_kind=feature_kind,
+                                  sample_weight=None if sample_weight is None
+                                  else sample_weight[tr])
+        out[te] = clf.decision_function(features[te])
+    return out
 
 
 def _json_default(o: Any) -> Any:

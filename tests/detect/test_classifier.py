@@ -3,6 +3,7 @@ sklearn, NPZ+JSON round trip without pickle, grouped evaluation, the CLI, and re
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import lzma
 from pathlib import Path
@@ -303,3 +304,42 @@ def test_export_sim_columns_writes_labelled_full_columns(tmp_path: Path) -> None
     assert np.isfinite(x).mean() > 0.5 and (x[np.isfinite(x)] > 0).all()
     man = json.loads((tmp_path / "manifest.json").read_text())
     assert man["columns"] == [0.5, 0.02] and man["files"] == [paths[0].name]
+
+
+def test_temperature_scaling_recovers_a_known_temperature_and_keeps_the_labels(
+        tmp_path: Path) -> None:
+    from assistant.detect.classifier import fit_temperature, softmax_probabilities
+
+    rng = np.random.default_rng(4)
+    d = rng.normal(0, 2.0, (1500, 3))
+    p_true = softmax_probabilities(d, 0.5)  # labels drawn from softmax(d / 0.5)
+    y = (rng.random((len(d), 1)) > np.cumsum(p_true, axis=1)).sum(axis=1)
+    assert abs(fit_temperature(d, y) - 0.5) < 0.1
+    x, yb = _blobs()
+    clf = StairClassifier.fit(x, yb, C=1.0, gamma=0.3, feature_kind="shape")
+    hot = dataclasses.replace(clf, temperature=0.3)
+    pa, pb = clf.predict_proba(x), hot.predict_proba(x)
+    assert np.allclose(pa.sum(axis=1), 1.0) and np.array_equal(pa.argmax(1), pb.argmax(1))
+    assert pb.max(axis=1).mean() > pa.max(axis=1).mean()  # a lower temperature is sharper
+    hot.save(tmp_path / "m.json")
+    assert StairClassifier.load(tmp_path / "m.json").temperature == 0.3
+
+
+def test_out_of_fold_decisions_never_see_their_group() -> None:
+    from assistant.detect.classifier import out_of_fold_decisions
+
+    x, y = _blobs(n=30)
+    g = np.tile(np.arange(6), 15)
+    oof = out_of_fold_decisions(x, y, g, C=1.0, gamma=0.3, n_splits=3, feature_kind="shape")
+    assert oof.shape == (len(y), 3) and np.isfinite(oof).all()
+    assert np.mean(oof.argmax(1) == y) > 0.8
+
+
+def test_classify_sets_the_calibrated_posterior_of_a_candidate() -> None:
+    clf = StairClassifier.load(DEFAULT_MODEL_PATH)
+    z = np.linspace(1.0, 6.0, 120)[::-1].copy()
+    cand = StairCandidate(np.zeros((2, 4)), (10.0, 0.0, 10.0, 119.0), (0, 0, 20, 119), z)
+    out = clf.classify(cand)
+    assert out.class_probs is not None and abs(sum(out.class_probs) - 1.0) < 1e-9
+    assert out.label == LABELS[int(np.argmax(out.class_probs))]
+    assert out.score == max(out.class_probs)

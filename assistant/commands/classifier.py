@@ -21,6 +21,7 @@ figure); with ``--model`` it applies that model unchanged to every file in ``--d
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import lzma
@@ -33,7 +34,9 @@ import numpy as np
 from assistant.detect.classifier import (
     DEFAULT_MODEL_PATH,
     StairClassifier,
+    fit_temperature,
     leave_one_sequence_out,
+    out_of_fold_decisions,
     report,
     select_hyperparameters,
 )
@@ -462,11 +465,27 @@ def run(args: argparse.Namespace) -> int:
         }
         if args.heldout:
             meta["heldout"] = _heldout(seqs, kind)  # rows already strided
+        # calibration (session 7): softmax temperature from out-of-fold decisions, grouped by
+        # file as the CV above, every class (and, with --balance, every source) weighted alike
+        oof = out_of_fold_decisions(f, y, g, C=c, gamma=gamma, n_splits=3,
+                                    feature_kind=kind,  # type: ignore[arg-type]
+                                    sample_weight=weights)
+        ok = np.all(np.isfinite(oof), axis=1)
+        cw = np.ones(len(y)) if weights is None else np.asarray(weights, float).copy()
+        for k in np.unique(y):
+            cw[y == k] /= cw[y == k].sum()
+        temperature = fit_temperature(oof[ok], y[ok], cw[ok])
+        meta["calibration"] = {"method": "temperature scaling (Guo et al. 2017) on out-of-fold "
+                                         "decision values, GroupKFold(3) by file, classes "
+                                         "weighted equally", "temperature": temperature,
+                               "rows": int(ok.sum())}
         clf = StairClassifier.fit(f, y, C=c, gamma=gamma, feature_kind=kind,  # type: ignore[arg-type]
                                   meta=meta, sample_weight=weights)
+        clf = dataclasses.replace(clf, temperature=temperature)
         jpath, npath = clf.save(args.out)
         print(f"trained on {len(y)} profiles from {len(seqs)} files: C={c:g} gamma={gamma:.4g} "
-              f"features={kind} extra weight x{extra_w:g} (CV per choice {kind_scores}) "
+              f"features={kind} extra weight x{extra_w:g} temperature {temperature:.3g} "
+              f"(CV per choice {kind_scores}) "
               f"({time.time() - t0:.0f} s)")
         if args.heldout:
             _print_cm("held-out (leave one sequence out):", meta["heldout"])

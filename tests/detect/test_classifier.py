@@ -216,6 +216,8 @@ def test_cli_train_picks_the_feature_kind_by_cv_on_the_first_directory(tmp_path:
     assert doc["feature_kind"] == max(cv["best_per_kind"], key=cv["best_per_kind"].get)
     assert "the other directories train in every fold" in cv["splits"]
     assert doc["n_features"] == (11 if doc["feature_kind"] == "structure" else 10)
+    # the softmax temperature is fitted out of fold and saved with the model
+    assert doc["temperature"] == doc["meta"]["calibration"]["temperature"] > 0
 
 
 def test_cli_train_scores_the_cv_per_domain(tmp_path: Path) -> None:

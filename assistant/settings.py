@@ -404,6 +404,12 @@ class EscalatorThresholds:
                                    "steps' 3D rise alone (direction: its sign)")
     motion3d_min_rise_mps: float = _c(0.1, lo=0.0, hi=10.0,
                                       doc="|mean rise| that calls such a region moving, m/s")
+    prior_evidence_max_m: float = _c(0.01, lo=0.0, hi=10.0, doc="a frame pair whose walker "
+                                     "translation is the prior alone (fewer static corners "
+                                     "than min_background_points) is evidence only when the "
+                                     "last measured translation was at most this, m/frame (a "
+                                     "kerb walked towards was called moving on the decaying "
+                                     "prior, issue 5); 10 = always")
     motion3d_veto: bool = _c(False, doc="a region eq. 4 calls moving one way and the 3D "
                              "test the other is not moving (issue 5)")
     incline_candidates: bool = _c(True, doc="regions are also started where the depth map "

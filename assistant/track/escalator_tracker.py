@@ -224,6 +224,10 @@ class EscalatorTracker:
         self.bg_pts: np.ndarray | None = None
         self.last_ego = "none"
         self.last_t: np.ndarray | None = None  # last rigid translation of the walker, m/frame
+        # |translation| of the last frame pair whose translation the static corners measured
+        # (not the prior alone), m/frame
+        self.measured_t_m = 0.0
+        self.prior_only = False  # this frame pair's translation is the prior alone
         # the static corners' own 3D displacement in the last frame pair (translation error)
         self.bg_displacement: StepDisplacement | None = None
         # regions proposed this frame by corners moving against the walker's motion
@@ -324,8 +328,14 @@ class EscalatorTracker:
                     # fallback (affine / gyro) ignores the parallax of walking, so such a frame
                     # pair is not evidence either way.
                     rigid_needed = self.prev_depth is not None and K is not None
-                    if math.isfinite(fm.displacement_px) and (motion.rigid
-                                                              or not rigid_needed):
+                    # A translation that is the prior alone (too few static corners) decays
+                    # towards zero while the walker walks on: the static scene then seems to
+                    # move towards them. Such a pair is evidence only for a walker who was
+                    # last measured standing (th.prior_evidence_max_m).
+                    prior_ok = not (self.prior_only
+                                    and self.measured_t_m > th.prior_evidence_max_m)
+                    if math.isfinite(fm.displacement_px) and prior_ok and (
+                            motion.rigid or not rigid_needed):
                         # the steps' 3D motion relative to the static background's (a
                         # translation error of the walker's motion moves every static point
                         # by the same 3D vector)
@@ -491,6 +501,10 @@ class EscalatorTracker:
         motion = walker_motion(bg[ok], b1[ok], th, K=K, depth_prev=self.prev_depth,
                                gyro_radps=gyro, dt_s=dt, scale=s, t_prior=prior)
         self.last_t = None if not motion.rigid else np.asarray(motion.tvec, float).reshape(3)
+        self.prior_only = (motion.kind == "gyro_t"
+                           and motion.n_inliers < th.min_background_points)
+        if motion.rigid and not self.prior_only:
+            self.measured_t_m = float(np.linalg.norm(self.last_t))
         keep = ok.copy()
         if motion.rigid or motion.kind == "affine":
             # corners that do not follow the walker's motion (on moving steps, or mis-tracked)

@@ -646,3 +646,44 @@ def test_tracker_measures_unknown_regions_but_never_calls_them_moving() -> None:
                            np.zeros(3), depth_m=flat_depth, gravity_cam=g)
         assert st[0].flight is None and not st[0].moving
         assert (st[0].n_pairs > 0) is measure
+
+
+def test_tracker_prior_only_translation_of_a_walking_walker_is_no_evidence(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # Session 7 (mixed walk, 107.3 s): walking towards a kerb (a level surface ending in a
+    # drop: a "down flight"), the static corners were too few for a measured translation, so
+    # the walker's translation was the decaying prior; the static kerb then seemed to move
+    # towards the walker, and the tracker called it an up escalator. Those frame pairs are no
+    # evidence for a walker last measured walking; for one last measured standing they are.
+    import assistant.track.escalator_tracker as et
+    from assistant.detect.escalator import WalkerMotion
+
+    depth, g = _level_then_drop(True)
+    for walking, prior_max in ((True, TH.prior_evidence_max_m), (True, 10.0), (False, None)):
+        calls = {"n": 0}
+
+        def fake(bg_prev: np.ndarray, bg_cur: np.ndarray, th: EscalatorThresholds,
+                 calls: dict = calls, walking: bool = walking, **kw: object) -> WalkerMotion:
+            calls["n"] += 1
+            if calls["n"] <= 2:  # measured: walking 7 cm per frame, or standing
+                return WalkerMotion("pnp", np.zeros((3, 1)),
+                                    np.array([[0.0], [0.0], [-0.07 if walking else 0.0]]),
+                                    n_inliers=40)
+            return WalkerMotion("gyro_t", np.zeros((3, 1)), np.zeros((3, 1)), n_inliers=2)
+
+        monkeypatch.setattr(et, "walker_motion", fake)
+        th = TH if prior_max is None else dataclasses.replace(TH, prior_evidence_max_m=prior_max)
+        # (the synthetic band's 3D motion is not a floor's: the rise check is off here)
+        tr = EscalatorTracker(dataclasses.replace(th, incline_candidates=False, rise_check=False),
+                              CAM)
+        st = []
+        for k in range(20):
+            t = k / 15
+            # the static kerb drifting down the image (towards) as the walker walks on
+            st = tr.update(frame(20.0 * t), [candidate("none")], int(t * 1e9), np.zeros(3),
+                           depth_m=depth, gravity_cam=g)
+        assert st[0].flight == "down"
+        if walking and prior_max == TH.prior_evidence_max_m:
+            assert not st[0].moving
+        else:  # the old behaviour (prior always evidence), or a walker standing: moving
+            assert st[0].moving and st[0].direction == "up"

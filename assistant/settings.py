@@ -735,6 +735,9 @@ class EscalatorContextThresholds:
     carried_rise_m: float = _c(0.1, lo=0.0, hi=10.0,
                                doc="the walker at the entry whose height changed this much in "
                                    "the escalator's direction is carried: riding")
+    frozen_s: float = _c(2.0, lo=0.0, hi=600.0,
+                         doc="the walker within before_m of the entry while the escalator's "
+                             "steps carry no motion evidence this long moves with them: riding")
     beside_m: float = _c(4.0, lo=0.0, hi=50.0,
                          doc="a single step down outside a down escalator's footprint, this "
                              "far from its axis beyond its half width, is the upper floor's "

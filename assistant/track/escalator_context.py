@@ -31,9 +31,15 @@ where nobody waits (``on_steps_m`` < 0.8 m leaves room for odometry and entry er
 carries them up or down by ``carried_rise_m`` in the escalator's own direction since they came
 to the entry (an odometry that follows the ride, as it does on escalator-down seed 1, sees the
 walker sink or rise at the ride's vertical speed; nobody changes level standing at an entry).
-A rider whom the odometry sees standing still on the steps (it may take the moving steps that
-fill the view for the static scene) stays where it last placed them, on the steps, and rides
-on. The ride ends when they step back, leave its width or walk off its far end, or
+A third evidence is for an odometry that takes the moving steps filling the view for the static
+scene and sees the rider stand still, often before the entry (escalator-up seed 1: it froze
+1 m before it while the walker stepped on, then held for the whole ride): the escalator's
+steps, seen moving while the walker approached, *stand still relative to them* -- no staircase
+of the footprint carries the escalator check's motion evidence (``recognition["moving"]``) for
+``frozen_s`` -- while the walker stands within ``before_m`` of the entry: they move with the
+steps. A walker waiting at the entry sees the steps come and go (the check keeps finding them
+moving). Once riding, a rider whom the odometry sees standing still stays where it last placed
+them and rides on. The ride ends when they step back, leave its width or walk off its far end, or
 ``ride_max_s`` has passed. While riding, the escalator is marked ``on_stairs`` (with no step
 countdown), so it is not announced as "ahead" again. A footprint not seen for ``hold_s`` (and
 not being ridden) is forgotten.
@@ -89,6 +95,11 @@ class EscalatorMemo:
     at_entry_z: float | None = None
     """The walker's height (world z, m) when they came within ``board_m`` of its entry, None
     while they are not there (the reference of the carried-up-or-down evidence)."""
+    seen_moving: bool = False
+    """Its steps were seen moving (``recognition["moving"]``) at least once."""
+    frozen_since_ns: int | None = None
+    """Since when its staircases, once seen moving, have carried no motion evidence (its steps
+    stand still relative to the walker), None while they move or are not seen."""
     approached: bool = False
     """The walker was seen more than ``board_m`` before its entry (only then can they board:
     an escalator first recognised at the walker's feet is still announced)."""
@@ -201,7 +212,10 @@ class EscalatorContext:
           at least 0.8 m of flat steps beyond the comb plate, EN 115-1, 5.7.2.2), or past
           ``riding_after_m`` from its first recognised step;
         - carried: their height changed by ``carried_rise_m`` in the escalator's direction
-          since they came to the entry.
+          since they came to the entry;
+        - moving with the steps: within ``before_m`` of the entry, inside its width, while its
+          steps have stood still relative to them for ``frozen_s``
+          (:attr:`EscalatorMemo.frozen_since_ns`, kept by :meth:`update`).
 
         From then on they ride, whatever the odometry says next: on the moving steps it may
         see the walker standing still (the steps fill the view, a steady ride gives the IMU
@@ -218,8 +232,13 @@ class EscalatorContext:
         width_ok = lateral <= memo.half_width_m + th.lateral_margin_m
         board_from = min(a_entry - th.board_m, th.riding_after_m)
         z = float(cam_world[2])
+        frozen = (memo.frozen_since_ns is not None
+                  and now_ns - memo.frozen_since_ns >= th.frozen_s * 1e9)
         if memo.boarded_ns is None:
-            if along < board_from:
+            if (frozen and memo.approached and width_ok
+                    and a_entry - th.before_m <= along <= th.length_m):
+                memo.boarded_ns = now_ns  # the steps carry them: they stand still on them
+            elif along < board_from:
                 memo.approached = True
                 memo.at_entry_z = None
             elif (width_ok and along <= th.length_m
@@ -266,8 +285,12 @@ class EscalatorContext:
         cam = (None if pose_world_cam is None
                else np.asarray(pose_world_cam, np.float64)[:3, 3])
         out: list[Staircase] = []
+        moving_seen: dict[int, bool] = {}  # per memo id: any of its staircases moving now
         for s in staircases:
             memo = self._memo_for(s)
+            if memo is not None:
+                mv = bool((s.recognition or {}).get("moving"))
+                moving_seen[memo.id] = moving_seen.get(memo.id, False) or mv
             if s.kind != "fixed" and s.direction != _RIDE_DIRECTION.get(s.kind):
                 # an "up" escalator whose steps go down from the walker (or the reverse) is
                 # not one they can ride: the kind is doubtful, remember nothing. Inside a
@@ -315,6 +338,14 @@ class EscalatorContext:
                 s = dataclasses.replace(s, first_step_distance_m=d,
                                         first_step_world=memo.entry_world.copy())
             out.append(s)
+        for memo in self.memos:  # do its steps stand still relative to the walker?
+            if memo.id not in moving_seen:
+                continue  # not seen this frame: no news
+            if moving_seen[memo.id]:
+                memo.seen_moving = True
+                memo.frozen_since_ns = None
+            elif memo.seen_moving and memo.frozen_since_ns is None:
+                memo.frozen_since_ns = now
         if cam is not None:
             for memo in self.memos:
                 self._board(memo, cam, now)

@@ -291,10 +291,12 @@ def test_a_walker_waiting_at_the_entry_is_not_taken_as_riding() -> None:
         said += [(t / S, a.priority, a.text) for a in pol.decide(WorldState(t, out))]
         t += S // 3
     arrived = t / S
-    for k in range(90):  # waiting: the steps come out of the comb and move away
+    for k in range(90):  # waiting: the steps come out of the comb and move away (the
+        # escalator check sees them moving on most frames)
         y = 5.0 + 0.1 * (k % 5)
-        out = ctx.update([stairs(5, "escalator_up", direction="up", y=y, walker_y=4.25)],
-                         pose(4.25), t)
+        s = dataclasses.replace(stairs(5, "escalator_up", direction="up", y=y, walker_y=4.25),
+                                recognition={"moving": k % 4 != 3, "motion": "away"})
+        out = ctx.update([s], pose(4.25), t)
         assert out and not any(s.on_stairs for s in out), out
         said += [(t / S, a.priority, a.text) for a in pol.decide(WorldState(t, out))]
         t += S // 3
@@ -408,3 +410,41 @@ def test_a_kerb_beside_a_down_escalator_is_said_as_a_drop() -> None:
     o = ctx2.update([stairs(1, "escalator_up", direction="up", y=5.0, walker_y=3.0),
                      kerb(8, -2.0, 7.5, 3.0)], pose(3.0), S)
     assert "beside_escalator" not in (next(s for s in o if s.id == 8).recognition or {})
+
+
+def test_a_rider_the_odometry_freezes_before_the_entry_rides_when_the_steps_stand_still() -> None:
+    """Escalator-up seed 1: the odometry took the moving steps for the static scene and froze
+    0.97 m before the entry while the walker stepped on (outside board_m), then held for the
+    whole ride, and 'escalator going up, 1 metre' was said again 8 s later. The steps, moving
+    while the walker approached, then stand still relative to them (the escalator check finds
+    no motion): after frozen_s they ride. A walker standing at the same place while the steps
+    keep moving does not."""
+    def seen(k: int, moving: bool | None) -> Staircase:
+        s = stairs(5, "escalator_up", direction="up", y=5.0, walker_y=4.03)
+        return dataclasses.replace(s, recognition=None if moving is None else {"moving": moving})
+
+    th = EscalatorContextThresholds()
+    for still in (True, False):
+        ctx = EscalatorContext()
+        pol = SpeechPolicy(UserSettings(), SpeechThresholds())
+        said: list[tuple[float, str]] = []
+        t = 0
+        for wy in np.linspace(0.0, 4.03, 25):
+            out = ctx.update([dataclasses.replace(
+                stairs(5, "escalator_up", direction="up", y=5.0, walker_y=wy),
+                recognition={"moving": True})], pose(wy), t)
+            said += [(t / S, a.text) for a in pol.decide(WorldState(t, out))]
+            t += S // 3
+        rode_at = None
+        for k in range(60):  # 20 s at 0.97 m before the entry
+            out = ctx.update([seen(k, None if still else True)], pose(4.03), t)
+            if rode_at is None and all(s.on_stairs for s in out):
+                rode_at = k / 3
+            said += [(t / S, a.text) for a in pol.decide(WorldState(t, out))]
+            t += S // 3
+        if still:
+            assert rode_at is not None and th.frozen_s <= rode_at <= th.frozen_s + 0.4, rode_at
+            assert not [x for ts, x in said if ts > 8.3 + th.frozen_s + 1.0], said
+        else:
+            assert rode_at is None
+            assert [x for ts, x in said if ts > 8.3 + th.frozen_s + 1.0], said

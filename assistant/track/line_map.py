@@ -372,6 +372,7 @@ class LineMap:
         self._next_id = 0
         self._cos_gate = float(np.cos(np.radians(th.associate_max_deg)))
         self._support = th.extent_support if th.extent == "union" else 0
+        self._dir_len = th.filter == "weighted_mean" and th.direction_weight_length
         self.frame_index = -1
 
     # ----------------------------------------------------------------------------------------
@@ -437,7 +438,7 @@ class LineMap:
     # ----------------------------------------------------------------------------------------
     def _new_track(self, kind: EdgeKind, p0: np.ndarray, p1: np.ndarray, clip0: bool,
                    clip1: bool, w: float, sigma: float, frame: int,
-                   drop_m: float | None = None) -> None:
+                   drop_m: float | None = None, wd: float | None = None) -> None:
         d = p1 - p0
         d = d / np.linalg.norm(d)
         c = 0.5 * (p0 + p1)
@@ -460,7 +461,7 @@ class LineMap:
             s.kf = kf
         s.w_sum = w
         s.c_sum = w * c
-        s.d_sum = self._dir_weight(w, p0, p1) * d
+        s.d_sum = (self._dir_weight(w, p0, p1) if wd is None else wd) * d
         self._add_extent(s, float((p0 - s.c) @ s.d), float((p1 - s.c) @ s.d), clip0, clip1)
         s.hits.append(frame)
         s.n_det = 1
@@ -507,7 +508,7 @@ class LineMap:
 
     def _associate(self, s: _TrackState, kind: EdgeKind, p0: np.ndarray, p1: np.ndarray,
                    clip0: bool, clip1: bool, w: float, sigma: float, frame: int,
-                   drop_m: float | None = None) -> None:
+                   drop_m: float | None = None, wd: float | None = None) -> None:
         d_obs = p1 - p0
         d_obs = d_obs / np.sqrt(d_obs @ d_obs)
         if d_obs @ s.d < 0:
@@ -529,7 +530,7 @@ class LineMap:
         else:
             s.w_sum += w
             s.c_sum += w * c_obs
-            s.d_sum += self._dir_weight(w, p0, p1) * d_obs
+            s.d_sum += (self._dir_weight(w, p0, p1) if wd is None else wd) * d_obs
             new_c = s.c_sum / s.w_sum
             new_d = s.d_sum / np.sqrt(s.d_sum @ s.d_sum)
         # re-express the extents in the updated line parameters
@@ -615,6 +616,7 @@ class LineMap:
             clip0, clip1 = bool(clip_all[i, 0]), bool(clip_all[i, 1])
             sigma = float(sigma_all[i])
             w = 1.0 if th.filter == "mean" else 1.0 / sigma**2
+            wd = w * float(lengths[i]) ** 2 if self._dir_len else w  # as _dir_weight
             group = 1 if seg.kind == "concave" else 0
             drop_m = seg.drop_height_m
             mid = 0.5 * (p0 + p1)
@@ -625,12 +627,13 @@ class LineMap:
             if best_k >= 0:
                 best = self._tracks[best_k]
                 self._associate(best, seg.kind, p0, p1, clip0, clip1, w, sigma, frame_index,
-                                drop_m)
+                                drop_m, wd)
                 matched.add(best.id)
                 C[best_k], D[best_k] = best.c, best.d
                 LO[best_k], HI[best_k] = best.extent()[:2]
             elif min_dist >= th.d_min_m:
-                self._new_track(seg.kind, p0, p1, clip0, clip1, w, sigma, frame_index, drop_m)
+                self._new_track(seg.kind, p0, p1, clip0, clip1, w, sigma, frame_index, drop_m,
+                                wd)
                 s_new = self._tracks[-1]
                 matched.add(s_new.id)
                 lo, hi = s_new.extent()[:2]

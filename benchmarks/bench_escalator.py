@@ -6,7 +6,9 @@ frames with ``update(gray, candidates, ts, gyro, roll_rad=, depth_m=, gravity_ca
 trackers interleaved frame by frame (A, B, then B, A on the next frame) so that the load of the
 shared machine hits both alike. Per call: wall time (``perf_counter``) and the CPU time of the
 calling thread (``thread_time``). Medians are over all calls and over the calls that tested at
-least one region (the cost that matters when an escalator is in view).
+least one region (the cost that matters when an escalator is in view); the overall median
+depends on how many calls are busy ("busy" column), so compare it only between sides run on the
+same frames (``bench_candidates.py``' escalator row times busy frames only).
 
 ``--ab REV`` adds the tracker as it was at git revision REV (its ``detect/escalator.py`` and
 ``track/escalator_tracker.py`` are loaded from git into private modules) as the A side.

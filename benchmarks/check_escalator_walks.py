@@ -43,6 +43,8 @@ def main() -> int:
                     help="settings override of side A (default: the shipped settings)")
     ap.add_argument("--override-b", type=Path, action="append", default=None,
                     help="settings override of side B (omit for side A only)")
+    ap.add_argument("--max-frames", type=int, default=0, help="stop each walk after this many "
+                    "frames (0: all)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" /
                     "escalator_walks.json")
     args = ap.parse_args()
@@ -64,6 +66,8 @@ def main() -> int:
         was: dict[str, set[int]] = {k: set() for k in sets}
         n = 0
         for fb in r:
+            if args.max_frames and n >= args.max_frames:
+                break
             if fb.depth_m is None or fb.left is None:
                 continue
             truth = r.frame_truth(fb.index) if hasattr(r, "frame_truth") else None

@@ -31,6 +31,14 @@ The tracker then measures each region's surface (incline or level ending in a dr
 for a Hough candidate's region, and only flights are tested for motion, so a region on a floor
 edge, a kerb or a shelf costs one surface measurement and is then forgotten.
 
+Two more sources work on the depth map alone: :func:`drop_regions` (a level surface ending in a
+drop) and, since session 7, :func:`incline_regions` (ours): the incline of the surface around
+every grid pixel (:func:`incline_map`, the depth-profile idea of the paper's Sec. 3.3 applied as
+a map, fitted so that stereo noise along the rays does not tilt a floor) and the connected
+areas inclined like a flight (the tracker's own ``incline_min_deg`` .. ``incline_max_deg``)
+give regions of the paper's size on the flight's steps, where the Hough lines of a tiled floor
+took the candidates (issue 5).
+
 Pure functions: no state, no file access.
 """
 

@@ -37,7 +37,15 @@ walker's motion is also measured on frames without a flight to test (every
 ``edge_candidates`` the stair edges of the edge detector (the pipeline passes the previous
 frame's) start regions where none is (:mod:`assistant.detect.edge_candidates`); such a region
 is called moving only when the steps' rise agrees with its direction (``edge_rise_confirm``).
-With ``drop_candidates`` level surfaces that end in a drop in the depth map do the same.
+With ``drop_candidates`` level surfaces that end in a drop in the depth map do the same, and
+with ``incline_candidates`` (on) the areas of the depth map inclined like a flight
+(:func:`~assistant.detect.edge_candidates.incline_regions`); such a region, until a candidate
+joins it, is called moving only when the steps' rise agrees (``incline_rise_confirm``).
+A frame pair whose walker translation is the prior alone (``gyro_t`` with fewer static corners
+than ``min_background_points``: the prior decays while the walker walks on, so static surfaces
+seem to come towards them) is evidence only for a walker last measured standing
+(``prior_evidence_max_m``). With ``motion3d_veto`` (off) eq. 4 and the 3D test calling opposite
+directions withdraw the verdict.
 
 State is explicit (filterpy style): ``tracks`` and ``prev_gray`` are plain attributes; ``reset()``
 forgets them.

@@ -431,9 +431,11 @@ class EscalatorThresholds:
     incline_max_regions: int = _c(2, lo=0, hi=100, doc="regions from inclines per frame")
     incline_cover: float = _c(0.5, lo=0.0, hi=1.0, doc="an inclined region covering this "
                               "share of a region already there (of the smaller) is that region")
-    incline_rise_confirm: bool = _c(True, doc="a region the inclines started (and no candidate "
-                                    "has joined) is called moving only when the steps' rise "
-                                    "agrees with its direction (as edge_rise_confirm)")
+    incline_rise_confirm: bool = _c(True, doc="a region the inclines started (even once a "
+                                    "candidate joins it) is called moving only when the steps' "
+                                    "rise agrees with its direction (as edge_rise_confirm; "
+                                    "without: fresh2 1 wrong direction, 1 fixed flight; a "
+                                    "candidate joining ends it: a false call on crossing-s1)")
 
 
 @dataclass(frozen=True)

@@ -39,8 +39,8 @@ frame's) start regions where none is (:mod:`assistant.detect.edge_candidates`); 
 is called moving only when the steps' rise agrees with its direction (``edge_rise_confirm``).
 With ``drop_candidates`` level surfaces that end in a drop in the depth map do the same, and
 with ``incline_candidates`` (on) the areas of the depth map inclined like a flight
-(:func:`~assistant.detect.edge_candidates.incline_regions`); such a region, until a candidate
-joins it, is called moving only when the steps' rise agrees (``incline_rise_confirm``).
+(:func:`~assistant.detect.edge_candidates.incline_regions`); such a region (even once a
+candidate joins it) is called moving only when the steps' rise agrees (``incline_rise_confirm``).
 A frame pair whose walker translation is the prior alone (``gyro_t`` with fewer static corners
 than ``min_background_points``: the prior decays while the walker walks on, so static surfaces
 seem to come towards them) is evidence only for a walker last measured standing
@@ -161,7 +161,8 @@ class RegionTrack:
     flight_moving: str | None = None  # the flight class when it was first found moving
     drops: deque = field(default_factory=deque)  # (timestamp_ns, level surface ends in a drop)
     from_edges: bool = False  # started by an edge region (its surface history is the edges')
-    # started by an inclined region of the depth map and not yet joined by a candidate
+    # started by an inclined region of the depth map (its flight class is from those
+    # inclines, even once a candidate joins it)
     from_inclines: bool = False
 
     def slope(self) -> float:
@@ -382,7 +383,6 @@ class EscalatorTracker:
             if ci in matched:
                 tr = self.tracks[matched[ci]]
                 tr.region = regions[ci]
-                tr.from_inclines = False  # a candidate's region now
             else:
                 tr = RegionTrack(self._next_id, regions[ci], ts)
                 self._next_id += 1
@@ -436,6 +436,7 @@ class EscalatorTracker:
                 if cover:
                     tr = max(cover, key=lambda t: _cover(t.region, r))
                     tr.region = r
+                    tr.from_inclines = True  # its surface history now holds these inclines
                 else:
                     tr = RegionTrack(self._next_id, r, ts, from_inclines=True)
                     self._next_id += 1
@@ -692,10 +693,9 @@ class EscalatorTracker:
                 and abs(rise.rate_px_s) >= th.rise_min_mps
                 and travel_direction(drate, flight)[1] == ("up" if rise.rate_px_s > 0
                                                            else "down")):
-            # a region the edges started (its flight class is from the edge region's surface,
-            # even once a candidate joins it), or an inclined region of the depth map no
-            # candidate has joined, must also show the steps rising or sinking the way its
-            # direction says
+            # a region the edges or the depth map's inclines started (its flight class is from
+            # that surface, even once a candidate joins it) must also show the steps rising or
+            # sinking the way its direction says
             moving = False
         if moving and not t.moving:
             t.flight_moving = flight

@@ -178,3 +178,26 @@ def test_tracker_starts_regions_on_inclines_only_when_enabled() -> None:
         ids = {s.track_id for s in states}
         states2 = tr.update(gray, [], 66_000_000, depth_m=d, gravity_cam=G_LEVEL)
         assert {s.track_id for s in states2} == ids
+
+
+def test_an_inclined_region_over_an_idle_region_marks_it_for_the_rise_check() -> None:
+    # A candidate's region that an inclined region of the depth map later refreshes holds those
+    # inclines in its surface history, so it needs the steps' rise to agree like a region the
+    # inclines started (session 7: a far surface on crossing-s1 was called moving otherwise).
+    from assistant.types import StairCandidate
+
+    d = incline_depth(noise_rel=0.002)
+    gray = np.full(d.shape, 128, np.uint8)
+    tr = EscalatorTracker(EscalatorThresholds(), CAM, 15.0)
+    regions = incline_regions(d, CAM.K, G_LEVEL, tr.th)
+    (u0, v0, u1, v1), _ = regions[0]
+    vc = (v0 + v1) / 2
+    lines = np.array([[u0, vc - 8, u1, vc - 8], [u0, vc, u1, vc], [u0, vc + 8, u1, vc + 8]])
+    cand = StairCandidate(lines, ((u0 + u1) / 2, 0.0, (u0 + u1) / 2, 399.0), (u0, v0, u1, v1),
+                          np.zeros(0))
+    tr.update(gray, [cand], 0, depth_m=np.full(d.shape, np.nan, np.float32),
+              gravity_cam=G_LEVEL)  # no depth yet: a candidate's region only
+    assert [t.from_inclines for t in tr.tracks] == [False]
+    tr.update(gray, [], 66_000_000, depth_m=d, gravity_cam=G_LEVEL)
+    assert any(t.from_inclines for t in tr.tracks)
+    assert len([t for t in tr.tracks if t.from_inclines]) <= len(regions)

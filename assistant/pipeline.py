@@ -58,6 +58,7 @@ import numpy as np
 from assistant.sensing.stereo import BlockMatcher, SgbmMatcher, depth_from_disparity
 from assistant.settings import Settings
 from assistant.track.escalator_context import EscalatorContext
+from assistant.track.recognition_filter import RecognitionFilter
 from assistant.types import (
     Announcement,
     CameraModel,
@@ -375,6 +376,7 @@ class Pipeline:
         self._prior = nominal_gravity_cam(self.rig.mount.pitch_deg)
         self.slots: dict[str, _Slot] = {}
         self._escalator_context = EscalatorContext(self.th.escalator_context)
+        self._recognition_filter = self._new_recognition_filter()
         # the previous frame's stair edges, for the escalator check (it runs beside this
         # frame's edge job; edge_candidates.edge_regions)
         self._prev_edges: tuple[LineSegment3D, ...] = ()
@@ -473,7 +475,13 @@ class Pipeline:
                 gslot.reason = f"could not be rebuilt: {type(exc).__name__}: {exc}"
         self._last_gravity = None
         self._escalator_context = EscalatorContext(self.th.escalator_context)
+        self._recognition_filter = self._new_recognition_filter()
         self._prev_edges = ()
+
+    def _new_recognition_filter(self) -> RecognitionFilter | None:
+        """The temporal filter of the SVM class over the stream (None when disabled)."""
+        th = self.th.recognition_filter
+        return RecognitionFilter(th) if th.enabled else None
 
     def warm_up(self) -> float:
         """Run every stage once on a synthetic frame, then forget it; returns seconds taken.
@@ -792,6 +800,10 @@ class Pipeline:
             warnings.append(f"stage_absent: stair_model ({sm.reason})")
         if pose is None and od.available and depth is not None:
             warnings.append(f"no_pose: no camera pose on frame {idx}; tracks not updated")
+        recognition = recognition_from(candidates, free_moving)
+        if self._recognition_filter is not None:
+            # the SVM class filtered over the frame stream (track/recognition_filter.py)
+            recognition = self._recognition_filter.verdict(recognition, candidates, ts)
         tracks = None
         if lm.available and pose is not None:
             tracks = self._run("line_map", timings, warnings, idx, _call, lm.obj.update, edges,
@@ -800,7 +812,7 @@ class Pipeline:
                 tracks = getattr(lm.obj, "tracks", None)
         if sm.available and pose is not None and tracks is not None:
             got = self._run("stair_model", timings, warnings, idx, _call, sm.obj.update,
-                            tracks, pose, recognition=recognition_from(candidates, free_moving),
+                            tracks, pose, recognition=recognition,
                             timestamp_ns=ts,
                             floor_z=float(pose[2, 3]) - float(self.rig.mount.height_m))
             if got is not None:

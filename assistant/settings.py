@@ -414,8 +414,9 @@ class EscalatorThresholds:
                              "test the other is not moving (issue 5)")
     incline_candidates: bool = _c(True, doc="regions are also started where the depth map "
                                   "shows a surface inclined like a flight "
-                                  "(edge_candidates.incline_regions; fresh2 23 -> 32 of 40 "
-                                  "escalator windows, fixed 1 -> 0 of 20; issue 5)")
+                                  "(edge_candidates.incline_regions; with the session-7 "
+                                  "tracker rules: fresh2 23 -> 31 of 40 escalator windows, "
+                                  "fixed 1 -> 0 of 20; blind7 26 -> 27 of 40; issue 5)")
     incline_stride_px: int = _c(8, lo=1, hi=100, doc="grid step of the incline map (640x480 "
                                 "px, scaled)")
     incline_block: int = _c(4, lo=2, hi=100, doc="block of grid pixels (rows and columns) whose "
@@ -433,9 +434,10 @@ class EscalatorThresholds:
                               "share of a region already there (of the smaller) is that region")
     incline_rise_confirm: bool = _c(True, doc="a region the inclines started (even once a "
                                     "candidate joins it) is called moving only when the steps' "
-                                    "rise agrees with its direction (as edge_rise_confirm; "
-                                    "without: fresh2 1 wrong direction, 1 fixed flight; a "
-                                    "candidate joining ends it: a false call on crossing-s1)")
+                                    "rise agrees with its direction, while its flight class "
+                                    "comes from its inclines (as edge_rise_confirm; without: "
+                                    "fresh2 1 wrong direction, 1 fixed flight; ended by a "
+                                    "candidate joining: a false call on crossing-s1)")
 
 
 @dataclass(frozen=True)

@@ -580,6 +580,14 @@ class EscalatorTracker:
         stairs = {k: v for k, v in t.labels.items() if k in ("up", "down")}
         return max(stairs, key=stairs.__getitem__) if stairs else None
 
+    def _inclined_flight(self, t: RegionTrack) -> bool:
+        """Whether the region's flight class comes from its inclined frames (not from level
+        frames ending in a drop, nor from labels)."""
+        if not t.slopes:
+            return False
+        n_incl = sum(c is not None for _, _, c in t.slopes)
+        return n_incl > 0 and n_incl >= self.th.flight_share * len(t.slopes)
+
     def _support(self, t: RegionTrack) -> int:
         """How strongly the region looks like a flight: inclined frames and level frames ending
         in a drop first (x 1000), then classifier up / down labels."""
@@ -687,15 +695,16 @@ class EscalatorTracker:
             if d is not None and d != ("up" if rise.rate_px_s > 0 else "down"):
                 moving = False
         confirm = ((t.from_edges and th.edge_rise_confirm)
-                   or (t.from_inclines and th.incline_rise_confirm))
+                   or (t.from_inclines and th.incline_rise_confirm
+                       and self._inclined_flight(t)))
         if moving and not t.moving and confirm and not (
                 rise.n >= th.min_window_frames and abs(rise.t) >= th.rise_min_t
                 and abs(rise.rate_px_s) >= th.rise_min_mps
                 and travel_direction(drate, flight)[1] == ("up" if rise.rate_px_s > 0
                                                            else "down")):
-            # a region the edges or the depth map's inclines started (its flight class is from
-            # that surface, even once a candidate joins it) must also show the steps rising or
-            # sinking the way its direction says
+            # a region the edges started, or one the depth map's inclines started or refreshed
+            # while its flight class comes from its inclines (even once a candidate joins it),
+            # must also show the steps rising or sinking the way its direction says
             moving = False
         if moving and not t.moving:
             t.flight_moving = flight

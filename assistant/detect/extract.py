@@ -400,7 +400,9 @@ def _pieces_kernel(vv: np.ndarray, uu: np.ndarray, cst: np.ndarray, bounds: np.n
     """
     h, w = cost.shape
     total = bounds[bounds.size - 1]
-    out_pts = np.empty((total, 2))
+    # neighbouring pieces of a chain share their RDP vertex, so a point can be output twice:
+    # a thin region whose every pixel is on its chain gives more points than it has pixels
+    out_pts = np.empty((2 * total, 2))
     starts = np.zeros(total + 1, dtype=np.int64)
     ends = np.empty((total, 4))
     resid = np.empty(total)

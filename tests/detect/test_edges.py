@@ -540,3 +540,29 @@ def test_compiled_chain_equals_array_code() -> None:
                 assert s.support == support
             n_segs += len(segs)
     assert n_segs > 5
+
+
+def test_pieces_of_a_thin_zigzag_region_share_their_vertices() -> None:
+    """A one-pixel-thick zigzag region (every pixel on its chain) splits at each corner into
+    pieces that share the corner point, so the pieces hold more points than the region has
+    pixels. The compiled kernel once sized its output by the pixel count and raised
+    ``ValueError: cannot assign slice`` on such a region (a simulated approach-down walk,
+    frame 107, crashed the edge detector that way)."""
+    from assistant.detect.extract import region_pieces
+
+    n_px, period = 81, 20  # odd: the principal axis's centre falls on a whole column
+    u = np.arange(n_px)
+    phase = u % period
+    v = 30 + np.where(phase < period // 2, phase, period - phase)  # slope 1, 8 corners
+    labels = np.zeros((60, 100), dtype=np.int32)
+    labels[v, u + 5] = 1
+    cost = np.full(labels.shape, np.nan, dtype=np.float32)
+    cost[v, u + 5] = 0.1
+    pieces = region_pieces(labels, 1, cost, rdp_epsilon_px=2.0, min_piece_px=5)
+    assert len(pieces) == 8  # one per straight run between corners
+    assert sum(len(p.points_uv) for p in pieces) == n_px + len(pieces) - 1
+    for a, b in zip(pieces, pieces[1:], strict=False):  # consecutive runs meet at a corner
+        np.testing.assert_array_equal(a.points_uv[-1], b.points_uv[0])
+    for p in pieces:
+        assert p.residual_px < 0.1
+        assert abs(abs(p.uv1[1] - p.uv0[1]) - abs(p.uv1[0] - p.uv0[0])) < 0.5  # slope +-1

@@ -412,7 +412,10 @@ def test_depth_encoding_property(values: list[float]) -> None:
     back = depth_from_png_mm(depth_to_png_mm(d))
     for x, y in zip(d.ravel(), back.ravel(), strict=True):
         if np.isfinite(x) and 0.0005 < x < 65.5349:
-            assert abs(float(y) - float(x)) <= 0.0005 + 1e-6  # at most half a millimetre off
+            # at most half a millimetre off, plus the float32 resolution of the metres read
+            # back (3.8e-6 m near 50 m: a fixed 1e-6 slack failed on 51.753498 -> 51.754)
+            ulp = float(np.spacing(np.float32(x)))
+            assert abs(float(y) - float(x)) <= 0.0005 + 2 * ulp
         elif not np.isfinite(x) or x <= 0.0 or x > 65.5356:
             assert np.isnan(y)  # invalid, never clipped or wrapped
 

@@ -412,11 +412,13 @@ class EscalatorThresholds:
                                      "prior, issue 5); 10 = always")
     motion3d_veto: bool = _c(False, doc="a region eq. 4 calls moving one way and the 3D "
                              "test the other is not moving (issue 5)")
-    incline_candidates: bool = _c(True, doc="regions are also started where the depth map "
+    incline_candidates: bool = _c(False, doc="regions are also started where the depth map "
                                   "shows a surface inclined like a flight "
-                                  "(edge_candidates.incline_regions; with the session-7 "
-                                  "tracker rules: fresh2 23 -> 31 of 40 escalator windows, "
-                                  "fixed 1 -> 0 of 20; blind7 26 -> 27 of 40; issue 5)")
+                                  "(edge_candidates.incline_regions). Off: on the blind seeds "
+                                  "60-69 it gains 1 of 40 escalator windows (26 -> 27), gives a "
+                                  "wrong direction on fresh down23w and false 'up' calls on "
+                                  "kerb-s1 and approach-down-s1, and the tracker's update "
+                                  "costs 2-3x the CPU (issue 5, session 7)")
     incline_stride_px: int = _c(8, lo=1, hi=100, doc="grid step of the incline map (640x480 "
                                 "px, scaled)")
     incline_block: int = _c(4, lo=2, hi=100, doc="block of grid pixels (rows and columns) whose "

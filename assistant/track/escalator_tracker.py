@@ -38,7 +38,7 @@ walker's motion is also measured on frames without a flight to test (every
 frame's) start regions where none is (:mod:`assistant.detect.edge_candidates`); such a region
 is called moving only when the steps' rise agrees with its direction (``edge_rise_confirm``).
 With ``drop_candidates`` level surfaces that end in a drop in the depth map do the same, and
-with ``incline_candidates`` (on) the areas of the depth map inclined like a flight
+with ``incline_candidates`` (off by default) the areas of the depth map inclined like a flight
 (:func:`~assistant.detect.edge_candidates.incline_regions`); such a region (even once a
 candidate joins it) is called moving only when the steps' rise agrees (``incline_rise_confirm``).
 A frame pair whose walker translation is the prior alone (``gyro_t`` with fewer static corners

@@ -188,7 +188,8 @@ def test_an_inclined_region_over_an_idle_region_marks_it_for_the_rise_check() ->
 
     d = incline_depth(noise_rel=0.002)
     gray = np.full(d.shape, 128, np.uint8)
-    tr = EscalatorTracker(EscalatorThresholds(), CAM, 15.0)
+    tr = EscalatorTracker(dataclasses.replace(EscalatorThresholds(), incline_candidates=True),
+                          CAM, 15.0)
     regions = incline_regions(d, CAM.K, G_LEVEL, tr.th)
     (u0, v0, u1, v1), _ = regions[0]
     vc = (v0 + v1) / 2

@@ -309,6 +309,19 @@ def fit_temperature(decision: np.ndarray, y: np.ndarray,
     return float(math.exp(r.x))
 
 
+def _fit_fold(features: np.ndarray, y: np.ndarray, rows: np.ndarray, C: float, gamma: float,
+              feature_kind: FeatureKind,
+              sample_weight: np.ndarray | None) -> StairClassifier | None:
+    """The classifier fitted on the training ``rows`` of a fold (their sample weights, if
+    any); None when those rows lack one of the classes (such a fold is not scored)."""
+    if len(np.unique(y[rows])) < len(LABELS):
+        return None
+    return StairClassifier.fit(features[rows], y[rows], C=C, gamma=gamma,
+                               feature_kind=feature_kind,
+                               sample_weight=None if sample_weight is None
+                               else sample_weight[rows])
+
+
 def out_of_fold_decisions(features: np.ndarray, y: np.ndarray, groups: np.ndarray, *, C: float,
                           gamma: float, n_splits: int = 3, feature_kind: FeatureKind = "steps",
                           sample_weight: np.ndarray | None = None) -> np.ndarray:
@@ -320,13 +333,9 @@ def out_of_fold_decisions(features: np.ndarray, y: np.ndarray, groups: np.ndarra
     out = np.full((len(y), len(LABELS)), np.nan)
     splits = min(n_splits, len(np.unique(groups)))
     for tr, te in GroupKFold(n_splits=splits).split(features, y, groups):
-        if len(np.unique(y[tr])) < len(LABELS):
-            continue
-        clf = StairClassifier.fit(features[tr], y[tr], C=C, gamma=gamma,
-                                  feature_kind=feature_kind,
-                                  sample_weight=None if sample_weight is None
-                                  else sample_weight[tr])
-        out[te] = clf.decision_function(features[te])
+        clf = _fit_fold(features, y, tr, C, gamma, feature_kind, sample_weight)
+        if clf is not None:
+            out[te] = clf.decision_function(features[te])
     return out
 
 
@@ -415,12 +424,9 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
             scores = []
             per_domain: dict[int, list[float]] = {}
             for tr, te in folds:
-                if len(np.unique(y[tr])) < len(LABELS):
+                clf = _fit_fold(features, y, tr, c, g, feature_kind, sample_weight)
+                if clf is None:
                     continue
-                clf = StairClassifier.fit(features[tr], y[tr], C=c, gamma=g,
-                                          feature_kind=feature_kind,
-                                          sample_weight=None if sample_weight is None
-                                          else sample_weight[tr])
                 p = _predict_idx(clf, features[te])
                 scores.append(balanced_accuracy(confusion_matrix(y[te], p)))
                 if domains is not None:

@@ -438,7 +438,7 @@ class LineMap:
     # ----------------------------------------------------------------------------------------
     def _new_track(self, kind: EdgeKind, p0: np.ndarray, p1: np.ndarray, clip0: bool,
                    clip1: bool, w: float, sigma: float, frame: int,
-                   drop_m: float | None = None, wd: float | None = None) -> None:
+                   drop_m: float | None, wd: float) -> None:
         d = p1 - p0
         d = d / np.linalg.norm(d)
         c = 0.5 * (p0 + p1)
@@ -461,25 +461,12 @@ class LineMap:
             s.kf = kf
         s.w_sum = w
         s.c_sum = w * c
-        s.d_sum = (self._dir_weight(w, p0, p1) if wd is None else wd) * d
+        s.d_sum = wd * d
         self._add_extent(s, float((p0 - s.c) @ s.d), float((p1 - s.c) @ s.d), clip0, clip1)
         s.hits.append(frame)
         s.n_det = 1
         _add_drop(s, drop_m)
         self._tracks.append(s)
-
-    def _dir_weight(self, w: float, p0: np.ndarray, p1: np.ndarray) -> float:
-        """Weight of one detection's direction in the running average: its position weight
-        ``w``, times its squared length (m^2) with ``direction_weight_length`` on the
-        ``weighted_mean`` filter. A segment's direction error is about its end points' noise
-        over its length (:meth:`_dir_sigma`), so a 0.3 m piece of a nosing seen obliquely
-        (+-15 deg) must not turn the track as much as the 1 m detection beside it (session 7:
-        approach-up seed 1, a flight turned 27 deg, its first two nosing tracks 15 deg apart
-        and not chained until 2.2 m). The paper's ``mean`` filter stays unweighted."""
-        if self.th.filter != "weighted_mean" or not self.th.direction_weight_length:
-            return w
-        d = p1 - p0
-        return w * float(d @ d)
 
     @staticmethod
     def _dir_sigma(sigma: float, p0: np.ndarray, p1: np.ndarray) -> float:
@@ -508,7 +495,7 @@ class LineMap:
 
     def _associate(self, s: _TrackState, kind: EdgeKind, p0: np.ndarray, p1: np.ndarray,
                    clip0: bool, clip1: bool, w: float, sigma: float, frame: int,
-                   drop_m: float | None = None, wd: float | None = None) -> None:
+                   drop_m: float | None, wd: float) -> None:
         d_obs = p1 - p0
         d_obs = d_obs / np.sqrt(d_obs @ d_obs)
         if d_obs @ s.d < 0:
@@ -530,7 +517,7 @@ class LineMap:
         else:
             s.w_sum += w
             s.c_sum += w * c_obs
-            s.d_sum += (self._dir_weight(w, p0, p1) if wd is None else wd) * d_obs
+            s.d_sum += wd * d_obs
             new_c = s.c_sum / s.w_sum
             new_d = s.d_sum / np.sqrt(s.d_sum @ s.d_sum)
         # re-express the extents in the updated line parameters
@@ -616,7 +603,13 @@ class LineMap:
             clip0, clip1 = bool(clip_all[i, 0]), bool(clip_all[i, 1])
             sigma = float(sigma_all[i])
             w = 1.0 if th.filter == "mean" else 1.0 / sigma**2
-            wd = w * float(lengths[i]) ** 2 if self._dir_len else w  # as _dir_weight
+            # the direction's weight in the running average: with direction_weight_length
+            # (weighted_mean only) times the squared length, m^2. A segment's direction error
+            # is its end points' noise over its length (_dir_sigma), so a 0.3 m piece of a
+            # nosing seen obliquely (+-15 deg) must not turn the track as much as the 1 m
+            # detection beside it (session 7: approach-up seed 1, its first two nosing tracks
+            # 15 deg apart and not chained until 2.2 m). The paper's mean stays unweighted.
+            wd = w * float(lengths[i]) ** 2 if self._dir_len else w
             group = 1 if seg.kind == "concave" else 0
             drop_m = seg.drop_height_m
             mid = 0.5 * (p0 + p1)

@@ -119,6 +119,12 @@ def footprint_coords(memo: EscalatorMemo, p_world: np.ndarray) -> tuple[float, f
     return along, lateral
 
 
+def entry_along(memo: EscalatorMemo) -> float:
+    """Where the escalator's entry (the nearest step edge seen) lies on its axis, m from its
+    first recognised step (<= 0: the entry is never beyond that step)."""
+    return min(0.0, footprint_coords(memo, memo.entry_world)[0])
+
+
 #: the walker-relative direction of an escalator they can ride
 _RIDE_DIRECTION: dict[str, str] = {"escalator_up": "up", "escalator_down": "down"}
 
@@ -140,7 +146,7 @@ class EscalatorContext:
             # comes nearer than the first recognised one as the walker approaches (an edge
             # 0.4 m before the entry of an escalator first recognised 1.3 m further in is the
             # same escalator, not a new one to warn about again)
-            lo = min(0.0, footprint_coords(memo, memo.entry_world)[0]) - self.th.before_m
+            lo = entry_along(memo) - self.th.before_m
         else:
             lo = from_m
         return (lo <= along <= self.th.length_m
@@ -175,7 +181,7 @@ class EscalatorContext:
             if m.kind != "escalator_down":
                 continue
             along, lateral = footprint_coords(m, s.first_step_world)
-            a_entry = min(0.0, footprint_coords(m, m.entry_world)[0])
+            a_entry = entry_along(m)
             side = m.half_width_m + self.th.lateral_margin_m
             if (a_entry <= along <= self.th.length_m
                     and side < lateral <= m.half_width_m + self.th.beside_m
@@ -228,7 +234,7 @@ class EscalatorContext:
         """
         th = self.th
         along, lateral = footprint_coords(memo, cam_world)
-        a_entry = min(0.0, footprint_coords(memo, memo.entry_world)[0])
+        a_entry = entry_along(memo)
         width_ok = lateral <= memo.half_width_m + th.lateral_margin_m
         board_from = min(a_entry - th.board_m, th.riding_after_m)
         z = float(cam_world[2])

@@ -384,9 +384,7 @@ class EscalatorTracker:
                 tr = self.tracks[matched[ci]]
                 tr.region = regions[ci]
             else:
-                tr = RegionTrack(self._next_id, regions[ci], ts)
-                self._next_id += 1
-                self.tracks.append(tr)
+                tr = self._start_region(regions[ci], ts)
             tr.last_seen_ns = ts
             tr.bbox = tuple(int(x) for x in c.bbox_px)  # type: ignore[assignment]
             if c.label is not None:
@@ -418,9 +416,7 @@ class EscalatorTracker:
                 if tr.track_id not in tested:
                     tr.region = r
             else:
-                tr = RegionTrack(self._next_id, r, ts, from_edges=i_box >= n_motion)
-                self._next_id += 1
-                self.tracks.append(tr)
+                tr = self._start_region(r, ts, from_edges=i_box >= n_motion)
             tr.last_seen_ns = ts
             proposed.add(tr.track_id)
             if have_depth and tr.track_id not in tested:
@@ -438,9 +434,7 @@ class EscalatorTracker:
                     tr.region = r
                     tr.from_inclines = True  # its surface history now holds these inclines
                 else:
-                    tr = RegionTrack(self._next_id, r, ts, from_inclines=True)
-                    self._next_id += 1
-                    self.tracks.append(tr)
+                    tr = self._start_region(r, ts, from_inclines=True)
                 tr.last_seen_ns = ts
                 proposed.add(tr.track_id)
                 self._measure_surface(tr, depth_m, K, gravity_cam, ts)
@@ -467,6 +461,15 @@ class EscalatorTracker:
         self.prev_depth = None if depth_m is None or depth_m.shape != gray.shape else depth_m
         self.prev_ns = ts
         return [self._state(t, cand_of_track.get(t.track_id)) for t in self.tracks]
+
+    def _start_region(self, region: Box, ts: int, *, from_edges: bool = False,
+                      from_inclines: bool = False) -> RegionTrack:
+        """A new tracked region (the next id), appended to :attr:`tracks`."""
+        tr = RegionTrack(self._next_id, region, ts, from_edges=from_edges,
+                         from_inclines=from_inclines)
+        self._next_id += 1
+        self.tracks.append(tr)
+        return tr
 
     def _walker_motion(self, gray: np.ndarray, flights: list[RegionTrack],
                        K: np.ndarray | None, gyro: np.ndarray | None, dt: float,

@@ -265,18 +265,28 @@ def _horizontal_point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarr
     return float(np.linalg.norm(p - (a + s * ab)))
 
 
+def _heading_axes(T: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The camera's horizontal heading ``f`` and the direction to its right ``r`` (unit (2,)
+    vectors in the gravity-aligned world; bearings are positive to the right) from a 4x4
+    ``T_world_cam``; None when it looks straight down or up (heading undefined)."""
+    fwd = T[:3, 2][:2]
+    n = float(np.linalg.norm(fwd))
+    if n < 1e-6:
+        return None
+    f = fwd / n
+    return f, np.array([f[1], -f[0]])
+
+
 def true_bearing_deg(stair: StaircaseTruth, pose_world_cam: np.ndarray | None) -> float:
     """Horizontal angle (degrees, positive = right) from the camera's heading to the centre of
     the first step's nosing (``steps[0]``), in the gravity-aligned world; NaN if unknown."""
     if pose_world_cam is None or not stair.steps:
         return NAN
     T = np.asarray(pose_world_cam, dtype=np.float64)
-    fwd = T[:3, 2][:2]
-    n = float(np.linalg.norm(fwd))
-    if n < 1e-6:  # looking straight down or up: heading undefined
+    axes = _heading_axes(T)
+    if axes is None:
         return NAN
-    f = fwd / n
-    r = np.array([f[1], -f[0]])
+    f, r = axes
     v = np.asarray(stair.steps[0].nosing_world, dtype=np.float64).mean(axis=0)[:2] - T[:2, 3]
     return float(np.degrees(np.arctan2(v @ r, v @ f)))
 
@@ -420,12 +430,10 @@ def on_ledge(
             or not math.isfinite(pred.bearing_deg)):
         return None
     T = np.asarray(truth.pose_world_cam, dtype=np.float64)
-    fwd = T[:3, 2][:2]
-    n = float(np.linalg.norm(fwd))
-    if n < 1e-6:  # looking straight down or up: heading undefined
+    axes = _heading_axes(T)
+    if axes is None:
         return None
-    f = fwd / n
-    r = np.array([f[1], -f[0]])  # right of the heading (bearing positive = right)
+    f, r = axes
     b = math.radians(pred.bearing_deg)
     d = float(pred.first_step_distance_m)
     p = T[:2, 3] + d * (math.cos(b) * f + math.sin(b) * r)

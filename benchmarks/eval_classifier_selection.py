@@ -50,6 +50,7 @@ import numpy as np
 from assistant.commands.classifier import NAMES, featurize, load_profile_dir
 from assistant.detect.classifier import (
     StairClassifier,
+    calibration_weights,
     confusion_matrix,
     fit_temperature,
     out_of_fold_decisions,
@@ -60,16 +61,6 @@ from assistant.detect.classifier import (
 from assistant.track.recognition_filter import forward_filter, switch_probability
 
 SENSITIVITY_H = (0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5)
-
-
-def calibration_weights(y: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Sample weights of the temperature fit: the training weights ``w`` with every class given
-    the same total (the SVM is class-balanced, so its posteriors are for a uniform prior)."""
-    out = np.asarray(w, dtype=np.float64).copy()
-    for k in np.unique(y):
-        sel = y == k
-        out[sel] /= out[sel].sum()
-    return out
 
 
 def spliced_streams(probs: np.ndarray, y: np.ndarray, g: np.ndarray, h: float,

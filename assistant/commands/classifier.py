@@ -34,6 +34,7 @@ import numpy as np
 from assistant.detect.classifier import (
     DEFAULT_MODEL_PATH,
     StairClassifier,
+    calibration_weights,
     fit_temperature,
     leave_one_sequence_out,
     out_of_fold_decisions,
@@ -471,10 +472,7 @@ def run(args: argparse.Namespace) -> int:
                                     feature_kind=kind,  # type: ignore[arg-type]
                                     sample_weight=weights)
         ok = np.all(np.isfinite(oof), axis=1)
-        cw = np.ones(len(y)) if weights is None else np.asarray(weights, float).copy()
-        for k in np.unique(y):
-            cw[y == k] /= cw[y == k].sum()
-        temperature = fit_temperature(oof[ok], y[ok], cw[ok])
+        temperature = fit_temperature(oof[ok], y[ok], calibration_weights(y, weights)[ok])
         meta["calibration"] = {"method": "temperature scaling (Guo et al. 2017) on out-of-fold "
                                          "decision values, GroupKFold(3) by file, classes "
                                          "weighted equally", "temperature": temperature,

@@ -285,6 +285,17 @@ def softmax_probabilities(decision: np.ndarray, temperature: float = 1.0) -> np.
     return e / e.sum(axis=1, keepdims=True)
 
 
+def calibration_weights(y: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
+    """Sample weights for :func:`fit_temperature`: the training weights ``w`` (default 1) with
+    every class of ``y`` given the same total (the SVM is class-balanced, so its posteriors are
+    for a uniform class prior)."""
+    out = np.ones(len(y)) if w is None else np.asarray(w, dtype=np.float64).copy()
+    for k in np.unique(y):
+        sel = y == k
+        out[sel] /= out[sel].sum()
+    return out
+
+
 def fit_temperature(decision: np.ndarray, y: np.ndarray,
                     sample_weight: np.ndarray | None = None,
                     bounds: tuple[float, float] = (0.02, 50.0)) -> float:

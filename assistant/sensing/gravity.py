@@ -91,6 +91,19 @@ def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      a[0] * b[1] - a[1] * b[0]])
 
 
+def _tilt(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
+    """The correction axis ``a x b`` of two unit vectors (rotating ``b`` about it moves it
+    towards ``a``) and the angle between them, rad (from the cross product's norm)."""
+    e = _cross3(a, b)
+    return e, float(np.arcsin(min(1.0, float(np.linalg.norm(e)))))
+
+
+def _gate_weight(ang: float, gate: float) -> float:
+    """Weight of an accelerometer correction ``ang`` rad off the state: 1 within ``gate``, then
+    falling as ``(gate / ang)^2`` (a walker's accelerations tilt the measured vector)."""
+    return 1.0 if ang <= gate else (gate / ang) ** 2
+
+
 def _rotate(v: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
     """Rotate ``v`` by the rotation vector ``rotvec`` (Rodrigues' formula)."""
     th = float(np.linalg.norm(rotvec))
@@ -412,16 +425,13 @@ class ImuGravityFilter:
             fn = float(np.linalg.norm(f))
             if fn > 1e-6 and abs(fn - G_MPS2) < gate:
                 meas = -f / fn
-                e = _cross3(meas, g)  # rotating g about e moves it towards meas
-                ang = float(np.arcsin(min(1.0, float(np.linalg.norm(e)))))
-                weight = 1.0 if ang <= ang_gate else (ang_gate / ang) ** 2
+                e, ang = _tilt(meas, g)  # rotating g about e moves it towards meas
+                weight = _gate_weight(ang, ang_gate)
                 w = w + kp * weight * e
                 b = b - ki * weight * e * dt
                 if floor_on:
-                    ea = _cross3(meas, ga)
-                    anga = float(np.arcsin(min(1.0, float(np.linalg.norm(ea)))))
-                    wta = 1.0 if anga <= ang_gate else (ang_gate / anga) ** 2
-                    wa = wa + kp_acc * wta * ea
+                    ea, anga = _tilt(meas, ga)
+                    wa = wa + kp_acc * _gate_weight(anga, ang_gate) * ea
                 acc_ok += 1
             else:
                 rej += 1
@@ -472,17 +482,14 @@ class ImuGravityFilter:
             # only weakly: its normal is no measurement of gravity (see FloorFit.spread_m)
             return
         n_imu = self.R_cam_imu.T @ fit.normal_cam
-        e = _cross3(n_imu, self.g_imu)
-        ang = float(np.arcsin(min(1.0, float(np.linalg.norm(e)))))
+        e, ang = _tilt(n_imu, self.g_imu)
         if ang > np.radians(th.floor_agree_deg) or dt <= 0:
             return
         if th.floor_acc_agree_deg > 0 and self.g_acc is not None:
             # a gentle ramp (4-5 deg) agrees with a state the floor term has already pulled
             # toward it: vet the floor against the accelerometer-only state too, which the
             # floor never moves (ramp seed 43: the state followed the ramp to 4 deg off)
-            ea = _cross3(n_imu, self.g_acc)
-            if float(np.arcsin(min(1.0, float(np.linalg.norm(ea))))) > np.radians(
-                    th.floor_acc_agree_deg):
+            if _tilt(n_imu, self.g_acc)[1] > np.radians(th.floor_acc_agree_deg):
                 return
         a = min(1.0, dt / th.floor_tau_s)
         g = _rotate(self.g_imu, -a * e)

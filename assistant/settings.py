@@ -744,6 +744,13 @@ class EscalatorContextThresholds:
     frozen_s: float = _c(2.0, lo=0.0, hi=600.0,
                          doc="the walker within before_m of the entry while the escalator's "
                              "steps carry no motion evidence this long moves with them: riding")
+    level_change_m: float = _c(0.3, lo=0.0, hi=10.0,
+                               doc="the walker within before_m of the entry whose height is "
+                                   "this far off the floor they approached on (the odometry "
+                                   "follows the moving steps): riding")
+    level_ref_m: float = _c(2.5, lo=0.0, hi=50.0,
+                            doc="the floor's height is taken while the walker is further than "
+                                "this before the entry")
     beside_m: float = _c(4.0, lo=0.0, hi=50.0,
                          doc="a single step down outside a down escalator's footprint, this "
                              "far from its axis beyond its half width, is the upper floor's "
@@ -765,6 +772,9 @@ class SpeechThresholds:
     min_gap_s: float = _c(1.5, lo=0.0, hi=60.0)
     invalid_depth_fraction: float = _c(0.7, lo=0.0, hi=1.0,
                                        doc="above this, say 'depth unreliable'")
+    riding_invalid_depth_fraction: float = _c(0.9, lo=0.0, hi=1.0,
+                                              doc="... while riding an escalator (its "
+                                                  "balustrades give no depth)")
     depth_hysteresis: float = _c(0.1, lo=0.0, hi=1.0,
                                  doc="valid fraction must recover this much to clear the warning")
     uncertainty_hold_s: float = _c(0.5, lo=0.0, hi=60.0,

@@ -40,7 +40,13 @@ system news.
   ``left_flight_guard_s``: it is behind them. Going back onto it, or the guard running out (the
   walker turned round), re-arms it.
 - Depth unreliable: when the valid-depth fraction stays below ``1 - invalid_depth_fraction`` for
-  ``uncertainty_hold_s``; repeated every ``repeat_interval_s`` while it lasts.
+  ``uncertainty_hold_s``; repeated every ``repeat_interval_s`` while it lasts. While the walker
+  rides an escalator (one is reported ``on_stairs``) the limit is
+  ``riding_invalid_depth_fraction``: the balustrades beside a rider fill most of the view and
+  give no stereo depth (glass, smooth panels; 26-31 % of the image valid on simulated
+  escalator-up seed 7), while the moving steps ahead, the part that matters, are measured; and
+  "slow down" is no advice to someone the steps carry. Only depth lost on the steps too (a
+  covered or blinded camera) is said.
 - Paused: nothing is announced except the confirmation and replies to commands; resuming forgets
   every staircase, so what is ahead is announced afresh.
 - Verbosity ``minimal`` drops step counts, reminders and small bearings; ``detailed`` adds every
@@ -406,9 +412,16 @@ class SpeechPolicy:
             parts.append(tpl.phrase(lang, "depth_unreliable"))
         return tpl.join(lang, parts)
 
+    def _invalid_limit(self, world: WorldState) -> float:
+        """The invalid-depth fraction above which depth is unreliable: looser while the walker
+        rides an escalator (see the module docstring)."""
+        riding = any(s.on_stairs and s.kind != "fixed" for s in world.staircases)
+        return (max(self.th.invalid_depth_fraction, self.th.riding_invalid_depth_fraction)
+                if riding else self.th.invalid_depth_fraction)
+
     def _depth_bad(self, world: WorldState) -> bool:
         f = world.depth_valid_fraction
-        return not math.isfinite(f) or f < 1.0 - self.th.invalid_depth_fraction
+        return not math.isfinite(f) or f < 1.0 - self._invalid_limit(world)
 
     def _uncertainty(self, world: WorldState, now: int, out: list[Announcement]) -> None:
         mem = self.memory
@@ -424,7 +437,7 @@ class SpeechPolicy:
                 self._emit(out, now, "uncertainty", WARNING, tpl.phrase(lang, "depth_unreliable"))
                 mem.depth_warned = True
                 mem.depth_last_said_ns = now
-        elif f >= 1.0 - self.th.invalid_depth_fraction + self.th.depth_hysteresis:
+        elif f >= 1.0 - self._invalid_limit(world) + self.th.depth_hysteresis:
             mem.depth_bad_since_ns = None
             if mem.depth_warned:
                 mem.depth_warned = False

@@ -38,11 +38,16 @@ steps, seen moving while the walker approached, *stand still relative to them* -
 of the footprint carries the escalator check's motion evidence (``recognition["moving"]``) for
 ``frozen_s`` -- while the walker stands within ``before_m`` of the entry: they move with the
 steps. A walker waiting at the entry sees the steps come and go (the check keeps finding them
-moving). Once riding, a rider whom the odometry sees standing still stays where it last placed
-them and rides on. The ride ends when they step back, leave its width or walk off its far end, or
-``ride_max_s`` has passed. While riding, the escalator is marked ``on_stairs`` (with no step
-countdown), so it is not announced as "ahead" again. A footprint not seen for ``hold_s`` (and
-not being ridden) is forgotten.
+moving). A fourth is for an odometry that follows the moving steps instead: within
+``before_m`` of the entry the walker's height leaves the level floor they approached on by
+``level_change_m`` (either way: escalator-up seed 7, where it sank 0.9 m at the steps'
+vertical speed over the last metre to the comb, then froze for the ride 1 m before the entry
+it had mapped, and the steps kept being seen moving). The floor before an escalator is level,
+so a walker waiting there keeps their height. Once riding, a rider whom the odometry sees
+standing still stays where it last placed them and rides on. The ride ends when they step
+back, leave its width or walk off its far end, or ``ride_max_s`` has passed. While riding,
+the escalator is marked ``on_stairs`` (with no step countdown), so it is not announced as
+"ahead" again. A footprint not seen for ``hold_s`` (and not being ridden) is forgotten.
 
 A single step down the stair model finds *beside* a remembered down escalator -- outside its
 footprint but within ``beside_m`` of its side, between its entry and its far end, at the level
@@ -103,6 +108,10 @@ class EscalatorMemo:
     approached: bool = False
     """The walker was seen more than ``board_m`` before its entry (only then can they board:
     an escalator first recognised at the walker's feet is still announced)."""
+    floor_z: float | None = None
+    """The walker's height (world z, m) on the floor before the entry: taken while they are
+    more than ``level_ref_m`` before it (or when the escalator is first seen nearer), the
+    reference of the level-change evidence."""
 
     def __post_init__(self) -> None:
         if not np.any(self.entry_world):
@@ -221,12 +230,22 @@ class EscalatorContext:
           since they came to the entry;
         - moving with the steps: within ``before_m`` of the entry, inside its width, while its
           steps have stood still relative to them for ``frozen_s``
-          (:attr:`EscalatorMemo.frozen_since_ns`, kept by :meth:`update`).
+          (:attr:`EscalatorMemo.frozen_since_ns`, kept by :meth:`update`);
+        - off the level: within ``before_m`` of the entry, inside its width, their height is
+          ``level_change_m`` above or below the floor they approached on
+          (:attr:`EscalatorMemo.floor_z`). The landing before an escalator's comb is level, so
+          nobody walking or waiting there changes level by that much; an odometry that does
+          has taken the moving steps filling the view for the static scene and follows them
+          (escalator-up seed 7: it sank 0.9 m, at the steps' vertical speed, over the last
+          metre to the comb while the walker stepped on, then froze for the ride with the
+          walker 1 m before the entry it had mapped, where neither the on-steps nor the
+          carried test can fire).
 
         From then on they ride, whatever the odometry says next: on the moving steps it may
         see the walker standing still (the steps fill the view, a steady ride gives the IMU
         nothing), so the position stays where it placed them for the whole ride. The ride ends
-        when the walker is seen ``before_m`` back from the entry (they stepped back), outside
+        when the walker is seen ``before_m`` back from the entry on the level floor (they
+        stepped back; off it the odometry follows the steps, back as well as down), outside
         its width or past ``length_m`` (walked off its far end), or ``ride_max_s`` after
         boarding. While riding the escalator is kept (not forgotten after ``hold_s``: the
         steps may leave the view). A walker at the entry without evidence (waiting) keeps it
@@ -240,10 +259,16 @@ class EscalatorContext:
         z = float(cam_world[2])
         frozen = (memo.frozen_since_ns is not None
                   and now_ns - memo.frozen_since_ns >= th.frozen_s * 1e9)
+        if memo.boarded_ns is None and (memo.floor_z is None
+                                        or along < a_entry - th.level_ref_m):
+            memo.floor_z = z  # on the floor, well before the entry
+        near = memo.approached and width_ok and a_entry - th.before_m <= along <= th.length_m
+        off_level = memo.floor_z is not None and abs(z - memo.floor_z) >= th.level_change_m
         if memo.boarded_ns is None:
-            if (frozen and memo.approached and width_ok
-                    and a_entry - th.before_m <= along <= th.length_m):
-                memo.boarded_ns = now_ns  # the steps carry them: they stand still on them
+            if near and (frozen or off_level):
+                # the steps carry them: they stand still on them, or the odometry follows the
+                # moving steps off the level floor
+                memo.boarded_ns = now_ns
             elif along < board_from:
                 memo.approached = True
                 memo.at_entry_z = None
@@ -258,8 +283,10 @@ class EscalatorContext:
                     memo.boarded_ns = now_ns
             else:
                 memo.at_entry_z = None
-        elif (not width_ok or along < a_entry - th.before_m or along > th.length_m
-              or now_ns - memo.boarded_ns > th.ride_max_s * 1e9):
+        elif (not width_ok or (along < a_entry - th.before_m and not off_level)
+              or along > th.length_m or now_ns - memo.boarded_ns > th.ride_max_s * 1e9):
+            # (an odometry that follows the moving steps off the level floor also carries the
+            # walker back from the entry: that is no stepping back)
             memo.boarded_ns = None
             memo.at_entry_z = None
         if memo.boarded_ns is not None:

@@ -207,6 +207,29 @@ def test_depth_unreliable_needs_hold_and_repeats() -> None:
     assert p2.decide(WorldState(S // 10, (), depth_valid_fraction=0.9)) == []
 
 
+def test_depth_unreliable_while_riding_an_escalator_only_when_the_steps_are_lost() -> None:
+    """Riding an escalator the balustrades beside the walker give no stereo depth (26-31 % of
+    the image valid on simulated escalator-up seed 7) while the steps ahead are measured:
+    'depth unreliable, slow down' is said only below the riding limit (the camera covered).
+    The same depth walking towards the escalator, or on a fixed flight, is said."""
+    ride = stair(0.2, kind="escalator_up", direction="up", on=True, ahead=0)
+    p = policy()
+    out = []
+    for i in range(100):
+        out += p.decide(WorldState(int(0.1 * i * S), (ride,), depth_valid_fraction=0.28))
+    assert not [a for a in out if "depth" in a.text], out
+    out = []
+    for i in range(100, 120):
+        out += p.decide(WorldState(int(0.1 * i * S), (ride,), depth_valid_fraction=0.05))
+    assert [a.text for a in out if "depth" in a.text] == ["depth unreliable, slow down"]
+    for s in (dataclasses.replace(ride, on_stairs=False), stair(0.2, on=True, ahead=5)):
+        p2 = policy()
+        out = []
+        for i in range(20):
+            out += p2.decide(WorldState(int(0.1 * i * S), (s,), depth_valid_fraction=0.28))
+        assert [a.text for a in out if "depth" in a.text] == ["depth unreliable, slow down"]
+
+
 def test_paused_says_only_confirmations_and_resume_reannounces() -> None:
     p = policy()
     s = (stair(2.5),)

@@ -350,12 +350,13 @@ def test_boarding_rides_on_evidence_carried_or_on_the_steps() -> None:
     ctx2.update([stairs(5, "escalator_down", y=5.0)], pose(0.0), 0)
     out = ctx2.update([stairs(5, "escalator_down", y=5.0, walker_y=4.5)], pose(4.5), S)
     assert out[0].on_stairs
-    # carried the wrong way (rising at a down escalator) is no evidence
+    # carried the wrong way (rising 0.2 m at a down escalator) is no evidence (a rise of
+    # level_change_m off the floor would be: the odometry following the steps)
     ctx3 = EscalatorContext()
     ctx3.update([stairs(5, "escalator_down", y=5.0)], pose(0.0), 0)
     ctx3.update([stairs(5, "escalator_down", y=5.0, walker_y=4.25)], pose(4.25), S)
     out = ctx3.update([stairs(5, "escalator_down", y=5.0, walker_y=4.25)],
-                      pose_z(4.25, 2.0), 2 * S)
+                      pose_z(4.25, 1.9), 2 * S)
     assert not out[0].on_stairs
     out = ctx3.update([stairs(5, "escalator_down", y=5.0, walker_y=4.25)],
                       pose_z(4.25, 1.55), 3 * S)
@@ -448,3 +449,51 @@ def test_a_rider_the_odometry_freezes_before_the_entry_rides_when_the_steps_stan
         else:
             assert rode_at is None
             assert [x for ts, x in said if ts > 8.3 + th.frozen_s + 1.0], said
+
+
+def test_a_walker_the_odometry_carries_off_the_level_floor_rides() -> None:
+    """Escalator-up seed 7: over the last metre to the comb the odometry took the moving steps
+    for the static scene and followed them, sinking 0.9 m (and drifting back) at the steps'
+    vertical speed, then froze for the ride 1 m before the entry it had mapped, with the steps
+    still seen moving (neither on the steps nor carried up, nor frozen): 'escalator going up,
+    1 metre' was said again 8 s into the ride. Off the level floor by level_change_m within
+    before_m of the entry they ride, and stepping back while still off it (the odometry's
+    drift) does not end the ride. A walker who waits there on the level does not ride, and a
+    walker far before the entry is never taken as riding for a change of level (a ramp)."""
+    th = EscalatorContextThresholds()
+
+    def moving(wy: float) -> Staircase:
+        return dataclasses.replace(stairs(5, "escalator_up", direction="up", y=5.0,
+                                          walker_y=wy), recognition={"moving": True})
+
+    for sink in (True, False):
+        ctx = EscalatorContext()
+        pol = SpeechPolicy(UserSettings(), SpeechThresholds())
+        said: list[tuple[float, str]] = []
+        t = 0
+        for wy in np.linspace(0.0, 3.9, 24):  # stops 1.1 m before the entry
+            out = ctx.update([moving(wy)], pose(wy), t)
+            said += [(t / S, a.text) for a in pol.decide(WorldState(t, out))]
+            t += S // 3
+        rode_at = None
+        for k in range(60):  # 20 s; sinking at 0.27 m/s for 3 s, drifting back 0.3 m
+            z = 1.7 - (0.09 * min(k, 10) if sink else 0.0)
+            wy = 3.9 - (0.03 * min(k, 10) if sink else 0.0)
+            out = ctx.update([moving(wy)], pose_z(wy, z), t)
+            if rode_at is None and out[0].on_stairs:
+                rode_at = k
+            if rode_at is not None:
+                assert out[0].on_stairs, k  # the drift back does not end the ride
+            said += [(t / S, a.text) for a in pol.decide(WorldState(t, out))]
+            t += S // 3
+        if sink:
+            assert rode_at == int(np.ceil(th.level_change_m / 0.09 - 1e-9)), rode_at
+            assert not [x for ts, x in said if ts > 8.0 + 2.0], said
+        else:
+            assert rode_at is None
+            assert [x for ts, x in said if ts > 8.0 + 2.0], said
+    # a change of level far before the entry (a ramp down to it) is no evidence
+    ctx = EscalatorContext()
+    ctx.update([moving(0.0)], pose(0.0), 0)
+    out = ctx.update([moving(1.0)], pose_z(1.0, 1.2), S)
+    assert not out[0].on_stairs

@@ -105,6 +105,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="extra training directories (always on the training side)")
     ap.add_argument("--kinds", nargs="+", default=["steps", "structure"])
     ap.add_argument("--stride", type=int, default=3)
+    ap.add_argument("--extra-stride", type=int, default=None,
+                    help="row stride of the --also-train files (default: --stride; 1 keeps "
+                         "every simulated candidate: those files are not consecutive frames)")
     ap.add_argument("--inner", type=int, default=3,
                     help="folds of the inner grouped CV (0 = leave one file out; default 3)")
     ap.add_argument("--inner-scope", choices=("all", "real"), default="all",
@@ -135,7 +138,8 @@ def main(argv: list[str] | None = None) -> int:
     seqs = load_profile_dir(args.data)
     extras = []
     for d in args.also_train:
-        extras += [(n, x[::args.stride], y[::args.stride]) for n, x, y in load_profile_dir(d)]
+        es = max(1, args.stride if args.extra_stride is None else args.extra_stride)
+        extras += [(n, x[::es], y[::es]) for n, x, y in load_profile_dir(d)]
     feats = {}
     for k in args.kinds:
         f, y, g = featurize(seqs, k)
@@ -250,6 +254,7 @@ def main(argv: list[str] | None = None) -> int:
     rep.update({"mode": "leave-one-sequence-out; feature kind and (C, gamma) chosen by grouped "
                         "CV inside each fold", "kinds": args.kinds,
                 "extra_weights": args.extra_weight, "train_stride": args.stride,
+                "extra_stride": args.stride if args.extra_stride is None else args.extra_stride,
                 "inner_cv": ("LeaveOneGroupOut" if args.inner <= 0 else
                              f"GroupKFold({args.inner})") + " by file",
                 "inner_scope": args.inner_scope, "cv_score": args.cv_score,

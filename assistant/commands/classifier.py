@@ -27,6 +27,7 @@ import json
 import lzma
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +44,7 @@ from assistant.detect.classifier import (
 )
 from assistant.detect.profile import RAW_LENGTH, profile_features
 from assistant.errors import ImportFormatError, ModelError
+from assistant.types import CameraModel, StaircaseTruth
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "stair-profiles"
 NAMES = ("up", "down", "flat")
@@ -126,16 +128,125 @@ def _write_profiles(path: Path, rows: list[str]) -> Path:
     return path
 
 
+def flight_samples(points_world: np.ndarray, staircase: StaircaseTruth,
+                   tol_m: np.ndarray | float = 0.03, margin_m: float = 0.03
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Which profile samples lie on a flight's treads and risers (truth geometry).
+
+    The treads and risers of a flight (fixed, or the inclined part of an escalator, whose steps
+    move along it) lie in a slab under its *nosing line*: in the flight's vertical plane, the
+    polyline through the step edges (``StepTruth.nosing_world``), between that line and one
+    riser below it. A sample is on the flight when it lies across the flight's width
+    (``margin_m`` inside the ends of the edges: side walls are not the flight), along it (from
+    half a tread before the first edge to half a tread after the last) and in that slab widened
+    by ``tol_m``.
+
+    Parameters
+    ----------
+    points_world : ndarray (N, 3)
+        Profile samples in the world frame (z up), metres; NaN rows are never on the flight.
+    staircase : StaircaseTruth
+    tol_m : float or ndarray (N,)
+        Height tolerance of each sample, metres (the caller widens it with the range).
+    margin_m : float
+        Metres inside either end of the step edges.
+
+    Returns
+    -------
+    on : ndarray (N,) bool
+        Sample on the flight.
+    step : ndarray (N,) int
+        Index of the stretch between step edges the sample lies in (0 before the first edge);
+        meaningful where ``on``.
+    """
+    p = np.asarray(points_world, dtype=np.float64)
+    edges = np.array([s.nosing_world for s in staircase.steps])  # (n, 2, 3)
+    if len(edges) == 0:
+        return np.zeros(len(p), bool), np.zeros(len(p), int)
+    a0 = edges[0, 0]
+    e_w = (edges[0, 1] - a0) * np.array([1.0, 1.0, 0.0])
+    width = float(np.linalg.norm(e_w))
+    e_w = e_w / max(width, 1e-9)
+    e_s = np.array([-e_w[1], e_w[0], 0.0])
+    mids = edges.mean(axis=1)
+    s_edge = (mids - a0) @ e_s
+    if len(edges) > 1 and s_edge[-1] < s_edge[0]:
+        e_s, s_edge = -e_s, -s_edge
+    order = np.argsort(s_edge)
+    s_edge, z_edge = s_edge[order], mids[order, 2]
+    rel = p - a0
+    w, s = rel @ e_w, rel @ e_s
+    ext = 0.5 * float(staircase.tread_m)
+    slope = (np.diff(z_edge) / np.maximum(np.diff(s_edge), 1e-9) if len(s_edge) > 1
+             else np.zeros(1))
+    line = np.interp(s, s_edge, z_edge)
+    line = np.where(s < s_edge[0], z_edge[0] + slope[0] * (s - s_edge[0]), line)
+    line = np.where(s > s_edge[-1], z_edge[-1] + slope[-1] * (s - s_edge[-1]), line)
+    with np.errstate(invalid="ignore"):
+        on = ((w > margin_m) & (w < width - margin_m)
+              & (s > s_edge[0] - ext) & (s < s_edge[-1] + ext)
+              & (p[:, 2] > line - float(staircase.riser_m) - tol_m) & (p[:, 2] < line + tol_m))
+    return on, np.searchsorted(s_edge, np.nan_to_num(s))
+
+
+#: A profile shows a flight when its samples lie on at least this many of its steps.
+MIN_STEPS_CROSSED = 2
+#: ... with at least this many samples on each of them.
+MIN_SAMPLES_PER_STEP = 3
+
+
+def midline_label(profile_m: np.ndarray, midline_px: tuple[float, float, float, float],
+                  camera: CameraModel, T_world_cam: np.ndarray,
+                  staircases: Sequence[StaircaseTruth], *, tol_m: float = 0.03,
+                  tol_per_m2: float = 0.005) -> int:
+    """Truth class of a candidate's depth profile from what its midline passes through.
+
+    The profile (``profile_m``, metres along the midline from ``midline_px`` = (u0, v0, u1, v1),
+    sampled as ``hough.sample_profile`` does) is lifted to the world with the camera model and
+    the true pose; it shows a flight when its samples lie on the treads or risers of at least
+    :data:`MIN_STEPS_CROSSED` of that flight's steps (stretches between two step edges;
+    :func:`flight_samples`, height tolerance ``tol_m + tol_per_m2 * z^2``), each with
+    :data:`MIN_SAMPLES_PER_STEP` samples. The label
+    is that flight's class (0 up, 1 down, escalators by their direction of travel); with
+    several, the flight with most samples; else 2 (not stairs). This is what the classifier
+    sees: the profile, not the box of the candidate's lines.
+    """
+    z = np.asarray(profile_m, dtype=np.float64)
+    z = np.where(np.isfinite(z) & (z > 0), z, np.nan)
+    n = z.size
+    t = np.linspace(0.0, 1.0, n)
+    u0, v0, u1, v1 = midline_px
+    u = np.rint(u0 + t * (u1 - u0))
+    v = np.rint(v0 + t * (v1 - v0))
+    pc = np.stack([(u - camera.cx) / camera.fx * z, (v - camera.cy) / camera.fy * z, z], axis=1)
+    T = np.asarray(T_world_cam, dtype=np.float64)
+    pw = pc @ T[:3, :3].T + T[:3, 3]
+    tol = tol_m + tol_per_m2 * np.nan_to_num(z) ** 2
+    best, best_n = 2, 0
+    for st in staircases:
+        on, step = flight_samples(pw, st, tol)
+        # stretches 1 .. n-1 lie between two step edges (treads and their risers); 0 and n
+        # are the floors (or landing) before the first and after the last edge
+        counts = np.bincount(step[on], minlength=len(st.steps) + 1)[1:len(st.steps)]
+        if int(np.sum(counts >= MIN_SAMPLES_PER_STEP)) >= MIN_STEPS_CROSSED and on.sum() > best_n:
+            best, best_n = _SIM_LABEL.get(st.kind, _SIM_LABEL.get(st.direction, 2)), int(on.sum())
+    return best
+
+
 def export_sim(out: Path, seeds: list[int], scenarios: tuple[str, ...] = SIM_SCENARIOS,
-               frames_per_walk: int = 8) -> list[Path]:
+               frames_per_walk: int = 8, labels: str = "midline") -> list[Path]:
     """Write the depth profiles of Hough candidates on simulated frames as profile files (one
     file per walk, the format of ``../shared/data/stair-profiles``).
 
     Frames: ``frames_per_walk`` evenly spaced over the walk (stair scenarios: from 30 % on, and
-    only frames whose truth has a flight in view). A candidate is labelled with the flight in
-    view (up / down, escalators included) when more than 30 % of its box lies in the truth box,
-    otherwise flat (not stairs). Candidates come from the pipeline's own ``find_candidates`` with
-    the true gravity roll and the default (oakd-helmet) settings.
+    only frames whose truth has a flight in view). ``labels``: ``"midline"`` (session 8, the
+    default) labels a candidate by what its profile passes through (:func:`midline_label`:
+    the samples of its midline lie on at least two steps of a flight); ``"box"`` (sessions 4-7)
+    labels it with the flight in view when more than 30 % of its box lies in the truth box (the
+    image box of all the flight's step corners, which also covers the walls beside it, while
+    a profile from floor tiles below it may cross the steps). Candidates come from the
+    pipeline's own ``find_candidates`` with the true gravity roll and the default (oakd-helmet)
+    settings.
     """
     from assistant.detect.hough import find_candidates
     from assistant.pipeline import roll_from_gravity
@@ -161,7 +272,10 @@ def export_sim(out: Path, seeds: list[int], scenarios: tuple[str, ...] = SIM_SCE
                 roll = roll_from_gravity(ft.gravity_cam)
                 for c in find_candidates(fb.left, fb.depth_m, cam, th, roll_rad=roll):
                     lab = 2
-                    if ft.label != "none" and ft.boxes:
+                    if labels == "midline":
+                        lab = midline_label(c.profile_m, c.midline_px, cam, ft.pose_world_cam,
+                                            walk.truth.staircases)
+                    elif ft.label != "none" and ft.boxes:
                         b = ft.boxes[0]
                         u0, v0, u1, v1 = c.bbox_px
                         iw = min(u1, b.u_max) - max(u0, b.u_min)
@@ -175,7 +289,7 @@ def export_sim(out: Path, seeds: list[int], scenarios: tuple[str, ...] = SIM_SCE
             print(f"{scen} seed {seed}: {len(rows)} candidates", flush=True)
     manifest = {"made_by": "assistant classifier export-sim", "seeds": list(seeds),
                 "scenarios": list(scenarios), "frames_per_walk": frames_per_walk,
-                "rig": st.rig.name, "files": [p.name for p in written]}
+                "rig": st.rig.name, "labels": labels, "files": [p.name for p in written]}
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
     return written
 
@@ -276,10 +390,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
     t.add_argument("--stride", type=int, default=3,
                    help="train on every N-th row of each file (consecutive frames are near "
                         "duplicates; default 3)")
+    t.add_argument("--extra-stride", type=int, default=None,
+                   help="row stride of the directories after the first (default: --stride). "
+                        "Simulated candidate files hold 8-12 frames spread over a walk, not "
+                        "consecutive frames: 1 keeps them all")
     x = sub.add_parser("export-sim", help="write profiles of Hough candidates on simulated walks")
     x.add_argument("--out", type=Path, required=True, help="directory to write profile files to")
     x.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5])
     x.add_argument("--frames", type=int, default=8, help="frames per walk")
+    x.add_argument("--labels", choices=("midline", "box"), default="midline",
+                   help="truth of a candidate: 'midline' (default), the flight whose steps its "
+                        "profile crosses; 'box', the flight in view when 30 %% of the candidate's "
+                        "box lies in the flight's truth box (sessions 4-7)")
     x.add_argument("--columns", action="store_true",
                    help="write full depth columns of every sampled frame (labelled from the "
                         "truth boxes) instead of Hough-candidate profiles")
@@ -407,7 +529,7 @@ def run(args: argparse.Namespace) -> int:
                                        columns=tuple(args.column_fractions))
         else:
             paths = export_sim(args.out, list(args.seeds), tuple(args.scenarios),
-                               frames_per_walk=args.frames)
+                               frames_per_walk=args.frames, labels=args.labels)
         print(f"wrote {len(paths)} profile files to {args.out}")
         return 0
     if args.action == "train":
@@ -418,7 +540,9 @@ def run(args: argparse.Namespace) -> int:
             seqs += [(str(Path(d) / n), x, yy) for n, x, yy in got]
             source += [di] * len(got)
         t0 = time.time()
-        seqs = [(n, x[::max(1, args.stride)], yy[::max(1, args.stride)]) for n, x, yy in seqs]
+        strides = [max(1, args.stride if src == 0 or args.extra_stride is None
+                       else args.extra_stride) for src in source]
+        seqs = [(n, x[::k], yy[::k]) for (n, x, yy), k in zip(seqs, strides, strict=True)]
         kinds = list(dict.fromkeys(args.features))
         weights = None
         first = None
@@ -454,6 +578,8 @@ def run(args: argparse.Namespace) -> int:
             "balanced_sources": bool(weights is not None),
             "extra_weight": float(extra_w) if weights is not None else None,
             "row_stride": int(args.stride),
+            "extra_row_stride": int(args.stride if args.extra_stride is None
+                                    else args.extra_stride),
             "data_files": [{"file": n, "rows_used": int(len(yy)),
                             "sha256": _sha256(Path(n))} for n, _, yy in seqs],
             "labels_in_data": list(NAMES),

@@ -23,7 +23,7 @@ from assistant.detect.classifier import (
     select_hyperparameters,
 )
 from assistant.errors import ImportFormatError, ModelError
-from assistant.types import StairCandidate
+from assistant.types import CameraModel, StairCandidate, StaircaseTruth
 from tests.conftest import real_data
 
 
@@ -345,3 +345,103 @@ def test_classify_sets_the_calibrated_posterior_of_a_candidate() -> None:
     assert out.class_probs is not None and abs(sum(out.class_probs) - 1.0) < 1e-9
     assert out.label == LABELS[int(np.argmax(out.class_probs))]
     assert out.score == max(out.class_probs)
+
+
+def _up_flight(n: int = 6, riser: float = 0.17, tread: float = 0.3, width: float = 1.2,
+               y0: float = 3.0) -> StaircaseTruth:
+    """An ascending flight along +y from y = y0 (world x right, z up), steps' edges as the
+    simulator writes them."""
+    from assistant.sensing.simulate.scene import Placement, step_truth
+
+    place = Placement((0.0, y0, 0.0), 0.0)
+    steps = tuple(step_truth(place, -width / 2, width / 2, (i - 1) * tread, i * riser, riser,
+                             i * tread, tread, width) for i in range(1, n + 1))
+    return StaircaseTruth(id=0, kind="fixed", direction="up", steps=steps, riser_m=riser,
+                          tread_m=tread, width_m=width)
+
+
+def _camera_and_pose(height_m: float = 1.6, pitch_deg: float = 20.0
+                     ) -> tuple[CameraModel, np.ndarray]:
+    cam = CameraModel(fx=450.0, fy=450.0, cx=320.0, cy=200.0, width=640, height=400)
+    p = np.radians(pitch_deg)
+    T = np.eye(4)
+    T[:3, 0] = (1.0, 0.0, 0.0)
+    T[:3, 1] = (0.0, -np.sin(p), -np.cos(p))  # image down
+    T[:3, 2] = (0.0, np.cos(p), -np.sin(p))  # forward, below the horizon
+    T[:3, 3] = (0.0, 0.0, height_m)
+    return cam, T
+
+
+def _column_depth(cam: CameraModel, T: np.ndarray, st: StaircaseTruth, u: float,
+                  n: int = 376) -> np.ndarray:
+    """Exact depth (camera z) along image column ``u``, top first: the nearest of the floor
+    (z = 0) and the flight's risers and treads."""
+    v = np.linspace(0.0, cam.height - 1.0, n)
+    rays = np.stack([np.full(n, (u - cam.cx) / cam.fx), (v - cam.cy) / cam.fy, np.ones(n)], 1)
+    d = rays @ T[:3, :3].T  # world direction per unit camera depth
+    c = T[:3, 3]
+    best = np.full(n, np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -c[2] / d[:, 2]
+        best = np.where((t > 0), t, best)
+        for s in st.steps:
+            rc = s.corners_world[:4]
+            x0, x1 = rc[:, 0].min(), rc[:, 0].max()
+            yr, z0, z1 = rc[0, 1], rc[:, 2].min(), rc[:, 2].max()
+            tc = s.corners_world[4:]
+            ya, yb = tc[:, 1].min(), tc[:, 1].max()
+            # the riser (plane y = yr, z0..z1) and the tread (plane z = z1, ya..yb)
+            for t, axis, lo, hi in (((yr - c[1]) / d[:, 1], 2, z0, z1),
+                                    ((z1 - c[2]) / d[:, 2], 1, ya, yb)):
+                q = c + t[:, None] * d
+                hit = ((t > 0) & (q[:, axis] >= lo) & (q[:, axis] <= hi)
+                       & (q[:, 0] >= x0) & (q[:, 0] <= x1))
+                best = np.where(hit & (t < best), t, best)
+    return best
+
+
+def test_flight_samples_are_the_treads_and_risers_only() -> None:
+    st = _up_flight()
+    pts = np.array([
+        [0.0, 3.15, 0.17],  # first tread
+        [0.0, 3.0, 0.08],  # first riser
+        [0.2, 4.35, 0.85],  # fifth tread
+        [0.0, 2.0, 0.0],  # floor a metre before the flight
+        [0.0, 3.45, 0.70],  # half a metre above the second tread
+        [0.9, 3.45, 0.34],  # at tread height beside the flight (a side wall or floor there)
+        [np.nan, np.nan, np.nan],  # invalid depth
+    ])
+    on, step = cmd.flight_samples(pts, st, 0.03)
+    assert on.tolist() == [True, True, True, False, False, False, False]
+    assert step[0] == 1 and step[2] == 5  # the stretches between edges 1-2 and 5-6
+
+
+def test_midline_label_reads_what_the_profile_crosses() -> None:
+    """A column through the flight is 'up'; one beside it (floor only) and one that sees only
+    the floor before the flight are not stairs, whatever box the candidate had."""
+    st = _up_flight()
+    cam, T = _camera_and_pose()
+    mid = (cam.cx, 0.0, cam.cx, cam.height - 1.0)
+    through = _column_depth(cam, T, st, cam.cx)
+    assert np.isfinite(through).mean() > 0.8  # the top rows see the sky
+    assert cmd.midline_label(through, mid, cam, T, [st]) == 0
+    side = (600.0, 0.0, 600.0, cam.height - 1.0)
+    assert cmd.midline_label(_column_depth(cam, T, st, 600.0), side, cam, T, [st]) == 2
+    cam2, T2 = _camera_and_pose(pitch_deg=70.0)  # looking at the floor at the walker's feet
+    near = _column_depth(cam2, T2, st, cam2.cx)
+    assert cmd.midline_label(near, mid, cam2, T2, [st]) == 2
+    assert cmd.midline_label(through, mid, cam, T, []) == 2
+
+
+def test_cli_train_extra_stride_keeps_every_simulated_row(tmp_path: Path) -> None:
+    real, sim = _real_and_sim_dirs(tmp_path, 6)
+    from assistant.cli import main
+
+    model = tmp_path / "m.json"
+    assert main(["classifier", "train", "--data", str(real), "--data", str(sim), "--balance",
+                 "--features", "upward", "--stride", "3", "--extra-stride", "1",
+                 "--out", str(model)]) == 0
+    meta = json.loads(model.read_text())["meta"]
+    rows = {Path(f["file"]).parent.name: f["rows_used"] for f in meta["data_files"]}
+    assert rows == {"real": 3, "sim": 6}
+    assert meta["row_stride"] == 3 and meta["extra_row_stride"] == 1

@@ -157,6 +157,10 @@ class EdgeThresholds:
                                    doc="largest gap (px) along one drop-edge line")
     drop_on_near_plane: bool = _c(True, doc="fit drop edges to points on their near side's "
                                   "plane (off: the boundary pixels' own depth)")
+    drop_unseen_min_m: float = _c(0.3, lo=0.0, hi=10.0,
+                                  doc="a drop edge whose far side is unseen on most of its "
+                                      "chain is at least this deep: lower heights measured on "
+                                      "the rest are not its drop (a kerb's far side is seen)")
     foreshortened_window: bool = _c(True, doc="flat side of the matched filter foreshortened "
                                     "like a tread (off: eq. 4 on both sides)")
     foreshortened_riser: bool = _c(True, doc="vertical side of the matched filter "

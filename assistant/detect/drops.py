@@ -54,7 +54,9 @@ smoothed kind, unknown (NaN) for the unseen kind. A segment's ``drop_height_m`` 
 these values at its chain points: the median of the densest 6 cm wide interval
 (:func:`segment_drop_height`). Along a nosing most pixels measure one riser, but where the far
 side is a stack of tread slivers some measure down to the tread after the next, which would
-pull a plain median up.
+pull a plain median up. An edge whose far side is unseen on most of its chain is at least
+``drop_unseen_min_m`` deep: lower values measured along it are the near floor's noise, not its
+drop (a kerb's lower side would be seen).
 
 From pixels to segments. Seen obliquely from the top of a flight, the nosings are parallel
 image lines only a few rows apart; connected regions of the mask (the chain of Sec. III C) join
@@ -555,7 +557,8 @@ def drop_segments(depth_m: np.ndarray, height_m: np.ndarray, i_delta: np.ndarray
     for seg in segments:
         pc = by_ends.get((seg.uv0, seg.uv1))
         out.append(replace(seg, drop_height_m=None if pc is None else
-                           segment_drop_height(pc.points_uv, dstep, st)))
+                           segment_drop_height(pc.points_uv, dstep, st,
+                                               unseen_min_m=th.drop_unseen_min_m)))
     return out, dmask
 
 
@@ -615,7 +618,7 @@ def _near_plane_kernel(out: np.ndarray, mask: np.ndarray, hgt: np.ndarray, s_px:
 
 
 def segment_drop_height(points_uv: np.ndarray, drop_m: np.ndarray, stride: int,
-                        window_m: float = 0.06) -> float | None:
+                        window_m: float = 0.06, unseen_min_m: float = 0.0) -> float | None:
     """Drop height (m) of one drop segment: the mode of the heights at its chain points.
 
     The per-pixel heights along a nosing are mostly one riser, but where the far side is a
@@ -623,6 +626,16 @@ def segment_drop_height(points_uv: np.ndarray, drop_m: np.ndarray, stride: int,
     tread after the next. The estimate is therefore the median of the densest ``window_m``-wide
     interval of the values (a shorth-style mode), which equals the median for the unimodal
     heights of a kerb.
+
+    Where the far side is unseen (NaN: the unseen kind) on most of the chain, the edge is at
+    least ``unseen_min_m`` deep and lower values are not its drop: the lower side of a kerb or
+    a step lies well within the sensor's range just beyond it and would be seen along most of
+    the edge. Such values come from the near floor's stereo noise next to the unseen boundary,
+    passing the discontinuity or smoothed-step test on a few columns (the simulated 3.3 m
+    gallery end of escalator-down seed 1, behind a glass rail over a lower level out of range:
+    5 of 496 chain points at 4 m, all 0.09 m, two 1/8 px disparity steps of the floor, had
+    made it a 0.10 m "kerb"). Deeper values on such a chain are kept: at the top of a
+    descending flight a few columns see down to a lower tread (1-1.5 m).
 
     Parameters
     ----------
@@ -635,18 +648,25 @@ def segment_drop_height(points_uv: np.ndarray, drop_m: np.ndarray, stride: int,
         Column stride of ``drop_m``.
     window_m : float
         Width of the densest interval (m).
+    unseen_min_m : float
+        Least depth (m) of an edge whose far side is unseen on more than half its chain points
+        (0: no such bound).
 
     Returns
     -------
     float or None
         The estimate (m, > 0); None if no chain point has a finite, positive height (a drop
-        whose far side is unseen).
+        whose far side is unseen), counting on a mostly unseen chain only heights of at least
+        ``unseen_min_m``.
     """
     h, w = drop_m.shape
     v = np.clip(np.rint(points_uv[:, 1]).astype(np.int64), 0, h - 1)
     u = np.clip(np.rint(points_uv[:, 0] / stride).astype(np.int64), 0, w - 1)
     d = drop_m[v, u]
+    unseen = int(np.count_nonzero(np.isnan(d)))
     d = np.sort(d[np.isfinite(d) & (d > 0)])
+    if 2 * unseen > unseen + d.size:  # the far side unseen on most of the chain
+        d = d[d >= unseen_min_m]
     if d.size == 0:
         return None
     # for each value, how many values lie in [d_i, d_i + window_m]; the first densest interval

@@ -524,3 +524,21 @@ def test_compiled_drop_mask_equals_numpy_reference() -> None:
             args[1], np.isfinite(args[0]), np.maximum(args[3], 2) // 2, TH.drop_min_step_m,
             TH.drop_near_flat_max, TH.drop_far_flat_max)[0].sum())
     assert n_smooth > 0  # the smoothed-step kind was exercised
+
+
+def test_segment_drop_height_of_a_mostly_unseen_edge_is_deep_or_unknown() -> None:
+    """A floor edge whose far side is unseen on most of its chain (NaN: a gallery's end over a
+    lower level out of range) is at least unseen_min_m deep: the few shallow values along it
+    (the near floor's noise; 5 of 496 chain points at 0.09 m on the simulated 3.3 m gallery
+    end) are not its height. Deeper values are kept (the top of a flight, where a few columns
+    see down to a lower tread), and a kerb measured along most of its chain keeps its
+    height."""
+    drop = np.full((50, 100), np.nan, np.float32)
+    pts = np.stack([np.arange(100) * 2.0, np.full(100, 20.0)], axis=1)
+    drop[20, [7, 31, 55, 80, 93]] = 0.09
+    assert segment_drop_height(pts, drop, 2) == pytest.approx(0.09, abs=1e-6)
+    assert segment_drop_height(pts, drop, 2, unseen_min_m=0.3) is None
+    drop[20, [10, 12, 14]] = 1.2
+    assert segment_drop_height(pts, drop, 2, unseen_min_m=0.3) == pytest.approx(1.2)
+    drop[20, :60] = 0.12
+    assert segment_drop_height(pts, drop, 2, unseen_min_m=0.3) == pytest.approx(0.12)

@@ -123,6 +123,10 @@ def main(argv: list[str] | None = None) -> int:
                          "all its validation rows; 'domains': the mean of the real rows' and the "
                          "--also-train rows' balanced accuracies, so the simulated sensor counts "
                          "as much as the real one in the choice (see select_hyperparameters)")
+    ap.add_argument("--sensor-column", type=float, nargs="+", default=None,
+                    help="append a sensor column (0 real, LAMBDA for the --also-train rows; as "
+                         "'assistant classifier train --sensor-column'); several: chosen by the "
+                         "inner CV with the rest. The held-out real rows get 0")
     ap.add_argument("--filter-rate", type=float, default=0.77,
                     help="class switching rate of the temporal filter, per second (the "
                          "pipeline's default, RecognitionFilterThresholds.switch_rate_per_s)")
@@ -134,6 +138,8 @@ def main(argv: list[str] | None = None) -> int:
                          "(NPZ)")
     ap.add_argument("--json", type=Path, required=True)
     args = ap.parse_args(argv)
+    lams: list[float | None] = ([None] if args.sensor_column is None
+                                else list(dict.fromkeys(args.sensor_column)))
     t0 = time.time()
     seqs = load_profile_dir(args.data)
     extras = []
@@ -174,32 +180,46 @@ def main(argv: list[str] | None = None) -> int:
             best_k = None
             for ew in args.extra_weight:
                 w = np.where(src == 1, w0 * ew, w0)
-                c, gam, table = select_hyperparameters(
-                    F, Y, G, feature_kind=k, sample_weight=w,  # type: ignore[arg-type]
-                    n_splits=args.inner, always_train=(src == 1) if real_only else None,
-                    score_groups=(src == 0) if real_only or args.inner <= 0 else None,
-                    domains=src if args.cv_score == "domains" else None)
-                s = max(r["balanced_accuracy"] for r in table)
-                scores[f"{k} x{ew:g}" if len(args.extra_weight) > 1 else k] = s
-                if best_k is None or s > best_k[0]:
-                    best_k = (s, c, gam, ew, w)
+                for lam in lams:
+                    # the sensor column (0 real, lambda simulated), not standardised
+                    Fl = F if lam is None else np.column_stack([F, lam * (src == 1)])
+                    nu = 0 if lam is None else 1
+                    c, gam, table = select_hyperparameters(
+                        Fl, Y, G, feature_kind=k, sample_weight=w,  # type: ignore[arg-type]
+                        n_splits=args.inner, always_train=(src == 1) if real_only else None,
+                        score_groups=(src == 0) if real_only or args.inner <= 0 else None,
+                        domains=src if args.cv_score == "domains" else None, n_unscaled=nu)
+                    s = max(r["balanced_accuracy"] for r in table)
+                    key = f"{k} x{ew:g}" if len(args.extra_weight) > 1 else k
+                    key += "" if lam is None or len(lams) == 1 else f" sensor {lam:g}"
+                    scores[key] = s
+                    if best_k is None or s > best_k[0]:
+                        best_k = (s, c, gam, ew, w, lam)
             assert best_k is not None
-            s, c, gam, ew, w = best_k
+            s, c, gam, ew, w, lam = best_k
+            nu = 0 if lam is None else 1
+            Fl = F if lam is None else np.column_stack([F, lam * (src == 1)])
             # Every kind is also fitted and applied, for the per-kind (not nested) figures.
-            clf_k = StairClassifier.fit(F, Y, C=c, gamma=gam, feature_kind=k,  # type: ignore[arg-type]
-                                        sample_weight=w)
-            dec_kind[k] = clf_k.decision_function(feats[k][0][te])
+            clf_k = StairClassifier.fit(Fl, Y, C=c, gamma=gam, feature_kind=k,  # type: ignore[arg-type]
+                                        sample_weight=w, n_unscaled=nu)
+            fte = feats[k][0][te]  # the held-out real rows: the real camera's sensor value, 0
+            dec_kind[k] = clf_k.decision_function(
+                fte if lam is None else np.column_stack([fte, np.zeros(len(fte))]))
             pred_kind[k][te] = np.argmax(dec_kind[k], axis=1)
             if best is None or s > best[0]:
-                best = (s, k, c, gam, ew, w)
+                best = (s, k, c, gam, ew, w, lam)
         assert best is not None
-        _, k, c, gam, ew, w = best
+        _, k, c, gam, ew, w, lam = best
+        nu = 0 if lam is None else 1
         pred[te] = pred_kind[k][te]
         dec[te] = dec_kind[k]
         # calibration: the temperature from out-of-fold decisions of the training side only
         F = np.vstack([feats[k][0][tr], feats[k][1]])
+        if lam is not None:
+            F = np.column_stack([F, lam * (src == 1)])
         oof = out_of_fold_decisions(F, Y, G, C=c, gamma=gam, n_splits=max(args.inner, 2),
-                                    feature_kind=k, sample_weight=w)  # type: ignore[arg-type]
+                                    feature_kind=k, sample_weight=w,  # type: ignore[arg-type]
+                                    n_unscaled=nu)
         ok = np.all(np.isfinite(oof), axis=1)
         temp = fit_temperature(oof[ok], Y[ok], calibration_weights(Y[ok], w[ok]))
         temps[te] = temp
@@ -207,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
         h = switch_probability(args.filter_rate, 1.0 / args.filter_fps)
         fpred = np.argmax(forward_filter(probs[te], h), axis=1)
         folds.append({"file": seqs[int(held)][0], "chosen_kind": k, "C": c, "gamma": gam,
-                      "extra_weight": ew, "temperature": temp,
+                      "extra_weight": ew, "sensor_column": lam, "temperature": temp,
                       "filtered_accuracy": float(np.mean(fpred == y[te])),
                       "inner_balanced_accuracy": scores,
                       "accuracy": float(np.mean(pred[te] == y[te])),
@@ -215,6 +235,7 @@ def main(argv: list[str] | None = None) -> int:
                       "accuracy_per_kind": {kk: float(np.mean(pred_kind[kk][te] == y[te]))
                                             for kk in args.kinds}})
         print(f"{seqs[int(held)][0]:>16}: kind {k:9s} C={c:g} gamma={gam:.4g} x{ew:g} "
+              f"sensor {lam} "
               f"accuracy {folds[-1]['accuracy']:.3f} filtered {folds[-1]['filtered_accuracy']:.3f} "
               f"T={temp:.3g}  inner {scores}", flush=True)
     rep = report(confusion_matrix(y, pred), NAMES)
@@ -253,7 +274,8 @@ def main(argv: list[str] | None = None) -> int:
         kk: report(confusion_matrix(y, pk), NAMES) for kk, pk in pred_kind.items()}
     rep.update({"mode": "leave-one-sequence-out; feature kind and (C, gamma) chosen by grouped "
                         "CV inside each fold", "kinds": args.kinds,
-                "extra_weights": args.extra_weight, "train_stride": args.stride,
+                "extra_weights": args.extra_weight, "sensor_columns": args.sensor_column,
+                "train_stride": args.stride,
                 "extra_stride": args.stride if args.extra_stride is None else args.extra_stride,
                 "inner_cv": ("LeaveOneGroupOut" if args.inner <= 0 else
                              f"GroupKFold({args.inner})") + " by file",

@@ -16,6 +16,15 @@ directories' balanced accuracies, so the simulated sensor the pipeline runs on c
 the real profile set in the choice.
 ``eval`` without ``--model`` runs the nested leave-one-sequence-out evaluation (the held-out
 figure); with ``--model`` it applies that model unchanged to every file in ``--data``.
+
+``export-sim`` (session 8) labels each simulated candidate by what its depth profile passes
+through (:func:`midline_label`: its samples lie on at least two steps of a flight, from the
+simulator's truth geometry), the profile being what the SVM classifies; ``--labels box`` keeps
+the sessions-4-7 rule (30 % of the candidate's box inside the flight's image box). Two training
+options were added and measured in session 8 (neither is used by the shipped model):
+``--extra-stride`` (row stride of the simulated directories, whose rows are not consecutive
+frames) and ``--sensor-column`` (a sensor indicator column, the kernel form of Daume III 2007's
+feature augmentation, see :class:`~assistant.detect.classifier.StairClassifier`).
 """
 
 from __future__ import annotations
@@ -385,6 +394,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         "rows; 'domains': the mean of the first --data directory's and the other "
                         "directories' balanced accuracies (the real sensor and the simulated one "
                         "count equally in the choice of C, gamma, kind and extra weight)")
+    t.add_argument("--sensor-column", type=float, nargs="+", default=None,
+                   help="append a sensor column (0 on the first --data directory's camera, "
+                        "LAMBDA on the others', the pipeline's; not standardised): the RBF "
+                        "kernel between the sensors is scaled by exp(-gamma LAMBDA^2). Several: "
+                        "chosen by the grouped CV with the rest; 0 = one shared model. The "
+                        "model appends LAMBDA to every profile it classifies")
     t.add_argument("--heldout", action="store_true",
                    help="also run the nested leave-one-sequence-out evaluation and store it")
     t.add_argument("--stride", type=int, default=3,
@@ -549,6 +564,8 @@ def run(args: argparse.Namespace) -> int:
         best: tuple | None = None
         kind_scores = {}
         extra_ws = list(dict.fromkeys(args.extra_weight)) if args.balance else [1.0]
+        lams: list[float | None] = ([None] if args.sensor_column is None
+                                    else list(dict.fromkeys(args.sensor_column)))
         for kind in kinds:
             f, y, g = featurize(seqs, kind)
             src = np.asarray(source)[g]
@@ -558,16 +575,24 @@ def run(args: argparse.Namespace) -> int:
                 if args.balance and len(dirs) > 1:
                     totals = np.bincount(src).astype(float)
                     weights = (totals.max() / totals)[src] * np.where(src > 0, ew, 1.0)
-                c, gamma, table = select_hyperparameters(
-                    f, y, g, feature_kind=kind, sample_weight=weights,  # type: ignore[arg-type]
-                    always_train=None if first is None else ~first, score_groups=first,
-                    domains=(src > 0).astype(int) if args.cv_score == "domains" else None)
-                key = kind if len(extra_ws) == 1 else f"{kind} x{ew:g}"
-                kind_scores[key] = max(r["balanced_accuracy"] for r in table)
-                if best is None or kind_scores[key] > best[0]:
-                    best = (kind_scores[key], kind, f, y, g, c, gamma, table, weights, ew)
+                for lam in lams:
+                    # the sensor column: 0 on the first directory's camera, lambda on the others'
+                    fl = f if lam is None else np.column_stack([f, lam * (src > 0)])
+                    nu = 0 if lam is None else 1
+                    c, gamma, table = select_hyperparameters(
+                        fl, y, g, feature_kind=kind,  # type: ignore[arg-type]
+                        sample_weight=weights, n_unscaled=nu,
+                        always_train=None if first is None else ~first, score_groups=first,
+                        domains=(src > 0).astype(int) if args.cv_score == "domains" else None)
+                    key = kind if len(extra_ws) == 1 else f"{kind} x{ew:g}"
+                    key += "" if lam is None or len(lams) == 1 else f" sensor {lam:g}"
+                    kind_scores[key] = max(r["balanced_accuracy"] for r in table)
+                    if best is None or kind_scores[key] > best[0]:
+                        best = (kind_scores[key], kind, fl, y, g, c, gamma, table, weights, ew,
+                                lam)
         assert best is not None
-        _, kind, f, y, g, c, gamma, table, weights, extra_w = best
+        _, kind, f, y, g, c, gamma, table, weights, extra_w, lam = best
+        nu = 0 if lam is None else 1
         manifests = {str(d): json.loads((Path(d) / "manifest.json").read_text())
                      for d in dirs if (Path(d) / "manifest.json").exists()}
         meta = {
@@ -577,6 +602,7 @@ def run(args: argparse.Namespace) -> int:
             "data_manifests": manifests,
             "balanced_sources": bool(weights is not None),
             "extra_weight": float(extra_w) if weights is not None else None,
+            "sensor_column": lam,
             "row_stride": int(args.stride),
             "extra_row_stride": int(args.stride if args.extra_stride is None
                                     else args.extra_stride),
@@ -596,7 +622,7 @@ def run(args: argparse.Namespace) -> int:
         # file as the CV above, every class (and, with --balance, every source) weighted alike
         oof = out_of_fold_decisions(f, y, g, C=c, gamma=gamma, n_splits=3,
                                     feature_kind=kind,  # type: ignore[arg-type]
-                                    sample_weight=weights)
+                                    sample_weight=weights, n_unscaled=nu)
         ok = np.all(np.isfinite(oof), axis=1)
         temperature = fit_temperature(oof[ok], y[ok], calibration_weights(y, weights)[ok])
         meta["calibration"] = {"method": "temperature scaling (Guo et al. 2017) on out-of-fold "
@@ -604,11 +630,12 @@ def run(args: argparse.Namespace) -> int:
                                          "weighted equally", "temperature": temperature,
                                "rows": int(ok.sum())}
         clf = StairClassifier.fit(f, y, C=c, gamma=gamma, feature_kind=kind,  # type: ignore[arg-type]
-                                  meta=meta, sample_weight=weights)
-        clf = dataclasses.replace(clf, temperature=temperature)
+                                  meta=meta, sample_weight=weights, n_unscaled=nu)
+        clf = dataclasses.replace(clf, temperature=temperature, domain_value=lam)
         jpath, npath = clf.save(args.out)
         print(f"trained on {len(y)} profiles from {len(seqs)} files: C={c:g} gamma={gamma:.4g} "
-              f"features={kind} extra weight x{extra_w:g} temperature {temperature:.3g} "
+              f"features={kind} extra weight x{extra_w:g} sensor column {lam} "
+              f"temperature {temperature:.3g} "
               f"(CV per choice {kind_scores}) "
               f"({time.time() - t0:.0f} s)")
         if args.heldout:

@@ -102,6 +102,14 @@ class StairClassifier:
     temperature : float
         Softmax temperature of :meth:`predict_proba` (1 = the plain softmax of the decision
         values; fitted out of fold by :func:`fit_temperature`).
+    domain_value : float or None
+        Session 8, sensor-aware kernel: when set, the model's last feature is the *sensor
+        column* (0 on the real profile set's camera, ``lambda`` on the pipeline's OAK-D, not
+        standardised), and :meth:`features` appends this value (the OAK-D's) to every profile.
+        Across sensors the RBF kernel is then scaled by exp(-gamma lambda^2): a shared model
+        whose rows of the other sensor count less (the kernel form of the feature augmentation
+        of Daume III, "Frustratingly easy domain adaptation", ACL 2007, Sec. 4). None: no
+        sensor column (models before session 8).
     """
 
     feature_kind: FeatureKind
@@ -112,15 +120,19 @@ class StairClassifier:
     labels: tuple[str, ...] = LABELS
     meta: dict = field(default_factory=dict)
     temperature: float = 1.0
+    domain_value: float | None = None
 
     # ------------------------------------------------------------------ training
     @classmethod
     def fit(cls, features: np.ndarray, y: np.ndarray, *, C: float, gamma: float,
             feature_kind: FeatureKind, meta: dict | None = None,
-            sample_weight: np.ndarray | None = None, return_sklearn: bool = False) -> Any:
+            sample_weight: np.ndarray | None = None, return_sklearn: bool = False,
+            n_unscaled: int = 0) -> Any:
         """Train on ``features`` (n, d) with integer labels ``y`` (n,) indexing :data:`LABELS`.
 
         ``sample_weight`` (n,) scales each sample's C (e.g. to balance two data sources).
+        The last ``n_unscaled`` columns are not standardised (the sensor column,
+        :attr:`domain_value`).
         Returns the classifier, or ``(classifier, [sklearn SVC per label])`` when
         ``return_sklearn`` (for tests that compare the numpy path with sklearn).
         """
@@ -131,6 +143,8 @@ class StairClassifier:
         mean = x.mean(axis=0)
         scale = x.std(axis=0)
         scale = np.where(scale > 1e-12, scale, 1.0)
+        if n_unscaled:
+            mean[-n_unscaled:], scale[-n_unscaled:] = 0.0, 1.0
         xs = (x - mean) / scale
         machines, models = [], []
         for k in range(len(LABELS)):
@@ -178,7 +192,17 @@ class StairClassifier:
     def features(self, profile_m: np.ndarray, *, camera: CameraModel | None = None,
                  rows_px: np.ndarray | None = None, cols_px: np.ndarray | None = None,
                  gravity_cam: np.ndarray | None = None) -> np.ndarray:
-        """The feature vector this model expects for one profile."""
+        """The feature vector this model expects for one profile (with the sensor column of
+        the pipeline's camera, :attr:`domain_value`, when the model has one)."""
+        f = self._profile_features(profile_m, camera=camera, rows_px=rows_px, cols_px=cols_px,
+                                   gravity_cam=gravity_cam)
+        if self.domain_value is None:
+            return f
+        return np.append(f, self.domain_value)
+
+    def _profile_features(self, profile_m: np.ndarray, *, camera: CameraModel | None,
+                          rows_px: np.ndarray | None, cols_px: np.ndarray | None,
+                          gravity_cam: np.ndarray | None) -> np.ndarray:
         if self.feature_kind == "geometry":
             if camera is None or rows_px is None:
                 raise ModelError("this model uses gravity-frame features: pass the candidate with "
@@ -224,7 +248,7 @@ class StairClassifier:
         np.savez_compressed(npath, **arrays)
         doc = {"format": FORMAT, "labels": list(self.labels), "feature_kind": self.feature_kind,
                "gamma": self.gamma, "n_features": int(self.scaler_mean.size),
-               "temperature": self.temperature,
+               "temperature": self.temperature, "domain_value": self.domain_value,
                "arrays": npath.name, "meta": self.meta}
         jpath.write_text(json.dumps(doc, indent=2, default=_json_default) + "\n")
         return jpath, npath
@@ -264,9 +288,12 @@ class StairClassifier:
         if mean.size != int(doc["n_features"]) or any(
                 m.support_vectors.shape[1] != mean.size for m in machines):
             raise ModelError(f"{npath}: array shapes disagree with {jpath.name}; retrain")
+        dv = doc.get("domain_value")
+        if dv is not None and (not isinstance(dv, (int, float)) or not math.isfinite(dv)):
+            raise ModelError(f"{jpath}: domain_value {dv!r} is not a number; retrain")
         return cls(doc["feature_kind"], mean.astype(np.float64), scale.astype(np.float64),
                    float(doc["gamma"]), machines, labels, dict(doc.get("meta", {})),
-                   _temperature(doc, jpath))
+                   _temperature(doc, jpath), None if dv is None else float(dv))
 
 
 def _temperature(doc: dict, jpath: Path) -> float:
@@ -321,8 +348,8 @@ def fit_temperature(decision: np.ndarray, y: np.ndarray,
 
 
 def _fit_fold(features: np.ndarray, y: np.ndarray, rows: np.ndarray, C: float, gamma: float,
-              feature_kind: FeatureKind,
-              sample_weight: np.ndarray | None) -> StairClassifier | None:
+              feature_kind: FeatureKind, sample_weight: np.ndarray | None,
+              n_unscaled: int = 0) -> StairClassifier | None:
     """The classifier fitted on the training ``rows`` of a fold (their sample weights, if
     any); None when those rows lack one of the classes (such a fold is not scored)."""
     if len(np.unique(y[rows])) < len(LABELS):
@@ -330,12 +357,13 @@ def _fit_fold(features: np.ndarray, y: np.ndarray, rows: np.ndarray, C: float, g
     return StairClassifier.fit(features[rows], y[rows], C=C, gamma=gamma,
                                feature_kind=feature_kind,
                                sample_weight=None if sample_weight is None
-                               else sample_weight[rows])
+                               else sample_weight[rows], n_unscaled=n_unscaled)
 
 
 def out_of_fold_decisions(features: np.ndarray, y: np.ndarray, groups: np.ndarray, *, C: float,
                           gamma: float, n_splits: int = 3, feature_kind: FeatureKind = "steps",
-                          sample_weight: np.ndarray | None = None) -> np.ndarray:
+                          sample_weight: np.ndarray | None = None,
+                          n_unscaled: int = 0) -> np.ndarray:
     """Decision values (n, K) of every row from a model that never saw its group:
     ``GroupKFold(n_splits)`` over ``groups`` (the folds of :func:`select_hyperparameters`),
     one fit per fold at (C, gamma). Rows of a fold whose training side lacks a class are NaN."""
@@ -344,7 +372,7 @@ def out_of_fold_decisions(features: np.ndarray, y: np.ndarray, groups: np.ndarra
     out = np.full((len(y), len(LABELS)), np.nan)
     splits = min(n_splits, len(np.unique(groups)))
     for tr, te in GroupKFold(n_splits=splits).split(features, y, groups):
-        clf = _fit_fold(features, y, tr, C, gamma, feature_kind, sample_weight)
+        clf = _fit_fold(features, y, tr, C, gamma, feature_kind, sample_weight, n_unscaled)
         if clf is not None:
             out[te] = clf.decision_function(features[te])
     return out
@@ -386,7 +414,7 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
                            sample_weight: np.ndarray | None = None,
                            score_groups: np.ndarray | None = None,
                            always_train: np.ndarray | None = None,
-                           domains: np.ndarray | None = None
+                           domains: np.ndarray | None = None, n_unscaled: int = 0
                            ) -> tuple[float, float, list[dict]]:
     """Choose (C, gamma) by cross-validation grouped by sequence, maximising balanced accuracy.
 
@@ -405,6 +433,7 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
     accuracy (averaged over the folds that validate rows of it), so every sensor counts
     equally whatever its number of rows or groups; without it, the score is the mean over folds
     of the balanced accuracy of all validated rows together.
+    ``n_unscaled``: the last columns that are not standardised (the sensor column).
 
     Returns
     -------
@@ -426,7 +455,7 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
     if score_groups is not None:
         scored = np.asarray(score_groups, bool)
         folds = [(tr, te[scored[te]]) for tr, te in folds if scored[te].any()]
-    d = features.shape[1]
+    d = features.shape[1] - n_unscaled
     table = []
     best = (-1.0, 1.0, 1.0 / d)
     for c in Cs:
@@ -435,7 +464,7 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
             scores = []
             per_domain: dict[int, list[float]] = {}
             for tr, te in folds:
-                clf = _fit_fold(features, y, tr, c, g, feature_kind, sample_weight)
+                clf = _fit_fold(features, y, tr, c, g, feature_kind, sample_weight, n_unscaled)
                 if clf is None:
                     continue
                 p = _predict_idx(clf, features[te])

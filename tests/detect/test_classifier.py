@@ -445,3 +445,27 @@ def test_cli_train_extra_stride_keeps_every_simulated_row(tmp_path: Path) -> Non
     rows = {Path(f["file"]).parent.name: f["rows_used"] for f in meta["data_files"]}
     assert rows == {"real": 3, "sim": 6}
     assert meta["row_stride"] == 3 and meta["extra_row_stride"] == 1
+
+
+def test_sensor_column_is_not_standardised_and_is_appended_at_prediction(
+        tmp_path: Path) -> None:
+    x, y = _blobs(n=30, d=4)
+    dom = np.tile([0.0, 1.0], len(y) // 2)
+    lam = 2.0
+    f = np.column_stack([x, lam * dom])
+    clf = StairClassifier.fit(f, y, C=1.0, gamma=0.25, feature_kind="upward", n_unscaled=1)
+    assert clf.scaler_mean[-1] == 0.0 and clf.scaler_scale[-1] == 1.0
+    # the column's support-vector values are the raw 0 / lambda
+    assert set(np.unique(np.concatenate([m.support_vectors[:, -1] for m in clf.machines]))) \
+        <= {0.0, lam}
+    clf = dataclasses.replace(clf, domain_value=lam)
+    jpath, _ = clf.save(tmp_path / "m.json")
+    back = StairClassifier.load(jpath)
+    assert back.domain_value == lam
+    prof = np.linspace(6.0, 1.5, 376)
+    plain = StairClassifier.fit(np.array([cmd.profile_features(p, "upward") for p in
+                                          [prof * s for s in np.linspace(0.5, 2, 9)]]),
+                                np.arange(9) % 3, C=1.0, gamma=0.1, feature_kind="upward")
+    with_col = dataclasses.replace(plain, domain_value=0.5)
+    assert plain.features(prof).size == 10 and with_col.features(prof).size == 11
+    assert with_col.features(prof)[-1] == 0.5

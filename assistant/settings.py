@@ -344,6 +344,18 @@ class EscalatorThresholds:
     proposal_rel: float = _c(0.15, lo=0.0, hi=10.0,
                              doc="and at least this share of its predicted static motion "
                                  "(parallax x depth noise); tuned")
+    probe_corners: int = _c(0, lo=0, hi=5000, doc="with motion_proposals, this many extra "
+                            "dense corners (escalator.probe_corners) are tracked against the "
+                            "walker's motion for the proposals; 0 = only the static corners")
+    probe_min_dist_px: float = _c(10.0, lo=1.0, hi=500.0,
+                                  doc="min distance between those corners (640x480 pixels)")
+    motion_min_drops: int = _c(1, lo=1, hi=1000, doc="with probe_corners, a region proposed "
+                               "by motion (and never a candidate's) is a down flight after this "
+                               "many frames of a drop beyond it (and flight_share of them); its "
+                               "incline does not count")
+    motion_confirm_3d: bool = _c(True, doc="with probe_corners, such a region is first called "
+                                 "moving only when its steps' 3D velocity along the flight "
+                                 "agrees with eq. 4 (motion3d_min_mps, min_t)")
     proposal_min_corners: int = _c(3, lo=1, hi=1000,
                                    doc="moving corners of one sign that make a proposal; tuned")
     rise_check: bool = _c(True, doc="a moving verdict whose flight class disagrees with the "

@@ -859,6 +859,49 @@ def moving_regions(p_prev: np.ndarray, p_cur: np.ndarray, pred: np.ndarray,
     return out
 
 
+def probe_corners(prev: np.ndarray, cur: np.ndarray, motion: WalkerMotion,
+                  th: EscalatorThresholds, K: np.ndarray, depth_prev: np.ndarray,
+                  exclude: list[Box] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Dense corners tracked against the walker's motion, for proposals (ours; Munoz et al.
+    2016, Sec. 3.2, eq. 4 per point).
+
+    The static corners that give the walker's motion are sparse (``background_min_dist_px``
+    apart) and drop any corner that does not follow that motion, so the steps of an escalator
+    seen from a few metres (a few corners on their tread lines) rarely make a cluster. Here
+    Shi-Tomasi corners (half resolution, at most ``th.probe_corners``,
+    ``th.probe_min_dist_px`` apart, outside ``exclude``) of ``prev`` with valid depth are
+    predicted where a *static* point would go (:func:`static_prediction` of the rigid
+    ``motion``), tracked from there with one-level KLT (forward-backward checked) and returned
+    for :func:`moving_regions`.
+
+    Returns
+    -------
+    (p_prev (N, 2), p_cur (N, 2), pred (N, 2)) of the good tracks, pixels.
+    """
+    empty = (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)))
+    if not motion.rigid or th.probe_corners <= 0:
+        return empty
+    h, w = prev.shape[:2]
+    small = cv2.resize(prev, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+    mask = np.full(small.shape, 255, np.uint8)
+    for u0, v0, u1, v1 in exclude or ():
+        mask[v0 // 2:(v1 + 1) // 2, u0 // 2:(u1 + 1) // 2] = 0
+    s = pixel_scale(w, h)
+    pts = cv2.goodFeaturesToTrack(small, maxCorners=int(th.probe_corners),
+                                  qualityLevel=th.corner_quality,
+                                  minDistance=max(1.0, th.probe_min_dist_px * s / 2),
+                                  blockSize=3, mask=mask)
+    if pts is None:
+        return empty
+    p0 = (pts.reshape(-1, 2) * 2.0 + 0.5).astype(np.float32)
+    pred = static_prediction(p0, motion, K, depth_prev)
+    have = np.isfinite(pred).all(axis=1)
+    have &= (pred[:, 0] >= 2) & (pred[:, 0] < w - 2) & (pred[:, 1] >= 2) & (pred[:, 1] < h - 2)
+    p0, pred = p0[have], pred[have]
+    p1, ok = klt(prev, cur, p0, th, guess=pred, levels=1)
+    return p0[ok].astype(np.float64), p1[ok].astype(np.float64), pred[ok]
+
+
 @dataclass(frozen=True)
 class StepDisplacement:
     """How tracked step features moved in 3D between two frames, the walker's motion removed

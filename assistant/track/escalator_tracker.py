@@ -76,6 +76,7 @@ from assistant.detect.escalator import (
     midline_flow_residual,
     motion_test,
     moving_regions,
+    probe_corners,
     propagate_region,
     rise_test,
     slope_class,
@@ -164,6 +165,9 @@ class RegionTrack:
     # started by an inclined region of the depth map (its flight class is from those
     # inclines, even once a candidate joins it)
     from_inclines: bool = False
+    # started by a motion proposal (corners moving against the walker's motion)
+    from_motion: bool = False
+    candidate_frames: int = 0  # frames a staircase candidate was associated with it
 
     def slope(self) -> float:
         """Median incline slope (height / horizontal distance) over the kept frames, NaN when
@@ -386,6 +390,7 @@ class EscalatorTracker:
             else:
                 tr = self._start_region(regions[ci], ts)
             tr.last_seen_ns = ts
+            tr.candidate_frames += 1
             tr.bbox = tuple(int(x) for x in c.bbox_px)  # type: ignore[assignment]
             if c.label is not None:
                 tr.labels[c.label] += 1
@@ -417,6 +422,7 @@ class EscalatorTracker:
                     tr.region = r
             else:
                 tr = self._start_region(r, ts, from_edges=i_box >= n_motion)
+                tr.from_motion = i_box < n_motion
             tr.last_seen_ns = ts
             proposed.add(tr.track_id)
             if have_depth and tr.track_id not in tested:
@@ -529,8 +535,15 @@ class EscalatorTracker:
                 self.bg_displacement = step_displacement(
                     bg[keep], b1[keep], motion, K, self.prev_depth, depth_m, gravity_cam)
             if propose and motion.rigid:
+                q0, q1, qp = bg[ok], b1[ok], pred
+                if th.probe_corners > 0 and K is not None and self.prev_depth is not None:
+                    # dense corners for the proposals (the static ones are sparse)
+                    r0, r1, rp = probe_corners(prev, gray, motion, th, K, self.prev_depth,
+                                               exclude)
+                    q0, q1, qp = (np.concatenate([q0, r0]), np.concatenate([q1, r1]),
+                                  np.concatenate([qp, rp]))
                 self.proposals = moving_regions(
-                    bg[ok], b1[ok], pred, th, w, h, roll_rad=roll_rad, depth_prev=self.prev_depth,
+                    q0, q1, qp, th, w, h, roll_rad=roll_rad, depth_prev=self.prev_depth,
                     max_regions=th.max_regions - len(flights))
         self.bg_pts = b1[keep].astype(np.float32)
         self.last_ego = motion.kind
@@ -569,6 +582,16 @@ class EscalatorTracker:
             # a flight found moving stays the flight it was while it keeps moving (the region
             # slides onto the flat steps at the escalator's ends)
             return t.flight_moving
+        if t.from_motion and self.th.probe_corners > 0 and t.candidate_frames == 0:
+            # a region proposed by its corners' motion lies on moving steps seen level (the
+            # top of a down escalator, whose incline falls away out of view; the level entry
+            # of an up one): its incline is that of whatever else the box holds (a
+            # balustrade, the comb), so only a drop beyond says its class
+            n_drop = sum(bool(d) for _, d in t.drops)
+            if self.th.drop_flights and n_drop >= max(self.th.motion_min_drops,
+                                                      self.th.flight_share * len(t.drops)):
+                return "down"
+            return None
         if t.slopes:
             cls = Counter(c for _, _, c in t.slopes)
             n_incl = cls["up"] + cls["down"]
@@ -709,6 +732,23 @@ class EscalatorTracker:
             # while its flight class comes from its inclines (even once a candidate joins it),
             # must also show the steps rising or sinking the way its direction says
             moving = False
+        if (moving and not t.moving and t.from_motion and th.probe_corners > 0
+                and t.candidate_frames == 0 and th.motion_confirm_3d):
+            # a region its corners' motion proposed (ours): its steps' own 3D velocity along
+            # the flight relative to the static background (level for a flight known from a
+            # drop) must show them moving the way eq. 4 says (away / towards), at least
+            # motion3d_min_mps with a t statistic of min_t: corners that only seem to move
+            # (depth noise at a drop edge) do not
+            b = t.slope()
+            if not math.isfinite(b) or slope_class(b, th) is None:
+                b = 0.0
+            v3 = motion_test(incline_velocity(np.array([x[4] for x in t.rates]),
+                                              np.array([x[5] for x in t.rates]), b))
+            away = travel_direction(drate, flight)[0] == "away"
+            if not (v3.n >= th.min_window_frames and abs(v3.t) >= th.min_t
+                    and abs(v3.rate_px_s) >= th.motion3d_min_mps
+                    and (v3.rate_px_s > 0) == away):
+                moving = False
         if moving and not t.moving:
             t.flight_moving = flight
         elif not moving:

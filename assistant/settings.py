@@ -351,8 +351,17 @@ class EscalatorThresholds:
                                   doc="min distance between those corners (640x480 pixels)")
     motion_min_drops: int = _c(1, lo=1, hi=1000, doc="with probe_corners, a region proposed "
                                "by motion (and never a candidate's) is a down flight after this "
-                               "many frames of a drop beyond it (and flight_share of them); its "
-                               "incline does not count")
+                               "many frames with beyond_min_low points lower than a drop beyond "
+                               "it (escalator.beyond_heights), none with a point higher than "
+                               "handrail_max_m; its incline does not count")
+    drop_handrail_veto: bool = _c(True, doc="a level region ending in a drop is no down flight "
+                                  "while a point beyond it rises higher than handrail_max_m "
+                                  "(escalator.beyond_heights: the foot of an up escalator)")
+    beyond_min_low: int = _c(8, lo=1, hi=100000, doc="points beyond such a region lower than "
+                             "drop_m below it that show the incline falling away")
+    handrail_max_m: float = _c(1.15, lo=0.0, hi=10.0, doc="a point beyond such a region higher "
+                               "than this above it (the rising incline or balustrade of an up "
+                               "escalator's foot; handrails are about 1 m) says it is no down top")
     motion_confirm_3d: bool = _c(True, doc="with probe_corners, such a region is first called "
                                  "moving only when its steps' 3D velocity along the flight "
                                  "agrees with eq. 4 (motion3d_min_mps, min_t)")

@@ -471,6 +471,68 @@ def drop_beyond(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np
     return dh < -drop_m, dh
 
 
+def beyond_heights(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np.ndarray,
+                   drop_m: float, reach_m: float = 6.0, widen: float = 0.3, stride_px: int = 3
+                   ) -> tuple[float, int]:
+    """What lies beyond a level region, up the image (ours; for steps found by their motion).
+
+    At the top of a down escalator the level steps end where the incline falls away: nothing
+    beyond them rises higher than the balustrades' handrails beside them, and the far part of
+    the incline, the descending handrails or the lower floor are seen lower than the steps. At
+    the foot of an up escalator the level entry steps look the same, but beyond them the incline
+    and its balustrades rise above the handrail height. The region's columns (widened by
+    ``widen`` of its width on each side, to take the balustrades in) are sampled every
+    ``stride_px`` from the image top down to the region's top row; only valid points no further
+    than ``reach_m`` beyond the region's furthest depth count (the far walls and the ceiling of
+    the hall do not).
+
+    Returns
+    -------
+    (height of the highest such point above the region's median height, metres (gravity frame;
+    NaN when undetermined), number of such points more than ``drop_m`` below the region)
+    """
+    g = np.asarray(gravity_cam, dtype=np.float64).reshape(3)
+    ng = float(np.linalg.norm(g))
+    if not math.isfinite(ng) or ng <= 0:
+        return float("nan"), 0
+    g = g / ng
+    h_img, w_img = depth_m.shape[:2]
+    u0, v0, u1, v1 = region
+    m = int(widen * (u1 - u0))
+    us = np.arange(max(0, u0 - m), min(w_img, u1 + m), stride_px)
+
+    def sample(va: int, vb: int) -> tuple[np.ndarray, np.ndarray]:
+        vs = np.arange(max(0, va), max(0, vb), stride_px)
+        if len(vs) == 0 or len(us) == 0:
+            return np.zeros(0), np.zeros(0)
+        uu, vv = np.meshgrid(us, vs)
+        z = depth_m[vv, uu].astype(np.float64).ravel()
+        ok = np.isfinite(z) & (z > 0)
+        ray_h = -(((uu.ravel() - K[0, 2]) / K[0, 0]) * g[0]
+                  + ((vv.ravel() - K[1, 2]) / K[1, 1]) * g[1] + g[2])
+        return (ray_h * z)[ok], z[ok]
+
+    q = (u1 - u0) // 4
+    vs = np.arange(v0, v1, stride_px)
+    uc = np.arange(u0 + q, max(u0 + q + 1, u1 - q), stride_px)
+    if len(vs) == 0 or len(uc) == 0:
+        return float("nan"), 0
+    uu, vv = np.meshgrid(uc, vs)
+    z = depth_m[vv, uu].astype(np.float64).ravel()
+    ok = np.isfinite(z) & (z > 0)
+    if ok.sum() < 8:
+        return float("nan"), 0
+    ray_h = -(((uu.ravel() - K[0, 2]) / K[0, 0]) * g[0]
+              + ((vv.ravel() - K[1, 2]) / K[1, 1]) * g[1] + g[2])
+    h_ref = float(np.median((ray_h * z)[ok]))
+    hb, zb = sample(0, v0)
+    near = zb <= float(np.max(z[ok])) + reach_m
+    if not near.any():
+        return float("nan"), 0
+    hb = hb[near] - h_ref
+    return float(hb.max()), int(np.sum(hb < -drop_m))
+
+
 def slope_class(slope: float, th: EscalatorThresholds) -> str | None:
     """"up" / "down" for an incline within the escalator / stair range of ``th``, else None."""
     if not math.isfinite(slope):
@@ -859,29 +921,14 @@ def moving_regions(p_prev: np.ndarray, p_cur: np.ndarray, pred: np.ndarray,
     return out
 
 
-def probe_corners(prev: np.ndarray, cur: np.ndarray, motion: WalkerMotion,
-                  th: EscalatorThresholds, K: np.ndarray, depth_prev: np.ndarray,
-                  exclude: list[Box] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Dense corners tracked against the walker's motion, for proposals (ours; Munoz et al.
-    2016, Sec. 3.2, eq. 4 per point).
-
-    The static corners that give the walker's motion are sparse (``background_min_dist_px``
-    apart) and drop any corner that does not follow that motion, so the steps of an escalator
-    seen from a few metres (a few corners on their tread lines) rarely make a cluster. Here
-    Shi-Tomasi corners (half resolution, at most ``th.probe_corners``,
-    ``th.probe_min_dist_px`` apart, outside ``exclude``) of ``prev`` with valid depth are
-    predicted where a *static* point would go (:func:`static_prediction` of the rigid
-    ``motion``), tracked from there with one-level KLT (forward-backward checked) and returned
-    for :func:`moving_regions`.
-
-    Returns
-    -------
-    (p_prev (N, 2), p_cur (N, 2), pred (N, 2)) of the good tracks, pixels.
-    """
-    empty = (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)))
-    if not motion.rigid or th.probe_corners <= 0:
-        return empty
+def probe_points(prev: np.ndarray, th: EscalatorThresholds, depth_prev: np.ndarray,
+                 exclude: list[Box] | None = None) -> np.ndarray:
+    """Dense Shi-Tomasi corners of ``prev`` for proposals (half resolution, at most
+    ``th.probe_corners``, ``th.probe_min_dist_px`` apart at 640x480, outside ``exclude``) that
+    have valid depth: (N, 2) float32 (u, v)."""
     h, w = prev.shape[:2]
+    if th.probe_corners <= 0:
+        return np.zeros((0, 2), np.float32)
     small = cv2.resize(prev, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
     mask = np.full(small.shape, 255, np.uint8)
     for u0, v0, u1, v1 in exclude or ():
@@ -892,8 +939,39 @@ def probe_corners(prev: np.ndarray, cur: np.ndarray, motion: WalkerMotion,
                                   minDistance=max(1.0, th.probe_min_dist_px * s / 2),
                                   blockSize=3, mask=mask)
     if pts is None:
-        return empty
+        return np.zeros((0, 2), np.float32)
     p0 = (pts.reshape(-1, 2) * 2.0 + 0.5).astype(np.float32)
+    iu = np.clip(np.round(p0[:, 0]).astype(int), 0, w - 1)
+    iv = np.clip(np.round(p0[:, 1]).astype(int), 0, h - 1)
+    z = depth_prev[iv, iu]
+    return p0[np.isfinite(z) & (z > 0)]
+
+
+def probe_corners(prev: np.ndarray, cur: np.ndarray, motion: WalkerMotion,
+                  th: EscalatorThresholds, K: np.ndarray, depth_prev: np.ndarray,
+                  exclude: list[Box] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Dense corners tracked against the walker's motion, for proposals (ours; Munoz et al.
+    2016, Sec. 3.2, eq. 4 per point).
+
+    The static corners that give the walker's motion are sparse (``background_min_dist_px``
+    apart) and drop any corner that does not follow that motion, so the steps of an escalator
+    seen from a few metres (a few corners on their tread lines) rarely make a cluster. Here the
+    corners of :func:`probe_points` are predicted where a *static* point would go
+    (:func:`static_prediction` of the rigid ``motion``), tracked from there with one-level KLT
+    (forward-backward checked) and returned for :func:`moving_regions`. (The tracker tracks
+    them in the same KLT call as its static corners instead, from the gyro's guess.)
+
+    Returns
+    -------
+    (p_prev (N, 2), p_cur (N, 2), pred (N, 2)) of the good tracks, pixels.
+    """
+    empty = (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)))
+    if not motion.rigid or th.probe_corners <= 0:
+        return empty
+    h, w = prev.shape[:2]
+    p0 = probe_points(prev, th, depth_prev, exclude)
+    if len(p0) == 0:
+        return empty
     pred = static_prediction(p0, motion, K, depth_prev)
     have = np.isfinite(pred).all(axis=1)
     have &= (pred[:, 0] >= 2) & (pred[:, 0] < w - 2) & (pred[:, 1] >= 2) & (pred[:, 1] < h - 2)

@@ -67,6 +67,7 @@ from assistant.detect.escalator import (
     Box,
     StepDisplacement,
     apply_motion,
+    beyond_heights,
     drop_beyond,
     flight_corridor,
     flight_slope,
@@ -76,7 +77,7 @@ from assistant.detect.escalator import (
     midline_flow_residual,
     motion_test,
     moving_regions,
-    probe_corners,
+    probe_points,
     propagate_region,
     rise_test,
     slope_class,
@@ -168,6 +169,8 @@ class RegionTrack:
     # started by a motion proposal (corners moving against the walker's motion)
     from_motion: bool = False
     candidate_frames: int = 0  # frames a staircase candidate was associated with it
+    # (timestamp_ns, highest point beyond above the region m, points beyond lower than a drop)
+    beyond: deque = field(default_factory=deque)
 
     def slope(self) -> float:
         """Median incline slope (height / horizontal distance) over the kept frames, NaN when
@@ -390,6 +393,13 @@ class EscalatorTracker:
             else:
                 tr = self._start_region(regions[ci], ts)
             tr.last_seen_ns = ts
+            if tr.from_motion and tr.candidate_frames == 0:
+                # a candidate joins a region its motion proposed: from now on it is the
+                # candidate's region, its surface history that of the candidate's boxes
+                tr.from_motion = False
+                tr.slopes.clear()
+                tr.drops.clear()
+                tr.beyond.clear()
             tr.candidate_frames += 1
             tr.bbox = tuple(int(x) for x in c.bbox_px)  # type: ignore[assignment]
             if c.label is not None:
@@ -463,6 +473,8 @@ class EscalatorTracker:
                 t.slopes.popleft()
             while t.drops and ts - t.drops[0][0] > int(th.slope_window_s * 1e9):
                 t.drops.popleft()
+            while t.beyond and ts - t.beyond[0][0] > int(th.slope_window_s * 1e9):
+                t.beyond.popleft()
         self.prev_gray = gray.copy()
         self.prev_depth = None if depth_m is None or depth_m.shape != gray.shape else depth_m
         self.prev_ns = ts
@@ -511,10 +523,19 @@ class EscalatorTracker:
         if bg is None or len(bg) < th.background_corners // 2:
             bg = static_corners(prev, exclude, th)
         guess = None
-        if gyro is not None and K is not None and dt > 0 and len(bg):
-            guess = apply_motion(bg, gyro_homography(K, gyro, dt))
-        b1, ok = klt(prev, gray, bg, th, guess=guess, fb=False,
+        # with proposals, dense probe corners are tracked in the same KLT call (one image
+        # pyramid for both sets; escalator.probe_points)
+        probe = (probe_points(prev, th, self.prev_depth, exclude)
+                 if (propose and th.probe_corners > 0 and K is not None
+                     and self.prev_depth is not None) else np.zeros((0, 2), np.float32))
+        n_bg = len(bg)
+        pts = np.concatenate([bg.astype(np.float32), probe]) if len(probe) else bg
+        if gyro is not None and K is not None and dt > 0 and len(pts):
+            guess = apply_motion(pts, gyro_homography(K, gyro, dt))
+        b1, ok = klt(prev, gray, pts, th, guess=guess, fb=False,
                      levels=None if guess is None else min(2, th.klt_levels))
+        r0, r1, rok = pts[n_bg:], b1[n_bg:], ok[n_bg:]
+        b1, ok = b1[:n_bg], ok[:n_bg]
         prior = None if self.last_t is None else th.prior_decay * self.last_t
         motion = walker_motion(bg[ok], b1[ok], th, K=K, depth_prev=self.prev_depth,
                                gyro_radps=gyro, dt_s=dt, scale=s, t_prior=prior)
@@ -536,11 +557,10 @@ class EscalatorTracker:
                     bg[keep], b1[keep], motion, K, self.prev_depth, depth_m, gravity_cam)
             if propose and motion.rigid:
                 q0, q1, qp = bg[ok], b1[ok], pred
-                if th.probe_corners > 0 and K is not None and self.prev_depth is not None:
+                if rok.any():
                     # dense corners for the proposals (the static ones are sparse)
-                    r0, r1, rp = probe_corners(prev, gray, motion, th, K, self.prev_depth,
-                                               exclude)
-                    q0, q1, qp = (np.concatenate([q0, r0]), np.concatenate([q1, r1]),
+                    rp = static_prediction(r0[rok], motion, K, self.prev_depth)
+                    q0, q1, qp = (np.concatenate([q0, r0[rok]]), np.concatenate([q1, r1[rok]]),
                                   np.concatenate([qp, rp]))
                 self.proposals = moving_regions(
                     q0, q1, qp, th, w, h, roll_rad=roll_rad, depth_prev=self.prev_depth,
@@ -557,6 +577,9 @@ class EscalatorTracker:
         h, w = depth_m.shape
         b = flight_slope(depth_m, tr.region, K, gravity_cam)[0]
         tr.slopes.append((ts, b, slope_class(b, th)))
+        if tr.from_motion and th.probe_corners > 0:
+            hi, n_low = beyond_heights(depth_m, tr.region, K, gravity_cam, th.drop_m)
+            tr.beyond.append((ts, hi, n_low))
         drop = False
         inclined = any(c is not None for _, _, c in tr.slopes)
         # level, or descending less steeply than a flight (the level steps at the top of a
@@ -568,6 +591,11 @@ class EscalatorTracker:
             d, _ = drop_beyond(depth_m, tr.region, K, gravity_cam,
                                int(round(th.drop_band_px * pixel_scale(w, h))), th.drop_m)
             drop = bool(d)
+            if drop and th.drop_handrail_veto and not tr.from_motion:
+                # beyond the top of a down flight nothing rises above its handrails; beyond
+                # the level entry of an up escalator its incline and balustrades do
+                hi, n_low = beyond_heights(depth_m, tr.region, K, gravity_cam, th.drop_m)
+                tr.beyond.append((ts, hi, n_low))
             tr.drops.append((ts, drop))
         return b, drop
 
@@ -582,14 +610,16 @@ class EscalatorTracker:
             # a flight found moving stays the flight it was while it keeps moving (the region
             # slides onto the flat steps at the escalator's ends)
             return t.flight_moving
-        if t.from_motion and self.th.probe_corners > 0 and t.candidate_frames == 0:
+        if t.from_motion and self.th.probe_corners > 0:
             # a region proposed by its corners' motion lies on moving steps seen level (the
             # top of a down escalator, whose incline falls away out of view; the level entry
             # of an up one): its incline is that of whatever else the box holds (a
             # balustrade, the comb), so only a drop beyond says its class
-            n_drop = sum(bool(d) for _, d in t.drops)
-            if self.th.drop_flights and n_drop >= max(self.th.motion_min_drops,
-                                                      self.th.flight_share * len(t.drops)):
+            th = self.th
+            if any(math.isfinite(hi) and hi > th.handrail_max_m for _, hi, _ in t.beyond):
+                return None  # something beyond rises higher than a handrail: not a down top
+            n_desc = sum(n_low >= th.beyond_min_low for _, _, n_low in t.beyond)
+            if n_desc >= th.motion_min_drops:
                 return "down"
             return None
         if t.slopes:
@@ -598,7 +628,9 @@ class EscalatorTracker:
             if n_incl > 0 and n_incl >= self.th.flight_share * len(t.slopes):
                 return "up" if cls["up"] >= cls["down"] else "down"
             n_drop = sum(bool(d) for _, d in t.drops)
-            if self.th.drop_flights and n_drop >= max(2, self.th.flight_share * len(t.slopes)):
+            if self.th.drop_flights and n_drop >= max(2, self.th.flight_share * len(t.slopes)) \
+                    and not any(math.isfinite(hi) and hi > self.th.handrail_max_m
+                                for _, hi, _ in t.beyond):
                 # level steps that end in a drop: the top of a down flight
                 return "down"
             if not self.th.label_flights:
@@ -733,7 +765,7 @@ class EscalatorTracker:
             # must also show the steps rising or sinking the way its direction says
             moving = False
         if (moving and not t.moving and t.from_motion and th.probe_corners > 0
-                and t.candidate_frames == 0 and th.motion_confirm_3d):
+                and th.motion_confirm_3d):
             # a region its corners' motion proposed (ours): its steps' own 3D velocity along
             # the flight relative to the static background (level for a flight known from a
             # drop) must show them moving the way eq. 4 says (away / towards), at least

@@ -687,3 +687,101 @@ def test_tracker_prior_only_translation_of_a_walking_walker_is_no_evidence(
             assert not st[0].moving
         else:  # the old behaviour (prior always evidence), or a walker standing: moving
             assert st[0].moving and st[0].direction == "up"
+
+
+def test_beyond_heights_tells_a_down_top_from_an_up_foot() -> None:
+    from assistant.detect.escalator import beyond_heights
+
+    region = (280, 300, 360, 350)
+    # the level floor ends; beyond it a landing 2 m lower (the incline falls away): points
+    # lower than a drop, nothing higher than the floor
+    d, g = _level_then_drop(False)
+    low, _ = _plane_depth(0.0, cam_h=3.6, pitch_deg=20.0)
+    d[:290] = low[:290]
+    hi, n_low = beyond_heights(d, region, CAM.K, g, 0.4)
+    assert hi < 0.1 and n_low > 50
+    # beyond it a surface rising like an up flight (the foot of an up escalator): higher than a
+    # handrail, nothing lower
+    up, _ = _plane_depth(0.6, cam_h=1.6, pitch_deg=20.0)
+    d2, _ = _level_then_drop(False)
+    d2[:290] = up[:290]
+    hi, n_low = beyond_heights(d2, region, CAM.K, g, 0.4)
+    assert hi > 1.15 and n_low == 0
+    # nothing valid beyond: undetermined height, no low point
+    d3, _ = _level_then_drop(False)
+    d3[:300] = np.nan
+    hi, n_low = beyond_heights(d3, region, CAM.K, g, 0.4)
+    assert math.isnan(hi) and n_low == 0
+
+
+def test_probe_corners_follow_the_static_scene_and_see_the_moving_band() -> None:
+    from assistant.detect.escalator import WalkerMotion, probe_corners
+
+    th = dataclasses.replace(TH, probe_corners=200)
+    depth = np.full((H, W), 4.0, np.float32)
+    still = WalkerMotion("pnp", np.zeros((3, 1)), np.zeros((3, 1)), n_inliers=50)
+    p0, p1, pred = probe_corners(frame(0.0), frame(-2.0), still, th, CAM.K, depth)
+    assert len(p0) > TH.background_corners  # denser than the static corners
+    u0, v0, u1, v1 = STEPS
+    inb = (p0[:, 0] > u0 + 8) & (p0[:, 0] < u1 - 8) & (p0[:, 1] > v0 + 8) & (p0[:, 1] < v1 - 8)
+    out = (p0[:, 0] < u0 - 12) | (p0[:, 0] > u1 + 12)
+    res = (p1 - pred)[:, 1]
+    assert inb.sum() >= 3 and np.median(res[inb]) == pytest.approx(-2.0, abs=0.3)
+    assert np.median(np.abs(res[out])) < 0.1
+    # without a rigid motion there is nothing to predict from
+    assert len(probe_corners(frame(0.0), frame(-2.0), WalkerMotion("none"), th, CAM.K,
+                             depth)[0]) == 0
+
+
+def _level_walk(beyond: str, speed_px: float, n: int = 24) -> list:
+    """Tracker states for a level floor (1.6 m below a camera pitched 45 deg down) whose band of steps scrolls by
+    ``speed_px`` per frame, no candidate, motion proposals with probe corners; beyond the
+    floor (rows < 140) a landing 2 m lower ("low") or a surface rising like a flight ("up")."""
+    th = dataclasses.replace(TH, motion_proposals=True, proposal_every=1, probe_corners=150)
+    depth, g = _plane_depth(0.0, pitch_deg=45.0)
+    other, _ = (_plane_depth(0.0, cam_h=3.6, pitch_deg=45.0) if beyond == "low"
+                else _plane_depth(0.6, cam_h=1.6, pitch_deg=45.0))
+    depth[:140] = other[:140]
+    tr = EscalatorTracker(th, CAM)
+    states = []
+    for k in range(n):
+        t = k / 15
+        states = tr.update(frame(speed_px * k), [], int(1e9 + t * 1e9), np.zeros(3),
+                           depth_m=depth, gravity_cam=g)
+    return states
+
+
+def test_tracker_level_steps_proposed_by_motion_with_a_drop_beyond_are_a_down_escalator() -> None:
+    st = [s for s in _level_walk("low", -2.0) if s.moving]
+    assert st and all(s.direction == "down" and s.motion == "away" for s in st)
+
+
+def test_tracker_level_steps_proposed_by_motion_below_a_rising_flight_get_no_class() -> None:
+    # the level entry of an up escalator looks the same, but beyond it something rises higher
+    # than a handrail: no down class, so never a (wrong) down escalator
+    assert not any(s.moving for s in _level_walk("up", -2.0))
+
+
+def test_a_drop_with_something_higher_than_a_handrail_beyond_is_no_down_flight() -> None:
+    from assistant.track.escalator_tracker import RegionTrack
+
+    # a level floor 1.6 m below a camera pitched 20 deg down; the region's level surface ends
+    # in a band without depth (a drop for drop_beyond); further up a wall 4 m away rises
+    # higher than a handrail above the floor (the foot of an up escalator: its incline and
+    # balustrades rise beyond the level entry)
+    depth, g = _plane_depth(0.0, pitch_deg=20.0)
+    depth[250:300] = np.nan
+    p = math.radians(20.0)
+    fh = np.array([0.0, -math.sin(p), math.cos(p)])
+    u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
+    ray = np.stack([(u - CAM.cx) / CAM.fx, (v - CAM.cy) / CAM.fy, np.ones_like(u)], axis=-1)
+    wall = (4.0 / (ray @ fh)).astype(np.float32)
+    depth[:250] = wall[:250]
+    region = (280, 300, 360, 350)
+    for veto, expect in ((True, None), (False, "down")):
+        tr = EscalatorTracker(dataclasses.replace(TH, drop_handrail_veto=veto), CAM)
+        t = RegionTrack(0, region, 0)
+        for k in range(4):
+            tr._measure_surface(t, depth, CAM.K, g, k * 66_666_667)
+        assert sum(d for _, d in t.drops) == 4  # drop_beyond sees a drop every frame
+        assert tr._flight_of(t) == expect

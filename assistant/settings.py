@@ -331,10 +331,10 @@ class EscalatorThresholds:
     drop_descending: bool = _c(True, doc="the drop test also takes regions descending less "
                                "steeply than a flight (level top steps and the first inclined "
                                "ones beyond in one region; issue 5)")
-    motion_proposals: bool = _c(False, doc="regions are also proposed where tracked corners "
+    motion_proposals: bool = _c(True, doc="regions are also proposed where tracked corners "
                                 "move against the walker's motion (steps the Hough stage misses; "
-                                "off: no held-out gain, 23/40 either way, and one more fixed "
-                                "flight called moving, issue 5)")
+                                "session 6: off, no gain with the static corners alone; session "
+                                "8: on, with probe_corners and the beyond test, issue 5)")
     proposal_every: int = _c(2, lo=1, hi=100,
                              doc="without a flight to test, the walker's motion is measured for "
                                  "proposals on every n-th frame only (cost)")
@@ -344,13 +344,14 @@ class EscalatorThresholds:
     proposal_rel: float = _c(0.15, lo=0.0, hi=10.0,
                              doc="and at least this share of its predicted static motion "
                                  "(parallax x depth noise); tuned")
-    probe_corners: int = _c(0, lo=0, hi=5000, doc="with motion_proposals, this many extra "
-                            "dense corners (escalator.probe_corners) are tracked against the "
-                            "walker's motion for the proposals; 0 = only the static corners")
+    probe_corners: int = _c(150, lo=0, hi=5000, doc="with motion_proposals, this many extra "
+                            "dense corners (escalator.probe_points, tracked in the static "
+                            "corners' KLT call) are tested against the walker's motion for the "
+                            "proposals; 0 = only the static corners (sessions 4-7)")
     probe_min_dist_px: float = _c(10.0, lo=1.0, hi=500.0,
                                   doc="min distance between those corners (640x480 pixels)")
     motion_min_drops: int = _c(1, lo=1, hi=1000, doc="with probe_corners, a region proposed "
-                               "by motion (and never a candidate's) is a down flight after this "
+                               "by motion (until a candidate joins it) is a down flight after this "
                                "many frames with beyond_min_low points lower than a drop beyond "
                                "it (escalator.beyond_heights), none with a point higher than "
                                "handrail_max_m; its incline does not count")

@@ -39,7 +39,12 @@ removed first, point by point with depth ("depth-aware"):
 5. Ours: regions can also be proposed by their motion instead of by image lines
    (:func:`moving_regions`): the static corners tracked for the walker's motion that do not
    follow it (residual from :func:`static_prediction`, off depth edges, :func:`depth_smooth`)
-   and cluster; off by default (no held-out gain, issue 5).
+   and cluster. Dense corners (:func:`probe_points`, :func:`probe_corners`) are tested too
+   (session 8): the static corners are sparse, and an escalator's steps seen from a few metres
+   carry only a few corners on their tread lines. What lies beyond such a level region
+   (:func:`beyond_heights`) tells the top of a down escalator (points lower than the steps,
+   nothing higher than its handrails) from the level entry of an up one (its incline and
+   balustrades rise beyond).
 
 Which regions are flights, and their class, comes from the incline of the region's surface in
 the gravity frame (:func:`flight_slope`: height over horizontal distance from the depth map,

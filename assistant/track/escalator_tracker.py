@@ -33,7 +33,18 @@ of unknown class are measured too (off by default: it costs the KLT update sever
 ``motion_proposals`` the
 walker's motion is also measured on frames without a flight to test (every
 ``proposal_every``-th), and clusters of static corners moving against it start regions
-(``moving_regions``) that are then tested like the candidates' regions. With
+(``moving_regions``) that are then tested like the candidates' regions; with
+``probe_corners`` dense corners (tracked in the same KLT call as the static ones) are tested
+too, so that the few corners on the tread lines of an escalator seen from a few metres make a
+cluster. Such a region lies on moving steps seen level (the top of a down escalator, the entry
+of an up one), so its incline says nothing: until a candidate joins it, it is a down flight only
+when points beyond it lie lower than a drop (``beyond_min_low``, the incline falling away) and
+none rises higher than a handrail above it (``handrail_max_m``: beyond the entry of an up
+escalator its incline and balustrades rise;
+:func:`~assistant.detect.escalator.beyond_heights`), and it is first called moving only when its
+steps' own 3D velocity along the flight relative to the static background agrees with eq. 4
+(``motion_confirm_3d``). With ``drop_handrail_veto`` the same handrail test vetoes the drop
+class of any level region. With
 ``edge_candidates`` the stair edges of the edge detector (the pipeline passes the previous
 frame's) start regions where none is (:mod:`assistant.detect.edge_candidates`); such a region
 is called moving only when the steps' rise agrees with its direction (``edge_rise_confirm``).

@@ -412,8 +412,9 @@ def test_tracker_keeps_a_tested_region_without_candidates_while_it_is_a_flight()
     # The candidate is found on the first two frames only (Hough misses the far steps after):
     # the region is kept (moved with the walker's motion) and the steps are called moving.
     up_depth, g = _plane_depth(0.6, pitch_deg=10.0)
-    # (the inclined plane would also start regions of its own: not the point here)
-    th = dataclasses.replace(TH, keep_s=0.2, incline_candidates=False)
+    # (the inclined plane would also start regions of its own, and the moving band motion
+    # proposals: not the point here)
+    th = dataclasses.replace(TH, keep_s=0.2, incline_candidates=False, motion_proposals=False)
     for propagate in (True, False):
         tr = EscalatorTracker(dataclasses.replace(th, propagate_regions=propagate), CAM)
         st = []
@@ -734,9 +735,10 @@ def test_probe_corners_follow_the_static_scene_and_see_the_moving_band() -> None
 
 
 def _level_walk(beyond: str, speed_px: float, n: int = 24) -> list:
-    """Tracker states for a level floor (1.6 m below a camera pitched 45 deg down) whose band of steps scrolls by
-    ``speed_px`` per frame, no candidate, motion proposals with probe corners; beyond the
-    floor (rows < 140) a landing 2 m lower ("low") or a surface rising like a flight ("up")."""
+    """Tracker states for a level floor (1.6 m below a camera pitched 45 deg down) whose band
+    of steps scrolls by ``speed_px`` per frame, no candidate, motion proposals with probe
+    corners; beyond the floor (rows < 140) a landing 2 m lower ("low") or a surface rising like
+    a flight ("up")."""
     th = dataclasses.replace(TH, motion_proposals=True, proposal_every=1, probe_corners=150)
     depth, g = _plane_depth(0.0, pitch_deg=45.0)
     other, _ = (_plane_depth(0.0, cam_h=3.6, pitch_deg=45.0) if beyond == "low"

@@ -777,6 +777,11 @@ class EscalatorContextThresholds:
     level_ref_m: float = _c(2.5, lo=0.0, hi=50.0,
                             doc="the floor's height is taken while the walker is further than "
                                 "this before the entry")
+    still_s: float = _c(1.0, lo=0.0, hi=60.0,
+                        doc="the walker off the level (level_change_m) rides once the odometry "
+                            "keeps them still this long (a waiter's odometry that follows the "
+                            "steps keeps drifting)")
+    still_tol_m: float = _c(0.1, lo=0.0, hi=10.0, doc="still: within this of where it was")
     beside_m: float = _c(4.0, lo=0.0, hi=50.0,
                          doc="a single step down outside a down escalator's footprint, this "
                              "far from its axis beyond its half width, is the upper floor's "

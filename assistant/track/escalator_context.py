@@ -42,20 +42,26 @@ moving). A fourth is for an odometry that follows the moving steps instead: with
 ``before_m`` of the entry the walker's height leaves the level floor they approached on by
 ``level_change_m`` (either way: escalator-up seed 7, where it sank 0.9 m at the steps'
 vertical speed over the last metre to the comb, then froze for the ride 1 m before the entry
-it had mapped, and the steps kept being seen moving). The floor before an escalator is level,
-so a walker waiting there keeps their height. Once riding, a rider whom the odometry sees
-standing still stays where it last placed them and rides on. The ride ends when they step
-back, leave its width or walk off its far end, or ``ride_max_s`` has passed. While riding,
-the escalator is marked ``on_stairs`` (with no step countdown), so it is not announced as
-"ahead" again. A footprint not seen for ``hold_s`` (and not being ridden) is forgotten.
+it had mapped, and the steps kept being seen moving), and then keeps them still for
+``still_s``: a walker waiting at the comb looking down at the steps can have an odometry that
+follows them too, but it drifts for as long as the steps pass under them. Once riding, a
+rider whom the odometry sees standing still stays where it last placed them and rides on. The
+ride ends when they step back, leave its width or walk off its far end, or ``ride_max_s``
+has passed. While riding, the escalator is marked ``on_stairs`` (with no step countdown), so
+it is not announced as "ahead" again. A footprint not seen for ``hold_s`` (and not being
+ridden) is forgotten.
 
 A single step down the stair model finds *beside* a remembered down escalator -- outside its
 footprint but within ``beside_m`` of its side, between its entry and its far end, at the level
 of its entry, across the same axis -- is the edge of the upper floor over the lower level the
 escalator goes down to (a gallery's end, a storey above the lower level behind a glass rail
-the stereo camera does not see), whatever depth the drop detector measured there (it read 0.10
-m for the 3.3 m gallery end of escalator-down seed 1, and "kerb down, 3 metres" was said). It is
-marked ``recognition["beside_escalator"]`` (the escalator's id) and said as a drop, not a kerb
+the stereo camera does not see), whatever depth the drop detector measured there. (It read
+0.10 m for the 3.3 m gallery end of escalator-down seed 1, and "kerb down, 3 metres" was said:
+the near floor's stereo noise on 5 of its 496 chain points, the rest unseen. The detector now
+gives such an edge no height (:func:`assistant.detect.drops.segment_drop_height`), so the
+stair model no longer reports it as a step at all; this rule stays for an edge measured on a
+few columns down to something lower.) It is marked ``recognition["beside_escalator"]`` (the
+escalator's id) and said as a drop, not a kerb
 (:func:`assistant.speech.policy.is_drop`); while the walker rides that escalator
 (``recognition["beside_ridden_escalator"]``) it is behind the escalator's balustrade, out of
 their reach: said, but no danger message.
@@ -108,6 +114,11 @@ class EscalatorMemo:
     approached: bool = False
     """The walker was seen more than ``board_m`` before its entry (only then can they board:
     an escalator first recognised at the walker's feet is still announced)."""
+    still_ref: np.ndarray | None = None
+    """(3,) where the odometry last placed the walker when they last moved by more than
+    ``still_tol_m``; None before the first pose."""
+    still_since_ns: int | None = None
+    """Since when the odometry has kept the walker within ``still_tol_m`` of ``still_ref``."""
     floor_z: float | None = None
     """The walker's height (world z, m) on the floor before the entry: taken while they are
     more than ``level_ref_m`` before it (or when the escalator is first seen nearer), the
@@ -231,15 +242,19 @@ class EscalatorContext:
         - moving with the steps: within ``before_m`` of the entry, inside its width, while its
           steps have stood still relative to them for ``frozen_s``
           (:attr:`EscalatorMemo.frozen_since_ns`, kept by :meth:`update`);
-        - off the level: within ``before_m`` of the entry, inside its width, their height is
-          ``level_change_m`` above or below the floor they approached on
-          (:attr:`EscalatorMemo.floor_z`). The landing before an escalator's comb is level, so
+        - off the level, then still: within ``before_m`` of the entry, inside its width, their
+          height is ``level_change_m`` above or below the floor they approached on
+          (:attr:`EscalatorMemo.floor_z`) and the odometry has kept them within
+          ``still_tol_m`` for ``still_s``. The landing before an escalator's comb is level, so
           nobody walking or waiting there changes level by that much; an odometry that does
           has taken the moving steps filling the view for the static scene and follows them
           (escalator-up seed 7: it sank 0.9 m, at the steps' vertical speed, over the last
           metre to the comb while the walker stepped on, then froze for the ride with the
           walker 1 m before the entry it had mapped, where neither the on-steps nor the
-          carried test can fire).
+          carried test can fire). The stillness is what tells them from a walker who waits at
+          the comb looking down at the steps: the odometry that follows the steps drifts with
+          them as long as they pass under a waiter (4 m down and back in 14 s on a simulated
+          wait of escalator-up seed 15), and stops once the walker moves with them.
 
         From then on they ride, whatever the odometry says next: on the moving steps it may
         see the walker standing still (the steps fill the view, a steady ride gives the IMU
@@ -262,12 +277,18 @@ class EscalatorContext:
         if memo.boarded_ns is None and (memo.floor_z is None
                                         or along < a_entry - th.level_ref_m):
             memo.floor_z = z  # on the floor, well before the entry
+        if (memo.still_ref is None
+                or float(np.linalg.norm(cam_world - memo.still_ref)) > th.still_tol_m):
+            memo.still_ref = np.asarray(cam_world, np.float64).copy()
+            memo.still_since_ns = now_ns
+        still = (memo.still_since_ns is not None
+                 and now_ns - memo.still_since_ns >= th.still_s * 1e9)
         near = memo.approached and width_ok and a_entry - th.before_m <= along <= th.length_m
         off_level = memo.floor_z is not None and abs(z - memo.floor_z) >= th.level_change_m
         if memo.boarded_ns is None:
-            if near and (frozen or off_level):
-                # the steps carry them: they stand still on them, or the odometry follows the
-                # moving steps off the level floor
+            if near and (frozen or (off_level and still)):
+                # the steps carry them: they stand still on them, or the odometry followed the
+                # moving steps off the level floor and now sees them still on the steps
                 memo.boarded_ns = now_ns
             elif along < board_from:
                 memo.approached = True

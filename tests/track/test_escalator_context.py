@@ -451,22 +451,25 @@ def test_a_rider_the_odometry_freezes_before_the_entry_rides_when_the_steps_stan
             assert [x for ts, x in said if ts > 8.3 + th.frozen_s + 1.0], said
 
 
-def test_a_walker_the_odometry_carries_off_the_level_floor_rides() -> None:
+def test_a_walker_the_odometry_carries_off_the_level_floor_then_holds_rides() -> None:
     """Escalator-up seed 7: over the last metre to the comb the odometry took the moving steps
     for the static scene and followed them, sinking 0.9 m (and drifting back) at the steps'
     vertical speed, then froze for the ride 1 m before the entry it had mapped, with the steps
     still seen moving (neither on the steps nor carried up, nor frozen): 'escalator going up,
     1 metre' was said again 8 s into the ride. Off the level floor by level_change_m within
-    before_m of the entry they ride, and stepping back while still off it (the odometry's
-    drift) does not end the ride. A walker who waits there on the level does not ride, and a
-    walker far before the entry is never taken as riding for a change of level (a ramp)."""
+    before_m of the entry, then held still for still_s, they ride; stepping back while still
+    off it (the odometry's drift) does not end the ride. A walker waiting at the comb whose
+    odometry follows the steps passing under them keeps drifting down and back (simulated
+    escalator-up seed 15, 4 m in 14 s): never riding, the reminders go on. A walker who waits
+    on the level does not ride either, and a change of level far before the entry (a ramp)
+    is no evidence."""
     th = EscalatorContextThresholds()
 
     def moving(wy: float) -> Staircase:
         return dataclasses.replace(stairs(5, "escalator_up", direction="up", y=5.0,
                                           walker_y=wy), recognition={"moving": True})
 
-    for sink in (True, False):
+    for case in ("sink_then_hold", "drift", "level"):
         ctx = EscalatorContext()
         pol = SpeechPolicy(UserSettings(), SpeechThresholds())
         said: list[tuple[float, str]] = []
@@ -476,9 +479,9 @@ def test_a_walker_the_odometry_carries_off_the_level_floor_rides() -> None:
             said += [(t / S, a.text) for a in pol.decide(WorldState(t, out))]
             t += S // 3
         rode_at = None
-        for k in range(60):  # 20 s; sinking at 0.27 m/s for 3 s, drifting back 0.3 m
-            z = 1.7 - (0.09 * min(k, 10) if sink else 0.0)
-            wy = 3.9 - (0.03 * min(k, 10) if sink else 0.0)
+        for k in range(60):  # 20 s; sinking at 0.27 m/s (3 s, or all along), drifting back
+            n = min(k, 10) if case == "sink_then_hold" else (k if case == "drift" else 0)
+            z, wy = 1.7 - 0.09 * n, 3.9 - 0.03 * n
             out = ctx.update([moving(wy)], pose_z(wy, z), t)
             if rode_at is None and out[0].on_stairs:
                 rode_at = k
@@ -486,12 +489,12 @@ def test_a_walker_the_odometry_carries_off_the_level_floor_rides() -> None:
                 assert out[0].on_stairs, k  # the drift back does not end the ride
             said += [(t / S, a.text) for a in pol.decide(WorldState(t, out))]
             t += S // 3
-        if sink:
-            assert rode_at == int(np.ceil(th.level_change_m / 0.09 - 1e-9)), rode_at
-            assert not [x for ts, x in said if ts > 8.0 + 2.0], said
+        if case == "sink_then_hold":
+            assert rode_at is not None and 10 + 3 * th.still_s <= rode_at <= 10 + 3 * th.still_s + 2
+            assert not [x for ts, x in said if ts > 8.0 + 6.0], said
         else:
-            assert rode_at is None
-            assert [x for ts, x in said if ts > 8.0 + 2.0], said
+            assert rode_at is None, (case, rode_at)
+            assert [x for ts, x in said if ts > 8.0 + 6.0], said
     # a change of level far before the entry (a ramp down to it) is no evidence
     ctx = EscalatorContext()
     ctx.update([moving(0.0)], pose(0.0), 0)

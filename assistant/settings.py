@@ -335,9 +335,11 @@ class EscalatorThresholds:
                                 "move against the walker's motion (steps the Hough stage misses; "
                                 "session 6: off, no gain with the static corners alone; session "
                                 "8: on, with probe_corners and the beyond test, issue 5)")
-    proposal_every: int = _c(2, lo=1, hi=100,
+    proposal_every: int = _c(1, lo=1, hi=100,
                              doc="without a flight to test, the walker's motion is measured for "
-                                 "proposals on every n-th frame only (cost)")
+                                 "proposals on every n-th frame only (cost; session 8: 2 gave a "
+                                 "wrong direction on fresh down24w and a fixed flight called "
+                                 "moving on cache4 approach-down 11, 1 neither)")
     proposal_min_px: float = _c(0.4, lo=0.0, hi=100.0,
                                 doc="a corner moves when its gravity-vertical residual per frame "
                                     "is at least this (640x480 px); tuned")

@@ -17,7 +17,8 @@ Target (issue 5): KLT update <= 5 ms per frame median.
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_escalator.py [--ab 7e10caf] [--frames 30] [--repeats 2]
+    .venv/bin/python benchmarks/bench_escalator.py [--ab 7e10caf [--override-a A.toml]] \
+        [--frames 30] [--repeats 2] [--cache DIR]
 """
 
 from __future__ import annotations
@@ -90,13 +91,21 @@ def main() -> int:
     ap.add_argument("--cache", type=Path, default=None,
                     help="read the windows rendered by eval_escalator.py --cache DIR instead of "
                          "rendering them (the same windows; depth stored as float16)")
+    ap.add_argument("--override-a", type=Path, action="append", default=None,
+                    help="settings override TOML for the A side only (e.g. the session-start "
+                         "values of thresholds whose defaults changed since REV)")
+    ap.add_argument("--override-b", type=Path, action="append", default=None,
+                    help="settings override TOML for the working tree's side")
     args = ap.parse_args()
-    st = load_settings()
+    st = load_settings(overrides=args.override_b)
+    th_of: dict[str, object] = {}
     cam, th = st.rig.camera, st.thresholds
     clf = StairClassifier.load(DEFAULT_MODEL_PATH)
     sides: dict[str, type] = {}
     if args.ab:
         sides[f"A {args.ab}"] = tracker_at(args.ab)
+        if args.override_a:
+            th_of[f"A {args.ab}"] = load_settings(overrides=args.override_a).thresholds.escalator
     sides["B working tree"] = EscalatorTracker
     frames = []
     for scen, seed, standing in (("escalator-up", 4, False), ("escalator-up", 1, True),
@@ -134,7 +143,8 @@ def main() -> int:
                      for k, cls in sides.items()}
     for _rep in range(args.repeats):
         for _name, items in frames:
-            trackers = {k: cls(th.escalator, cam, st.rig.fps) for k, cls in sides.items()}
+            trackers = {k: cls(th_of.get(k, th.escalator), cam, st.rig.fps)
+                        for k, cls in sides.items()}
             for i, (gray, cs, ts, gyro, roll, depth, grav) in enumerate(items):
                 order = names if i % 2 == 0 else names[::-1]
                 for k in order:
@@ -148,7 +158,9 @@ def main() -> int:
                         busy[k].append(any(s.n_pairs > 0 for s in states))
     res: dict = {"image": f"{cam.width}x{cam.height}", "target_median_ms": 5.0,
                  "sequences": [n for n, _ in frames], "load_average": list(os.getloadavg()),
-                 "cpu_count": os.cpu_count(), "sides": {}}
+                 "cpu_count": os.cpu_count(), "sides": {},
+                 "override_a": [str(p) for p in args.override_a or []],
+                 "override_b": [str(p) for p in args.override_b or []]}
     print(f"{'tracker':<22}{'wall med':>9}{'cpu med':>9}{'wall p90':>9}"
           f"{'busy wall':>10}{'busy cpu':>9}{'n':>5}{'busy':>5}")
     for k in names:

@@ -348,9 +348,13 @@ class EscalatorTracker:
                                      roll_rad=roll_rad, K=K, depth_prev=self.prev_depth,
                                      depth_cur=depth_m if have_depth else None,
                                      gravity_cam=gravity_cam if have_depth else None)
+                    # The Farnebäck second opinion (Sec. 3.2) can change the verdict only with
+                    # th.flow_veto; without it, it is computed for regions called moving (the
+                    # opinion reported beside their verdict) and skipped for the others (it
+                    # costs ~0.7 ms per region and frame for a number no one reads).
                     flow = (midline_flow_residual(self.prev_gray, gray, tr.region, motion, K,
                                                   self.prev_depth, roll_rad)
-                            if th.use_flow else float("nan"))
+                            if th.use_flow and (th.flow_veto or tr.moving) else float("nan"))
                     # With depth the walker's motion must be the rigid one: an image-plane
                     # fallback (affine / gyro) ignores the parallax of walking, so such a frame
                     # pair is not evidence either way.

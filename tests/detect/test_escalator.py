@@ -787,3 +787,17 @@ def test_a_drop_with_something_higher_than_a_handrail_beyond_is_no_down_flight()
             tr._measure_surface(t, depth, CAM.K, g, k * 66_666_667)
         assert sum(d for _, d in t.drops) == 4  # drop_beyond sees a drop every frame
         assert tr._flight_of(t) == expect
+
+
+def test_tracker_second_opinion_only_for_moving_regions() -> None:
+    """The Farnebäck second opinion cannot change a verdict without flow_veto: it is computed
+    (and reported) for regions called moving only; the verdicts are the same either way."""
+    fixed = _run(0.0, "up", sway_px=4.0)
+    assert all(not st[0].moving and not math.isfinite(st[0].flow_px_s) for _, st in fixed if st)
+    moving = _run(-30.0, "up", sway_px=3.0)
+    assert math.isfinite(moving[-1][1][0].flow_px_s) and moving[-1][1][0].moving
+    th = dataclasses.replace(TH, flow_veto=True)
+    tr = EscalatorTracker(th, CAM)
+    for k in range(8):
+        st = tr.update(frame(0.0), [candidate("up")], int(k / 15 * 1e9))
+    assert math.isfinite(st[0].flow_px_s)  # with the veto it is computed for every region

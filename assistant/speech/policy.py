@@ -41,12 +41,14 @@ system news.
   walker turned round), re-arms it.
 - Depth unreliable: when the valid-depth fraction stays below ``1 - invalid_depth_fraction`` for
   ``uncertainty_hold_s``; repeated every ``repeat_interval_s`` while it lasts. While the walker
-  rides an escalator (one is reported ``on_stairs``) the limit is
-  ``riding_invalid_depth_fraction``: the balustrades beside a rider fill most of the view and
-  give no stereo depth (glass, smooth panels; 26-31 % of the image valid on simulated
-  escalator-up seed 7), while the moving steps ahead, the part that matters, are measured; and
-  "slow down" is no advice to someone the steps carry. Only depth lost on the steps too (a
-  covered or blinded camera) is said.
+  rides an escalator or boards it (one is reported ``on_stairs``, or within
+  ``danger_distance_m``) the limit is ``riding_invalid_depth_fraction``: the balustrades beside
+  a rider fill most of the view and give no stereo depth (glass, smooth panels; 26-31 % of the
+  image valid on simulated escalator-up seed 7, from the comb on), while the moving steps
+  ahead, the part that matters, are measured; and "slow down" is no advice to someone the
+  steps carry. Only depth lost on the steps too (a covered or blinded camera) is said. (The
+  riding evidence comes up to 3 s after the walker stepped onto the flat steps before the
+  incline: escalator-up seed 7 was told "depth unreliable, slow down" there.)
 - Paused: nothing is announced except the confirmation and replies to commands; resuming forgets
   every staircase, so what is ahead is announced afresh.
 - Verbosity ``minimal`` drops step counts, reminders and small bearings; ``detailed`` adds every
@@ -414,8 +416,10 @@ class SpeechPolicy:
 
     def _invalid_limit(self, world: WorldState) -> float:
         """The invalid-depth fraction above which depth is unreliable: looser while the walker
-        rides an escalator (see the module docstring)."""
-        riding = any(s.on_stairs and s.kind != "fixed" for s in world.staircases)
+        rides an escalator or boards it (see the module docstring)."""
+        riding = any(s.kind != "fixed" and (s.on_stairs or s.first_step_distance_m
+                                            <= self.th.danger_distance_m)
+                     for s in world.staircases)
         return (max(self.th.invalid_depth_fraction, self.th.riding_invalid_depth_fraction)
                 if riding else self.th.invalid_depth_fraction)
 

@@ -210,8 +210,9 @@ def test_depth_unreliable_needs_hold_and_repeats() -> None:
 def test_depth_unreliable_while_riding_an_escalator_only_when_the_steps_are_lost() -> None:
     """Riding an escalator the balustrades beside the walker give no stereo depth (26-31 % of
     the image valid on simulated escalator-up seed 7) while the steps ahead are measured:
-    'depth unreliable, slow down' is said only below the riding limit (the camera covered).
-    The same depth walking towards the escalator, or on a fixed flight, is said."""
+    'depth unreliable, slow down' is said only below the riding limit (the camera covered),
+    also while boarding (the escalator within the danger distance). The same depth with the
+    escalator further ahead, or on a fixed flight, is said."""
     ride = stair(0.2, kind="escalator_up", direction="up", on=True, ahead=0)
     p = policy()
     out = []
@@ -222,7 +223,13 @@ def test_depth_unreliable_while_riding_an_escalator_only_when_the_steps_are_lost
     for i in range(100, 120):
         out += p.decide(WorldState(int(0.1 * i * S), (ride,), depth_valid_fraction=0.05))
     assert [a.text for a in out if "depth" in a.text] == ["depth unreliable, slow down"]
-    for s in (dataclasses.replace(ride, on_stairs=False), stair(0.2, on=True, ahead=5)):
+    p3 = policy()
+    board = dataclasses.replace(ride, on_stairs=False, first_step_distance_m=0.4)
+    for i in range(20):
+        out = p3.decide(WorldState(int(0.1 * i * S), (board,), depth_valid_fraction=0.28))
+        assert not [a for a in out if "depth" in a.text], out
+    for s in (dataclasses.replace(ride, on_stairs=False, first_step_distance_m=3.0),
+              stair(0.2, on=True, ahead=5)):
         p2 = policy()
         out = []
         for i in range(20):

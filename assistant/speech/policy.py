@@ -23,8 +23,9 @@ system news.
   step is within ``danger_distance_m`` -> ``"careful, stairs down, 1 metre, 12 steps"`` with
   ``interrupt=True``,
   once per staircase (re-armed when the walker backs off beyond the distance plus
-  ``distance_hysteresis_m``). Danger messages ignore the per-topic switches: a user cannot switch
-  off the warning that prevents a fall.
+  ``distance_hysteresis_m``; an escalator's only ``repeat_interval_s`` after it was said).
+  Danger messages ignore the per-topic switches: a user cannot switch off the warning that
+  prevents a fall.
 - Meaningful change: a staircase is announced when first seen, again when its distance crosses a
   mark of ``distance_marks_m`` (3 / 2 / 1 m) towards the walker (with hysteresis so jitter around
   a mark does not repeat it), again when its step count changes (not in minimal verbosity), and as
@@ -133,6 +134,7 @@ class StairMemory:
     n_steps: int = -1
     count_complete: bool = False
     danger_said: bool = False
+    danger_ns: int | None = None
     last_said_ns: int | None = None
     last_seen_ns: int = 0
     on_stairs: bool = False
@@ -516,12 +518,19 @@ class SpeechPolicy:
         for s in ahead:
             m = mem.stairs[s.id]
             d = s.first_step_distance_m
-            if m.danger_said and d > th.danger_distance_m + th.distance_hysteresis_m:
+            if (m.danger_said and d > th.danger_distance_m + th.distance_hysteresis_m
+                    and (s.kind == "fixed" or m.danger_ns is None
+                         or now - m.danger_ns >= th.repeat_interval_s * 1e9)):
+                # an escalator's danger is re-armed only after repeat_interval_s as well: at
+                # its comb an odometry that follows the moving steps drifts the walker back
+                # and the entry with them, across the hysteresis (a simulated waiter at
+                # escalator-up seed 15 was told "careful, escalator going up" 8 times in 5 s)
                 m.danger_said = False
             if is_danger(s, th.danger_distance_m) and not m.danger_said:
                 text = tpl.phrase(lang, "danger", what=self.describe(s))
                 self._emit(out, now, stair_topic(s), DANGER, text, interrupt=True)
                 m.danger_said = True
+                m.danger_ns = now
                 m.said(s, now)
                 m.band = max(m.band, distance_band(d, self.marks_m))
 

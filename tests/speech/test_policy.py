@@ -355,3 +355,25 @@ def test_an_incomplete_count_growing_step_by_step_is_not_a_flood() -> None:
     assert [a.text for a in run(p, frames)] == [
         "stairs up, 4 metres, at least 4 steps", "stairs up, 4 metres, at least 6 steps",
         "stairs up, 4 metres, 6 steps", "stairs up, 4 metres, 7 steps"]
+
+
+def test_an_escalator_danger_is_not_repeated_within_the_repeat_interval() -> None:
+    """At an escalator's comb an odometry that follows the moving steps drifts the walker
+    back from the entry and the entry with them, across the danger hysteresis (simulated
+    escalator-up seed 15: "careful, escalator going up, 1 metre" 8 times in 5 s). An
+    escalator's danger message is re-armed only after repeat_interval_s; a fixed flight's as
+    before, on backing off."""
+    th = SpeechThresholds()
+    for kind, direction, want in (("escalator_up", "up", 2), ("fixed", "down", 8)):
+        p = policy()
+        said = []
+        for i in range(16):  # 0.65 s per frame, 1.45 m / 1.85 m from the entry in turn
+            d = 1.45 if i % 2 == 0 else 1.85
+            s = stair(d, kind=kind, direction=direction)
+            said += [a for a in p.decide(WorldState(int(0.65 * i * S), (s,)))
+                     if a.priority == DANGER]
+        assert len(said) == want, (kind, [a.text for a in said])
+        if kind != "fixed":
+            ts = [a.timestamp_ns / S for a in said]
+            gaps = [b - a for a, b in zip(ts[:-1], ts[1:], strict=True)]
+            assert all(g >= th.repeat_interval_s for g in gaps), gaps

@@ -39,17 +39,17 @@ of the footprint carries the escalator check's motion evidence (``recognition["m
 ``frozen_s`` -- while the walker stands within ``before_m`` of the entry: they move with the
 steps. A walker waiting at the entry sees the steps come and go (the check keeps finding them
 moving). A fourth is for an odometry that follows the moving steps instead: within
-``before_m`` of the entry the walker's height leaves the level floor they approached on by
-``level_change_m`` (either way: escalator-up seed 7, where it sank 0.9 m at the steps'
-vertical speed over the last metre to the comb, then froze for the ride 1 m before the entry
-it had mapped, and the steps kept being seen moving), and then keeps them still for
-``still_s``: a walker waiting at the comb looking down at the steps can have an odometry that
-follows them too, but it drifts for as long as the steps pass under them. Once riding, a
-rider whom the odometry sees standing still stays where it last placed them and rides on. The
-ride ends when they step back, leave its width or walk off its far end, or ``ride_max_s``
-has passed. While riding, the escalator is marked ``on_stairs`` (with no step countdown), so
-it is not announced as "ahead" again. A footprint not seen for ``hold_s`` (and not being
-ridden) is forgotten.
+``level_ref_m`` of the entry (it carries the walker back too) the walker's height leaves the
+level floor they approached on by ``level_change_m`` (either way: escalator-up seed 7, where it
+sank 0.9 m at the steps' vertical speed over the last metre to the comb, then froze for the
+ride 1 m before the entry it had mapped, and the steps kept being seen moving), and then keeps
+them still for ``still_s``: a walker waiting at the comb looking down at the steps can have an
+odometry that follows them too, but it drifts for as long as the steps pass under them. Once
+riding, a rider whom the odometry sees standing still stays where it last placed them and rides
+on. The ride ends when they step back, leave its width or walk off its far end, or
+``ride_max_s`` has passed. While riding, the escalator is marked ``on_stairs`` (with no step
+countdown), so it is not announced as "ahead" again. A footprint not seen for ``hold_s`` (and
+not being ridden) is forgotten.
 
 A single step down the stair model finds *beside* a remembered down escalator -- outside its
 footprint but within ``beside_m`` of its side, between its entry and its far end, at the level
@@ -242,7 +242,7 @@ class EscalatorContext:
         - moving with the steps: within ``before_m`` of the entry, inside its width, while its
           steps have stood still relative to them for ``frozen_s``
           (:attr:`EscalatorMemo.frozen_since_ns`, kept by :meth:`update`);
-        - off the level, then still: within ``before_m`` of the entry, inside its width, their
+        - off the level, then still: within ``level_ref_m`` of the entry, inside its width, their
           height is ``level_change_m`` above or below the floor they approached on
           (:attr:`EscalatorMemo.floor_z`) and the odometry has kept them within
           ``still_tol_m`` for ``still_s``. The landing before an escalator's comb is level, so
@@ -284,9 +284,13 @@ class EscalatorContext:
         still = (memo.still_since_ns is not None
                  and now_ns - memo.still_since_ns >= th.still_s * 1e9)
         near = memo.approached and width_ok and a_entry - th.before_m <= along <= th.length_m
+        # an odometry that followed the steps off the level carried the walker back as well
+        # (escalator-up seed 11: 0.5 m, to 1.6 m before the entry): within level_ref_m
+        near_level = (memo.approached and width_ok
+                      and a_entry - th.level_ref_m <= along <= th.length_m)
         off_level = memo.floor_z is not None and abs(z - memo.floor_z) >= th.level_change_m
         if memo.boarded_ns is None:
-            if near and (frozen or (off_level and still)):
+            if (near and frozen) or (near_level and off_level and still):
                 # the steps carry them: they stand still on them, or the odometry followed the
                 # moving steps off the level floor and now sees them still on the steps
                 memo.boarded_ns = now_ns

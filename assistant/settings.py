@@ -331,10 +331,13 @@ class EscalatorThresholds:
     drop_descending: bool = _c(True, doc="the drop test also takes regions descending less "
                                "steeply than a flight (level top steps and the first inclined "
                                "ones beyond in one region; issue 5)")
-    motion_proposals: bool = _c(True, doc="regions are also proposed where tracked corners "
+    motion_proposals: bool = _c(False, doc="regions are also proposed where tracked corners "
                                 "move against the walker's motion (steps the Hough stage misses; "
                                 "session 6: off, no gain with the static corners alone; session "
-                                "8: on, with probe_corners and the beyond test, issue 5)")
+                                "8: with probe_corners and the beyond test +6 of 192 windows on "
+                                "the tuning sets but 30/40 against 32/40 on the blind seeds "
+                                "80-89, and the tracker's per-frame median 1.4 -> 6.9 ms CPU: "
+                                "off, issue 5)")
     proposal_every: int = _c(1, lo=1, hi=100,
                              doc="without a flight to test, the walker's motion is measured for "
                                  "proposals on every n-th frame only (cost; session 8: 2 gave a "

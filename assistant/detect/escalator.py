@@ -715,15 +715,23 @@ def static_corners(gray: np.ndarray, exclude: list[Box], th: EscalatorThresholds
     """Shi-Tomasi corners on the whole frame outside the ``exclude`` boxes (the flights being
     tested), found at half resolution (cheaper; KLT refines them at full resolution):
     at most ``th.background_corners`` corners, (N, 2) float32 (u, v)."""
+    return _half_res_corners(gray, exclude, int(th.background_corners), th.corner_quality,
+                             th.background_min_dist_px)
+
+
+def _half_res_corners(gray: np.ndarray, exclude: list[Box], max_corners: int, quality: float,
+                      min_dist_px: float) -> np.ndarray:
+    """Shi-Tomasi corners of ``gray`` found at half resolution outside the ``exclude`` boxes:
+    at most ``max_corners``, ``min_dist_px`` apart at 640x480 (scaled to the image), as
+    full-resolution pixels, (N, 2) float32 (u, v)."""
     h, w = gray.shape[:2]
     small = cv2.resize(gray, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
     mask = np.full(small.shape, 255, np.uint8)
     for u0, v0, u1, v1 in exclude:
         mask[v0 // 2:(v1 + 1) // 2, u0 // 2:(u1 + 1) // 2] = 0
     s = pixel_scale(w, h)
-    pts = cv2.goodFeaturesToTrack(small, maxCorners=int(th.background_corners),
-                                  qualityLevel=th.corner_quality,
-                                  minDistance=max(1.0, th.background_min_dist_px * s / 2),
+    pts = cv2.goodFeaturesToTrack(small, maxCorners=max_corners, qualityLevel=quality,
+                                  minDistance=max(1.0, min_dist_px * s / 2),
                                   blockSize=3, mask=mask)
     if pts is None:
         return np.zeros((0, 2), np.float32)
@@ -934,18 +942,10 @@ def probe_points(prev: np.ndarray, th: EscalatorThresholds, depth_prev: np.ndarr
     h, w = prev.shape[:2]
     if th.probe_corners <= 0:
         return np.zeros((0, 2), np.float32)
-    small = cv2.resize(prev, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
-    mask = np.full(small.shape, 255, np.uint8)
-    for u0, v0, u1, v1 in exclude or ():
-        mask[v0 // 2:(v1 + 1) // 2, u0 // 2:(u1 + 1) // 2] = 0
-    s = pixel_scale(w, h)
-    pts = cv2.goodFeaturesToTrack(small, maxCorners=int(th.probe_corners),
-                                  qualityLevel=th.corner_quality,
-                                  minDistance=max(1.0, th.probe_min_dist_px * s / 2),
-                                  blockSize=3, mask=mask)
-    if pts is None:
-        return np.zeros((0, 2), np.float32)
-    p0 = (pts.reshape(-1, 2) * 2.0 + 0.5).astype(np.float32)
+    p0 = _half_res_corners(prev, list(exclude or ()), int(th.probe_corners), th.corner_quality,
+                           th.probe_min_dist_px)
+    if len(p0) == 0:
+        return p0
     iu = np.clip(np.round(p0[:, 0]).astype(int), 0, w - 1)
     iv = np.clip(np.round(p0[:, 1]).astype(int), 0, h - 1)
     z = depth_prev[iv, iu]

@@ -51,7 +51,7 @@ from assistant.detect.classifier import (
     report,
     select_hyperparameters,
 )
-from assistant.detect.profile import RAW_LENGTH, profile_features
+from assistant.detect.profile import RAW_LENGTH, profile_features, profile_points
 from assistant.errors import ImportFormatError, ModelError
 from assistant.types import CameraModel, StaircaseTruth
 
@@ -220,14 +220,13 @@ def midline_label(profile_m: np.ndarray, midline_px: tuple[float, float, float, 
     several, the flight with most samples; else 2 (not stairs). This is what the classifier
     sees: the profile, not the box of the candidate's lines.
     """
+    from assistant.detect.hough import profile_pixels
+
     z = np.asarray(profile_m, dtype=np.float64)
     z = np.where(np.isfinite(z) & (z > 0), z, np.nan)
-    n = z.size
-    t = np.linspace(0.0, 1.0, n)
     u0, v0, u1, v1 = midline_px
-    u = np.rint(u0 + t * (u1 - u0))
-    v = np.rint(v0 + t * (v1 - v0))
-    pc = np.stack([(u - camera.cx) / camera.fx * z, (v - camera.cy) / camera.fy * z, z], axis=1)
+    u, v = profile_pixels((u0, v0), (u1, v1), z.size)
+    pc = profile_points(z, v, u, camera.fx, camera.fy, camera.cx, camera.cy)
     T = np.asarray(T_world_cam, dtype=np.float64)
     pw = pc @ T[:3, :3].T + T[:3, 3]
     tol = tol_m + tol_per_m2 * np.nan_to_num(z) ** 2

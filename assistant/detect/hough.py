@@ -235,12 +235,18 @@ def group_lines(lines: list[_Line], th: CandidateThresholds, scale: float) -> li
     return sets
 
 
+def profile_pixels(p0: np.ndarray, p1: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The nearest pixels (u, v), each (n,) float, of ``n`` points evenly spaced from image
+    point ``p0`` to ``p1``: where :func:`sample_profile` reads the depth."""
+    t = np.linspace(0.0, 1.0, n)
+    return np.rint(p0[0] + t * (p1[0] - p0[0])), np.rint(p0[1] + t * (p1[1] - p0[1]))
+
+
 def sample_profile(depth_m: np.ndarray, p0: np.ndarray, p1: np.ndarray, n: int) -> np.ndarray:
     """Depth (metres, NaN invalid) at ``n`` points from image point ``p0`` to ``p1`` (nearest
     pixel; 0 / inf / out-of-image read as NaN)."""
-    t = np.linspace(0.0, 1.0, n)
-    u = np.rint(p0[0] + t * (p1[0] - p0[0])).astype(int)
-    v = np.rint(p0[1] + t * (p1[1] - p0[1])).astype(int)
+    uf, vf = profile_pixels(p0, p1, n)
+    u, v = uf.astype(int), vf.astype(int)
     h, w = depth_m.shape
     inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
     out = np.full(n, np.nan, dtype=np.float64)

@@ -323,6 +323,30 @@ def apply_motion(pts: np.ndarray, M: np.ndarray) -> np.ndarray:
     return q[:, :2] / q[:, 2:3]
 
 
+def unit_gravity(gravity_cam: np.ndarray) -> np.ndarray | None:
+    """``gravity_cam`` as a unit (3,) float64 vector in the camera frame; None when it is not
+    finite or zero."""
+    g = np.asarray(gravity_cam, dtype=np.float64).reshape(3)
+    ng = float(np.linalg.norm(g))
+    if not math.isfinite(ng) or ng <= 0:
+        return None
+    return g / ng
+
+
+def _grid_heights(depth_m: np.ndarray, us: np.ndarray, vs: np.ndarray, K: np.ndarray,
+                  g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Heights along up (``-g``, unit gravity; metres from the camera centre) and depths (m)
+    of the pixels of the grid ``us`` x ``vs`` with valid depth, each (N,)."""
+    if len(vs) == 0 or len(us) == 0:
+        return np.zeros(0), np.zeros(0)
+    uu, vv = np.meshgrid(us, vs)
+    z = depth_m[vv, uu].astype(np.float64).ravel()
+    ok = np.isfinite(z) & (z > 0)
+    ray_h = -(((uu.ravel() - K[0, 2]) / K[0, 0]) * g[0]
+              + ((vv.ravel() - K[1, 2]) / K[1, 1]) * g[1] + g[2])
+    return (ray_h * z)[ok], z[ok]
+
+
 def flight_slope(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np.ndarray,
                  stride_px: int = 4) -> tuple[float, int]:
     """Incline of the surface seen in ``region``: slope of height over horizontal distance in the
@@ -347,16 +371,10 @@ def flight_slope(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: n
     -------
     (slope b (dimensionless, NaN when undetermined), number of pixels used)
     """
-    g = np.asarray(gravity_cam, dtype=np.float64).reshape(3)
-    ng = float(np.linalg.norm(g))
-    if not math.isfinite(ng) or ng <= 0:
+    g = unit_gravity(gravity_cam)
+    fh = horizontal_forward(gravity_cam)
+    if g is None or fh is None:  # or looking straight down: no horizontal viewing direction
         return float("nan"), 0
-    g = g / ng
-    fh = np.array([0.0, 0.0, 1.0]) - g[2] * g
-    nf = float(np.linalg.norm(fh))
-    if nf < 1e-6:  # looking straight down: no horizontal viewing direction
-        return float("nan"), 0
-    fh /= nf
     u0, v0, u1, v1 = region
     q = (u1 - u0) // 4
     us = np.arange(u0 + q, max(u0 + q + 1, u1 - q), stride_px)
@@ -434,11 +452,9 @@ def drop_beyond(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np
     counted pixels in the band; the band's height minus the region's, metres, NaN when the band
     has too few valid points)
     """
-    g = np.asarray(gravity_cam, dtype=np.float64).reshape(3)
-    ng = float(np.linalg.norm(g))
-    if not math.isfinite(ng) or ng <= 0:
+    g = unit_gravity(gravity_cam)
+    if g is None:
         return None, float("nan")
-    g = g / ng
     u0, v0, u1, v1 = region
     q = (u1 - u0) // 4
     us = np.arange(u0 + q, max(u0 + q + 1, u1 - q), stride_px)
@@ -496,42 +512,21 @@ def beyond_heights(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam:
     (height of the highest such point above the region's median height, metres (gravity frame;
     NaN when undetermined), number of such points more than ``drop_m`` below the region)
     """
-    g = np.asarray(gravity_cam, dtype=np.float64).reshape(3)
-    ng = float(np.linalg.norm(g))
-    if not math.isfinite(ng) or ng <= 0:
+    g = unit_gravity(gravity_cam)
+    if g is None:
         return float("nan"), 0
-    g = g / ng
     h_img, w_img = depth_m.shape[:2]
     u0, v0, u1, v1 = region
     m = int(widen * (u1 - u0))
     us = np.arange(max(0, u0 - m), min(w_img, u1 + m), stride_px)
-
-    def sample(va: int, vb: int) -> tuple[np.ndarray, np.ndarray]:
-        vs = np.arange(max(0, va), max(0, vb), stride_px)
-        if len(vs) == 0 or len(us) == 0:
-            return np.zeros(0), np.zeros(0)
-        uu, vv = np.meshgrid(us, vs)
-        z = depth_m[vv, uu].astype(np.float64).ravel()
-        ok = np.isfinite(z) & (z > 0)
-        ray_h = -(((uu.ravel() - K[0, 2]) / K[0, 0]) * g[0]
-                  + ((vv.ravel() - K[1, 2]) / K[1, 1]) * g[1] + g[2])
-        return (ray_h * z)[ok], z[ok]
-
     q = (u1 - u0) // 4
-    vs = np.arange(v0, v1, stride_px)
     uc = np.arange(u0 + q, max(u0 + q + 1, u1 - q), stride_px)
-    if len(vs) == 0 or len(uc) == 0:
+    h_own, z_own = _grid_heights(depth_m, uc, np.arange(v0, v1, stride_px), K, g)
+    if len(z_own) < 8:
         return float("nan"), 0
-    uu, vv = np.meshgrid(uc, vs)
-    z = depth_m[vv, uu].astype(np.float64).ravel()
-    ok = np.isfinite(z) & (z > 0)
-    if ok.sum() < 8:
-        return float("nan"), 0
-    ray_h = -(((uu.ravel() - K[0, 2]) / K[0, 0]) * g[0]
-              + ((vv.ravel() - K[1, 2]) / K[1, 1]) * g[1] + g[2])
-    h_ref = float(np.median((ray_h * z)[ok]))
-    hb, zb = sample(0, v0)
-    near = zb <= float(np.max(z[ok])) + reach_m
+    h_ref = float(np.median(h_own))
+    hb, zb = _grid_heights(depth_m, us, np.arange(0, max(0, v0), stride_px), K, g)
+    near = zb <= float(np.max(z_own)) + reach_m
     if not near.any():
         return float("nan"), 0
     hb = hb[near] - h_ref
@@ -1004,11 +999,9 @@ def horizontal_forward(gravity_cam: np.ndarray) -> np.ndarray | None:
     """Unit horizontal viewing direction in the camera frame: the optical axis (0, 0, 1) with
     its part along gravity removed; None when gravity is invalid or the camera looks straight
     down."""
-    g = np.asarray(gravity_cam, dtype=np.float64).reshape(3)
-    ng = float(np.linalg.norm(g))
-    if not math.isfinite(ng) or ng <= 0:
+    g = unit_gravity(gravity_cam)
+    if g is None:
         return None
-    g = g / ng
     fh = np.array([0.0, 0.0, 1.0]) - g[2] * g
     nf = float(np.linalg.norm(fh))
     return fh / nf if nf > 1e-6 else None
@@ -1032,10 +1025,9 @@ def step_displacement(p_prev: np.ndarray, p_cur: np.ndarray, motion: WalkerMotio
     the ends horizontal along the axis. Fixed steps do not move (stereo noise only).
     """
     nan = StepDisplacement(float("nan"), float("nan"), 0)
-    g = np.asarray(gravity_cam, dtype=np.float64).reshape(3)
-    ng = float(np.linalg.norm(g))
-    fh = horizontal_forward(g)
-    if not motion.rigid or len(p_prev) == 0 or not ng > 0 or fh is None:
+    g = unit_gravity(gravity_cam)
+    fh = horizontal_forward(gravity_cam)
+    if not motion.rigid or len(p_prev) == 0 or g is None or fh is None:
         return nan
     X0 = backproject(p_prev, depth_prev, K)
     X1 = backproject(p_cur, depth_cur, K)
@@ -1045,7 +1037,7 @@ def step_displacement(p_prev: np.ndarray, p_cur: np.ndarray, motion: WalkerMotio
     R, _ = cv2.Rodrigues(np.asarray(motion.rvec, dtype=np.float64))
     X0c = X0[ok] @ R.T + np.asarray(motion.tvec, dtype=np.float64).reshape(1, 3)
     D = X1[ok] - X0c
-    return StepDisplacement(float(np.median(-D @ (g / ng))), float(np.median(D @ fh)),
+    return StepDisplacement(float(np.median(-D @ g)), float(np.median(D @ fh)),
                             int(ok.sum()))
 
 

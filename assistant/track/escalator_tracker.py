@@ -183,6 +183,11 @@ class RegionTrack:
     # (timestamp_ns, highest point beyond above the region m, points beyond lower than a drop)
     beyond: deque = field(default_factory=deque)
 
+    def rises_above(self, height_m: float) -> bool:
+        """A point beyond the region (``beyond``, the kept frames) was higher than ``height_m``
+        above it."""
+        return any(math.isfinite(hi) and hi > height_m for _, hi, _ in self.beyond)
+
     def slope(self) -> float:
         """Median incline slope (height / horizontal distance) over the kept frames, NaN when
         none was measured (no depth or no gravity)."""
@@ -631,7 +636,7 @@ class EscalatorTracker:
             # of an up one): its incline is that of whatever else the box holds (a
             # balustrade, the comb), so only a drop beyond says its class
             th = self.th
-            if any(math.isfinite(hi) and hi > th.handrail_max_m for _, hi, _ in t.beyond):
+            if t.rises_above(th.handrail_max_m):
                 return None  # something beyond rises higher than a handrail: not a down top
             n_desc = sum(n_low >= th.beyond_min_low for _, _, n_low in t.beyond)
             if n_desc >= th.motion_min_drops:
@@ -643,9 +648,8 @@ class EscalatorTracker:
             if n_incl > 0 and n_incl >= self.th.flight_share * len(t.slopes):
                 return "up" if cls["up"] >= cls["down"] else "down"
             n_drop = sum(bool(d) for _, d in t.drops)
-            if self.th.drop_flights and n_drop >= max(2, self.th.flight_share * len(t.slopes)) \
-                    and not any(math.isfinite(hi) and hi > self.th.handrail_max_m
-                                for _, hi, _ in t.beyond):
+            if (self.th.drop_flights and n_drop >= max(2, self.th.flight_share * len(t.slopes))
+                    and not t.rises_above(self.th.handrail_max_m)):
                 # level steps that end in a drop: the top of a down flight
                 return "down"
             if not self.th.label_flights:

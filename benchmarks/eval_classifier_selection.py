@@ -148,8 +148,8 @@ def main(argv: list[str] | None = None) -> int:
         extras += [(n, x[::es], y[::es]) for n, x, y in load_profile_dir(d)]
     feats = {}
     for k in args.kinds:
-        f, y, g = featurize(seqs, k)
-        fe, ye, ge = featurize(extras, k) if extras else (np.zeros((0, f.shape[1])),
+        f, y, g = featurize(seqs, k, "real")  # --data: the real profile set's camera
+        fe, ye, ge = featurize(extras, k, "pipeline") if extras else (np.zeros((0, f.shape[1])),
                                                           np.zeros(0, int), np.zeros(0, int))
         feats[k] = (f, fe)
     ye = ye.astype(int)

@@ -57,7 +57,8 @@ from assistant.types import CameraModel, StaircaseTruth
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "stair-profiles"
 NAMES = ("up", "down", "flat")
-FEATURE_CHOICES = ("structure", "upward", "steps", "shape", "raw")
+FEATURE_CHOICES = ("structure", "upward", "upward_knee", "steps", "shape", "raw")
+SENSORS = ("pipeline", "real")
 
 
 def load_profile_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -104,12 +105,17 @@ def load_profile_dir(directory: str | Path) -> list[tuple[str, np.ndarray, np.nd
     return [(p.name, *load_profile_file(p)) for p in files]
 
 
-def featurize(seqs: list[tuple[str, np.ndarray, np.ndarray]], kind: str
+def featurize(seqs: list[tuple[str, np.ndarray, np.ndarray]], kind: str,
+              sensor: str | Sequence[str] = "pipeline"
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Features, labels and group index (one group per file) of loaded sequences."""
+    """Features, labels and group index (one group per file) of loaded sequences. ``sensor``:
+    the camera of every sequence, or one per sequence (``"pipeline"`` or ``"real"``; only the
+    ``upward_knee`` kind depends on it)."""
+    sensors = [sensor] * len(seqs) if isinstance(sensor, str) else list(sensor)
     feats, ys, gs = [], [], []
-    for gi, (_name, x, y) in enumerate(seqs):
-        feats.append(np.array([profile_features(row, kind) for row in x]))  # type: ignore[arg-type]
+    for gi, ((_name, x, y), sen) in enumerate(zip(seqs, sensors, strict=True)):
+        feats.append(np.array([profile_features(row, kind, sensor=sen)  # type: ignore[arg-type]
+                               for row in x]))
         ys.append(y)
         gs.append(np.full(len(y), gi))
     return np.vstack(feats), np.concatenate(ys), np.concatenate(gs)
@@ -399,6 +405,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         "kernel between the sensors is scaled by exp(-gamma LAMBDA^2). Several: "
                         "chosen by the grouped CV with the rest; 0 = one shared model. The "
                         "model appends LAMBDA to every profile it classifies")
+    t.add_argument("--sensors", choices=SENSORS, nargs="+", default=None,
+                   help="the camera of each --data directory, in order (default: 'real' for "
+                        "the first, the real profile set, and 'pipeline' for the others, the "
+                        "simulated OAK-D); the upward_knee kind's knee block is zero on 'real'")
     t.add_argument("--heldout", action="store_true",
                    help="also run the nested leave-one-sequence-out evaluation and store it")
     t.add_argument("--stride", type=int, default=3,
@@ -432,6 +442,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
                    help="evaluate this model unchanged; without it, leave-one-sequence-out")
     e.add_argument("--features", choices=FEATURE_CHOICES, default="structure",
                    help="feature kind for the leave-one-sequence-out evaluation")
+    e.add_argument("--sensor", choices=SENSORS, default="pipeline",
+                   help="camera of the --data profiles: 'pipeline' (the OAK-D and its "
+                        "simulation, default) or 'real' (the real profile set: pass it for "
+                        "../shared/data/stair-profiles; the --also-train directories are "
+                        "'pipeline'). Only the upward_knee kind depends on it")
     e.add_argument("--also-train", type=Path, action="append", default=None,
                    help="profile directory always added to the training side of every fold "
                         "(e.g. simulated profiles); sources balanced as in train --balance")
@@ -453,8 +468,9 @@ def _print_cm(title: str, rep: dict) -> None:
     print(f"overall accuracy {rep['accuracy']:.3f}")
 
 
-def _heldout(seqs: list, kind: str, stride: int = 1, inner: int = 3) -> dict:
-    f, y, g = featurize(seqs, kind)
+def _heldout(seqs: list, kind: str, stride: int = 1, inner: int = 3,
+             sensor: str | Sequence[str] = "pipeline") -> dict:
+    f, y, g = featurize(seqs, kind, sensor)
     res = leave_one_sequence_out(f, y, g, feature_kind=kind,  # type: ignore[arg-type]
                                  train_stride=stride, inner_splits=inner)
     rep = report(res["confusion"], NAMES)
@@ -479,7 +495,7 @@ def _row(pred: np.ndarray, n: int) -> list[int]:
 
 
 def _heldout_with_extra(seqs: list, extras: list[list], kind: str, stride: int = 1,
-                        inner: int = 3) -> dict:
+                        inner: int = 3, sensor: str = "real") -> dict:
     """Leave one file of ``seqs`` out at a time; the other files plus every ``extras`` source
     train (sources balanced to equal total weight); (C, gamma) by grouped CV on the training
     side only (``inner`` folds, 0 = leave one file out; with weights as in the final fit).
@@ -489,12 +505,12 @@ def _heldout_with_extra(seqs: list, extras: list[list], kind: str, stride: int =
     the held-out file is predicted."""
     from assistant.detect.classifier import confusion_matrix
 
-    f, y, g = featurize(seqs, kind)
+    f, y, g = featurize(seqs, kind, sensor)
     ef, ey, eg, es = [], [], [], []
     offset = int(g.max()) + 1
     for si, ex in enumerate(extras):
         ex = [(n, x[::max(1, stride)], yy[::max(1, stride)]) for n, x, yy in ex]
-        xf, xy, xg = featurize(ex, kind)
+        xf, xy, xg = featurize(ex, kind, "pipeline")
         ef.append(xf)
         ey.append(xy)
         eg.append(xg + offset)
@@ -548,6 +564,12 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.action == "train":
         dirs = list(args.data) if args.data else [DEFAULT_DATA]
+        real_first = len(dirs) > 1 or Path(dirs[0]).resolve() == DEFAULT_DATA.resolve()
+        sensor_of = (list(args.sensors) if args.sensors else
+                     ["real" if di == 0 and real_first else "pipeline" for di in range(len(dirs))])
+        if len(sensor_of) != len(dirs):
+            raise ImportFormatError(f"--sensors names {len(sensor_of)} cameras for "
+                                    f"{len(dirs)} --data directories; give one per directory")
         seqs, source = [], []
         for di, d in enumerate(dirs):
             got = load_profile_dir(d)
@@ -566,7 +588,7 @@ def run(args: argparse.Namespace) -> int:
         lams: list[float | None] = ([None] if args.sensor_column is None
                                     else list(dict.fromkeys(args.sensor_column)))
         for kind in kinds:
-            f, y, g = featurize(seqs, kind)
+            f, y, g = featurize(seqs, kind, [sensor_of[s] for s in source])
             src = np.asarray(source)[g]
             if args.cv_scope == "first" and len(dirs) > 1:
                 first = src == 0
@@ -602,6 +624,7 @@ def run(args: argparse.Namespace) -> int:
             "balanced_sources": bool(weights is not None),
             "extra_weight": float(extra_w) if weights is not None else None,
             "sensor_column": lam,
+            "sensors": dict(zip([str(d) for d in dirs], sensor_of, strict=True)),
             "row_stride": int(args.stride),
             "extra_row_stride": int(args.stride if args.extra_stride is None
                                     else args.extra_stride),
@@ -616,7 +639,8 @@ def run(args: argparse.Namespace) -> int:
             "trained_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         }
         if args.heldout:
-            meta["heldout"] = _heldout(seqs, kind)  # rows already strided
+            meta["heldout"] = _heldout(seqs, kind,  # rows already strided
+                                       sensor=[sensor_of[s] for s in source])
         # calibration (session 7): softmax temperature from out-of-fold decisions, grouped by
         # file as the CV above, every class (and, with --balance, every source) weighted alike
         oof = out_of_fold_decisions(f, y, g, C=c, gamma=gamma, n_splits=3,
@@ -650,18 +674,19 @@ def run(args: argparse.Namespace) -> int:
             raise
         allx = np.vstack([x for _, x, _ in seqs])
         ally = np.concatenate([y for _, _, y in seqs])
-        feats = np.array([clf.features(row) for row in allx])
+        feats = np.array([clf.features(row, sensor=args.sensor) for row in allx])
         pred = np.argmax(clf.decision_function(feats), axis=1)
         from assistant.detect.classifier import confusion_matrix
         rep = report(confusion_matrix(ally, pred), NAMES)
         rep["mode"] = f"fixed model {args.model}"
         rep["feature_kind"] = clf.feature_kind
+        rep["sensor"] = args.sensor
     elif args.also_train:
         rep = _heldout_with_extra(seqs, [load_profile_dir(d) for d in args.also_train],
-                                  args.features, args.stride, args.inner)
+                                  args.features, args.stride, args.inner, args.sensor)
         rep["also_train"] = [str(d) for d in args.also_train]
     else:
-        rep = _heldout(seqs, args.features, args.stride, args.inner)
+        rep = _heldout(seqs, args.features, args.stride, args.inner, args.sensor)
     rep["data_dir"] = str(args.data)
     rep["files"] = [n for n, _, _ in seqs]
     rep["command"] = "assistant classifier " + " ".join(sys.argv[2:])

@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from assistant.detect.profile import FeatureKind, profile_features
+from assistant.detect.profile import FeatureKind, Sensor, profile_features
 from assistant.errors import ModelError
 from assistant.types import CameraModel, StairCandidate
 
@@ -89,7 +89,7 @@ class StairClassifier:
 
     Attributes
     ----------
-    feature_kind : {"raw", "shape", "steps", "structure", "upward", "geometry"}
+    feature_kind : {"raw", "shape", "steps", "structure", "upward", "upward_knee", "geometry"}
         Which :func:`~assistant.detect.profile.profile_features` the model expects.
     scaler_mean, scaler_scale : ndarray (d,)
         Standardisation applied before the kernel.
@@ -191,18 +191,23 @@ class StairClassifier:
 
     def features(self, profile_m: np.ndarray, *, camera: CameraModel | None = None,
                  rows_px: np.ndarray | None = None, cols_px: np.ndarray | None = None,
-                 gravity_cam: np.ndarray | None = None) -> np.ndarray:
+                 gravity_cam: np.ndarray | None = None,
+                 sensor: Sensor = "pipeline") -> np.ndarray:
         """The feature vector this model expects for one profile (with the sensor column of
-        the pipeline's camera, :attr:`domain_value`, when the model has one)."""
+        the pipeline's camera, :attr:`domain_value`, when the model has one). ``sensor``: the
+        camera the profile comes from, the pipeline's (default) or the real profile set's
+        (``"real"``: its sensor column is 0, and the sensor-specific block of ``upward_knee``
+        is zero)."""
         f = self._profile_features(profile_m, camera=camera, rows_px=rows_px, cols_px=cols_px,
-                                   gravity_cam=gravity_cam)
+                                   gravity_cam=gravity_cam, sensor=sensor)
         if self.domain_value is None:
             return f
-        return np.append(f, self.domain_value)
+        return np.append(f, self.domain_value if sensor == "pipeline" else 0.0)
 
     def _profile_features(self, profile_m: np.ndarray, *, camera: CameraModel | None,
                           rows_px: np.ndarray | None, cols_px: np.ndarray | None,
-                          gravity_cam: np.ndarray | None) -> np.ndarray:
+                          gravity_cam: np.ndarray | None,
+                          sensor: Sensor = "pipeline") -> np.ndarray:
         if self.feature_kind == "geometry":
             if camera is None or rows_px is None:
                 raise ModelError("this model uses gravity-frame features: pass the candidate with "
@@ -210,7 +215,7 @@ class StairClassifier:
             return profile_features(profile_m, "geometry", rows_px=rows_px, cols_px=cols_px,
                                     fx=camera.fx, fy=camera.fy, cx=camera.cx, cy=camera.cy,
                                     gravity_cam=gravity_cam)
-        return profile_features(profile_m, self.feature_kind)
+        return profile_features(profile_m, self.feature_kind, sensor=sensor)
 
     def classify(self, candidate: StairCandidate | np.ndarray, camera: CameraModel | None = None,
                  gravity_cam: np.ndarray | None = None) -> StairCandidate | tuple[str, float]:

@@ -46,6 +46,19 @@ provides both:
     describe only the ground side: upward discontinuities, planarity of the two halves and the
     step-edge spikes. Whether ``upward`` or ``structure`` is used is chosen by grouped CV inside
     each held-out fold (``benchmarks/eval_classifier_selection.py``).
+``upward_knee`` (session 9)
+    ``upward`` followed by the four *knee* descriptors (:func:`knee_features`) of what the
+    near surface runs into: a plane seen along the column is a straight line in inverse depth
+    versus image row, so the profile's normalised inverse depth is fitted by two lines with a
+    free break. The ratio of the upper line's slope to the lower one's is about 0 for a
+    vertical face (shelving, a wall: floor, then a face), between 0 and 1 for an incline (an
+    up flight), and the log-depth jump at the break is large when the floor ends at a drop and
+    a far face is seen beyond it (a down flight from its top). These separate the simulated
+    shelving from up flights, but on the real profile set's camera they cost 1.4-2.8 points
+    (its smoothed depth makes the top of an up flight look like a face), so the knee block is
+    a *sensor-specific* block (the target-only copy of the feature augmentation of Daume III,
+    "Frustratingly easy domain adaptation", ACL 2007, Sec. 4): measured on the pipeline's
+    sensor, zero on the real profile set's (``profile_features(..., sensor="real")``).
 ``geometry``
     The profile lifted to 3D with the camera model and rotated into the gravity frame: for each
     sample, its horizontal distance from the camera and its height above the nearest (bottom)
@@ -66,7 +79,11 @@ from typing import Literal
 
 import numpy as np
 
-FeatureKind = Literal["raw", "shape", "steps", "structure", "upward", "geometry"]
+FeatureKind = Literal["raw", "shape", "steps", "structure", "upward", "upward_knee",
+                      "geometry"]
+#: Sensors a profile can come from: the pipeline's (the OAK-D, and its simulation) or the
+#: camera of the real profile set (``../shared/data/stair-profiles``).
+Sensor = Literal["pipeline", "real"]
 
 #: Number of samples of the raw profile in the real data set (a 376-row depth column).
 RAW_LENGTH = 376
@@ -278,6 +295,87 @@ def upward_features(profile_m: np.ndarray, max_m: float = 20.0) -> np.ndarray:
     return structure_features(profile_m, max_m=max_m)[list(UPWARD_INDEX)]
 
 
+#: Number of knee descriptors (:func:`knee_features`).
+KNEE_LENGTH = 4
+
+
+def knee_features(profile_m: np.ndarray, max_m: float = 20.0, n: int = 47,
+                  break_range: tuple[float, float] = (0.15, 0.85)) -> np.ndarray:
+    """What the near surface of a profile runs into (4 values, see the module docstring).
+
+    The inverse depth of the profile, normalised by its bottom (nearest-floor) value as in
+    :func:`shape_features` and resampled to ``n`` samples (top first), is fitted by two
+    least-squares lines, one above and one below a break; the break is the sample in
+    ``break_range`` (fractions of the profile, top = 0) with the smallest total squared
+    residual. Any plane crossed by the column is a straight line in inverse depth versus image
+    row (whatever the camera height, pitch or focal length), so the two lines are the near
+    surface and the surface beyond it.
+
+    Parameters
+    ----------
+    profile_m : ndarray (N,)
+        Depth in metres along the midpoint line, top first; inf / 0 / NaN invalid (N >= 16).
+    max_m : float
+        Far limit; invalid samples are interpolated from valid neighbours.
+    n : int
+        Samples of the resampled inverse-depth profile.
+    break_range : (float, float)
+        Fractions of the profile between which the break is searched.
+
+    Returns
+    -------
+    ndarray (4,): slope ratio upper / lower line (clipped to [-3, 3]; 0 = a vertical face
+    above a floor, 0..1 an incline, 1 one plane), the log-depth jump from the lower to the
+    upper line at the break (clipped to [-3, 3]; > 0: the upper surface is farther, a drop),
+    the break position (0 top .. 1 bottom) and the RMS residual of the two lines.
+    """
+    raw = clean_profile(profile_m, max_m=max_m)
+    if raw.size < 16:
+        raise ValueError(f"profile has {raw.size} samples; knee features need at least 16")
+    z = np.minimum(fill_invalid(raw, max_m), max_m)
+    rel = np.log(z) - np.log(np.median(z[-max(4, z.size // 24):]))
+    q = np.exp(-resample(rel, n))
+    x = np.linspace(0.0, 1.0, n)
+    # cumulative sums give every split's two least-squares lines in O(n)
+    cx, cq = np.cumsum(x), np.cumsum(q)
+    cxx, cxq, cqq = np.cumsum(x * x), np.cumsum(x * q), np.cumsum(q * q)
+
+    def fit(lo: int, hi: int) -> tuple[float, float, float]:
+        """Slope, intercept and squared residual of samples lo..hi-1."""
+        def part(c: np.ndarray) -> float:
+            return float(c[hi - 1] - (c[lo - 1] if lo > 0 else 0.0))
+        m = hi - lo
+        sx, sq, sxx, sxq, sqq = part(cx), part(cq), part(cxx), part(cxq), part(cqq)
+        vxx = sxx - sx * sx / m
+        slope = (sxq - sx * sq / m) / vxx if vxx > 1e-12 else 0.0
+        icpt = (sq - slope * sx) / m
+        sse = max(sqq - sq * sq / m - slope * (sxq - sx * sq / m), 0.0)
+        return slope, icpt, sse
+
+    best: tuple[float, int, tuple, tuple] | None = None
+    for b in range(max(2, int(break_range[0] * n)), min(n - 2, int(break_range[1] * n))):
+        up, lo_ = fit(0, b), fit(b, n)
+        if best is None or up[2] + lo_[2] < best[0]:
+            best = (up[2] + lo_[2], b, up, lo_)
+    assert best is not None
+    sse, b, (s_up, i_up, _), (s_lo, i_lo, _) = best
+    xb = x[b]
+    q_up, q_lo = max(s_up * xb + i_up, 1e-3), max(s_lo * xb + i_lo, 1e-3)
+    ratio = float(np.clip(s_up / s_lo, -3.0, 3.0)) if abs(s_lo) > 1e-6 else 0.0
+    jump = float(np.clip(np.log(q_lo) - np.log(q_up), -3.0, 3.0))
+    return np.array([ratio, jump, b / n, float(np.sqrt(sse / n))])
+
+
+def upward_knee_features(profile_m: np.ndarray, max_m: float = 20.0,
+                         sensor: Sensor = "pipeline") -> np.ndarray:
+    """:func:`upward_features` followed by :func:`knee_features` (14 values); on the real
+    profile set's camera (``sensor="real"``) the knee block is zero (see the module
+    docstring)."""
+    knee = (knee_features(profile_m, max_m=max_m) if sensor == "pipeline"
+            else np.zeros(KNEE_LENGTH))
+    return np.concatenate([upward_features(profile_m, max_m=max_m), knee])
+
+
 def profile_points(profile_m: np.ndarray, rows_px: np.ndarray, cols_px: np.ndarray,
                    fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
     """Back-project profile samples to camera-frame 3D points.
@@ -469,19 +567,20 @@ def profile_features(profile_m: np.ndarray, kind: FeatureKind = "shape", *,
                      rows_px: np.ndarray | None = None, cols_px: np.ndarray | None = None,
                      fx: float = 350.0, fy: float = 350.0, cx: float = 336.0, cy: float = 188.0,
                      gravity_cam: np.ndarray | None = None, prior_pitch_rad: float = 0.35,
-                     max_m: float = 20.0) -> np.ndarray:
+                     max_m: float = 20.0, sensor: Sensor = "pipeline") -> np.ndarray:
     """Feature vector of one depth profile.
 
     Parameters
     ----------
     profile_m : ndarray (N,)
         Depth along the midpoint line in metres, top of the image first; inf / 0 / NaN invalid.
-    kind : {"raw", "shape", "steps", "structure", "upward", "geometry"}
+    kind : {"raw", "shape", "steps", "structure", "upward", "upward_knee", "geometry"}
         ``raw`` is the paper's feature (:func:`raw_features`), ``shape`` the scale-free
         descriptors (:func:`shape_features`), ``steps`` those plus the step-edge descriptors
         (:func:`steps_features`), ``structure`` ``steps`` without the reach quantiles
         (:func:`structure_features`), ``upward`` ``structure`` without the downward jump
-        (:func:`upward_features`), ``geometry`` the gravity-frame one
+        (:func:`upward_features`), ``upward_knee`` that plus the knee descriptors
+        (:func:`upward_knee_features`), ``geometry`` the gravity-frame one
         (:func:`geometry_features`).
     rows_px, cols_px : ndarray (N,), optional
         Image coordinates of the samples (default: a full column 0..N-1 at ``cx``).
@@ -493,6 +592,9 @@ def profile_features(profile_m: np.ndarray, kind: FeatureKind = "shape", *,
         Nominal pitch used to disambiguate the estimate.
     max_m : float
         Far limit of valid depth.
+    sensor : {"pipeline", "real"}
+        The camera the profile comes from; only ``upward_knee`` depends on it (its knee block
+        is zero on the real profile set's camera).
 
     Returns
     -------
@@ -508,10 +610,14 @@ def profile_features(profile_m: np.ndarray, kind: FeatureKind = "shape", *,
         return structure_features(profile_m, max_m=max_m)
     if kind == "upward":
         return upward_features(profile_m, max_m=max_m)
+    if kind == "upward_knee":
+        if sensor not in ("pipeline", "real"):
+            raise ValueError(f"unknown sensor {sensor!r}; use 'pipeline' or 'real'")
+        return upward_knee_features(profile_m, max_m=max_m, sensor=sensor)
     if kind == "geometry":
         d, h = geometry_curves(profile_m, rows_px=rows_px, cols_px=cols_px, fx=fx, fy=fy, cx=cx,
                                cy=cy, gravity_cam=gravity_cam, prior_pitch_rad=prior_pitch_rad,
                                max_m=max_m)
         return geometry_features(d, h)
     raise ValueError(f"unknown feature kind {kind!r}; use 'raw', 'shape', 'steps', "
-                     "'structure', 'upward' or 'geometry'")
+                     "'structure', 'upward', 'upward_knee' or 'geometry'")

@@ -469,3 +469,36 @@ def test_sensor_column_is_not_standardised_and_is_appended_at_prediction(
     with_col = dataclasses.replace(plain, domain_value=0.5)
     assert plain.features(prof).size == 10 and with_col.features(prof).size == 11
     assert with_col.features(prof)[-1] == 0.5
+
+
+def test_upward_knee_model_zeroes_its_knee_block_on_the_real_camera(tmp_path: Path) -> None:
+    # The knee block of ``upward_knee`` is measured on the pipeline's sensor only: training
+    # puts zeros there for the first --data directory (the real profile set), and a model's
+    # features(..., sensor="real") (eval --sensor real) does the same; the pipeline's calls
+    # (classify) measure it.
+    from assistant.cli import main
+    from assistant.detect.profile import KNEE_LENGTH, UPWARD_LENGTH
+
+    real, sim = _real_and_sim_dirs(tmp_path, n_sim=9)
+    model = tmp_path / "m.json"
+    assert main(["classifier", "train", "--data", str(real), "--data", str(sim), "--balance",
+                 "--features", "upward_knee", "--stride", "3", "--out", str(model)]) == 0
+    meta = json.loads(model.read_text())["meta"]
+    assert meta["sensors"] == {str(real): "real", str(sim): "pipeline"}
+    clf = StairClassifier.load(model)
+    assert clf.feature_kind == "upward_knee"
+    # the standardised training rows: the real rows' knee block is the same constant
+    f_real = np.array([cmd.profile_features(r, "upward_knee", sensor="real")
+                       for _, x, _ in cmd.load_profile_dir(real) for r in x])
+    assert not f_real[:, UPWARD_LENGTH:].any()
+    prof = cmd.load_profile_dir(sim)[0][1][0]
+    fp, fr = clf.features(prof), clf.features(prof, sensor="real")
+    assert fp.size == fr.size == UPWARD_LENGTH + KNEE_LENGTH
+    assert fp[UPWARD_LENGTH:].any() and not fr[UPWARD_LENGTH:].any()
+    assert np.allclose(fp[:UPWARD_LENGTH], fr[:UPWARD_LENGTH])
+    out = tmp_path / "eval.json"
+    assert main(["classifier", "eval", "--data", str(real), "--json", str(out), "--model",
+                 str(model), "--sensor", "real"]) == 0
+    assert json.loads(out.read_text())["sensor"] == "real"
+    with_col = dataclasses.replace(clf, domain_value=0.5)
+    assert with_col.features(prof)[-1] == 0.5 and with_col.features(prof, sensor="real")[-1] == 0

@@ -9,6 +9,7 @@ import pytest
 
 from assistant.detect.profile import (
     GEOM_SAMPLES,
+    KNEE_LENGTH,
     RAW_LENGTH,
     SHAPE_LENGTH,
     STEP_LENGTH,
@@ -18,6 +19,7 @@ from assistant.detect.profile import (
     estimate_pitch_manhattan,
     fill_invalid,
     geometry_curves,
+    knee_features,
     pitch_to_gravity,
     profile_features,
     raw_features,
@@ -236,3 +238,42 @@ def test_a_lintel_above_the_floor_is_a_downward_jump_that_upward_leaves_out() ->
     s_floor, s_lintel = structure_features(floor), structure_features(lintel)
     assert s_lintel[4] > s_floor[4] + 0.3
     assert np.allclose(upward_features(lintel), np.delete(s_lintel, 4))
+
+
+def test_knee_features_tell_a_face_an_incline_and_a_drop_apart() -> None:
+    # Floor, then what it runs into: a vertical face (shelving, a wall) leaves the inverse depth
+    # flat above the break (slope ratio ~ 0, no jump); an up flight is an incline (ratio between
+    # 0 and 1); a drop seen from its top is a jump to a farther surface.
+    floor = column_profile(1.5, 25.0)
+    face = floor.copy()
+    rows = np.arange(N)
+    knee_row = 200
+    face[rows < knee_row] = floor[knee_row]  # a fronto-parallel face from row 200 up
+    up = column_profile(1.5, 25.0, "up", start_m=2.5)
+    down = column_profile(1.5, 25.0, "down", start_m=3.0)
+    kf, ku, kd, kfl = (knee_features(p) for p in (face, up, down, floor))
+    assert kf.shape == (KNEE_LENGTH,) and np.isfinite(np.vstack([kf, ku, kd, kfl])).all()
+    assert abs(kf[0]) < 0.1 and abs(kf[1]) < 0.05
+    assert abs(kf[2] - knee_row / N) < 0.05
+    assert 0.1 < ku[0] < 0.9
+    assert kd[1] > 0.2 > max(abs(kf[1]), abs(kfl[1]))
+    steep = knee_features(column_profile(1.5, 45.0))  # a floor that fills the whole column
+    assert abs(steep[0] - 1.0) < 0.05 and abs(steep[1]) < 0.01  # one plane: one slope, no jump
+
+
+def test_knee_features_survive_a_change_of_camera_height() -> None:
+    a = knee_features(column_profile(1.2, 25.0, "up", start_m=2.0))
+    b = knee_features(column_profile(1.2, 25.0, "up", start_m=2.0) * 1.4)  # every depth x1.4
+    assert np.allclose(a, b, atol=1e-9)
+
+
+def test_upward_knee_is_upward_plus_a_knee_block_zero_on_the_real_camera() -> None:
+    down = column_profile(1.5, 25.0, "down", start_m=3.0)
+    f = profile_features(down, "upward_knee")
+    r = profile_features(down, "upward_knee", sensor="real")
+    assert f.shape == r.shape == (UPWARD_LENGTH + KNEE_LENGTH,)
+    assert np.allclose(f[:UPWARD_LENGTH], upward_features(down))
+    assert np.allclose(f[UPWARD_LENGTH:], knee_features(down))
+    assert np.allclose(r[:UPWARD_LENGTH], f[:UPWARD_LENGTH]) and not r[UPWARD_LENGTH:].any()
+    with pytest.raises(ValueError, match="sensor"):
+        profile_features(down, "upward_knee", sensor="zed")  # type: ignore[arg-type]

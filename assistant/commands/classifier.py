@@ -25,6 +25,13 @@ options were added and measured in session 8 (neither is used by the shipped mod
 ``--extra-stride`` (row stride of the simulated directories, whose rows are not consecutive
 frames) and ``--sensor-column`` (a sensor indicator column, the kernel form of Daume III 2007's
 feature augmentation, see :class:`~assistant.detect.classifier.StairClassifier`).
+
+Session 9: ``--features upward_knee`` adds the knee descriptors
+(:func:`~assistant.detect.profile.knee_features`) as a block measured on the pipeline's sensor
+only; ``train --sensors`` names each --data directory's camera (default: the first is the real
+profile set, ``real``, where the block is zero; the others ``pipeline``) and ``eval --sensor
+real`` evaluates a model on the real set that way. Measured, not used by the shipped model
+(``benchmarks/results/classifier_s9.json``).
 """
 
 from __future__ import annotations

@@ -443,6 +443,24 @@ class EscalatorThresholds:
                                      "prior, issue 5); 10 = always")
     motion3d_veto: bool = _c(False, doc="a region eq. 4 calls moving one way and the 3D "
                              "test the other is not moving (issue 5)")
+    measure_onset: bool = _c(True, doc="a region whose flight class comes with this frame is "
+                             "measured on this frame pair too (its first evidence is not a frame "
+                             "later; issue 5, session 9)")
+    motion_sprt: bool = _c(False, doc="a region is first called moving by Wald's sequential "
+                           "probability ratio test of its eq. 4 rates against the noise of the "
+                           "static corners of the same frame pairs (escalator.sprt_test) instead "
+                           "of min_window_frames / motion_threshold_px_s / min_t / "
+                           "sign_consistency (issue 5, session 9)")
+    sprt_rate_px_s: float = _c(16.0, lo=0.1, hi=1000.0, doc="H1's rate: the image rate of the "
+                               "slowest escalator (0.3 m/s) seen from 5 m, px/s at 640x480")
+    sprt_sigma0_px_s: float = _c(3.0, lo=0.0, hi=1000.0, doc="noise floor added to the static "
+                                 "corners' scatter (errors of the region's own depth), px/s")
+    sprt_threshold: float = _c(6.9, lo=0.1, hi=100.0, doc="log-likelihood ratio that accepts "
+                               "H1 (Wald: log(1 / alpha), alpha = 0.001)")
+    sprt_clip: float = _c(1.5, lo=0.1, hi=100.0, doc="a pair's rate is clipped at H1's rate + "
+                          "this many sigma (Huber's robust test)")
+    sprt_min_pairs: int = _c(3, lo=1, hi=1000, doc="frame pairs since the test's last restart "
+                             "needed to decide")
     incline_candidates: bool = _c(False, doc="regions are also started where the depth map "
                                   "shows a surface inclined like a flight "
                                   "(edge_candidates.incline_regions). Off: on the blind seeds "

@@ -829,6 +829,23 @@ def static_residual_px(p_prev: np.ndarray, p_cur: np.ndarray, motion: WalkerMoti
     return np.linalg.norm(pred - np.asarray(p_cur, dtype=np.float64).reshape(-1, 2), axis=1)
 
 
+def static_sigma_px(pred: np.ndarray, p_cur: np.ndarray, roll_rad: float = 0.0,
+                    min_points: int = 5) -> float:
+    """The noise level of eq. 4 measured on the static corners of the same frame pair: the
+    robust standard deviation (1.4826 x the median absolute deviation, pixels) of their
+    gravity-vertical residuals, tracked (``p_cur``) minus where the walker's motion puts a static
+    point (``pred``, :func:`static_prediction`); both (N, 2). A step feature of fixed steps has
+    the same residual distribution (KLT noise plus the parallax error of its depth), so a
+    region's per-pair rate is compared against it (the sequential test of
+    :func:`sprt_test`). NaN with fewer than ``min_points`` finite residuals."""
+    d = (np.asarray(p_cur, np.float64).reshape(-1, 2)
+         - np.asarray(pred, np.float64).reshape(-1, 2)) @ gravity_vertical(roll_rad)
+    d = d[np.isfinite(d)]
+    if d.size < min_points:
+        return float("nan")
+    return float(np.median(np.abs(d - np.median(d)))) * 1.4826
+
+
 def depth_smooth(pts: np.ndarray, depth_m: np.ndarray, max_rel: float, radius_px: int = 2
                  ) -> np.ndarray:
     """(N,) bool: the depth in the (2 r + 1)^2 window around each point is valid everywhere and
@@ -1218,6 +1235,99 @@ def motion_test(rates_px_s: np.ndarray) -> MotionTest:
     t = mean / se if se > 0 else math.copysign(float("inf"), mean) if mean else 0.0
     agree = float(np.mean(np.sign(r) == np.sign(mean))) if mean != 0 else 0.0
     return MotionTest(mean, float(t), agree, int(k.size))
+
+
+@dataclass(frozen=True)
+class SequentialTest:
+    """State of the two one-sided sequential probability ratio tests of :func:`sprt_test`.
+
+    ``llr_up`` / ``llr_down`` are the log-likelihood ratios of "the steps move down / up the
+    image at ``mu1``" against "they do not move" (+ / - rates), each restarted at zero when it
+    falls below it (Page's CUSUM: a sequence of Wald tests); ``n_up`` / ``n_down`` the frame
+    pairs since that restart; ``decision`` +1 / -1 when one reached its threshold (the sign of
+    the rate, + = down the image), else 0.
+    """
+
+    llr_up: float
+    llr_down: float
+    n_up: int
+    n_down: int
+    decision: int
+
+
+def sprt_test(rates_px_s: np.ndarray, noise_px_s: np.ndarray, mu1_px_s: float,
+              sigma0_px_s: float, threshold: float, clip: float = 1.5,
+              min_pairs: int = 2) -> SequentialTest:
+    """Wald's sequential probability ratio test (Wald 1945) of eq. 4's per-pair rates (ours).
+
+    Each frame pair's rate ``r_k`` (px/s) is taken as Gaussian around the steps' rate with
+    variance ``s_k^2 = max(noise_k, mad)^2 + sigma0^2``:
+
+    - ``noise_k``: the eq. 4 noise measured on the static corners of the same frame pair
+      (:func:`static_sigma_px` / dt; NaN: none);
+    - ``mad``: the rates' own robust scatter over the window (1.4826 x their median absolute
+      deviation): a region whose rates scatter more than the static corners' (on a depth edge,
+      say) is trusted no more than its rates agree;
+    - ``sigma0``: the floor of the errors neither shows (the region's own depth error times the
+      walker's motion).
+
+    H0: the steps do not move (mean 0); H1+ / H1-: they move at ``+mu1`` / ``-mu1``. One pair's
+    log-likelihood ratio is ``(+-mu1 * x_k - mu1^2 / 2) / s_k^2``, with ``x_k`` the rate clipped
+    to ``+-(mu1 + clip * s_k)`` (Huber's robust test: one KLT slip cannot decide). Each sum is
+    restarted at zero when it falls below it (Page 1954: a chain of Wald tests), so evidence
+    for H0 does not pile up while the walker approaches and the test can still decide when the
+    steps start to show motion. H1 is accepted when a sum reaches ``threshold`` (Wald's
+    ``log((1 - beta) / alpha)``, about ``log(1 / alpha)`` for a small miss rate beta) after at
+    least ``min_pairs`` pairs since its restart.
+
+    Fixed steps give rates of a few px/s, around the static corners' own scatter; a running
+    escalator tens of px/s. So strong evidence decides after ``min_pairs`` pairs, where the t
+    test of :func:`motion_test` needs ``min_window_frames``, and weak evidence waits.
+
+    Parameters
+    ----------
+    rates_px_s, noise_px_s : (n,) arrays, px/s, oldest first (NaN rates are skipped)
+    mu1_px_s : float, > 0
+        H1's rate.
+    sigma0_px_s : float, >= 0
+    threshold : float, > 0
+    clip : float
+    min_pairs : int
+
+    Returns
+    -------
+    SequentialTest
+    """
+    r = np.asarray(rates_px_s, np.float64)
+    q = np.asarray(noise_px_s, np.float64)
+    q = np.where(np.isfinite(q), q, 0.0)
+    fin = r[np.isfinite(r)]
+    if fin.size >= 2:
+        # the rates' own robust scatter over the window: a region whose features do not share
+        # the static corners' noise (a depth edge, a mis-associated box) shows it here
+        q = np.maximum(q, 1.4826 * float(np.median(np.abs(fin - np.median(fin)))))
+    mu = float(mu1_px_s)
+    up = down = 0.0
+    n_up = n_down = 0
+    for rk, qk in zip(r, q, strict=True):
+        if not math.isfinite(rk):
+            continue
+        s2 = max(qk * qk + sigma0_px_s * sigma0_px_s, 1e-12)
+        lim = mu + clip * math.sqrt(s2)
+        x = min(lim, max(-lim, rk))
+        up += (mu * x - 0.5 * mu * mu) / s2
+        down += (-mu * x - 0.5 * mu * mu) / s2
+        n_up, n_down = n_up + 1, n_down + 1
+        if up < 0.0:
+            up, n_up = 0.0, 0
+        if down < 0.0:
+            down, n_down = 0.0, 0
+    decision = 0
+    if up >= threshold and n_up >= min_pairs and up >= down:
+        decision = 1
+    elif down >= threshold and n_down >= min_pairs:
+        decision = -1
+    return SequentialTest(up, down, n_up, n_down, decision)
 
 
 def rise_test(rise_mps: np.ndarray) -> MotionTest:

@@ -92,8 +92,10 @@ from assistant.detect.escalator import (
     propagate_region,
     rise_test,
     slope_class,
+    sprt_test,
     static_corners,
     static_prediction,
+    static_sigma_px,
     step_displacement,
     step_motion,
     steps_region,
@@ -162,9 +164,11 @@ class RegionTrack:
     track_id: int
     region: Box
     last_seen_ns: int
-    # (timestamp_ns, rate_px_s, flow_px_s, rise_mps, away_mps, rise_mps, walker_mps): away and
-    # the second rise are the steps' 3D motion relative to the static background's
-    # (escalator.step_displacement), walker_mps the walker's own speed (|translation| / dt)
+    # (timestamp_ns, rate_px_s, flow_px_s, rise_mps, away_mps, rise_mps, walker_mps,
+    # noise_px_s): away and the second rise are the steps' 3D motion relative to the static
+    # background's (escalator.step_displacement), walker_mps the walker's own speed
+    # (|translation| / dt), noise_px_s the static corners' eq. 4 scatter in the same frame pair
+    # (escalator.static_sigma_px / dt, NaN when not measured)
     rates: deque = field(default_factory=deque)
     labels: Counter = field(default_factory=Counter)
     # (timestamp_ns, incline slope of the surface, its class "up" / "down" / None)
@@ -262,6 +266,9 @@ class EscalatorTracker:
         self.prior_only = False  # this frame pair's translation is the prior alone
         # the static corners' own 3D displacement in the last frame pair (translation error)
         self.bg_displacement: StepDisplacement | None = None
+        # the static corners' gravity-vertical residual scatter in the last frame pair (robust
+        # sigma, image pixels): the noise level of eq. 4 measured on the same frames
+        self.bg_sigma_px = float("nan")
         # regions proposed this frame by corners moving against the walker's motion
         self.proposals: list[Box] = []
         self._frame = 0  # frame pairs seen (proposals without a flight every proposal_every)
@@ -328,7 +335,9 @@ class EscalatorTracker:
         self.proposals = []
         have_depth = (depth_m is not None and gravity_cam is not None and K is not None
                       and depth_m.shape == gray.shape)
-        if self.prev_gray is not None and self.prev_gray.shape == gray.shape and dt > 0:
+        motion = None  # the walker's motion of this frame pair, once measured
+        paired = self.prev_gray is not None and self.prev_gray.shape == gray.shape and dt > 0
+        if paired:
             # Only flights can be escalators: regions whose surface is inclined like a flight
             # (depth + gravity), or else that the classifier calls up / down. With depth and
             # th.measure_unknown, regions of unknown class are measured too (after the flights),
@@ -347,41 +356,10 @@ class EscalatorTracker:
             if flights or propose:
                 motion = self._walker_motion(gray, flights, K, gyro, dt, roll_rad, propose,
                                              depth_m if have_depth else None, gravity_cam)
-                bg3 = self.bg_displacement
                 for tr in flights:
-                    fm = step_motion(self.prev_gray, gray, tr.region, motion, th,
-                                     roll_rad=roll_rad, K=K, depth_prev=self.prev_depth,
-                                     depth_cur=depth_m if have_depth else None,
-                                     gravity_cam=gravity_cam if have_depth else None)
-                    # The Farnebäck second opinion (Sec. 3.2) can change the verdict only with
-                    # th.flow_veto; without it, it is computed for regions called moving (the
-                    # opinion reported beside their verdict) and skipped for the others (it
-                    # costs ~0.7 ms per region and frame for a number no one reads).
-                    flow = (midline_flow_residual(self.prev_gray, gray, tr.region, motion, K,
-                                                  self.prev_depth, roll_rad)
-                            if th.use_flow and (th.flow_veto or tr.moving) else float("nan"))
-                    # With depth the walker's motion must be the rigid one: an image-plane
-                    # fallback (affine / gyro) ignores the parallax of walking, so such a frame
-                    # pair is not evidence either way.
-                    rigid_needed = self.prev_depth is not None and K is not None
-                    # A translation that is the prior alone (too few static corners) decays
-                    # towards zero while the walker walks on: the static scene then seems to
-                    # move towards them. Such a pair is evidence only for a walker who was
-                    # last measured standing (th.prior_evidence_max_m).
-                    prior_ok = not (self.prior_only
-                                    and self.measured_t_m > th.prior_evidence_max_m)
-                    if math.isfinite(fm.displacement_px) and prior_ok and (
-                            motion.rigid or not rigid_needed):
-                        # the steps' 3D motion relative to the static background's (a
-                        # translation error of the walker's motion moves every static point
-                        # by the same 3D vector)
-                        away3, rise3 = fm.away_m, fm.rise_m
-                        if bg3 is not None and math.isfinite(bg3.away_m):
-                            away3, rise3 = away3 - bg3.away_m, rise3 - bg3.rise_m
-                        walker = (float(np.linalg.norm(motion.tvec)) / dt if motion.rigid
-                                  else float("nan"))
-                        tr.rates.append((ts, fm.displacement_px / dt / s, flow / dt / s,
-                                         fm.rise_m / dt, away3 / dt, rise3 / dt, walker))
+                    self._measure_pair(tr, gray, motion, ts, dt, roll_rad, K,
+                                       depth_m if have_depth else None,
+                                       gravity_cam if have_depth else None)
                     if th.propagate_regions:
                         tr.region = propagate_region(tr.region, motion, w, h, K,
                                                      self.prev_depth)
@@ -457,6 +435,30 @@ class EscalatorTracker:
             proposed.add(tr.track_id)
             if have_depth and tr.track_id not in tested:
                 self._measure_surface(tr, depth_m, K, gravity_cam, ts)
+        # A region whose class came with this frame (a new candidate's region inclined like a
+        # flight at once, or one whose surface history just made it a flight) is measured on
+        # this frame pair too (th.measure_onset): else its first evidence is a frame later.
+        # Its box is this frame's; it is moved back by the walker's motion to the previous one.
+        if th.measure_onset and paired:
+            onset = [t for t in self.tracks if t.track_id in cand_of_track
+                     and t.track_id not in tested and self._flight_of(t) is not None]
+            onset.sort(key=lambda t: -self._support(t))
+            onset = onset[:max(0, th.max_regions - len(tested))]
+            if onset and motion is None:
+                motion = self._walker_motion(gray, onset, K, gyro, dt, roll_rad, False,
+                                             depth_m if have_depth else None, gravity_cam)
+            for tr in onset:
+                assert motion is not None
+                box = tr.region
+                ahead = propagate_region(box, motion, w, h, K, self.prev_depth)
+                du, dv = ahead[0] - box[0], ahead[1] - box[1]
+                tr.region = (max(0, box[0] - du), max(0, box[1] - dv),
+                             min(w, box[2] - du), min(h, box[3] - dv))
+                self._measure_pair(tr, gray, motion, ts, dt, roll_rad, K,
+                                   depth_m if have_depth else None,
+                                   gravity_cam if have_depth else None)
+                tr.region = box
+                tested.add(tr.track_id)
         # Regions where the depth map shows an incline like a flight's: one that covers a
         # region already there refreshes it (moves an idle one there), else a region starts.
         if th.incline_candidates and have_depth:
@@ -500,6 +502,48 @@ class EscalatorTracker:
         self.prev_ns = ts
         return [self._state(t, cand_of_track.get(t.track_id)) for t in self.tracks]
 
+    def _measure_pair(self, tr: RegionTrack, gray: np.ndarray, motion, ts: int, dt: float,
+                      roll_rad: float, K: np.ndarray | None, depth_m: np.ndarray | None,
+                      gravity_cam: np.ndarray | None) -> bool:
+        """Eq. 4 (and the steps' 3D motion) of ``tr.region`` between the previous frame and
+        ``gray`` with the walker's ``motion`` removed; the pair's rates are appended to
+        ``tr.rates`` when it is evidence (True), else nothing is (False)."""
+        th = self.th
+        h, w = gray.shape
+        s = pixel_scale(w, h)
+        fm = step_motion(self.prev_gray, gray, tr.region, motion, th,
+                         roll_rad=roll_rad, K=K, depth_prev=self.prev_depth,
+                         depth_cur=depth_m, gravity_cam=gravity_cam)
+        # The Farnebäck second opinion (Sec. 3.2) can change the verdict only with
+        # th.flow_veto; without it, it is computed for regions called moving (the
+        # opinion reported beside their verdict) and skipped for the others (it
+        # costs ~0.7 ms per region and frame for a number no one reads).
+        flow = (midline_flow_residual(self.prev_gray, gray, tr.region, motion, K,
+                                      self.prev_depth, roll_rad)
+                if th.use_flow and (th.flow_veto or tr.moving) else float("nan"))
+        # With depth the walker's motion must be the rigid one: an image-plane
+        # fallback (affine / gyro) ignores the parallax of walking, so such a frame
+        # pair is not evidence either way.
+        rigid_needed = self.prev_depth is not None and K is not None
+        # A translation that is the prior alone (too few static corners) decays
+        # towards zero while the walker walks on: the static scene then seems to
+        # move towards them. Such a pair is evidence only for a walker who was
+        # last measured standing (th.prior_evidence_max_m).
+        prior_ok = not (self.prior_only and self.measured_t_m > th.prior_evidence_max_m)
+        if not (math.isfinite(fm.displacement_px) and prior_ok
+                and (motion.rigid or not rigid_needed)):
+            return False
+        # the steps' 3D motion relative to the static background's (a translation error of
+        # the walker's motion moves every static point by the same 3D vector)
+        bg3 = self.bg_displacement
+        away3, rise3 = fm.away_m, fm.rise_m
+        if bg3 is not None and math.isfinite(bg3.away_m):
+            away3, rise3 = away3 - bg3.away_m, rise3 - bg3.rise_m
+        walker = float(np.linalg.norm(motion.tvec)) / dt if motion.rigid else float("nan")
+        tr.rates.append((ts, fm.displacement_px / dt / s, flow / dt / s, fm.rise_m / dt,
+                         away3 / dt, rise3 / dt, walker, self.bg_sigma_px / dt / s))
+        return True
+
     def _start_region(self, region: Box, ts: int, *, from_edges: bool = False,
                       from_inclines: bool = False) -> RegionTrack:
         """A new tracked region (the next id), appended to :attr:`tracks`."""
@@ -524,6 +568,7 @@ class EscalatorTracker:
         motion): zero but for the error of the fitted translation, which moves every static
         point alike, the steps' too."""
         self.bg_displacement = None
+        self.bg_sigma_px = float("nan")
         th = self.th
         prev = self.prev_gray
         assert prev is not None
@@ -571,6 +616,7 @@ class EscalatorTracker:
             pred = static_prediction(bg[ok], motion, K, self.prev_depth)
             err = np.linalg.norm(pred - b1[ok], axis=1)
             keep[np.flatnonzero(ok)[err > 3.0 * th.ego_reproj_px * s]] = False
+            self.bg_sigma_px = static_sigma_px(pred[keep[ok]], b1[keep], roll_rad)
             if (motion.rigid and depth_m is not None and gravity_cam is not None
                     and self.prev_depth is not None and K is not None):
                 self.bg_displacement = step_displacement(
@@ -740,9 +786,19 @@ class EscalatorTracker:
                    or np.sign(flow) == np.sign(mean) or abs(flow) < th.motion_threshold_px_s / 2)
         # Only flights can be escalators (the paper runs the motion test on recognised
         # staircases), and the travel direction needs the flight's class.
+        sprt_sign = 0
         if t.moving:
             moving = (flight is not None and math.isfinite(mean)
                       and abs(mean) > th.motion_threshold_px_s / 2 and frac >= 0.5)
+        elif th.motion_sprt:
+            # Wald's sequential probability ratio test of the same rates against the noise
+            # measured on the static corners of the same frame pairs (ours): strong evidence
+            # decides after sprt_min_pairs pairs, weak evidence waits
+            sq = sprt_test(r, np.array([x[7] for x in t.rates]), th.sprt_rate_px_s,
+                           th.sprt_sigma0_px_s, th.sprt_threshold, th.sprt_clip,
+                           th.sprt_min_pairs)
+            sprt_sign = sq.decision
+            moving = flight is not None and sprt_sign != 0 and flow_ok
         else:
             moving = (flight is not None and mt.n >= th.min_window_frames
                       and abs(mean) > th.motion_threshold_px_s and abs(mt.t) >= th.min_t
@@ -754,7 +810,9 @@ class EscalatorTracker:
         # class is unknown (not inclined, no drop) may be called moving by its steps' rise
         # alone (th.motion3d_any_region).
         m3, rate3 = self._motion3d(t, flight)
-        drate = mean  # the rate whose sign gives away / towards (eq. 4, or the 3D test's)
+        # the rate whose sign gives away / towards (eq. 4 or its sequential test, or the 3D
+        # test's)
+        drate = math.copysign(abs(mean), sprt_sign) if moving and sprt_sign else mean
         if (moving and th.motion3d_veto and m3 is not None and flight is not None
                 and travel_direction(mean, flight)[1] != m3):
             # eq. 4 and the steps' own 3D velocity along the incline say opposite directions:

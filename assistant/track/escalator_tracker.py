@@ -343,9 +343,17 @@ class EscalatorTracker:
             # th.measure_unknown, regions of unknown class are measured too (after the flights),
             # so that their rates are there when their class comes. At most th.max_regions per
             # frame, the steadiest flights first.
+            # With th.measure_partial, so are regions not yet a flight but with a frame
+            # inclined like one or ending in a drop (after the flights): their evidence is
+            # there when their class comes.
             flights = [t for t in self.tracks if self._flight_of(t) is not None
                        or ((th.measure_unknown or th.motion3d_any_region) and have_depth)]
-            flights.sort(key=lambda t: -self._support(t))
+            if th.measure_partial and have_depth and (flights or not th.partial_ride_along):
+                ids = {t.track_id for t in flights}
+                flights += [t for t in self.tracks if t.track_id not in ids and self._partial(t)]
+                flights.sort(key=lambda t: (self._flight_of(t) is None, -self._support(t)))
+            else:
+                flights.sort(key=lambda t: -self._support(t))
             flights = flights[:th.max_regions]
             # With depth, the walker's motion is also measured on frames without a flight to
             # test: corners that move against it propose regions (th.motion_proposals).
@@ -711,6 +719,11 @@ class EscalatorTracker:
         n_incl = sum(c is not None for _, _, c in t.slopes)
         return n_incl > 0 and n_incl >= self.th.flight_share * len(t.slopes)
 
+    def _partial(self, t: RegionTrack) -> bool:
+        """Whether the region had a frame inclined like a flight or ending in a drop (kept
+        frames), whatever its class."""
+        return any(c is not None for _, _, c in t.slopes) or any(bool(d) for _, d in t.drops)
+
     def _support(self, t: RegionTrack) -> int:
         """How strongly the region looks like a flight: inclined frames and level frames ending
         in a drop first (x 1000), then classifier up / down labels."""
@@ -794,7 +807,8 @@ class EscalatorTracker:
             # Wald's sequential probability ratio test of the same rates against the noise
             # measured on the static corners of the same frame pairs (ours): strong evidence
             # decides after sprt_min_pairs pairs, weak evidence waits
-            sq = sprt_test(r, np.array([x[7] for x in t.rates]), th.sprt_rate_px_s,
+            noise = np.array([x[7] if len(x) > 7 else math.nan for x in t.rates])
+            sq = sprt_test(r, noise, th.sprt_rate_px_s,
                            th.sprt_sigma0_px_s, th.sprt_threshold, th.sprt_clip,
                            th.sprt_min_pairs)
             sprt_sign = sq.decision

@@ -368,6 +368,18 @@ class EscalatorThresholds:
     handrail_max_m: float = _c(1.15, lo=0.0, hi=10.0, doc="a point beyond such a region higher "
                                "than this above it (the rising incline or balustrade of an up "
                                "escalator's foot; handrails are about 1 m) says it is no down top")
+    rail_flights: bool = _c(False, doc="a level region (no incline, no drop class) gets its "
+                            "flight class from the structure beyond it: points lower than "
+                            "drop_m below it and none higher than handrail_max_m, the top of a "
+                            "down escalator (its balustrades, steps and floor fall away); "
+                            "beyond_min_low points higher, the foot of an up one; both only "
+                            "when it is level with the walker's floor (escalator.rail_class)")
+    rail_up: bool = _c(False, doc="with rail_flights, the \"up\" class too (else down only)")
+    rail_min_frames: int = _c(1, lo=1, hi=1000, doc="kept frames of one rail class (and none "
+                              "of the other) that give it")
+    rail_entry_m: float = _c(1.6, lo=0.0, hi=20.0, doc="the region's level must end within this "
+                             "beyond it (an escalator's flat entry steps: at most 1.6 m, EN "
+                             "115-1; a floor region before a flight goes on); not tuned")
     motion_confirm_3d: bool = _c(True, doc="with probe_corners, such a region is first called "
                                  "moving only when its steps' 3D velocity along the flight "
                                  "agrees with eq. 4 (motion3d_min_mps, min_t)")

@@ -67,6 +67,7 @@ The stateful part (keeping corners and results across frames) is
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -531,6 +532,152 @@ def beyond_heights(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam:
         return float("nan"), 0
     hb = hb[near] - h_ref
     return float(hb.max()), int(np.sum(hb < -drop_m))
+
+
+@dataclass(frozen=True)
+class RailClass:
+    """The flight class of a level region from the structure beside and beyond it
+    (:func:`rail_class`).
+
+    ``flight`` is "down", "up" or None (undetermined); ``n_high`` / ``n_low`` count the points
+    beyond the region (in its widened columns, within reach) higher than a handrail above it /
+    lower than a drop below it; ``floor_dh_m`` is the height of the surface between the walker
+    and the region minus the region's (metres, NaN when unseen); ``level_m`` how far the
+    region's level surface goes on beyond its far edge in its own lateral band (metres, 0 when
+    it does not); ``n_side`` counts the points beside the region (its widened columns, at its
+    own horizontal distances) between ``drop_m`` and a handrail's height above it.
+    """
+
+    flight: str | None
+    n_high: int
+    n_low: int
+    floor_dh_m: float
+    level_m: float = 0.0
+    n_side: int = 0
+
+
+def rail_class(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np.ndarray,
+               drop_m: float, handrail_m: float, min_points: int, entry_m: float, *,
+               reach_m: float = 6.0, widen: float = 0.3, stride_px: int = 3) -> RailClass:
+    """Which way a level escalator entry goes, from its 3D structure (ours; for the level steps
+    at an escalator's ends, where the flight class of Munoz et al. 2016, Sec. 3.2, needs more
+    than the region's own incline).
+
+    An escalator's balustrades and handrails (about 1 m above the steps) run level beside the
+    flat entry steps and then follow the incline: beyond the foot of an up escalator they and
+    the steps rise above handrail height; beyond the top of a down one they, the steps and the
+    lower floor fall away below the steps. The glass has no stereo depth, but the balustrades'
+    frames, the handrails and the steps do. So, in the gravity frame, with ``h`` the height
+    above the region's median height and only points no further than ``reach_m`` beyond the
+    region's furthest depth (the hall's far walls and ceiling do not count), in the region's
+    columns widened by ``widen`` of its width on each side (to take the balustrades in),
+    sampled every ``stride_px`` from the image top down to the region's top row:
+
+    * "down" when at least ``min_points`` points beyond the region's far edge lie more than
+      ``drop_m`` below it and none rises higher than ``handrail_m`` above it;
+    * "up" when at least ``min_points`` rise higher than ``handrail_m`` and fewer than
+      ``min_points`` lie lower than ``drop_m``;
+    * None otherwise.
+
+    Both need the region to be level with the walker's own floor: the rows below it (the
+    surface between the walker and the region, central half of its columns) must have a median
+    height within ``drop_m`` of the region's. A level-looking region on the first raised treads
+    of an up escalator seen from close by has the floor below it lower, and points lower than a
+    drop beyond it (the floor beside the incline). And both need the level to end within
+    ``entry_m`` beyond the region (an escalator's flat entry steps are at most 1.6 m long, EN
+    115-1): in the region's own lateral band (its points' spread across the viewing direction,
+    gravity frame), no point within ``drop_m / 2`` of its height lies further than ``entry_m``
+    beyond its far edge. A floor region metres before the flight (between the walker and it)
+    sees the same structure beyond, but its floor goes on. And both need the balustrades
+    beside the entry: at least ``min_points`` points in the widened columns, at the region's own
+    horizontal distances, between ``drop_m`` and ``handrail_m`` above it, and none higher (a
+    wall beside it is no balustrade). A floor before a gallery's edge, whose railing runs across
+    the view beyond it, has none beside it.
+
+    Parameters
+    ----------
+    depth_m : (H, W) depth, metres, NaN / <= 0 invalid
+    region : (u0, v0, u1, v1) pixels
+    K : (3, 3) camera matrix
+    gravity_cam : (3,) gravity (down) in the camera frame
+    drop_m, handrail_m : metres (``th.drop_m``, ``th.handrail_max_m``)
+    min_points : points needed for either class (``th.beyond_min_low``)
+
+    Returns
+    -------
+    RailClass
+    """
+    none = RailClass(None, 0, 0, float("nan"))
+    g = unit_gravity(gravity_cam)
+    fh = horizontal_forward(gravity_cam)
+    if g is None or fh is None:
+        return none
+    h_img, w_img = depth_m.shape[:2]
+    u0, v0, u1, v1 = region
+    q = (u1 - u0) // 4
+    uc = np.arange(u0 + q, max(u0 + q + 1, u1 - q), stride_px)
+    vs = np.arange(max(0, v0), min(h_img, v1), stride_px)
+    if len(vs) == 0 or len(uc) == 0:
+        return none
+    uu, vv = np.meshgrid(uc, vs)
+    z = depth_m[vv, uu].astype(np.float64).ravel()
+    ok = np.isfinite(z) & (z > 0)
+    if ok.sum() < 8:
+        return none
+    rays = np.stack([(uu.ravel()[ok] - K[0, 2]) / K[0, 0], (vv.ravel()[ok] - K[1, 2]) / K[1, 1],
+                     np.ones(int(ok.sum()))], axis=1)
+    X = rays * z[ok, None]
+    h_ref = float(np.median(-(X @ g)))
+    d_own = X @ fh
+    d_far, d_near = float(np.max(d_own)), float(np.min(d_own))
+    z_far = float(np.max(z[ok]))
+    side = np.cross(g, fh)  # horizontal, across the viewing direction
+    lat = X @ side
+    lat_lo, lat_hi = (float(x) for x in np.percentile(lat, [10.0, 90.0]))
+    # the walker's floor between them and the region
+    h_fl, _ = _grid_heights(depth_m, uc, np.arange(min(h_img, v1), h_img, stride_px), K, g)
+    if len(h_fl) < 8:
+        return none
+    floor_dh = float(np.median(h_fl)) - h_ref
+    m = int(widen * (u1 - u0))
+    us = np.arange(max(0, u0 - m), min(w_img, u1 + m), stride_px)
+    # beside: the balustrades at the region's own distances, up to a handrail's height
+    hs, _ = _grid_heights(depth_m, us, np.arange(0, min(h_img, v1), stride_px), K, g)
+    uu, vv = np.meshgrid(us, np.arange(0, min(h_img, v1), stride_px))
+    zs = depth_m[vv, uu].astype(np.float64).ravel()
+    oks = np.isfinite(zs) & (zs > 0)
+    ds = (np.stack([(uu.ravel()[oks] - K[0, 2]) / K[0, 0], (vv.ravel()[oks] - K[1, 2]) / K[1, 1],
+                    np.ones(int(oks.sum()))], axis=1) * zs[oks, None]) @ fh
+    at = (ds >= d_near) & (ds <= d_far)
+    hs = hs[at] - h_ref
+    n_side = int(np.sum((hs > drop_m) & (hs <= handrail_m)))
+    if np.any(hs > handrail_m):
+        n_side = 0
+    vb = np.arange(0, max(0, v0), stride_px)
+    if len(vb) == 0 or len(us) == 0:
+        return RailClass(None, 0, 0, floor_dh, 0.0, n_side)
+    uu, vv = np.meshgrid(us, vb)
+    zb = depth_m[vv, uu].astype(np.float64).ravel()
+    okb = np.isfinite(zb) & (zb > 0) & (zb <= z_far + reach_m)
+    if not okb.any():
+        return RailClass(None, 0, 0, floor_dh, 0.0, n_side)
+    Xb = np.stack([(uu.ravel()[okb] - K[0, 2]) / K[0, 0], (vv.ravel()[okb] - K[1, 2]) / K[1, 1],
+                   np.ones(int(okb.sum()))], axis=1) * zb[okb, None]
+    hb = -(Xb @ g) - h_ref
+    db = Xb @ fh
+    lb = Xb @ side
+    n_high = int(np.sum(hb > handrail_m))
+    n_low = int(np.sum((hb < -drop_m) & (db > d_far)))
+    level = (np.abs(hb) < 0.5 * drop_m) & (lb >= lat_lo) & (lb <= lat_hi) & (db > d_far)
+    level_m = float(np.max(db[level]) - d_far) if level.any() else 0.0
+    out = RailClass(None, n_high, n_low, floor_dh, level_m, n_side)
+    if abs(floor_dh) > drop_m or level_m > entry_m or n_side < min_points:
+        return out
+    if n_low >= min_points and n_high == 0:
+        return dataclasses.replace(out, flight="down")
+    if n_high >= min_points and n_low < min_points:
+        return dataclasses.replace(out, flight="up")
+    return out
 
 
 def slope_class(slope: float, th: EscalatorThresholds) -> str | None:

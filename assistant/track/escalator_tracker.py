@@ -90,6 +90,7 @@ from assistant.detect.escalator import (
     moving_regions,
     probe_points,
     propagate_region,
+    rail_class,
     rise_test,
     slope_class,
     sprt_test,
@@ -186,6 +187,9 @@ class RegionTrack:
     candidate_frames: int = 0  # frames a staircase candidate was associated with it
     # (timestamp_ns, highest point beyond above the region m, points beyond lower than a drop)
     beyond: deque = field(default_factory=deque)
+    # (timestamp_ns, flight class of a level region from the structure beyond it, or None;
+    # escalator.rail_class)
+    rails: deque = field(default_factory=deque)
 
     def rises_above(self, height_m: float) -> bool:
         """A point beyond the region (``beyond``, the kept frames) was higher than ``height_m``
@@ -490,7 +494,8 @@ class EscalatorTracker:
             for tr in self.tracks:
                 if tr.track_id in tested and tr.track_id not in cand_of_track:
                     b, drop = self._measure_surface(tr, depth_m, K, gravity_cam, ts)
-                    if slope_class(b, th) is not None or drop:
+                    railed = bool(tr.rails) and tr.rails[-1][0] == ts and tr.rails[-1][1]
+                    if slope_class(b, th) is not None or drop or railed:
                         tr.last_seen_ns = ts
         # 3. forget old regions and old rates
         keep_ns = int(th.keep_s * 1e9)
@@ -505,6 +510,8 @@ class EscalatorTracker:
                 t.drops.popleft()
             while t.beyond and ts - t.beyond[0][0] > int(th.slope_window_s * 1e9):
                 t.beyond.popleft()
+            while t.rails and ts - t.rails[0][0] > int(th.slope_window_s * 1e9):
+                t.rails.popleft()
         self.prev_gray = gray.copy()
         self.prev_depth = None if depth_m is None or depth_m.shape != gray.shape else depth_m
         self.prev_ns = ts
@@ -671,6 +678,12 @@ class EscalatorTracker:
                 hi, n_low = beyond_heights(depth_m, tr.region, K, gravity_cam, th.drop_m)
                 tr.beyond.append((ts, hi, n_low))
             tr.drops.append((ts, drop))
+        if (th.rail_flights and not inclined and not tr.from_motion and math.isfinite(b)
+                and abs(b) <= math.tan(math.radians(th.level_max_deg))):
+            # a level region: which way its balustrades and steps go beyond it
+            rc = rail_class(depth_m, tr.region, K, gravity_cam, th.drop_m, th.handrail_max_m,
+                            th.beyond_min_low, th.rail_entry_m)
+            tr.rails.append((ts, rc.flight))
         return b, drop
 
     # ------------------------------------------------------------------ verdict
@@ -706,10 +719,29 @@ class EscalatorTracker:
                     and not t.rises_above(self.th.handrail_max_m)):
                 # level steps that end in a drop: the top of a down flight
                 return "down"
+            rail = self._rail_flight(t)
+            if rail is not None:
+                return rail
             if not self.th.label_flights:
                 return None
         stairs = {k: v for k, v in t.labels.items() if k in ("up", "down")}
         return max(stairs, key=stairs.__getitem__) if stairs else None
+
+    def _rail_flight(self, t: RegionTrack) -> str | None:
+        """The class of a level region from the structure beyond it (``th.rail_flights``,
+        :func:`~assistant.detect.escalator.rail_class`): the class of its kept frames when at
+        least ``rail_min_frames`` gave one and none gave the other ("up" only with
+        ``rail_up``); else None."""
+        th = self.th
+        if not th.rail_flights:
+            return None
+        got = Counter(c for _, c in t.rails if c is not None)
+        if len(got) != 1:
+            return None
+        cls, n = next(iter(got.items()))
+        if n < th.rail_min_frames or (cls == "up" and not th.rail_up):
+            return None
+        return cls
 
     def _inclined_flight(self, t: RegionTrack) -> bool:
         """Whether the region's flight class comes from its inclined frames (not from level
@@ -729,7 +761,8 @@ class EscalatorTracker:
         in a drop first (x 1000), then classifier up / down labels."""
         n_incl = sum(c is not None for _, _, c in t.slopes)
         n_drop = sum(bool(d) for _, d in t.drops)
-        return 1000 * (n_incl + n_drop) + t.labels["up"] + t.labels["down"]
+        n_rail = sum(c is not None for _, c in t.rails)
+        return 1000 * (n_incl + n_drop + n_rail) + t.labels["up"] + t.labels["down"]
 
     def _motion3d(self, t: RegionTrack, flight: str | None) -> tuple[str | None, float]:
         """The 3D test (ours; the depth-aware extension of eq. 4): ("up" / "down", an eq. 4-like

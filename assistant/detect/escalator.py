@@ -334,6 +334,19 @@ def unit_gravity(gravity_cam: np.ndarray) -> np.ndarray | None:
     return g / ng
 
 
+def _grid_points(depth_m: np.ndarray, us: np.ndarray, vs: np.ndarray, K: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame 3D points (N, 3) of the pixels of the grid ``us`` x ``vs`` with valid depth,
+    and their rows (N,)."""
+    if len(vs) == 0 or len(us) == 0:
+        return np.zeros((0, 3)), np.zeros(0, int)
+    uu, vv = np.meshgrid(us, vs)
+    z = depth_m[vv, uu].astype(np.float64).ravel()
+    ok = np.isfinite(z) & (z > 0)
+    u, v, z = uu.ravel()[ok], vv.ravel()[ok], z[ok]
+    return np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=1), v
+
+
 def _grid_heights(depth_m: np.ndarray, us: np.ndarray, vs: np.ndarray, K: np.ndarray,
                   g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Heights along up (``-g``, unit gravity; metres from the camera centre) and depths (m)
@@ -556,9 +569,48 @@ class RailClass:
     n_side: int = 0
 
 
-def rail_class(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np.ndarray,
-               drop_m: float, handrail_m: float, min_points: int, entry_m: float, *,
-               reach_m: float = 6.0, widen: float = 0.3, stride_px: int = 3) -> RailClass:
+@dataclass(frozen=True)
+class HeightGrid:
+    """A frame's depth on a pixel grid, in the gravity frame (:func:`height_grid`).
+
+    Arrays (R, C) for the pixels ``(c * stride_px, r * stride_px)``: ``h_m`` the height along up
+    (``-gravity``, metres from the camera centre), ``d_m`` the horizontal distance along the
+    viewing direction (:func:`horizontal_forward`), ``lat_m`` the horizontal distance across it
+    (right-handed with up), ``z_m`` the depth; NaN where the depth is invalid.
+    """
+
+    stride_px: int
+    h_m: np.ndarray
+    d_m: np.ndarray
+    lat_m: np.ndarray
+    z_m: np.ndarray
+
+
+def height_grid(depth_m: np.ndarray, K: np.ndarray, gravity_cam: np.ndarray,
+                stride_px: int = 3) -> HeightGrid | None:
+    """Every ``stride_px``-th pixel of ``depth_m`` (metres, NaN / <= 0 invalid) back-projected
+    with ``K`` into the gravity frame of ``gravity_cam`` (:class:`HeightGrid`); None when the
+    gravity is invalid or the camera looks straight down."""
+    g = unit_gravity(gravity_cam)
+    fh = horizontal_forward(gravity_cam)
+    if g is None or fh is None:
+        return None
+    h, w = depth_m.shape[:2]
+    z = depth_m[0:h:stride_px, 0:w:stride_px].astype(np.float64)
+    z = np.where(np.isfinite(z) & (z > 0), z, np.nan)
+    x = ((np.arange(0, w, stride_px) - K[0, 2]) / K[0, 0])[None, :]
+    y = ((np.arange(0, h, stride_px) - K[1, 2]) / K[1, 1])[:, None]
+    side = np.cross(g, fh)
+
+    def along(a: np.ndarray) -> np.ndarray:
+        return (x * a[0] + y * a[1] + a[2]) * z
+
+    return HeightGrid(int(stride_px), -along(g), along(fh), along(side), z)
+
+
+def rail_class(grid: HeightGrid, region: Box, drop_m: float, handrail_m: float,
+               min_points: int, entry_m: float, *, reach_m: float = 6.0,
+               widen: float = 0.3) -> RailClass:
     """Which way a level escalator entry goes, from its 3D structure (ours; for the level steps
     at an escalator's ends, where the flight class of Munoz et al. 2016, Sec. 3.2, needs more
     than the region's own incline).
@@ -571,7 +623,7 @@ def rail_class(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np.
     above the region's median height and only points no further than ``reach_m`` beyond the
     region's furthest depth (the hall's far walls and ceiling do not count), in the region's
     columns widened by ``widen`` of its width on each side (to take the balustrades in),
-    sampled every ``stride_px`` from the image top down to the region's top row:
+    sampled on the grid from the image top down to the region's top row:
 
     * "down" when at least ``min_points`` points beyond the region's far edge lie more than
       ``drop_m`` below it and none rises higher than ``handrail_m`` above it;
@@ -596,11 +648,12 @@ def rail_class(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np.
 
     Parameters
     ----------
-    depth_m : (H, W) depth, metres, NaN / <= 0 invalid
+    grid : HeightGrid
+        This frame's depth in the gravity frame (:func:`height_grid`, computed once per frame
+        for all regions; its ``stride_px`` is the sampling step).
     region : (u0, v0, u1, v1) pixels
-    K : (3, 3) camera matrix
-    gravity_cam : (3,) gravity (down) in the camera frame
-    drop_m, handrail_m : metres (``th.drop_m``, ``th.handrail_max_m``)
+    drop_m, handrail_m, entry_m : metres (``th.drop_m``, ``th.handrail_max_m``,
+        ``th.rail_entry_m``)
     min_points : points needed for either class (``th.beyond_min_low``)
 
     Returns
@@ -608,76 +661,78 @@ def rail_class(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np.
     RailClass
     """
     none = RailClass(None, 0, 0, float("nan"))
-    g = unit_gravity(gravity_cam)
-    fh = horizontal_forward(gravity_cam)
-    if g is None or fh is None:
-        return none
-    h_img, w_img = depth_m.shape[:2]
+    st = grid.stride_px
+    n_r, n_c = grid.h_m.shape
     u0, v0, u1, v1 = region
     q = (u1 - u0) // 4
-    uc = np.arange(u0 + q, max(u0 + q + 1, u1 - q), stride_px)
-    vs = np.arange(max(0, v0), min(h_img, v1), stride_px)
-    if len(vs) == 0 or len(uc) == 0:
-        return none
-    uu, vv = np.meshgrid(uc, vs)
-    z = depth_m[vv, uu].astype(np.float64).ravel()
-    ok = np.isfinite(z) & (z > 0)
+
+    def cols(a: int, b: int) -> slice:
+        return slice(max(0, -(-a // st)), min(n_c, max(0, -(-b // st))))
+
+    def rows(a: int, b: int) -> slice:
+        return slice(max(0, -(-a // st)), min(n_r, max(0, -(-b // st))))
+
+    cc, rr = cols(u0 + q, max(u0 + q + 1, u1 - q)), rows(v0, v1)
+    h_own = grid.h_m[rr, cc]
+    ok = np.isfinite(h_own)
     if ok.sum() < 8:
         return none
-    rays = np.stack([(uu.ravel()[ok] - K[0, 2]) / K[0, 0], (vv.ravel()[ok] - K[1, 2]) / K[1, 1],
-                     np.ones(int(ok.sum()))], axis=1)
-    X = rays * z[ok, None]
-    h_ref = float(np.median(-(X @ g)))
-    d_own = X @ fh
+    h_ref = float(np.median(h_own[ok]))
+    d_own, lat_own = grid.d_m[rr, cc][ok], grid.lat_m[rr, cc][ok]
     d_far, d_near = float(np.max(d_own)), float(np.min(d_own))
-    z_far = float(np.max(z[ok]))
-    side = np.cross(g, fh)  # horizontal, across the viewing direction
-    lat = X @ side
-    lat_lo, lat_hi = (float(x) for x in np.percentile(lat, [10.0, 90.0]))
-    # the walker's floor between them and the region
-    h_fl, _ = _grid_heights(depth_m, uc, np.arange(min(h_img, v1), h_img, stride_px), K, g)
+    z_reach = float(np.nanmax(grid.z_m[rr, cc])) + reach_m
+    # the walker's floor between them and the region (its median height)
+    h_fl = grid.h_m[rows(v1, n_r * st), cc]
+    h_fl = h_fl[np.isfinite(h_fl)]
     if len(h_fl) < 8:
         return none
     floor_dh = float(np.median(h_fl)) - h_ref
+    if abs(floor_dh) > drop_m:
+        return RailClass(None, 0, 0, floor_dh)
+    lat_lo, lat_hi = (float(x) for x in np.percentile(lat_own, [10.0, 90.0]))
+    # does the region's level go on beyond it? (its own columns first: the cheap test that
+    # rejects most floor regions)
+    cs, rb = cols(u0, u1), rows(0, v0)
+    hs, ds, ls = (a[rb, cs] - b for a, b in ((grid.h_m, h_ref), (grid.d_m, 0.0),
+                                              (grid.lat_m, 0.0)))
+    with np.errstate(invalid="ignore"):
+        level = ((np.abs(hs) < 0.5 * drop_m) & (ls >= lat_lo) & (ls <= lat_hi) & (ds > d_far)
+                 & (grid.z_m[rb, cs] <= z_reach))
+    level_m = float(np.max(ds[level]) - d_far) if level.any() else 0.0
+    if level_m > entry_m:
+        return RailClass(None, 0, 0, floor_dh, level_m)
+    # beside and beyond: the widened columns, from the image top down to the region's bottom
+    # row, within reach
     m = int(widen * (u1 - u0))
-    us = np.arange(max(0, u0 - m), min(w_img, u1 + m), stride_px)
-    # beside: the balustrades at the region's own distances, up to a handrail's height
-    hs, _ = _grid_heights(depth_m, us, np.arange(0, min(h_img, v1), stride_px), K, g)
-    uu, vv = np.meshgrid(us, np.arange(0, min(h_img, v1), stride_px))
-    zs = depth_m[vv, uu].astype(np.float64).ravel()
-    oks = np.isfinite(zs) & (zs > 0)
-    ds = (np.stack([(uu.ravel()[oks] - K[0, 2]) / K[0, 0], (vv.ravel()[oks] - K[1, 2]) / K[1, 1],
-                    np.ones(int(oks.sum()))], axis=1) * zs[oks, None]) @ fh
-    at = (ds >= d_near) & (ds <= d_far)
-    hs = hs[at] - h_ref
-    n_side = int(np.sum((hs > drop_m) & (hs <= handrail_m)))
-    if np.any(hs > handrail_m):
-        n_side = 0
-    vb = np.arange(0, max(0, v0), stride_px)
-    if len(vb) == 0 or len(us) == 0:
-        return RailClass(None, 0, 0, floor_dh, 0.0, n_side)
-    uu, vv = np.meshgrid(us, vb)
-    zb = depth_m[vv, uu].astype(np.float64).ravel()
-    okb = np.isfinite(zb) & (zb > 0) & (zb <= z_far + reach_m)
-    if not okb.any():
-        return RailClass(None, 0, 0, floor_dh, 0.0, n_side)
-    Xb = np.stack([(uu.ravel()[okb] - K[0, 2]) / K[0, 0], (vv.ravel()[okb] - K[1, 2]) / K[1, 1],
-                   np.ones(int(okb.sum()))], axis=1) * zb[okb, None]
-    hb = -(Xb @ g) - h_ref
-    db = Xb @ fh
-    lb = Xb @ side
-    n_high = int(np.sum(hb > handrail_m))
-    n_low = int(np.sum((hb < -drop_m) & (db > d_far)))
-    level = (np.abs(hb) < 0.5 * drop_m) & (lb >= lat_lo) & (lb <= lat_hi) & (db > d_far)
-    level_m = float(np.max(db[level]) - d_far) if level.any() else 0.0
-    out = RailClass(None, n_high, n_low, floor_dh, level_m, n_side)
-    if abs(floor_dh) > drop_m or level_m > entry_m or n_side < min_points:
-        return out
+    cw = cols(u0 - m, u1 + m)
+    r_b = rows(0, v0).stop
+    ra = rows(0, v1)
+    hb = grid.h_m[ra, cw] - h_ref
+    db = grid.d_m[ra, cw]
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(hb) & (grid.z_m[ra, cw] <= z_reach)
+    beyond = np.zeros_like(valid)
+    beyond[:r_b] = True
+    beyond &= valid
+    with np.errstate(invalid="ignore"):
+        n_high = int(np.sum(beyond & (hb > handrail_m)))
+        n_low = int(np.sum(beyond & (hb < -drop_m) & (db > d_far)))
+    out = RailClass(None, n_high, n_low, floor_dh, level_m)
     if n_low >= min_points and n_high == 0:
-        return dataclasses.replace(out, flight="down")
-    if n_high >= min_points and n_low < min_points:
-        return dataclasses.replace(out, flight="up")
-    return out
+        flight = "down"
+    elif n_high >= min_points and n_low < min_points:
+        flight = "up"
+    else:
+        return out
+    # beside: the balustrades at the region's own distances, up to a handrail's height
+    with np.errstate(invalid="ignore"):
+        at = valid & (db >= d_near) & (db <= d_far)
+    hs = hb[at]
+    n_side = 0 if np.any(hs > handrail_m) else int(np.sum((hs > drop_m) & (hs <= handrail_m)))
+    out = dataclasses.replace(out, n_side=n_side)
+    if n_side < min_points:
+        return out
+    return dataclasses.replace(out, flight=flight)
 
 
 def slope_class(slope: float, th: EscalatorThresholds) -> str | None:

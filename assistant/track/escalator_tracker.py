@@ -76,6 +76,7 @@ import numpy as np
 from assistant.detect.edge_candidates import drop_regions, edge_regions, incline_regions
 from assistant.detect.escalator import (
     Box,
+    HeightGrid,
     StepDisplacement,
     apply_motion,
     beyond_heights,
@@ -83,6 +84,7 @@ from assistant.detect.escalator import (
     flight_corridor,
     flight_slope,
     gyro_homography,
+    height_grid,
     incline_velocity,
     klt,
     midline_flow_residual,
@@ -190,6 +192,7 @@ class RegionTrack:
     # (timestamp_ns, flight class of a level region from the structure beyond it, or None;
     # escalator.rail_class)
     rails: deque = field(default_factory=deque)
+    rail_looks: int = 0  # level frames measured (rail_class every th.rail_every-th)
 
     def rises_above(self, height_m: float) -> bool:
         """A point beyond the region (``beyond``, the kept frames) was higher than ``height_m``
@@ -276,6 +279,9 @@ class EscalatorTracker:
         # regions proposed this frame by corners moving against the walker's motion
         self.proposals: list[Box] = []
         self._frame = 0  # frame pairs seen (proposals without a flight every proposal_every)
+        # this frame's depth in the gravity frame for escalator.rail_class (one per frame)
+        self._grid: HeightGrid | None = None
+        self._grid_ns: int | None = None
         self._next_id = 0
 
     # ------------------------------------------------------------------ one frame
@@ -680,10 +686,20 @@ class EscalatorTracker:
             tr.drops.append((ts, drop))
         if (th.rail_flights and not inclined and not tr.from_motion and math.isfinite(b)
                 and abs(b) <= math.tan(math.radians(th.level_max_deg))):
-            # a level region: which way its balustrades and steps go beyond it
-            rc = rail_class(depth_m, tr.region, K, gravity_cam, th.drop_m, th.handrail_max_m,
-                            th.beyond_min_low, th.rail_entry_m)
-            tr.rails.append((ts, rc.flight))
+            # a level region: which way its balustrades and steps go beyond it. A region that
+            # has a class from it is looked at every frame; one without, every
+            # rail_every-th time it is measured (cost: most regions are level floors)
+            tr.rail_looks += 1
+            if (tr.rails and tr.rails[-1][1] is not None) or tr.rail_looks % th.rail_every == 1 \
+                    or th.rail_every == 1:
+                if self._grid_ns != ts:  # one height grid per frame for all regions
+                    self._grid = height_grid(depth_m, K, gravity_cam)
+                    self._grid_ns = ts
+                flight = None
+                if self._grid is not None:
+                    flight = rail_class(self._grid, tr.region, th.drop_m, th.handrail_max_m,
+                                        th.beyond_min_low, th.rail_entry_m).flight
+                tr.rails.append((ts, flight))
         return b, drop
 
     # ------------------------------------------------------------------ verdict

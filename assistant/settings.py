@@ -369,11 +369,12 @@ class EscalatorThresholds:
                                "than this above it (the rising incline or balustrade of an up "
                                "escalator's foot; handrails are about 1 m) says it is no down top")
     rail_flights: bool = _c(False, doc="a level region (no incline, no drop class) gets its "
-                            "flight class from the structure beyond it: points lower than "
-                            "drop_m below it and none higher than handrail_max_m, the top of a "
-                            "down escalator (its balustrades, steps and floor fall away); "
-                            "beyond_min_low points higher, the foot of an up one; both only "
-                            "when it is level with the walker's floor (escalator.rail_class)")
+                            "flight class from the structure beside and beyond it "
+                            "(escalator.rail_class): balustrades beside it up to handrail_max_m, "
+                            "its level ending within rail_entry_m, level with the walker's "
+                            "floor, and beyond it beyond_min_low points lower than drop_m and "
+                            "none higher than handrail_max_m (the top of a down escalator), or "
+                            "the reverse (the foot of an up one, with rail_up)")
     rail_up: bool = _c(False, doc="with rail_flights, the \"up\" class too (else down only)")
     rail_min_frames: int = _c(1, lo=1, hi=1000, doc="kept frames of one rail class (and none "
                               "of the other) that give it")

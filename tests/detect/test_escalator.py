@@ -801,3 +801,124 @@ def test_tracker_second_opinion_only_for_moving_regions() -> None:
     for k in range(8):
         st = tr.update(frame(0.0), [candidate("up")], int(k / 15 * 1e9))
     assert math.isfinite(st[0].flow_px_s)  # with the veto it is computed for every region
+
+
+# ---------------------------------------------------------------------------------------------
+# The flight class of a level entry from the structure beside and beyond it (rail_class)
+# ---------------------------------------------------------------------------------------------
+
+def _entry_scene(kind: str, edge_m: float = 5.0, pitch_deg: float = 20.0) -> tuple:
+    """Depth of a level floor 1.6 m below a camera pitched ``pitch_deg`` down, ray-cast, with:
+
+    * "down": the top of a down escalator: 1.2 m wide steps level up to ``edge_m`` ahead,
+      balustrades (opaque, 0.95 m high, at 0.6 m either side) level beside them from 1 m ahead,
+      then the steps, the balustrades and everything beyond fall away at 30 deg (a floor 4 m
+      lower beyond);
+    * "up": the foot of an up escalator: the same, but beyond ``edge_m`` the steps and the
+      balustrades rise at 30 deg;
+    * "bare": as "down" without the balustrades;
+    * "floor": the floor goes on (no balustrade);
+    * "gallery": the floor ends at ``edge_m`` in a 1 m drop behind a 1 m railing across the
+      view (no balustrade beside the floor).
+
+    Returns (depth (H, W) float32, gravity (3,), the image box of the level steps 0.3-1.0 m
+    before ``edge_m``).
+    """
+    p = math.radians(pitch_deg)
+    g = np.array([0.0, math.cos(p), math.sin(p)])
+    fh = np.array([0.0, -math.sin(p), math.cos(p)])
+    side = np.array([1.0, 0.0, 0.0])
+    u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
+    ray = np.stack([(u - CAM.cx) / CAM.fx, (v - CAM.cy) / CAM.fy, np.ones_like(u)], axis=-1)
+    rx, ry, rz = ray @ side, ray @ fh, -(ray @ g)  # lateral, forward, up per unit depth
+    t30 = math.tan(math.radians(30.0))
+    sgn = {"down": -1.0, "up": 1.0, "bare": -1.0}.get(kind, 0.0)
+    best = np.full((H, W), np.inf)
+
+    def take(t: np.ndarray, ok: np.ndarray) -> None:
+        ok = ok & np.isfinite(t) & (t > 0)
+        best[ok] = np.minimum(best[ok], t[ok])
+
+    def ground(y: np.ndarray) -> np.ndarray:  # height of the steps' surface at y
+        return -1.6 + sgn * t30 * np.maximum(y - edge_m, 0.0)
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # the walker's floor (all of it up to the edge; for "floor" everywhere)
+        t = -1.6 / rz
+        lim = np.inf if kind == "floor" else edge_m
+        take(t, ry * t < lim)
+        if kind in ("up", "down", "bare"):
+            # the inclined steps between the balustrades: h = -1.6 + sgn t30 (y - edge)
+            t = (-1.6 - sgn * t30 * edge_m) / (rz - sgn * t30 * ry)
+            take(t, (ry * t >= edge_m) & (np.abs(rx * t) < 0.6) & (ry * t < edge_m + 8.0))
+            for x0 in (-0.6, 0.6) if kind != "bare" else ():  # balustrades: planes x = +-0.6
+                t = x0 / rx
+                y, h = ry * t, rz * t
+                take(t, (y > 1.0) & (y < edge_m + 8.0) & (h <= ground(y) + 0.95)
+                     & (h >= ground(y) - 0.3))
+        if kind in ("down", "gallery", "bare"):
+            t = (-5.6 if kind == "down" else -2.6) / rz  # the lower floor beyond
+            take(t, ry * t >= edge_m)
+        if kind == "gallery":
+            t = edge_m / ry  # the railing across the view at the edge, 1 m high
+            take(t, (rz * t >= -1.6) & (rz * t <= -0.6))
+    depth = np.where(np.isfinite(best) & (best < 20.0), best, np.nan).astype(np.float32)
+    # the box of the level steps 0.3-1.0 m before the edge, |x| < 0.4
+    pts = np.array([[x, y, -1.6] for x in (-0.4, 0.4) for y in (edge_m - 1.0, edge_m - 0.3)])
+    cam = pts[:, 0:1] * side + pts[:, 2:3] * (-g) + pts[:, 1:2] * fh
+    uv = cam[:, :2] / cam[:, 2:3] * [CAM.fx, CAM.fy] + [CAM.cx, CAM.cy]
+    box = (int(uv[:, 0].min()), int(uv[:, 1].min()), int(uv[:, 0].max()), int(uv[:, 1].max()))
+    return depth, g, box
+
+
+@pytest.mark.parametrize("kind,expect", [("down", "down"), ("up", "up"), ("floor", None),
+                                         ("gallery", None), ("bare", None)])
+def test_rail_class_tells_a_down_top_from_an_up_foot_by_the_balustrades(kind: str,
+                                                                         expect: str | None
+                                                                         ) -> None:
+    from assistant.detect.escalator import height_grid, rail_class
+
+    depth, g, box = _entry_scene(kind)
+    grid = height_grid(depth, CAM.K, g)
+    assert grid is not None
+    rc = rail_class(grid, box, TH.drop_m, TH.handrail_max_m, TH.beyond_min_low, TH.rail_entry_m)
+    assert rc.flight == expect
+    assert abs(rc.floor_dh_m) < 0.05  # the steps are level with the walker's floor
+    if kind == "bare":  # the same fall beyond, but no balustrade beside the steps
+        assert rc.n_low >= TH.beyond_min_low and rc.n_side == 0
+
+
+def test_rail_class_needs_the_level_to_end_and_the_region_level_with_the_floor() -> None:
+    from assistant.detect.escalator import height_grid, rail_class
+
+    # a floor region 3 m before the top of a down escalator: the same structure beyond, but
+    # its floor goes on further than an escalator's flat entry
+    depth, g, box = _entry_scene("down", edge_m=6.0)
+    _, _, near = _entry_scene("down", edge_m=3.5)
+    grid = height_grid(depth, CAM.K, g)
+    assert grid is not None
+    rc = rail_class(grid, near, TH.drop_m, TH.handrail_max_m, TH.beyond_min_low,
+                    TH.rail_entry_m)
+    assert rc.flight is None and rc.level_m > TH.rail_entry_m
+    # a region raised above the walker's floor (the first treads of an up escalator seen from
+    # close by): the floor below it is lower, no class
+    up = depth.copy()
+    u0, v0, u1, v1 = box
+    raised, _ = _plane_depth(0.0, cam_h=1.1, pitch_deg=20.0)
+    up[v0:v1, u0:u1] = raised[v0:v1, u0:u1]
+    rc = rail_class(height_grid(up, CAM.K, g), box, TH.drop_m, TH.handrail_max_m,
+                    TH.beyond_min_low, TH.rail_entry_m)
+    assert rc.flight is None and rc.floor_dh_m < -TH.drop_m
+
+
+def test_tracker_rail_flights_give_a_level_entry_its_class() -> None:
+    from assistant.track.escalator_tracker import RegionTrack
+
+    for kind in ("down", "up"):
+        depth, g, box = _entry_scene(kind)
+        for on, up in ((False, False), (True, False), (True, True)):
+            tr = EscalatorTracker(dataclasses.replace(TH, rail_flights=on, rail_up=up), CAM)
+            t = RegionTrack(0, box, 0)
+            tr._measure_surface(t, depth, CAM.K, g, 0)
+            want = kind if on and (kind == "down" or up) else None
+            assert tr._flight_of(t) == want, (kind, on, up)

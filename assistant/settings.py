@@ -378,8 +378,9 @@ class EscalatorThresholds:
     rail_up: bool = _c(False, doc="with rail_flights, the \"up\" class too (else down only)")
     rail_min_frames: int = _c(1, lo=1, hi=1000, doc="kept frames of one rail class (and none "
                               "of the other) that give it")
-    rail_every: int = _c(3, lo=1, hi=1000, doc="a level region without a rail class is "
-                         "looked at every n-th time it is measured (cost)")
+    rail_every: int = _c(1, lo=1, hi=1000, doc="a level region without a rail class is "
+                         "looked at every n-th time it is measured (cost; 3: cache4 50 against "
+                         "52 of 72 windows with every frame)")
     rail_entry_m: float = _c(1.6, lo=0.0, hi=20.0, doc="the region's level must end within this "
                              "beyond it (an escalator's flat entry steps: at most 1.6 m, EN "
                              "115-1; a floor region before a flight goes on); not tuned")

@@ -45,6 +45,13 @@ removed first, point by point with depth ("depth-aware"):
    (:func:`beyond_heights`) tells the top of a down escalator (points lower than the steps,
    nothing higher than its handrails) from the level entry of an up one (its incline and
    balustrades rise beyond).
+6. Ours (session 9): the flight class of any level region from the structure beside and beyond
+   it (:func:`rail_class` on a per-frame :func:`height_grid`): balustrades beside it up to a
+   handrail's height, its level (that of the walker's floor) ending within an escalator's flat
+   entry, and beyond it points falling below a drop with nothing above a handrail (the top of a
+   down escalator) or rising above a handrail with nothing below a drop (the foot of an up
+   one). With the flight's class, eq. 4's sign gives the direction (the level steps move away
+   from a walker at either entry).
 
 Which regions are flights, and their class, comes from the incline of the region's surface in
 the gravity frame (:func:`flight_slope`: height over horizontal distance from the depth map,

@@ -44,7 +44,11 @@ escalator its incline and balustrades rise;
 :func:`~assistant.detect.escalator.beyond_heights`), and it is first called moving only when its
 steps' own 3D velocity along the flight relative to the static background agrees with eq. 4
 (``motion_confirm_3d``). With ``drop_handrail_veto`` the same handrail test vetoes the drop
-class of any level region. With
+class of any level region. With ``rail_flights`` a level region that has no class from its
+incline or a drop gets one from the structure beside and beyond it
+(:func:`~assistant.detect.escalator.rail_class`: balustrades beside it, its level ending within
+``rail_entry_m``, the fall or rise beyond; "up" only with ``rail_up``), on one height grid per
+frame, and stays alive while it keeps that class. With
 ``edge_candidates`` the stair edges of the edge detector (the pipeline passes the previous
 frame's) start regions where none is (:mod:`assistant.detect.edge_candidates`); such a region
 is called moving only when the steps' rise agrees with its direction (``edge_rise_confirm``).

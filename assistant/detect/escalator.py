@@ -25,7 +25,10 @@ removed first, point by point with depth ("depth-aware"):
    does, the steps' own image motion on a running escalator. The Farnebäck second opinion
    (:func:`midline_flow_residual`) removes the same predicted motion pixel by pixel.
 3. Over frames, :func:`motion_test` is a sequential test of the rates (mean after a 3-MAD
-   cut, t statistic, sign agreement).
+   cut, t statistic, sign agreement); :func:`sprt_test` (ours, session 9) is Wald's sequential
+   probability ratio test of the same rates against the eq. 4 noise measured on the static
+   corners of the same frame pairs (:func:`static_sigma_px`), which decides in a few pairs when
+   the evidence is strong.
 4. Ours, not the paper's: with the depth of both frames, the step features' own 3D motion
    (:func:`step_displacement`: each feature's previous 3D point moved by the walker's rigid
    motion, against its 3D point where it was tracked; the tracker subtracts the static

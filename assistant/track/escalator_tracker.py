@@ -15,12 +15,22 @@ drop just beyond is the top of a down flight, ``drop_flights``) and its eq. 4 ra
 surface is still a flight, kept without a new candidate (``propagate_regions``: the Hough
 stage finds far steps only now and then); a region found moving keeps its flight class while
 it moves (it slides onto the level steps at the escalator's ends).
-A region is called moving by a sequential test on those rates: at least
-``min_window_frames`` frame pairs, a mean rate above ``motion_threshold_px_s`` (pixels per
-second at 640x480, scaled with the image) with a t statistic of at least ``min_t`` and a
-sign agreement of ``sign_consistency``; once moving, it stays so while the mean rate stays
-above half the threshold (hysteresis). With depth, frame pairs whose walker motion is not
-rigid (an image-plane fallback that ignores the parallax of walking) are not evidence.
+A region is called moving by a sequential test on those rates. With ``motion_sprt`` (the
+default since session 9) it is Wald's sequential probability ratio test
+(:func:`~assistant.detect.escalator.sprt_test`): each pair's rate is weighed against the eq. 4
+noise measured on the static corners of the same frame pair
+(:func:`~assistant.detect.escalator.static_sigma_px`; the rates' own scatter when larger, plus
+``sprt_sigma0_px_s``), H1 being the slowest escalator's rate (``sprt_rate_px_s``), until the
+log-likelihood ratio reaches ``sprt_threshold`` after ``sprt_min_pairs`` pairs. Without it: at
+least ``min_window_frames`` frame pairs, a mean rate above ``motion_threshold_px_s`` (pixels
+per second at 640x480, scaled with the image) with a t statistic of at least ``min_t`` and a
+sign agreement of ``sign_consistency``. Once moving, a region stays so while the mean rate
+stays above half that threshold (hysteresis). With ``measure_onset`` a region whose class
+comes with this frame is measured on this frame pair already (its box moved back by the
+walker's motion), not a frame later; with ``measure_partial`` (off: cost) regions with a
+frame inclined like a flight or ending in a drop are measured before their class comes.
+With depth, frame pairs whose walker motion is not rigid (an image-plane fallback that
+ignores the parallax of walking) are not evidence.
 With depth on both frames each frame pair also gives the step features' rise in the gravity
 frame (``step_rise``); a moving verdict whose direction (flight class + sign of the rate)
 contradicts a significant rise over the window is withdrawn (``rise_check``: steps that rise

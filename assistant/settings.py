@@ -470,9 +470,6 @@ class EscalatorThresholds:
                                "53 % of bench_escalator's frames then test a region and the "
                                "tracker's per-frame median CPU is 6.0-6.8 ms (> 5), issue 5, "
                                "session 9")
-    partial_ride_along: bool = _c(False, doc="with measure_partial, such regions are measured "
-                                  "only on frames that measure a flight anyway (the walker's "
-                                  "motion is then paid for)")
     motion_sprt: bool = _c(True, doc="a region is first called moving by Wald's sequential "
                            "probability ratio test of its eq. 4 rates against the noise of the "
                            "static corners of the same frame pairs (escalator.sprt_test) instead "

@@ -372,7 +372,7 @@ class EscalatorTracker:
             # there when their class comes.
             flights = [t for t in self.tracks if self._flight_of(t) is not None
                        or ((th.measure_unknown or th.motion3d_any_region) and have_depth)]
-            if th.measure_partial and have_depth and (flights or not th.partial_ride_along):
+            if th.measure_partial and have_depth:
                 ids = {t.track_id for t in flights}
                 flights += [t for t in self.tracks if t.track_id not in ids and self._partial(t)]
                 flights.sort(key=lambda t: (self._flight_of(t) is None, -self._support(t)))

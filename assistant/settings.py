@@ -515,6 +515,25 @@ class EscalatorThresholds:
                                     "comes from its inclines (as edge_rise_confirm; without: "
                                     "fresh2 1 wrong direction, 1 fixed flight; ended by a "
                                     "candidate joining: a false call on crossing-s1)")
+    tread_candidates: bool = _c(False, doc="regions are also started on sets of tread lines "
+                                "found at full resolution with a metric length limit "
+                                "(assistant/detect/tread_lines.py: an escalator seen from 4-6 m, "
+                                "whose short, tightly stacked tread lines the Hough candidates "
+                                "lose; issue 5)")
+    tread_belt_min_m: float = _c(0.4, lo=0.05, hi=5.0, doc="a tread line is at least this long "
+                                 "at its depth (the narrowest escalator belt)")
+    tread_belt_max_m: float = _c(1.2, lo=0.1, hi=20.0, doc="and at most this long (the widest "
+                                 "belt, 1.0 m, and its edges: a floor's tile joints are longer)")
+    tread_max_depth_m: float = _c(8.0, lo=0.5, hi=100.0, doc="tread lines at most this far "
+                                  "(median depth along the line; with tread_belt_min_m it sets "
+                                  "the shortest line in pixels)")
+    tread_noise_sigmas: float = _c(5.0, lo=0.5, hi=100.0, doc="a tread edge's Sobel response "
+                                   "is at least this many robust noise sigmas of the image")
+    tread_max_regions: int = _c(2, lo=0, hi=100, doc="regions from tread lines per frame")
+    tread_rise_confirm: bool = _c(False, doc="a region the tread lines started is called "
+                                  "moving only when the steps' rise agrees with its direction "
+                                  "(as edge_rise_confirm)")
+    tread_every: int = _c(1, lo=1, hi=100, doc="tread lines are looked for on every n-th frame")
 
 
 @dataclass(frozen=True)

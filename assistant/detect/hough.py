@@ -309,7 +309,6 @@ def find_candidates(gray: np.ndarray, depth_m: np.ndarray | None, camera: Camera
                          "CameraModel.scaled()")
     if depth_m is not None and depth_m.shape[:2] != (h, w):
         raise ValueError(f"depth map {depth_m.shape} does not match the image {(h, w)}")
-    scale = pixel_scale(w, h)
     # Edges and Hough run at a working resolution of at most th.work_width_px columns (the
     # thresholds scale with it); the lines are mapped back to full resolution.
     shrink = min(1.0, th.work_width_px / w)
@@ -321,6 +320,41 @@ def find_candidates(gray: np.ndarray, depth_m: np.ndarray | None, camera: Camera
         return []
     raw = raw[filter_lines(raw, th, small.shape[1], small.shape[0], roll_rad)]
     raw = raw * np.array([w / small.shape[1], h / small.shape[0]] * 2)
+    return line_sets(raw, depth_m, camera, th, roll_rad=roll_rad)
+
+
+def line_sets(lines_px: np.ndarray, depth_m: np.ndarray | None, camera: CameraModel,
+              th: CandidateThresholds, *, roll_rad: float = 0.0) -> list[StairCandidate]:
+    """Staircase candidates from image line segments (the grouping of Sec. 3.1).
+
+    The segments (already filtered for length and angle) are put into the gravity frame, given
+    the depth at their midpoints, merged where one step edge gave several
+    (:func:`_merge_duplicates`) and grouped into sets of concurrent parallel lines
+    (:func:`group_lines`); each set becomes a candidate with its midpoint line and the depth
+    profile along it. :func:`find_candidates` calls it on its Hough lines,
+    :func:`assistant.detect.tread_lines.tread_candidates` on its full-resolution tread lines.
+
+    Parameters
+    ----------
+    lines_px : (N, 4) float
+        Segments (u0, v0, u1, v1) in full-resolution image pixels.
+    depth_m : (H, W) float32 or None
+        Depth in metres registered to the image (NaN / 0 / inf invalid); None: no depth limit,
+        empty profiles.
+    camera : CameraModel
+        The camera of the image (its size and principal point).
+    th : CandidateThresholds
+        The grouping thresholds (640x480 pixels, scaled with the image).
+    roll_rad : float
+        Camera roll from the gravity estimate.
+
+    Returns
+    -------
+    list of StairCandidate, largest set first (see :func:`find_candidates`).
+    """
+    w, h = camera.width, camera.height
+    scale = pixel_scale(w, h)
+    raw = np.asarray(lines_px, dtype=np.float64).reshape(-1, 4)
     center = (camera.cx, camera.cy)
     r = max(1, int(round(2 * scale)))
     lines: list[_Line] = []

@@ -120,7 +120,8 @@ from assistant.detect.escalator import (
     walker_motion,
 )
 from assistant.detect.hough import pixel_scale
-from assistant.settings import EscalatorThresholds
+from assistant.detect.tread_lines import tread_regions
+from assistant.settings import CandidateThresholds, EscalatorThresholds
 from assistant.types import CameraModel, LineSegment3D, StairCandidate
 
 
@@ -200,6 +201,8 @@ class RegionTrack:
     from_inclines: bool = False
     # started by a motion proposal (corners moving against the walker's motion)
     from_motion: bool = False
+    # started by a set of tread lines (assistant.detect.tread_lines)
+    from_treads: bool = False
     candidate_frames: int = 0  # frames a staircase candidate was associated with it
     # (timestamp_ns, highest point beyond above the region m, points beyond lower than a drop)
     beyond: deque = field(default_factory=deque)
@@ -262,13 +265,17 @@ class EscalatorTracker:
         Needed for the gyro fallback of the ego-motion removal (K).
     fps : float
         Nominal frame rate (only used when timestamps do not advance).
+    candidate_th : CandidateThresholds, optional
+        The grouping rules of the tread-line regions (``th.tread_candidates``; Sec. 3.1, the
+        same as the Hough candidates'); default: the defaults.
     """
 
     def __init__(self, th: EscalatorThresholds, camera: CameraModel | None = None,
-                 fps: float = 15.0) -> None:
+                 fps: float = 15.0, candidate_th: CandidateThresholds | None = None) -> None:
         self.th = th
         self.camera = camera
         self.fps = fps
+        self.candidate_th = candidate_th if candidate_th is not None else CandidateThresholds()
         self.reset()
 
     def reset(self) -> None:
@@ -296,6 +303,7 @@ class EscalatorTracker:
         # this frame's depth in the gravity frame for escalator.rail_class (one per frame)
         self._grid: HeightGrid | None = None
         self._grid_ns: int | None = None
+        self._frames_seen = 0  # frames seen (tread lines every tread_every)
         self._next_id = 0
 
     # ------------------------------------------------------------------ one frame
@@ -508,6 +516,34 @@ class EscalatorTracker:
                 tr.last_seen_ns = ts
                 proposed.add(tr.track_id)
                 self._measure_surface(tr, depth_m, K, gravity_cam, ts)
+        # Regions on sets of tread lines (full resolution, metric length): one near a region
+        # without a candidate this frame moves it there (unless it was tested) and keeps it
+        # alive; else a region starts, and its surface decides whether it is a flight.
+        self._frames_seen += 1
+        if (th.tread_candidates and have_depth and self.camera is not None
+                and (self._frames_seen - 1) % th.tread_every == 0):
+            for r in tread_regions(gray, depth_m, self.camera, self.candidate_th, th,
+                                   roll_rad=roll_rad):
+                cu, cv = (r[0] + r[2]) / 2.0, (r[1] + r[3]) / 2.0
+
+                def dist(t: RegionTrack, cu: float = cu, cv: float = cv) -> float:
+                    return math.hypot(cu - t.center[0], cv - t.center[1])
+
+                if any(dist(t) <= th.match_px * s for t in self.tracks
+                       if t.track_id in cand_of_track or t.track_id in proposed):
+                    continue  # a candidate's (or another source's) region is already there
+                near = [t for t in self.tracks if dist(t) <= th.match_px * s]
+                if near:
+                    tr = min(near, key=dist)
+                    if tr.track_id not in tested:
+                        tr.region = r
+                else:
+                    tr = self._start_region(r, ts)
+                    tr.from_treads = True
+                tr.last_seen_ns = ts
+                proposed.add(tr.track_id)
+                if tr.track_id not in tested:
+                    self._measure_surface(tr, depth_m, K, gravity_cam, ts)
         # A tested flight not detected this frame, moved with the walker's motion, stays
         # alive while its surface is still inclined like a flight.
         if th.propagate_regions and have_depth:
@@ -907,6 +943,7 @@ class EscalatorTracker:
             if d is not None and d != ("up" if rise.rate_px_s > 0 else "down"):
                 moving = False
         confirm = ((t.from_edges and th.edge_rise_confirm)
+                   or (t.from_treads and th.tread_rise_confirm)
                    or (t.from_inclines and th.incline_rise_confirm
                        and self._inclined_flight(t)))
         if moving and not t.moving and confirm and not (

@@ -1,0 +1,273 @@
+"""Escalator test regions from the tread lines of its steps (Munoz et al. 2016, Sec. 3.1-3.2).
+
+Munoz, Rong, Tian, "Depth-aware indoor staircase detection and recognition for the visually
+impaired", ICME Workshops 2016: a staircase candidate (Sec. 3.1) is a set of concurrent
+parallel lines found with Sobel edges and the probabilistic Hough transform, and the escalator
+check (Sec. 3.2) tracks corners in a region around such a candidate. The candidate stage
+(:func:`assistant.detect.hough.find_candidates`, which feeds the SVM) works on a half-size,
+5x5-blurred image with a pixel minimum on the line length; an escalator seen from 4-6 m has
+tread-edge lines only 30-80 px long (a 0.6-1.0 m belt at 640x400), tightly stacked between its
+balustrades, and that stage loses them (issue 5: in a third of the missed escalator windows no
+test region ever lay on the steps).
+
+This module finds the same sets of lines at full resolution, with the paper's grouping but a
+*metric* length limit:
+
+1. The gray image is turned by the camera roll so that the gravity-horizontal runs along the
+   rows (issue 5's gravity frame), and averaged along the rows only, over half the shortest
+   line the depth range allows (``tread_belt_min_m`` at ``tread_max_depth_m``, in pixels): a
+   matched filter for a horizontal edge that keeps the full vertical resolution which a 5x5
+   blur loses between tightly stacked tread lines. Its vertical Sobel response, thinned to its
+   local maxima along the column, is an edge where it exceeds ``tread_noise_sigmas`` times the
+   image's robust noise level (1.4826 times the median response): no absolute contrast is
+   tuned.
+2. Probabilistic Hough lines (Sec. 3.1) at least that shortest line long, near-horizontal in
+   the gravity frame (``CandidateThresholds.max_angle_deg``).
+3. A line is a step edge when its length at its depth (the median valid depth along it,
+   within ``tread_max_depth_m``) is at least a belt's width, ``tread_belt_min_m``: a far,
+   narrow escalator qualifies, a short texture stroke near the walker does not.
+4. The lines are grouped by the paper's rules (:func:`assistant.detect.hough.line_sets`:
+   concurrent, parallel, the dynamic spacing limit with alpha and beta, the depth limit,
+   ``CandidateThresholds.min_lines`` lines), and each set gives the paper's region around it
+   (:func:`assistant.detect.escalator.steps_region`, clipped to the span of its lines: the
+   belt between the balustrades).
+
+The tracker (:mod:`assistant.track.escalator_tracker`, ``tread_candidates``) measures each
+region's surface like a Hough candidate's and tests only flights for motion, so a set of lines
+on a floor costs one surface measurement.
+
+Pure functions: no state, no file access.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from assistant.detect.escalator import Box, steps_region
+from assistant.detect.hough import line_sets
+from assistant.settings import CandidateThresholds, EscalatorThresholds
+from assistant.types import CameraModel, StairCandidate
+
+
+def shortest_line_px(camera: CameraModel, th: EscalatorThresholds) -> float:
+    """Image length (pixels) of a belt-wide line (``tread_belt_min_m``) at the far end of the
+    depth range (``tread_max_depth_m``): no tread line of interest is shorter."""
+    return th.tread_belt_min_m * min(camera.fx, camera.fy) / th.tread_max_depth_m
+
+
+def _roll_matrix(camera: CameraModel, roll_rad: float) -> np.ndarray:
+    """2x3 affine map of image pixels into the gravity-aligned image (turned by -roll about the
+    principal point, as :func:`assistant.detect.hough._rotate`)."""
+    s, c = math.sin(roll_rad), math.cos(roll_rad)
+    r = np.array([[c, -s], [s, c]])
+    ctr = np.array([camera.cx, camera.cy])
+    return np.hstack([r, (ctr - r @ ctr)[:, None]])
+
+
+def tread_edge_maps(gray: np.ndarray, smooth_px: int, noise_sigmas: float,
+                    col_step: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Edges of gravity-horizontal lines in a gravity-aligned gray image (module doc, step 1).
+
+    Parameters
+    ----------
+    gray : (H, W) uint8
+        Gray image whose rows are gravity-horizontal.
+    smooth_px : int
+        Length of the average along the rows, pixels (odd; 1 = none).
+    noise_sigmas : float
+        An edge's vertical Sobel response is at least this many robust noise sigmas
+        (1.4826 x the median response over the image).
+    col_step : int
+        Keep every ``col_step``-th column of the averaged image (the average along the rows
+        already smooths it there; the rows keep their full resolution).
+
+    Returns
+    -------
+    (rising, falling) : two (H, ceil(W / col_step)) bool maps, one pixel thick along the
+    columns: edges where the image gets brighter downwards, and darker (a bright tread line
+    gives one of each, two pixels apart; kept apart so that they are two lines, merged later).
+    """
+    if gray.ndim != 2:
+        raise ValueError(f"gray image must be 2-D (H, W), got shape {gray.shape}")
+    g = gray if gray.dtype == np.uint8 else np.clip(gray, 0, 255).astype(np.uint8)
+    k = max(1, int(smooth_px) | 1)
+    f = cv2.blur(g, (k, 1)) if k > 1 else g
+    if col_step > 1:
+        f = np.ascontiguousarray(f[:, ::col_step])
+    gy = cv2.Sobel(f, cv2.CV_16S, 0, 1, ksize=3)
+    a = np.abs(gy)
+    sigma = 1.4826 * float(np.median(a[::4, ::4]))
+    thr = max(1.0, noise_sigmas * sigma)
+    peak = cv2.dilate(a, np.ones((3, 1), np.uint8))  # max over the column neighbours
+    keep = (a >= thr) & (a >= peak)
+    keep[0, :] = keep[-1, :] = False
+    return keep & (gy > 0), keep & (gy < 0)
+
+
+def chain_segments(edges: np.ndarray, min_px: float, max_slope: float,
+                   gap_px: int) -> np.ndarray:
+    """Near-horizontal line segments from a thin edge map: its 8-connected chains (after
+    bridging gaps of up to ``gap_px`` along the rows), each fitted by least squares
+    (``v = a + b u``) and kept when it spans at least ``min_px`` columns, its slope ``|b|`` is
+    at most ``max_slope`` and its pixels lie within 1 px RMS of the fit.
+
+    Parameters
+    ----------
+    edges : (H, W) bool
+    min_px : float
+        Shortest segment, pixels (its extent along the rows).
+    max_slope : float
+        Rows per column.
+    gap_px : int
+
+    Returns
+    -------
+    (N, 4) float segments (u0, v0, u1, v1), u0 < u1.
+    """
+    m = edges.astype(np.uint8)
+    joined = cv2.dilate(m, np.ones((1, 2 * int(gap_px) + 1), np.uint8)) if gap_px > 0 else m
+    n_lab, lab, stats, _ = cv2.connectedComponentsWithStats(joined, connectivity=8)
+    if n_lab <= 1:
+        return np.zeros((0, 4))
+    wide = stats[:, cv2.CC_STAT_WIDTH] >= min_px + 2 * max(0, int(gap_px))
+    wide[0] = False
+    if not wide.any():
+        return np.zeros((0, 4))
+    vs, us = np.nonzero(m)
+    ids = lab[vs, us]
+    sel = wide[ids]
+    vs, us, ids = vs[sel].astype(np.float64), us[sel].astype(np.float64), ids[sel]
+    n = np.bincount(ids, minlength=n_lab).astype(np.float64)
+    su, sv = np.bincount(ids, us, n_lab), np.bincount(ids, vs, n_lab)
+    suu, suv, svv = (np.bincount(ids, us * us, n_lab), np.bincount(ids, us * vs, n_lab),
+                     np.bincount(ids, vs * vs, n_lab))
+    i = np.flatnonzero(wide & (n >= 2))
+    n, su, sv, suu, suv, svv = n[i], su[i], sv[i], suu[i], suv[i], svv[i]
+    mu, mv = su / n, sv / n
+    cuu = suu / n - mu * mu
+    cuv = suv / n - mu * mv
+    cvv = svv / n - mv * mv
+    with np.errstate(invalid="ignore", divide="ignore"):
+        b = cuv / cuu
+        rms = np.sqrt(np.maximum(cvv - b * cuv, 0.0))
+    # the bridging widened every chain by gap_px at both ends (but at the image border)
+    g = max(0, int(gap_px))
+    u0 = np.maximum(0.0, stats[i, cv2.CC_STAT_LEFT] + g).astype(np.float64)
+    u1 = np.minimum(edges.shape[1] - 1.0,
+                    stats[i, cv2.CC_STAT_LEFT] + stats[i, cv2.CC_STAT_WIDTH] - 1 - g)
+    ok = ((cuu > 0) & (np.abs(b) <= max_slope) & (rms <= 1.0)
+          & (u1 - u0 + 1.0 >= min_px))
+    mu, mv, b, u0, u1 = mu[ok], mv[ok], b[ok], u0[ok], u1[ok]
+    return np.stack([u0, mv + b * (u0 - mu), u1, mv + b * (u1 - mu)], axis=1)
+
+
+def line_depths(lines_px: np.ndarray, depth_m: np.ndarray, n: int = 16) -> np.ndarray:
+    """Median valid depth (metres) at ``n`` points along each segment; NaN when fewer than a
+    quarter of them are valid. ``lines_px`` (N, 4) image pixels; returns (N,)."""
+    lines = np.asarray(lines_px, dtype=np.float64).reshape(-1, 4)
+    if len(lines) == 0:
+        return np.zeros(0)
+    h, w = depth_m.shape
+    t = np.linspace(0.0, 1.0, n)
+    u = np.rint(lines[:, 0:1] + t * (lines[:, 2:3] - lines[:, 0:1])).astype(int)
+    v = np.rint(lines[:, 1:2] + t * (lines[:, 3:4] - lines[:, 1:2])).astype(int)
+    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    z = np.full(u.shape, np.nan)
+    z[inside] = depth_m[v[inside], u[inside]]
+    z[~(np.isfinite(z) & (z > 0))] = np.nan
+    ok = np.isfinite(z).sum(axis=1) >= max(1, n // 4)
+    out = np.full(len(lines), np.nan)
+    if ok.any():
+        out[ok] = np.nanmedian(z[ok], axis=1)
+    return out
+
+
+def tread_lines(gray: np.ndarray, depth_m: np.ndarray, camera: CameraModel,
+                th_cand: CandidateThresholds, th: EscalatorThresholds, *,
+                roll_rad: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step-edge lines of one frame at full resolution (module doc, steps 1-3).
+
+    Parameters
+    ----------
+    gray : (H, W) uint8
+        Rectified gray image.
+    depth_m : (H, W) float
+        Depth registered to ``gray``, metres (NaN / <= 0 invalid).
+    camera : CameraModel
+        The camera of ``gray`` (its size must match).
+    th_cand : CandidateThresholds
+        ``max_angle_deg`` (near-horizontal in the gravity frame).
+    th : EscalatorThresholds
+        ``tread_belt_min_m``, ``tread_max_depth_m``, ``tread_noise_sigmas``.
+    roll_rad : float
+        Camera roll from the gravity estimate.
+
+    Returns
+    -------
+    lines : (N, 4) float
+        Segments (u0, v0, u1, v1), image pixels.
+    depth : (N,) float
+        Median depth along each, metres.
+    length : (N,) float
+        Each one's length at that depth, metres (>= ``tread_belt_min_m``).
+    """
+    h, w = gray.shape[:2]
+    if (w, h) != (camera.width, camera.height):
+        raise ValueError(f"gray image is {w}x{h} but the camera model is "
+                         f"{camera.width}x{camera.height}; scale the camera with "
+                         "CameraModel.scaled()")
+    if depth_m.shape[:2] != (h, w):
+        raise ValueError(f"depth map {depth_m.shape} does not match the image {(h, w)}")
+    min_px = shortest_line_px(camera, th)
+    m = _roll_matrix(camera, roll_rad)
+    turned = abs(roll_rad) > 1e-3
+    img = cv2.warpAffine(gray, m, (w, h), flags=cv2.INTER_LINEAR) if turned else gray
+    # the average along the rows spans half the shortest line; every 2nd column of it is kept
+    # when that is at least 4 columns (the columns are 2 px apart, the rows 1 px)
+    smooth = int(min_px // 2)
+    step = 2 if smooth >= 4 else 1
+    rising, falling = tread_edge_maps(img, smooth, th.tread_noise_sigmas, col_step=step)
+    gap = max(1, int(round(min_px / (8 * step))))
+    max_slope = step * math.tan(math.radians(th_cand.max_angle_deg))  # rows per map column
+    raw = np.concatenate([chain_segments(e, min_px / step, max_slope, gap)
+                          for e in (rising, falling)])
+    raw[:, [0, 2]] *= step
+    if turned and len(raw):
+        inv = cv2.invertAffineTransform(m)
+        pts = raw.reshape(-1, 2) @ inv[:, :2].T + inv[:, 2]
+        raw = pts.reshape(-1, 4)
+    z = line_depths(raw, depth_m)
+    with np.errstate(invalid="ignore"):
+        length = z * np.hypot((raw[:, 2] - raw[:, 0]) / camera.fx,
+                              (raw[:, 3] - raw[:, 1]) / camera.fy)
+        ok = ((z <= th.tread_max_depth_m) & (length >= th.tread_belt_min_m)
+              & (length <= th.tread_belt_max_m))
+    return raw[ok], z[ok], length[ok]
+
+
+def tread_candidates(gray: np.ndarray, depth_m: np.ndarray, camera: CameraModel,
+                     th_cand: CandidateThresholds, th: EscalatorThresholds, *,
+                     roll_rad: float = 0.0) -> list[StairCandidate]:
+    """Sets of concurrent parallel tread lines of one frame (module doc, steps 1-4), as
+    unlabelled staircase candidates (largest set first); see :func:`tread_lines` for the
+    parameters."""
+    lines, _, _ = tread_lines(gray, depth_m, camera, th_cand, th, roll_rad=roll_rad)
+    if len(lines) < th_cand.min_lines:
+        return []
+    return line_sets(lines, depth_m, camera, th_cand, roll_rad=roll_rad)
+
+
+def tread_regions(gray: np.ndarray, depth_m: np.ndarray, camera: CameraModel,
+                  th_cand: CandidateThresholds, th: EscalatorThresholds, *,
+                  roll_rad: float = 0.0, max_regions: int | None = None) -> list[Box]:
+    """Escalator test regions on sets of tread lines (the module doc): the paper's region
+    (:func:`~assistant.detect.escalator.steps_region`) around each of the largest
+    ``max_regions`` sets (default ``th.tread_max_regions``); (u0, v0, u1, v1) boxes clipped to
+    the image. Parameters as :func:`tread_lines`."""
+    cands = tread_candidates(gray, depth_m, camera, th_cand, th, roll_rad=roll_rad)
+    n = th.tread_max_regions if max_regions is None else int(max_regions)
+    w, h = camera.width, camera.height
+    return [steps_region(c, th, w, h) for c in cands[:n]]

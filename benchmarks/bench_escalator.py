@@ -10,6 +10,10 @@ least one region (the cost that matters when an escalator is in view); the overa
 depends on how many calls are busy ("busy" column), so compare it only between sides run on the
 same frames (``bench_candidates.py``' escalator row times busy frames only).
 
+A last row times the tread-line region source alone
+(``tread_lines.tread_regions``, the detector the tracker runs with ``tread_candidates`` on every
+``tread_every``-th frame) on the same frames: its cost is part of those frames.
+
 ``--ab REV`` adds the tracker as it was at git revision REV (its ``detect/escalator.py`` and
 ``track/escalator_tracker.py`` are loaded from git into private modules) as the A side.
 
@@ -41,6 +45,7 @@ sys.path.insert(0, str(ROOT))
 
 from assistant.detect.classifier import DEFAULT_MODEL_PATH, StairClassifier  # noqa: E402
 from assistant.detect.hough import find_candidates  # noqa: E402
+from assistant.detect.tread_lines import tread_regions  # noqa: E402
 from assistant.pipeline import roll_from_gravity  # noqa: E402
 from assistant.sensing.simulate import SimOptions, make_walk  # noqa: E402
 from assistant.settings import load_settings  # noqa: E402
@@ -156,6 +161,16 @@ def main() -> int:
                         wall[k].append((time.perf_counter() - t0) * 1e3)
                         cpu[k].append((time.thread_time() - c0) * 1e3)
                         busy[k].append(any(s.n_pairs > 0 for s in states))
+    # the tread-line source alone, on the same frames (interleaved with nothing: its own row)
+    tread_wall: list[float] = []
+    tread_cpu: list[float] = []
+    for _rep in range(args.repeats):
+        for _name, items in frames:
+            for gray, _cs, _ts, _gyro, roll, depth, _grav in items:
+                t0, c0 = time.perf_counter(), time.thread_time()
+                tread_regions(gray, depth, cam, th.candidates, th.escalator, roll_rad=roll)
+                tread_wall.append((time.perf_counter() - t0) * 1e3)
+                tread_cpu.append((time.thread_time() - c0) * 1e3)
     res: dict = {"image": f"{cam.width}x{cam.height}", "target_median_ms": 5.0,
                  "sequences": [n for n, _ in frames], "load_average": list(os.getloadavg()),
                  "cpu_count": os.cpu_count(), "sides": {},
@@ -174,6 +189,13 @@ def main() -> int:
         print(f"{k:<22}{r['wall_median_ms']:>9.2f}{r['cpu_median_ms']:>9.2f}"
               f"{r['wall_p90_ms']:>9.2f}{r['busy_wall_median_ms'] or float('nan'):>10.2f}"
               f"{r['busy_cpu_median_ms'] or float('nan'):>9.2f}{r['n']:>5}{r['n_busy']:>5}")
+    tw, tc = np.asarray(tread_wall), np.asarray(tread_cpu)
+    res["tread_regions"] = {"wall_median_ms": float(np.median(tw)),
+                            "cpu_median_ms": float(np.median(tc)),
+                            "wall_p90_ms": float(np.percentile(tw, 90)), "n": int(tw.size),
+                            "every_nth_frame": int(th.escalator.tread_every)}
+    print(f"{'tread_regions (alone)':<22}{np.median(tw):>9.2f}{np.median(tc):>9.2f}"
+          f"{np.percentile(tw, 90):>9.2f}{'':>10}{'':>9}{tw.size:>5}")
     print(f"load average {res['load_average']}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=2) + "\n")

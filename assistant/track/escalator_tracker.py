@@ -194,6 +194,7 @@ class RegionTrack:
     moving: bool = False  # last verdict (hysteresis)
     bbox: Box | None = None  # last associated candidate's box (the flight's extent)
     flight_moving: str | None = None  # the flight class when it was first found moving
+    direction_moving: str | None = None  # the travel direction when it was first found moving
     drops: deque = field(default_factory=deque)  # (timestamp_ns, level surface ends in a drop)
     from_edges: bool = False  # started by an edge region (its surface history is the edges')
     # started by an inclined region of the depth map (its flight class is from those
@@ -438,6 +439,9 @@ class EscalatorTracker:
                 tr.slopes.clear()
                 tr.drops.clear()
                 tr.beyond.clear()
+            # a candidate joins a region the tread lines started: from now on it is the
+            # candidate's region (the Hough candidates' rules, tread_rise_confirm no more)
+            tr.from_treads = False
             tr.candidate_frames += 1
             tr.bbox = tuple(int(x) for x in c.bbox_px)  # type: ignore[assignment]
             if c.label is not None:
@@ -972,10 +976,18 @@ class EscalatorTracker:
                     and abs(v3.rate_px_s) >= th.motion3d_min_mps
                     and (v3.rate_px_s > 0) == away):
                 moving = False
+        d_now = travel_direction(drate, flight)[1] if moving else None
+        if moving and t.moving and t.direction_moving is not None \
+                and d_now != t.direction_moving:
+            # a verdict held by the hysteresis ends when its direction turns (the region slid
+            # off the steps onto something else): it never becomes the opposite call
+            moving = False
         if moving and not t.moving:
             t.flight_moving = flight
+            t.direction_moving = d_now
         elif not moving:
             t.flight_moving = None
+            t.direction_moving = None
         t.moving = bool(moving)
         strength = 1.0 - math.exp(-abs(drate) / max(th.motion_threshold_px_s, 1e-9))
         coverage = min(1.0, n / max(th.min_window_frames, 1))

@@ -1,0 +1,167 @@
+"""Tread-line regions (detect/tread_lines.py): full-resolution step lines, metric length."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from assistant.detect.hough import find_candidates, line_sets
+from assistant.detect.tread_lines import (
+    chain_segments,
+    line_depths,
+    shortest_line_px,
+    tread_candidates,
+    tread_edge_maps,
+    tread_lines,
+    tread_regions,
+)
+from assistant.settings import CandidateThresholds, EscalatorThresholds
+from assistant.track.escalator_tracker import EscalatorTracker
+from assistant.types import CameraModel
+
+CAM = CameraModel(fx=441.25, fy=441.25, cx=320.0, cy=200.0, width=640, height=400,
+                  baseline_m=0.075)
+TH = EscalatorThresholds()
+TC = CandidateThresholds()
+
+
+def scene(belt_m: float = 0.6, z_m: float = 5.5, rows: tuple[int, ...] = (100, 112, 125, 139),
+          seed: int = 0, roll_deg: float = 0.0, floor_lines: bool = False
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """A noisy gray image with bright tread lines (2 px thick) ``belt_m`` wide at depth ``z_m``
+    centred on column 320 on ``rows``, turned by ``roll_deg`` about the principal point; depth
+    ``z_m`` everywhere (NaN nowhere). ``floor_lines``: long lines across the whole image too."""
+    rng = np.random.default_rng(seed)
+    img = np.clip(90 + 6 * rng.standard_normal((CAM.height, CAM.width)), 0, 255)
+    half = belt_m * CAM.fx / z_m / 2
+    s, c = math.sin(math.radians(roll_deg)), math.cos(math.radians(roll_deg))
+    vv, uu = np.mgrid[0:CAM.height, 0:CAM.width].astype(np.float64)
+    # coordinates in the gravity frame (the rows of the gravity-aligned image)
+    du, dv = uu - CAM.cx, vv - CAM.cy
+    gu, gv = c * du - s * dv + CAM.cx, s * du + c * dv + CAM.cy
+    for r in rows:
+        img[(np.abs(gv - r) < 1.0) & (np.abs(gu - 320) <= half)] = 135
+    if floor_lines:
+        for r in (300, 330, 362):
+            img[np.abs(gv - r) < 1.0] = 135
+    return img.astype(np.uint8), np.full((CAM.height, CAM.width), z_m, np.float32)
+
+
+def test_shortest_line_is_a_belt_at_the_far_end_of_the_range() -> None:
+    assert shortest_line_px(CAM, TH) == pytest.approx(
+        TH.tread_belt_min_m * CAM.fx / TH.tread_max_depth_m)
+
+
+def test_edge_maps_keep_rising_and_falling_edges_apart() -> None:
+    gray, _ = scene(rows=(150,))
+    rising, falling = tread_edge_maps(gray, 9, TH.tread_noise_sigmas)
+    cols = slice(300, 340)
+    assert rising[148:151, cols].any(axis=0).mean() > 0.8
+    assert falling[150:153, cols].any(axis=0).mean() > 0.8
+    # the noise of the floor gives (almost) nothing at five sigmas
+    assert rising[250:, :].mean() < 0.002 and falling[250:, :].mean() < 0.002
+    half = tread_edge_maps(gray, 9, TH.tread_noise_sigmas, col_step=2)[0]
+    assert half.shape == (400, 320)
+
+
+def test_chain_segments_fit_tilted_chains_and_bridge_gaps() -> None:
+    e = np.zeros((100, 200), bool)
+    u = np.arange(20, 120)
+    e[np.rint(40 + 0.1 * (u - 20)).astype(int), u] = True  # a line 100 px long, slope 0.1
+    e[40:60, 150] = True  # a vertical chain: not a line
+    e[80, 20:60] = True
+    e[80, 62:100] = True  # a gap of 2 px
+    segs = chain_segments(e, 30.0, math.tan(math.radians(25)), 2)
+    assert len(segs) == 2
+    top = segs[np.argmin(segs[:, 1])]
+    assert top[0] == pytest.approx(20, abs=0.5) and top[2] == pytest.approx(119, abs=0.5)
+    assert top[1] == pytest.approx(40, abs=0.7) and top[3] == pytest.approx(50, abs=0.7)
+    low = segs[np.argmax(segs[:, 1])]
+    assert low[0] == pytest.approx(20, abs=0.5) and low[2] == pytest.approx(99, abs=0.5)
+    # without bridging the gap, two pieces too short for 45 px
+    assert len(chain_segments(e, 45.0, 1.0, 0)) == 1
+
+
+def test_line_depths_median_and_invalid() -> None:
+    d = np.full((50, 50), 3.0, np.float32)
+    d[:, 25:] = np.nan
+    z = line_depths(np.array([[0, 10, 20, 10], [30, 10, 49, 10], [10, 20, 40, 20]]), d)
+    assert z[0] == pytest.approx(3.0) and math.isnan(z[1]) and z[2] == pytest.approx(3.0)
+
+
+def test_far_narrow_belt_gives_one_region_on_its_lines() -> None:
+    gray, depth = scene()
+    lines, z, length = tread_lines(gray, depth, CAM, TC, TH)
+    assert len(lines) >= 4
+    assert np.allclose(z, 5.5)
+    assert (length >= TH.tread_belt_min_m).all() and (length <= 0.65).all()
+    regions = tread_regions(gray, depth, CAM, TC, TH)
+    assert len(regions) == 1
+    u0, v0, u1, v1 = regions[0]
+    half = 0.6 * CAM.fx / 5.5 / 2
+    assert 320 - half - 3 <= u0 < 320 and 320 < u1 <= 320 + half + 3  # the belt's span
+    assert v0 <= 112 <= v1 and v0 <= 125 <= v1
+    # the Hough candidates (half size, 5x5 blur, 30 px minimum) find no set there
+    assert find_candidates(gray, depth, CAM, TC) == []
+
+
+def test_the_length_limit_is_metric() -> None:
+    # the same 0.6 m belt nearer is longer in pixels but passes; a 0.2 m stroke at 5.5 m
+    # (shorter than a belt) and the same lines at 12 m (beyond the range) do not
+    near_gray, near_depth = scene(z_m=3.0, rows=(150, 170, 192, 216))
+    assert len(tread_regions(near_gray, near_depth, CAM, TC, TH)) == 1
+    short_gray, short_depth = scene(belt_m=0.2)
+    assert tread_regions(short_gray, short_depth, CAM, TC, TH) == []
+    far_gray, _ = scene()
+    assert tread_regions(far_gray, np.full((400, 640), 12.0, np.float32), CAM, TC, TH) == []
+    # a floor's lines across the image are longer than any belt
+    wide = dataclasses.replace(TH, tread_belt_max_m=1.2)
+    gray, depth = scene(rows=(), floor_lines=True)
+    assert tread_regions(gray, depth, CAM, TC, wide) == []
+
+
+def test_a_rolled_camera_sees_the_same_set() -> None:
+    for roll_deg in (8.0, -15.0):
+        gray, depth = scene(roll_deg=roll_deg)
+        cands = tread_candidates(gray, depth, CAM, TC, TH, roll_rad=math.radians(roll_deg))
+        assert len(cands) == 1 and len(cands[0].lines_px) >= 4
+        # the lines come back in image pixels, tilted by the roll
+        ln = cands[0].lines_px
+        ang = np.degrees(np.arctan2(ln[:, 3] - ln[:, 1], ln[:, 2] - ln[:, 0]))
+        assert np.allclose(ang, -roll_deg, atol=2.5)
+
+
+def test_line_sets_is_the_grouping_of_find_candidates() -> None:
+    lines = np.array([[280, 100, 360, 100], [282, 120, 358, 121], [284, 142, 356, 142.0]])
+    depth = np.full((400, 640), 4.0, np.float32)
+    (c,) = line_sets(lines, depth, CAM, TC)
+    assert c.lines_px.shape == (3, 4) and c.bbox_px[1] == 100 and len(c.profile_m) == 376
+    assert line_sets(lines[:2], depth, CAM, TC) == []
+
+
+def test_bad_input_is_named() -> None:
+    gray, depth = scene()
+    with pytest.raises(ValueError, match="camera model"):
+        tread_lines(gray[:, :320], depth, CAM, TC, TH)
+    with pytest.raises(ValueError, match="depth map"):
+        tread_lines(gray, depth[:, :320], CAM, TC, TH)
+
+
+def test_tracker_starts_tread_regions_only_when_enabled() -> None:
+    gray, depth = scene()
+    g = np.array([0.0, 1.0, 0.0])
+    off = EscalatorTracker(TH, CAM, 15.0)
+    assert off.update(gray, [], 0, depth_m=depth, gravity_cam=g) == []
+    on = EscalatorTracker(dataclasses.replace(TH, tread_candidates=True), CAM, 15.0)
+    states = on.update(gray, [], 0, depth_m=depth, gravity_cam=g)
+    assert len(states) == 1 and on.tracks[0].from_treads and not states[0].moving
+    # the same place again: the region is kept, not duplicated
+    assert len(on.update(gray, [], 66_666_667, depth_m=depth, gravity_cam=g)) == 1
+    # every 2nd frame only
+    two = EscalatorTracker(dataclasses.replace(TH, tread_candidates=True, tread_every=2,
+                                               keep_s=0.0), CAM, 15.0)
+    assert len(two.update(gray, [], 0, depth_m=depth, gravity_cam=g)) == 1
+    assert two.update(gray, [], 66_666_667, depth_m=depth, gravity_cam=g) == []

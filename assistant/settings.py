@@ -527,6 +527,8 @@ class EscalatorThresholds:
     tread_max_depth_m: float = _c(8.0, lo=0.5, hi=100.0, doc="tread lines at most this far "
                                   "(median depth along the line; with tread_belt_min_m it sets "
                                   "the shortest line in pixels)")
+    tread_min_depth_m: float = _c(0.0, lo=0.0, hi=100.0, doc="and at least this far (0: no "
+                                  "limit; nearer, the Hough candidates see the steps)")
     tread_noise_sigmas: float = _c(5.0, lo=0.5, hi=100.0, doc="a tread edge's Sobel response "
                                    "is at least this many robust noise sigmas of the image")
     tread_max_regions: int = _c(2, lo=0, hi=100, doc="regions from tread lines per frame")

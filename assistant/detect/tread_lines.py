@@ -243,7 +243,8 @@ def tread_lines(gray: np.ndarray, depth_m: np.ndarray, camera: CameraModel,
     with np.errstate(invalid="ignore"):
         length = z * np.hypot((raw[:, 2] - raw[:, 0]) / camera.fx,
                               (raw[:, 3] - raw[:, 1]) / camera.fy)
-        ok = ((z <= th.tread_max_depth_m) & (length >= th.tread_belt_min_m)
+        ok = ((z <= th.tread_max_depth_m) & (z >= th.tread_min_depth_m)
+              & (length >= th.tread_belt_min_m)
               & (length <= th.tread_belt_max_m))
     return raw[ok], z[ok], length[ok]
 

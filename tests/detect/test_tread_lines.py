@@ -165,3 +165,27 @@ def test_tracker_starts_tread_regions_only_when_enabled() -> None:
                                                keep_s=0.0), CAM, 15.0)
     assert len(two.update(gray, [], 0, depth_m=depth, gravity_cam=g)) == 1
     assert two.update(gray, [], 66_666_667, depth_m=depth, gravity_cam=g) == []
+
+
+def test_a_held_moving_verdict_ends_when_its_direction_turns() -> None:
+    from collections import deque
+
+    from assistant.track.escalator_tracker import RegionTrack
+
+    tr = EscalatorTracker(TH, CAM)
+    t = RegionTrack(0, (250, 150, 400, 200), 0)
+    rng = np.random.default_rng(0)
+
+    def rates(rate: float, k0: int) -> deque:
+        return deque((k0 + k, rate + rng.normal(0, 1.0), float("nan"), 0.0, float("nan"),
+                      float("nan"), 0.0) for k in range(10))
+
+    t.slopes = deque((k, 0.6, "up") for k in range(10))  # an up flight
+    t.rates = rates(-12.0, 0)  # rising in the image: moving away, up
+    first = tr._state(t, None)
+    assert first.moving and first.direction == "up"
+    # the region slides onto something else whose rate has the other sign: above half the
+    # threshold, the hysteresis alone would keep it moving, now called "down"
+    t.rates = rates(+3.0, 10)
+    assert not tr._state(t, None).moving
+    assert not tr._state(t, None).moving  # and it is no held verdict any more

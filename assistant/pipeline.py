@@ -431,7 +431,7 @@ class Pipeline:
             slot.obj = cls.load(path)
         elif name == "escalator":
             cls = self._need(slot, "EscalatorTracker")
-            slot.obj = _call(cls, th.escalator, cam, fps=rig.fps)
+            slot.obj = _call(cls, th.escalator, cam, fps=rig.fps, candidate_th=th.candidates)
         elif name == "odometry":
             cls = self._need(slot, "VisualOdometry")
             slot.obj = cls(cam, th.odometry)

@@ -520,21 +520,27 @@ class EscalatorThresholds:
                                 "(assistant/detect/tread_lines.py: an escalator seen from 4-6 m, "
                                 "whose short, tightly stacked tread lines the Hough candidates "
                                 "lose; issue 5)")
-    tread_belt_min_m: float = _c(0.4, lo=0.05, hi=5.0, doc="a tread line is at least this long "
-                                 "at its depth (the narrowest escalator belt)")
+    tread_belt_min_m: float = _c(0.3, lo=0.05, hi=5.0, doc="a tread line is at least this long "
+                                 "at its depth (half the narrowest belt, 0.6 m: the bright tread "
+                                 "lines of a 0.6 m belt measured 0.30-0.49 m at 5-6 m; 0.4 "
+                                 "found one of the nine no-region windows of fresh2, 0.3 five)")
     tread_belt_max_m: float = _c(1.2, lo=0.1, hi=20.0, doc="and at most this long (the widest "
                                  "belt, 1.0 m, and its edges: a floor's tile joints are longer)")
     tread_max_depth_m: float = _c(8.0, lo=0.5, hi=100.0, doc="tread lines at most this far "
                                   "(median depth along the line; with tread_belt_min_m it sets "
                                   "the shortest line in pixels)")
-    tread_min_depth_m: float = _c(0.0, lo=0.0, hi=100.0, doc="and at least this far (0: no "
-                                  "limit; nearer, the Hough candidates see the steps)")
+    tread_min_depth_m: float = _c(3.5, lo=0.0, hi=100.0, doc="and at least this far (nearer, "
+                                  "the Hough candidates see the steps; 0: cache4 got two new "
+                                  "fixed flights called moving, approach-up 11 and "
+                                  "approach-down 8; tuned)")
     tread_noise_sigmas: float = _c(5.0, lo=0.5, hi=100.0, doc="a tread edge's Sobel response "
                                    "is at least this many robust noise sigmas of the image")
     tread_max_regions: int = _c(2, lo=0, hi=100, doc="regions from tread lines per frame")
-    tread_rise_confirm: bool = _c(False, doc="a region the tread lines started is called "
-                                  "moving only when the steps' rise agrees with its direction "
-                                  "(as edge_rise_confirm)")
+    tread_rise_confirm: bool = _c(True, doc="a region the tread lines started (until a "
+                                  "candidate joins it) is called moving only when the steps' "
+                                  "rise agrees with its direction (as edge_rise_confirm; without: "
+                                  "a wrong direction on fresh2 down30w and a fixed flight called "
+                                  "moving, approach-up 35)")
     tread_every: int = _c(1, lo=1, hi=100, doc="tread lines are looked for on every n-th frame")
 
 

@@ -245,7 +245,8 @@ def main() -> int:
                 z, cam, st.thresholds.candidates,
                 None if args.cand_cache is None
                 else args.cand_cache / f"cand_{scen}_{seed}_{kind}.npz")
-            tr = EscalatorTracker(st.thresholds.escalator, cam, st.rig.fps)
+            tr = EscalatorTracker(st.thresholds.escalator, cam, st.rig.fps,
+                                  candidate_th=st.thresholds.candidates)
             first_ok = first_wrong = None
             moving_frames = 0
             prev_edges: tuple = ()

@@ -111,8 +111,13 @@ def test_far_narrow_belt_gives_one_region_on_its_lines() -> None:
 def test_the_length_limit_is_metric() -> None:
     # the same 0.6 m belt nearer is longer in pixels but passes; a 0.2 m stroke at 5.5 m
     # (shorter than a belt) and the same lines at 12 m (beyond the range) do not
-    near_gray, near_depth = scene(z_m=3.0, rows=(150, 170, 192, 216))
+    near_gray, near_depth = scene(z_m=4.0, rows=(150, 166, 184, 204))
     assert len(tread_regions(near_gray, near_depth, CAM, TC, TH)) == 1
+    # nearer than tread_min_depth_m the Hough candidates see the steps: none here
+    near_gray, near_depth = scene(z_m=3.0, rows=(150, 170, 192, 216))
+    assert tread_regions(near_gray, near_depth, CAM, TC, TH) == []
+    assert len(tread_regions(near_gray, near_depth, CAM, TC,
+                             dataclasses.replace(TH, tread_min_depth_m=0.0))) == 1
     short_gray, short_depth = scene(belt_m=0.2)
     assert tread_regions(short_gray, short_depth, CAM, TC, TH) == []
     far_gray, _ = scene()

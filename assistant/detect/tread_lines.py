@@ -47,7 +47,7 @@ import cv2
 import numpy as np
 
 from assistant.detect.escalator import Box, steps_region
-from assistant.detect.hough import line_sets
+from assistant.detect.hough import line_sets, pixel_scale
 from assistant.settings import CandidateThresholds, EscalatorThresholds
 from assistant.types import CameraModel, StairCandidate
 
@@ -223,18 +223,34 @@ def tread_lines(gray: np.ndarray, depth_m: np.ndarray, camera: CameraModel,
         raise ValueError(f"depth map {depth_m.shape} does not match the image {(h, w)}")
     min_px = shortest_line_px(camera, th)
     m = _roll_matrix(camera, roll_rad)
-    turned = abs(roll_rad) > 1e-3
-    img = cv2.warpAffine(gray, m, (w, h), flags=cv2.INTER_LINEAR) if turned else gray
+    smooth = int(min_px // 2)
+    # the image is turned by the roll unless that moves a line by less than half a pixel over
+    # the average along the rows
+    turned = abs(math.tan(roll_rad)) * smooth >= 0.5
+    with np.errstate(invalid="ignore"):
+        inrange = ((depth_m >= th.tread_min_depth_m)
+                   & (depth_m <= th.tread_max_depth_m)).astype(np.uint8)
+    img = gray
+    if turned:
+        img = cv2.warpAffine(gray, m, (w, h), flags=cv2.INTER_LINEAR)
+        inrange = cv2.warpAffine(inrange, m, (w, h), flags=cv2.INTER_NEAREST)
+    # only the rows with depth in range can hold a tread line (a margin of 2 rows for the
+    # vertical Sobel and the thinning)
+    rows = np.flatnonzero(inrange.any(axis=1))
+    if len(rows) == 0:
+        return np.zeros((0, 4)), np.zeros(0), np.zeros(0)
+    r0, r1 = max(0, int(rows[0]) - 2), min(h, int(rows[-1]) + 3)
     # the average along the rows spans half the shortest line; every 2nd column of it is kept
     # when that is at least 4 columns (the columns are 2 px apart, the rows 1 px)
-    smooth = int(min_px // 2)
     step = 2 if smooth >= 4 else 1
-    rising, falling = tread_edge_maps(img, smooth, th.tread_noise_sigmas, col_step=step)
+    rising, falling = tread_edge_maps(img[r0:r1], smooth, th.tread_noise_sigmas, col_step=step)
+    near = cv2.dilate(inrange[r0:r1, ::step], np.ones((5, 1), np.uint8)).astype(bool)
     gap = max(1, int(round(min_px / (8 * step))))
     max_slope = step * math.tan(math.radians(th_cand.max_angle_deg))  # rows per map column
-    raw = np.concatenate([chain_segments(e, min_px / step, max_slope, gap)
+    raw = np.concatenate([chain_segments(e & near, min_px / step, max_slope, gap)
                           for e in (rising, falling)])
     raw[:, [0, 2]] *= step
+    raw[:, [1, 3]] += r0
     if turned and len(raw):
         inv = cv2.invertAffineTransform(m)
         pts = raw.reshape(-1, 2) @ inv[:, :2].T + inv[:, 2]
@@ -255,10 +271,43 @@ def tread_candidates(gray: np.ndarray, depth_m: np.ndarray, camera: CameraModel,
     """Sets of concurrent parallel tread lines of one frame (module doc, steps 1-4), as
     unlabelled staircase candidates (largest set first); see :func:`tread_lines` for the
     parameters."""
-    lines, _, _ = tread_lines(gray, depth_m, camera, th_cand, th, roll_rad=roll_rad)
+    lines, z, _ = tread_lines(gray, depth_m, camera, th_cand, th, roll_rad=roll_rad)
+    lines = lines[stacked(lines, z, th_cand, camera)]
     if len(lines) < th_cand.min_lines:
         return []
     return line_sets(lines, depth_m, camera, th_cand, roll_rad=roll_rad)
+
+
+def stacked(lines_px: np.ndarray, depth_m: np.ndarray, th_cand: CandidateThresholds,
+            camera: CameraModel) -> np.ndarray:
+    """Which lines have a neighbour a set of concurrent parallel lines could join them with
+    (a vectorised prefilter for :func:`assistant.detect.hough.group_lines`, which loops over
+    every pair, while most lines of a frame are alone): another line at least
+    ``min_spacing_px`` and at most ``max_first_spacing_px`` (the limit of a set's first gap;
+    later gaps may be larger, and a set whose lines are all that far apart is lost) above or
+    below it, whose
+    column span overlaps its own by ``min_overlap`` of the shorter and whose depth differs
+    by at most ``max_depth_jump_m``. Lines left without such a neighbour are dropped and the
+    test repeated until none is. (N, 4) lines, (N,) depths; returns an (N,) bool mask."""
+    n = len(lines_px)
+    keep = np.ones(n, bool)
+    if n == 0:
+        return keep
+    s = pixel_scale(camera.width, camera.height)
+    lo, hi = np.minimum(lines_px[:, 0], lines_px[:, 2]), np.maximum(lines_px[:, 0], lines_px[:, 2])
+    v = 0.5 * (lines_px[:, 1] + lines_px[:, 3])
+    dv = np.abs(v[:, None] - v[None, :])
+    overlap = np.minimum(hi[:, None], hi[None, :]) - np.maximum(lo[:, None], lo[None, :])
+    short = np.minimum((hi - lo)[:, None], (hi - lo)[None, :])
+    with np.errstate(invalid="ignore"):
+        dz = np.abs(depth_m[:, None] - depth_m[None, :])
+    pair = ((dv >= th_cand.min_spacing_px * s) & (dv <= th_cand.max_first_spacing_px * s)
+            & (overlap >= th_cand.min_overlap * short) & ~(dz > th_cand.max_depth_jump_m))
+    while True:
+        alone = keep & ~(pair & keep[None, :]).any(axis=1)
+        if not alone.any():
+            return keep
+        keep &= ~alone
 
 
 def tread_regions(gray: np.ndarray, depth_m: np.ndarray, camera: CameraModel,

@@ -14,21 +14,32 @@ This module finds the same sets of lines at full resolution, with the paper's gr
 *metric* length limit:
 
 1. The gray image is turned by the camera roll so that the gravity-horizontal runs along the
-   rows (issue 5's gravity frame), and averaged along the rows only, over half the shortest
-   line the depth range allows (``tread_belt_min_m`` at ``tread_max_depth_m``, in pixels): a
-   matched filter for a horizontal edge that keeps the full vertical resolution which a 5x5
-   blur loses between tightly stacked tread lines. Its vertical Sobel response, thinned to its
-   local maxima along the column, is an edge where it exceeds ``tread_noise_sigmas`` times the
-   image's robust noise level (1.4826 times the median response): no absolute contrast is
-   tuned.
-2. Probabilistic Hough lines (Sec. 3.1) at least that shortest line long, near-horizontal in
-   the gravity frame (``CandidateThresholds.max_angle_deg``).
-3. A line is a step edge when its length at its depth (the median valid depth along it,
-   within ``tread_max_depth_m``) is at least a belt's width, ``tread_belt_min_m``: a far,
-   narrow escalator qualifies, a short texture stroke near the walker does not.
-4. The lines are grouped by the paper's rules (:func:`assistant.detect.hough.line_sets`:
-   concurrent, parallel, the dynamic spacing limit with alpha and beta, the depth limit,
-   ``CandidateThresholds.min_lines`` lines), and each set gives the paper's region around it
+   rows (issue 5's gravity frame; not when the roll moves a line by less than half a pixel
+   over the average below), and only the rows whose depth lies within ``tread_min_depth_m`` ..
+   ``tread_max_depth_m`` are kept (nearer, the Hough candidates see the steps). It is averaged
+   along the rows only, over half the shortest line the depth range allows
+   (``tread_belt_min_m`` at ``tread_max_depth_m``, in pixels), and every 2nd column of the
+   average is kept: a matched filter for a horizontal edge that keeps the full vertical
+   resolution which a 5x5 blur loses between tightly stacked tread lines. Its vertical Sobel
+   response, thinned to its local maxima along the column, is an edge where it exceeds
+   ``tread_noise_sigmas`` times the image's robust noise level (1.4826 times the median
+   response): no absolute contrast is tuned. Rising and falling edges are kept apart (a
+   bright tread line gives one of each).
+2. Line segments: in place of the paper's probabilistic Hough transform, which at full
+   resolution costs several ms per frame and breaks the short, slightly stepped chains of a
+   far tread line into pieces, the 8-connected chains of each edge map (gaps of an eighth of
+   the shortest line bridged) are fitted by least squares (:func:`chain_segments`); a chain at
+   least the shortest line long, within 1 px RMS of its line and near-horizontal in the
+   gravity frame (``CandidateThresholds.max_angle_deg``) is a segment.
+3. A segment is a step edge when its length at its depth (the median valid depth along it,
+   within the depth range) lies between ``tread_belt_min_m`` and ``tread_belt_max_m``: a
+   far, narrow escalator qualifies, a short texture stroke near the walker and the long
+   joints of a tiled floor do not.
+4. The lines are grouped by the paper's rules (:func:`assistant.detect.hough.line_sets`, the
+   grouping :func:`~assistant.detect.hough.find_candidates` uses: concurrent, parallel, the
+   dynamic spacing limit with alpha and beta, the depth limit,
+   ``CandidateThresholds.min_lines`` lines; lines without any possible neighbour are dropped
+   first, :func:`stacked`), and each set gives the paper's region around it
    (:func:`assistant.detect.escalator.steps_region`, clipped to the span of its lines: the
    belt between the balustrades).
 

@@ -344,19 +344,6 @@ def unit_gravity(gravity_cam: np.ndarray) -> np.ndarray | None:
     return g / ng
 
 
-def _grid_points(depth_m: np.ndarray, us: np.ndarray, vs: np.ndarray, K: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Camera-frame 3D points (N, 3) of the pixels of the grid ``us`` x ``vs`` with valid depth,
-    and their rows (N,)."""
-    if len(vs) == 0 or len(us) == 0:
-        return np.zeros((0, 3)), np.zeros(0, int)
-    uu, vv = np.meshgrid(us, vs)
-    z = depth_m[vv, uu].astype(np.float64).ravel()
-    ok = np.isfinite(z) & (z > 0)
-    u, v, z = uu.ravel()[ok], vv.ravel()[ok], z[ok]
-    return np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=1), v
-
-
 def _grid_heights(depth_m: np.ndarray, us: np.ndarray, vs: np.ndarray, K: np.ndarray,
                   g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Heights along up (``-g``, unit gravity; metres from the camera centre) and depths (m)

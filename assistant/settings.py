@@ -459,10 +459,12 @@ class EscalatorThresholds:
                                      "prior, issue 5); 10 = always")
     motion3d_veto: bool = _c(False, doc="a region eq. 4 calls moving one way and the 3D "
                              "test the other is not moving (issue 5)")
-    measure_onset: bool = _c(True, doc="a region whose flight class comes with this frame is "
+    measure_onset: bool = _c(False, doc="a region whose flight class comes with this frame is "
                              "measured on this frame pair too (its first evidence is not a frame "
-                             "later; with motion_sprt: +5 of 232 windows on the five tuning "
-                             "sets, issue 5, session 9)")
+                             "later). Off (session 9): alone, +4 of 232 windows on the five "
+                             "tuning sets and +1 of 40 on the blind seeds 90-99, but a new "
+                             "fixed flight called an escalator on cache4 (approach-down 11: "
+                             "2/36, over the 5 % bound); issue 5")
     measure_partial: bool = _c(False, doc="regions not yet a flight but with a kept frame "
                                "inclined like one or ending in a drop are measured too (after "
                                "the flights; their evidence is there when their class comes). "
@@ -470,13 +472,15 @@ class EscalatorThresholds:
                                "53 % of bench_escalator's frames then test a region and the "
                                "tracker's per-frame median CPU is 6.0-6.8 ms (> 5), issue 5, "
                                "session 9")
-    motion_sprt: bool = _c(True, doc="a region is first called moving by Wald's sequential "
+    motion_sprt: bool = _c(False, doc="a region is first called moving by Wald's sequential "
                            "probability ratio test of its eq. 4 rates against the noise of the "
                            "static corners of the same frame pairs (escalator.sprt_test) instead "
                            "of min_window_frames / motion_threshold_px_s / min_t / "
-                           "sign_consistency (with measure_onset, tuning sets: 164 against 159 "
-                           "of 232 windows, 0 wrong directions, fixed flights called 0 against "
-                           "2 of 108; issue 5, session 9)")
+                           "sign_consistency. Off (session 9): with measure_onset, tuning sets "
+                           "164 against 159 of 232 windows and fixed flights called 0 against "
+                           "2 of 108, but on the blind seeds 90-99 a wrong direction (a down "
+                           "escalator, standing, called 'up' 0.2 s in) and a fixed flight "
+                           "called an escalator (approach-up 94); issue 5")
     sprt_rate_px_s: float = _c(16.0, lo=0.1, hi=1000.0, doc="H1's rate: the image rate of the "
                                "slowest escalator (0.3 m/s) seen from 5 m, px/s at 640x480")
     sprt_sigma0_px_s: float = _c(3.0, lo=0.0, hi=1000.0, doc="noise floor added to the static "

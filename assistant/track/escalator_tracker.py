@@ -15,8 +15,8 @@ drop just beyond is the top of a down flight, ``drop_flights``) and its eq. 4 ra
 surface is still a flight, kept without a new candidate (``propagate_regions``: the Hough
 stage finds far steps only now and then); a region found moving keeps its flight class while
 it moves (it slides onto the level steps at the escalator's ends).
-A region is called moving by a sequential test on those rates. With ``motion_sprt`` (the
-default since session 9) it is Wald's sequential probability ratio test
+A region is called moving by a sequential test on those rates. With ``motion_sprt`` (off by
+default: on blind seeds it made a wrong direction) it is Wald's sequential probability ratio test
 (:func:`~assistant.detect.escalator.sprt_test`): each pair's rate is weighed against the eq. 4
 noise measured on the static corners of the same frame pair
 (:func:`~assistant.detect.escalator.static_sigma_px`; the rates' own scatter when larger, plus

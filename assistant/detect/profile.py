@@ -158,6 +158,17 @@ def raw_features(profile_m: np.ndarray, n: int = RAW_LENGTH, max_m: float = 20.0
 SHAPE_LENGTH = 13
 
 
+def relative_log_depth(raw: np.ndarray, max_m: float = 20.0, n: int = 47) -> np.ndarray:
+    """Log depth of a cleaned profile (:func:`clean_profile`, top first) relative to its bottom
+    (the median of its lowest 1/24, at least 4 samples: the nearest floor), invalid samples
+    interpolated (:func:`fill_invalid`) and the depth capped at ``max_m``, resampled to ``n``
+    values (:func:`resample`). Scale-free: the same for any camera height along the column;
+    ``exp(-r)`` is the inverse depth normalised by the bottom value."""
+    z = np.minimum(fill_invalid(raw, max_m), max_m)
+    rel = np.log(z) - np.log(np.median(z[-max(4, raw.size // 24):]))
+    return resample(rel, n)
+
+
 def shape_features(profile_m: np.ndarray, max_m: float = 20.0, far_m: float = 10.0) -> np.ndarray:
     """Scale-free shape descriptors of a depth profile (13 values), see the module docstring.
 
@@ -183,9 +194,7 @@ def shape_features(profile_m: np.ndarray, max_m: float = 20.0, far_m: float = 10
     if n_in < 16:
         raise ValueError(f"profile has {n_in} samples; shape features need at least 16")
     far = float(np.mean(~np.isfinite(raw) | (np.nan_to_num(raw, nan=np.inf) > far_m)))
-    z = np.minimum(fill_invalid(raw, max_m), max_m)
-    rel = np.log(z) - np.log(np.median(z[-max(4, n_in // 24):]))
-    r = resample(rel, 47)
+    r = relative_log_depth(raw, max_m)
     up = r[:-1] - r[1:]  # > 0 where depth grows going up the image
     x = np.linspace(0.0, 1.0, r.size)
     q = np.exp(-r)  # inverse depth normalised by the bottom value
@@ -332,9 +341,7 @@ def knee_features(profile_m: np.ndarray, max_m: float = 20.0, n: int = 47,
     raw = clean_profile(profile_m, max_m=max_m)
     if raw.size < 16:
         raise ValueError(f"profile has {raw.size} samples; knee features need at least 16")
-    z = np.minimum(fill_invalid(raw, max_m), max_m)
-    rel = np.log(z) - np.log(np.median(z[-max(4, z.size // 24):]))
-    q = np.exp(-resample(rel, n))
+    q = np.exp(-relative_log_depth(raw, max_m, n))
     x = np.linspace(0.0, 1.0, n)
     # cumulative sums give every split's two least-squares lines in O(n)
     cx, cq = np.cumsum(x), np.cumsum(q)

@@ -744,8 +744,8 @@ class EscalatorTracker:
             # has a class from it is looked at every frame; one without, every
             # rail_every-th time it is measured (cost: most regions are level floors)
             tr.rail_looks += 1
-            if (tr.rails and tr.rails[-1][1] is not None) or tr.rail_looks % th.rail_every == 1 \
-                    or th.rail_every == 1:
+            if (tr.rails and tr.rails[-1][1] is not None) \
+                    or (tr.rail_looks - 1) % th.rail_every == 0:
                 if self._grid_ns != ts:  # one height grid per frame for all regions
                     self._grid = height_grid(depth_m, K, gravity_cam)
                     self._grid_ns = ts

@@ -459,24 +459,15 @@ class EscalatorTracker:
         if th.drop_candidates and have_depth:
             boxes += drop_regions(depth_m, K, gravity_cam, th)
         for i_box, r in enumerate(boxes):
-            cu, cv = (r[0] + r[2]) / 2.0, (r[1] + r[3]) / 2.0
-            near = [t for t in self.tracks if t.track_id not in cand_of_track
-                    and t.track_id not in proposed
-                    and math.hypot(cu - t.center[0], cv - t.center[1]) <= th.match_px * s]
-            if any(math.hypot(cu - t.center[0], cv - t.center[1]) <= th.match_px * s
-                   for t in self.tracks if t.track_id in cand_of_track):
-                continue  # a candidate's region is already there
-            if near and i_box >= n_motion:
-                continue  # an edge region only starts a region where none is
-            if near:
-                tr = min(near, key=lambda t: math.hypot(cu - t.center[0], cv - t.center[1]))
-                if tr.track_id not in tested:
-                    tr.region = r
-            else:
-                tr = self._start_region(r, ts, from_edges=i_box >= n_motion)
+            # an edge region only starts a region where none is
+            placed = self._place_region(r, ts, th.match_px * s, cand_of_track, proposed, tested,
+                                        move_near=i_box < n_motion,
+                                        from_edges=i_box >= n_motion)
+            if placed is None:
+                continue
+            tr, new = placed
+            if new:
                 tr.from_motion = i_box < n_motion
-            tr.last_seen_ns = ts
-            proposed.add(tr.track_id)
             if have_depth and tr.track_id not in tested:
                 self._measure_surface(tr, depth_m, K, gravity_cam, ts)
         # A region whose class came with this frame (a new candidate's region inclined like a
@@ -528,24 +519,14 @@ class EscalatorTracker:
                 and (self._frames_seen - 1) % th.tread_every == 0):
             for r in tread_regions(gray, depth_m, self.camera, self.candidate_th, th,
                                    roll_rad=roll_rad):
-                cu, cv = (r[0] + r[2]) / 2.0, (r[1] + r[3]) / 2.0
-
-                def dist(t: RegionTrack, cu: float = cu, cv: float = cv) -> float:
-                    return math.hypot(cu - t.center[0], cv - t.center[1])
-
-                if any(dist(t) <= th.match_px * s for t in self.tracks
-                       if t.track_id in cand_of_track or t.track_id in proposed):
-                    continue  # a candidate's (or another source's) region is already there
-                near = [t for t in self.tracks if dist(t) <= th.match_px * s]
-                if near:
-                    tr = min(near, key=dist)
-                    if tr.track_id not in tested:
-                        tr.region = r
-                else:
-                    tr = self._start_region(r, ts)
+                # not where a candidate's (or another source's) region already is
+                placed = self._place_region(r, ts, th.match_px * s, cand_of_track, proposed, tested,
+                                            avoid_proposed=True)
+                if placed is None:
+                    continue
+                tr, new = placed
+                if new:
                     tr.from_treads = True
-                tr.last_seen_ns = ts
-                proposed.add(tr.track_id)
                 if tr.track_id not in tested:
                     self._measure_surface(tr, depth_m, K, gravity_cam, ts)
         # A tested flight not detected this frame, moved with the walker's motion, stays
@@ -618,6 +599,39 @@ class EscalatorTracker:
         tr.rates.append((ts, fm.displacement_px / dt / s, flow / dt / s, fm.rise_m / dt,
                          away3 / dt, rise3 / dt, walker, self.bg_sigma_px / dt / s))
         return True
+
+    def _place_region(self, region: Box, ts: int, reach_px: float, cand_of_track: dict,
+                      proposed: set[int], tested: set[int], *, avoid_proposed: bool = False,
+                      move_near: bool = True, from_edges: bool = False
+                      ) -> tuple[RegionTrack, bool] | None:
+        """A box of a region source (motion proposals, edges, drops, tread lines) placed among
+        the tracked regions: None when a candidate's region (or, with ``avoid_proposed``,
+        another source's this frame) is within ``reach_px`` of its centre; else the nearest
+        region without a candidate within reach is moved there (unless it was tested this
+        frame; with ``move_near`` False the box is dropped instead), or a new region starts.
+        The region is marked seen and ``proposed``. Returns (region, whether it is new)."""
+        cu, cv = (region[0] + region[2]) / 2.0, (region[1] + region[3]) / 2.0
+
+        def dist(t: RegionTrack) -> float:
+            return math.hypot(cu - t.center[0], cv - t.center[1])
+
+        if any(dist(t) <= reach_px for t in self.tracks if t.track_id in cand_of_track
+               or (avoid_proposed and t.track_id in proposed)):
+            return None
+        near = [t for t in self.tracks if t.track_id not in cand_of_track
+                and t.track_id not in proposed and dist(t) <= reach_px]
+        if near and not move_near:
+            return None
+        new = not near
+        if near:
+            tr = min(near, key=dist)
+            if tr.track_id not in tested:
+                tr.region = region
+        else:
+            tr = self._start_region(region, ts, from_edges=from_edges)
+        tr.last_seen_ns = ts
+        proposed.add(tr.track_id)
+        return tr, new
 
     def _start_region(self, region: Box, ts: int, *, from_edges: bool = False,
                       from_inclines: bool = False) -> RegionTrack:

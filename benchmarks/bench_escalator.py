@@ -14,8 +14,9 @@ A last row times the tread-line region source alone
 (``tread_lines.tread_regions``, the detector the tracker runs with ``tread_candidates`` on every
 ``tread_every``-th frame) on the same frames: its cost is part of those frames.
 
-``--ab REV`` adds the tracker as it was at git revision REV (its ``detect/escalator.py`` and
-``track/escalator_tracker.py`` are loaded from git into private modules) as the A side.
+``--ab REV`` adds the tracker as it was at git revision REV as the A side: it and the detect
+modules it runs (``detect/hough.py``, ``escalator.py``, ``edge_candidates.py``,
+``tread_lines.py``; :data:`TRACKER_MODULES`) are loaded from git into private modules.
 
 Target (issue 5): KLT update <= 5 ms per frame median.
 
@@ -35,7 +36,6 @@ import os
 import subprocess
 import sys
 import time
-import types
 from pathlib import Path
 
 import numpy as np
@@ -51,25 +51,39 @@ from assistant.sensing.simulate import SimOptions, make_walk  # noqa: E402
 from assistant.settings import load_settings  # noqa: E402
 from assistant.track.escalator_tracker import EscalatorTracker  # noqa: E402
 
+# the modules the tracker runs, in import order: at --ab REV each is loaded as it was at REV
+# (a module REV does not have stays the working tree's)
+TRACKER_MODULES = ("assistant/detect/hough.py", "assistant/detect/escalator.py",
+                   "assistant/detect/edge_candidates.py", "assistant/detect/tread_lines.py",
+                   "assistant/track/escalator_tracker.py")
+
 
 def tracker_at(rev: str) -> type:
-    """``EscalatorTracker`` as it was at git revision ``rev`` (modules loaded from git)."""
-    def module(path: str, name: str, replace: tuple[str, str] | None = None) -> types.ModuleType:
-        src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{path}"], check=True,
-                             capture_output=True, text=True).stdout
-        if replace:
-            src = src.replace(*replace)
+    """``EscalatorTracker`` as it was at git revision ``rev``: it and the detect modules it
+    runs (:data:`TRACKER_MODULES`: the Hough line grouping, the escalator measurements, the
+    edge and tread-line region sources) loaded from git into private modules."""
+    loaded: list[tuple[str, str]] = []  # (import path, private module name)
+    mod = None
+    for path in TRACKER_MODULES:
+        got = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{path}"],
+                             capture_output=True, text=True)
+        if got.returncode != 0:
+            continue  # not at rev: the working tree's module
+        src = got.stdout
+        for dotted, private in loaded:
+            src = src.replace(f"from {dotted} import", f"from {private} import")
+        dotted = path[:-3].replace("/", ".")
+        name = "_bench_old_" + Path(path).stem
         spec = importlib.util.spec_from_loader(name, loader=None)
         assert spec is not None
         mod = importlib.util.module_from_spec(spec)
         sys.modules[name] = mod
         exec(compile(src, f"{rev}:{path}", "exec"), mod.__dict__)  # noqa: S102 - our own code
-        return mod
-
-    module("assistant/detect/escalator.py", "_bench_old_escalator")
-    tr = module("assistant/track/escalator_tracker.py", "_bench_old_tracker",
-                ("from assistant.detect.escalator import", "from _bench_old_escalator import"))
-    return tr.EscalatorTracker
+        loaded.append((dotted, name))
+    if mod is None or loaded[-1][0] != "assistant.track.escalator_tracker":
+        raise SystemExit(f"--ab {rev}: assistant/track/escalator_tracker.py is not in that "
+                         "revision")
+    return mod.EscalatorTracker
 
 
 def sequence(scenario: str, seed: int, n: int, standing: bool) -> list:

@@ -138,17 +138,42 @@ def filter_lines(lines: np.ndarray, th: CandidateThresholds, width: int, height:
             & (np.abs(ang) <= math.radians(th.max_angle_deg)))
 
 
-def _depth_at(depth_m: np.ndarray | None, u: float, v: float, r: int) -> float:
-    if depth_m is None:
-        return float("nan")
+def depths_at(depth_m: np.ndarray | None, u: np.ndarray, v: np.ndarray, r: int) -> np.ndarray:
+    """The depth (metres) at many image points at once: the median of the valid depth (finite,
+    > 0) in the ``(2 r + 1)`` x ``(2 r + 1)`` window around each ``(int(u), int(v))``, clipped
+    to the image; NaN where the window holds no valid pixel, or without depth. ``u``, ``v``
+    (N,) pixels; returns (N,) float, point by point ``np.median`` of the window's valid values
+    (:func:`row_medians`; one vectorised pass instead of a median call per line)."""
+    u = np.asarray(u, dtype=np.float64).reshape(-1)
+    v = np.asarray(v, dtype=np.float64).reshape(-1)
+    if depth_m is None or len(u) == 0:
+        return np.full(len(u), np.nan)
     h, w = depth_m.shape
-    u0, u1 = max(0, int(u) - r), min(w, int(u) + r + 1)
-    v0, v1 = max(0, int(v) - r), min(h, int(v) + r + 1)
-    if u0 >= u1 or v0 >= v1:
-        return float("nan")
-    patch = depth_m[v0:v1, u0:u1]
-    ok = np.isfinite(patch) & (patch > 0)
-    return float(np.median(patch[ok])) if ok.any() else float("nan")
+    off = np.arange(-r, r + 1)
+    uu = u.astype(np.int64)[:, None, None] + off[None, None, :]  # int() truncates toward 0
+    vv = v.astype(np.int64)[:, None, None] + off[None, :, None]
+    inside = (uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)
+    vals = depth_m[np.clip(vv, 0, h - 1), np.clip(uu, 0, w - 1)]
+    with np.errstate(invalid="ignore"):
+        ok = inside & np.isfinite(vals) & (vals > 0)
+    return row_medians(np.where(ok, vals, np.nan).reshape(len(u), -1))
+
+
+def row_medians(vals: np.ndarray) -> np.ndarray:
+    """The median of each row's non-NaN values, NaN for a row without any: (N, k) float in,
+    (N,) out in the same dtype. The values ``np.median`` / ``np.nanmedian`` give row by row
+    (the middle sorted value, or the sum of the two middle ones halved, in the array's own
+    dtype), without their per-row overhead."""
+    vals = np.asarray(vals)
+    n = np.sum(~np.isnan(vals), axis=1)
+    srt = np.sort(vals, axis=1)  # NaN last
+    have = n > 0
+    i_hi = np.where(have, n // 2, 0)
+    i_lo = np.where(have, (n - 1) // 2, 0)
+    rows = np.arange(len(vals))
+    lo, hi = srt[rows, i_lo], srt[rows, i_hi]
+    med = np.where(i_lo == i_hi, lo, (lo + hi) / srt.dtype.type(2))
+    return np.where(have, med, srt.dtype.type(np.nan))
 
 
 def _merge_duplicates(lines: list[_Line], merge_px: float) -> list[_Line]:
@@ -201,6 +226,7 @@ def group_lines(lines: list[_Line], th: CandidateThresholds, scale: float) -> li
             continue
         chain = [i]
         mids_u = [remaining[i].mid[0]]
+        mean_u = float(np.mean(mids_u))  # the set's average midpoint (kept as the set grows)
         prev_gap: float | None = None
         for j in range(i + 1, len(remaining)):
             if used[j]:
@@ -213,7 +239,7 @@ def group_lines(lines: list[_Line], th: CandidateThresholds, scale: float) -> li
             limit = first_gap if prev_gap is None else th.spacing_alpha * prev_gap + beta
             if gap > limit:
                 break  # sorted by v: every later line is further still
-            if abs(cand.mid[0] - float(np.mean(mids_u))) > band:
+            if abs(cand.mid[0] - mean_u) > band:
                 continue
             # Concurrent parallel lines: nearly the same direction as the previous line and
             # stacked over it (their horizontal spans overlap).
@@ -227,6 +253,7 @@ def group_lines(lines: list[_Line], th: CandidateThresholds, scale: float) -> li
                 continue
             chain.append(j)
             mids_u.append(cand.mid[0])
+            mean_u = float(np.mean(mids_u))
             prev_gap = gap
         if len(chain) >= th.min_lines:
             for k in chain:
@@ -357,20 +384,25 @@ def line_sets(lines_px: np.ndarray, depth_m: np.ndarray | None, camera: CameraMo
     raw = np.asarray(lines_px, dtype=np.float64).reshape(-1, 4)
     center = (camera.cx, camera.cy)
     r = max(1, int(round(2 * scale)))
-    lines: list[_Line] = []
-    for ln in raw:
-        pts = _rotate(ln.reshape(2, 2), center, roll_rad)
-        a, b = (pts[0], pts[1]) if pts[0, 0] <= pts[1, 0] else (pts[1], pts[0])
-        mid_img = (ln[0:2] + ln[2:4]) / 2
-        lines.append(_Line(ln, a, b, (a + b) / 2, float(np.hypot(*(b - a))),
-                           _depth_at(depth_m, mid_img[0], mid_img[1], r)))
+    # every line at once (the same values as line by line): its end points in the gravity
+    # frame, the one with the smaller x first, and the depth at its image midpoint
+    p0 = _rotate(raw[:, 0:2], center, roll_rad)
+    p1 = _rotate(raw[:, 2:4], center, roll_rad)
+    first = (p0[:, 0] <= p1[:, 0])[:, None]
+    ends_a, ends_b = np.where(first, p0, p1), np.where(first, p1, p0)
+    mids = (ends_a + ends_b) / 2
+    d_ab = ends_b - ends_a
+    lengths = np.hypot(d_ab[:, 0], d_ab[:, 1])
+    mid_img = (raw[:, 0:2] + raw[:, 2:4]) / 2
+    deps = depths_at(depth_m, mid_img[:, 0], mid_img[:, 1], r)
+    lines = [_Line(raw[i], ends_a[i], ends_b[i], mids[i], float(lengths[i]), float(deps[i]))
+             for i in range(len(raw))]
     lines = _merge_duplicates(lines, th.merge_px * scale)
     out: list[StairCandidate] = []
     for group in group_lines(lines, th, scale):
         x_mid = float(np.mean([g.mid[0] for g in group]))
-        seg = np.array([np.concatenate([_unrotate(np.stack([g.a, g.b]), center, roll_rad)[0],
-                                        _unrotate(np.stack([g.a, g.b]), center, roll_rad)[1]])
-                        for g in group])
+        seg = _unrotate(np.concatenate([np.stack([g.a, g.b]) for g in group]), center,
+                        roll_rad).reshape(-1, 4)
         p0, p1 = _midline(center, roll_rad, x_mid, w, h)
         prof = (sample_profile(depth_m, p0, p1, th.profile_length) if depth_m is not None
                 else np.zeros(0))

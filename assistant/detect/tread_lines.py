@@ -58,7 +58,7 @@ import cv2
 import numpy as np
 
 from assistant.detect.escalator import Box, steps_region
-from assistant.detect.hough import line_sets, pixel_scale
+from assistant.detect.hough import line_sets, pixel_scale, row_medians
 from assistant.settings import CandidateThresholds, EscalatorThresholds
 from assistant.types import CameraModel, StairCandidate
 
@@ -140,14 +140,25 @@ def chain_segments(edges: np.ndarray, min_px: float, max_slope: float,
     """
     m = edges.astype(np.uint8)
     joined = cv2.dilate(m, np.ones((1, 2 * int(gap_px) + 1), np.uint8)) if gap_px > 0 else m
-    n_lab, lab, stats, _ = cv2.connectedComponentsWithStats(joined, connectivity=8)
+    # the chains' labels, and each one's column extent from its own pixels (the edge maps are
+    # sparse: a pass over their pixel lists costs a fraction of OpenCV's statistics pass over
+    # the whole map; the same LEFT / WIDTH values)
+    n_lab, lab = cv2.connectedComponents(joined, connectivity=8)
     if n_lab <= 1:
         return np.zeros((0, 4))
-    wide = stats[:, cv2.CC_STAT_WIDTH] >= min_px + 2 * max(0, int(gap_px))
+    pj = cv2.findNonZero(joined).reshape(-1, 2)
+    lj = lab[pj[:, 1], pj[:, 0]]
+    left = np.full(n_lab, np.iinfo(np.int32).max, np.int64)
+    right = np.full(n_lab, -1, np.int64)
+    np.minimum.at(left, lj, pj[:, 0])
+    np.maximum.at(right, lj, pj[:, 0])
+    width = right - left + 1
+    wide = width >= min_px + 2 * max(0, int(gap_px))
     wide[0] = False
     if not wide.any():
         return np.zeros((0, 4))
-    vs, us = np.nonzero(m)
+    pm = cv2.findNonZero(m).reshape(-1, 2)  # row-major, as np.nonzero
+    vs, us = pm[:, 1], pm[:, 0]
     ids = lab[vs, us]
     sel = wide[ids]
     vs, us, ids = vs[sel].astype(np.float64), us[sel].astype(np.float64), ids[sel]
@@ -166,9 +177,8 @@ def chain_segments(edges: np.ndarray, min_px: float, max_slope: float,
         rms = np.sqrt(np.maximum(cvv - b * cuv, 0.0))
     # the bridging widened every chain by gap_px at both ends (but at the image border)
     g = max(0, int(gap_px))
-    u0 = np.maximum(0.0, stats[i, cv2.CC_STAT_LEFT] + g).astype(np.float64)
-    u1 = np.minimum(edges.shape[1] - 1.0,
-                    stats[i, cv2.CC_STAT_LEFT] + stats[i, cv2.CC_STAT_WIDTH] - 1 - g)
+    u0 = np.maximum(0.0, left[i] + g).astype(np.float64)
+    u1 = np.minimum(edges.shape[1] - 1.0, left[i] + width[i] - 1 - g)
     ok = ((cuu > 0) & (np.abs(b) <= max_slope) & (rms <= 1.0)
           & (u1 - u0 + 1.0 >= min_px))
     mu, mv, b, u0, u1 = mu[ok], mv[ok], b[ok], u0[ok], u1[ok]
@@ -192,7 +202,7 @@ def line_depths(lines_px: np.ndarray, depth_m: np.ndarray, n: int = 16) -> np.nd
     ok = np.isfinite(z).sum(axis=1) >= max(1, n // 4)
     out = np.full(len(lines), np.nan)
     if ok.any():
-        out[ok] = np.nanmedian(z[ok], axis=1)
+        out[ok] = row_medians(z[ok])  # np.nanmedian's values, row by row
     return out
 
 

@@ -10,10 +10,12 @@ import numpy as np
 import pytest
 
 from assistant.detect.hough import (
+    depths_at,
     edge_map,
     filter_lines,
     find_candidates,
     pixel_scale,
+    row_medians,
     sample_profile,
 )
 from assistant.settings import CandidateThresholds
@@ -147,3 +149,41 @@ def test_real_photos_proposal_rate_and_fool_rate() -> None:
     assert len(hits["stairs"]) == 6 and len(hits["none"]) == 5
     assert sum(hits["stairs"]) >= 5
     assert sum(hits["none"]) >= 2  # parallel-line look-alikes do fool the image-only stage
+
+
+def test_row_medians_are_numpys_medians_row_by_row() -> None:
+    rng = np.random.default_rng(3)
+    for dtype in (np.float32, np.float64):
+        vals = rng.uniform(0.5, 9.0, (400, 25)).astype(dtype)
+        vals[rng.random(vals.shape) < 0.4] = np.nan
+        vals[7] = np.nan  # a row without any value
+        vals[8, :] = 2.5  # ties
+        got = row_medians(vals)
+        assert got.dtype == dtype
+        for row, m in zip(vals, got, strict=True):
+            ok = ~np.isnan(row)
+            if ok.any():
+                assert m == np.median(row[ok])  # exactly, not approximately
+            else:
+                assert np.isnan(m)
+
+
+def test_depths_at_is_the_median_of_each_clipped_window() -> None:
+    rng = np.random.default_rng(4)
+    d = rng.uniform(1.0, 8.0, (60, 80)).astype(np.float32)
+    d[rng.random(d.shape) < 0.3] = np.nan
+    d[rng.random(d.shape) < 0.05] = 0.0
+    d[rng.random(d.shape) < 0.05] = np.inf
+    d[20:30, 30:40] = np.nan  # a window without valid depth
+    u = np.r_[rng.uniform(-3.0, 83.0, 300), 35.0, 0.4, 79.9]
+    v = np.r_[rng.uniform(-3.0, 63.0, 300), 25.0, 59.6, 0.0]
+    got = depths_at(d, u, v, 2)
+    for ui, vi, g in zip(u, v, got, strict=True):
+        cu, cv = int(ui), int(vi)
+        patch = d[max(0, cv - 2):max(0, min(60, cv + 3)), max(0, cu - 2):max(0, min(80, cu + 3))]
+        ok = np.isfinite(patch) & (patch > 0)
+        if ok.any():
+            assert g == float(np.median(patch[ok]))
+        else:
+            assert np.isnan(g)
+    assert np.isnan(depths_at(None, u, v, 2)).all()

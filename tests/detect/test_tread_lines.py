@@ -194,3 +194,30 @@ def test_a_held_moving_verdict_ends_when_its_direction_turns() -> None:
     t.rates = rates(+3.0, 10)
     assert not tr._state(t, None).moving
     assert not tr._state(t, None).moving  # and it is no held verdict any more
+
+
+def test_chain_segments_extent_is_opencvs_component_statistics() -> None:
+    """The chains' column extent is taken from their pixel lists: it must be the LEFT / WIDTH
+    that cv2.connectedComponentsWithStats gives (random sparse maps with short strokes)."""
+    import cv2
+
+    rng = np.random.default_rng(5)
+    for trial in range(20):
+        e = rng.random((120, 160)) < 0.004
+        for _ in range(12):  # horizontal strokes with small gaps, some long enough
+            v, u, n = rng.integers(0, 120), rng.integers(0, 150), rng.integers(3, 60)
+            e[v, u:u + n] = True
+            e[v, min(159, u + n // 2)] = trial % 2 == 0
+        gap = 1 + trial % 3
+        segs = chain_segments(e, 12.0, 0.5, gap)
+        joined = cv2.dilate(e.astype(np.uint8), np.ones((1, 2 * gap + 1), np.uint8))
+        n_lab, lab, stats, _ = cv2.connectedComponentsWithStats(joined, connectivity=8)
+        wide = stats[1:, cv2.CC_STAT_WIDTH] >= 12.0 + 2 * gap
+        # every segment spans a wide component's columns less the bridging (clipped)
+        left = stats[1:, cv2.CC_STAT_LEFT][wide]
+        right = left + stats[1:, cv2.CC_STAT_WIDTH][wide] - 1
+        spans = set(zip(np.maximum(0, left + gap).tolist(),
+                        np.minimum(159, right - gap).tolist(), strict=True))
+        got = set(zip(segs[:, 0].astype(int).tolist(), segs[:, 2].astype(int).tolist(),
+                      strict=True))
+        assert got <= spans and len(segs) >= 1

@@ -319,6 +319,16 @@ class EscalatorThresholds:
                          "(off: on repetitive step texture it is unreliable, see issue 5)")
     propagate_regions: bool = _c(True, doc="a tested region moves with the walker's motion "
                                  "and stays alive while its surface is inclined (issue 5)")
+    min_inside_frac: float = _c(0.0, lo=0.0, hi=1.0,
+                                doc="a region the walker's motion carried (no candidate or "
+                                "region source gave its box this frame) is forgotten once "
+                                "less than this share of region_h_px of it lies inside the "
+                                "image (0: never). A region carried across the image border "
+                                "keeps its clipped box: a sliver a few pixels tall, thinner "
+                                "than the KLT window, whose incline and eq. 4 rates are those "
+                                "of whatever lies around it. fresh2 with treads + rails: the "
+                                "two fixed flights called escalators (approach-up 34 at 1.80 "
+                                "s, 35 at 1.87 s) were such slivers (3 and 7 px tall)")
     drop_flights: bool = _c(True, doc="a level region whose surface ends in a drop just "
                             "beyond it (the level steps at the top of a down escalator) is a "
                             "down flight and tested (issue 5)")

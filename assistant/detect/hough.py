@@ -180,25 +180,29 @@ def _merge_duplicates(lines: list[_Line], merge_px: float) -> list[_Line]:
     """Merge lines closer than ``merge_px`` vertically whose horizontal spans overlap (one step
     edge gives several Hough segments); the longer one is kept and extended to the union."""
     out: list[_Line] = []
+    # the kept lines' a[0], b[0] and mid[1] as floats (the same values; the loop compares them
+    # for every pair)
+    oa: list[float] = []
+    ob: list[float] = []
+    om: list[float] = []
     for ln in sorted(lines, key=lambda x: -x.length):
+        la, lb, lm = float(ln.a[0]), float(ln.b[0]), float(ln.mid[1])
         for i, o in enumerate(out):
-            overlap = min(ln.b[0], o.b[0]) - max(ln.a[0], o.a[0])
-            if abs(ln.mid[1] - o.mid[1]) <= merge_px and overlap > -merge_px:
-                a = o.a if o.a[0] <= ln.a[0] else np.array([ln.a[0], o.a[1]])
-                b = o.b if o.b[0] >= ln.b[0] else np.array([ln.b[0], o.b[1]])
+            overlap = min(lb, ob[i]) - max(la, oa[i])
+            if abs(lm - om[i]) <= merge_px and overlap > -merge_px:
+                a = o.a if oa[i] <= la else np.array([ln.a[0], o.a[1]])
+                b = o.b if ob[i] >= lb else np.array([ln.b[0], o.b[1]])
                 mid = (a + b) / 2
                 dep = o.depth_m if np.isfinite(o.depth_m) else ln.depth_m
                 out[i] = _Line(o.uv, a, b, mid, float(np.hypot(*(b - a))), dep)
+                oa[i], ob[i], om[i] = float(a[0]), float(b[0]), float(mid[1])
                 break
         else:
             out.append(ln)
+            oa.append(la)
+            ob.append(lb)
+            om.append(lm)
     return out
-
-
-def _angle_diff(p: _Line, q: _Line) -> float:
-    a = math.atan2(p.b[1] - p.a[1], p.b[0] - p.a[0])
-    b = math.atan2(q.b[1] - q.a[1], q.b[0] - q.a[0])
-    return (a - b + math.pi / 2) % math.pi - math.pi / 2
 
 
 def group_lines(lines: list[_Line], th: CandidateThresholds, scale: float) -> list[list[_Line]]:
@@ -219,6 +223,14 @@ def group_lines(lines: list[_Line], th: CandidateThresholds, scale: float) -> li
     min_gap = th.min_spacing_px * scale
     first_gap = th.max_first_spacing_px * scale
     remaining = sorted(lines, key=lambda x: x.mid[1])
+    # per line, as floats (the same values; the loop below reads them for every pair): the
+    # midpoint, the span along x, the direction and the depth
+    m0 = [float(ln.mid[0]) for ln in remaining]
+    m1 = [float(ln.mid[1]) for ln in remaining]
+    xa = [float(ln.a[0]) for ln in remaining]
+    xb = [float(ln.b[0]) for ln in remaining]
+    ang = [math.atan2(ln.b[1] - ln.a[1], ln.b[0] - ln.a[0]) for ln in remaining]
+    dep = [float(ln.depth_m) for ln in remaining]
     sets: list[list[_Line]] = []
     used = [False] * len(remaining)
     for i in range(len(remaining)):
@@ -226,33 +238,32 @@ def group_lines(lines: list[_Line], th: CandidateThresholds, scale: float) -> li
             continue
         chain = [i]
         mids_u = [remaining[i].mid[0]]
-        mean_u = float(np.mean(mids_u))  # the set's average midpoint (kept as the set grows)
+        mean_u = m0[i]  # the set's average midpoint (np.mean of one value is that value)
         prev_gap: float | None = None
         for j in range(i + 1, len(remaining)):
             if used[j]:
                 continue
-            last = remaining[chain[-1]]
-            cand = remaining[j]
-            gap = cand.mid[1] - last.mid[1]
+            k = chain[-1]  # the last line of the set
+            gap = m1[j] - m1[k]
             if gap < min_gap:
                 continue
             limit = first_gap if prev_gap is None else th.spacing_alpha * prev_gap + beta
             if gap > limit:
                 break  # sorted by v: every later line is further still
-            if abs(cand.mid[0] - mean_u) > band:
+            if abs(m0[j] - mean_u) > band:
                 continue
             # Concurrent parallel lines: nearly the same direction as the previous line and
             # stacked over it (their horizontal spans overlap).
-            if abs(_angle_diff(cand, last)) > max_par:
+            if abs((ang[j] - ang[k] + math.pi / 2) % math.pi - math.pi / 2) > max_par:
                 continue
-            overlap = min(cand.b[0], last.b[0]) - max(cand.a[0], last.a[0])
-            if overlap < th.min_overlap * min(cand.b[0] - cand.a[0], last.b[0] - last.a[0]):
+            overlap = min(xb[j], xb[k]) - max(xa[j], xa[k])
+            if overlap < th.min_overlap * min(xb[j] - xa[j], xb[k] - xa[k]):
                 continue
-            if (np.isfinite(cand.depth_m) and np.isfinite(last.depth_m)
-                    and abs(cand.depth_m - last.depth_m) > th.max_depth_jump_m):
+            if (math.isfinite(dep[j]) and math.isfinite(dep[k])
+                    and abs(dep[j] - dep[k]) > th.max_depth_jump_m):
                 continue
             chain.append(j)
-            mids_u.append(cand.mid[0])
+            mids_u.append(remaining[j].mid[0])
             mean_u = float(np.mean(mids_u))
             prev_gap = gap
         if len(chain) >= th.min_lines:

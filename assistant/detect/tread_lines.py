@@ -147,12 +147,15 @@ def chain_segments(edges: np.ndarray, min_px: float, max_slope: float,
     if n_lab <= 1:
         return np.zeros((0, 4))
     pj = cv2.findNonZero(joined).reshape(-1, 2)
-    lj = lab[pj[:, 1], pj[:, 0]]
-    left = np.full(n_lab, np.iinfo(np.int32).max, np.int64)
-    right = np.full(n_lab, -1, np.int64)
-    np.minimum.at(left, lj, pj[:, 0])
-    np.maximum.at(right, lj, pj[:, 0])
-    width = right - left + 1
+    # the pixels sorted by (label, column): each label's first and last are its extent
+    key = np.sort(lab[pj[:, 1], pj[:, 0]].astype(np.int64) * joined.shape[1] + pj[:, 0])
+    lk = key // joined.shape[1]
+    first = np.flatnonzero(np.r_[True, lk[1:] != lk[:-1]])
+    last = np.r_[first[1:] - 1, len(key) - 1]
+    left = np.zeros(n_lab, np.int64)
+    width = np.zeros(n_lab, np.int64)
+    left[lk[first]] = key[first] % joined.shape[1]
+    width[lk[first]] = key[last] % joined.shape[1] - left[lk[first]] + 1
     wide = width >= min_px + 2 * max(0, int(gap_px))
     wide[0] = False
     if not wide.any():

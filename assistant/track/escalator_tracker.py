@@ -538,9 +538,16 @@ class EscalatorTracker:
                     railed = bool(tr.rails) and tr.rails[-1][0] == ts and tr.rails[-1][1]
                     if slope_class(b, th) is not None or drop or railed:
                         tr.last_seen_ns = ts
-        # 3. forget old regions and old rates
+        # 3. forget old regions, regions carried out of view, and old rates
         keep_ns = int(th.keep_s * 1e9)
         self.tracks = [t for t in self.tracks if ts - t.last_seen_ns <= keep_ns]
+        if th.min_inside_frac > 0:
+            # a region no candidate or source placed this frame, carried by the walker's motion
+            # across the image border, keeps only its clipped box: once less than
+            # min_inside_frac of a region's height is left, it has left the view
+            min_h = th.min_inside_frac * th.region_h_px * s
+            self.tracks = [t for t in self.tracks if t.track_id in cand_of_track
+                           or t.track_id in proposed or t.region[3] - t.region[1] >= min_h]
         win_ns = int(th.window_s * 1e9)
         for t in self.tracks:
             while t.rates and ts - t.rates[0][0] > win_ns:

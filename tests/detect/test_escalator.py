@@ -922,3 +922,27 @@ def test_tracker_rail_flights_give_a_level_entry_its_class() -> None:
             tr._measure_surface(t, depth, CAM.K, g, 0)
             want = kind if on and (kind == "down" or up) else None
             assert tr._flight_of(t) == want, (kind, on, up)
+
+
+def test_a_region_carried_out_of_the_image_is_forgotten_not_kept_as_a_sliver() -> None:
+    # The candidate is seen on the first two frames; then the walker's head lifts the whole
+    # scene up by 16 px per frame and the tested region is carried across the image's top
+    # border. Its box is clipped there: without min_inside_frac it lives on as a sliver a few
+    # pixels tall (fresh2 approach-up 34 and 35: fixed flights called escalators on such
+    # slivers); with it, it is forgotten once less than that share of a region's height is left.
+    th = dataclasses.replace(TH, keep_s=2.0, incline_candidates=False, motion_proposals=False)
+    s = math.hypot(W, H) / math.hypot(640, 480)
+    for frac in (0.0, 0.25):
+        tr = EscalatorTracker(dataclasses.replace(th, min_inside_frac=frac), CAM)
+        heights = []
+        for k in range(16):
+            tr.update(frame(0.0, ego=(0.0, -16.0 * k)), [candidate("up")] if k < 2 else [],
+                      int(k / 15 * 1e9), np.zeros(3))
+            heights.append([t.region[3] - t.region[1] for t in tr.tracks])
+        assert heights[1] and heights[1][0] >= TH.region_h_px * s - 2  # the candidate's box
+        if frac == 0.0:
+            assert tr.tracks and min(heights[-1]) < 0.25 * TH.region_h_px * s  # a sliver
+            assert tr.tracks[0].region[1] == 0
+        else:
+            assert not tr.tracks  # forgotten
+            assert all(h >= frac * TH.region_h_px * s for hs in heights for h in hs)

@@ -14,7 +14,12 @@ weight of the ``--also-train`` rows by each factor in turn (1 = equal to the rea
 factor is chosen with the kind by the same inner CV, so it too never sees the held-out sequence.
 ``--cv-score domains`` (session 6) scores each inner grid point by the mean of the real rows' and
 the extra rows' balanced accuracies instead of all validation rows together, as
-``assistant classifier train --cv-score domains`` does for the shipped model.
+``assistant classifier train --cv-score domains`` does for the shipped model. ``--cv-score worst``
+(session 10) scores it by the lower of the two instead (``select_hyperparameters(...,
+domain_score="min")``). ``--inner-split stratified`` (session 10) makes the inner folds with
+``StratifiedGroupKFold`` (:func:`~assistant.detect.classifier.group_folds`): with GroupKFold, a
+fold could hold every real sequence of a class out (held out open1: downst1-3 together), so its
+real score was near chance at every grid point.
 
 Session 7: the temporal filter. In each fold, the chosen model's softmax temperature is fitted
 on *out-of-fold* decision values of the training side (grouped folds as the inner CV,
@@ -49,6 +54,7 @@ import numpy as np
 
 from assistant.commands.classifier import NAMES, featurize, load_profile_dir
 from assistant.detect.classifier import (
+    CV_SPLITS,
     StairClassifier,
     calibration_weights,
     confusion_matrix,
@@ -115,14 +121,19 @@ def main(argv: list[str] | None = None) -> int:
                          "score all of them (session 3); 'real': they split the real files "
                          "only, the --also-train files are on the training side of every inner "
                          "fold, and only real rows are scored")
+    ap.add_argument("--inner-split", choices=CV_SPLITS, default="group",
+                    help="how the inner CV splits its files into folds: 'group' (sessions 2-9, "
+                         "GroupKFold) or 'stratified' (session 10, StratifiedGroupKFold: every "
+                         "class's real sequences spread over the folds; see group_folds)")
     ap.add_argument("--extra-weight", type=float, nargs="+", default=[1.0],
                     help="factors of the --also-train rows' total weight (relative to the real "
                          "rows) to choose from by the inner CV (default: 1)")
-    ap.add_argument("--cv-score", choices=("rows", "domains"), default="rows",
+    ap.add_argument("--cv-score", choices=("rows", "domains", "worst"), default="rows",
                     help="'rows' (sessions 3-5): an inner fold's score is the balanced accuracy of "
                          "all its validation rows; 'domains': the mean of the real rows' and the "
                          "--also-train rows' balanced accuracies, so the simulated sensor counts "
-                         "as much as the real one in the choice (see select_hyperparameters)")
+                         "as much as the real one in the choice (see select_hyperparameters); "
+                         "'worst' (session 10): the lower of the two")
     ap.add_argument("--sensor-column", type=float, nargs="+", default=None,
                     help="append a sensor column (0 real, LAMBDA for the --also-train rows; as "
                          "'assistant classifier train --sensor-column'); several: chosen by the "
@@ -188,7 +199,9 @@ def main(argv: list[str] | None = None) -> int:
                         Fl, Y, G, feature_kind=k, sample_weight=w,  # type: ignore[arg-type]
                         n_splits=args.inner, always_train=(src == 1) if real_only else None,
                         score_groups=(src == 0) if real_only or args.inner <= 0 else None,
-                        domains=src if args.cv_score == "domains" else None, n_unscaled=nu)
+                        domains=src if args.cv_score in ("domains", "worst") else None,
+                        domain_score="min" if args.cv_score == "worst" else "mean", n_unscaled=nu,
+                        split=args.inner_split)
                     s = max(r["balanced_accuracy"] for r in table)
                     key = f"{k} x{ew:g}" if len(args.extra_weight) > 1 else k
                     key += "" if lam is None or len(lams) == 1 else f" sensor {lam:g}"
@@ -219,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
             F = np.column_stack([F, lam * (src == 1)])
         oof = out_of_fold_decisions(F, Y, G, C=c, gamma=gam, n_splits=max(args.inner, 2),
                                     feature_kind=k, sample_weight=w,  # type: ignore[arg-type]
-                                    n_unscaled=nu)
+                                    n_unscaled=nu, split=args.inner_split)
         ok = np.all(np.isfinite(oof), axis=1)
         temp = fit_temperature(oof[ok], Y[ok], calibration_weights(Y[ok], w[ok]))
         temps[te] = temp
@@ -278,7 +291,8 @@ def main(argv: list[str] | None = None) -> int:
                 "train_stride": args.stride,
                 "extra_stride": args.stride if args.extra_stride is None else args.extra_stride,
                 "inner_cv": ("LeaveOneGroupOut" if args.inner <= 0 else
-                             f"GroupKFold({args.inner})") + " by file",
+                             ("StratifiedGroupKFold" if args.inner_split == "stratified"
+                              else "GroupKFold") + f"({args.inner})") + " by file",
                 "inner_scope": args.inner_scope, "cv_score": args.cv_score,
                 "also_train": [str(d) for d in args.also_train], "data_dir": str(args.data),
                 "per_sequence": folds, "command": " ".join([Path(sys.argv[0]).name] +

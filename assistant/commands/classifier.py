@@ -49,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from assistant.detect.classifier import (
+    CV_SPLITS,
     DEFAULT_MODEL_PATH,
     StairClassifier,
     calibration_weights,
@@ -401,11 +402,17 @@ def configure(parser: argparse.ArgumentParser) -> None:
                    help="'all': the grouped CV that picks C, gamma (and the kind) splits every "
                         "file; 'first': it splits the files of the first --data directory only, "
                         "the other directories train in every fold and are not scored")
-    t.add_argument("--cv-score", choices=("rows", "domains"), default="rows",
+    t.add_argument("--cv-score", choices=("rows", "domains", "worst"), default="rows",
                    help="'rows': a CV fold's score is the balanced accuracy of all its validation "
                         "rows; 'domains': the mean of the first --data directory's and the other "
                         "directories' balanced accuracies (the real sensor and the simulated one "
-                        "count equally in the choice of C, gamma, kind and extra weight)")
+                        "count equally in the choice of C, gamma, kind and extra weight); "
+                        "'worst' (session 10): the lower of the two")
+    t.add_argument("--cv-split", choices=CV_SPLITS, default="group",
+                   help="how the grouped CV splits the files into folds: 'group' (GroupKFold, "
+                        "sessions 2-9) or 'stratified' (StratifiedGroupKFold, session 10: "
+                        "each class's sequences spread over the folds; see "
+                        "assistant.detect.classifier.group_folds)")
     t.add_argument("--sensor-column", type=float, nargs="+", default=None,
                    help="append a sensor column (0 on the first --data directory's camera, "
                         "LAMBDA on the others', the pipeline's; not standardised): the RBF "
@@ -490,6 +497,11 @@ def _heldout(seqs: list, kind: str, stride: int = 1, inner: int = 3,
                                 confusion_row=_row(res["pred"][g == fd["group"]], 3))
                            for fd in res["folds"]]
     return rep
+
+
+def _split_name(split: str, n: int) -> str:
+    """The folds of :func:`~assistant.detect.classifier.group_folds`, as the model JSON says."""
+    return ("StratifiedGroupKFold" if split == "stratified" else "GroupKFold") + f"({n}) by file"
 
 
 def _inner_name(inner: int) -> str:
@@ -611,7 +623,10 @@ def run(args: argparse.Namespace) -> int:
                         fl, y, g, feature_kind=kind,  # type: ignore[arg-type]
                         sample_weight=weights, n_unscaled=nu,
                         always_train=None if first is None else ~first, score_groups=first,
-                        domains=(src > 0).astype(int) if args.cv_score == "domains" else None)
+                        domains=((src > 0).astype(int) if args.cv_score in ("domains", "worst")
+                                 else None),
+                        domain_score="min" if args.cv_score == "worst" else "mean",
+                        split=args.cv_split)
                     key = kind if len(extra_ws) == 1 else f"{kind} x{ew:g}"
                     key += "" if lam is None or len(lams) == 1 else f" sensor {lam:g}"
                     kind_scores[key] = max(r["balanced_accuracy"] for r in table)
@@ -639,7 +654,7 @@ def run(args: argparse.Namespace) -> int:
                             "sha256": _sha256(Path(n))} for n, _, yy in seqs],
             "labels_in_data": list(NAMES),
             "grouped_cv": {"score": args.cv_score,
-                           "splits": "GroupKFold(3) by file"
+                           "splits": _split_name(args.cv_split, 3)
                            + (f" of {dirs[0]} (the other directories train in every fold)"
                               if first is not None else ""),
                            "table": table, "best_per_kind": kind_scores},
@@ -652,12 +667,13 @@ def run(args: argparse.Namespace) -> int:
         # file as the CV above, every class (and, with --balance, every source) weighted alike
         oof = out_of_fold_decisions(f, y, g, C=c, gamma=gamma, n_splits=3,
                                     feature_kind=kind,  # type: ignore[arg-type]
-                                    sample_weight=weights, n_unscaled=nu)
+                                    sample_weight=weights, n_unscaled=nu,
+                                    split=args.cv_split)
         ok = np.all(np.isfinite(oof), axis=1)
         temperature = fit_temperature(oof[ok], y[ok], calibration_weights(y, weights)[ok])
         meta["calibration"] = {"method": "temperature scaling (Guo et al. 2017) on out-of-fold "
-                                         "decision values, GroupKFold(3) by file, classes "
-                                         "weighted equally", "temperature": temperature,
+                                         f"decision values, {_split_name(args.cv_split, 3)}, "
+                                         "classes weighted equally", "temperature": temperature,
                                "rows": int(ok.sum())}
         clf = StairClassifier.fit(f, y, C=c, gamma=gamma, feature_kind=kind,  # type: ignore[arg-type]
                                   meta=meta, sample_weight=weights, n_unscaled=nu)

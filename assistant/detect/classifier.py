@@ -365,18 +365,60 @@ def _fit_fold(features: np.ndarray, y: np.ndarray, rows: np.ndarray, C: float, g
                                else sample_weight[rows], n_unscaled=n_unscaled)
 
 
+#: How the grouped CV splits its sequences into folds: ``"group"`` (sessions 2-9:
+#: ``GroupKFold``, folds balanced by row count only) or ``"stratified"`` (session 10:
+#: ``StratifiedGroupKFold``, folds that also keep each class's share of rows).
+CV_SPLITS: tuple[str, ...] = ("group", "stratified")
+
+
+def group_folds(y: np.ndarray, groups: np.ndarray, n_splits: int, split: str = "group"
+                ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Folds (train rows, validation rows) that hold whole groups (sequences) out.
+
+    ``split="group"``: ``GroupKFold(n_splits)``, which balances the folds' row counts only.
+    On the real profile set every sequence holds one class and a class has only two to four
+    sequences, so it can put all of a class's sequences in one fold (held out open1: downst1-3
+    together); that fold's training side then has no real example of the class, its real score
+    is near chance whatever (C, gamma), and the grid search follows noise (session 10 found this
+    behind the C = 0.01 choices of sessions 6 and 9). ``split="stratified"``:
+    ``StratifiedGroupKFold(n_splits)`` (no shuffle, deterministic), which assigns groups to
+    folds so each fold's class shares stay close to the whole set's (Kohavi 1995, "A study of
+    cross-validation and bootstrap for accuracy estimation and model selection", IJCAI, Sec. 5:
+    stratified CV lowers the variance of the estimate), so each class's sequences are spread
+    over the folds. ``n_splits <= 0``: leave one group out (either split).
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``split``, or fewer than two groups.
+    """
+    from sklearn.model_selection import GroupKFold, LeaveOneGroupOut, StratifiedGroupKFold
+
+    if split not in CV_SPLITS:
+        raise ValueError(f"split is {split!r}; expected one of {CV_SPLITS}")
+    n_groups = len(np.unique(groups))
+    if n_groups < 2:
+        raise ValueError("grouped CV needs at least two sequences")
+    if n_splits <= 0:
+        splitter: Any = LeaveOneGroupOut()
+    elif split == "stratified":
+        splitter = StratifiedGroupKFold(n_splits=min(n_splits, n_groups))
+    else:
+        splitter = GroupKFold(n_splits=min(n_splits, n_groups))
+    dummy = np.zeros((len(y), 1))
+    return [(tr, te) for tr, te in splitter.split(dummy, y, groups)]
+
+
 def out_of_fold_decisions(features: np.ndarray, y: np.ndarray, groups: np.ndarray, *, C: float,
                           gamma: float, n_splits: int = 3, feature_kind: FeatureKind = "steps",
                           sample_weight: np.ndarray | None = None,
-                          n_unscaled: int = 0) -> np.ndarray:
+                          n_unscaled: int = 0, split: str = "group") -> np.ndarray:
     """Decision values (n, K) of every row from a model that never saw its group:
-    ``GroupKFold(n_splits)`` over ``groups`` (the folds of :func:`select_hyperparameters`),
-    one fit per fold at (C, gamma). Rows of a fold whose training side lacks a class are NaN."""
-    from sklearn.model_selection import GroupKFold
-
+    :func:`group_folds` (``n_splits``, ``split``) over ``groups`` (the folds of
+    :func:`select_hyperparameters`), one fit per fold at (C, gamma). Rows of a fold whose
+    training side lacks a class are NaN."""
     out = np.full((len(y), len(LABELS)), np.nan)
-    splits = min(n_splits, len(np.unique(groups)))
-    for tr, te in GroupKFold(n_splits=splits).split(features, y, groups):
+    for tr, te in group_folds(y, groups, max(n_splits, 1), split):
         clf = _fit_fold(features, y, tr, C, gamma, feature_kind, sample_weight, n_unscaled)
         if clf is not None:
             out[te] = clf.decision_function(features[te])
@@ -419,12 +461,14 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
                            sample_weight: np.ndarray | None = None,
                            score_groups: np.ndarray | None = None,
                            always_train: np.ndarray | None = None,
-                           domains: np.ndarray | None = None, n_unscaled: int = 0
+                           domains: np.ndarray | None = None, n_unscaled: int = 0,
+                           domain_score: str = "mean", split: str = "group"
                            ) -> tuple[float, float, list[dict]]:
     """Choose (C, gamma) by cross-validation grouped by sequence, maximising balanced accuracy.
 
     ``gamma = factor / n_features`` (the "scale" rule on standardised features). Folds are
-    ``GroupKFold(n_splits)`` over ``groups`` (whole sequences held out), never random rows;
+    :func:`group_folds` (``n_splits``, ``split``: ``"group"``, GroupKFold, or ``"stratified"``,
+    StratifiedGroupKFold) over ``groups`` (whole sequences held out), never random rows;
     ``n_splits=0`` means leave-one-group-out (each sequence is one fold, like the outer
     evaluation). ``sample_weight`` (n,) is passed to every fit (e.g. source balancing).
     ``score_groups`` (n,) bool, optional: only these rows are scored in the validation folds
@@ -438,25 +482,25 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
     accuracy (averaged over the folds that validate rows of it), so every sensor counts
     equally whatever its number of rows or groups; without it, the score is the mean over folds
     of the balanced accuracy of all validated rows together.
+    ``domain_score`` (with ``domains``): ``"mean"`` (session 6) or ``"min"`` (session 10): the
+    grid point's score is the *worst* domain's balanced accuracy, so a choice one sensor pays
+    for cannot be bought by the other (a max-min rule over the sensors, the worst-group
+    objective of distributionally robust selection, Sagawa et al. 2020, "Distributionally robust
+    neural networks", ICLR, eq. 1, applied to the grid search instead of the fit).
     ``n_unscaled``: the last columns that are not standardised (the sensor column).
 
     Returns
     -------
     C, gamma, table (one dict per grid point with its mean balanced accuracy)
     """
-    from sklearn.model_selection import GroupKFold, LeaveOneGroupOut
-
+    if domain_score not in ("mean", "min"):
+        raise ValueError(f"domain_score is {domain_score!r}; expected 'mean' or 'min'")
     cand = (np.ones(len(y), bool) if always_train is None
             else ~np.asarray(always_train, bool))
     idx = np.flatnonzero(cand)
     fixed = np.flatnonzero(~cand)
-    n_groups = len(np.unique(groups[idx]))
-    splits = n_groups if n_splits <= 0 else min(n_splits, n_groups)
-    if splits < 2:
-        raise ValueError("grouped CV needs at least two sequences")
-    splitter = LeaveOneGroupOut() if n_splits <= 0 else GroupKFold(n_splits=splits)
     folds = [(np.concatenate([idx[tr], fixed]), idx[te])
-             for tr, te in splitter.split(features[idx], y[idx], groups[idx])]
+             for tr, te in group_folds(y[idx], groups[idx], n_splits, split)]
     if score_groups is not None:
         scored = np.asarray(score_groups, bool)
         folds = [(tr, te[scored[te]]) for tr, te in folds if scored[te].any()]
@@ -482,7 +526,8 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
                             balanced_accuracy(confusion_matrix(y[te][sel], p[sel])))
             if domains is not None and per_domain:
                 scores = [float(np.mean(v)) for v in per_domain.values()]
-            s = float(np.mean(scores)) if scores else float("nan")
+            agg = np.min if domains is not None and domain_score == "min" else np.mean
+            s = float(agg(scores)) if scores else float("nan")
             row = {"C": c, "gamma": g, "balanced_accuracy": s}
             if domains is not None:
                 row["per_domain"] = {str(k): float(np.mean(v)) for k, v in per_domain.items()}
@@ -497,14 +542,16 @@ def leave_one_sequence_out(features: np.ndarray, y: np.ndarray, groups: np.ndarr
                            Cs: Sequence[float] = DEFAULT_CS,
                            gamma_factors: Sequence[float] = DEFAULT_GAMMA_FACTORS,
                            inner_splits: int = 3, train_stride: int = 1,
-                           sample_weight: np.ndarray | None = None) -> dict:
+                           sample_weight: np.ndarray | None = None,
+                           inner_split: str = "group") -> dict:
     """Nested, grouped evaluation: each sequence is held out in turn; (C, gamma) are chosen by
     grouped CV on the remaining sequences only; the held-out sequence is then predicted.
 
     ``train_stride`` keeps every k-th training row (consecutive frames are near duplicates, so
     this loses little and makes the nested search k^2 times cheaper); every row of the held-out
     sequence is predicted. ``inner_splits`` as ``n_splits`` of :func:`select_hyperparameters`
-    (0 = leave one of the remaining sequences out). ``sample_weight`` (n,) weights the fits.
+    (0 = leave one of the remaining sequences out), ``inner_split`` as its ``split``.
+    ``sample_weight`` (n,) weights the fits.
 
     Returns a dict with ``pred`` (n,), ``confusion`` (3x3), ``accuracy``, per-sequence accuracy and
     the chosen hyper-parameters per fold.
@@ -516,7 +563,8 @@ def leave_one_sequence_out(features: np.ndarray, y: np.ndarray, groups: np.ndarr
         w = None if sample_weight is None else sample_weight[tr]
         c, gam, _ = select_hyperparameters(features[tr], y[tr], groups[tr], Cs=Cs,
                                            gamma_factors=gamma_factors, n_splits=inner_splits,
-                                           feature_kind=feature_kind, sample_weight=w)
+                                           feature_kind=feature_kind, sample_weight=w,
+                                           split=inner_split)
         clf = StairClassifier.fit(features[tr], y[tr], C=c, gamma=gam, feature_kind=feature_kind,
                                   sample_weight=w)
         pred[te] = _predict_idx(clf, features[te])

@@ -135,6 +135,51 @@ def test_domain_score_weighs_each_sensor_equally() -> None:
     assert table[0]["balanced_accuracy"] < plain[0]["balanced_accuracy"]  # ... more than rows
 
 
+def test_worst_domain_score_is_the_lower_domain() -> None:
+    # domain_score="min": a grid point scores its worse sensor, so a choice one domain pays for
+    # cannot be bought by the other; an unknown rule is refused.
+    x, y = _blobs(n=60)
+    rng = np.random.default_rng(1)
+    small = rng.normal(0, 3, (30, x.shape[1]))
+    xx, yy = np.vstack([x, small]), np.r_[y, rng.integers(0, 3, 30)]
+    groups = np.r_[np.tile(np.repeat(np.arange(4), 15), 3), np.repeat([4, 5, 6], 10)]
+    dom = np.r_[np.zeros(len(y), int), np.ones(30, int)]
+    _, _, table = select_hyperparameters(xx, yy, groups, Cs=(1.0,), gamma_factors=(1.0,),
+                                         n_splits=3, domains=dom, domain_score="min")
+    per = table[0]["per_domain"]
+    assert table[0]["balanced_accuracy"] == pytest.approx(min(per.values()))
+    assert per["0"] > per["1"]
+    with pytest.raises(ValueError, match="domain_score"):
+        select_hyperparameters(xx, yy, groups, Cs=(1.0,), gamma_factors=(1.0,), n_splits=3,
+                               domains=dom, domain_score="max")
+
+
+def test_stratified_folds_spread_each_class_over_the_folds() -> None:
+    # The real profile set with open1 held out (rows per sequence, every sequence one class:
+    # downst1-3, open2-3, upst1-4). GroupKFold balances rows only and puts downst1-3 in one
+    # fold, whose training side then has no real "down" at all (session 10's finding);
+    # StratifiedGroupKFold spreads them, one per fold.
+    from assistant.detect.classifier import group_folds
+
+    sizes = [(1, 286), (1, 383), (1, 527), (2, 925), (2, 751), (0, 202), (0, 323), (0, 253),
+             (0, 261)]
+    y = np.concatenate([np.full(n, c) for c, n in sizes])
+    g = np.concatenate([np.full(n, i) for i, (_, n) in enumerate(sizes)])
+
+    def downs_per_fold(split: str) -> list[int]:
+        folds = group_folds(y, g, 3, split)
+        for tr, te in folds:  # whole groups, disjoint, covering every row
+            assert not set(g[tr]) & set(g[te])
+        assert sorted(np.concatenate([te for _, te in folds]).tolist()) == list(range(len(y)))
+        return sorted(len(set(g[te][y[te] == 1])) for _, te in folds)
+
+    assert downs_per_fold("group") == [0, 0, 3]
+    assert downs_per_fold("stratified") == [1, 1, 1]
+    assert len(group_folds(y, g, 0, "stratified")) == len(sizes)  # 0: leave one group out
+    with pytest.raises(ValueError, match="split"):
+        group_folds(y, g, 3, "random")
+
+
 def test_shipped_model_loads_and_classifies_a_candidate() -> None:
     clf = StairClassifier.load(DEFAULT_MODEL_PATH)
     assert "command" in clf.meta and clf.meta["data_files"]

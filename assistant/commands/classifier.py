@@ -32,6 +32,12 @@ only; ``train --sensors`` names each --data directory's camera (default: the fir
 profile set, ``real``, where the block is zero; the others ``pipeline``) and ``eval --sensor
 real`` evaluates a model on the real set that way. Measured, not used by the shipped model
 (``benchmarks/results/classifier_s9.json``).
+
+Session 10: ``train --cv-split stratified`` makes the grouped CV's folds with
+``StratifiedGroupKFold`` (:func:`~assistant.detect.classifier.group_folds`): GroupKFold could
+hold every real sequence of a class out of a fold's training side, which made the real half of
+the CV score near chance and chose C = 0.01. ``--cv-score worst`` scores a grid point by its
+worse sensor (``benchmarks/results/classifier_s10.json``).
 """
 
 from __future__ import annotations

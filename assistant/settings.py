@@ -394,6 +394,15 @@ class EscalatorThresholds:
     rail_entry_m: float = _c(1.6, lo=0.0, hi=20.0, doc="the region's level must end within this "
                              "beyond it (an escalator's flat entry steps: at most 1.6 m, EN "
                              "115-1; a floor region before a flight goes on); not tuned")
+    rail_descending: bool = _c(False, doc="with rail_flights, a region descending less "
+                               "steeply than a flight (incline_min_deg) is looked at too, as the "
+                               "drop test does with drop_descending: a box over the level top "
+                               "steps of a down escalator and the edge of its incline measures "
+                               "12-14 deg. Session 10, with tread_candidates, rail_flights and "
+                               "tread_level_confirm_3d on: cache4 58 -> 59 of 72 (down0w 1.53 "
+                               "-> 0.67 s), the other tuning sets unchanged, 0 wrong; all three "
+                               "on, fresh seeds 450-479 (never tuned on): 35 against 34 of 40 "
+                               "with treads + rails alone, 0 wrong, 0/20 fixed (issue 5)")
     motion_confirm_3d: bool = _c(True, doc="with probe_corners, such a region is first called "
                                  "moving only when its steps' 3D velocity along the flight "
                                  "agrees with eq. 4 (motion3d_min_mps, min_t)")
@@ -556,6 +565,16 @@ class EscalatorThresholds:
                                   "a wrong direction on fresh2 down30w and a fixed flight called "
                                   "moving, approach-up 35)")
     tread_every: int = _c(1, lo=1, hi=100, doc="tread lines are looked for on every n-th frame")
+    tread_level_confirm_3d: bool = _c(False, doc="with tread_rise_confirm, a tread-line region "
+                                      "whose class comes from level frames (a drop or "
+                                      "rail_class beyond it, not its incline) is confirmed by "
+                                      "its steps' 3D velocity along the level flight "
+                                      "(motion3d_min_mps, min_t, as motion_confirm_3d) instead "
+                                      "of their rise: the flat steps at a down escalator's top "
+                                      "move horizontally and do not sink. Session 10, with "
+                                      "tread_candidates and rail_flights on: fresh2 32 -> 35, "
+                                      "fresh 36 -> 38, blind7 29 -> 30, blind8 39 -> 40 of 40, "
+                                      "0 wrong, fixed flights unchanged; off with them (issue 5)")
 
 
 @dataclass(frozen=True)

@@ -57,8 +57,11 @@ steps' own 3D velocity along the flight relative to the static background agrees
 class of any level region. With ``rail_flights`` a level region that has no class from its
 incline or a drop gets one from the structure beside and beyond it
 (:func:`~assistant.detect.escalator.rail_class`: balustrades beside it, its level ending within
-``rail_entry_m``, the fall or rise beyond; "up" only with ``rail_up``), on one height grid per
-frame, and stays alive while it keeps that class. With
+``rail_entry_m``, the fall or rise beyond; "up" only with ``rail_up``; with ``rail_descending``
+also a region descending less steeply than a flight), on one height grid per frame, and stays
+alive while it keeps that class. A tread-line region whose class comes from level frames is
+confirmed by its steps' 3D velocity along the level flight instead of their rise with
+``tread_level_confirm_3d`` (flat steps do not sink). With
 ``edge_candidates`` the stair edges of the edge detector (the pipeline passes the previous
 frame's) start regions where none is (:mod:`assistant.detect.edge_candidates`); such a region
 is called moving only when the steps' rise agrees with its direction (``edge_rise_confirm``).
@@ -760,10 +763,14 @@ class EscalatorTracker:
                 tr.beyond.append((ts, hi, n_low))
             tr.drops.append((ts, drop))
         if (th.rail_flights and not inclined and not tr.from_motion and math.isfinite(b)
-                and abs(b) <= math.tan(math.radians(th.level_max_deg))):
-            # a level region: which way its balustrades and steps go beyond it. A region that
-            # has a class from it is looked at every frame; one without, every
-            # rail_every-th time it is measured (cost: most regions are level floors)
+                and -math.tan(math.radians(th.incline_min_deg if th.rail_descending
+                                           else th.level_max_deg))
+                <= b <= math.tan(math.radians(th.level_max_deg))):
+            # a level region (with th.rail_descending, or one descending less steeply than a
+            # flight: the level top steps and the edge of the incline beyond in one box): which
+            # way its balustrades and steps go beyond it. A region that has a class from it is
+            # looked at every frame; one without, every rail_every-th time it is measured
+            # (cost: most regions are level floors)
             tr.rail_looks += 1
             if (tr.rails and tr.rails[-1][1] is not None) \
                     or (tr.rail_looks - 1) % th.rail_every == 0:
@@ -897,6 +904,25 @@ class EscalatorTracker:
             return travel_direction(rate, flight)[1], rate
         return None, float("nan")
 
+    def _confirmed_3d(self, t: RegionTrack, drate: float, flight: str | None) -> bool:
+        """Whether the steps' own 3D velocity along the flight relative to the static background
+        (:func:`~assistant.detect.escalator.incline_velocity` of their away and rise rates; the
+        region's median slope, level for a region not inclined like a flight) shows them moving
+        the way the eq. 4 rate ``drate`` says (away / towards for ``flight``): at least
+        ``motion3d_min_mps`` with a t statistic of ``min_t`` over at least
+        ``min_window_frames`` frame pairs. Corners that only seem to move (depth noise at a
+        drop edge, a fixed flight's texture) do not."""
+        th = self.th
+        b = t.slope()
+        if not math.isfinite(b) or slope_class(b, th) is None:
+            b = 0.0
+        v3 = motion_test(incline_velocity(np.array([x[4] for x in t.rates]),
+                                          np.array([x[5] for x in t.rates]), b))
+        away = travel_direction(drate, flight)[0] == "away"
+        return bool(v3.n >= th.min_window_frames and abs(v3.t) >= th.min_t
+                    and abs(v3.rate_px_s) >= th.motion3d_min_mps
+                    and (v3.rate_px_s > 0) == away)
+
     def _state(self, t: RegionTrack, cand: StairCandidate | None) -> EscalatorState:
         th = self.th
         label = None
@@ -967,8 +993,14 @@ class EscalatorTracker:
             d = travel_direction(drate, flight)[1]
             if d is not None and d != ("up" if rise.rate_px_s > 0 else "down"):
                 moving = False
+        # a region the tread lines started whose class comes from level frames (a drop or
+        # rail_class beyond it, not its incline) lies on the flat steps at an escalator's end,
+        # which move horizontally and neither rise nor sink: its confirmation is their 3D
+        # velocity along the level flight instead of their rise (th.tread_level_confirm_3d)
+        level_treads = (t.from_treads and th.tread_rise_confirm and th.tread_level_confirm_3d
+                        and not self._inclined_flight(t))
         confirm = ((t.from_edges and th.edge_rise_confirm)
-                   or (t.from_treads and th.tread_rise_confirm)
+                   or (t.from_treads and th.tread_rise_confirm and not level_treads)
                    or (t.from_inclines and th.incline_rise_confirm
                        and self._inclined_flight(t)))
         if moving and not t.moving and confirm and not (
@@ -980,23 +1012,12 @@ class EscalatorTracker:
             # while its flight class comes from its inclines (even once a candidate joins it),
             # must also show the steps rising or sinking the way its direction says
             moving = False
-        if (moving and not t.moving and t.from_motion and th.probe_corners > 0
-                and th.motion_confirm_3d):
-            # a region its corners' motion proposed (ours): its steps' own 3D velocity along
-            # the flight relative to the static background (level for a flight known from a
-            # drop) must show them moving the way eq. 4 says (away / towards), at least
-            # motion3d_min_mps with a t statistic of min_t: corners that only seem to move
-            # (depth noise at a drop edge) do not
-            b = t.slope()
-            if not math.isfinite(b) or slope_class(b, th) is None:
-                b = 0.0
-            v3 = motion_test(incline_velocity(np.array([x[4] for x in t.rates]),
-                                              np.array([x[5] for x in t.rates]), b))
-            away = travel_direction(drate, flight)[0] == "away"
-            if not (v3.n >= th.min_window_frames and abs(v3.t) >= th.min_t
-                    and abs(v3.rate_px_s) >= th.motion3d_min_mps
-                    and (v3.rate_px_s > 0) == away):
-                moving = False
+        if (moving and not t.moving and ((t.from_motion and th.probe_corners > 0
+                                          and th.motion_confirm_3d) or level_treads)
+                and not self._confirmed_3d(t, drate, flight)):
+            # a region its corners' motion proposed (ours), or a tread-line region on level
+            # steps: its steps' own 3D velocity along the flight must agree with eq. 4
+            moving = False
         d_now = travel_direction(drate, flight)[1] if moving else None
         if moving and t.moving and t.direction_moving is not None \
                 and d_now != t.direction_moving:

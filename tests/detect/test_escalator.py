@@ -946,3 +946,61 @@ def test_a_region_carried_out_of_the_image_is_forgotten_not_kept_as_a_sliver() -
         else:
             assert not tr.tracks  # forgotten
             assert all(h >= frac * TH.region_h_px * s for hs in heights for h in hs)
+
+
+def test_tread_regions_on_level_steps_are_confirmed_by_their_3d_velocity() -> None:
+    """The flat steps at a down escalator's top move away horizontally and do not sink: a
+    tread-line region whose class comes from a drop beyond it cannot pass the rise
+    confirmation; with ``tread_level_confirm_3d`` its steps' 3D velocity along the level
+    flight confirms it (and fixed steps, or steps moving the other way, do not)."""
+    from collections import deque
+
+    from assistant.track.escalator_tracker import RegionTrack
+
+    def state(away_mps: float, on: bool, inclined: bool = False):
+        th = dataclasses.replace(TH, tread_rise_confirm=True, tread_level_confirm_3d=on)
+        tr = EscalatorTracker(th, CAM)
+        t = RegionTrack(0, (250, 150, 400, 200), 0, from_treads=True)
+        rng = np.random.default_rng(2)
+        # eq. 4: the steps move up the image (away from the walker); no rise or sinking
+        t.rates = deque((k, -15.0 + rng.normal(0, 1.5), float("nan"), rng.normal(0, 0.05),
+                         away_mps + rng.normal(0, 0.15), rng.normal(0, 0.05), 1.2)
+                        for k in range(10))
+        if inclined:
+            t.slopes = deque((k, -0.6, "down") for k in range(10))
+        else:
+            t.slopes = deque((k, 0.0, None) for k in range(10))
+            t.drops = deque((k, True) for k in range(10))  # level, a drop beyond: "down"
+        return tr._state(t, None)
+
+    assert state(0.45, False).flight == "down"
+    assert not state(0.45, False).moving  # the rise confirmation: level steps do not sink
+    s = state(0.45, True)
+    assert s.moving and s.direction == "down" and s.motion == "away"
+    assert not state(0.0, True).moving  # fixed level steps: their 3D velocity is noise
+    assert not state(-0.45, True).moving  # 3D says towards, eq. 4 away: not confirmed
+    # a region inclined like a flight still needs its steps to sink
+    assert not state(0.45, True, inclined=True).moving
+
+
+def test_rail_descending_gives_a_box_over_the_level_top_and_the_incline_edge_its_class() -> None:
+    """A box over the level top steps of a down escalator and the first of its falling incline
+    measures about 17 deg: neither level (12) nor a flight (18). Only with ``rail_descending``
+    does rail_class look at it (as the drop test does with ``drop_descending``); the same box
+    at the foot of an up escalator gets no class either way."""
+    from assistant.detect.escalator import flight_slope
+    from assistant.track.escalator_tracker import RegionTrack
+
+    for kind, want in (("down", "down"), ("up", None)):
+        depth, g, (u0, v0, u1, v1) = _entry_scene(kind)
+        box = (u0, v0 - 10, u1, v1 - 10)  # moved up the image, over the edge of the incline
+        b = flight_slope(depth, box, CAM.K, g)[0]
+        if kind == "down":
+            assert math.tan(math.radians(TH.level_max_deg)) < -b \
+                < math.tan(math.radians(TH.incline_min_deg)), b
+        for on in (False, True):
+            tr = EscalatorTracker(dataclasses.replace(TH, rail_flights=True, rail_descending=on),
+                                  CAM)
+            t = RegionTrack(0, box, 0)
+            tr._measure_surface(t, depth, CAM.K, g, 0)
+            assert tr._flight_of(t) == (want if on else None), (kind, on)

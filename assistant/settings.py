@@ -319,16 +319,26 @@ class EscalatorThresholds:
                          "(off: on repetitive step texture it is unreliable, see issue 5)")
     propagate_regions: bool = _c(True, doc="a tested region moves with the walker's motion "
                                  "and stays alive while its surface is inclined (issue 5)")
-    min_inside_frac: float = _c(0.0, lo=0.0, hi=1.0,
+    min_inside_frac: float = _c(0.25, lo=0.0, hi=1.0,
                                 doc="a region the walker's motion carried (no candidate or "
                                 "region source gave its box this frame) is forgotten once "
                                 "less than this share of region_h_px of it lies inside the "
-                                "image (0: never). A region carried across the image border "
-                                "keeps its clipped box: a sliver a few pixels tall, thinner "
-                                "than the KLT window, whose incline and eq. 4 rates are those "
-                                "of whatever lies around it. fresh2 with treads + rails: the "
-                                "two fixed flights called escalators (approach-up 34 at 1.80 "
-                                "s, 35 at 1.87 s) were such slivers (3 and 7 px tall)")
+                                "image (0: never, the session-9 behaviour). A region carried "
+                                "across the image border keeps its clipped box: a sliver a "
+                                "few pixels tall, thinner than the KLT window, whose incline "
+                                "and eq. 4 rates are those of whatever lies around it. The "
+                                "fixed flights called escalators on fresh2 were such slivers "
+                                "(approach-up 34 at 1.80 s, 3 px tall; with treads + rails "
+                                "also 35 at 1.87 s, 7 px). 0.25 on cache4 / fresh / fresh2 / "
+                                "blind7 / blind8 (session 10): every verdict time the same as "
+                                "with 0, shipped and with treads + rails; fixed flights "
+                                "called fresh2 1/20 -> 0/20 (treads + rails 2/20 -> 0/20); "
+                                "fewer moving frames after the verdict on 13 escalator "
+                                "windows; neighbour walks: climb-up-s1 11 -> 0 moving "
+                                "frames, shelving-s1 0 -> 1 (its last frame), the others the "
+                                "same but mixed-walk-s1: moving on fixed stairs 29 -> 0 frames, "
+                                "on no stairs 110 -> 65, on escalators 368 -> 363 right and "
+                                "12 -> 5 wrong direction")
     drop_flights: bool = _c(True, doc="a level region whose surface ends in a drop just "
                             "beyond it (the level steps at the top of a down escalator) is a "
                             "down flight and tested (issue 5)")

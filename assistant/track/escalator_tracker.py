@@ -14,7 +14,10 @@ drop just beyond is the top of a down flight, ``drop_flights``) and its eq. 4 ra
 ``window_s``. A tested region is moved with the walker's motion every frame and, while its
 surface is still a flight, kept without a new candidate (``propagate_regions``: the Hough
 stage finds far steps only now and then); a region found moving keeps its flight class while
-it moves (it slides onto the level steps at the escalator's ends).
+it moves (it slides onto the level steps at the escalator's ends). A region so carried across
+the image border keeps only its clipped box; once less than ``min_inside_frac`` of a region's
+height is left inside the image it is forgotten (a sliver thinner than the KLT window measures
+whatever lies around it: fixed flights were called escalators on such slivers).
 A region is called moving by a sequential test on those rates. With ``motion_sprt`` (off by
 default: on blind seeds it made a wrong direction) it is Wald's sequential probability ratio test
 (:func:`~assistant.detect.escalator.sprt_test`): each pair's rate is weighed against the eq. 4

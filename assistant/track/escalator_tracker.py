@@ -555,17 +555,14 @@ class EscalatorTracker:
             self.tracks = [t for t in self.tracks if t.track_id in cand_of_track
                            or t.track_id in proposed or t.region[3] - t.region[1] >= min_h]
         win_ns = int(th.window_s * 1e9)
+        slope_ns = int(th.slope_window_s * 1e9)
         for t in self.tracks:
             while t.rates and ts - t.rates[0][0] > win_ns:
                 t.rates.popleft()
-            while t.slopes and ts - t.slopes[0][0] > int(th.slope_window_s * 1e9):
-                t.slopes.popleft()
-            while t.drops and ts - t.drops[0][0] > int(th.slope_window_s * 1e9):
-                t.drops.popleft()
-            while t.beyond and ts - t.beyond[0][0] > int(th.slope_window_s * 1e9):
-                t.beyond.popleft()
-            while t.rails and ts - t.rails[0][0] > int(th.slope_window_s * 1e9):
-                t.rails.popleft()
+            # the surface history (inclines, drops, what lies beyond, rail classes)
+            for hist in (t.slopes, t.drops, t.beyond, t.rails):
+                while hist and ts - hist[0][0] > slope_ns:
+                    hist.popleft()
         self.prev_gray = gray.copy()
         self.prev_depth = None if depth_m is None or depth_m.shape != gray.shape else depth_m
         self.prev_ns = ts

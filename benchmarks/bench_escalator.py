@@ -86,6 +86,27 @@ def tracker_at(rev: str) -> type:
     return mod.EscalatorTracker
 
 
+# the timed windows (scenario, seed, window kind), as eval_escalator.py names them
+WINDOWS = (("escalator-up", 4, "walking"), ("escalator-up", 1, "standing"),
+           ("escalator-down", 2, "walking"), ("approach-up", 1, "walking"))
+
+
+def cached_items(path: Path, frames: int, cam, th_candidates, clf: StairClassifier) -> list:
+    """The first ``frames`` frames of a window rendered by ``eval_escalator.py --cache`` (NPZ
+    at ``path``), each as the tracker's ``update`` arguments with the pipeline's candidates
+    (``find_candidates`` with the gravity's roll, labelled by ``clf``): (gray, candidates,
+    timestamp_ns, gyro_cam, roll_rad, depth_m, gravity_cam)."""
+    z = np.load(path)
+    items = []
+    for k in range(min(frames, len(z["ts"]))):
+        depth, grav = z["depth"][k].astype(np.float32), z["gravity"][k]
+        roll = roll_from_gravity(grav)
+        cs = [clf.classify(c, cam, grav) for c in
+              find_candidates(z["gray"][k], depth, cam, th_candidates, roll_rad=roll)]
+        items.append((z["gray"][k], cs, int(z["ts"][k]), z["gyro"][k], roll, depth, grav))
+    return items
+
+
 def sequence(scenario: str, seed: int, n: int, standing: bool) -> list:
     """``n`` frames of a walk from the first frame with a staircase in range (walking) or the
     first such frame where the walker stands still (standing)."""
@@ -127,21 +148,12 @@ def main() -> int:
             th_of[f"A {args.ab}"] = load_settings(overrides=args.override_a).thresholds.escalator
     sides["B working tree"] = EscalatorTracker
     frames = []
-    for scen, seed, standing in (("escalator-up", 4, False), ("escalator-up", 1, True),
-                                 ("escalator-down", 2, False), ("approach-up", 1, False)):
-        kind = "standing" if standing else "walking"
+    for scen, seed, kind in WINDOWS:
+        standing = kind == "standing"
         hit = None if args.cache is None else args.cache / f"seq_{scen}_{seed}_{kind}.npz"
         if hit is not None and hit.exists():
-            z = np.load(hit)
-            items = []
-            for k in range(min(args.frames, len(z["ts"]))):
-                depth, grav = z["depth"][k].astype(np.float32), z["gravity"][k]
-                roll = roll_from_gravity(grav)
-                cs = [clf.classify(c, cam, grav) for c in
-                      find_candidates(z["gray"][k], depth, cam, th.candidates, roll_rad=roll)]
-                items.append((z["gray"][k], cs, int(z["ts"][k]), z["gyro"][k], roll, depth,
-                              grav))
-            frames.append((f"{scen}-{seed}-{kind}", items))
+            frames.append((f"{scen}-{seed}-{kind}",
+                           cached_items(hit, args.frames, cam, th.candidates, clf)))
             continue
         seq = sequence(scen, seed, args.frames, standing)
         items = []

@@ -20,19 +20,16 @@ import pstats
 import sys
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from bench_escalator import WINDOWS, cached_items  # noqa: E402
+
 from assistant.detect.classifier import DEFAULT_MODEL_PATH, StairClassifier  # noqa: E402
-from assistant.detect.hough import find_candidates  # noqa: E402
-from assistant.pipeline import roll_from_gravity  # noqa: E402
 from assistant.settings import load_settings  # noqa: E402
 from assistant.track.escalator_tracker import EscalatorTracker  # noqa: E402
-
-WINDOWS = (("escalator-up", 4, "walking"), ("escalator-up", 1, "standing"),
-           ("escalator-down", 2, "walking"), ("approach-up", 1, "walking"))
 
 
 def main() -> int:
@@ -55,15 +52,7 @@ def main() -> int:
             print(f"error: {path} is missing; render it with benchmarks/eval_escalator.py "
                   f"--render-only --cache {args.cache}", file=sys.stderr)
             return 2
-        z = np.load(path)
-        items = []
-        for k in range(min(args.frames, len(z["ts"]))):
-            depth, grav = z["depth"][k].astype(np.float32), z["gravity"][k]
-            roll = roll_from_gravity(grav)
-            cands = [clf.classify(c, cam, grav) for c in
-                     find_candidates(z["gray"][k], depth, cam, th.candidates, roll_rad=roll)]
-            items.append((z["gray"][k], cands, int(z["ts"][k]), z["gyro"][k], roll, depth, grav))
-        seqs.append(items)
+        seqs.append(cached_items(path, args.frames, cam, th.candidates, clf))
     prof = cProfile.Profile()
     prof.enable()
     for _ in range(args.repeats):

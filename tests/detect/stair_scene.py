@@ -15,6 +15,10 @@ Rect = tuple[int, float, tuple[float, float], tuple[float, float]]  # axis, valu
 
 CAMERA = CameraModel(fx=400.0, fy=400.0, cx=319.5, cy=199.5, width=640, height=400,
                      baseline_m=0.075)
+# the oakd-helmet rig's camera (profiles/rigs), fixed here so that a profile edit does not
+# move the tests' geometry
+OAKD_CAMERA = CameraModel(fx=441.25, fy=441.25, cx=320.0, cy=200.0, width=640, height=400,
+                          baseline_m=0.075)
 
 
 def camera_pose(height_m: float, pitch_deg: float, yaw_deg: float = 0.0,

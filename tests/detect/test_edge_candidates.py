@@ -17,10 +17,10 @@ from assistant.detect.edge_candidates import (
 from assistant.pipeline import nominal_gravity_cam, synthetic_floor_depth
 from assistant.settings import EscalatorThresholds
 from assistant.track.escalator_tracker import EscalatorTracker
-from assistant.types import CameraModel, LineSegment3D
+from assistant.types import LineSegment3D
+from tests.detect.stair_scene import OAKD_CAMERA
 
-CAM = CameraModel(fx=441.25, fy=441.25, cx=320.0, cy=200.0, width=640, height=400,
-                  baseline_m=0.075)
+CAM = OAKD_CAMERA
 G_LEVEL = np.array([0.0, 1.0, 0.0])  # camera level: gravity along +y
 
 

@@ -20,10 +20,9 @@ from assistant.detect.tread_lines import (
 )
 from assistant.settings import CandidateThresholds, EscalatorThresholds
 from assistant.track.escalator_tracker import EscalatorTracker
-from assistant.types import CameraModel
+from tests.detect.stair_scene import OAKD_CAMERA
 
-CAM = CameraModel(fx=441.25, fy=441.25, cx=320.0, cy=200.0, width=640, height=400,
-                  baseline_m=0.075)
+CAM = OAKD_CAMERA
 TH = EscalatorThresholds()
 TC = CandidateThresholds()
 

@@ -192,7 +192,7 @@ class RegionTrack:
     # noise_px_s): away and the second rise are the steps' 3D motion relative to the static
     # background's (escalator.step_displacement), walker_mps the walker's own speed
     # (|translation| / dt), noise_px_s the static corners' eq. 4 scatter in the same frame pair
-    # (escalator.static_sigma_px / dt, NaN when not measured)
+    # (escalator.static_sigma_px / dt; NaN when not measured, and without th.motion_sprt)
     rates: deque = field(default_factory=deque)
     labels: Counter = field(default_factory=Counter)
     # (timestamp_ns, incline slope of the surface, its class "up" / "down" / None)
@@ -715,7 +715,9 @@ class EscalatorTracker:
             pred = static_prediction(bg[ok], motion, K, self.prev_depth)
             err = np.linalg.norm(pred - b1[ok], axis=1)
             keep[np.flatnonzero(ok)[err > 3.0 * th.ego_reproj_px * s]] = False
-            self.bg_sigma_px = static_sigma_px(pred[keep[ok]], b1[keep], roll_rad)
+            if th.motion_sprt:
+                # the noise of eq. 4 on the static corners: only the sequential test reads it
+                self.bg_sigma_px = static_sigma_px(pred[keep[ok]], b1[keep], roll_rad)
             if (motion.rigid and depth_m is not None and gravity_cam is not None
                     and self.prev_depth is not None and K is not None):
                 self.bg_displacement = step_displacement(

@@ -98,11 +98,11 @@ def steps_region(candidate: StairCandidate, th: EscalatorThresholds, width: int,
     its step lines (the escalator may be narrower than the region) and to the image."""
     s = pixel_scale(width, height)
     lines = np.asarray(candidate.lines_px, dtype=np.float64).reshape(-1, 4)
-    uc = float(np.mean(lines[:, [0, 2]]))
-    vc = float(np.mean(lines[:, [1, 3]]))
+    uc = float(np.add.reduce(lines[:, [0, 2]], axis=None)) / (2 * len(lines))  # = np.mean
+    vc = float(np.add.reduce(lines[:, [1, 3]], axis=None)) / (2 * len(lines))
     hw, hh = th.region_w_px * s / 2.0, th.region_h_px * s / 2.0
-    span_lo = float(np.median(np.minimum(lines[:, 0], lines[:, 2])))
-    span_hi = float(np.median(np.maximum(lines[:, 0], lines[:, 2])))
+    span_lo = median1d(np.minimum(lines[:, 0], lines[:, 2]))
+    span_hi = median1d(np.maximum(lines[:, 0], lines[:, 2]))
     u0, u1 = max(uc - hw, span_lo), min(uc + hw, span_hi)
     if u1 - u0 < 8:
         u0, u1 = uc - hw, uc + hw
@@ -344,6 +344,71 @@ def unit_gravity(gravity_cam: np.ndarray) -> np.ndarray | None:
     return g / ng
 
 
+def median1d(a: np.ndarray) -> float:
+    """``np.median`` of a non-empty 1-D array without NaN: the middle order statistic, or the
+    two middle ones' mean (the same value, in the array's dtype), without ``np.median``'s
+    per-call overhead (a few microseconds that dominate on the tracker's arrays of tens to
+    hundreds of values)."""
+    n = a.size
+    k = n >> 1
+    if n & 1:
+        return float(np.partition(a, k)[k])
+    p = np.partition(a, (k - 1, k))
+    return float((p[k - 1] + p[k]) / 2)
+
+
+def percentiles1d(a: np.ndarray, qs: tuple[float, ...]) -> tuple[float, ...]:
+    """``np.percentile(a, qs)`` (its default "linear" method, Hyndman & Fan 1996 definition
+    7) of a non-empty 1-D float64 array without NaN, as floats: the same values from one
+    partition, without its per-call overhead."""
+    n = a.size
+    at = []
+    for q in qs:
+        vi = (n - 1) * (q / 100)
+        i = math.floor(vi)
+        at.append((vi, i, min(i + 1, n - 1)))
+    p = np.partition(a, sorted({k for _, i, j in at for k in (i, j)}))
+    out = []
+    for vi, i, j in at:
+        t = vi - i
+        lo, hi = float(p[i]), float(p[j])
+        diff = hi - lo
+        # numpy's _lerp: from the nearer end
+        out.append(hi - diff * (1 - t) if t >= 0.5 else lo + diff * t)
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class FrameRays:
+    """One frame's viewing rays in the gravity frame, shared by the surface measurements of
+    all its regions (:func:`frame_rays`): ``g`` the unit gravity (3,), ``fh`` the unit
+    horizontal viewing direction (3,) (:func:`horizontal_forward`; None when the camera looks
+    straight down), ``xn`` (W,) and ``yn`` (H,) the normalised image coordinates
+    ``(u - cx) / fx`` and ``(v - cy) / fy`` of every column and row."""
+
+    g: np.ndarray
+    fh: np.ndarray | None
+    xn: np.ndarray
+    yn: np.ndarray
+
+    def along(self, a: np.ndarray, cols: slice, rows: slice) -> np.ndarray:
+        """The ray of each pixel of the grid ``rows`` x ``cols`` dotted with ``a`` (3,): (R, C);
+        times the depth it is the pixel's 3D point's coordinate along ``a``."""
+        return (self.xn[cols] * a[0])[None, :] + (self.yn[rows] * a[1] + a[2])[:, None]
+
+
+def frame_rays(K: np.ndarray, gravity_cam: np.ndarray, width: int, height: int
+               ) -> FrameRays | None:
+    """:class:`FrameRays` of a ``width`` x ``height`` image with camera matrix ``K``; None when
+    the gravity is invalid."""
+    g = unit_gravity(gravity_cam)
+    if g is None:
+        return None
+    return FrameRays(g, horizontal_forward(g),
+                     (np.arange(width) - K[0, 2]) / K[0, 0],
+                     (np.arange(height) - K[1, 2]) / K[1, 1])
+
+
 def _grid_heights(depth_m: np.ndarray, us: np.ndarray, vs: np.ndarray, K: np.ndarray,
                   g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Heights along up (``-g``, unit gravity; metres from the camera centre) and depths (m)
@@ -359,7 +424,7 @@ def _grid_heights(depth_m: np.ndarray, us: np.ndarray, vs: np.ndarray, K: np.nda
 
 
 def flight_slope(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np.ndarray,
-                 stride_px: int = 4) -> tuple[float, int]:
+                 stride_px: int = 4, *, rays: FrameRays | None = None) -> tuple[float, int]:
     """Incline of the surface seen in ``region``: slope of height over horizontal distance in the
     gravity frame (depth-aware, in the spirit of Munoz et al.'s depth profile, Sec. 3.3).
 
@@ -377,49 +442,54 @@ def flight_slope(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: n
     region : (u0, v0, u1, v1) pixels
     K : (3, 3) camera matrix
     gravity_cam : (3,) gravity (down) in the camera frame, any length > 0
+    rays : FrameRays, optional
+        :func:`frame_rays` of this frame (``K`` and ``gravity_cam``), made once per frame by a
+        caller measuring several regions; made here when not given.
 
     Returns
     -------
     (slope b (dimensionless, NaN when undetermined), number of pixels used)
     """
-    g = unit_gravity(gravity_cam)
-    fh = horizontal_forward(gravity_cam)
-    if g is None or fh is None:  # or looking straight down: no horizontal viewing direction
+    h_img, w_img = depth_m.shape[:2]
+    if rays is None:
+        rays = frame_rays(K, gravity_cam, w_img, h_img)
+    if rays is None or rays.fh is None:  # or looking straight down: no horizontal direction
         return float("nan"), 0
     u0, v0, u1, v1 = region
     q = (u1 - u0) // 4
-    us = np.arange(u0 + q, max(u0 + q + 1, u1 - q), stride_px)
-    vs = np.arange(v0, v1, stride_px)
-    if len(us) == 0 or len(vs) == 0:
+    cs, rs = slice(u0 + q, max(u0 + q + 1, u1 - q), stride_px), slice(v0, v1, stride_px)
+    zz = depth_m[rs, cs].astype(np.float64)
+    if zz.size == 0:
         return float("nan"), 0
-    uu, vv = np.meshgrid(us, vs)
-    z = depth_m[vv, uu].astype(np.float64).ravel()
-    ok = np.isfinite(z) & (z > 0)
-    if ok.sum() < 8:
-        return float("nan"), int(ok.sum())
-    z = z[ok]
-    x = (uu.ravel()[ok] - K[0, 2]) / K[0, 0] * z
-    y = (vv.ravel()[ok] - K[1, 2]) / K[1, 1] * z
-    X = np.stack([x, y, z], axis=1)
-    h = -(X @ g)
-    d = X @ fh
+    ok = np.isfinite(zz)
+    ok &= zz > 0
+    n_ok = int(np.count_nonzero(ok))
+    if n_ok < 8:
+        return float("nan"), n_ok
+    z = zz[ok]
+    # h = -X . g and d = X . f_h with X = ray * z
+    h = -rays.along(rays.g, cs, rs)[ok] * z
+    d = rays.along(rays.fh, cs, rs)[ok] * z
 
     def fit(dd: np.ndarray, hh: np.ndarray) -> float:
         dc, hc = dd - dd.mean(), hh - hh.mean()
         return incline_fit(float(dc @ dc), float(dc @ hc), float(hc @ hc))
 
     if float(d.max() - d.min()) < 0.05:
-        return float("nan"), int(ok.sum())
+        return float("nan"), n_ok
     b = fit(d, h)
     if not math.isfinite(b):
-        return float("nan"), int(ok.sum())
+        return float("nan"), n_ok
     # one trimming pass: points off the line by more than 2.5 RMS (depth edges, a wall or the
     # floor at the region's border) are dropped and the line refitted
     r = h - h.mean() - b * (d - d.mean())
     keep = np.abs(r) <= 2.5 * math.sqrt(float(r @ r) / len(r)) + 1e-3
-    if keep.sum() >= 8 and float(d[keep].max() - d[keep].min()) >= 0.05:
-        b = fit(d[keep], h[keep])
-    return b, int(keep.sum())
+    n_keep = int(np.count_nonzero(keep))
+    if n_keep >= 8:
+        dk = d[keep]
+        if float(dk.max() - dk.min()) >= 0.05:
+            b = fit(dk, h[keep])
+    return b, n_keep
 
 
 def incline_fit(var_d: float, cov_dh: float, var_h: float, min_rho: float = 0.5) -> float:
@@ -442,8 +512,8 @@ def incline_fit(var_d: float, cov_dh: float, var_h: float, min_rho: float = 0.5)
 
 
 def drop_beyond(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np.ndarray,
-                band_px: int, drop_m: float, stride_px: int = 4, reach: float = 1.3
-                ) -> tuple[bool | None, float]:
+                band_px: int, drop_m: float, stride_px: int = 4, reach: float = 1.3, *,
+                rays: FrameRays | None = None) -> tuple[bool | None, float]:
     """Does a level surface end in a drop just beyond ``region``? (The top of a down flight or
     of a down escalator, whose level steps are seen before the incline, which falls away out
     of view.)
@@ -462,44 +532,51 @@ def drop_beyond(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np
     (True / False, or None when undetermined: fewer than 8 valid points in the region or 8
     counted pixels in the band; the band's height minus the region's, metres, NaN when the band
     has too few valid points)
+
+    ``rays`` (:func:`frame_rays` of this frame) may be given by a caller measuring several
+    regions of one frame.
     """
-    g = unit_gravity(gravity_cam)
-    if g is None:
+    h_img, w_img = depth_m.shape[:2]
+    if rays is None:
+        rays = frame_rays(K, gravity_cam, w_img, h_img)
+    if rays is None:
         return None, float("nan")
+    g = rays.g
     u0, v0, u1, v1 = region
     q = (u1 - u0) // 4
-    us = np.arange(u0 + q, max(u0 + q + 1, u1 - q), stride_px)
+    cs = slice(u0 + q, max(u0 + q + 1, u1 - q), stride_px)
 
-    def sample(va: int, vb: int) -> tuple[np.ndarray, np.ndarray]:
-        """Rays (N, 3, z = 1) and depths (N,) of the sampled pixels of rows [va, vb)."""
-        vs = np.arange(max(0, va), max(0, vb), stride_px)
-        if len(vs) == 0 or len(us) == 0:
-            return np.zeros((0, 3)), np.zeros(0)
-        uu, vv = np.meshgrid(us, vs)
-        z = depth_m[vv, uu].astype(np.float64).ravel()
-        rays = np.stack([(uu.ravel() - K[0, 2]) / K[0, 0], (vv.ravel() - K[1, 2]) / K[1, 1],
-                         np.ones(uu.size)], axis=1)
-        return rays, np.where(np.isfinite(z) & (z > 0), z, np.nan)
+    def sample(va: int, vb: int) -> tuple[np.ndarray, np.ndarray, slice]:
+        """Depths (R, C; NaN invalid) of the sampled pixels of rows [va, vb), which ok, and
+        the rows' slice."""
+        rs = slice(max(0, va), max(0, vb), stride_px)
+        z = depth_m[rs, cs].astype(np.float64)
+        ok = np.isfinite(z)
+        ok &= z > 0
+        return z, ok, rs
 
-    r_own, z_own = sample(v0, v1)
-    ok = np.isfinite(z_own)
-    if ok.sum() < 8:
+    z_own, ok, rs_own = sample(v0, v1)
+    if np.count_nonzero(ok) < 8:
         return None, float("nan")
-    h_own = -(r_own[ok] @ g) * z_own[ok]
-    h_ref = float(np.median(h_own))
-    r_b, z_b = sample(v0 - band_px, v0)
-    if len(z_b) == 0 or h_ref >= 0:
+    zo = z_own[ok]
+    h_own = -rays.along(g, cs, rs_own)[ok] * zo
+    h_ref = median1d(h_own)
+    z_b, ok_b, rs_b = sample(v0 - band_px, v0)
+    if z_b.size == 0 or h_ref >= 0:
         return None, float("nan")
-    down = r_b @ g  # > 0: the ray looks below the horizon
-    with np.errstate(divide="ignore", invalid="ignore"):
-        z_exp = np.where(down > 1e-6, -h_ref / down, np.inf)
-    count = z_exp <= reach * float(np.max(z_own[ok]))
-    if count.sum() < 8:
+    down = rays.along(g, cs, rs_b)  # > 0: the ray looks below the horizon
+    # the depth at which the region's level surface, continued, would be seen along each ray
+    z_exp = np.full(down.shape, np.inf)
+    np.divide(-h_ref, down, out=z_exp, where=down > 1e-6)
+    count = z_exp <= reach * float(zo.max())
+    n_count = int(np.count_nonzero(count))
+    if n_count < 8:
         return None, float("nan")
-    valid = count & np.isfinite(z_b)
-    if valid.sum() < max(8, 0.4 * count.sum()):
+    valid = count & ok_b
+    n_valid = int(np.count_nonzero(valid))
+    if n_valid < max(8, 0.4 * n_count):
         return True, float("nan")
-    dh = float(np.median(-(r_b[valid] @ g) * z_b[valid])) - h_ref
+    dh = median1d(-down[valid] * z_b[valid]) - h_ref
     return dh < -drop_m, dh
 
 
@@ -594,15 +671,20 @@ def height_grid(depth_m: np.ndarray, K: np.ndarray, gravity_cam: np.ndarray,
         return None
     h, w = depth_m.shape[:2]
     z = depth_m[0:h:stride_px, 0:w:stride_px].astype(np.float64)
-    z = np.where(np.isfinite(z) & (z > 0), z, np.nan)
-    x = ((np.arange(0, w, stride_px) - K[0, 2]) / K[0, 0])[None, :]
-    y = ((np.arange(0, h, stride_px) - K[1, 2]) / K[1, 1])[:, None]
+    z[~(z > 0)] = np.nan  # NaN and <= 0
+    z[np.isinf(z)] = np.nan
+    x = (np.arange(0, w, stride_px) - K[0, 2]) / K[0, 0]
+    y = (np.arange(0, h, stride_px) - K[1, 2]) / K[1, 1]
     side = np.cross(g, fh)
 
     def along(a: np.ndarray) -> np.ndarray:
-        return (x * a[0] + y * a[1] + a[2]) * z
+        out = (x * a[0])[None, :] + (y * a[1] + a[2])[:, None]
+        out *= z
+        return out
 
-    return HeightGrid(int(stride_px), -along(g), along(fh), along(side), z)
+    up = along(g)
+    np.negative(up, out=up)
+    return HeightGrid(int(stride_px), up, along(fh), along(side), z)
 
 
 def rail_class(grid: HeightGrid, region: Box, drop_m: float, handrail_m: float,
@@ -671,49 +753,46 @@ def rail_class(grid: HeightGrid, region: Box, drop_m: float, handrail_m: float,
 
     cc, rr = cols(u0 + q, max(u0 + q + 1, u1 - q)), rows(v0, v1)
     h_own = grid.h_m[rr, cc]
-    ok = np.isfinite(h_own)
-    if ok.sum() < 8:
+    ok = np.isfinite(h_own)  # = where z_m is finite
+    if np.count_nonzero(ok) < 8:
         return none
-    h_ref = float(np.median(h_own[ok]))
+    h_ref = median1d(h_own[ok])
     d_own, lat_own = grid.d_m[rr, cc][ok], grid.lat_m[rr, cc][ok]
-    d_far, d_near = float(np.max(d_own)), float(np.min(d_own))
-    z_reach = float(np.nanmax(grid.z_m[rr, cc])) + reach_m
+    d_far, d_near = float(d_own.max()), float(d_own.min())
+    z_reach = float(grid.z_m[rr, cc][ok].max()) + reach_m
     # the walker's floor between them and the region (its median height)
     h_fl = grid.h_m[rows(v1, n_r * st), cc]
     h_fl = h_fl[np.isfinite(h_fl)]
     if len(h_fl) < 8:
         return none
-    floor_dh = float(np.median(h_fl)) - h_ref
+    floor_dh = median1d(h_fl) - h_ref
     if abs(floor_dh) > drop_m:
         return RailClass(None, 0, 0, floor_dh)
-    lat_lo, lat_hi = (float(x) for x in np.percentile(lat_own, [10.0, 90.0]))
+    lat_lo, lat_hi = percentiles1d(lat_own, (10.0, 90.0))
     # does the region's level go on beyond it? (its own columns first: the cheap test that
-    # rejects most floor regions)
+    # rejects most floor regions); NaN compares false
     cs, rb = cols(u0, u1), rows(0, v0)
-    hs, ds, ls = (a[rb, cs] - b for a, b in ((grid.h_m, h_ref), (grid.d_m, 0.0),
-                                              (grid.lat_m, 0.0)))
-    with np.errstate(invalid="ignore"):
-        level = ((np.abs(hs) < 0.5 * drop_m) & (ls >= lat_lo) & (ls <= lat_hi) & (ds > d_far)
-                 & (grid.z_m[rb, cs] <= z_reach))
-    level_m = float(np.max(ds[level]) - d_far) if level.any() else 0.0
+    ds, ls = grid.d_m[rb, cs], grid.lat_m[rb, cs]
+    level = np.abs(grid.h_m[rb, cs] - h_ref) < 0.5 * drop_m
+    level &= ds > d_far
+    level &= ls >= lat_lo
+    level &= ls <= lat_hi
+    level &= grid.z_m[rb, cs] <= z_reach
+    level_m = float(ds[level].max() - d_far) if level.any() else 0.0
     if level_m > entry_m:
         return RailClass(None, 0, 0, floor_dh, level_m)
     # beside and beyond: the widened columns, from the image top down to the region's bottom
-    # row, within reach
+    # row, within reach (beyond: the rows above the region's top row)
     m = int(widen * (u1 - u0))
     cw = cols(u0 - m, u1 + m)
     r_b = rows(0, v0).stop
     ra = rows(0, v1)
     hb = grid.h_m[ra, cw] - h_ref
     db = grid.d_m[ra, cw]
-    with np.errstate(invalid="ignore"):
-        valid = np.isfinite(hb) & (grid.z_m[ra, cw] <= z_reach)
-    beyond = np.zeros_like(valid)
-    beyond[:r_b] = True
-    beyond &= valid
-    with np.errstate(invalid="ignore"):
-        n_high = int(np.sum(beyond & (hb > handrail_m)))
-        n_low = int(np.sum(beyond & (hb < -drop_m) & (db > d_far)))
+    valid = grid.z_m[ra, cw] <= z_reach  # z_m finite where h_m is
+    hb_b, db_b, valid_b = hb[:r_b], db[:r_b], valid[:r_b]
+    n_high = int(np.count_nonzero(valid_b & (hb_b > handrail_m)))
+    n_low = int(np.count_nonzero(valid_b & (hb_b < -drop_m) & (db_b > d_far)))
     out = RailClass(None, n_high, n_low, floor_dh, level_m)
     if n_low >= min_points and n_high == 0:
         flight = "down"
@@ -722,8 +801,7 @@ def rail_class(grid: HeightGrid, region: Box, drop_m: float, handrail_m: float,
     else:
         return out
     # beside: the balustrades at the region's own distances, up to a handrail's height
-    with np.errstate(invalid="ignore"):
-        at = valid & (db >= d_near) & (db <= d_far)
+    at = valid & (db >= d_near) & (db <= d_far)
     hs = hb[at]
     n_side = 0 if np.any(hs > handrail_m) else int(np.sum((hs > drop_m) & (hs <= handrail_m)))
     out = dataclasses.replace(out, n_side=n_side)
@@ -1425,9 +1503,10 @@ def motion_test(rates_px_s: np.ndarray) -> MotionTest:
     r = r[np.isfinite(r)]
     if r.size == 0:
         return MotionTest(float("nan"), 0.0, 0.0, 0)
-    med = float(np.median(r))
-    mad = float(np.median(np.abs(r - med))) * 1.4826
-    keep = np.abs(r - med) <= 3.0 * mad + 1.0
+    med = median1d(r)
+    dev = np.abs(r - med)
+    mad = median1d(dev) * 1.4826
+    keep = dev <= 3.0 * mad + 1.0
     k = r[keep]
     mean = float(k.mean())
     se = float(k.std(ddof=1)) / math.sqrt(k.size) if k.size > 1 else float("inf")

@@ -96,6 +96,7 @@ import numpy as np
 from assistant.detect.edge_candidates import drop_regions, edge_regions, incline_regions
 from assistant.detect.escalator import (
     Box,
+    FrameRays,
     HeightGrid,
     StepDisplacement,
     apply_motion,
@@ -103,6 +104,7 @@ from assistant.detect.escalator import (
     drop_beyond,
     flight_corridor,
     flight_slope,
+    frame_rays,
     gyro_homography,
     height_grid,
     incline_velocity,
@@ -310,6 +312,10 @@ class EscalatorTracker:
         # this frame's depth in the gravity frame for escalator.rail_class (one per frame)
         self._grid: HeightGrid | None = None
         self._grid_ns: int | None = None
+        # and its viewing rays in the gravity frame for flight_slope / drop_beyond (one per
+        # frame for all regions)
+        self._rays: FrameRays | None = None
+        self._rays_ns: int | None = None
         self._frames_seen = 0  # frames seen (tread lines every tread_every)
         self._next_id = 0
 
@@ -742,7 +748,13 @@ class EscalatorTracker:
         it ends in a drop just beyond (:func:`~assistant.detect.escalator.drop_beyond`)."""
         th = self.th
         h, w = depth_m.shape
-        b = flight_slope(depth_m, tr.region, K, gravity_cam)[0]
+        if self._rays_ns != ts:  # one set of rays per frame for all regions
+            self._rays = frame_rays(K, gravity_cam, w, h)
+            self._rays_ns = ts
+        if self._rays is None:
+            b = float("nan")  # gravity invalid: as flight_slope
+        else:
+            b = flight_slope(depth_m, tr.region, K, gravity_cam, rays=self._rays)[0]
         tr.slopes.append((ts, b, slope_class(b, th)))
         if tr.from_motion and th.probe_corners > 0:
             hi, n_low = beyond_heights(depth_m, tr.region, K, gravity_cam, th.drop_m)
@@ -756,7 +768,8 @@ class EscalatorTracker:
                                        else th.level_max_deg)) \
                 <= b <= math.tan(math.radians(th.level_max_deg)):
             d, _ = drop_beyond(depth_m, tr.region, K, gravity_cam,
-                               int(round(th.drop_band_px * pixel_scale(w, h))), th.drop_m)
+                               int(round(th.drop_band_px * pixel_scale(w, h))), th.drop_m,
+                               rays=self._rays)
             drop = bool(d)
             if drop and th.drop_handrail_veto and not tr.from_motion:
                 # beyond the top of a down flight nothing rises above its handrails; beyond

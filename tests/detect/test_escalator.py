@@ -1004,3 +1004,42 @@ def test_rail_descending_gives_a_box_over_the_level_top_and_the_incline_edge_its
             t = RegionTrack(0, box, 0)
             tr._measure_surface(t, depth, CAM.K, g, 0)
             assert tr._flight_of(t) == (want if on else None), (kind, on)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 8, 51, 250])
+def test_median1d_and_percentiles1d_give_numpys_values(n: int) -> None:
+    """The tracker's small-array order statistics are ``np.median`` / ``np.percentile``
+    exactly (the same bits, odd and even sizes, ties, float32 kept float32)."""
+    from assistant.detect.escalator import median1d, percentiles1d
+
+    rng = np.random.default_rng(n)
+    for a in (rng.normal(size=n), np.round(rng.normal(size=n), 1),
+              rng.normal(size=n).astype(np.float32)):
+        assert median1d(a) == float(np.median(a))
+        if a.dtype == np.float64:
+            qs = (10.0, 90.0, 0.0, 50.0, 100.0, 37.5)
+            assert percentiles1d(a, qs) == tuple(float(x) for x in np.percentile(a, qs))
+    assert median1d(np.array([3.0, 1.0])) == 2.0  # the two middle values' mean
+
+
+def test_surface_measurements_with_a_frames_rays_are_those_without() -> None:
+    """flight_slope / drop_beyond given the frame's rays (made once per frame by the tracker)
+    measure what they measure when they make them themselves; invalid gravity gives no rays."""
+    from assistant.detect.escalator import drop_beyond, flight_slope, frame_rays
+
+    def same(a: tuple, b: tuple) -> bool:
+        return all(x == y or (isinstance(x, float) and math.isnan(x) and math.isnan(y))
+                   for x, y in zip(a, b, strict=True))
+
+    depth, g = _plane_depth(0.6, pitch_deg=20.0)
+    rays = frame_rays(CAM.K, g, CAM.width, CAM.height)
+    assert rays is not None and rays.xn.shape == (CAM.width,) and rays.yn.shape == (CAM.height,)
+    for region in ((270, 250, 370, 300), (0, 0, 60, 40), (580, 340, 640, 400)):
+        assert same(flight_slope(depth, region, CAM.K, g, rays=rays),
+                    flight_slope(depth, region, CAM.K, g))
+    d, g = _level_then_drop(True)
+    rays = frame_rays(CAM.K, g, CAM.width, CAM.height)
+    for region in ((280, 170, 360, 220), (280, 250, 360, 300)):
+        assert same(drop_beyond(d, region, CAM.K, g, 50, 0.4, rays=rays),
+                    drop_beyond(d, region, CAM.K, g, 50, 0.4))
+    assert frame_rays(CAM.K, np.zeros(3), CAM.width, CAM.height) is None

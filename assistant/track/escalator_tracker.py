@@ -98,6 +98,7 @@ from assistant.detect.escalator import (
     Box,
     FrameRays,
     HeightGrid,
+    MotionTest,
     StepDisplacement,
     apply_motion,
     beyond_heights,
@@ -184,6 +185,56 @@ class EscalatorState:
 
 
 @dataclass
+class _Evidence:
+    """The tests of one window of a region's rates (pure functions of ``RegionTrack.rates``),
+    computed once per window: on most frames most regions are not measured and their window
+    is the one the verdict already tested. ``window`` names it: the deque, its length, its first
+    and its last entry (the objects: rates are only appended and the oldest dropped)."""
+
+    window: tuple[deque, int, tuple, tuple]
+    rate: np.ndarray  # (n,) eq. 4 rates, px/s
+    rise: np.ndarray  # (n,) rise, m/s (x[3])
+    away: np.ndarray  # (n,) the steps' away rate relative to the background's, m/s (x[4])
+    rise_bg: np.ndarray  # (n,) their rise relative to the background's, m/s (x[5])
+    motion: MotionTest  # motion_test(rate)
+    flow_px_s: float  # median Farneback rate (NaN: none)
+    rise_test: MotionTest  # rise_test(rise)
+    walker_mps: float  # median walker speed over the window (0: none)
+    rise_bg_test: MotionTest | None = None  # rise_test(rise_bg), when first asked for
+    # motion_test(incline_velocity(away, rise_bg, slope)) by slope, when first asked for
+    incline: dict[float, MotionTest] = field(default_factory=dict)
+
+
+def _evidence(t: RegionTrack) -> _Evidence:
+    """The tests of ``t``'s current window of rates (:class:`_Evidence`; ``t.rates`` must not be
+    empty), from ``t.evidence`` when its window is the same."""
+    rates = t.rates
+    ev = t.evidence
+    if ev is not None:
+        q, n, first, last = ev.window
+        if q is rates and n == len(rates) and first is rates[0] and last is rates[-1]:
+            return ev
+    cols = np.array([x[1:7] for x in t.rates], dtype=np.float64).T.copy()
+    f = cols[1]
+    walker = [x[6] for x in t.rates if math.isfinite(x[6])]
+    ev = _Evidence((rates, len(rates), rates[0], rates[-1]), cols[0], cols[2], cols[3],
+                   cols[4], motion_test(cols[0]),
+                   float(np.nanmedian(f)) if np.isfinite(f).any() else float("nan"),
+                   rise_test(cols[2]),
+                   float(statistics.median(walker)) if walker else 0.0)
+    t.evidence = ev
+    return ev
+
+
+def _incline_test(ev: _Evidence, slope: float) -> MotionTest:
+    """motion_test of the steps' velocity along an incline of ``slope`` (cached in ``ev``)."""
+    got = ev.incline.get(slope)
+    if got is None:
+        got = ev.incline[slope] = motion_test(incline_velocity(ev.away, ev.rise_bg, slope))
+    return got
+
+
+@dataclass
 class RegionTrack:
     """Mutable state of one region: where it is, when it was last detected, recent rates."""
 
@@ -219,6 +270,8 @@ class RegionTrack:
     # escalator.rail_class)
     rails: deque = field(default_factory=deque)
     rail_looks: int = 0  # level frames measured (rail_class every th.rail_every-th)
+    # the tests of the current window of rates (_Evidence), kept while the window is unchanged
+    evidence: _Evidence | None = field(default=None, repr=False, compare=False)
 
     def rises_above(self, height_m: float) -> bool:
         """A point beyond the region (``beyond``, the kept frames) was higher than ``height_m``
@@ -894,12 +947,14 @@ class EscalatorTracker:
         s_px = th.motion_threshold_px_s  # the returned rate is scaled to pass the eq. 4 test
         # the residual's error grows with the walker's own motion (depth errors times their
         # translation): the threshold grows with their median speed over the window
-        walker = [x[6] for x in t.rates if math.isfinite(x[6])]
-        rel = th.motion3d_walker_rel * (float(statistics.median(walker)) if walker else 0.0)
+        ev = _evidence(t)
+        rel = th.motion3d_walker_rel * ev.walker_mps
         if flight is None:
             if not th.motion3d_any_region:
                 return None, float("nan")
-            rt = rise_test(np.array([x[5] for x in t.rates]))
+            if ev.rise_bg_test is None:
+                ev.rise_bg_test = rise_test(ev.rise_bg)
+            rt = ev.rise_bg_test
             if (rt.n >= th.motion3d_min_frames and abs(rt.t) >= th.motion3d_min_t
                     and abs(rt.rate_px_s) >= max(th.motion3d_min_rise_mps, rel)
                     and rt.agree >= th.sign_consistency):
@@ -910,9 +965,7 @@ class EscalatorTracker:
         b = t.slope()
         if not math.isfinite(b) or slope_class(b, th) is None:
             b = 0.0  # level steps (a drop beyond), or an unmeasured incline
-        v = incline_velocity(np.array([x[4] for x in t.rates]),
-                             np.array([x[5] for x in t.rates]), b)
-        mt = motion_test(v)
+        mt = _incline_test(ev, b)
         if (mt.n >= th.motion3d_min_frames and abs(mt.rate_px_s) >= max(th.motion3d_min_mps, rel)
                 and abs(mt.t) >= th.motion3d_min_t and mt.agree >= th.sign_consistency):
             rate = -math.copysign(2.0 * s_px, mt.rate_px_s)  # away (v > 0) = negative rate
@@ -931,8 +984,7 @@ class EscalatorTracker:
         b = t.slope()
         if not math.isfinite(b) or slope_class(b, th) is None:
             b = 0.0
-        v3 = motion_test(incline_velocity(np.array([x[4] for x in t.rates]),
-                                          np.array([x[5] for x in t.rates]), b))
+        v3 = _incline_test(_evidence(t), b)
         away = travel_direction(drate, flight)[0] == "away"
         return bool(v3.n >= th.min_window_frames and abs(v3.t) >= th.min_t
                     and abs(v3.rate_px_s) >= th.motion3d_min_mps
@@ -950,16 +1002,16 @@ class EscalatorTracker:
         if n == 0:
             return EscalatorState(t.track_id, t.region, False, None, None, 0.0, float("nan"),
                                   float("nan"), 0, label, cand, flight, slope)
-        r = np.array([x[1] for x in t.rates])
-        f = np.array([x[2] for x in t.rates])
+        ev = _evidence(t)
+        r = ev.rate
         # Eq. 4 per frame pair, accumulated over the window as a sequential test: the mean rate
         # (KLT slips by one step period cut as outliers) must exceed the threshold with a t
         # statistic of at least th.min_t and a consistent sign; once moving, the verdict holds
         # while the mean stays above half the threshold (hysteresis).
-        mt = motion_test(r)
+        mt = ev.motion
         mean = mt.rate_px_s
         frac = mt.agree
-        flow = float(np.nanmedian(f)) if np.isfinite(f).any() else float("nan")
+        flow = ev.flow_px_s
         flow_ok = (not th.use_flow or not th.flow_veto or not math.isfinite(flow)
                    or np.sign(flow) == np.sign(mean) or abs(flow) < th.motion_threshold_px_s / 2)
         # Only flights can be escalators (the paper runs the motion test on recognised
@@ -982,7 +1034,7 @@ class EscalatorTracker:
             moving = (flight is not None and mt.n >= th.min_window_frames
                       and abs(mean) > th.motion_threshold_px_s and abs(mt.t) >= th.min_t
                       and frac >= th.sign_consistency and flow_ok)
-        rise = rise_test(np.array([x[3] for x in t.rates]))
+        rise = ev.rise_test
         # Ours (depth-aware extension of eq. 4): the steps' own 3D velocity along the flight's
         # incline is positive evidence too; it does not vanish when they move along the line
         # of sight, where eq. 4 does (a down escalator seen from its top). A region whose

@@ -96,8 +96,14 @@ def steps_region(candidate: StairCandidate, th: EscalatorThresholds, width: int,
     """The paper's region around a candidate: ``region_w_px`` x ``region_h_px`` (640x480 pixels,
     scaled with the image) centred on the candidate's lines, clipped horizontally to the span of
     its step lines (the escalator may be narrower than the region) and to the image."""
+    return lines_region(candidate.lines_px, th, width, height)
+
+
+def lines_region(lines_px: np.ndarray, th: EscalatorThresholds, width: int, height: int) -> Box:
+    """:func:`steps_region` of a candidate whose lines are ``lines_px`` ((k, 4) image
+    segments, k >= 1)."""
     s = pixel_scale(width, height)
-    lines = np.asarray(candidate.lines_px, dtype=np.float64).reshape(-1, 4)
+    lines = np.asarray(lines_px, dtype=np.float64).reshape(-1, 4)
     uc = float(np.add.reduce(lines[:, [0, 2]], axis=None)) / (2 * len(lines))  # = np.mean
     vc = float(np.add.reduce(lines[:, [1, 3]], axis=None)) / (2 * len(lines))
     hw, hh = th.region_w_px * s / 2.0, th.region_h_px * s / 2.0

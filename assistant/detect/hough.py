@@ -362,7 +362,8 @@ def find_candidates(gray: np.ndarray, depth_m: np.ndarray | None, camera: Camera
 
 
 def line_sets(lines_px: np.ndarray, depth_m: np.ndarray | None, camera: CameraModel,
-              th: CandidateThresholds, *, roll_rad: float = 0.0) -> list[StairCandidate]:
+              th: CandidateThresholds, *, roll_rad: float = 0.0, profiles: bool = True
+              ) -> list[StairCandidate] | list[np.ndarray]:
     """Staircase candidates from image line segments (the grouping of Sec. 3.1).
 
     The segments (already filtered for length and angle) are put into the gravity frame, given
@@ -385,10 +386,16 @@ def line_sets(lines_px: np.ndarray, depth_m: np.ndarray | None, camera: CameraMo
         The grouping thresholds (640x480 pixels, scaled with the image).
     roll_rad : float
         Camera roll from the gravity estimate.
+    profiles : bool
+        False: only each set's lines, as (k, 4) image segments in the order the grouping
+        found the sets (not sorted; the candidates' ``lines_px``), without the midline, depth
+        profile and box a candidate carries (what the tread-line regions need: their boxes
+        come from the lines alone).
 
     Returns
     -------
-    list of StairCandidate, largest set first (see :func:`find_candidates`).
+    list of StairCandidate, largest set first (see :func:`find_candidates`); with
+    ``profiles=False`` the sets' lines.
     """
     w, h = camera.width, camera.height
     scale = pixel_scale(w, h)
@@ -409,8 +416,12 @@ def line_sets(lines_px: np.ndarray, depth_m: np.ndarray | None, camera: CameraMo
     lines = [_Line(raw[i], ends_a[i], ends_b[i], mids[i], float(lengths[i]), float(deps[i]))
              for i in range(len(raw))]
     lines = _merge_duplicates(lines, th.merge_px * scale)
+    groups = group_lines(lines, th, scale)
+    if not profiles:
+        return [_unrotate(np.concatenate([np.stack([g.a, g.b]) for g in group]), center,
+                          roll_rad).reshape(-1, 4) for group in groups]
     out: list[StairCandidate] = []
-    for group in group_lines(lines, th, scale):
+    for group in groups:
         x_mid = float(np.mean([g.mid[0] for g in group]))
         seg = _unrotate(np.concatenate([np.stack([g.a, g.b]) for g in group]), center,
                         roll_rad).reshape(-1, 4)

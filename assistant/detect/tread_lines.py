@@ -57,7 +57,7 @@ import math
 import cv2
 import numpy as np
 
-from assistant.detect.escalator import Box, steps_region
+from assistant.detect.escalator import Box, lines_region
 from assistant.detect.hough import line_sets, pixel_scale, row_medians
 from assistant.settings import CandidateThresholds, EscalatorThresholds
 from assistant.types import CameraModel, StairCandidate
@@ -76,6 +76,16 @@ def _roll_matrix(camera: CameraModel, roll_rad: float) -> np.ndarray:
     r = np.array([[c, -s], [s, c]])
     ctr = np.array([camera.cx, camera.cy])
     return np.hstack([r, (ctr - r @ ctr)[:, None]])
+
+
+def _int_median(a: np.ndarray) -> float:
+    """``np.median`` of a non-empty array of non-negative integers (the middle value, or the
+    two middle ones' mean), from their histogram: one pass instead of a copy and a partition."""
+    c = np.cumsum(np.bincount(a.ravel()))
+    n = int(c[-1])
+    lo = int(np.searchsorted(c, (n - 1) // 2, side="right"))
+    hi = int(np.searchsorted(c, n // 2, side="right"))
+    return (lo + hi) / 2
 
 
 def tread_edge_maps(gray: np.ndarray, smooth_px: int, noise_sigmas: float,
@@ -110,7 +120,7 @@ def tread_edge_maps(gray: np.ndarray, smooth_px: int, noise_sigmas: float,
         f = np.ascontiguousarray(f[:, ::col_step])
     gy = cv2.Sobel(f, cv2.CV_16S, 0, 1, ksize=3)
     a = np.abs(gy)
-    sigma = 1.4826 * float(np.median(a[::4, ::4]))
+    sigma = 1.4826 * _int_median(a[::4, ::4])
     thr = max(1.0, noise_sigmas * sigma)
     peak = cv2.dilate(a, np.ones((3, 1), np.uint8))  # max over the column neighbours
     keep = (a >= thr) & (a >= peak)
@@ -341,7 +351,14 @@ def tread_regions(gray: np.ndarray, depth_m: np.ndarray, camera: CameraModel,
     (:func:`~assistant.detect.escalator.steps_region`) around each of the largest
     ``max_regions`` sets (default ``th.tread_max_regions``); (u0, v0, u1, v1) boxes clipped to
     the image. Parameters as :func:`tread_lines`."""
-    cands = tread_candidates(gray, depth_m, camera, th_cand, th, roll_rad=roll_rad)
+    lines, z, _ = tread_lines(gray, depth_m, camera, th_cand, th, roll_rad=roll_rad)
+    lines = lines[stacked(lines, z, th_cand, camera)]
+    if len(lines) < th_cand.min_lines:
+        return []
+    # tread_candidates' sets (largest first, as line_sets sorts them), without the depth
+    # profiles and boxes the regions do not need
+    sets = line_sets(lines, depth_m, camera, th_cand, roll_rad=roll_rad, profiles=False)
+    sets.sort(key=lambda seg: -len(seg))
     n = th.tread_max_regions if max_regions is None else int(max_regions)
     w, h = camera.width, camera.height
-    return [steps_region(c, th, w, h) for c in cands[:n]]
+    return [lines_region(seg, th, w, h) for seg in sets[:n]]

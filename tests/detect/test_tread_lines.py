@@ -220,3 +220,33 @@ def test_chain_segments_extent_is_opencvs_component_statistics() -> None:
         got = set(zip(segs[:, 0].astype(int).tolist(), segs[:, 2].astype(int).tolist(),
                       strict=True))
         assert got <= spans and len(segs) >= 1
+
+
+def test_tread_regions_are_the_regions_of_tread_candidates() -> None:
+    """tread_regions groups the lines without the candidates' depth profiles
+    (``line_sets(profiles=False)``): the same sets, the same order, the same boxes as
+    steps_region of tread_candidates, with two sets and a rolled camera too."""
+    from assistant.detect.escalator import steps_region
+
+    two = dataclasses.replace(TH, tread_max_regions=5)
+    for kw in ({}, {"roll_deg": 8.0}, {"rows": (100, 112, 125, 139, 250, 262, 275)}):
+        roll = math.radians(kw.get("roll_deg", 0.0))
+        gray, depth = scene(**kw)
+        cands = tread_candidates(gray, depth, CAM, TC, two, roll_rad=roll)
+        assert cands
+        assert tread_regions(gray, depth, CAM, TC, two, roll_rad=roll) == \
+            [steps_region(c, two, CAM.width, CAM.height) for c in cands]
+    lines = np.array([[280, 100, 360, 100], [282, 120, 358, 121], [284, 142, 356, 142.0]])
+    depth = np.full((400, 640), 4.0, np.float32)
+    (seg,) = line_sets(lines, depth, CAM, TC, profiles=False)
+    (c,) = line_sets(lines, depth, CAM, TC)
+    assert np.array_equal(seg, c.lines_px)
+
+
+def test_edge_noise_level_is_numpys_median() -> None:
+    from assistant.detect.tread_lines import _int_median
+
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 5, 6400):
+        a = rng.integers(0, 900, size=(n, 1)).astype(np.int16)
+        assert _int_median(a) == float(np.median(a))

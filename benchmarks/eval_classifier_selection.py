@@ -20,6 +20,13 @@ domain_score="min")``). ``--inner-split stratified`` (session 10) makes the inne
 ``StratifiedGroupKFold`` (:func:`~assistant.detect.classifier.group_folds`): with GroupKFold, a
 fold could hold every real sequence of a class out (held out open1: downst1-3 together), so its
 real score was near chance at every grid point.
+``--augment-smoothed W`` (session 11) adds, for every ``--also-train`` row, a copy whose
+inverse depth is box-filtered over ``W`` rows
+(:func:`~assistant.detect.profile.smooth_inverse_depth`) and featurised as the real sensor's (the
+knee block of ``upward_knee`` zero): simulated geometry with the real set's smoothness. The
+copies keep their source file's group (so an inner fold holds a file and its copy out
+together), have total weight ``--augment-weight`` times the real rows', and are never scored
+by the inner CV (they are training rows only).
 
 Session 7: the temporal filter. In each fold, the chosen model's softmax temperature is fitted
 on *out-of-fold* decision values of the training side (grouped folds as the inner CV,
@@ -52,7 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
-from assistant.commands.classifier import NAMES, featurize, load_profile_dir
+from assistant.commands.classifier import NAMES, featurize, load_profile_dir, smoothed_copies
 from assistant.detect.classifier import (
     CV_SPLITS,
     StairClassifier,
@@ -134,10 +141,23 @@ def main(argv: list[str] | None = None) -> int:
                          "--also-train rows' balanced accuracies, so the simulated sensor counts "
                          "as much as the real one in the choice (see select_hyperparameters); "
                          "'worst' (session 10): the lower of the two")
+    ap.add_argument("--class-score", choices=("mean", "min"), default="mean",
+                    help="how an inner fold's classes are combined: 'mean' (balanced accuracy, "
+                         "sessions 2-10) or 'min' (session 11: the worst class's accuracy; "
+                         "select_hyperparameters(..., class_score='min'))")
     ap.add_argument("--sensor-column", type=float, nargs="+", default=None,
                     help="append a sensor column (0 real, LAMBDA for the --also-train rows; as "
                          "'assistant classifier train --sensor-column'); several: chosen by the "
                          "inner CV with the rest. The held-out real rows get 0")
+    ap.add_argument("--augment-smoothed", type=int, default=0, metavar="W",
+                    help="add a copy of every --also-train row with its inverse depth "
+                         "box-filtered over W rows, featurised as the real sensor's, in its "
+                         "source file's group; training rows only, never scored by the inner CV "
+                         "(session 11; 0 = off; assistant.detect.profile.SMOOTH_AUGMENT_WINDOW "
+                         "is 11)")
+    ap.add_argument("--augment-weight", type=float, default=1.0,
+                    help="total weight of the --augment-smoothed copies relative to the real "
+                         "rows' (default 1)")
     ap.add_argument("--filter-rate", type=float, default=0.77,
                     help="class switching rate of the temporal filter, per second (the "
                          "pipeline's default, RecognitionFilterThresholds.switch_rate_per_s)")
@@ -162,7 +182,15 @@ def main(argv: list[str] | None = None) -> int:
         f, y, g = featurize(seqs, k, "real")  # --data: the real profile set's camera
         fe, ye, ge = featurize(extras, k, "pipeline") if extras else (np.zeros((0, f.shape[1])),
                                                           np.zeros(0, int), np.zeros(0, int))
+        if args.augment_smoothed and extras:
+            fa, ya, ga = featurize(smoothed_copies(extras, args.augment_smoothed), k, "real")
+            fe = np.vstack([fe, fa])
         feats[k] = (f, fe)
+    n_aug = 0
+    if args.augment_smoothed and extras:
+        # the copies: same labels, same groups (file index) as their sources
+        n_aug = len(ye)
+        ye, ge = np.concatenate([ye, ya]), np.concatenate([ge, ga])
     ye = ye.astype(int)
     ge = ge + int(g.max()) + 1
     keep = np.zeros(len(y), bool)
@@ -177,9 +205,13 @@ def main(argv: list[str] | None = None) -> int:
     folds = []
     for held in np.unique(g):
         tr, te = (g != held) & keep, g == held
-        src = np.concatenate([np.zeros(int(tr.sum()), int), np.ones(len(ye), int)])
-        totals = np.bincount(src).astype(float)
+        src = np.concatenate([np.zeros(int(tr.sum()), int), np.ones(len(ye) - n_aug, int),
+                              np.full(n_aug, 2, int)])
+        totals = np.bincount(src, minlength=3).astype(float)
         w0 = (totals.max() / np.maximum(totals, 1.0))[src]
+        if n_aug:
+            w0 = np.where(src == 2, w0 * args.augment_weight, w0)
+        scored = (src != 2) if n_aug else None
         Y = np.concatenate([y[tr], ye])
         G = np.concatenate([g[tr], ge])
         best = None
@@ -190,18 +222,21 @@ def main(argv: list[str] | None = None) -> int:
             real_only = args.inner_scope == "real"
             best_k = None
             for ew in args.extra_weight:
-                w = np.where(src == 1, w0 * ew, w0)
+                w = np.where(src == 1, w0 * ew, w0)  # the copies (src 2) keep augment_weight
                 for lam in lams:
                     # the sensor column (0 real, lambda simulated), not standardised
                     Fl = F if lam is None else np.column_stack([F, lam * (src == 1)])
                     nu = 0 if lam is None else 1
+                    sg = (src == 0) if real_only or args.inner <= 0 else None
+                    if scored is not None:
+                        sg = scored if sg is None else sg & scored
                     c, gam, table = select_hyperparameters(
                         Fl, Y, G, feature_kind=k, sample_weight=w,  # type: ignore[arg-type]
-                        n_splits=args.inner, always_train=(src == 1) if real_only else None,
-                        score_groups=(src == 0) if real_only or args.inner <= 0 else None,
+                        n_splits=args.inner, always_train=(src >= 1) if real_only else None,
+                        score_groups=sg,
                         domains=src if args.cv_score in ("domains", "worst") else None,
                         domain_score="min" if args.cv_score == "worst" else "mean", n_unscaled=nu,
-                        split=args.inner_split)
+                        split=args.inner_split, class_score=args.class_score)
                     s = max(r["balanced_accuracy"] for r in table)
                     key = f"{k} x{ew:g}" if len(args.extra_weight) > 1 else k
                     key += "" if lam is None or len(lams) == 1 else f" sensor {lam:g}"
@@ -294,6 +329,9 @@ def main(argv: list[str] | None = None) -> int:
                              ("StratifiedGroupKFold" if args.inner_split == "stratified"
                               else "GroupKFold") + f"({args.inner})") + " by file",
                 "inner_scope": args.inner_scope, "cv_score": args.cv_score,
+                "class_score": args.class_score,
+                "augment_smoothed": args.augment_smoothed,
+                "augment_weight": args.augment_weight if args.augment_smoothed else None,
                 "also_train": [str(d) for d in args.also_train], "data_dir": str(args.data),
                 "per_sequence": folds, "command": " ".join([Path(sys.argv[0]).name] +
                                                            sys.argv[1:]),

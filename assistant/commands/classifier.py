@@ -65,7 +65,12 @@ from assistant.detect.classifier import (
     report,
     select_hyperparameters,
 )
-from assistant.detect.profile import RAW_LENGTH, profile_features, profile_points
+from assistant.detect.profile import (
+    RAW_LENGTH,
+    profile_features,
+    profile_points,
+    smooth_inverse_depth,
+)
 from assistant.errors import ImportFormatError, ModelError
 from assistant.types import CameraModel, StaircaseTruth
 
@@ -133,6 +138,18 @@ def featurize(seqs: list[tuple[str, np.ndarray, np.ndarray]], kind: str,
         ys.append(y)
         gs.append(np.full(len(y), gi))
     return np.vstack(feats), np.concatenate(ys), np.concatenate(gs)
+
+
+def smoothed_copies(seqs: list[tuple[str, np.ndarray, np.ndarray]], window: int
+                    ) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """Every sequence with each profile's inverse depth box-filtered over ``window`` rows
+    (:func:`~assistant.detect.profile.smooth_inverse_depth`), in the same order, labels
+    unchanged: the simulated OAK-D's profiles with the real profile set's smoothness, for
+    training augmentation (``--augment-smoothed``; featurise them as the ``"real"`` sensor).
+    Names get a ``~smoothedW`` suffix."""
+    return [(f"{n}~smoothed{window}",
+             np.array([smooth_inverse_depth(row, window) for row in x]), y)
+            for n, x, y in seqs]
 
 
 def _sha256(p: Path) -> str:
@@ -414,6 +431,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         "directories' balanced accuracies (the real sensor and the simulated one "
                         "count equally in the choice of C, gamma, kind and extra weight); "
                         "'worst' (session 10): the lower of the two")
+    t.add_argument("--cv-class-score", choices=("mean", "min"), default="mean",
+                   help="how a CV fold's classes are combined: 'mean' (balanced accuracy) or "
+                        "'min' (session 11: the worst class's accuracy; issue 5 asks every "
+                        "class to reach 85 %%)")
     t.add_argument("--cv-split", choices=CV_SPLITS, default="group",
                    help="how the grouped CV splits the files into folds: 'group' (GroupKFold, "
                         "sessions 2-9) or 'stratified' (StratifiedGroupKFold, session 10: "
@@ -429,6 +450,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
                    help="the camera of each --data directory, in order (default: 'real' for "
                         "the first, the real profile set, and 'pipeline' for the others, the "
                         "simulated OAK-D); the upward_knee kind's knee block is zero on 'real'")
+    t.add_argument("--augment-smoothed", type=int, default=0, metavar="W",
+                   help="session 11: add a copy of every profile of the directories after the "
+                        "first with its inverse depth box-filtered over W rows "
+                        "(assistant.detect.profile.smooth_inverse_depth; 11 is "
+                        "SMOOTH_AUGMENT_WINDOW), featurised as the real sensor's, in its source "
+                        "file's CV group; the copies only train, the CV never scores them "
+                        "(0 = off)")
+    t.add_argument("--augment-weight", type=float, default=1.0,
+                   help="with --augment-smoothed and --balance: total weight of the copies "
+                        "relative to the first directory's (default 1)")
     t.add_argument("--heldout", action="store_true",
                    help="also run the nested leave-one-sequence-out evaluation and store it")
     t.add_argument("--stride", type=int, default=3,
@@ -612,27 +643,44 @@ def run(args: argparse.Namespace) -> int:
         extra_ws = list(dict.fromkeys(args.extra_weight)) if args.balance else [1.0]
         lams: list[float | None] = ([None] if args.sensor_column is None
                                     else list(dict.fromkeys(args.sensor_column)))
+        aug_src = len(dirs)  # the source index of the smoothed copies
+        aug_of = [i for i, s in enumerate(source) if s > 0] if args.augment_smoothed else []
         for kind in kinds:
             f, y, g = featurize(seqs, kind, [sensor_of[s] for s in source])
             src = np.asarray(source)[g]
+            scored = None
+            if aug_of:
+                # copies of the later directories' files, real sensor, in their source's group
+                fa, ya, ga = featurize(smoothed_copies([seqs[i] for i in aug_of],
+                                                       args.augment_smoothed), kind, "real")
+                f = np.vstack([f, fa])
+                y = np.concatenate([y, ya])
+                g = np.concatenate([g, np.asarray(aug_of)[ga]])
+                src = np.concatenate([src, np.full(len(ya), aug_src)])
+                scored = src != aug_src
             if args.cv_scope == "first" and len(dirs) > 1:
                 first = src == 0
             for ew in extra_ws:
                 if args.balance and len(dirs) > 1:
                     totals = np.bincount(src).astype(float)
-                    weights = (totals.max() / totals)[src] * np.where(src > 0, ew, 1.0)
+                    weights = (totals.max() / totals)[src] * np.where(
+                        src == aug_src, args.augment_weight if aug_of else ew,
+                        np.where(src > 0, ew, 1.0))
                 for lam in lams:
                     # the sensor column: 0 on the first directory's camera, lambda on the others'
-                    fl = f if lam is None else np.column_stack([f, lam * (src > 0)])
+                    oak = (src > 0) & (src != aug_src)  # the copies are the real sensor's
+                    fl = f if lam is None else np.column_stack([f, lam * oak])
                     nu = 0 if lam is None else 1
                     c, gamma, table = select_hyperparameters(
                         fl, y, g, feature_kind=kind,  # type: ignore[arg-type]
                         sample_weight=weights, n_unscaled=nu,
-                        always_train=None if first is None else ~first, score_groups=first,
+                        always_train=None if first is None else ~first,
+                        score_groups=(first if scored is None else
+                                      scored if first is None else first & scored),
                         domains=((src > 0).astype(int) if args.cv_score in ("domains", "worst")
                                  else None),
                         domain_score="min" if args.cv_score == "worst" else "mean",
-                        split=args.cv_split)
+                        split=args.cv_split, class_score=args.cv_class_score)
                     key = kind if len(extra_ws) == 1 else f"{kind} x{ew:g}"
                     key += "" if lam is None or len(lams) == 1 else f" sensor {lam:g}"
                     kind_scores[key] = max(r["balanced_accuracy"] for r in table)
@@ -653,13 +701,19 @@ def run(args: argparse.Namespace) -> int:
             "extra_weight": float(extra_w) if weights is not None else None,
             "sensor_column": lam,
             "sensors": dict(zip([str(d) for d in dirs], sensor_of, strict=True)),
+            "augment_smoothed": ({"window_rows": args.augment_smoothed,
+                                  "weight": args.augment_weight,
+                                  "rows": int(np.sum(g >= 0) - sum(len(yy) for _, _, yy in seqs)),
+                                  "sensor": "real",
+                                  "of": [str(d) for d in dirs[1:]]}
+                                 if aug_of else None),
             "row_stride": int(args.stride),
             "extra_row_stride": int(args.stride if args.extra_stride is None
                                     else args.extra_stride),
             "data_files": [{"file": n, "rows_used": int(len(yy)),
                             "sha256": _sha256(Path(n))} for n, _, yy in seqs],
             "labels_in_data": list(NAMES),
-            "grouped_cv": {"score": args.cv_score,
+            "grouped_cv": {"score": args.cv_score, "class_score": args.cv_class_score,
                            "splits": _split_name(args.cv_split, 3)
                            + (f" of {dirs[0]} (the other directories train in every fold)"
                               if first is not None else ""),

@@ -450,6 +450,14 @@ def balanced_accuracy(cm: np.ndarray) -> float:
     return float(np.mean(np.diag(cm)[ok] / rows[ok]))
 
 
+def worst_class_accuracy(cm: np.ndarray) -> float:
+    """The lowest per-class accuracy (recall) of a confusion matrix (rows = truth), over the
+    classes present: the score of a grid point under ``class_score="min"``."""
+    rows = cm.sum(axis=1)
+    ok = rows > 0
+    return float(np.min(np.diag(cm)[ok] / rows[ok]))
+
+
 def _predict_idx(clf: StairClassifier, f: np.ndarray) -> np.ndarray:
     return np.argmax(clf.decision_function(f), axis=1)
 
@@ -462,7 +470,8 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
                            score_groups: np.ndarray | None = None,
                            always_train: np.ndarray | None = None,
                            domains: np.ndarray | None = None, n_unscaled: int = 0,
-                           domain_score: str = "mean", split: str = "group"
+                           domain_score: str = "mean", split: str = "group",
+                           class_score: str = "mean"
                            ) -> tuple[float, float, list[dict]]:
     """Choose (C, gamma) by cross-validation grouped by sequence, maximising balanced accuracy.
 
@@ -488,13 +497,22 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
     objective of distributionally robust selection, Sagawa et al. 2020, "Distributionally robust
     neural networks", ICLR, eq. 1, applied to the grid search instead of the fit).
     ``n_unscaled``: the last columns that are not standardised (the sensor column).
+    ``class_score``: how a validation fold's (or domain's) classes are combined: ``"mean"``,
+    the balanced accuracy (mean per-class recall, sessions 2-10), or ``"min"`` (session 11),
+    the worst class's recall (:func:`worst_class_accuracy`): issue 5 asks every class to reach
+    85 %, so the choice is scored by the class that fails first (the worst-group objective of
+    Sagawa et al. 2020, eq. 1, over classes instead of sensors).
 
     Returns
     -------
-    C, gamma, table (one dict per grid point with its mean balanced accuracy)
+    C, gamma, table (one dict per grid point with its mean balanced accuracy, or mean worst-class
+    accuracy with ``class_score="min"``, under the key ``balanced_accuracy``)
     """
     if domain_score not in ("mean", "min"):
         raise ValueError(f"domain_score is {domain_score!r}; expected 'mean' or 'min'")
+    if class_score not in ("mean", "min"):
+        raise ValueError(f"class_score is {class_score!r}; expected 'mean' or 'min'")
+    fold_score = worst_class_accuracy if class_score == "min" else balanced_accuracy
     cand = (np.ones(len(y), bool) if always_train is None
             else ~np.asarray(always_train, bool))
     idx = np.flatnonzero(cand)
@@ -517,13 +535,13 @@ def select_hyperparameters(features: np.ndarray, y: np.ndarray, groups: np.ndarr
                 if clf is None:
                     continue
                 p = _predict_idx(clf, features[te])
-                scores.append(balanced_accuracy(confusion_matrix(y[te], p)))
+                scores.append(fold_score(confusion_matrix(y[te], p)))
                 if domains is not None:
                     dte = np.asarray(domains)[te]
                     for dm in np.unique(dte):
                         sel = dte == dm
                         per_domain.setdefault(int(dm), []).append(
-                            balanced_accuracy(confusion_matrix(y[te][sel], p[sel])))
+                            fold_score(confusion_matrix(y[te][sel], p[sel])))
             if domains is not None and per_domain:
                 scores = [float(np.mean(v)) for v in per_domain.values()]
             agg = np.min if domains is not None and domain_score == "min" else np.mean

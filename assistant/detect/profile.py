@@ -383,6 +383,67 @@ def upward_knee_features(profile_m: np.ndarray, max_m: float = 20.0,
     return np.concatenate([upward_features(profile_m, max_m=max_m), knee])
 
 
+#: Rows of the box filter of :func:`smooth_inverse_depth` used to make the simulated OAK-D's
+#: profiles look like the real profile set's (``--augment-smoothed``, session 11). Chosen
+#: before any accuracy was seen, by matching feature distributions only: over the windows
+#: 5, 7, 9, 11, 15, the simulated training candidates (seeds 0-5, 20-31) smoothed with 11 rows
+#: have the smallest mean gap to the real set's class means of the ten ``upward`` features
+#: (0.68 standard deviations of the real set, against 3.84 unsmoothed: the spike rate reads
+#: 24-27 per 100 rows on every simulated class, 0.7-1.5 on the real set; smoothed 0.66 / 1.67
+#: / 0.15 for up / down / flat, real 1.51 / 1.54 / 0.71).
+SMOOTH_AUGMENT_WINDOW = 11
+
+
+def smooth_inverse_depth(profile_m: np.ndarray, window: int = SMOOTH_AUGMENT_WINDOW,
+                         max_m: float = 20.0) -> np.ndarray:
+    """A profile with its inverse depth averaged over ``window`` neighbouring rows.
+
+    The pipeline's OAK-D (and its simulation) measures disparity in 1/8 px steps, so a depth
+    profile is a staircase in inverse depth: steps of about 0.0038 1/m between rows, 43 % of
+    neighbouring simulated samples equal. The real profile set's sensor is smooth (median step
+    0.0005 1/m, 0.7 % equal), so the step-edge spikes of :func:`step_features` mean "stairs"
+    there and only "quantised" on the OAK-D. A centred box filter over ``window`` rows of the
+    inverse depth (inverse depth is linear in the image row on any plane, so planes stay
+    planes; only the quantisation steps and the sharpest edges are averaged away) turns a
+    simulated profile into one with the real set's smoothness, for training augmentation: the
+    smoothed copy is a row of the *real* sensor (``sensor="real"``), kept in its source file's
+    group. This is data augmentation by a model of the sensor difference, the target-domain
+    copy of the augmentation of Daume III ("Frustratingly easy domain adaptation", ACL 2007,
+    Sec. 4) applied to inputs rather than features.
+
+    Parameters
+    ----------
+    profile_m : ndarray (N,)
+        Depth in metres along the midpoint line, top first; inf / 0 / NaN invalid.
+    window : int
+        Rows of the box filter (odd, >= 1; 1 returns the cleaned profile).
+    max_m : float
+        Far limit (:func:`clean_profile`); invalid samples are interpolated for the filter
+        (:func:`fill_invalid`) and stay invalid (NaN) in the result.
+
+    Returns
+    -------
+    ndarray (N,) float64, metres, NaN where the input was invalid.
+
+    Raises
+    ------
+    ValueError
+        If ``window`` is not a positive odd integer.
+    """
+    if window < 1 or window % 2 == 0:
+        raise ValueError(f"window is {window}; it must be a positive odd number of rows")
+    z = clean_profile(profile_m, max_m=max_m)
+    ok = np.isfinite(z)
+    if window == 1 or not ok.any():
+        return z
+    q = 1.0 / fill_invalid(z, max_m)
+    half = window // 2
+    c = np.concatenate([[0.0], np.cumsum(np.pad(q, half, mode="edge"))])
+    out = window / (c[window:] - c[:-window])
+    out[~ok] = np.nan
+    return out
+
+
 def profile_points(profile_m: np.ndarray, rows_px: np.ndarray, cols_px: np.ndarray,
                    fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
     """Back-project profile samples to camera-frame 3D points.

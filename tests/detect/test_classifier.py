@@ -21,6 +21,7 @@ from assistant.detect.classifier import (
     rbf_kernel,
     report,
     select_hyperparameters,
+    worst_class_accuracy,
 )
 from assistant.errors import ImportFormatError, ModelError
 from assistant.types import CameraModel, StairCandidate, StaircaseTruth
@@ -152,6 +153,34 @@ def test_worst_domain_score_is_the_lower_domain() -> None:
     with pytest.raises(ValueError, match="domain_score"):
         select_hyperparameters(xx, yy, groups, Cs=(1.0,), gamma_factors=(1.0,), n_splits=3,
                                domains=dom, domain_score="max")
+
+
+def test_worst_class_score_is_the_lowest_class_recall_of_each_fold() -> None:
+    # class_score="min": a grid point scores the mean over folds of each fold's worst class
+    # recall, which is below its balanced accuracy when one class is harder; unknown rules
+    # are refused.
+    cm = np.array([[9, 1, 0], [4, 6, 0], [0, 0, 0]])
+    assert worst_class_accuracy(cm) == pytest.approx(0.6)  # the absent class is skipped
+    x, y = _blobs(n=60)
+    rng = np.random.default_rng(2)
+    hard = y == 2
+    x[hard] = x[hard] * 0.3 + rng.normal(0, 2.5, (int(hard.sum()), x.shape[1]))
+    groups = np.tile(np.repeat(np.arange(4), 15), 3)
+    _, _, mean_t = select_hyperparameters(x, y, groups, Cs=(1.0,), gamma_factors=(1.0,),
+                                          n_splits=3)
+    _, _, min_t = select_hyperparameters(x, y, groups, Cs=(1.0,), gamma_factors=(1.0,),
+                                         n_splits=3, class_score="min")
+    assert min_t[0]["balanced_accuracy"] < mean_t[0]["balanced_accuracy"]
+    # recomputed by hand from the same folds
+    from assistant.detect.classifier import _fit_fold, _predict_idx, group_folds
+    per_fold = []
+    for tr, te in group_folds(y, groups, 3):
+        clf = _fit_fold(x, y, tr, 1.0, 1.0 / x.shape[1], "steps", None)
+        per_fold.append(worst_class_accuracy(confusion_matrix(y[te], _predict_idx(clf, x[te]))))
+    assert min_t[0]["balanced_accuracy"] == pytest.approx(np.mean(per_fold))
+    with pytest.raises(ValueError, match="class_score"):
+        select_hyperparameters(x, y, groups, Cs=(1.0,), gamma_factors=(1.0,), n_splits=3,
+                               class_score="max")
 
 
 def test_stratified_folds_spread_each_class_over_the_folds() -> None:
@@ -547,3 +576,40 @@ def test_upward_knee_model_zeroes_its_knee_block_on_the_real_camera(tmp_path: Pa
     assert json.loads(out.read_text())["sensor"] == "real"
     with_col = dataclasses.replace(clf, domain_value=0.5)
     assert with_col.features(prof)[-1] == 0.5 and with_col.features(prof, sensor="real")[-1] == 0
+
+
+def test_cli_train_smoothed_copies_train_in_their_source_group_and_are_never_scored(
+        tmp_path: Path) -> None:
+    # --augment-smoothed: every simulated profile gets a smoothed copy, featurised as the real
+    # sensor's (knee block zero), in its source file's CV group, never scored by the CV.
+    from assistant.cli import main
+    from assistant.detect.profile import UPWARD_LENGTH, smooth_inverse_depth
+
+    real, sim = _real_and_sim_dirs(tmp_path, n_sim=9)
+    sims = cmd.load_profile_dir(sim)
+    copies = cmd.smoothed_copies(sims, 11)
+    assert [n for n, _, _ in copies] == [f"{n}~smoothed11" for n, _, _ in sims]
+    assert all(np.array_equal(y0, y1) for (_, _, y0), (_, _, y1) in zip(sims, copies, strict=True))
+    assert np.allclose(copies[0][1][3], smooth_inverse_depth(sims[0][1][3], 11), equal_nan=True)
+    model = tmp_path / "m.json"
+    args = ["classifier", "train", "--data", str(real), "--data", str(sim), "--balance",
+            "--features", "upward_knee", "--stride", "3", "--extra-stride", "1",
+            "--cv-score", "domains", "--cv-split", "stratified"]
+    assert main(args + ["--augment-smoothed", "11", "--out", str(model)]) == 0
+    doc = json.loads(model.read_text())
+    aug = doc["meta"]["augment_smoothed"]
+    assert aug["window_rows"] == 11 and aug["sensor"] == "real" and aug["rows"] == 27
+    plain = tmp_path / "plain.json"
+    assert main(args + ["--out", str(plain)]) == 0
+    pdoc = json.loads(plain.read_text())
+    assert pdoc["meta"]["augment_smoothed"] is None
+    assert doc["meta"]["n_train"] == pdoc["meta"]["n_train"] + 27
+    # the copies are never validated: the CV table's domains are the real and simulated ones
+    for row in doc["meta"]["grouped_cv"]["table"]:
+        if np.isfinite(row["balanced_accuracy"]):
+            assert set(row["per_domain"]) == {"0", "1"}
+    # the copies enter the fit as real-sensor rows: with them, the real rows' knee-block column
+    # (zero) is shared by more rows, so its scaler mean moves towards zero
+    clf, clf0 = StairClassifier.load(model), StairClassifier.load(plain)
+    assert np.all(np.abs(clf.scaler_mean[UPWARD_LENGTH:])
+                  < np.abs(clf0.scaler_mean[UPWARD_LENGTH:]))

@@ -26,6 +26,7 @@ from assistant.detect.profile import (
     resample,
     running_median,
     shape_features,
+    smooth_inverse_depth,
     step_features,
     steps_features,
     structure_features,
@@ -277,3 +278,31 @@ def test_upward_knee_is_upward_plus_a_knee_block_zero_on_the_real_camera() -> No
     assert np.allclose(r[:UPWARD_LENGTH], f[:UPWARD_LENGTH]) and not r[UPWARD_LENGTH:].any()
     with pytest.raises(ValueError, match="sensor"):
         profile_features(down, "upward_knee", sensor="zed")  # type: ignore[arg-type]
+
+
+def test_smooth_inverse_depth_keeps_planes_and_removes_disparity_quantisation() -> None:
+    # A floor seen by the centre column: inverse depth linear in the row, so the box filter
+    # leaves it unchanged away from the ends.
+    z = column_profile(1.6, 30.0)
+    ok = np.isfinite(z)
+    sm = smooth_inverse_depth(z, 11)
+    assert np.array_equal(np.isfinite(sm), ok)
+    inner = np.flatnonzero(ok)[6:-6]
+    assert np.allclose(sm[inner], z[inner], rtol=1e-9)
+    # The same floor quantised like the OAK-D (1/8 px disparity: 0.0038 1/m steps): the spikes
+    # of the step-edge detector are the quantisation's, and smoothing removes them.
+    zq = z.copy()
+    zq[ok] = 1.0 / (np.round(1.0 / z[ok] / 0.0038) * 0.0038)
+    assert step_features(zq)[0] > 5.0
+    assert step_features(smooth_inverse_depth(zq, 11))[0] < 1.0
+    assert step_features(z)[0] < 1.0
+    # a flight's risers survive as spikes (they span more than the window)
+    up = column_profile(1.6, 30.0, "up", start_m=1.5)
+    assert step_features(smooth_inverse_depth(up, 11))[0] > step_features(z)[0]
+    # invalid samples stay invalid, window 1 is the cleaned profile, even windows are refused
+    zn = z.copy()
+    zn[[5, 50, 200]] = [np.inf, 0.0, np.nan]
+    assert np.isnan(smooth_inverse_depth(zn, 11)[[5, 50, 200]]).all()
+    assert np.array_equal(smooth_inverse_depth(zn, 1), clean_profile(zn), equal_nan=True)
+    with pytest.raises(ValueError, match="odd"):
+        smooth_inverse_depth(z, 10)

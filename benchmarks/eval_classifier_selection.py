@@ -27,6 +27,13 @@ knee block of ``upward_knee`` zero): simulated geometry with the real set's smoo
 copies keep their source file's group (so an inner fold holds a file and its copy out
 together), have total weight ``--augment-weight`` times the real rows', and are never scored
 by the inner CV (they are training rows only).
+``--augment-quantised`` (session 11) is the other direction: every real training row also
+enters as a copy seen through the OAK-D's disparity model
+(:func:`~assistant.detect.profile.requantise_disparity`, fx B of oakd-helmet, 1/8 px, 0.1 px
+noise), featurised as the *pipeline's* sensor (knee block on), in its sequence's group, weight
+``--quantised-weight`` times the real rows', never scored. Every run also reports
+``oakd_transfer``: each held-out sequence requantised the same way and classified by its
+fold's model as the pipeline would (sensor "pipeline"): how real stairs seen by the OAK-D fare.
 
 Session 7: the temporal filter. In each fold, the chosen model's softmax temperature is fitted
 on *out-of-fold* decision values of the training side (grouped folds as the inner CV,
@@ -59,7 +66,14 @@ from pathlib import Path
 
 import numpy as np
 
-from assistant.commands.classifier import NAMES, featurize, load_profile_dir, smoothed_copies
+from assistant.commands.classifier import (
+    NAMES,
+    OAKD_FX_BASELINE_PX_M,
+    featurize,
+    load_profile_dir,
+    requantised_copies,
+    smoothed_copies,
+)
 from assistant.detect.classifier import (
     CV_SPLITS,
     StairClassifier,
@@ -158,6 +172,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--augment-weight", type=float, default=1.0,
                     help="total weight of the --augment-smoothed copies relative to the real "
                          "rows' (default 1)")
+    ap.add_argument("--augment-quantised", action="store_true",
+                    help="add a copy of every real training row requantised like the OAK-D "
+                         "(requantise_disparity), as the pipeline's sensor, in its sequence's "
+                         "group; training rows only, never scored (session 11)")
+    ap.add_argument("--quantised-weight", type=float, default=1.0,
+                    help="total weight of the --augment-quantised copies relative to the real "
+                         "rows' (default 1)")
     ap.add_argument("--filter-rate", type=float, default=0.77,
                     help="class switching rate of the temporal filter, per second (the "
                          "pipeline's default, RecognitionFilterThresholds.switch_rate_per_s)")
@@ -178,8 +199,11 @@ def main(argv: list[str] | None = None) -> int:
         es = max(1, args.stride if args.extra_stride is None else args.extra_stride)
         extras += [(n, x[::es], y[::es]) for n, x, y in load_profile_dir(d)]
     feats = {}
+    fqs = {}  # the real rows requantised like the OAK-D, pipeline features (oakd_transfer)
+    qseqs = requantised_copies(seqs)
     for k in args.kinds:
         f, y, g = featurize(seqs, k, "real")  # --data: the real profile set's camera
+        fqs[k] = featurize(qseqs, k, "pipeline")[0]
         fe, ye, ge = featurize(extras, k, "pipeline") if extras else (np.zeros((0, f.shape[1])),
                                                           np.zeros(0, int), np.zeros(0, int))
         if args.augment_smoothed and extras:
@@ -201,31 +225,37 @@ def main(argv: list[str] | None = None) -> int:
     probs = np.full((len(y), 3), np.nan)
     temps = np.full(len(y), np.nan)
     pred_kind = {k: np.full(len(y), -1) for k in args.kinds}
+    pred_q_kind = {k: np.full(len(y), -1) for k in args.kinds}
+    pred_q = np.full(len(y), -1)
     dec_kind: dict[str, np.ndarray] = {}
     folds = []
     for held in np.unique(g):
         tr, te = (g != held) & keep, g == held
+        nq = int(tr.sum()) if args.augment_quantised else 0
         src = np.concatenate([np.zeros(int(tr.sum()), int), np.ones(len(ye) - n_aug, int),
-                              np.full(n_aug, 2, int)])
-        totals = np.bincount(src, minlength=3).astype(float)
+                              np.full(n_aug, 2, int), np.full(nq, 3, int)])
+        totals = np.bincount(src, minlength=4).astype(float)
         w0 = (totals.max() / np.maximum(totals, 1.0))[src]
         if n_aug:
             w0 = np.where(src == 2, w0 * args.augment_weight, w0)
-        scored = (src != 2) if n_aug else None
-        Y = np.concatenate([y[tr], ye])
-        G = np.concatenate([g[tr], ge])
+        if nq:
+            w0 = np.where(src == 3, w0 * args.quantised_weight, w0)
+        scored = (src < 2) if n_aug or nq else None
+        oak = (src == 1) | (src == 3)  # rows of the pipeline's sensor (the sensor column)
+        Y = np.concatenate([y[tr], ye] + ([y[tr]] if nq else []))
+        G = np.concatenate([g[tr], ge] + ([g[tr]] if nq else []))
         best = None
         scores = {}
         for k in args.kinds:
             f, fe = feats[k]
-            F = np.vstack([f[tr], fe])
+            F = np.vstack([f[tr], fe] + ([fqs[k][tr]] if nq else []))
             real_only = args.inner_scope == "real"
             best_k = None
             for ew in args.extra_weight:
                 w = np.where(src == 1, w0 * ew, w0)  # the copies (src 2) keep augment_weight
                 for lam in lams:
                     # the sensor column (0 real, lambda simulated), not standardised
-                    Fl = F if lam is None else np.column_stack([F, lam * (src == 1)])
+                    Fl = F if lam is None else np.column_stack([F, lam * oak])
                     nu = 0 if lam is None else 1
                     sg = (src == 0) if real_only or args.inner <= 0 else None
                     if scored is not None:
@@ -234,7 +264,8 @@ def main(argv: list[str] | None = None) -> int:
                         Fl, Y, G, feature_kind=k, sample_weight=w,  # type: ignore[arg-type]
                         n_splits=args.inner, always_train=(src >= 1) if real_only else None,
                         score_groups=sg,
-                        domains=src if args.cv_score in ("domains", "worst") else None,
+                        domains=(np.minimum(src, 1) if args.cv_score in ("domains", "worst")
+                                 else None),
                         domain_score="min" if args.cv_score == "worst" else "mean", n_unscaled=nu,
                         split=args.inner_split, class_score=args.class_score)
                     s = max(r["balanced_accuracy"] for r in table)
@@ -246,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
             assert best_k is not None
             s, c, gam, ew, w, lam = best_k
             nu = 0 if lam is None else 1
-            Fl = F if lam is None else np.column_stack([F, lam * (src == 1)])
+            Fl = F if lam is None else np.column_stack([F, lam * oak])
             # Every kind is also fitted and applied, for the per-kind (not nested) figures.
             clf_k = StairClassifier.fit(Fl, Y, C=c, gamma=gam, feature_kind=k,  # type: ignore[arg-type]
                                         sample_weight=w, n_unscaled=nu)
@@ -254,17 +285,21 @@ def main(argv: list[str] | None = None) -> int:
             dec_kind[k] = clf_k.decision_function(
                 fte if lam is None else np.column_stack([fte, np.zeros(len(fte))]))
             pred_kind[k][te] = np.argmax(dec_kind[k], axis=1)
+            fq = fqs[k][te]  # the held-out sequence through the OAK-D model, as the pipeline
+            pred_q_kind[k][te] = np.argmax(clf_k.decision_function(
+                fq if lam is None else np.column_stack([fq, np.full(len(fq), lam)])), axis=1)
             if best is None or s > best[0]:
                 best = (s, k, c, gam, ew, w, lam)
         assert best is not None
         _, k, c, gam, ew, w, lam = best
         nu = 0 if lam is None else 1
         pred[te] = pred_kind[k][te]
+        pred_q[te] = pred_q_kind[k][te]
         dec[te] = dec_kind[k]
         # calibration: the temperature from out-of-fold decisions of the training side only
-        F = np.vstack([feats[k][0][tr], feats[k][1]])
+        F = np.vstack([feats[k][0][tr], feats[k][1]] + ([fqs[k][tr]] if nq else []))
         if lam is not None:
-            F = np.column_stack([F, lam * (src == 1)])
+            F = np.column_stack([F, lam * oak])
         oof = out_of_fold_decisions(F, Y, G, C=c, gamma=gam, n_splits=max(args.inner, 2),
                                     feature_kind=k, sample_weight=w,  # type: ignore[arg-type]
                                     n_unscaled=nu, split=args.inner_split)
@@ -279,6 +314,7 @@ def main(argv: list[str] | None = None) -> int:
                       "filtered_accuracy": float(np.mean(fpred == y[te])),
                       "inner_balanced_accuracy": scores,
                       "accuracy": float(np.mean(pred[te] == y[te])),
+                      "oakd_transfer_accuracy": float(np.mean(pred_q[te] == y[te])),
                       "confusion_row": np.bincount(pred[te], minlength=3).tolist(),
                       "accuracy_per_kind": {kk: float(np.mean(pred_kind[kk][te] == y[te]))
                                             for kk in args.kinds}})
@@ -310,6 +346,11 @@ def main(argv: list[str] | None = None) -> int:
                           "held_out_nll_uncalibrated": float(-np.mean(np.log(np.maximum(
                               softmax_probabilities(dec)[np.arange(len(y)), y], 1e-12))))}
     rep["filtered"] = report(confusion_matrix(y, fpred), NAMES)
+    rep["oakd_transfer"] = report(confusion_matrix(y, pred_q), NAMES)
+    rep["oakd_transfer"]["definition"] = (
+        "each held-out real sequence requantised like the OAK-D (requantise_disparity: fx B "
+        f"{OAKD_FX_BASELINE_PX_M:.2f} px m, 1/8 px, 0.1 px noise, seed per file) and classified "
+        "by its fold's model with the pipeline's features (sensor 'pipeline'), per profile")
     rep["filtered"]["switch_prob_per_frame"] = h
     rep["filtered"]["definition"] = ("causal recursive Bayes filter over each held-out "
                                      "sequence's calibrated posteriors, uniform belief at its "
@@ -330,6 +371,8 @@ def main(argv: list[str] | None = None) -> int:
                               else "GroupKFold") + f"({args.inner})") + " by file",
                 "inner_scope": args.inner_scope, "cv_score": args.cv_score,
                 "class_score": args.class_score,
+                "augment_quantised": bool(args.augment_quantised),
+                "quantised_weight": args.quantised_weight if args.augment_quantised else None,
                 "augment_smoothed": args.augment_smoothed,
                 "augment_weight": args.augment_weight if args.augment_smoothed else None,
                 "also_train": [str(d) for d in args.also_train], "data_dir": str(args.data),
@@ -348,6 +391,10 @@ def main(argv: list[str] | None = None) -> int:
                     ("filtered, spliced streams", rep["filtered_spliced"])):
         print(f"{name}: accuracy {r['accuracy']:.3f} "
               + " ".join(f"{n} {r['per_class'][n]['accuracy']:.3f}" for n in NAMES))
+    r = rep["oakd_transfer"]
+    print(f"held out, requantised like the OAK-D, as the pipeline: accuracy {r['accuracy']:.3f} "
+          + " ".join(f"{n} {r['per_class'][n]['accuracy']:.3f}" for n in NAMES)
+          + f" {r['confusion']}")
     print(f"switch latency (frames): {rep['filtered_spliced']['switch_latency_frames']}")
     if args.save_decisions is not None:
         args.save_decisions.parent.mkdir(parents=True, exist_ok=True)

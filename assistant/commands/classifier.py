@@ -69,6 +69,7 @@ from assistant.detect.profile import (
     RAW_LENGTH,
     profile_features,
     profile_points,
+    requantise_disparity,
     smooth_inverse_depth,
 )
 from assistant.errors import ImportFormatError, ModelError
@@ -150,6 +151,27 @@ def smoothed_copies(seqs: list[tuple[str, np.ndarray, np.ndarray]], window: int
     return [(f"{n}~smoothed{window}",
              np.array([smooth_inverse_depth(row, window) for row in x]), y)
             for n, x, y in seqs]
+
+
+#: fx (px) times baseline (m) of the oakd-helmet rig (profiles/rigs: 441.25 px, 0.075 m): the
+#: disparity model of :func:`requantised_copies`.
+OAKD_FX_BASELINE_PX_M = 441.25 * 0.075
+
+
+def requantised_copies(seqs: list[tuple[str, np.ndarray, np.ndarray]], *,
+                       fx_baseline_px_m: float = OAKD_FX_BASELINE_PX_M, noise_px: float = 0.1,
+                       seed: int = 611) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """Every sequence with each profile seen through the OAK-D's disparity model
+    (:func:`~assistant.detect.profile.requantise_disparity`: 1/8 px steps, ``noise_px`` noise
+    drawn from ``seed`` + the file's index, so a copy is the same in every run), same order and
+    labels: the real profile set's geometry as the pipeline's sensor would report it (featurise
+    the copies as ``"pipeline"``). Names get a ``~oakd`` suffix."""
+    out = []
+    for i, (n, x, y) in enumerate(seqs):
+        rng = np.random.default_rng(seed + i)
+        out.append((f"{n}~oakd", np.array([requantise_disparity(
+            row, fx_baseline_px_m, noise_px=noise_px, rng=rng) for row in x]), y))
+    return out
 
 
 def _sha256(p: Path) -> str:

@@ -444,6 +444,65 @@ def smooth_inverse_depth(profile_m: np.ndarray, window: int = SMOOTH_AUGMENT_WIN
     return out
 
 
+def requantise_disparity(profile_m: np.ndarray, fx_baseline_px_m: float, *,
+                         subpixel_bits: int = 3, noise_px: float = 0.1,
+                         rng: np.random.Generator | None = None,
+                         correlated_rows: int = 4) -> np.ndarray:
+    """A smooth depth profile as a stereo camera with quantised disparity would report it.
+
+    The stereo model of :mod:`assistant.sensing.simulate.noise` applied along one column:
+    disparity ``d = f B / Z`` (Hartley and Zisserman, Sec. 11.6), matching noise
+    ``N(0, noise_px^2)`` (half of the variance white, half correlated over
+    ``correlated_rows`` rows, as the simulator's block-matching smear), then quantisation to
+    ``2^-subpixel_bits`` px (the OAK-D's 3 fractional bits), and back to depth. Used (session
+    11) to show real stair geometry to the pipeline's side of the model: the real profile set's
+    rows requantised like the OAK-D are rows of the *pipeline* sensor.
+
+    Parameters
+    ----------
+    profile_m : ndarray (N,)
+        Depth in metres, top first; inf / 0 / NaN invalid (they stay invalid).
+    fx_baseline_px_m : float
+        Focal length (px) times baseline (m) of the emulated camera (oakd-helmet:
+        441.25 * 0.075 = 33.1 px m: steps of 0.0038 1/m).
+    subpixel_bits : int
+        Fractional bits of the disparity.
+    noise_px : float
+        Standard deviation of the disparity noise (0 = quantisation only; then ``rng`` is
+        not needed).
+    rng : numpy Generator, optional
+        Source of the noise (required when ``noise_px > 0``).
+    correlated_rows : int
+        Length of the box that correlates half of the noise.
+
+    Returns
+    -------
+    ndarray (N,) float64, metres, NaN where invalid or where the noisy disparity is <= 0.
+
+    Raises
+    ------
+    ValueError
+        If ``fx_baseline_px_m <= 0``, or noise is asked for without ``rng``.
+    """
+    if fx_baseline_px_m <= 0:
+        raise ValueError(f"fx_baseline_px_m is {fx_baseline_px_m}; it must be > 0 (fx * B)")
+    z = clean_profile(profile_m, min_m=1e-6, max_m=np.inf)
+    ok = np.isfinite(z)
+    d = fx_baseline_px_m / np.where(ok, z, 1.0)
+    if noise_px > 0:
+        if rng is None:
+            raise ValueError("noise_px > 0 needs an rng (numpy.random.Generator)")
+        k = max(1, int(correlated_rows))
+        white = rng.normal(0.0, 1.0, z.size)
+        corr = np.convolve(rng.normal(0.0, 1.0, z.size + k - 1), np.ones(k) / np.sqrt(k),
+                           mode="valid")  # unit variance, correlated over k rows
+        d = d + noise_px * np.sqrt(0.5) * (white + corr)
+    q = 2.0 ** -subpixel_bits
+    d = np.round(d / q) * q
+    good = ok & (d > 0)
+    return np.where(good, fx_baseline_px_m / np.where(good, d, 1.0), np.nan)
+
+
 def profile_points(profile_m: np.ndarray, rows_px: np.ndarray, cols_px: np.ndarray,
                    fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
     """Back-project profile samples to camera-frame 3D points.

@@ -613,3 +613,20 @@ def test_cli_train_smoothed_copies_train_in_their_source_group_and_are_never_sco
     clf, clf0 = StairClassifier.load(model), StairClassifier.load(plain)
     assert np.all(np.abs(clf.scaler_mean[UPWARD_LENGTH:])
                   < np.abs(clf0.scaler_mean[UPWARD_LENGTH:]))
+
+
+def test_requantised_copies_are_the_oakd_view_of_each_file_and_reproducible(
+        tmp_path: Path) -> None:
+    from assistant.detect.profile import requantise_disparity
+
+    real, _ = _real_and_sim_dirs(tmp_path, n_sim=3)
+    seqs = cmd.load_profile_dir(real)
+    a, b = cmd.requantised_copies(seqs), cmd.requantised_copies(seqs)
+    assert [n for n, _, _ in a] == [f"{n}~oakd" for n, _, _ in seqs]
+    for (_, x0, y0), (_, x1, y1), (_, x2, _) in zip(seqs, a, b, strict=True):
+        assert np.array_equal(y0, y1) and x1.shape == x0.shape
+        assert np.array_equal(x1, x2, equal_nan=True)  # seeded per file
+    # the first file's first row is requantise_disparity with the file's generator
+    want = requantise_disparity(seqs[0][1][0], cmd.OAKD_FX_BASELINE_PX_M, noise_px=0.1,
+                                rng=np.random.default_rng(611))
+    assert np.array_equal(a[0][1][0], want, equal_nan=True)

@@ -23,6 +23,7 @@ from assistant.detect.profile import (
     pitch_to_gravity,
     profile_features,
     raw_features,
+    requantise_disparity,
     resample,
     running_median,
     shape_features,
@@ -306,3 +307,27 @@ def test_smooth_inverse_depth_keeps_planes_and_removes_disparity_quantisation() 
     assert np.array_equal(smooth_inverse_depth(zn, 1), clean_profile(zn), equal_nan=True)
     with pytest.raises(ValueError, match="odd"):
         smooth_inverse_depth(z, 10)
+
+
+def test_requantise_disparity_puts_a_smooth_profile_on_the_oakd_disparity_grid() -> None:
+    fb = 441.25 * 0.075  # oakd-helmet fx * baseline
+    z = column_profile(1.6, 30.0, "down", start_m=2.0)
+    ok = np.isfinite(z)
+    q = requantise_disparity(z, fb, noise_px=0.0)
+    assert np.array_equal(np.isfinite(q), ok)
+    # every depth is fB / (k / 8) for an integer k: inverse depth on a 0.0038 1/m grid
+    k = fb / q[ok] * 8.0
+    assert np.allclose(k, np.round(k), atol=1e-6)
+    assert np.max(np.abs(q[ok] - z[ok]) / z[ok] ** 2) <= 1.0 / (16 * fb) + 1e-9  # half a step
+    # a smooth floor has no spikes, requantised it has many (as the simulated OAK-D's)
+    floor = column_profile(1.6, 30.0)
+    assert step_features(floor)[0] < 1.0 < 5.0 < step_features(
+        requantise_disparity(floor, fb, noise_px=0.0))[0]
+    # noise: reproducible from the generator, and it changes the profile
+    a = requantise_disparity(z, fb, rng=np.random.default_rng(3))
+    b = requantise_disparity(z, fb, rng=np.random.default_rng(3))
+    assert np.array_equal(a, b, equal_nan=True) and not np.array_equal(a, q, equal_nan=True)
+    with pytest.raises(ValueError, match="rng"):
+        requantise_disparity(z, fb)
+    with pytest.raises(ValueError, match="fx"):
+        requantise_disparity(z, 0.0, noise_px=0.0)

@@ -299,6 +299,13 @@ class EscalatorThresholds:
                             doc="largest own motion of the steps per frame (KLT crop margin)")
     min_pnp_inliers: int = _c(16, lo=4, hi=1000,
                               doc="PnP inliers needed; fewer: gyro rotation + fitted translation")
+    ego_gyro_guided: bool = _c(False, doc="the walker's 6-DoF motion guided by the gyro "
+                               "rotation and the previous translation, two Gauss-Newton steps "
+                               "(escalator.ego_gyro_guided) before RANSAC EPnP. fresh2, 1249 "
+                               "frame pairs against the true pose: rotation error 0.035 deg "
+                               "median (EPnP 0.052), translation 2.1 mm (3.9), max 27 mm (80), "
+                               "0.26 ms (0.80). With all.toml: tuning sets 203/232 (202), but "
+                               "cache4 approach-down 11 newly called once (session 11)")
     translation_prior_m: float = _c(0.02, lo=1e-4, hi=1.0,
                                     doc="prior sigma of the walker's translation per frame "
                                         "around the previous one (gyro_t)")

@@ -219,12 +219,14 @@ def backproject(pts: np.ndarray, depth_m: np.ndarray, K: np.ndarray) -> np.ndarr
 
 
 def ego_pnp(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np.ndarray, K: np.ndarray,
-            reproj_px: float, min_points: int) -> tuple[np.ndarray, np.ndarray, int] | None:
+            reproj_px: float, min_points: int, X_prev: np.ndarray | None = None
+            ) -> tuple[np.ndarray, np.ndarray, int] | None:
     """The walker's rigid motion between frames from static background corners with depth:
     RANSAC PnP of their 3D points (previous frame) against their tracked positions. Unlike an
     image-plane model it also explains the parallax of walking forward. Returns (rvec, tvec,
-    number of inliers) mapping previous-camera points into the current camera, or None."""
-    X = backproject(bg_prev, depth_prev, K)
+    number of inliers) mapping previous-camera points into the current camera, or None.
+    ``X_prev`` (N, 3), when given, is ``backproject(bg_prev, depth_prev, K)`` already made."""
+    X = backproject(bg_prev, depth_prev, K) if X_prev is None else X_prev
     ok = np.isfinite(X).all(axis=1)
     if ok.sum() < max(min_points, 6):
         return None
@@ -240,7 +242,8 @@ def ego_pnp(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np.ndarray, K: 
 def ego_gyro_translation(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np.ndarray,
                          K: np.ndarray, gyro_radps: np.ndarray, dt_s: float, reproj_px: float,
                          t_prior: np.ndarray | None = None, sigma_t_m: float = 0.02,
-                         min_points: int = 6, iterations: int = 40, seed: int = 0
+                         min_points: int = 6, iterations: int = 40, seed: int = 0,
+                         X_prev: np.ndarray | None = None
                          ) -> tuple[np.ndarray, np.ndarray, int]:
     """The walker's rigid motion with the rotation from the gyro and only the translation
     fitted to static corners with depth (3 unknowns, linear): works with far fewer static
@@ -256,14 +259,14 @@ def ego_gyro_translation(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np
 
     Returns (rvec, tvec, number of inliers) like :func:`ego_pnp`; with fewer than
     ``min_points`` inliers the translation is the prior (a few points at depth edges or on
-    moving steps would otherwise invent a motion).
+    moving steps would otherwise invent a motion). ``X_prev`` as in :func:`ego_pnp`.
     """
     rvec = np.asarray(gyro_radps, dtype=np.float64).reshape(3) * float(dt_s)
     R, _ = cv2.Rodrigues(rvec)
     Rt = R.T
     rv, _ = cv2.Rodrigues(Rt)
     t0 = np.zeros(3) if t_prior is None else np.asarray(t_prior, dtype=np.float64).reshape(3)
-    X = backproject(bg_prev, depth_prev, K)
+    X = backproject(bg_prev, depth_prev, K) if X_prev is None else X_prev
     ok = np.isfinite(X).all(axis=1)
     if ok.sum() < max(2, min_points):
         return rv.reshape(3, 1), t0.reshape(3, 1), 0
@@ -271,7 +274,44 @@ def ego_gyro_translation(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np
     q = bg_cur[ok].astype(np.float64)
     xn = (q[:, 0] - K[0, 2]) / K[0, 0]
     yn = (q[:, 1] - K[1, 2]) / K[1, 1]
-    n = len(q)
+    A, b, best, best_n = _translation_ransac(Y, xn, yn, K, reproj_px, t0, iterations,
+                                             np.random.default_rng(seed))
+    if best_n < min_points:
+        return rv.reshape(3, 1), t0.reshape(3, 1), best_n
+    rows = np.repeat(np.flatnonzero(best) * 2, 2) + np.tile([0, 1], best_n)
+    # MAP: pixel noise reproj_px / 2 on the normalised equations, prior sigma_t_m on t
+    w_data = (K[0, 0] / (0.5 * reproj_px)) ** 2
+    w_prior = 1.0 / sigma_t_m ** 2
+    Ai, bi = A[rows], b[rows]
+    t = np.linalg.solve(w_data * Ai.T @ Ai + w_prior * np.eye(3), w_data * Ai.T @ bi + w_prior * t0)
+    return rv.reshape(3, 1), t.reshape(3, 1), int((_translation_residual_px(Y, xn, yn, K, t)
+                                                   < reproj_px).sum())
+
+
+def _translation_residual_px(Y: np.ndarray, xn: np.ndarray, yn: np.ndarray, K: np.ndarray,
+                             t: np.ndarray) -> np.ndarray:
+    """Pixel distance (N,) between the tracked normalised positions (``xn``, ``yn``) and the
+    projections of the rotated static points ``Y`` (N, 3) moved by ``t`` (3,); NaN behind the
+    camera."""
+    Z = Y + t
+    z = np.where(Z[:, 2] > 1e-6, Z[:, 2], np.nan)
+    du = K[0, 0] * (Z[:, 0] / z - xn)
+    dv = K[1, 1] * (Z[:, 1] / z - yn)
+    return np.hypot(du, dv)
+
+
+def _translation_ransac(Y: np.ndarray, xn: np.ndarray, yn: np.ndarray, K: np.ndarray,
+                        reproj_px: float, t0: np.ndarray, iterations: int,
+                        rng: np.random.Generator
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """RANSAC of the walker's translation with the rotation known (:func:`ego_gyro_translation`):
+    ``Y`` (N, 3) the static points rotated into the current camera's orientation, (``xn``,
+    ``yn``) their tracked normalised positions. Each point gives two equations linear in t,
+    ``t_x - x t_z = x Y_z - Y_x`` and the same for y (the stacked ``A`` (2N, 3), ``b`` (2N,));
+    a pair of points fixes t. ``t0`` is one more hypothesis; ``iterations`` random pairs are
+    solved at once (batched normal equations). Returns (A, b, the best hypothesis's inlier mask
+    (N,) within ``reproj_px``, its inlier count)."""
+    n = len(Y)
     A = np.zeros((2 * n, 3))
     A[0::2, 0] = 1.0
     A[0::2, 2] = -xn
@@ -280,16 +320,7 @@ def ego_gyro_translation(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np
     b = np.empty(2 * n)
     b[0::2] = xn * Y[:, 2] - Y[:, 0]
     b[1::2] = yn * Y[:, 2] - Y[:, 1]
-
-    def residual_px(t: np.ndarray) -> np.ndarray:
-        Z = Y + t
-        z = np.where(Z[:, 2] > 1e-6, Z[:, 2], np.nan)
-        du = K[0, 0] * (Z[:, 0] / z - xn)
-        dv = K[1, 1] * (Z[:, 1] / z - yn)
-        return np.hypot(du, dv)
-
-    rng = np.random.default_rng(seed)
-    best = residual_px(t0) < reproj_px
+    best = _translation_residual_px(Y, xn, yn, K, t0) < reproj_px
     best_n = int(best.sum())
     # all RANSAC hypotheses at once: the 4x3 system of each pair of points, solved by its
     # normal equations (batched)
@@ -309,15 +340,143 @@ def ego_gyro_translation(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np
         k = int(np.argmax(counts))
         if int(counts[k]) > best_n:
             best_n, best = int(counts[k]), res[k] < reproj_px
-    if best_n < min_points:
-        return rv.reshape(3, 1), t0.reshape(3, 1), best_n
-    rows = np.repeat(np.flatnonzero(best) * 2, 2) + np.tile([0, 1], best_n)
-    # MAP: pixel noise reproj_px / 2 on the normalised equations, prior sigma_t_m on t
-    w_data = (K[0, 0] / (0.5 * reproj_px)) ** 2
-    w_prior = 1.0 / sigma_t_m ** 2
-    Ai, bi = A[rows], b[rows]
-    t = np.linalg.solve(w_data * Ai.T @ Ai + w_prior * np.eye(3), w_data * Ai.T @ bi + w_prior * t0)
-    return rv.reshape(3, 1), t.reshape(3, 1), int((residual_px(t) < reproj_px).sum())
+    return A, b, best, best_n
+
+
+def reprojection_gauss_newton(X: np.ndarray, xn: np.ndarray, yn: np.ndarray, K: np.ndarray,
+                              R: np.ndarray, t: np.ndarray, iterations: int
+                              ) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Newton on the pixel reprojection error of a rigid motion (Hartley & Zisserman,
+    Multiple View Geometry, 2nd ed. 2003, App. A6.1, eq. A6.4 ``(J^T J) delta = -J^T e``):
+    static points ``X`` (N, 3, previous camera) seen at normalised positions (``xn``, ``yn``)
+    (N,) in the current camera, the motion ``X' = R X + t`` started at ``R`` (3, 3), ``t`` (3,).
+    The update is 6-dimensional, a rotation ``exp([d_w]x)`` applied on the left and a
+    translation ``d_t``: with ``Y = R X`` and ``P = Y + t``, ``dP/d_w = -[Y]x``, ``dP/d_t = I``,
+    and the pixel error ``(f_x (P_x/P_z - xn), f_y (P_y/P_z - yn))``. Returns (R, t) after
+    ``iterations`` steps. Started near the solution (the gyro's rotation, a translation from
+    :func:`_translation_ransac` or the previous frame's), one or two steps converge."""
+    fx, fy = float(K[0, 0]), float(K[1, 1])
+    n = len(X)
+    J = np.empty((2 * n, 6))
+    e = np.empty(2 * n)
+    R = np.asarray(R, np.float64)
+    t = np.asarray(t, np.float64).reshape(3)
+    for _ in range(iterations):
+        Y = X @ R.T
+        P = Y + t
+        iz = 1.0 / P[:, 2]
+        u, v = P[:, 0] * iz, P[:, 1] * iz
+        fiz, giz = fx * iz, fy * iz
+        Ju, Jv = J[:n], J[n:]
+        Ju[:, 0] = -fiz * u * Y[:, 1]
+        Ju[:, 1] = fiz * (Y[:, 2] + u * Y[:, 0])
+        Ju[:, 2] = -fiz * Y[:, 1]
+        Ju[:, 3] = fiz
+        Ju[:, 4] = 0.0
+        Ju[:, 5] = -fiz * u
+        Jv[:, 0] = -giz * (Y[:, 2] + v * Y[:, 1])
+        Jv[:, 1] = giz * v * Y[:, 0]
+        Jv[:, 2] = giz * Y[:, 0]
+        Jv[:, 3] = 0.0
+        Jv[:, 4] = giz
+        Jv[:, 5] = -giz * v
+        e[:n] = fx * (u - xn)
+        e[n:] = fy * (v - yn)
+        d = np.linalg.solve(J.T @ J + 1e-12 * np.eye(6), -(J.T @ e))
+        dR, _ = cv2.Rodrigues(d[:3].reshape(3, 1))
+        R = dR @ R
+        t = t + d[3:]
+    return R, t
+
+
+def ego_gyro_guided(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np.ndarray,
+                    K: np.ndarray, gyro_radps: np.ndarray, dt_s: float, reproj_px: float,
+                    min_points: int, t_guess: np.ndarray | None = None,
+                    t_prior: np.ndarray | None = None, hypothesis_mult: float = 2.0,
+                    iterations: int = 40, seed: int = 0, X_prev: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """The walker's full rigid motion (6 DoF, like :func:`ego_pnp`) from static corners with
+    depth, guided by the gyro instead of found by RANSAC PnP (ours; the IMU rotation as the
+    hypothesis of the visual fit as in Kneip, Chli, Siegwart, "Robust real-time visual odometry
+    with a single camera and an IMU", BMVC 2011, Sec. 3).
+
+    1. Hypothesis: the gyro's rotation ``R^T``, ``R = exp([w dt]x)`` (camera frame), with
+       ``t_guess`` (the previous frame's translation: a walker's velocity changes little in a
+       frame) when at least half of the points (and ``min_points``) project within
+       ``hypothesis_mult * reproj_px`` of where they were tracked; else the translation by
+       RANSAC over pairs of points with the rotation fixed (:func:`_translation_ransac`, ``t_prior``
+       one more hypothesis), inliers within the same distance.
+    2. One Gauss-Newton step of all six parameters on those inliers
+       (:func:`reprojection_gauss_newton`: the gyro's rotation error is fitted, not assumed
+       zero), the inliers re-selected within ``reproj_px``, one more step on them.
+
+    On the simulated windows of fresh2 (the tracker's 1249 frame pairs with all escalator
+    switches on, against the true relative pose; ``benchmarks/bench_ego_fit.py``,
+    ``benchmarks/results/escalator_s11_ego_fit.json``): rotation error 0.035 deg median, 0.57
+    at most (RANSAC EPnP, :func:`ego_pnp`: 0.052, 1.42), translation error 2.1 mm median, 27
+    at most (EPnP 3.9, 80), 1204 pairs fitted (EPnP 1132, each of them fitted here too), 0.26
+    ms median CPU (EPnP 0.80).
+
+    Returns (rvec, tvec, number of inliers within ``reproj_px``) mapping previous-camera points
+    into the current camera, or None with fewer than ``min_points`` inliers (the caller falls
+    back to :func:`ego_pnp` / :func:`ego_gyro_translation`). ``X_prev`` as in :func:`ego_pnp`.
+    """
+    X = backproject(bg_prev, depth_prev, K) if X_prev is None else X_prev
+    ok = np.isfinite(X).all(axis=1)
+    need = max(min_points, 6)
+    if ok.sum() < need:
+        return None
+    X = X[ok]
+    q = bg_cur[ok].astype(np.float64)
+    n = len(X)
+    xn = (q[:, 0] - K[0, 2]) / K[0, 0]
+    yn = (q[:, 1] - K[1, 2]) / K[1, 1]
+    Rg, _ = cv2.Rodrigues(np.asarray(gyro_radps, dtype=np.float64).reshape(3, 1) * float(dt_s))
+    Rg = Rg.T
+    thr = hypothesis_mult * reproj_px
+
+    def residual(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        return _translation_residual_px(X @ R.T, xn, yn, K, t)
+
+    inl = None
+    if t_guess is not None:
+        t = np.asarray(t_guess, dtype=np.float64).reshape(3)
+        inl = residual(Rg, t) < thr
+        if int(inl.sum()) < max(need, n // 2):
+            inl = None
+    if inl is None:
+        t0 = np.zeros(3) if t_prior is None else np.asarray(t_prior, dtype=np.float64).reshape(3)
+        _, _, inl, _ = _translation_ransac(X @ Rg.T, xn, yn, K, thr, t0, iterations,
+                                           np.random.default_rng(seed))
+        # the best hypothesis' translation is not returned: refit it with the rotation
+        t = t0 if int(inl.sum()) < need else _ls_translation(X[inl] @ Rg.T, xn[inl], yn[inl])
+    if int(inl.sum()) < need:
+        return None
+    R, t = reprojection_gauss_newton(X[inl], xn[inl], yn[inl], K, Rg, t, 1)
+    inl = residual(R, t) < reproj_px
+    if int(inl.sum()) < need:
+        return None
+    R, t = reprojection_gauss_newton(X[inl], xn[inl], yn[inl], K, R, t, 1)
+    n_in = int((residual(R, t) < reproj_px).sum())
+    if n_in < min_points:
+        return None
+    rv, _ = cv2.Rodrigues(R)
+    return rv.reshape(3, 1), t.reshape(3, 1), n_in
+
+
+def _ls_translation(Y: np.ndarray, xn: np.ndarray, yn: np.ndarray) -> np.ndarray:
+    """Least-squares translation (3,) of rotated static points ``Y`` (N, 3) seen at normalised
+    (``xn``, ``yn``): the equations of :func:`_translation_ransac` stacked."""
+    n = len(Y)
+    A = np.zeros((2 * n, 3))
+    A[0::2, 0] = 1.0
+    A[0::2, 2] = -xn
+    A[1::2, 1] = 1.0
+    A[1::2, 2] = -yn
+    b = np.empty(2 * n)
+    b[0::2] = xn * Y[:, 2] - Y[:, 0]
+    b[1::2] = yn * Y[:, 2] - Y[:, 1]
+    return np.linalg.lstsq(A, b, rcond=None)[0]
 
 
 def gyro_homography(K: np.ndarray, gyro_radps: np.ndarray, dt_s: float) -> np.ndarray:
@@ -1019,24 +1178,37 @@ def _half_res_corners(gray: np.ndarray, exclude: list[Box], max_corners: int, qu
 def walker_motion(bg_prev: np.ndarray, bg_cur: np.ndarray, th: EscalatorThresholds, *,
                   K: np.ndarray | None = None, depth_prev: np.ndarray | None = None,
                   gyro_radps: np.ndarray | None = None, dt_s: float = 0.0,
-                  scale: float = 1.0, t_prior: np.ndarray | None = None) -> WalkerMotion:
+                  scale: float = 1.0, t_prior: np.ndarray | None = None,
+                  t_guess: np.ndarray | None = None, X_prev: np.ndarray | None = None
+                  ) -> WalkerMotion:
     """The walker's motion from static points tracked from ``bg_prev`` to ``bg_cur`` ((N, 2)
-    each): RANSAC PnP with the previous depth (:func:`ego_pnp`, at least
+    each): with ``th.ego_gyro_guided`` and the gyro, first the 6-DoF fit guided by the gyro
+    rotation and ``t_guess`` (the previous translation; :func:`ego_gyro_guided`, kind "pnp");
+    else RANSAC PnP with the previous depth (:func:`ego_pnp`, at least
     ``th.min_pnp_inliers`` inliers), else the gyro rotation with a translation fitted to the
     points with depth around ``t_prior`` (:func:`ego_gyro_translation`, "gyro_t"), else (no
     depth or no gyro) a RANSAC affine image motion, else the gyro rotation homography, else
     none.
-    ``scale`` maps the 640x480 pixel tolerances to the image."""
+    ``scale`` maps the 640x480 pixel tolerances to the image; ``X_prev`` (N, 3), when given,
+    is ``backproject(bg_prev, depth_prev, K)`` already made (shared with the caller)."""
     if len(bg_prev) >= th.min_background_points:
+        if (th.ego_gyro_guided and depth_prev is not None and K is not None
+                and gyro_radps is not None and dt_s > 0):
+            rigid = ego_gyro_guided(bg_prev, bg_cur, depth_prev, K, gyro_radps, dt_s,
+                                    th.ego_reproj_px * scale, th.min_pnp_inliers,
+                                    t_guess=t_guess, t_prior=t_prior, X_prev=X_prev)
+            if rigid is not None:
+                return WalkerMotion("pnp", rigid[0], rigid[1], n_inliers=int(rigid[2]))
         if depth_prev is not None and K is not None:
             rigid = ego_pnp(bg_prev, bg_cur, depth_prev, K, th.ego_reproj_px * scale,
-                            th.min_pnp_inliers)
+                            th.min_pnp_inliers, X_prev=X_prev)
             if rigid is not None:
                 return WalkerMotion("pnp", rigid[0], rigid[1], n_inliers=int(rigid[2]))
     if depth_prev is not None and K is not None and gyro_radps is not None and dt_s > 0:
         rv, tv, n = ego_gyro_translation(bg_prev, bg_cur, depth_prev, K, gyro_radps, dt_s,
                                          2.0 * th.ego_reproj_px * scale, t_prior,
-                                         th.translation_prior_m, th.min_background_points)
+                                         th.translation_prior_m, th.min_background_points,
+                                         X_prev=X_prev)
         return WalkerMotion("gyro_t", rv, tv, n_inliers=n)
     if len(bg_prev) >= th.min_background_points:
         M = ego_affine(bg_prev, bg_cur, th.ego_reproj_px * scale, th.min_background_points)
@@ -1081,16 +1253,18 @@ def propagate_region(region: Box, motion: WalkerMotion, width: int, height: int,
 
 
 def static_prediction(p_prev: np.ndarray, motion: WalkerMotion, K: np.ndarray | None = None,
-                      depth_prev: np.ndarray | None = None) -> np.ndarray:
+                      depth_prev: np.ndarray | None = None, X_prev: np.ndarray | None = None
+                      ) -> np.ndarray:
     """Where ``motion`` takes a *static* point seen at each of ``p_prev`` ((N, 2) pixels): the
     rigid motion applied to the point's own depth (``depth_prev``) for "pnp" / "gyro_t", the
     image motion ``M`` otherwise (unchanged for "none"). (N, 2) float64; NaN rows where a rigid
-    prediction has no valid depth."""
+    prediction has no valid depth. ``X_prev`` (N, 3), when given, is ``backproject(p_prev,
+    depth_prev, K)`` already made."""
     p = np.asarray(p_prev, dtype=np.float64).reshape(-1, 2)
     if len(p) == 0:
         return np.zeros((0, 2))
     if motion.rigid and K is not None and depth_prev is not None:
-        X = backproject(p, depth_prev, K)
+        X = backproject(p, depth_prev, K) if X_prev is None else X_prev
         have = np.isfinite(X).all(axis=1)
         out = np.full((len(p), 2), np.nan)
         if have.any():
@@ -1309,7 +1483,8 @@ def horizontal_forward(gravity_cam: np.ndarray) -> np.ndarray | None:
 
 def step_displacement(p_prev: np.ndarray, p_cur: np.ndarray, motion: WalkerMotion,
                       K: np.ndarray, depth_prev: np.ndarray, depth_cur: np.ndarray,
-                      gravity_cam: np.ndarray) -> StepDisplacement:
+                      gravity_cam: np.ndarray, X_prev: np.ndarray | None = None
+                      ) -> StepDisplacement:
     """The step features' own 3D displacement between two frames (ours, the depth-aware
     extension of Munoz et al. 2016, Sec. 3.2, eq. 4).
 
@@ -1323,13 +1498,14 @@ def step_displacement(p_prev: np.ndarray, p_cur: np.ndarray, motion: WalkerMotio
     line of sight (a down escalator seen from its top); their 3D motion does not: on the
     incline it is along the flight's slope (:func:`incline_velocity`), on the level steps at
     the ends horizontal along the axis. Fixed steps do not move (stereo noise only).
+    ``X_prev`` (N, 3), when given, is ``backproject(p_prev, depth_prev, K)`` already made.
     """
     nan = StepDisplacement(float("nan"), float("nan"), 0)
     g = unit_gravity(gravity_cam)
     fh = horizontal_forward(gravity_cam)
     if not motion.rigid or len(p_prev) == 0 or g is None or fh is None:
         return nan
-    X0 = backproject(p_prev, depth_prev, K)
+    X0 = backproject(p_prev, depth_prev, K) if X_prev is None else X_prev
     X1 = backproject(p_cur, depth_cur, K)
     ok = np.isfinite(X0).all(axis=1) & np.isfinite(X1).all(axis=1)
     if ok.sum() < 3:
@@ -1337,8 +1513,7 @@ def step_displacement(p_prev: np.ndarray, p_cur: np.ndarray, motion: WalkerMotio
     R, _ = cv2.Rodrigues(np.asarray(motion.rvec, dtype=np.float64))
     X0c = X0[ok] @ R.T + np.asarray(motion.tvec, dtype=np.float64).reshape(1, 3)
     D = X1[ok] - X0c
-    return StepDisplacement(float(np.median(-D @ g)), float(np.median(D @ fh)),
-                            int(ok.sum()))
+    return StepDisplacement(median1d(-D @ g), median1d(D @ fh), int(ok.sum()))
 
 
 def incline_velocity(away_mps: np.ndarray, rise_mps: np.ndarray, slope: float) -> np.ndarray:
@@ -1392,6 +1567,7 @@ def step_motion(prev: np.ndarray, cur: np.ndarray, region: Box, motion: WalkerMo
     m = int(3 * th.klt_window_px + th.max_step_px * s)
     roi = (max(0, u0 - m), max(0, v0 - m), min(w, u1 + m), min(h, v1 + m))
     pts = shi_tomasi(prev, region, th.max_corners, th.corner_quality, th.corner_min_dist_px * s)
+    X: np.ndarray | None = None  # the corners' 3D points, shared with step_displacement
     if motion.rigid and K is not None and depth_prev is not None:
         X = backproject(pts, depth_prev, K)
         have = np.isfinite(X).all(axis=1)
@@ -1414,7 +1590,8 @@ def step_motion(prev: np.ndarray, cur: np.ndarray, region: Box, motion: WalkerMo
     rise = away = float("nan")
     if (depth_cur is not None and gravity_cam is not None and depth_prev is not None
             and K is not None and motion.rigid and math.isfinite(disp)):
-        d3 = step_displacement(pts[ok], p1[ok], motion, K, depth_prev, depth_cur, gravity_cam)
+        d3 = step_displacement(pts[ok], p1[ok], motion, K, depth_prev, depth_cur, gravity_cam,
+                               X_prev=None if X is None else X[inside][ok])
         rise, away = d3.rise_m, d3.away_m
     return FrameMotion(disp, n, motion.kind, rise_m=rise, away_m=away)
 

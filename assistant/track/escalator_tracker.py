@@ -101,6 +101,7 @@ from assistant.detect.escalator import (
     MotionTest,
     StepDisplacement,
     apply_motion,
+    backproject,
     beyond_heights,
     drop_beyond,
     flight_corridor,
@@ -760,8 +761,13 @@ class EscalatorTracker:
         r0, r1, rok = pts[n_bg:], b1[n_bg:], ok[n_bg:]
         b1, ok = b1[:n_bg], ok[:n_bg]
         prior = None if self.last_t is None else th.prior_decay * self.last_t
+        # the tracked static corners' 3D points, made once for the fit, their static
+        # prediction and their own 3D displacement
+        X_ok = (backproject(bg[ok], self.prev_depth, K)
+                if self.prev_depth is not None and K is not None else None)
         motion = walker_motion(bg[ok], b1[ok], th, K=K, depth_prev=self.prev_depth,
-                               gyro_radps=gyro, dt_s=dt, scale=s, t_prior=prior)
+                               gyro_radps=gyro, dt_s=dt, scale=s, t_prior=prior,
+                               t_guess=self.last_t, X_prev=X_ok)
         self.last_t = None if not motion.rigid else np.asarray(motion.tvec, float).reshape(3)
         self.prior_only = (motion.kind == "gyro_t"
                            and motion.n_inliers < th.min_background_points)
@@ -771,7 +777,7 @@ class EscalatorTracker:
         if motion.rigid or motion.kind == "affine":
             # corners that do not follow the walker's motion (on moving steps, or mis-tracked)
             # are not static: drop them from the set carried to the next frame
-            pred = static_prediction(bg[ok], motion, K, self.prev_depth)
+            pred = static_prediction(bg[ok], motion, K, self.prev_depth, X_prev=X_ok)
             err = np.linalg.norm(pred - b1[ok], axis=1)
             keep[np.flatnonzero(ok)[err > 3.0 * th.ego_reproj_px * s]] = False
             if th.motion_sprt:
@@ -780,7 +786,8 @@ class EscalatorTracker:
             if (motion.rigid and depth_m is not None and gravity_cam is not None
                     and self.prev_depth is not None and K is not None):
                 self.bg_displacement = step_displacement(
-                    bg[keep], b1[keep], motion, K, self.prev_depth, depth_m, gravity_cam)
+                    bg[keep], b1[keep], motion, K, self.prev_depth, depth_m, gravity_cam,
+                    X_prev=None if X_ok is None else X_ok[keep[ok]])
             if propose and motion.rigid:
                 q0, q1, qp = bg[ok], b1[ok], pred
                 if rok.any():

@@ -267,6 +267,78 @@ def test_gyro_translation_recovers_the_walkers_step_and_falls_back_to_the_prior(
     assert n2 < 6 and np.allclose(tp.ravel(), prior)
 
 
+def _walked_corners(seed: int, n: int = 60, bias: np.ndarray | None = None) -> tuple:
+    """Static corners at 3-9 m (random depths) seen before and after a walker's step with a
+    turn; the gyro reading carries ``bias`` (rad/s). Returns (pts, cur, depth, gyro, dt,
+    R_true (previous -> current camera), t_true)."""
+    rng = np.random.default_rng(seed)
+    pts = np.stack([rng.uniform(20, W - 20, n), rng.uniform(20, H - 20, n)], axis=1)
+    depth = rng.uniform(3.0, 9.0, (H, W)).astype(np.float32)
+    X = backproject_(pts, depth)
+    w, dt = np.array([0.05, -0.3, 0.02]), 1 / 15
+    R, _ = cv2.Rodrigues(w * dt)
+    t = np.array([0.012, -0.006, -0.08])
+    Xc = X @ R + t  # R^T X + t for every row
+    cur = Xc[:, :2] / Xc[:, 2:3] * [CAM.fx, CAM.fy] + [CAM.cx, CAM.cy]
+    cur += rng.normal(0.0, 0.15, cur.shape)  # KLT noise
+    cur[:8] += [4.0, -18.0]  # eight corners on moving steps
+    gyro = w + (np.zeros(3) if bias is None else bias)
+    return pts, cur, depth, gyro, dt, R.T, t
+
+
+def backproject_(pts: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    from assistant.detect.escalator import backproject
+
+    return backproject(pts, depth, CAM.K)
+
+
+@pytest.mark.parametrize("guess", [True, False])
+def test_gyro_guided_fit_recovers_the_motion_and_corrects_a_gyro_bias(guess: bool) -> None:
+    from assistant.detect.escalator import ego_gyro_guided
+
+    # a gyro bias of 1 deg/s about the vertical axis: 0.067 deg per frame, about 0.5 px at
+    # the image edge, which the 6-DoF Gauss-Newton steps must fit away
+    bias = np.array([0.0, math.radians(1.0), 0.0])
+    pts, cur, depth, gyro, dt, R_true, t_true = _walked_corners(11, bias=bias)
+    t_guess = t_true + np.array([0.004, 0.0, 0.01]) if guess else None
+    r = ego_gyro_guided(pts, cur, depth, CAM.K, gyro, dt, 1.0, 16, t_guess=t_guess)
+    assert r is not None
+    rv, tv, n = r
+    assert 45 <= n <= 52  # the 52 static corners, not the 8 moving ones
+    R, _ = cv2.Rodrigues(rv)
+    err = math.degrees(math.acos(min(1.0, (np.trace(R.T @ R_true) - 1) / 2)))
+    Rg, _ = cv2.Rodrigues(gyro * dt)
+    err_gyro = math.degrees(math.acos(min(1.0, (np.trace(Rg @ R_true) - 1) / 2)))
+    assert err_gyro > 0.06 and err < 0.02
+    assert np.allclose(tv.ravel(), t_true, atol=0.003)
+
+
+def test_gyro_guided_fit_needs_enough_static_corners() -> None:
+    from assistant.detect.escalator import ego_gyro_guided
+
+    pts, cur, depth, gyro, dt, _, _ = _walked_corners(12)
+    assert ego_gyro_guided(pts[:12], cur[:12], depth, CAM.K, gyro, dt, 1.0, 16) is None
+    # the corners mostly on moving steps: no 16 agree
+    cur2 = cur.copy()
+    cur2[:48] += np.random.default_rng(3).normal(0.0, 15.0, (48, 2))
+    assert ego_gyro_guided(pts, cur2, depth, CAM.K, gyro, dt, 1.0, 16) is None
+
+
+def test_shared_back_projection_gives_the_same_fits() -> None:
+    from assistant.detect.escalator import ego_gyro_guided, ego_gyro_translation, ego_pnp
+
+    pts, cur, depth, gyro, dt, _, _ = _walked_corners(13)
+    X = backproject_(pts, depth)
+    for a, b in ((ego_pnp(pts, cur, depth, CAM.K, 1.0, 16),
+                  ego_pnp(pts, cur, depth, CAM.K, 1.0, 16, X_prev=X)),
+                 (ego_gyro_translation(pts, cur, depth, CAM.K, gyro, dt, 1.0),
+                  ego_gyro_translation(pts, cur, depth, CAM.K, gyro, dt, 1.0, X_prev=X)),
+                 (ego_gyro_guided(pts, cur, depth, CAM.K, gyro, dt, 1.0, 16),
+                  ego_gyro_guided(pts, cur, depth, CAM.K, gyro, dt, 1.0, 16, X_prev=X))):
+        assert a is not None and b is not None
+        assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and a[2] == b[2]
+
+
 def test_step_motion_removes_a_rigid_walker_motion_point_by_point() -> None:
     from assistant.detect.escalator import WalkerMotion, step_motion
 

@@ -1004,8 +1004,12 @@ def mean_vertical_displacement(p_prev: np.ndarray, p_cur: np.ndarray, M: np.ndar
         return float("nan"), 0
     pred = p_prev.astype(np.float64) if M is None else apply_motion(p_prev, M)
     d = (np.asarray(p_cur, dtype=np.float64) - pred) @ gravity_vertical(roll_rad)
-    med = float(np.median(d))
-    mad = float(np.median(np.abs(d - med))) * 1.4826 + 0.05
+    if np.isnan(d).any():  # np.median's NaN (median1d wants none)
+        med = float(np.median(d))
+        mad = float(np.median(np.abs(d - med))) * 1.4826 + 0.05
+    else:
+        med = median1d(d)
+        mad = median1d(np.abs(d - med)) * 1.4826 + 0.05
     keep = np.abs(d - med) <= 3.0 * mad
     return float(np.mean(d[keep])), int(keep.sum())
 
@@ -1235,7 +1239,7 @@ def propagate_region(region: Box, motion: WalkerMotion, width: int, height: int,
         patch = depth_prev[max(0, v0):max(v0 + 1, v1), max(0, u0):max(u0 + 1, u1)]
         ok = np.isfinite(patch) & (patch > 0)
         if ok.any():
-            z = float(np.median(patch[ok]))
+            z = median1d(patch[ok])
             X = np.array([[(c[0, 0] - K[0, 2]) / K[0, 0] * z, (c[0, 1] - K[1, 2]) / K[1, 1] * z,
                            z]])
             proj, _ = cv2.projectPoints(X, motion.rvec, motion.tvec, K, None)

@@ -395,7 +395,7 @@ class EscalatorThresholds:
     handrail_max_m: float = _c(1.15, lo=0.0, hi=10.0, doc="a point beyond such a region higher "
                                "than this above it (the rising incline or balustrade of an up "
                                "escalator's foot; handrails are about 1 m) says it is no down top")
-    rail_flights: bool = _c(False, doc="a level region (no incline, no drop class) gets its "
+    rail_flights: bool = _c(True, doc="a level region (no incline, no drop class) gets its "
                             "flight class from the structure beside and beyond it "
                             "(escalator.rail_class): balustrades beside it up to handrail_max_m, "
                             "its level ending within rail_entry_m, level with the walker's "
@@ -411,7 +411,7 @@ class EscalatorThresholds:
     rail_entry_m: float = _c(1.6, lo=0.0, hi=20.0, doc="the region's level must end within this "
                              "beyond it (an escalator's flat entry steps: at most 1.6 m, EN "
                              "115-1; a floor region before a flight goes on); not tuned")
-    rail_descending: bool = _c(False, doc="with rail_flights, a region descending less "
+    rail_descending: bool = _c(True, doc="with rail_flights, a region descending less "
                                "steeply than a flight (incline_min_deg) is looked at too, as the "
                                "drop test does with drop_descending: a box over the level top "
                                "steps of a down escalator and the edge of its incline measures "
@@ -555,7 +555,7 @@ class EscalatorThresholds:
                                     "comes from its inclines (as edge_rise_confirm; without: "
                                     "fresh2 1 wrong direction, 1 fixed flight; ended by a "
                                     "candidate joining: a false call on crossing-s1)")
-    tread_candidates: bool = _c(False, doc="regions are also started on sets of tread lines "
+    tread_candidates: bool = _c(True, doc="regions are also started on sets of tread lines "
                                 "found at full resolution with a metric length limit "
                                 "(assistant/detect/tread_lines.py: an escalator seen from 4-6 m, "
                                 "whose short, tightly stacked tread lines the Hough candidates "
@@ -582,7 +582,7 @@ class EscalatorThresholds:
                                   "a wrong direction on fresh2 down30w and a fixed flight called "
                                   "moving, approach-up 35)")
     tread_every: int = _c(1, lo=1, hi=100, doc="tread lines are looked for on every n-th frame")
-    tread_level_confirm_3d: bool = _c(False, doc="with tread_rise_confirm, a tread-line region "
+    tread_level_confirm_3d: bool = _c(True, doc="with tread_rise_confirm, a tread-line region "
                                       "whose class comes from level frames (a drop or "
                                       "rail_class beyond it, not its incline) is confirmed by "
                                       "its steps' 3D velocity along the level flight "

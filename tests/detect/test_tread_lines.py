@@ -157,7 +157,7 @@ def test_bad_input_is_named() -> None:
 def test_tracker_starts_tread_regions_only_when_enabled() -> None:
     gray, depth = scene()
     g = np.array([0.0, 1.0, 0.0])
-    off = EscalatorTracker(TH, CAM, 15.0)
+    off = EscalatorTracker(dataclasses.replace(TH, tread_candidates=False), CAM, 15.0)
     assert off.update(gray, [], 0, depth_m=depth, gravity_cam=g) == []
     on = EscalatorTracker(dataclasses.replace(TH, tread_candidates=True), CAM, 15.0)
     states = on.update(gray, [], 0, depth_m=depth, gravity_cam=g)

@@ -402,7 +402,10 @@ class EscalatorThresholds:
                             "floor, and beyond it beyond_min_low points lower than drop_m and "
                             "none higher than handrail_max_m (the top of a down escalator), or "
                             "the reverse (the foot of an up one, with rail_up)")
-    rail_up: bool = _c(False, doc="with rail_flights, the \"up\" class too (else down only)")
+    rail_up: bool = _c(False, doc="with rail_flights, the \"up\" class too (else down only; "
+                       "session 11, on top of the shipped switches: every window of the five "
+                       "tuning sets unchanged, the balustrade test fails at the up entries "
+                       "missed)")
     rail_min_frames: int = _c(1, lo=1, hi=1000, doc="kept frames of one rail class (and none "
                               "of the other) that give it")
     rail_every: int = _c(1, lo=1, hi=1000, doc="a level region without a rail class is "
@@ -559,7 +562,12 @@ class EscalatorThresholds:
                                 "found at full resolution with a metric length limit "
                                 "(assistant/detect/tread_lines.py: an escalator seen from 4-6 m, "
                                 "whose short, tightly stacked tread lines the Hough candidates "
-                                "lose; issue 5)")
+                                "lose; issue 5). On since session 11 with rail_flights, "
+                                "rail_descending and tread_level_confirm_3d: on the blind sets "
+                                "(seeds 90-99, 300-329, never tuned on; 160 escalator windows) "
+                                "100 -> 128 recognised within 1.5 s, 0 wrong directions, fixed "
+                                "flights called escalators 0 -> 1 of 80; the tracker's update "
+                                "costs more than issue 5's 5 ms median then (docs/status.md)")
     tread_belt_min_m: float = _c(0.3, lo=0.05, hi=5.0, doc="a tread line is at least this long "
                                  "at its depth (half the narrowest belt, 0.6 m: the bright tread "
                                  "lines of a 0.6 m belt measured 0.30-0.49 m at 5-6 m; 0.4 "
@@ -591,7 +599,8 @@ class EscalatorThresholds:
                                       "move horizontally and do not sink. Session 10, with "
                                       "tread_candidates and rail_flights on: fresh2 32 -> 35, "
                                       "fresh 36 -> 38, blind7 29 -> 30, blind8 39 -> 40 of 40, "
-                                      "0 wrong, fixed flights unchanged; off with them (issue 5)")
+                                      "0 wrong, fixed flights unchanged; on with them since "
+                                      "session 11 (issue 5)")
 
 
 @dataclass(frozen=True)

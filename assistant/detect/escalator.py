@@ -300,6 +300,23 @@ def _translation_residual_px(Y: np.ndarray, xn: np.ndarray, yn: np.ndarray, K: n
     return np.hypot(du, dv)
 
 
+def _translation_equations(Y: np.ndarray, xn: np.ndarray, yn: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """The equations linear in the walker's translation t of rotated static points ``Y`` (N, 3)
+    seen at normalised (``xn``, ``yn``): ``t_x - x t_z = x Y_z - Y_x`` and the same for y, as
+    ``A`` (2N, 3) and ``b`` (2N,) (rows 2i, 2i + 1 for point i)."""
+    n = len(Y)
+    A = np.zeros((2 * n, 3))
+    A[0::2, 0] = 1.0
+    A[0::2, 2] = -xn
+    A[1::2, 1] = 1.0
+    A[1::2, 2] = -yn
+    b = np.empty(2 * n)
+    b[0::2] = xn * Y[:, 2] - Y[:, 0]
+    b[1::2] = yn * Y[:, 2] - Y[:, 1]
+    return A, b
+
+
 def _translation_ransac(Y: np.ndarray, xn: np.ndarray, yn: np.ndarray, K: np.ndarray,
                         reproj_px: float, t0: np.ndarray, iterations: int,
                         rng: np.random.Generator
@@ -312,14 +329,7 @@ def _translation_ransac(Y: np.ndarray, xn: np.ndarray, yn: np.ndarray, K: np.nda
     solved at once (batched normal equations). Returns (A, b, the best hypothesis's inlier mask
     (N,) within ``reproj_px``, its inlier count)."""
     n = len(Y)
-    A = np.zeros((2 * n, 3))
-    A[0::2, 0] = 1.0
-    A[0::2, 2] = -xn
-    A[1::2, 1] = 1.0
-    A[1::2, 2] = -yn
-    b = np.empty(2 * n)
-    b[0::2] = xn * Y[:, 2] - Y[:, 0]
-    b[1::2] = yn * Y[:, 2] - Y[:, 1]
+    A, b = _translation_equations(Y, xn, yn)
     best = _translation_residual_px(Y, xn, yn, K, t0) < reproj_px
     best_n = int(best.sum())
     # all RANSAC hypotheses at once: the 4x3 system of each pair of points, solved by its
@@ -466,16 +476,8 @@ def ego_gyro_guided(bg_prev: np.ndarray, bg_cur: np.ndarray, depth_prev: np.ndar
 
 def _ls_translation(Y: np.ndarray, xn: np.ndarray, yn: np.ndarray) -> np.ndarray:
     """Least-squares translation (3,) of rotated static points ``Y`` (N, 3) seen at normalised
-    (``xn``, ``yn``): the equations of :func:`_translation_ransac` stacked."""
-    n = len(Y)
-    A = np.zeros((2 * n, 3))
-    A[0::2, 0] = 1.0
-    A[0::2, 2] = -xn
-    A[1::2, 1] = 1.0
-    A[1::2, 2] = -yn
-    b = np.empty(2 * n)
-    b[0::2] = xn * Y[:, 2] - Y[:, 0]
-    b[1::2] = yn * Y[:, 2] - Y[:, 1]
+    (``xn``, ``yn``): :func:`_translation_equations` solved by least squares."""
+    A, b = _translation_equations(Y, xn, yn)
     return np.linalg.lstsq(A, b, rcond=None)[0]
 
 

@@ -512,10 +512,12 @@ def unit_gravity(gravity_cam: np.ndarray) -> np.ndarray | None:
 
 
 def median1d(a: np.ndarray) -> float:
-    """``np.median`` of a non-empty 1-D array without NaN: the middle order statistic, or the
-    two middle ones' mean (the same value, in the array's dtype), without ``np.median``'s
-    per-call overhead (a few microseconds that dominate on the tracker's arrays of tens to
-    hundreds of values)."""
+    """``np.median`` of a non-empty 1-D array: the middle order statistic, or the two middle
+    ones' mean (the same value, in the array's dtype), without ``np.median``'s per-call
+    overhead (a few microseconds that dominate on the tracker's arrays of tens to hundreds of
+    values). NaN when ``a`` holds a NaN, as ``np.median``."""
+    if np.isnan(a).any():
+        return float("nan")
     n = a.size
     k = n >> 1
     if n & 1:
@@ -828,30 +830,29 @@ class HeightGrid:
 
 
 def height_grid(depth_m: np.ndarray, K: np.ndarray, gravity_cam: np.ndarray,
-                stride_px: int = 3) -> HeightGrid | None:
+                stride_px: int = 3, *, rays: FrameRays | None = None) -> HeightGrid | None:
     """Every ``stride_px``-th pixel of ``depth_m`` (metres, NaN / <= 0 invalid) back-projected
     with ``K`` into the gravity frame of ``gravity_cam`` (:class:`HeightGrid`); None when the
-    gravity is invalid or the camera looks straight down."""
-    g = unit_gravity(gravity_cam)
-    fh = horizontal_forward(gravity_cam)
-    if g is None or fh is None:
-        return None
+    gravity is invalid or the camera looks straight down. ``rays`` (:func:`frame_rays` of this
+    frame) may be given by a caller that has made them already."""
     h, w = depth_m.shape[:2]
-    z = depth_m[0:h:stride_px, 0:w:stride_px].astype(np.float64)
+    if rays is None:
+        rays = frame_rays(K, gravity_cam, w, h)
+    if rays is None or rays.fh is None:
+        return None
+    cs, rs = slice(0, w, stride_px), slice(0, h, stride_px)
+    z = depth_m[rs, cs].astype(np.float64)
     z[~(z > 0)] = np.nan  # NaN and <= 0
     z[np.isinf(z)] = np.nan
-    x = (np.arange(0, w, stride_px) - K[0, 2]) / K[0, 0]
-    y = (np.arange(0, h, stride_px) - K[1, 2]) / K[1, 1]
-    side = np.cross(g, fh)
 
     def along(a: np.ndarray) -> np.ndarray:
-        out = (x * a[0])[None, :] + (y * a[1] + a[2])[:, None]
+        out = rays.along(a, cs, rs)
         out *= z
         return out
 
-    up = along(g)
+    up = along(rays.g)
     np.negative(up, out=up)
-    return HeightGrid(int(stride_px), up, along(fh), along(side), z)
+    return HeightGrid(int(stride_px), up, along(rays.fh), along(np.cross(rays.g, rays.fh)), z)
 
 
 def rail_class(grid: HeightGrid, region: Box, drop_m: float, handrail_m: float,
@@ -1006,12 +1007,8 @@ def mean_vertical_displacement(p_prev: np.ndarray, p_cur: np.ndarray, M: np.ndar
         return float("nan"), 0
     pred = p_prev.astype(np.float64) if M is None else apply_motion(p_prev, M)
     d = (np.asarray(p_cur, dtype=np.float64) - pred) @ gravity_vertical(roll_rad)
-    if np.isnan(d).any():  # np.median's NaN (median1d wants none)
-        med = float(np.median(d))
-        mad = float(np.median(np.abs(d - med))) * 1.4826 + 0.05
-    else:
-        med = median1d(d)
-        mad = median1d(np.abs(d - med)) * 1.4826 + 0.05
+    med = median1d(d)
+    mad = median1d(np.abs(d - med)) * 1.4826 + 0.05
     keep = np.abs(d - med) <= 3.0 * mad
     return float(np.mean(d[keep])), int(keep.sum())
 

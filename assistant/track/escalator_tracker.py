@@ -850,7 +850,7 @@ class EscalatorTracker:
             if (tr.rails and tr.rails[-1][1] is not None) \
                     or (tr.rail_looks - 1) % th.rail_every == 0:
                 if self._grid_ns != ts:  # one height grid per frame for all regions
-                    self._grid = height_grid(depth_m, K, gravity_cam)
+                    self._grid = height_grid(depth_m, K, gravity_cam, rays=self._rays)
                     self._grid_ns = ts
                 flight = None
                 if self._grid is not None:

@@ -1092,6 +1092,10 @@ def test_median1d_and_percentiles1d_give_numpys_values(n: int) -> None:
             qs = (10.0, 90.0, 0.0, 50.0, 100.0, 37.5)
             assert percentiles1d(a, qs) == tuple(float(x) for x in np.percentile(a, qs))
     assert median1d(np.array([3.0, 1.0])) == 2.0  # the two middle values' mean
+    # a NaN gives NaN, as np.median (eq. 4's static predictions without depth are NaN rows)
+    a = rng.normal(size=n)
+    a[n // 2] = np.nan
+    assert np.isnan(median1d(a)) and np.isnan(np.median(a))
 
 
 def test_surface_measurements_with_a_frames_rays_are_those_without() -> None:

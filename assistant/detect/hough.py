@@ -361,9 +361,53 @@ def find_candidates(gray: np.ndarray, depth_m: np.ndarray | None, camera: Camera
     return line_sets(raw, depth_m, camera, th, roll_rad=roll_rad)
 
 
+def _line_groups(lines_px: np.ndarray, depth_m: np.ndarray | None, camera: CameraModel,
+                 th: CandidateThresholds, roll_rad: float) -> list[list[_Line]]:
+    """The grouping of :func:`line_sets`: the segments in the gravity frame with their
+    midpoint depths, merged (:func:`_merge_duplicates`) and grouped (:func:`group_lines`), in
+    the order the grouping finds the sets."""
+    scale = pixel_scale(camera.width, camera.height)
+    raw = np.asarray(lines_px, dtype=np.float64).reshape(-1, 4)
+    center = (camera.cx, camera.cy)
+    r = max(1, int(round(2 * scale)))
+    # every line at once (the same values as line by line): its end points in the gravity
+    # frame, the one with the smaller x first, and the depth at its image midpoint
+    p0 = _rotate(raw[:, 0:2], center, roll_rad)
+    p1 = _rotate(raw[:, 2:4], center, roll_rad)
+    first = (p0[:, 0] <= p1[:, 0])[:, None]
+    ends_a, ends_b = np.where(first, p0, p1), np.where(first, p1, p0)
+    mids = (ends_a + ends_b) / 2
+    d_ab = ends_b - ends_a
+    lengths = np.hypot(d_ab[:, 0], d_ab[:, 1])
+    mid_img = (raw[:, 0:2] + raw[:, 2:4]) / 2
+    deps = depths_at(depth_m, mid_img[:, 0], mid_img[:, 1], r)
+    lines = [_Line(raw[i], ends_a[i], ends_b[i], mids[i], float(lengths[i]), float(deps[i]))
+             for i in range(len(raw))]
+    lines = _merge_duplicates(lines, th.merge_px * scale)
+    return group_lines(lines, th, scale)
+
+
+def _group_segments(group: list[_Line], center: tuple[float, float], roll_rad: float
+                    ) -> np.ndarray:
+    """A set's lines back in the image: (k, 4) segments (a candidate's ``lines_px``)."""
+    return _unrotate(np.concatenate([np.stack([g.a, g.b]) for g in group]), center,
+                     roll_rad).reshape(-1, 4)
+
+
+def set_lines(lines_px: np.ndarray, depth_m: np.ndarray | None, camera: CameraModel,
+              th: CandidateThresholds, *, roll_rad: float = 0.0) -> list[np.ndarray]:
+    """The ``lines_px`` of :func:`line_sets`' candidates, (k, 4) image segments per set, largest
+    set first, without the midline, depth profile and box a candidate carries (the tread-line
+    regions' boxes come from the lines alone). Parameters as :func:`line_sets`."""
+    center = (camera.cx, camera.cy)
+    segs = [_group_segments(group, center, roll_rad)
+            for group in _line_groups(lines_px, depth_m, camera, th, roll_rad)]
+    segs.sort(key=lambda seg: -len(seg))
+    return segs
+
+
 def line_sets(lines_px: np.ndarray, depth_m: np.ndarray | None, camera: CameraModel,
-              th: CandidateThresholds, *, roll_rad: float = 0.0, profiles: bool = True
-              ) -> list[StairCandidate] | list[np.ndarray]:
+              th: CandidateThresholds, *, roll_rad: float = 0.0) -> list[StairCandidate]:
     """Staircase candidates from image line segments (the grouping of Sec. 3.1).
 
     The segments (already filtered for length and angle) are put into the gravity frame, given
@@ -386,45 +430,18 @@ def line_sets(lines_px: np.ndarray, depth_m: np.ndarray | None, camera: CameraMo
         The grouping thresholds (640x480 pixels, scaled with the image).
     roll_rad : float
         Camera roll from the gravity estimate.
-    profiles : bool
-        False: only each set's lines, as (k, 4) image segments in the order the grouping
-        found the sets (not sorted; the candidates' ``lines_px``), without the midline, depth
-        profile and box a candidate carries (what the tread-line regions need: their boxes
-        come from the lines alone).
 
     Returns
     -------
-    list of StairCandidate, largest set first (see :func:`find_candidates`); with
-    ``profiles=False`` the sets' lines.
+    list of StairCandidate, largest set first (see :func:`find_candidates`); :func:`set_lines`
+    gives their ``lines_px`` alone.
     """
     w, h = camera.width, camera.height
-    scale = pixel_scale(w, h)
-    raw = np.asarray(lines_px, dtype=np.float64).reshape(-1, 4)
     center = (camera.cx, camera.cy)
-    r = max(1, int(round(2 * scale)))
-    # every line at once (the same values as line by line): its end points in the gravity
-    # frame, the one with the smaller x first, and the depth at its image midpoint
-    p0 = _rotate(raw[:, 0:2], center, roll_rad)
-    p1 = _rotate(raw[:, 2:4], center, roll_rad)
-    first = (p0[:, 0] <= p1[:, 0])[:, None]
-    ends_a, ends_b = np.where(first, p0, p1), np.where(first, p1, p0)
-    mids = (ends_a + ends_b) / 2
-    d_ab = ends_b - ends_a
-    lengths = np.hypot(d_ab[:, 0], d_ab[:, 1])
-    mid_img = (raw[:, 0:2] + raw[:, 2:4]) / 2
-    deps = depths_at(depth_m, mid_img[:, 0], mid_img[:, 1], r)
-    lines = [_Line(raw[i], ends_a[i], ends_b[i], mids[i], float(lengths[i]), float(deps[i]))
-             for i in range(len(raw))]
-    lines = _merge_duplicates(lines, th.merge_px * scale)
-    groups = group_lines(lines, th, scale)
-    if not profiles:
-        return [_unrotate(np.concatenate([np.stack([g.a, g.b]) for g in group]), center,
-                          roll_rad).reshape(-1, 4) for group in groups]
     out: list[StairCandidate] = []
-    for group in groups:
+    for group in _line_groups(lines_px, depth_m, camera, th, roll_rad):
         x_mid = float(np.mean([g.mid[0] for g in group]))
-        seg = _unrotate(np.concatenate([np.stack([g.a, g.b]) for g in group]), center,
-                        roll_rad).reshape(-1, 4)
+        seg = _group_segments(group, center, roll_rad)
         p0, p1 = _midline(center, roll_rad, x_mid, w, h)
         prof = (sample_profile(depth_m, p0, p1, th.profile_length) if depth_m is not None
                 else np.zeros(0))

@@ -58,7 +58,7 @@ import cv2
 import numpy as np
 
 from assistant.detect.escalator import Box, lines_region
-from assistant.detect.hough import line_sets, pixel_scale, row_medians
+from assistant.detect.hough import line_sets, pixel_scale, row_medians, set_lines
 from assistant.settings import CandidateThresholds, EscalatorThresholds
 from assistant.types import CameraModel, StairCandidate
 
@@ -305,11 +305,20 @@ def tread_candidates(gray: np.ndarray, depth_m: np.ndarray, camera: CameraModel,
     """Sets of concurrent parallel tread lines of one frame (module doc, steps 1-4), as
     unlabelled staircase candidates (largest set first); see :func:`tread_lines` for the
     parameters."""
-    lines, z, _ = tread_lines(gray, depth_m, camera, th_cand, th, roll_rad=roll_rad)
-    lines = lines[stacked(lines, z, th_cand, camera)]
-    if len(lines) < th_cand.min_lines:
+    lines = _stacked_tread_lines(gray, depth_m, camera, th_cand, th, roll_rad)
+    if lines is None:
         return []
     return line_sets(lines, depth_m, camera, th_cand, roll_rad=roll_rad)
+
+
+def _stacked_tread_lines(gray: np.ndarray, depth_m: np.ndarray, camera: CameraModel,
+                         th_cand: CandidateThresholds, th: EscalatorThresholds,
+                         roll_rad: float) -> np.ndarray | None:
+    """The frame's tread lines (:func:`tread_lines`) that have a possible neighbour
+    (:func:`stacked`), (N, 4); None when fewer than ``th_cand.min_lines`` are left."""
+    lines, z, _ = tread_lines(gray, depth_m, camera, th_cand, th, roll_rad=roll_rad)
+    lines = lines[stacked(lines, z, th_cand, camera)]
+    return None if len(lines) < th_cand.min_lines else lines
 
 
 def stacked(lines_px: np.ndarray, depth_m: np.ndarray, th_cand: CandidateThresholds,
@@ -351,14 +360,11 @@ def tread_regions(gray: np.ndarray, depth_m: np.ndarray, camera: CameraModel,
     (:func:`~assistant.detect.escalator.steps_region`) around each of the largest
     ``max_regions`` sets (default ``th.tread_max_regions``); (u0, v0, u1, v1) boxes clipped to
     the image. Parameters as :func:`tread_lines`."""
-    lines, z, _ = tread_lines(gray, depth_m, camera, th_cand, th, roll_rad=roll_rad)
-    lines = lines[stacked(lines, z, th_cand, camera)]
-    if len(lines) < th_cand.min_lines:
+    lines = _stacked_tread_lines(gray, depth_m, camera, th_cand, th, roll_rad)
+    if lines is None:
         return []
-    # tread_candidates' sets (largest first, as line_sets sorts them), without the depth
-    # profiles and boxes the regions do not need
-    sets = line_sets(lines, depth_m, camera, th_cand, roll_rad=roll_rad, profiles=False)
-    sets.sort(key=lambda seg: -len(seg))
+    # tread_candidates' sets' lines (largest first), without the depth profiles and boxes
+    sets = set_lines(lines, depth_m, camera, th_cand, roll_rad=roll_rad)
     n = th.tread_max_regions if max_regions is None else int(max_regions)
     w, h = camera.width, camera.height
     return [lines_region(seg, th, w, h) for seg in sets[:n]]

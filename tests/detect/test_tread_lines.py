@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from assistant.detect.hough import find_candidates, line_sets
+from assistant.detect.hough import find_candidates, line_sets, set_lines
 from assistant.detect.tread_lines import (
     chain_segments,
     line_depths,
@@ -224,7 +224,7 @@ def test_chain_segments_extent_is_opencvs_component_statistics() -> None:
 
 def test_tread_regions_are_the_regions_of_tread_candidates() -> None:
     """tread_regions groups the lines without the candidates' depth profiles
-    (``line_sets(profiles=False)``): the same sets, the same order, the same boxes as
+    (``hough.set_lines``): the same sets, the same order, the same boxes as
     steps_region of tread_candidates, with two sets and a rolled camera too."""
     from assistant.detect.escalator import steps_region
 
@@ -238,7 +238,7 @@ def test_tread_regions_are_the_regions_of_tread_candidates() -> None:
             [steps_region(c, two, CAM.width, CAM.height) for c in cands]
     lines = np.array([[280, 100, 360, 100], [282, 120, 358, 121], [284, 142, 356, 142.0]])
     depth = np.full((400, 640), 4.0, np.float32)
-    (seg,) = line_sets(lines, depth, CAM, TC, profiles=False)
+    (seg,) = set_lines(lines, depth, CAM, TC)
     (c,) = line_sets(lines, depth, CAM, TC)
     assert np.array_equal(seg, c.lines_px)
 

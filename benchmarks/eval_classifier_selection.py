@@ -68,9 +68,9 @@ import numpy as np
 
 from assistant.commands.classifier import (
     NAMES,
-    OAKD_FX_BASELINE_PX_M,
     featurize,
     load_profile_dir,
+    oakd_fx_baseline_px_m,
     requantised_copies,
     smoothed_copies,
 )
@@ -349,7 +349,7 @@ def main(argv: list[str] | None = None) -> int:
     rep["oakd_transfer"] = report(confusion_matrix(y, pred_q), NAMES)
     rep["oakd_transfer"]["definition"] = (
         "each held-out real sequence requantised like the OAK-D (requantise_disparity: fx B "
-        f"{OAKD_FX_BASELINE_PX_M:.2f} px m, 1/8 px, 0.1 px noise, seed per file) and classified "
+        f"{oakd_fx_baseline_px_m():.2f} px m, 1/8 px, 0.1 px noise, seed per file) and classified "
         "by its fold's model with the pipeline's features (sensor 'pipeline'), per profile")
     rep["filtered"]["switch_prob_per_frame"] = h
     rep["filtered"]["definition"] = ("causal recursive Bayes filter over each held-out "

@@ -73,6 +73,7 @@ from assistant.detect.profile import (
     smooth_inverse_depth,
 )
 from assistant.errors import ImportFormatError, ModelError
+from assistant.settings import load_rig
 from assistant.types import CameraModel, StaircaseTruth
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "stair-profiles"
@@ -153,24 +154,28 @@ def smoothed_copies(seqs: list[tuple[str, np.ndarray, np.ndarray]], window: int
             for n, x, y in seqs]
 
 
-#: fx (px) times baseline (m) of the oakd-helmet rig (profiles/rigs: 441.25 px, 0.075 m): the
-#: disparity model of :func:`requantised_copies`.
-OAKD_FX_BASELINE_PX_M = 441.25 * 0.075
+def oakd_fx_baseline_px_m(rig: str = "oakd-helmet") -> float:
+    """fx (px) times stereo baseline (m) of a rig profile (``profiles/rigs``; default the
+    pipeline's OAK-D on a helmet): the disparity model of :func:`requantised_copies`."""
+    cam = load_rig(rig).camera
+    return cam.fx * cam.baseline_m
 
 
 def requantised_copies(seqs: list[tuple[str, np.ndarray, np.ndarray]], *,
-                       fx_baseline_px_m: float = OAKD_FX_BASELINE_PX_M, noise_px: float = 0.1,
+                       fx_baseline_px_m: float | None = None, noise_px: float = 0.1,
                        seed: int = 611) -> list[tuple[str, np.ndarray, np.ndarray]]:
     """Every sequence with each profile seen through the OAK-D's disparity model
     (:func:`~assistant.detect.profile.requantise_disparity`: 1/8 px steps, ``noise_px`` noise
     drawn from ``seed`` + the file's index, so a copy is the same in every run), same order and
     labels: the real profile set's geometry as the pipeline's sensor would report it (featurise
-    the copies as ``"pipeline"``). Names get a ``~oakd`` suffix."""
+    the copies as ``"pipeline"``). ``fx_baseline_px_m``: default
+    :func:`oakd_fx_baseline_px_m`. Names get a ``~oakd`` suffix."""
+    fb = oakd_fx_baseline_px_m() if fx_baseline_px_m is None else fx_baseline_px_m
     out = []
     for i, (n, x, y) in enumerate(seqs):
         rng = np.random.default_rng(seed + i)
         out.append((f"{n}~oakd", np.array([requantise_disparity(
-            row, fx_baseline_px_m, noise_px=noise_px, rng=rng) for row in x]), y))
+            row, fb, noise_px=noise_px, rng=rng) for row in x]), y))
     return out
 
 

@@ -627,6 +627,6 @@ def test_requantised_copies_are_the_oakd_view_of_each_file_and_reproducible(
         assert np.array_equal(y0, y1) and x1.shape == x0.shape
         assert np.array_equal(x1, x2, equal_nan=True)  # seeded per file
     # the first file's first row is requantise_disparity with the file's generator
-    want = requantise_disparity(seqs[0][1][0], cmd.OAKD_FX_BASELINE_PX_M, noise_px=0.1,
+    want = requantise_disparity(seqs[0][1][0], cmd.oakd_fx_baseline_px_m(), noise_px=0.1,
                                 rng=np.random.default_rng(611))
     assert np.array_equal(a[0][1][0], want, equal_nan=True)

@@ -589,7 +589,17 @@ class EscalatorThresholds:
                                   "rise agrees with its direction (as edge_rise_confirm; without: "
                                   "a wrong direction on fresh2 down30w and a fixed flight called "
                                   "moving, approach-up 35)")
-    tread_every: int = _c(1, lo=1, hi=100, doc="tread lines are looked for on every n-th frame")
+    tread_every: int = _c(2, lo=1, hi=100, doc="tread lines are looked for on every n-th frame "
+                          "(with tread_carry: every n-th frame that tests a region). Session 12, "
+                          "2 with tread_carry: cache4 / fresh / fresh2 / blind7 / blind8 every "
+                          "window's outcome as 1 (4 verdict times moved by a frame), "
+                          "bench_escalator median 0.8x; 2 without tread_carry lost 5 windows")
+    tread_carry: bool = _c(True, doc="with tread_every > 1, only frames on which the walker's "
+                           "motion was measured (a region tested) count for tread_every: on "
+                           "the others (the tracker's cheap frames) tread lines are looked for "
+                           "every frame; on a frame between looks the last look's regions are "
+                           "placed again, moved with the walker's motion (as a static flight's "
+                           "tread lines move)")
     tread_level_confirm_3d: bool = _c(True, doc="with tread_rise_confirm, a tread-line region "
                                       "whose class comes from level frames (a drop or "
                                       "rail_class beyond it, not its incline) is confirmed by "

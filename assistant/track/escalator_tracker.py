@@ -371,6 +371,9 @@ class EscalatorTracker:
         self._rays: FrameRays | None = None
         self._rays_ns: int | None = None
         self._frames_seen = 0  # frames seen (tread lines every tread_every)
+        # the boxes of the last tread-line look, carried between looks (th.tread_carry)
+        self._tread_boxes: list[Box] = []
+        self._tread_skips = 0  # frames with the walker's motion measured (th.tread_carry)
         self._next_id = 0
 
     # ------------------------------------------------------------------ one frame
@@ -581,10 +584,28 @@ class EscalatorTracker:
         # without a candidate this frame moves it there (unless it was tested) and keeps it
         # alive; else a region starts, and its surface decides whether it is a flight.
         self._frames_seen += 1
-        if (th.tread_candidates and have_depth and self.camera is not None
-                and (self._frames_seen - 1) % th.tread_every == 0):
-            for r in tread_regions(gray, depth_m, self.camera, self.candidate_th, th,
-                                   roll_rad=roll_rad):
+        if th.tread_candidates and have_depth and self.camera is not None:
+            if th.tread_carry:
+                # only frames whose walker motion was measured are skipped: on those the last
+                # look's boxes stand in for the tread lines, moved with that motion (a static
+                # flight's tread lines move so); a frame without it is always a look
+                if motion is not None:
+                    self._tread_skips += 1
+                look = motion is None or (self._tread_skips - 1) % th.tread_every == 0
+            else:
+                look = (self._frames_seen - 1) % th.tread_every == 0
+            if look:
+                boxes = tread_regions(gray, depth_m, self.camera, self.candidate_th, th,
+                                      roll_rad=roll_rad)
+                self._tread_boxes = list(boxes)
+            elif th.tread_carry:
+                assert motion is not None
+                self._tread_boxes = [propagate_region(b, motion, w, h, K, self.prev_depth)
+                                     for b in self._tread_boxes]
+                boxes = self._tread_boxes
+            else:
+                boxes = []
+            for r in boxes:
                 # not where a candidate's (or another source's) region already is
                 placed = self._place_region(r, ts, th.match_px * s, cand_of_track, proposed, tested,
                                             avoid_proposed=True)

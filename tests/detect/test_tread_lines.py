@@ -166,7 +166,7 @@ def test_tracker_starts_tread_regions_only_when_enabled() -> None:
     assert len(on.update(gray, [], 66_666_667, depth_m=depth, gravity_cam=g)) == 1
     # every 2nd frame only
     two = EscalatorTracker(dataclasses.replace(TH, tread_candidates=True, tread_every=2,
-                                               keep_s=0.0), CAM, 15.0)
+                                               tread_carry=False, keep_s=0.0), CAM, 15.0)
     assert len(two.update(gray, [], 0, depth_m=depth, gravity_cam=g)) == 1
     assert two.update(gray, [], 66_666_667, depth_m=depth, gravity_cam=g) == []
 
@@ -250,3 +250,46 @@ def test_edge_noise_level_is_numpys_median() -> None:
     for n in (1, 2, 5, 6400):
         a = rng.integers(0, 900, size=(n, 1)).astype(np.int16)
         assert _int_median(a) == float(np.median(a))
+
+
+def test_tread_carry_skips_only_frames_with_the_walkers_motion(monkeypatch) -> None:
+    """tread_carry: frames without a measured walker motion (nothing tested) always look for
+    tread lines; of the frames with it, every tread_every-th looks and the others place the
+    last look's boxes again (moved with that motion), so the region stays seen."""
+    import assistant.track.escalator_tracker as et
+    from assistant.detect.escalator import WalkerMotion
+
+    gray, depth = scene()
+    g = np.array([0.0, 1.0, 0.0])
+    calls: list[int] = []
+    real = et.tread_regions
+
+    def counted(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(et, "tread_regions", counted)
+    th = dataclasses.replace(TH, tread_candidates=True, tread_every=2, tread_carry=True,
+                             keep_s=0.0)
+    tr = EscalatorTracker(th, CAM, 15.0)
+    dt = 66_666_667
+    for k in range(3):  # no flight, no walker motion: a look every frame
+        assert len(tr.update(gray, [], k * dt, depth_m=depth, gravity_cam=g)) == 1
+    assert len(calls) == 3
+    box = tr.tracks[0].region
+    # the region is now a flight under test: the walker's motion is measured every frame
+    monkeypatch.setattr(EscalatorTracker, "_flight_of", lambda self, t: "up")
+    monkeypatch.setattr(EscalatorTracker, "_walker_motion",
+                        lambda self, *a, **k: WalkerMotion("none"))
+    seen = []
+    for k in range(3, 7):
+        tr.update(gray, [], k * dt, depth_m=depth, gravity_cam=g)
+        seen.append(tr.tracks[0].last_seen_ns == k * dt)
+    assert len(calls) == 3 + 2  # looks on the 1st and 3rd frame with motion
+    assert all(seen) and tr.tracks[0].region == box  # carried ("none" moves nothing), seen
+    # without tread_carry the skipped frames place nothing
+    calls.clear()
+    plain = EscalatorTracker(dataclasses.replace(th, tread_carry=False), CAM, 15.0)
+    for k in range(4):
+        plain.update(gray, [], k * dt, depth_m=depth, gravity_cam=g)
+    assert len(calls) == 2

@@ -322,6 +322,19 @@ class EscalatorThresholds:
                              "directions on 5 down escalators, issue 5)")
     min_t: float = _c(3.0, lo=0.0, hi=100.0,
                       doc="t statistic of the window's mean rate needed to call steps moving")
+    min_t_walking: float = _c(4.5, lo=0.0, hi=100.0,
+                              doc="min_t while the walker walks (median speed over the window at "
+                                  "least walking_mps): the errors of removing a walking walker's "
+                                  "motion (depth errors times their translation) are correlated "
+                                  "from frame pair to frame pair, so the t statistic of their mean "
+                                  "overstates the evidence. 4.5 (session 12): the fixed flights "
+                                  "called moving while walked towards had t 3.0-4.4, the "
+                                  "escalators' first verdicts while walking t >= 4.9 (5th "
+                                  "percentile); on the five tuning sets every window as with 3.0 "
+                                  "but cache4 approach-up 10 no longer called moving, and 2 "
+                                  "instead of 5 of 80 fixed windows (seeds 900-939)")
+    walking_mps: float = _c(0.5, lo=0.0, hi=10.0, doc="median walker speed over the window from "
+                            "which min_t_walking applies, m/s")
     flow_veto: bool = _c(False, doc="the Farneback second opinion may veto a moving verdict "
                          "(off: on repetitive step texture it is unreliable, see issue 5)")
     propagate_regions: bool = _c(True, doc="a tested region moves with the walker's motion "

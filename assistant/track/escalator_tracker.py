@@ -1059,8 +1059,9 @@ class EscalatorTracker:
             sprt_sign = sq.decision
             moving = flight is not None and sprt_sign != 0 and flow_ok
         else:
+            min_t = th.min_t_walking if ev.walker_mps >= th.walking_mps else th.min_t
             moving = (flight is not None and mt.n >= th.min_window_frames
-                      and abs(mean) > th.motion_threshold_px_s and abs(mt.t) >= th.min_t
+                      and abs(mean) > th.motion_threshold_px_s and abs(mt.t) >= min_t
                       and frac >= th.sign_consistency and flow_ok)
         rise = ev.rise_test
         # Ours (depth-aware extension of eq. 4): the steps' own 3D velocity along the flight's

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from assistant.detect.escalator import sprt_test, static_sigma_px
+from assistant.detect.escalator import motion_test, sprt_test, static_sigma_px
 from assistant.settings import EscalatorThresholds
 from assistant.track.escalator_tracker import EscalatorTracker
 from tests.detect.test_escalator import CAM, candidate, frame
@@ -117,3 +117,35 @@ def test_tracker_with_the_sprt_calls_the_escalator_sooner_and_fixed_steps_never(
         st = tr.update(frame(0.0, ego=(2.0 * math.sin(k), 0.0)), [candidate("up")],
                        int(k / 15 * 1e9))
         assert not st[0].moving
+
+
+def _flight_with_rates(rates_px_s: list[float], walker_mps: float):
+    """A region inclined like an up flight with the given eq. 4 rates (one per frame pair)."""
+    from collections import deque
+
+    from assistant.track.escalator_tracker import RegionTrack
+
+    tr = EscalatorTracker(TH, CAM, 15.0)
+    t = RegionTrack(0, (200, 100, 300, 150), 0)
+    dt = int(1e9 / 15)
+    t.slopes = deque((k * dt, 0.6, "up") for k in range(len(rates_px_s)))
+    t.rates = deque((k * dt, r, math.nan, 0.0, 0.0, 0.0, walker_mps, math.nan)
+                    for k, r in enumerate(rates_px_s))
+    return tr, t
+
+
+def test_a_walking_walker_needs_the_stronger_t_statistic_of_min_t_walking() -> None:
+    # mean -7.7 px/s with t -3.9: above min_t, below min_t_walking
+    rates = [2.0, -15.0, -4.0, -12.0, -1.0, -16.0, -6.0, -13.0, -3.0, -9.0]
+    mt = motion_test(np.array(rates))
+    assert TH.min_t < abs(mt.t) < TH.min_t_walking
+    assert abs(mt.rate_px_s) > TH.motion_threshold_px_s and mt.agree >= TH.sign_consistency
+    tr, t = _flight_with_rates(rates, walker_mps=0.1)
+    standing = tr._state(t, None)
+    tr, t = _flight_with_rates(rates, walker_mps=1.2)
+    walking = tr._state(t, None)
+    assert standing.moving and standing.direction == "up"
+    assert not walking.moving
+    # a strong rate is called moving while walking too
+    tr, t = _flight_with_rates([r - 20.0 for r in rates], walker_mps=1.2)
+    assert tr._state(t, None).moving

@@ -282,7 +282,12 @@ class EscalatorThresholds:
     keep_s: float = _c(1.0, lo=0.0, hi=30.0, doc="a region survives this long without detection")
     match_px: float = _c(80.0, lo=1.0, hi=5000.0,
                          doc="candidate-to-track association distance (region centres)")
-    use_flow: bool = True
+    use_flow: bool = _c(False, doc="the Farneback second opinion (Sec. 3.2, "
+                        "escalator.midline_flow_residual) is computed for regions called moving "
+                        "(every tested region with flow_veto) and reported as flow_px_s. Off by "
+                        "default since session 12: without flow_veto it changes no verdict, "
+                        "nothing reads the number, and it cost about 0.7 ms per moving region "
+                        "and frame")
     max_regions: int = _c(2, lo=1, hi=100,
                           doc="regions tested per frame (steadiest flights first)")
     incline_min_deg: float = _c(18.0, lo=0.0, hi=89.0,
@@ -602,11 +607,11 @@ class EscalatorThresholds:
                                   "rise agrees with its direction (as edge_rise_confirm; without: "
                                   "a wrong direction on fresh2 down30w and a fixed flight called "
                                   "moving, approach-up 35)")
-    tread_every: int = _c(2, lo=1, hi=100, doc="tread lines are looked for on every n-th frame "
+    tread_every: int = _c(3, lo=1, hi=100, doc="tread lines are looked for on every n-th frame "
                           "(with tread_carry: every n-th frame that tests a region). Session 12, "
-                          "2 with tread_carry: cache4 / fresh / fresh2 / blind7 / blind8 every "
-                          "window's outcome as 1 (4 verdict times moved by a frame), "
-                          "bench_escalator median 0.8x; 2 without tread_carry lost 5 windows")
+                          "with tread_carry, 2 and 3: cache4 / fresh / fresh2 / blind7 / blind8 "
+                          "every window's outcome as with 1 (3-4 verdict times moved by one or "
+                          "two frames); 2 without tread_carry lost 5 windows")
     tread_carry: bool = _c(True, doc="with tread_every > 1, only frames on which the walker's "
                            "motion was measured (a region tested) count for tread_every: on "
                            "the others (the tracker's cheap frames) tread lines are looked for "

@@ -135,9 +135,9 @@ def test_travel_direction_table() -> None:
     assert travel_direction(5.0, None) == ("towards", None)
 
 
-def _run(speed_px_s: float, label: str, sway_px: float, seconds: float = 2.0, fps: float = 15.0
-         ) -> list:
-    tr = EscalatorTracker(TH, CAM, fps)
+def _run(speed_px_s: float, label: str, sway_px: float, seconds: float = 2.0, fps: float = 15.0,
+         th: EscalatorThresholds = TH) -> list:
+    tr = EscalatorTracker(th, CAM, fps)
     rng = np.random.default_rng(3)
     out = []
     for k in range(int(seconds * fps)):
@@ -862,13 +862,19 @@ def test_a_drop_with_something_higher_than_a_handrail_beyond_is_no_down_flight()
 
 
 def test_tracker_second_opinion_only_for_moving_regions() -> None:
-    """The Farnebäck second opinion cannot change a verdict without flow_veto: it is computed
-    (and reported) for regions called moving only; the verdicts are the same either way."""
-    fixed = _run(0.0, "up", sway_px=4.0)
+    """The Farnebäck second opinion cannot change a verdict without flow_veto: with use_flow
+    it is computed (and reported) for regions called moving only; the verdicts are the same
+    either way, and without use_flow (the default) it is not computed at all."""
+    flow = dataclasses.replace(TH, use_flow=True)
+    fixed = _run(0.0, "up", sway_px=4.0, th=flow)
     assert all(not st[0].moving and not math.isfinite(st[0].flow_px_s) for _, st in fixed if st)
-    moving = _run(-30.0, "up", sway_px=3.0)
+    moving = _run(-30.0, "up", sway_px=3.0, th=flow)
     assert math.isfinite(moving[-1][1][0].flow_px_s) and moving[-1][1][0].moving
-    th = dataclasses.replace(TH, flow_veto=True)
+    plain = _run(-30.0, "up", sway_px=3.0, th=dataclasses.replace(TH, use_flow=False))
+    assert [repr([(x.moving, x.direction, x.rate_px_s) for x in st]) for _, st in plain] == \
+        [repr([(x.moving, x.direction, x.rate_px_s) for x in st]) for _, st in moving]
+    assert not any(math.isfinite(x.flow_px_s) for _, st in plain for x in st)
+    th = dataclasses.replace(TH, use_flow=True, flow_veto=True)
     tr = EscalatorTracker(th, CAM)
     for k in range(8):
         st = tr.update(frame(0.0), [candidate("up")], int(k / 15 * 1e9))

@@ -128,15 +128,17 @@ for scen, seed, kind in todo:
                  "nslopes": len(t.slopes),
                  "slopecls": [c for _, _, c in t.slopes],
                  "drops": sum(bool(d) for _, d in t.drops),
-                 "rails": [c for _, c in t.rails],
+                 "rails": [r[1] for r in t.rails],
                  "v3": v3(t), "rise": rz(t),
                  "region_depth": float(np.nanmedian(depth[v0:v1, u0:u1])) if sub.size else None}
-            if cover > 0.2 and grid is not None:
+            if (cover > 0.2 or r['flight']) and grid is not None:
                 rc = rail_class(grid, t.region, th.drop_m, th.handrail_max_m, th.beyond_min_low,
-                                th.rail_entry_m)
+                                th.rail_entry_m, hidden_fall=th.rail_hidden_fall)
                 r["rc"] = {"f": rc.flight, "hi": rc.n_high, "lo": rc.n_low,
                            "fdh": round(rc.floor_dh_m, 2), "lvl": round(rc.level_m, 2),
-                           "side": rc.n_side}
+                           "side": rc.n_side,
+                           "seen": round(rc.seen_m, 2), "fs": rc.fall_seen,
+                           "lr": [rc.n_left, rc.n_right]}
                 b = flight_slope(depth, t.region, K, grav)[0]
                 r["slope_now"] = round(float(b), 3)
             regs.append(r)

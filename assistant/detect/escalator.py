@@ -802,6 +802,10 @@ class RailClass:
     region's level surface goes on beyond its far edge in its own lateral band (metres, 0 when
     it does not); ``n_side`` counts the points beside the region (its widened columns, at its
     own horizontal distances) between ``drop_m`` and a handrail's height above it.
+    ``fall_seen`` is False for a "down" (or a down looked at) given by ``hidden_fall`` without
+    the fall seen; ``seen_m`` is then how far beyond the region's far edge the valid points of
+    its widened columns reach (metres, horizontal) and ``n_left`` / ``n_right`` count the
+    balustrade points beside it on either side of its lateral middle.
     """
 
     flight: str | None
@@ -810,6 +814,10 @@ class RailClass:
     floor_dh_m: float
     level_m: float = 0.0
     n_side: int = 0
+    fall_seen: bool = True
+    seen_m: float = 0.0
+    n_left: int = 0
+    n_right: int = 0
 
 
 @dataclass(frozen=True)
@@ -857,7 +865,7 @@ def height_grid(depth_m: np.ndarray, K: np.ndarray, gravity_cam: np.ndarray,
 
 def rail_class(grid: HeightGrid, region: Box, drop_m: float, handrail_m: float,
                min_points: int, entry_m: float, *, reach_m: float = 6.0,
-               widen: float = 0.3) -> RailClass:
+               widen: float = 0.3, hidden_fall: bool = False) -> RailClass:
     """Which way a level escalator entry goes, from its 3D structure (ours; for the level steps
     at an escalator's ends, where the flight class of Munoz et al. 2016, Sec. 3.2, needs more
     than the region's own incline).
@@ -893,6 +901,26 @@ def rail_class(grid: HeightGrid, region: Box, drop_m: float, handrail_m: float,
     wall beside it is no balustrade). A floor before a gallery's edge, whose railing runs across
     the view beyond it, has none beside it.
 
+    With ``hidden_fall`` a region is also "down" when the fall itself is not seen: the top
+    of a down escalator seen from 4.8-5.4 m at an angle, where the near glass balustrade
+    hides the incline and the lower floor lies beyond the depth range (18-20 m), so that no
+    point lower than a drop is seen. Beyond the foot of an up escalator its incline, steps and
+    balustrades rise above handrail height within about 2 m of the flat entry (1.15 m at
+    27-35 deg), so "nothing beyond higher than ``handrail_m``" is evidence of a down top only
+    where the view reaches past the flat entry: the valid points beyond (the widened
+    columns, within reach) must reach at least ``entry_m`` beyond the region's far edge. And
+    the entry lies between its two balustrades: at least ``min_points`` of the balustrade
+    points beside it on each side of its lateral middle (a floor beside the escalator has
+    one). The level test above does not stop this class: seen at an angle, the points
+    straight ahead beyond the entry (along the viewing direction, in the region's lateral
+    band) are the gallery floor beside the escalator, seen over its descending balustrade,
+    not the belt going on. Such a class (``fall_seen`` False; the other classes still need
+    the level to end) is weaker than the others: the tracker drops it once any kept frame
+    saw a point higher than a handrail beyond, and calls the region moving only when its
+    steps' own 3D velocity along the level flight confirms eq. 4 of Munoz et al. 2016,
+    Sec. 3.2 (flat steps at an escalator's end move horizontally away; static floors do not
+    move at all).
+
     Parameters
     ----------
     grid : HeightGrid
@@ -902,6 +930,8 @@ def rail_class(grid: HeightGrid, region: Box, drop_m: float, handrail_m: float,
     drop_m, handrail_m, entry_m : metres (``th.drop_m``, ``th.handrail_max_m``,
         ``th.rail_entry_m``)
     min_points : points needed for either class (``th.beyond_min_low``)
+    hidden_fall : bool
+        also the "down" class without the fall seen (``th.rail_hidden_fall``, above)
 
     Returns
     -------
@@ -947,7 +977,8 @@ def rail_class(grid: HeightGrid, region: Box, drop_m: float, handrail_m: float,
     level &= ls <= lat_hi
     level &= grid.z_m[rb, cs] <= z_reach
     level_m = float(ds[level].max() - d_far) if level.any() else 0.0
-    if level_m > entry_m:
+    goes_on = level_m > entry_m
+    if goes_on and not hidden_fall:
         return RailClass(None, 0, 0, floor_dh, level_m)
     # beside and beyond: the widened columns, from the image top down to the region's bottom
     # row, within reach (beyond: the rows above the region's top row)
@@ -962,19 +993,38 @@ def rail_class(grid: HeightGrid, region: Box, drop_m: float, handrail_m: float,
     n_high = int(np.count_nonzero(valid_b & (hb_b > handrail_m)))
     n_low = int(np.count_nonzero(valid_b & (hb_b < -drop_m) & (db_b > d_far)))
     out = RailClass(None, n_high, n_low, floor_dh, level_m)
-    if n_low >= min_points and n_high == 0:
+    if n_low >= min_points and n_high == 0 and not goes_on:
         flight = "down"
-    elif n_high >= min_points and n_low < min_points:
+    elif n_high >= min_points and n_low < min_points and not goes_on:
         flight = "up"
+    elif hidden_fall and n_high == 0:
+        # the fall hidden: how far beyond its far edge the view reaches (valid points)
+        far = db_b[valid_b]
+        seen_m = float(far.max()) - d_far if far.size else 0.0
+        out = dataclasses.replace(out, fall_seen=False, seen_m=seen_m)
+        if seen_m < entry_m:
+            return out  # the view ends within a flat entry: an up incline beyond is unseen
+        flight = "down"
     else:
         return out
     # beside: the balustrades at the region's own distances, up to a handrail's height
     at = valid & (db >= d_near) & (db <= d_far)
     hs = hb[at]
-    n_side = 0 if np.any(hs > handrail_m) else int(np.sum((hs > drop_m) & (hs <= handrail_m)))
+    rail = (hs > drop_m) & (hs <= handrail_m)
+    n_side = 0 if np.any(hs > handrail_m) else int(np.count_nonzero(rail))
     out = dataclasses.replace(out, n_side=n_side)
     if n_side < min_points:
         return out
+    if not out.fall_seen:
+        # an entry lies between two balustrades: rail points on either side of its middle
+        # (a floor beside the escalator has the balustrade on one side only)
+        lat_side = grid.lat_m[ra, cw][at][rail]
+        lat_mid = median1d(lat_own)
+        n_left = int(np.count_nonzero(lat_side < lat_mid))
+        n_right = int(np.count_nonzero(lat_side > lat_mid))
+        out = dataclasses.replace(out, n_left=n_left, n_right=n_right)
+        if min(n_left, n_right) < min_points:
+            return out
     return dataclasses.replace(out, flight=flight)
 
 

@@ -62,7 +62,10 @@ incline or a drop gets one from the structure beside and beyond it
 (:func:`~assistant.detect.escalator.rail_class`: balustrades beside it, its level ending within
 ``rail_entry_m``, the fall or rise beyond; "up" only with ``rail_up``; with ``rail_descending``
 also a region descending less steeply than a flight), on one height grid per frame, and stays
-alive while it keeps that class. A tread-line region whose class comes from level frames is
+alive while it keeps that class; with ``rail_hidden_fall`` also a down class without the
+fall seen (balustrades on both sides, nothing rising beyond; vetoed by any kept frame with a
+point higher than a handrail beyond, and confirmed by the steps' 3D velocity along the level
+flight). A tread-line region whose class comes from level frames is
 confirmed by its steps' 3D velocity along the level flight instead of their rise with
 ``tread_level_confirm_3d`` (flat steps do not sink). With
 ``edge_candidates`` the stair edges of the edge detector (the pipeline passes the previous
@@ -873,11 +876,13 @@ class EscalatorTracker:
                 if self._grid_ns != ts:  # one height grid per frame for all regions
                     self._grid = height_grid(depth_m, K, gravity_cam, rays=self._rays)
                     self._grid_ns = ts
-                flight = None
+                flight, seen, n_high = None, True, 0
                 if self._grid is not None:
-                    flight = rail_class(self._grid, tr.region, th.drop_m, th.handrail_max_m,
-                                        th.beyond_min_low, th.rail_entry_m).flight
-                tr.rails.append((ts, flight))
+                    rc = rail_class(self._grid, tr.region, th.drop_m, th.handrail_max_m,
+                                    th.beyond_min_low, th.rail_entry_m,
+                                    hidden_fall=th.rail_hidden_fall)
+                    flight, seen, n_high = rc.flight, rc.fall_seen, rc.n_high
+                tr.rails.append((ts, flight, seen, n_high))
         return b, drop
 
     # ------------------------------------------------------------------ verdict
@@ -908,9 +913,7 @@ class EscalatorTracker:
             n_incl = cls["up"] + cls["down"]
             if n_incl > 0 and n_incl >= self.th.flight_share * len(t.slopes):
                 return "up" if cls["up"] >= cls["down"] else "down"
-            n_drop = sum(bool(d) for _, d in t.drops)
-            if (self.th.drop_flights and n_drop >= max(2, self.th.flight_share * len(t.slopes))
-                    and not t.rises_above(self.th.handrail_max_m)):
+            if self._drop_flight(t):
                 # level steps that end in a drop: the top of a down flight
                 return "down"
             rail = self._rail_flight(t)
@@ -921,6 +924,29 @@ class EscalatorTracker:
         stairs = {k: v for k, v in t.labels.items() if k in ("up", "down")}
         return max(stairs, key=stairs.__getitem__) if stairs else None
 
+    def _drop_flight(self, t: RegionTrack) -> bool:
+        """Whether the region's level frames ending in a drop make it a down flight
+        (``drop_flights``: at least ``flight_share`` of its kept frames and two, nothing beyond
+        higher than a handrail)."""
+        n_drop = sum(bool(d) for _, d in t.drops)
+        return bool(self.th.drop_flights and n_drop >= max(2, self.th.flight_share * len(t.slopes))
+                    and not t.rises_above(self.th.handrail_max_m))
+
+    def _hidden_fall(self, t: RegionTrack, flight: str | None) -> bool:
+        """Whether the region's class "down" rests on rail_class frames alone that did not see
+        the fall (``rail_hidden_fall``: nothing beyond rises above a handrail, the balustrades
+        beside it, no point lower than a drop seen) and not on its incline or a drop."""
+        if flight != "down" or not self.th.rail_hidden_fall or self._inclined_flight(t) \
+                or self._drop_flight(t) or t.moving:
+            return False
+        got = [r for r in t.rails if r[1] is not None]
+        return bool(got) and not any(r[2] for r in got)
+
+    def _hidden_vetoed(self, t: RegionTrack) -> bool:
+        """A kept rail_class frame of the region saw a point beyond it higher than a handrail
+        (an up escalator's incline or balustrade): its hidden-fall "down" frames do not count."""
+        return any(r[3] > 0 for r in t.rails)
+
     def _rail_flight(self, t: RegionTrack) -> str | None:
         """The class of a level region from the structure beyond it (``th.rail_flights``,
         :func:`~assistant.detect.escalator.rail_class`): the class of its kept frames when at
@@ -929,7 +955,10 @@ class EscalatorTracker:
         th = self.th
         if not th.rail_flights:
             return None
-        got = Counter(c for _, c in t.rails if c is not None)
+        # frames that did not see the fall (rail_hidden_fall) count until a kept frame saw a
+        # point beyond higher than a handrail
+        hidden_ok = th.rail_hidden_fall and not self._hidden_vetoed(t)
+        got = Counter(r[1] for r in t.rails if r[1] is not None and (r[2] or hidden_ok))
         if len(got) != 1:
             return None
         cls, n = next(iter(got.items()))
@@ -955,7 +984,7 @@ class EscalatorTracker:
         in a drop first (x 1000), then classifier up / down labels."""
         n_incl = sum(c is not None for _, _, c in t.slopes)
         n_drop = sum(bool(d) for _, d in t.drops)
-        n_rail = sum(c is not None for _, c in t.rails)
+        n_rail = sum(r[1] is not None for r in t.rails)
         return 1000 * (n_incl + n_drop + n_rail) + t.labels["up"] + t.labels["down"]
 
     def _motion3d(self, t: RegionTrack, flight: str | None) -> tuple[str | None, float]:
@@ -1109,7 +1138,8 @@ class EscalatorTracker:
             # must also show the steps rising or sinking the way its direction says
             moving = False
         if (moving and not t.moving and ((t.from_motion and th.probe_corners > 0
-                                          and th.motion_confirm_3d) or level_treads)
+                                          and th.motion_confirm_3d) or level_treads
+                                         or self._hidden_fall(t, flight))
                 and not self._confirmed_3d(t, drate, flight)):
             # a region its corners' motion proposed (ours), or a tread-line region on level
             # steps: its steps' own 3D velocity along the flight must agree with eq. 4

@@ -897,7 +897,13 @@ def _entry_scene(kind: str, edge_m: float = 5.0, pitch_deg: float = 20.0) -> tup
     * "bare": as "down" without the balustrades;
     * "floor": the floor goes on (no balustrade);
     * "gallery": the floor ends at ``edge_m`` in a 1 m drop behind a 1 m railing across the
-      view (no balustrade beside the floor).
+      view (no balustrade beside the floor);
+    * "hidden": the top of a down escalator whose fall is not seen: as "down", but the
+      balustrades beyond ``edge_m`` (glass) and the lower floor (beyond the depth range) give
+      no depth; galleries level with the walker's floor go on beside the escalator (|x| 0.7-3
+      m) to 3 m beyond the edge; "hidden1": the same with the balustrade at x = -0.6 only;
+      "hidden_near": the same with the galleries ending at the edge (the view beyond ends
+      within a flat entry).
 
     Returns (depth (H, W) float32, gravity (3,), the image box of the level steps 0.3-1.0 m
     before ``edge_m``).
@@ -910,7 +916,8 @@ def _entry_scene(kind: str, edge_m: float = 5.0, pitch_deg: float = 20.0) -> tup
     ray = np.stack([(u - CAM.cx) / CAM.fx, (v - CAM.cy) / CAM.fy, np.ones_like(u)], axis=-1)
     rx, ry, rz = ray @ side, ray @ fh, -(ray @ g)  # lateral, forward, up per unit depth
     t30 = math.tan(math.radians(30.0))
-    sgn = {"down": -1.0, "up": 1.0, "bare": -1.0}.get(kind, 0.0)
+    hidden = kind.startswith("hidden")
+    sgn = {"down": -1.0, "up": 1.0, "bare": -1.0}.get("down" if hidden else kind, 0.0)
     best = np.full((H, W), np.inf)
 
     def take(t: np.ndarray, ok: np.ndarray) -> None:
@@ -925,15 +932,21 @@ def _entry_scene(kind: str, edge_m: float = 5.0, pitch_deg: float = 20.0) -> tup
         t = -1.6 / rz
         lim = np.inf if kind == "floor" else edge_m
         take(t, ry * t < lim)
-        if kind in ("up", "down", "bare"):
+        if kind in ("up", "down", "bare") or hidden:
             # the inclined steps between the balustrades: h = -1.6 + sgn t30 (y - edge)
             t = (-1.6 - sgn * t30 * edge_m) / (rz - sgn * t30 * ry)
             take(t, (ry * t >= edge_m) & (np.abs(rx * t) < 0.6) & (ry * t < edge_m + 8.0))
-            for x0 in (-0.6, 0.6) if kind != "bare" else ():  # balustrades: planes x = +-0.6
+            rails = {"bare": (), "hidden1": (-0.6,)}.get(kind, (-0.6, 0.6))
+            for x0 in rails:  # balustrades: planes x = +-0.6
                 t = x0 / rx
                 y, h = ry * t, rz * t
-                take(t, (y > 1.0) & (y < edge_m + 8.0) & (h <= ground(y) + 0.95)
-                     & (h >= ground(y) - 0.3))
+                take(t, (y > 1.0) & (y < (edge_m if hidden else edge_m + 8.0))
+                     & (h <= ground(y) + 0.95) & (h >= ground(y) - 0.3))
+        if hidden:
+            # the galleries beside the escalator, level with the walker's floor
+            t = -1.6 / rz
+            y_end = edge_m if kind == "hidden_near" else edge_m + 3.0
+            take(t, (ry * t < y_end) & (np.abs(rx * t) > 0.7) & (np.abs(rx * t) < 3.0))
         if kind in ("down", "gallery", "bare"):
             t = (-5.6 if kind == "down" else -2.6) / rz  # the lower floor beyond
             take(t, ry * t >= edge_m)
@@ -964,6 +977,67 @@ def test_rail_class_tells_a_down_top_from_an_up_foot_by_the_balustrades(kind: st
     assert abs(rc.floor_dh_m) < 0.05  # the steps are level with the walker's floor
     if kind == "bare":  # the same fall beyond, but no balustrade beside the steps
         assert rc.n_low >= TH.beyond_min_low and rc.n_side == 0
+
+
+def test_rail_class_hidden_fall_takes_a_down_top_whose_fall_is_not_seen() -> None:
+    """The top of a down escalator seen from 5 m whose fall is hidden (glass balustrades
+    beyond the entry, the lower floor beyond the depth range): no point lower than a drop, so
+    no class; with ``hidden_fall`` it is "down" (``fall_seen`` False) when nothing beyond
+    rises above a handrail, the view reaches past a flat entry and balustrades stand on both
+    sides. A floor with one balustrade beside it, or a view that ends at the entry, is not;
+    a seen rise (the foot of an up escalator) stays "up"."""
+    from assistant.detect.escalator import height_grid, rail_class
+
+    def rc(kind: str, hidden: bool):
+        depth, g, box = _entry_scene(kind)
+        grid = height_grid(depth, CAM.K, g)
+        assert grid is not None
+        return rail_class(grid, box, TH.drop_m, TH.handrail_max_m, TH.beyond_min_low,
+                          TH.rail_entry_m, hidden_fall=hidden)
+
+    off = rc("hidden", False)
+    assert off.flight is None and off.n_low < TH.beyond_min_low and off.n_high == 0
+    on = rc("hidden", True)
+    assert on.flight == "down" and not on.fall_seen
+    assert on.seen_m >= TH.rail_entry_m
+    assert min(on.n_left, on.n_right) >= TH.beyond_min_low
+    one = rc("hidden1", True)  # a balustrade on one side only
+    assert one.flight is None and min(one.n_left, one.n_right) < TH.beyond_min_low
+    assert one.n_side >= TH.beyond_min_low  # enough for the classes that see the fall
+    near = rc("hidden_near", True)  # the view ends within a flat entry
+    assert near.flight is None and near.seen_m < TH.rail_entry_m
+    assert rc("down", True).flight == "down" and rc("down", True).fall_seen
+    assert rc("up", True).flight == "up"
+
+
+def test_tracker_hidden_fall_class_needs_3d_motion_and_no_rise_beyond() -> None:
+    """A region classed "down" by rail_class without the fall seen (a tread-line region that
+    a Hough candidate has joined since: the tread lines' own confirmation no longer applies)
+    is called moving only when its steps' 3D velocity along the level flight confirms eq. 4
+    (static floors and steps moving towards the walker are not), and its class goes once a
+    kept frame saw a point beyond it higher than a handrail (an up escalator's incline)."""
+    from collections import deque
+
+    from assistant.track.escalator_tracker import RegionTrack
+
+    def state(away_mps: float, on: bool = True, high: int = 0):
+        th = dataclasses.replace(TH, rail_flights=True, rail_hidden_fall=on)
+        tr = EscalatorTracker(th, CAM)
+        t = RegionTrack(0, (250, 150, 400, 200), 0, from_treads=False)
+        rng = np.random.default_rng(3)
+        t.rates = deque((k, -15.0 + rng.normal(0, 1.5), float("nan"), rng.normal(0, 0.05),
+                         away_mps + rng.normal(0, 0.15), rng.normal(0, 0.05), 1.2)
+                        for k in range(10))
+        t.slopes = deque((k, 0.0, None) for k in range(10))
+        t.rails = deque((k, "down", False, high if k == 3 else 0) for k in range(10))
+        return tr._state(t, None)
+
+    assert state(0.45, on=False).flight is None  # the setting off: such frames do not count
+    s = state(0.45)
+    assert s.flight == "down" and s.moving and s.direction == "down"
+    assert not state(0.0).moving  # a static floor: eq. 4 alone does not call it
+    assert not state(-0.45).moving  # 3D towards, eq. 4 away
+    assert state(0.45, high=3).flight is None  # a rise beyond seen once: no down top
 
 
 def test_rail_class_needs_the_level_to_end_and_the_region_level_with_the_floor() -> None:

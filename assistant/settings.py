@@ -441,8 +441,10 @@ class EscalatorThresholds:
                                 "47 of 60, wrong directions 2 -> 1 (both sides' wrong calls "
                                 "are the defaults'), fixed 1/20 both; suite walks: negatives "
                                 "unchanged or fewer moving frames; tracker CPU median +0.1 to "
-                                "+0.6 ms (bench_escalator A/B, load 4.4-4.9). Off: fresh2 "
-                                "loses a window (issue 5)")
+                                "+0.6 ms (bench_escalator A/B, load 4.4-4.9). On main "
+                                "ba39472 (min_t_walking): the same 211/232; seeds 850-889 43 "
+                                "-> 45 of 60, wrong 1 -> 0, fixed 0/20. Off: fresh2 loses a "
+                                "window (issue 5)")
     rail_min_frames: int = _c(1, lo=1, hi=1000, doc="kept frames of one rail class (and none "
                               "of the other) that give it")
     rail_every: int = _c(1, lo=1, hi=1000, doc="a level region without a rail class is "

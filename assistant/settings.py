@@ -338,6 +338,18 @@ class EscalatorThresholds:
                                   "percentile); on the five tuning sets every window as with 3.0 "
                                   "but cache4 approach-up 10 no longer called moving, and 2 "
                                   "instead of 5 of 80 fixed windows (seeds 900-939)")
+    motion_walker_px_s: float = _c(5.0, lo=0.0, hi=1000.0,
+                                   doc="the eq. 4 threshold grows with the walker's median speed "
+                                       "over the window: at least this many px/s per m/s "
+                                       "(0: motion_threshold_px_s alone). The residual of "
+                                       "removing a walker's motion grows with their translation "
+                                       "(depth errors times it), as motion3d_walker_rel says for "
+                                       "the 3D test. 5 (session 12): the fixed flights called "
+                                       "moving while walked towards (about 1.0-1.3 m/s) had rates of "
+                                       "4.0-5.8 px/s, the escalators' first verdicts while "
+                                       "walking at least 6.8; on the five tuning sets every "
+                                       "window's outcome as with 0, and 0 instead of 5 of 160 "
+                                       "fixed windows (seeds 900-979) called moving")
     walking_mps: float = _c(0.5, lo=0.0, hi=10.0, doc="median walker speed over the window from "
                             "which min_t_walking applies, m/s")
     flow_veto: bool = _c(False, doc="the Farneback second opinion may veto a moving verdict "

@@ -1089,8 +1089,9 @@ class EscalatorTracker:
             moving = flight is not None and sprt_sign != 0 and flow_ok
         else:
             min_t = th.min_t_walking if ev.walker_mps >= th.walking_mps else th.min_t
+            thr = max(th.motion_threshold_px_s, th.motion_walker_px_s * ev.walker_mps)
             moving = (flight is not None and mt.n >= th.min_window_frames
-                      and abs(mean) > th.motion_threshold_px_s and abs(mt.t) >= min_t
+                      and abs(mean) > thr and abs(mt.t) >= min_t
                       and frac >= th.sign_consistency and flow_ok)
         rise = ev.rise_test
         # Ours (depth-aware extension of eq. 4): the steps' own 3D velocity along the flight's

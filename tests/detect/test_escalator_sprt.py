@@ -149,3 +149,16 @@ def test_a_walking_walker_needs_the_stronger_t_statistic_of_min_t_walking() -> N
     # a strong rate is called moving while walking too
     tr, t = _flight_with_rates([r - 20.0 for r in rates], walker_mps=1.2)
     assert tr._state(t, None).moving
+
+
+def test_the_eq4_threshold_grows_with_the_walkers_speed() -> None:
+    # a steady 5 px/s (t large): moving for a standing walker, not for one walking at 1.2 m/s
+    rates = [-5.0, -5.4, -4.8, -5.2, -5.1, -4.9, -5.3, -5.0]
+    assert TH.motion_threshold_px_s < 5.0 < TH.motion_walker_px_s * 1.2
+    tr, t = _flight_with_rates(rates, walker_mps=0.2)
+    assert tr._state(t, None).moving
+    tr, t = _flight_with_rates(rates, walker_mps=1.2)
+    assert not tr._state(t, None).moving
+    # an escalator's steps at 12 px/s are called moving while walking
+    tr, t = _flight_with_rates([r * 2.4 for r in rates], walker_mps=1.2)
+    assert tr._state(t, None).moving

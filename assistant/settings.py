@@ -345,11 +345,13 @@ class EscalatorThresholds:
                                        "removing a walker's motion grows with their translation "
                                        "(depth errors times it), as motion3d_walker_rel says for "
                                        "the 3D test. 5 (session 12): the fixed flights called "
-                                       "moving while walked towards (about 1.0-1.3 m/s) had rates of "
-                                       "4.0-5.8 px/s, the escalators' first verdicts while "
-                                       "walking at least 6.8; on the five tuning sets every "
+                                       "moving while walked towards (about 1.0-1.3 m/s) had "
+                                       "rates of 4.0-5.8 px/s, the escalators' first verdicts "
+                                       "while walking at least 6.8; on the five tuning sets every "
                                        "window's outcome as with 0, and 0 instead of 5 of 160 "
-                                       "fixed windows (seeds 900-979) called moving")
+                                       "fixed windows (seeds 900-979) called moving; the "
+                                       "lead's six blind sets: fixed 4 -> 2 of 120, every "
+                                       "escalator window as before")
     walking_mps: float = _c(0.5, lo=0.0, hi=10.0, doc="median walker speed over the window from "
                             "which min_t_walking applies, m/s")
     flow_veto: bool = _c(False, doc="the Farneback second opinion may veto a moving verdict "
@@ -436,7 +438,7 @@ class EscalatorThresholds:
                        "session 11, on top of the shipped switches: every window of the five "
                        "tuning sets unchanged, the balustrade test fails at the up entries "
                        "missed)")
-    rail_hidden_fall: bool = _c(False, doc="with rail_flights, a level region level with "
+    rail_hidden_fall: bool = _c(True, doc="with rail_flights, a level region level with "
                                 "the walker's floor, with balustrades on both sides, nothing "
                                 "beyond it higher than handrail_max_m and the view reaching "
                                 "rail_entry_m past it is a down flight even when no point lower "
@@ -455,8 +457,12 @@ class EscalatorThresholds:
                                 "unchanged or fewer moving frames; tracker CPU median +0.1 to "
                                 "+0.6 ms (bench_escalator A/B, load 4.4-4.9). On main "
                                 "ba39472 (min_t_walking): the same 211/232; seeds 850-889 43 "
-                                "-> 45 of 60, wrong 1 -> 0, fixed 0/20. Off: fresh2 loses a "
-                                "window (issue 5)")
+                                "-> 45 of 60, wrong 1 -> 0, fixed 0/20. fresh2 loses a window. "
+                                "On by default since session 12 (the lead, after the six "
+                                "blind sets, seeds 90-99 and 300-349, on top of "
+                                "motion_walker_px_s): 199 -> 213 of 240, walking down 38 -> 51 "
+                                "of 60, blind11 down314w lost (1.33 -> 1.53 s), 0 wrong, fixed "
+                                "2/120 both (issue 5)")
     rail_min_frames: int = _c(1, lo=1, hi=1000, doc="kept frames of one rail class (and none "
                               "of the other) that give it")
     rail_every: int = _c(1, lo=1, hi=1000, doc="a level region without a rail class is "

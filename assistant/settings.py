@@ -460,8 +460,9 @@ class EscalatorThresholds:
                                 "-> 45 of 60, wrong 1 -> 0, fixed 0/20. fresh2 loses a window. "
                                 "On by default since session 12 (the lead, after the six "
                                 "blind sets, seeds 90-99 and 300-349, on top of "
-                                "motion_walker_px_s): 199 -> 213 of 240, walking down 38 -> 51 "
-                                "of 60, blind11 down314w lost (1.33 -> 1.53 s), 0 wrong, fixed "
+                                "motion_walker_px_s): 199 -> 213 of 240, walking down 38 -> 49 "
+                                "of 60, standing down 53 -> 56, blind11 down314w lost (1.33 -> "
+                                "1.53 s), 0 wrong, fixed "
                                 "2/120 both (issue 5)")
     rail_min_frames: int = _c(1, lo=1, hi=1000, doc="kept frames of one rail class (and none "
                               "of the other) that give it")

@@ -133,7 +133,8 @@ for scen, seed, kind in todo:
                  "region_depth": float(np.nanmedian(depth[v0:v1, u0:u1])) if sub.size else None}
             if (cover > 0.2 or r['flight']) and grid is not None:
                 rc = rail_class(grid, t.region, th.drop_m, th.handrail_max_m, th.beyond_min_low,
-                                th.rail_entry_m, hidden_fall=th.rail_hidden_fall)
+                                th.rail_entry_m, hidden_fall=th.rail_hidden_fall,
+                                up_near_side=th.rail_up_near_side)
                 r["rc"] = {"f": rc.flight, "hi": rc.n_high, "lo": rc.n_low,
                            "fdh": round(rc.floor_dh_m, 2), "lvl": round(rc.level_m, 2),
                            "side": rc.n_side,

@@ -865,7 +865,8 @@ def height_grid(depth_m: np.ndarray, K: np.ndarray, gravity_cam: np.ndarray,
 
 def rail_class(grid: HeightGrid, region: Box, drop_m: float, handrail_m: float,
                min_points: int, entry_m: float, *, reach_m: float = 6.0,
-               widen: float = 0.3, hidden_fall: bool = False) -> RailClass:
+               widen: float = 0.3, hidden_fall: bool = False,
+               up_near_side: bool = False) -> RailClass:
     """Which way a level escalator entry goes, from its 3D structure (ours; for the level steps
     at an escalator's ends, where the flight class of Munoz et al. 2016, Sec. 3.2, needs more
     than the region's own incline).
@@ -932,6 +933,17 @@ def rail_class(grid: HeightGrid, region: Box, drop_m: float, handrail_m: float,
     min_points : points needed for either class (``th.beyond_min_low``)
     hidden_fall : bool
         also the "down" class without the fall seen (``th.rail_hidden_fall``, above)
+    up_near_side : bool
+        for the "up" class, the balustrades beside are looked for at the near half of the
+        region's horizontal distances only (``th.rail_up_near_side``): at an up escalator's foot
+        the balustrade beside the flat entry (its newel end, EN 115-1 5.6.2, handrail 0.9-1.1 m
+        above the step nose, 5.6.1) is level, but it rises with the incline right beyond the
+        entry, and seen at an angle its rising part lies at the horizontal distances (along the
+        viewing direction) of the region's far part: there it is higher than a handrail (fresh2
+        up 31 at 6.4 m: 1.15-1.3 m, simulator's true depth as the stereo's), which the test
+        above takes for a wall beside. A wall beside stands beside the near half too. (Not
+        asked: balustrades on both sides, as for ``hidden_fall``; seen at an angle only one
+        is seen there.)
 
     Returns
     -------
@@ -1007,8 +1019,10 @@ def rail_class(grid: HeightGrid, region: Box, drop_m: float, handrail_m: float,
         flight = "down"
     else:
         return out
-    # beside: the balustrades at the region's own distances, up to a handrail's height
-    at = valid & (db >= d_near) & (db <= d_far)
+    # beside: the balustrades at the region's own distances, up to a handrail's height (for
+    # "up" with up_near_side: the near half of them, beside the level entry)
+    d_side = 0.5 * (d_near + d_far) if (up_near_side and flight == "up") else d_far
+    at = valid & (db >= d_near) & (db <= d_side)
     hs = hb[at]
     rail = (hs > drop_m) & (hs <= handrail_m)
     n_side = 0 if np.any(hs > handrail_m) else int(np.count_nonzero(rail))

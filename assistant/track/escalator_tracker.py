@@ -880,7 +880,8 @@ class EscalatorTracker:
                 if self._grid is not None:
                     rc = rail_class(self._grid, tr.region, th.drop_m, th.handrail_max_m,
                                     th.beyond_min_low, th.rail_entry_m,
-                                    hidden_fall=th.rail_hidden_fall)
+                                    hidden_fall=th.rail_hidden_fall,
+                                    up_near_side=th.rail_up_near_side)
                     flight, seen, n_high = rc.flight, rc.fall_seen, rc.n_high
                 tr.rails.append((ts, flight, seen, n_high))
         return b, drop

@@ -1010,6 +1010,35 @@ def test_rail_class_hidden_fall_takes_a_down_top_whose_fall_is_not_seen() -> Non
     assert rc("up", True).flight == "up"
 
 
+def test_rail_class_up_near_side_takes_the_balustrade_beside_the_entry_not_its_rise() -> None:
+    """A box over an up escalator's foot whose far part reaches the first rising steps (a
+    tread-line box taller than the flat entry): beside its far distances the balustrade already
+    rises above a handrail's height, which the side test takes for a wall, so no class; with
+    ``up_near_side`` the balustrade beside its near half (level) gives "up". The down top, the
+    floor, the gallery and the bare fall keep their classes."""
+    from assistant.detect.escalator import height_grid, rail_class
+
+    depth, g, box = _entry_scene("up")
+    grid = height_grid(depth, CAM.K, g)
+    assert grid is not None
+    tall = (box[0], box[1] - 50, box[2], box[3])  # reaches ~0.4 m up the incline
+
+    def rc(b: tuple, near: bool, gr=grid):
+        return rail_class(gr, b, TH.drop_m, TH.handrail_max_m, TH.beyond_min_low,
+                          TH.rail_entry_m, up_near_side=near)
+
+    off = rc(tall, False)
+    assert off.flight is None and off.n_high >= TH.beyond_min_low and off.n_side == 0
+    on = rc(tall, True)
+    assert on.flight == "up" and on.n_side >= TH.beyond_min_low
+    assert rc(box, True).flight == "up"
+    for kind, expect in (("down", "down"), ("floor", None), ("gallery", None), ("bare", None)):
+        d2, g2, b2 = _entry_scene(kind)
+        gr2 = height_grid(d2, CAM.K, g2)
+        assert gr2 is not None
+        assert rc(b2, True, gr2).flight == expect
+
+
 def test_tracker_hidden_fall_class_needs_3d_motion_and_no_rise_beyond() -> None:
     """A region classed "down" by rail_class without the fall seen (a tread-line region that
     a Hough candidate has joined since: the tread lines' own confirmation no longer applies)

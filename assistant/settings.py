@@ -452,7 +452,11 @@ class EscalatorThresholds:
                                  "gets \"up\" and its corridor takes the walker's static "
                                  "corners (blind8 up86 walking 0.33 -> 1.33 s, fresh2 up33 "
                                  "0.53 -> 1.00 s, as with rail_up alone); CPU median the same "
-                                 "(bench_escalator A/B 5.22 / 5.22 ms)")
+                                 "(bench_escalator A/B 5.22 / 5.22 ms). Seeds never tuned on: "
+                                 "1000-1015 47/56 both; up 1016-1049 78 -> 76 of 84 (up1016w, "
+                                 "up1048w lost), as with rail_up alone: floor regions before "
+                                 "the escalator get \"up\" and take the max_regions test slots "
+                                 "from the steps' region (escalator_s12_up_misses.txt)")
     rail_hidden_fall: bool = _c(True, doc="with rail_flights, a level region level with "
                                 "the walker's floor, with balustrades on both sides, nothing "
                                 "beyond it higher than handrail_max_m and the view reaching "

@@ -1039,6 +1039,18 @@ def test_rail_class_up_near_side_takes_the_balustrade_beside_the_entry_not_its_r
         assert rc(b2, True, gr2).flight == expect
 
 
+def level_steps_rates(away_mps: float, seed: int):
+    """Ten frame pairs of a region's rates (``RegionTrack.rates``): eq. 4 about -15 px/s (the
+    steps move up the image, away from the walker), no rise or sinking, their 3D away rate
+    ``away_mps`` (noisy), the walker at 1.2 m/s."""
+    from collections import deque
+
+    rng = np.random.default_rng(seed)
+    return deque((k, -15.0 + rng.normal(0, 1.5), float("nan"), rng.normal(0, 0.05),
+                  away_mps + rng.normal(0, 0.15), rng.normal(0, 0.05), 1.2)
+                 for k in range(10))
+
+
 def test_tracker_hidden_fall_class_needs_3d_motion_and_no_rise_beyond() -> None:
     """A region classed "down" by rail_class without the fall seen (a tread-line region that
     a Hough candidate has joined since: the tread lines' own confirmation no longer applies)
@@ -1053,10 +1065,7 @@ def test_tracker_hidden_fall_class_needs_3d_motion_and_no_rise_beyond() -> None:
         th = dataclasses.replace(TH, rail_flights=True, rail_hidden_fall=on)
         tr = EscalatorTracker(th, CAM)
         t = RegionTrack(0, (250, 150, 400, 200), 0, from_treads=False)
-        rng = np.random.default_rng(3)
-        t.rates = deque((k, -15.0 + rng.normal(0, 1.5), float("nan"), rng.normal(0, 0.05),
-                         away_mps + rng.normal(0, 0.15), rng.normal(0, 0.05), 1.2)
-                        for k in range(10))
+        t.rates = level_steps_rates(away_mps, seed=3)
         t.slopes = deque((k, 0.0, None) for k in range(10))
         t.rails = deque((k, "down", False, high if k == 3 else 0) for k in range(10))
         return tr._state(t, None)
@@ -1142,11 +1151,7 @@ def test_tread_regions_on_level_steps_are_confirmed_by_their_3d_velocity() -> No
         th = dataclasses.replace(TH, tread_rise_confirm=True, tread_level_confirm_3d=on)
         tr = EscalatorTracker(th, CAM)
         t = RegionTrack(0, (250, 150, 400, 200), 0, from_treads=True)
-        rng = np.random.default_rng(2)
-        # eq. 4: the steps move up the image (away from the walker); no rise or sinking
-        t.rates = deque((k, -15.0 + rng.normal(0, 1.5), float("nan"), rng.normal(0, 0.05),
-                         away_mps + rng.normal(0, 0.15), rng.normal(0, 0.05), 1.2)
-                        for k in range(10))
+        t.rates = level_steps_rates(away_mps, seed=2)
         if inclined:
             t.slopes = deque((k, -0.6, "down") for k in range(10))
         else:

@@ -128,7 +128,7 @@ for scen, seed, kind in todo:
                  "nslopes": len(t.slopes),
                  "slopecls": [c for _, _, c in t.slopes],
                  "drops": sum(bool(d) for _, d in t.drops),
-                 "rails": [r[1] for r in t.rails],
+                 "rails": [r.flight for r in t.rails],
                  "v3": v3(t), "rise": rz(t),
                  "region_depth": float(np.nanmedian(depth[v0:v1, u0:u1])) if sub.size else None}
             if (cover > 0.2 or r['flight']) and grid is not None:

@@ -93,6 +93,7 @@ import statistics
 from collections import Counter, deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -238,6 +239,15 @@ def _incline_test(ev: _Evidence, slope: float) -> MotionTest:
     return got
 
 
+class RailLook(NamedTuple):
+    """One kept :func:`~assistant.detect.escalator.rail_class` look at a level region."""
+
+    timestamp_ns: int
+    flight: str | None  # the class from the structure beside and beyond it, or None
+    fall_seen: bool  # False: a "down" (or a down looked at) with the fall hidden (hidden_fall)
+    n_high: int  # points beyond higher than a handrail (any vetoes a hidden-fall class)
+
+
 @dataclass
 class RegionTrack:
     """Mutable state of one region: where it is, when it was last detected, recent rates."""
@@ -270,8 +280,7 @@ class RegionTrack:
     candidate_frames: int = 0  # frames a staircase candidate was associated with it
     # (timestamp_ns, highest point beyond above the region m, points beyond lower than a drop)
     beyond: deque = field(default_factory=deque)
-    # (timestamp_ns, flight class of a level region from the structure beyond it, or None;
-    # escalator.rail_class)
+    # RailLook per kept rail_class look (a level region: the structure beside and beyond it)
     rails: deque = field(default_factory=deque)
     rail_looks: int = 0  # level frames measured (rail_class every th.rail_every-th)
     # the tests of the current window of rates (_Evidence), kept while the window is unchanged
@@ -625,7 +634,8 @@ class EscalatorTracker:
             for tr in self.tracks:
                 if tr.track_id in tested and tr.track_id not in cand_of_track:
                     b, drop = self._measure_surface(tr, depth_m, K, gravity_cam, ts)
-                    railed = bool(tr.rails) and tr.rails[-1][0] == ts and tr.rails[-1][1]
+                    railed = (bool(tr.rails) and tr.rails[-1].timestamp_ns == ts
+                              and tr.rails[-1].flight)
                     if slope_class(b, th) is not None or drop or railed:
                         tr.last_seen_ns = ts
         # 3. forget old regions, regions carried out of view, and old rates
@@ -871,7 +881,7 @@ class EscalatorTracker:
             # looked at every frame; one without, every rail_every-th time it is measured
             # (cost: most regions are level floors)
             tr.rail_looks += 1
-            if (tr.rails and tr.rails[-1][1] is not None) \
+            if (tr.rails and tr.rails[-1].flight is not None) \
                     or (tr.rail_looks - 1) % th.rail_every == 0:
                 if self._grid_ns != ts:  # one height grid per frame for all regions
                     self._grid = height_grid(depth_m, K, gravity_cam, rays=self._rays)
@@ -883,7 +893,7 @@ class EscalatorTracker:
                                     hidden_fall=th.rail_hidden_fall,
                                     up_near_side=th.rail_up_near_side)
                     flight, seen, n_high = rc.flight, rc.fall_seen, rc.n_high
-                tr.rails.append((ts, flight, seen, n_high))
+                tr.rails.append(RailLook(ts, flight, seen, n_high))
         return b, drop
 
     # ------------------------------------------------------------------ verdict
@@ -940,13 +950,13 @@ class EscalatorTracker:
         if flight != "down" or not self.th.rail_hidden_fall or self._inclined_flight(t) \
                 or self._drop_flight(t) or t.moving:
             return False
-        got = [r for r in t.rails if r[1] is not None]
-        return bool(got) and not any(r[2] for r in got)
+        got = [r for r in t.rails if r.flight is not None]
+        return bool(got) and not any(r.fall_seen for r in got)
 
     def _hidden_vetoed(self, t: RegionTrack) -> bool:
         """A kept rail_class frame of the region saw a point beyond it higher than a handrail
         (an up escalator's incline or balustrade): its hidden-fall "down" frames do not count."""
-        return any(r[3] > 0 for r in t.rails)
+        return any(r.n_high > 0 for r in t.rails)
 
     def _rail_flight(self, t: RegionTrack) -> str | None:
         """The class of a level region from the structure beyond it (``th.rail_flights``,
@@ -959,7 +969,8 @@ class EscalatorTracker:
         # frames that did not see the fall (rail_hidden_fall) count until a kept frame saw a
         # point beyond higher than a handrail
         hidden_ok = th.rail_hidden_fall and not self._hidden_vetoed(t)
-        got = Counter(r[1] for r in t.rails if r[1] is not None and (r[2] or hidden_ok))
+        got = Counter(r.flight for r in t.rails
+                      if r.flight is not None and (r.fall_seen or hidden_ok))
         if len(got) != 1:
             return None
         cls, n = next(iter(got.items()))
@@ -985,7 +996,7 @@ class EscalatorTracker:
         in a drop first (x 1000), then classifier up / down labels."""
         n_incl = sum(c is not None for _, _, c in t.slopes)
         n_drop = sum(bool(d) for _, d in t.drops)
-        n_rail = sum(r[1] is not None for r in t.rails)
+        n_rail = sum(r.flight is not None for r in t.rails)
         return 1000 * (n_incl + n_drop + n_rail) + t.labels["up"] + t.labels["down"]
 
     def _motion3d(self, t: RegionTrack, flight: str | None) -> tuple[str | None, float]:

@@ -1059,7 +1059,7 @@ def test_tracker_hidden_fall_class_needs_3d_motion_and_no_rise_beyond() -> None:
     kept frame saw a point beyond it higher than a handrail (an up escalator's incline)."""
     from collections import deque
 
-    from assistant.track.escalator_tracker import RegionTrack
+    from assistant.track.escalator_tracker import RailLook, RegionTrack
 
     def state(away_mps: float, on: bool = True, high: int = 0):
         th = dataclasses.replace(TH, rail_flights=True, rail_hidden_fall=on)
@@ -1067,7 +1067,7 @@ def test_tracker_hidden_fall_class_needs_3d_motion_and_no_rise_beyond() -> None:
         t = RegionTrack(0, (250, 150, 400, 200), 0, from_treads=False)
         t.rates = level_steps_rates(away_mps, seed=3)
         t.slopes = deque((k, 0.0, None) for k in range(10))
-        t.rails = deque((k, "down", False, high if k == 3 else 0) for k in range(10))
+        t.rails = deque(RailLook(k, "down", False, high if k == 3 else 0) for k in range(10))
         return tr._state(t, None)
 
     assert state(0.45, on=False).flight is None  # the setting off: such frames do not count

@@ -381,12 +381,29 @@ class EscalatorThresholds:
     drop_flights: bool = _c(True, doc="a level region whose surface ends in a drop just "
                             "beyond it (the level steps at the top of a down escalator) is a "
                             "down flight and tested (issue 5)")
+    slope_min_valid: float = _c(0.4, lo=0.0, hi=1.0,
+                                doc="a region's incline is measured only when at least this "
+                                "share of its sampled central pixels has valid depth; else the "
+                                "frame's incline is undetermined (escalator.flight_slope); "
+                                "0 = off. Session 13: a box slid onto an up escalator's "
+                                "textureless balustrade measured -0.5 from 20-32 of ~100 points "
+                                "and called the escalator 'down' (blind17 up 377 standing); 0.4 "
+                                "removes that wrong call and changes no window of the tuning "
+                                "sets (c4 f1 f2 b7 b8: 211/232), seeds 850-889 (45/60) and "
+                                "1012-1049 (78/84), fixed 0/160 on seeds 900-979 (issue 5)")
     level_max_deg: float = _c(12.0, lo=0.0, hi=45.0,
                               doc="a region at most this inclined is level (drop test); tuned")
     drop_band_px: int = _c(50, lo=4, hi=2000,
                            doc="rows above a level region examined for the drop; tuned")
     drop_m: float = _c(0.4, lo=0.0, hi=10.0,
                        doc="the band beyond at least this much lower is a drop; tuned")
+    drop_texture_std: float = _c(0.0, lo=0.0, hi=255.0,
+                                 doc="band pixels without valid depth whose gray image has a "
+                                 "local standard deviation (7x7) under this many gray levels "
+                                 "are textureless (a balustrade panel, a plain wall): stereo "
+                                 "cannot match them at any distance, so they are not a view "
+                                 "falling out of range (escalator.drop_beyond); 0 = off "
+                                 "(issue 5, session 13)")
     drop_descending: bool = _c(True, doc="the drop test also takes regions descending less "
                                "steeply than a flight (level top steps and the first inclined "
                                "ones beyond in one region; issue 5)")

@@ -593,7 +593,8 @@ def _grid_heights(depth_m: np.ndarray, us: np.ndarray, vs: np.ndarray, K: np.nda
 
 
 def flight_slope(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np.ndarray,
-                 stride_px: int = 4, *, rays: FrameRays | None = None) -> tuple[float, int]:
+                 stride_px: int = 4, *, rays: FrameRays | None = None,
+                 min_valid: float = 0.0) -> tuple[float, int]:
     """Incline of the surface seen in ``region``: slope of height over horizontal distance in the
     gravity frame (depth-aware, in the spirit of Munoz et al.'s depth profile, Sec. 3.3).
 
@@ -614,6 +615,11 @@ def flight_slope(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: n
     rays : FrameRays, optional
         :func:`frame_rays` of this frame (``K`` and ``gravity_cam``), made once per frame by a
         caller measuring several regions; made here when not given.
+    min_valid : float
+        Share of the sampled pixels that must have valid depth (0 to 1). A box that has slid
+        onto a textureless balustrade keeps a few valid points on its edges, and their line is
+        not the surface's incline (session 13: a box on an up escalator's balustrade measured
+        -0.5 from 20-32 of ~100 points and turned the flight "down").
 
     Returns
     -------
@@ -633,7 +639,7 @@ def flight_slope(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: n
     ok = np.isfinite(zz)
     ok &= zz > 0
     n_ok = int(np.count_nonzero(ok))
-    if n_ok < 8:
+    if n_ok < 8 or n_ok < min_valid * zz.size:
         return float("nan"), n_ok
     z = zz[ok]
     # h = -X . g and d = X . f_h with X = ray * z
@@ -682,7 +688,8 @@ def incline_fit(var_d: float, cov_dh: float, var_h: float, min_rho: float = 0.5)
 
 def drop_beyond(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np.ndarray,
                 band_px: int, drop_m: float, stride_px: int = 4, reach: float = 1.3, *,
-                rays: FrameRays | None = None) -> tuple[bool | None, float]:
+                rays: FrameRays | None = None, gray: np.ndarray | None = None,
+                texture_std: float = 0.0) -> tuple[bool | None, float]:
     """Does a level surface end in a drop just beyond ``region``? (The top of a down flight or
     of a down escalator, whose level steps are seen before the incline, which falls away out
     of view.)
@@ -704,6 +711,14 @@ def drop_beyond(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np
 
     ``rays`` (:func:`frame_rays` of this frame) may be given by a caller measuring several
     regions of one frame.
+
+    With ``gray`` (the (H, W) uint8 image of ``depth_m``) and ``texture_std`` > 0, band pixels
+    without valid depth whose image is textureless (local standard deviation over 7 x 7 pixels
+    under ``texture_std`` gray levels) are not counted: stereo matching has nothing to match
+    there at any distance (a balustrade panel, a plain wall), so their missing depth says
+    nothing about a view falling out of range. A lower floor out of range still shows its
+    texture. (Ours, session 13: an up escalator's level entry seen past its left balustrade
+    panel, whose textureless inner face filled the band, was classed "down".)
     """
     h_img, w_img = depth_m.shape[:2]
     if rays is None:
@@ -738,6 +753,8 @@ def drop_beyond(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np
     z_exp = np.full(down.shape, np.inf)
     np.divide(-h_ref, down, out=z_exp, where=down > 1e-6)
     count = z_exp <= reach * float(zo.max())
+    if gray is not None and texture_std > 0 and np.any(count & ~ok_b):
+        count &= ok_b | _textured(gray, rs_b, cs, texture_std)
     n_count = int(np.count_nonzero(count))
     if n_count < 8:
         return None, float("nan")
@@ -747,6 +764,27 @@ def drop_beyond(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np
         return True, float("nan")
     dh = median1d(-down[valid] * z_b[valid]) - h_ref
     return dh < -drop_m, dh
+
+
+def _textured(gray: np.ndarray, rs: slice, cs: slice, min_std: float, half: int = 3
+              ) -> np.ndarray:
+    """Whether the image has texture at the sampled pixels ``gray[rs, cs]``: the standard
+    deviation of the (2 half + 1)^2 pixels around each is at least ``min_std`` gray levels.
+    Only the rows and columns around the samples are filtered. Returns a bool array of the
+    samples' shape."""
+    h, w = gray.shape[:2]
+    rows = np.arange(h)[rs]
+    cols = np.arange(w)[cs]
+    if rows.size == 0 or cols.size == 0:
+        return np.zeros((rows.size, cols.size), bool)
+    r0, r1 = max(0, int(rows[0]) - half), min(h, int(rows[-1]) + half + 1)
+    c0, c1 = max(0, int(cols[0]) - half), min(w, int(cols[-1]) + half + 1)
+    g = gray[r0:r1, c0:c1].astype(np.float32)
+    k = (2 * half + 1, 2 * half + 1)
+    m = cv2.blur(g, k, borderType=cv2.BORDER_REFLECT)
+    m2 = cv2.blur(g * g, k, borderType=cv2.BORDER_REFLECT)
+    var = np.maximum(m2 - m * m, 0.0)[np.ix_(rows - r0, cols - c0)]
+    return var >= min_std * min_std
 
 
 def beyond_heights(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np.ndarray,

@@ -356,6 +356,7 @@ class EscalatorTracker:
     def reset(self) -> None:
         """Forget every region and the previous frame."""
         self.prev_gray: np.ndarray | None = None
+        self._gray: np.ndarray | None = None  # this frame's image (update)
         self.prev_depth: np.ndarray | None = None
         self.prev_ns: int | None = None
         self.tracks: list[RegionTrack] = []
@@ -444,6 +445,7 @@ class EscalatorTracker:
             dt = 1.0 / self.fps
         K = self.camera.K if self.camera is not None else None
         gyro = _mean_rate(gyro_radps)
+        self._gray = gray  # this frame's image, for the drop test's texture (drop_texture_std)
         # 1. measure every live region between the previous frame and this one
         tested: set[int] = set()
         self.proposals = []
@@ -848,7 +850,8 @@ class EscalatorTracker:
         if self._rays is None:
             b = float("nan")  # gravity invalid: as flight_slope
         else:
-            b = flight_slope(depth_m, tr.region, K, gravity_cam, rays=self._rays)[0]
+            b = flight_slope(depth_m, tr.region, K, gravity_cam, rays=self._rays,
+                             min_valid=th.slope_min_valid)[0]
         tr.slopes.append((ts, b, slope_class(b, th)))
         if tr.from_motion and th.probe_corners > 0:
             hi, n_low = beyond_heights(depth_m, tr.region, K, gravity_cam, th.drop_m)
@@ -863,7 +866,8 @@ class EscalatorTracker:
                 <= b <= math.tan(math.radians(th.level_max_deg)):
             d, _ = drop_beyond(depth_m, tr.region, K, gravity_cam,
                                int(round(th.drop_band_px * pixel_scale(w, h))), th.drop_m,
-                               rays=self._rays)
+                               rays=self._rays, gray=self._gray,
+                               texture_std=th.drop_texture_std)
             drop = bool(d)
             if drop and th.drop_handrail_veto and not tr.from_motion:
                 # beyond the top of a down flight nothing rises above its handrails; beyond

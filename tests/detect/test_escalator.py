@@ -456,6 +456,52 @@ def test_drop_beyond_tells_the_top_of_a_down_flight_from_a_floor() -> None:
     assert drop_beyond(np.full((H, W), np.nan, np.float32), region, CAM.K, g, 50, 0.4)[0] is None
 
 
+def test_drop_beyond_does_not_read_a_textureless_panel_as_a_fall() -> None:
+    # Missing depth above the level region: where the image there has texture (a lower floor
+    # out of the depth range) it is a drop; where it is textureless (a balustrade panel, a plain
+    # wall: stereo cannot match it at any distance) it says nothing (session 13).
+    from assistant.detect.escalator import drop_beyond
+
+    region = (280, 170, 360, 220)
+    d, g = _level_then_drop(True)
+    rng = np.random.default_rng(3)
+    textured = rng.integers(60, 200, (H, W)).astype(np.uint8)
+    plain = textured.copy()
+    plain[:176] = 120  # a uniform panel fills the band (and the 7 x 7 windows at its edge)
+    assert drop_beyond(d, region, CAM.K, g, 50, 0.4, gray=textured, texture_std=3.0)[0] is True
+    assert drop_beyond(d, region, CAM.K, g, 50, 0.4, gray=plain, texture_std=3.0)[0] is None
+    # off (texture_std 0) or without an image: as before, the missing depth is a drop
+    assert drop_beyond(d, region, CAM.K, g, 50, 0.4, gray=plain, texture_std=0.0)[0] is True
+    assert drop_beyond(d, region, CAM.K, g, 50, 0.4, texture_std=3.0)[0] is True
+    # the panel only over the band's left half: the textured right half still shows the fall
+    half = textured.copy()
+    half[:176, :320] = 120
+    assert drop_beyond(d, region, CAM.K, g, 50, 0.4, gray=half, texture_std=3.0)[0] is True
+    # a floor that goes on with valid depth is no drop whatever the texture
+    d2, _ = _level_then_drop(False)
+    got, dh = drop_beyond(d2, region, CAM.K, g, 50, 0.4, gray=plain, texture_std=3.0)
+    assert got is False and abs(dh) < 0.05
+
+
+def test_flight_slope_needs_the_share_of_valid_depth() -> None:
+    # A box that has slid onto a textureless balustrade keeps a few valid points: with
+    # min_valid its incline is undetermined instead of a line through those points.
+    from assistant.detect.escalator import flight_slope
+
+    depth, g = _plane_depth(0.6, pitch_deg=20.0)
+    region = (270, 250, 370, 300)
+    sparse = depth.copy()
+    keep = np.zeros_like(sparse, bool)
+    keep[250:300:4, 295:345:12] = True  # 5 of the 13 sampled columns
+    sparse[~keep] = np.nan
+    b, n = flight_slope(sparse, region, CAM.K, g)
+    assert n >= 8 and b == pytest.approx(0.6, abs=0.05)  # off: measured from the few points
+    b, n = flight_slope(sparse, region, CAM.K, g, min_valid=0.5)
+    assert math.isnan(b) and n >= 8
+    b, _ = flight_slope(depth, region, CAM.K, g, min_valid=0.5)  # fully valid: measured
+    assert b == pytest.approx(0.6, abs=0.03)
+
+
 def test_tracker_level_steps_ending_in_a_drop_are_a_down_flight() -> None:
     # The level steps at the top of a down escalator scroll up the image (moving away): no
     # incline, but the surface ends in a drop beyond them, so they are a down flight, moving.

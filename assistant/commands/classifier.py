@@ -38,6 +38,14 @@ Session 10: ``train --cv-split stratified`` makes the grouped CV's folds with
 hold every real sequence of a class out of a fold's training side, which made the real half of
 the CV score near chance and chose C = 0.01. ``--cv-score worst`` scores a grid point by its
 worse sensor (``benchmarks/results/classifier_s10.json``).
+
+Session 13: three more feature kinds, measured nested and not used by the shipped model
+(``benchmarks/results/classifier_s13_*.json``): ``invariant`` (only descriptors that read the
+same on the real set and on its OAK-D re-quantised copies, with the floor-relative height block
+:func:`~assistant.detect.profile.floor_height_features`), ``invariant_rs`` (that plus the spike
+descriptors as a block of the real camera only) and ``upward_knee_qs`` (``upward_knee`` whose
+spikes, on the pipeline's sensor, discount its disparity quantisation; :func:`featurize` gives
+them :func:`oakd_inv_depth_step`, and ``train`` stores it in the model's meta).
 """
 
 from __future__ import annotations
@@ -78,7 +86,8 @@ from assistant.types import CameraModel, StaircaseTruth
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "stair-profiles"
 NAMES = ("up", "down", "flat")
-FEATURE_CHOICES = ("structure", "upward", "upward_knee", "steps", "shape", "raw")
+FEATURE_CHOICES = ("structure", "upward", "upward_knee", "upward_knee_qs", "invariant",
+                   "invariant_rs", "steps", "shape", "raw")
 SENSORS = ("pipeline", "real")
 
 
@@ -133,9 +142,11 @@ def featurize(seqs: list[tuple[str, np.ndarray, np.ndarray]], kind: str,
     the camera of every sequence, or one per sequence (``"pipeline"`` or ``"real"``; only the
     ``upward_knee`` kind depends on it)."""
     sensors = [sensor] * len(seqs) if isinstance(sensor, str) else list(sensor)
+    step = oakd_inv_depth_step() if kind == "upward_knee_qs" else None
     feats, ys, gs = [], [], []
     for gi, ((_name, x, y), sen) in enumerate(zip(seqs, sensors, strict=True)):
-        feats.append(np.array([profile_features(row, kind, sensor=sen)  # type: ignore[arg-type]
+        feats.append(np.array([profile_features(row, kind, sensor=sen,  # type: ignore[arg-type]
+                                                inv_depth_step=step)
                                for row in x]))
         ys.append(y)
         gs.append(np.full(len(y), gi))
@@ -159,6 +170,13 @@ def oakd_fx_baseline_px_m(rig: str = "oakd-helmet") -> float:
     pipeline's OAK-D on a helmet): the disparity model of :func:`requantised_copies`."""
     cam = load_rig(rig).camera
     return cam.fx * cam.baseline_m
+
+
+def oakd_inv_depth_step(rig: str = "oakd-helmet", subpixel_bits: int = 3) -> float:
+    """Inverse-depth resolution (1/m) of a rig's stereo camera with ``subpixel_bits`` fractional
+    disparity bits (the OAK-D's 3): ``2^-bits / (fx B)``, 0.0038 1/m for oakd-helmet. The
+    pipeline sensor's value of the ``upward_knee_qs`` features."""
+    return 2.0 ** -subpixel_bits / oakd_fx_baseline_px_m(rig)
 
 
 def requantised_copies(seqs: list[tuple[str, np.ndarray, np.ndarray]], *,
@@ -747,6 +765,8 @@ def run(args: argparse.Namespace) -> int:
                            "table": table, "best_per_kind": kind_scores},
             "trained_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         }
+        if kind == "upward_knee_qs":  # the pipeline sensor's resolution its spikes discount
+            meta["inv_depth_step"] = oakd_inv_depth_step()
         if args.heldout:
             meta["heldout"] = _heldout(seqs, kind,  # rows already strided
                                        sensor=[sensor_of[s] for s in source])

@@ -89,7 +89,8 @@ class StairClassifier:
 
     Attributes
     ----------
-    feature_kind : {"raw", "shape", "steps", "structure", "upward", "upward_knee", "geometry"}
+    feature_kind : {"raw", "shape", "steps", "structure", "upward", "upward_knee", "invariant",
+                    "geometry"}
         Which :func:`~assistant.detect.profile.profile_features` the model expects.
     scaler_mean, scaler_scale : ndarray (d,)
         Standardisation applied before the kernel.
@@ -215,6 +216,14 @@ class StairClassifier:
             return profile_features(profile_m, "geometry", rows_px=rows_px, cols_px=cols_px,
                                     fx=camera.fx, fy=camera.fy, cx=camera.cx, cy=camera.cy,
                                     gravity_cam=gravity_cam)
+        if self.feature_kind == "upward_knee_qs":
+            step = self.meta.get("inv_depth_step")
+            if sensor == "pipeline" and step is None:
+                raise ModelError("this upward_knee_qs model has no inv_depth_step in its meta "
+                                 "(the pipeline sensor's inverse-depth resolution, 1/m): "
+                                 "retrain it with `assistant classifier train`")
+            return profile_features(profile_m, self.feature_kind, sensor=sensor,
+                                    inv_depth_step=step)
         return profile_features(profile_m, self.feature_kind, sensor=sensor)
 
     def classify(self, candidate: StairCandidate | np.ndarray, camera: CameraModel | None = None,

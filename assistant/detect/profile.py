@@ -59,6 +59,16 @@ provides both:
     a *sensor-specific* block (the target-only copy of the feature augmentation of Daume III,
     "Frustratingly easy domain adaptation", ACL 2007, Sec. 4): measured on the pipeline's
     sensor, zero on the real profile set's (``profile_features(..., sensor="real")``).
+``invariant`` (session 13)
+    Only descriptors that read the same on the real profile set's smooth depth and on the
+    OAK-D's quantised disparity, with no sensor-specific block: ``upward`` without its two
+    step-edge spike descriptors, then :func:`knee_features` on every sensor, then the
+    floor-relative height descriptors (:func:`floor_height_features`, the projective form of
+    "height above the floor", free of camera height, pitch and intrinsics). Measured on the
+    real set (every 15th profile) against its copies seen through the OAK-D's disparity model
+    (:func:`requantise_disparity`): the spike rate moves by 33 standard deviations of the real
+    set and the spike-carried variation by 1.0; every descriptor kept here by at most 0.05
+    (the floor fit's residual 0.17).
 ``geometry``
     The profile lifted to 3D with the camera model and rotated into the gravity frame: for each
     sample, its horizontal distance from the camera and its height above the nearest (bottom)
@@ -80,7 +90,7 @@ from typing import Literal
 import numpy as np
 
 FeatureKind = Literal["raw", "shape", "steps", "structure", "upward", "upward_knee",
-                      "geometry"]
+                      "upward_knee_qs", "invariant", "invariant_rs", "geometry"]
 #: Sensors a profile can come from: the pipeline's (the OAK-D, and its simulation) or the
 #: camera of the real profile set (``../shared/data/stair-profiles``).
 Sensor = Literal["pipeline", "real"]
@@ -229,7 +239,8 @@ def running_median(values: np.ndarray, window: int) -> np.ndarray:
 
 
 def step_features(profile_m: np.ndarray, *, max_m: float = 20.0, near_m: float = 6.0,
-                  window: int = 31, spike_log: float = 0.006) -> np.ndarray:
+                  window: int = 31, spike_log: float = 0.006, inv_depth_step: float = 0.0,
+                  quant_sigmas: float = 3.0) -> np.ndarray:
     """Step-edge descriptors of a depth profile (2 values), see the module docstring.
 
     Parameters
@@ -247,6 +258,17 @@ def step_features(profile_m: np.ndarray, *, max_m: float = 20.0, near_m: float =
     spike_log : float
         A local maximum of the high-passed derivative above this (log depth per row; 0.006 is
         a 0.6 % depth step between neighbouring rows) is a spike.
+    inv_depth_step : float
+        The sensor's inverse-depth resolution (1/m; ``1 / (2^bits f B)``, 0.0038 for the
+        OAK-D's 1/8 px disparity; 0 for a smooth sensor, the default, which leaves the
+        descriptors as they were). One quantisation step is a log-depth step of
+        ``inv_depth_step * z`` at depth ``z``, so every row's high-passed derivative is first
+        lowered by ``quant_sigmas`` such steps (session 13): the spikes then count the scene's
+        edges, not the sensor's quantisation.
+    quant_sigmas : float
+        Quantisation steps removed from the high-passed derivative: 3, because with the
+        simulator's 0.1 px matching noise (0.8 of a 1/8 px step) the derivative of two
+        quantised rows has a standard deviation of about 1.2 steps, so 3 steps is 2.5 of them.
 
     Returns
     -------
@@ -264,6 +286,9 @@ def step_features(profile_m: np.ndarray, *, max_m: float = 20.0, near_m: float =
     if n_near < 8:
         return np.zeros(STEP_LENGTH)
     hp = np.where(near, d - running_median(d, window), 0.0)
+    if inv_depth_step > 0.0:
+        z_row = np.exp(np.minimum(r[:-1], r[1:]))
+        hp = np.where(near, hp - quant_sigmas * inv_depth_step * z_row, 0.0)
     peak = (hp[1:-1] > hp[:-2]) & (hp[1:-1] >= hp[2:]) & (hp[1:-1] > spike_log)
     rate = 100.0 * float(peak.sum()) / n_near
     carried = float(np.clip(hp[near], 0.0, None).sum() / (np.abs(d[near]).sum() + 1e-9))
@@ -284,11 +309,13 @@ STRUCTURE_SHAPE_INDEX = (0, 1, 2, 3, 4, 5, 6, 7, 8)
 STRUCTURE_LENGTH = len(STRUCTURE_SHAPE_INDEX) + STEP_LENGTH
 
 
-def structure_features(profile_m: np.ndarray, max_m: float = 20.0) -> np.ndarray:
+def structure_features(profile_m: np.ndarray, max_m: float = 20.0,
+                       inv_depth_step: float = 0.0) -> np.ndarray:
     """:func:`shape_features` without its four relative-log-depth quantiles, followed by
-    :func:`step_features` (11 values, see the module docstring)."""
+    :func:`step_features` (11 values, see the module docstring; ``inv_depth_step``: the
+    sensor's inverse-depth resolution, passed to :func:`step_features`)."""
     return np.concatenate([shape_features(profile_m, max_m=max_m)[list(STRUCTURE_SHAPE_INDEX)],
-                           step_features(profile_m, max_m=max_m)])
+                           step_features(profile_m, max_m=max_m, inv_depth_step=inv_depth_step)])
 
 
 #: Indices of :func:`structure_features` kept by the ``upward`` kind: everything but the largest
@@ -298,10 +325,12 @@ UPWARD_INDEX = tuple(i for i in range(STRUCTURE_LENGTH) if i != 4)
 UPWARD_LENGTH = len(UPWARD_INDEX)
 
 
-def upward_features(profile_m: np.ndarray, max_m: float = 20.0) -> np.ndarray:
+def upward_features(profile_m: np.ndarray, max_m: float = 20.0,
+                    inv_depth_step: float = 0.0) -> np.ndarray:
     """:func:`structure_features` without the largest downward jump (10 values, see the module
     docstring)."""
-    return structure_features(profile_m, max_m=max_m)[list(UPWARD_INDEX)]
+    return structure_features(profile_m, max_m=max_m,
+                              inv_depth_step=inv_depth_step)[list(UPWARD_INDEX)]
 
 
 #: Number of knee descriptors (:func:`knee_features`).
@@ -381,6 +410,193 @@ def upward_knee_features(profile_m: np.ndarray, max_m: float = 20.0,
     knee = (knee_features(profile_m, max_m=max_m) if sensor == "pipeline"
             else np.zeros(KNEE_LENGTH))
     return np.concatenate([upward_features(profile_m, max_m=max_m), knee])
+
+
+def upward_knee_qs_features(profile_m: np.ndarray, *, sensor: Sensor,
+                            inv_depth_step: float | None, max_m: float = 20.0) -> np.ndarray:
+    """:func:`upward_knee_features` whose spike descriptors, on the pipeline's sensor, discount
+    its disparity quantisation (:func:`step_features` with ``inv_depth_step``; session 13).
+
+    On the real profile set's camera (smooth depth) the vector is exactly
+    :func:`upward_knee_features`'. On the OAK-D the plain spike rate reads 25-28 per 100 rows
+    on every class (the 1/8 px steps), and it moves by 33 real-set standard deviations when a
+    real profile is re-quantised like the OAK-D; with 3 quantisation steps discounted it reads
+    0 / 0.6 / 0 (up / down / flat medians) on such re-quantised real profiles and 0 / 1.2 / 0 on
+    the simulated training candidates (seeds 0-5, 20-31): the same scene edges on both.
+
+    Parameters
+    ----------
+    profile_m : ndarray (N,)
+        Depth (metres) along the line, top first; invalid samples as in :func:`step_features`.
+    sensor : {"pipeline", "real"}
+        The camera the profile comes from.
+    inv_depth_step : float or None
+        The pipeline sensor's inverse-depth resolution, 1/m (``1 / (2^bits fx B)``); required
+        on ``"pipeline"``, ignored on ``"real"``.
+    max_m : float
+        Far limit of valid depth.
+
+    Raises
+    ------
+    ValueError
+        If ``sensor`` is ``"pipeline"`` and ``inv_depth_step`` is None or not positive.
+    """
+    if sensor == "real":
+        return upward_knee_features(profile_m, max_m=max_m, sensor="real")
+    if inv_depth_step is None or not inv_depth_step > 0.0:
+        raise ValueError(f"inv_depth_step is {inv_depth_step!r}: the upward_knee_qs features of "
+                         "the pipeline's sensor need its inverse-depth resolution, "
+                         "1 / (2^subpixel_bits * fx * baseline_m) in 1/m")
+    return np.concatenate([upward_features(profile_m, max_m=max_m, inv_depth_step=inv_depth_step),
+                           knee_features(profile_m, max_m=max_m)])
+
+
+#: Number of floor-relative height descriptors (:func:`floor_height_features`).
+FLOOR_LENGTH = 10
+#: Height above the floor (in camera heights) beyond which a sample is off the floor: 0.08 is
+#: 0.12 m for a camera 1.5 m up, under one riser (0.15-0.18 m).
+FLOOR_TAU = 0.08
+
+
+def floor_relative_height(profile_m: np.ndarray, *, max_m: float = 20.0,
+                          floor_frac: float = 0.25, min_floor: int = 8
+                          ) -> tuple[np.ndarray, float] | None:
+    """Height of each sample above the near floor, in units of the camera's height over it.
+
+    Along any straight image line, a pinhole camera's ray through the sample at parameter
+    ``t`` drops ``(alpha t + beta)`` metres per metre of depth, so a point at depth ``Z`` lies
+    ``Y = (alpha t + beta) Z`` below the camera (the line's image coordinates are affine in
+    ``t``, and so is the dot product of gravity with the back-projected ray ``K^-1 (u, v, 1)``;
+    Hartley and Zisserman, Sec. 6.1 and 8.6). A horizontal floor ``h`` below the camera is
+    therefore a straight line in inverse depth, ``q_floor(t) = (alpha t + beta) / h``, and any
+    sample's height above that floor, divided by ``h``, is
+
+        ``H(t) = 1 - q_floor(t) / q(t)``,
+
+    with no camera height, pitch, roll or intrinsics left in it: the projective form of the
+    issue's "height above the floor in the gravity frame" (Munoz et al. 2016, Sec. 3.3 asks for
+    features that survive a change of rig). ``q_floor`` is fitted to the bottom ``floor_frac``
+    of the valid samples (the walker's own floor, nearest the feet), by least squares trimmed
+    once to the samples within three median absolute residuals. Treads of an up flight then
+    read about +0.1 per step, a down flight's lower steps and landing negative, a wall or a
+    shelf face rises towards 1 (the camera's height) and beyond. Quantised disparity (the
+    OAK-D's 1/8 px, 0.0038 1/m) moves ``H`` by about 1 % at 3 m: the block survives it.
+
+    Parameters
+    ----------
+    profile_m : ndarray (N,)
+        Depth (metres) along the line, top first; inf / 0 / NaN / out of range invalid. Invalid
+        samples are skipped (never interpolated).
+    max_m : float
+        Far limit of valid depth.
+    floor_frac : float
+        Fraction of the valid samples, from the bottom, that the floor line is fitted to.
+    min_floor : int
+        Fewest valid samples the floor fit needs.
+
+    Returns
+    -------
+    (H, t) or None
+        ``H`` (N,) float64, NaN where the sample is invalid, and ``t`` the relative residual of
+        the floor fit (RMS of ``q - q_floor`` over the median floor ``q``). ``None`` when fewer
+        than ``min_floor`` samples are valid or the fitted floor is not nearer than the
+        profile at its bottom (``q_floor <= 0`` there: no floor under the line).
+    """
+    z = clean_profile(profile_m, max_m=max_m)
+    n = z.size
+    ok = np.flatnonzero(np.isfinite(z))
+    if ok.size < max(min_floor, 2):
+        return None
+    x = np.linspace(0.0, 1.0, n)
+    q = 1.0 / z
+    fl = ok[-max(min_floor, int(round(floor_frac * ok.size))):]
+    a = np.vstack([x[fl], np.ones(fl.size)]).T
+    c = np.linalg.lstsq(a, q[fl], rcond=None)[0]
+    res = np.abs(q[fl] - a @ c)
+    keep = res <= 3.0 * max(float(np.median(res)), 1e-9)
+    if keep.sum() >= min_floor:
+        c = np.linalg.lstsq(a[keep], q[fl][keep], rcond=None)[0]
+    qf = c[0] * x + c[1]
+    if qf[fl[-1]] <= 0.0:
+        return None
+    rel = float(np.sqrt(np.mean((q[fl] - qf[fl]) ** 2)) / max(float(np.median(q[fl])), 1e-9))
+    return 1.0 - qf / q, rel
+
+
+def floor_height_features(profile_m: np.ndarray, max_m: float = 20.0,
+                          tau: float = FLOOR_TAU) -> np.ndarray:
+    """Descriptors of the floor-relative height profile (10 values, :func:`floor_relative_height`).
+
+    Parameters
+    ----------
+    profile_m : ndarray (N,)
+        Depth (metres) along the line, top first; invalid samples are skipped (N >= 16).
+    max_m : float
+        Far limit of valid depth.
+    tau : float
+        |H| above which a sample is off the floor (camera heights, :data:`FLOOR_TAU`).
+
+    Returns
+    -------
+    ndarray (10,): fraction of the valid samples below the floor (H < -tau: beyond a drop) and
+    above it (H > tau); the 5th, 25th, 50th, 75th and 95th percentiles of H; the median H of
+    the 10 % of samples just above where the floor ends (going up the image from the bottom,
+    the first 5 consecutive valid samples off the floor; 0 if it never ends); that position
+    (0 top .. 1 bottom; 0 if it never ends); the floor fit's relative residual. H is clipped to
+    [-2, 2] (a sample far beyond a drop has H near -inf). All zero when there is no floor fit
+    (:func:`floor_relative_height` returns None).
+    """
+    raw = clean_profile(profile_m, max_m=max_m)
+    if raw.size < 16:
+        raise ValueError(f"profile has {raw.size} samples; floor features need at least 16")
+    fit = floor_relative_height(raw, max_m=max_m)
+    if fit is None:
+        return np.zeros(FLOOR_LENGTH)
+    h_all, rel = fit
+    ok = np.flatnonzero(np.isfinite(h_all))
+    h = np.clip(h_all[ok], -2.0, 2.0)  # valid samples, top first
+    off = np.abs(h) > tau
+    run = np.convolve(off[::-1].astype(int), np.ones(5, int), mode="valid")  # bottom first
+    starts = np.flatnonzero(run == 5)
+    if starts.size:
+        i_end = h.size - 1 - int(starts[0])  # the bottom-most of the 5 off-floor samples
+        span = max(5, int(round(0.1 * h.size)))
+        beyond = float(np.median(h[max(0, i_end - span + 1):i_end + 1]))
+        where = float(ok[i_end]) / (raw.size - 1)
+    else:
+        beyond, where = 0.0, 0.0
+    pct = np.percentile(h, [5, 25, 50, 75, 95])
+    return np.concatenate([[float(np.mean(h < -tau)), float(np.mean(h > tau))], pct,
+                           [beyond, where, min(rel, 1.0)]])
+
+
+#: Indices of :func:`upward_features` kept by the ``invariant`` kind: all but the two step-edge
+#: spike descriptors (:func:`step_features`), which read the OAK-D's disparity quantisation.
+INVARIANT_UPWARD_INDEX = tuple(range(UPWARD_LENGTH - STEP_LENGTH))
+#: Number of ``invariant`` features.
+INVARIANT_LENGTH = len(INVARIANT_UPWARD_INDEX) + KNEE_LENGTH + FLOOR_LENGTH
+
+
+def invariant_features(profile_m: np.ndarray, max_m: float = 20.0) -> np.ndarray:
+    """:func:`upward_features` without the spike descriptors, :func:`knee_features` and
+    :func:`floor_height_features` (22 values, the same on every sensor; see the module
+    docstring)."""
+    return np.concatenate([upward_features(profile_m, max_m=max_m)[list(INVARIANT_UPWARD_INDEX)],
+                           knee_features(profile_m, max_m=max_m),
+                           floor_height_features(profile_m, max_m=max_m)])
+
+
+def invariant_rs_features(profile_m: np.ndarray, sensor: Sensor = "pipeline",
+                          max_m: float = 20.0) -> np.ndarray:
+    """:func:`invariant_features` followed by the two spike descriptors of
+    :func:`step_features` as a block of the real profile set's camera only (24 values; session
+    13): the spikes carry "stairs" on the real set's smooth depth and only the disparity
+    quantisation on the OAK-D, so they are the sensor-specific block (the source-only copy of
+    Daume III, ACL 2007, Sec. 4), zero on ``sensor="pipeline"``, while every descriptor that
+    reads the same on both sensors is shared."""
+    spikes = (step_features(profile_m, max_m=max_m) if sensor == "real"
+              else np.zeros(STEP_LENGTH))
+    return np.concatenate([invariant_features(profile_m, max_m=max_m), spikes])
 
 
 #: Rows of the box filter of :func:`smooth_inverse_depth` used to make the simulated OAK-D's
@@ -694,20 +910,25 @@ def profile_features(profile_m: np.ndarray, kind: FeatureKind = "shape", *,
                      rows_px: np.ndarray | None = None, cols_px: np.ndarray | None = None,
                      fx: float = 350.0, fy: float = 350.0, cx: float = 336.0, cy: float = 188.0,
                      gravity_cam: np.ndarray | None = None, prior_pitch_rad: float = 0.35,
-                     max_m: float = 20.0, sensor: Sensor = "pipeline") -> np.ndarray:
+                     max_m: float = 20.0, sensor: Sensor = "pipeline",
+                     inv_depth_step: float | None = None) -> np.ndarray:
     """Feature vector of one depth profile.
 
     Parameters
     ----------
     profile_m : ndarray (N,)
         Depth along the midpoint line in metres, top of the image first; inf / 0 / NaN invalid.
-    kind : {"raw", "shape", "steps", "structure", "upward", "upward_knee", "geometry"}
+    kind : {"raw", "shape", "steps", "structure", "upward", "upward_knee", "upward_knee_qs",
+            "invariant", "invariant_rs", "geometry"}
         ``raw`` is the paper's feature (:func:`raw_features`), ``shape`` the scale-free
         descriptors (:func:`shape_features`), ``steps`` those plus the step-edge descriptors
         (:func:`steps_features`), ``structure`` ``steps`` without the reach quantiles
         (:func:`structure_features`), ``upward`` ``structure`` without the downward jump
         (:func:`upward_features`), ``upward_knee`` that plus the knee descriptors
-        (:func:`upward_knee_features`), ``geometry`` the gravity-frame one
+        (:func:`upward_knee_features`), ``upward_knee_qs`` that with quantisation-aware spikes
+        (:func:`upward_knee_qs_features`), ``invariant`` the sensor-free one
+        (:func:`invariant_features`), ``invariant_rs`` that with the spikes as a block of the
+        real set's camera (:func:`invariant_rs_features`), ``geometry`` the gravity-frame one
         (:func:`geometry_features`).
     rows_px, cols_px : ndarray (N,), optional
         Image coordinates of the samples (default: a full column 0..N-1 at ``cx``).
@@ -720,8 +941,11 @@ def profile_features(profile_m: np.ndarray, kind: FeatureKind = "shape", *,
     max_m : float
         Far limit of valid depth.
     sensor : {"pipeline", "real"}
-        The camera the profile comes from; only ``upward_knee`` depends on it (its knee block
-        is zero on the real profile set's camera).
+        The camera the profile comes from; only ``upward_knee`` and ``upward_knee_qs`` depend on
+        it (their knee block is zero on the real profile set's camera).
+    inv_depth_step : float, optional
+        The pipeline sensor's inverse-depth resolution (1/m), needed by ``upward_knee_qs`` on
+        ``sensor="pipeline"`` (:func:`upward_knee_qs_features`).
 
     Returns
     -------
@@ -741,10 +965,22 @@ def profile_features(profile_m: np.ndarray, kind: FeatureKind = "shape", *,
         if sensor not in ("pipeline", "real"):
             raise ValueError(f"unknown sensor {sensor!r}; use 'pipeline' or 'real'")
         return upward_knee_features(profile_m, max_m=max_m, sensor=sensor)
+    if kind == "upward_knee_qs":
+        if sensor not in ("pipeline", "real"):
+            raise ValueError(f"unknown sensor {sensor!r}; use 'pipeline' or 'real'")
+        return upward_knee_qs_features(profile_m, sensor=sensor, inv_depth_step=inv_depth_step,
+                                       max_m=max_m)
+    if kind == "invariant":
+        return invariant_features(profile_m, max_m=max_m)
+    if kind == "invariant_rs":
+        if sensor not in ("pipeline", "real"):
+            raise ValueError(f"unknown sensor {sensor!r}; use 'pipeline' or 'real'")
+        return invariant_rs_features(profile_m, sensor=sensor, max_m=max_m)
     if kind == "geometry":
         d, h = geometry_curves(profile_m, rows_px=rows_px, cols_px=cols_px, fx=fx, fy=fy, cx=cx,
                                cy=cy, gravity_cam=gravity_cam, prior_pitch_rad=prior_pitch_rad,
                                max_m=max_m)
         return geometry_features(d, h)
     raise ValueError(f"unknown feature kind {kind!r}; use 'raw', 'shape', 'steps', "
-                     "'structure', 'upward', 'upward_knee' or 'geometry'")
+                     "'structure', 'upward', 'upward_knee', 'upward_knee_qs', 'invariant', "
+                     "'invariant_rs' or 'geometry'")

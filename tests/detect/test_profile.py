@@ -8,7 +8,10 @@ import numpy as np
 import pytest
 
 from assistant.detect.profile import (
+    FLOOR_LENGTH,
     GEOM_SAMPLES,
+    INVARIANT_LENGTH,
+    INVARIANT_UPWARD_INDEX,
     KNEE_LENGTH,
     RAW_LENGTH,
     SHAPE_LENGTH,
@@ -18,6 +21,8 @@ from assistant.detect.profile import (
     clean_profile,
     estimate_pitch_manhattan,
     fill_invalid,
+    floor_height_features,
+    floor_relative_height,
     geometry_curves,
     knee_features,
     pitch_to_gravity,
@@ -32,6 +37,7 @@ from assistant.detect.profile import (
     steps_features,
     structure_features,
     upward_features,
+    upward_knee_features,
 )
 
 FY, CY, N = 400.0, 200.0, 400
@@ -331,3 +337,116 @@ def test_requantise_disparity_puts_a_smooth_profile_on_the_oakd_disparity_grid()
         requantise_disparity(z, fb)
     with pytest.raises(ValueError, match="fx"):
         requantise_disparity(z, 0.0, noise_px=0.0)
+
+
+@pytest.mark.parametrize(("height_m", "pitch_deg", "fy", "start_m"),
+                         [(1.5, 25.0, 400.0, 2.0), (1.2, 35.0, 300.0, 1.5),
+                          (1.7, 18.0, 520.0, 4.0)])
+def test_floor_relative_height_reads_treads_in_camera_heights_on_any_rig(
+        height_m: float, pitch_deg: float, fy: float, start_m: float) -> None:
+    # H = 1 - q_floor / q is the height above the near floor in camera heights, whatever the
+    # camera height, pitch and focal length: a floor reads 0, an up flight's treads k * riser / h.
+    # (The bottom quarter of the line must see the floor before the flight: ``start_m``.)
+    riser = 0.17
+    fit = floor_relative_height(column_profile(height_m, pitch_deg, fy=fy))
+    assert fit is not None
+    h, res = fit
+    assert res < 1e-9 and np.nanmax(np.abs(h)) < 1e-9
+    fit = floor_relative_height(column_profile(height_m, pitch_deg, "up", riser=riser, fy=fy,
+                                                start_m=start_m))
+    assert fit is not None
+    steps = fit[0][np.isfinite(fit[0])] * height_m / riser
+    assert steps.min() > -1e-6  # nothing of an up flight lies below the floor
+    assert steps.max() > 2.5  # at least three treads seen
+    on_tread = np.abs(steps - np.round(steps)) < 0.01  # the rest lie on risers, in between
+    assert np.mean(on_tread) > 0.3
+    assert all(np.any(np.abs(steps - k) < 0.01) for k in range(4))  # floor and treads 1-3
+    down = floor_relative_height(column_profile(height_m, pitch_deg, "down", riser=riser, fy=fy,
+                                                start_m=start_m))
+    assert down is not None
+    hd = down[0][np.isfinite(down[0])] * height_m / riser
+    assert hd.max() < 1e-6 and hd.min() < -0.9  # the lower treads lie below the floor
+
+
+def test_floor_height_features_tell_up_from_down_and_survive_oakd_quantisation() -> None:
+    rng = np.random.default_rng(3)
+    for stairs, sign in (("up", 1.0), ("down", -1.0)):
+        z = column_profile(1.5, 28.0, stairs, start_m=2.5)
+        f = floor_height_features(z)
+        assert f.shape == (FLOOR_LENGTH,)
+        below, above, beyond = f[0], f[1], f[7]
+        assert (above > 0.1 and below == 0.0) if sign > 0 else (below > 0.1 and above == 0.0)
+        assert np.sign(beyond) == sign
+        # the OAK-D's disparity model (1/8 px steps, 0.1 px noise) moves no descriptor by more
+        # than 0.1 (camera heights; the far lower level, 8 m away, is the noisiest)
+        zq = requantise_disparity(z, 441.25 * 0.075, noise_px=0.1, rng=rng)
+        assert np.allclose(floor_height_features(zq), f, atol=0.1)
+    flat = floor_height_features(column_profile(1.5, 28.0))
+    assert flat[0] == flat[1] == 0.0 and np.allclose(flat[2:7], 0.0, atol=1e-9)
+
+
+def test_floor_height_features_skip_invalid_depth_and_need_a_floor() -> None:
+    z = column_profile(1.5, 28.0, "up", start_m=2.5)
+    holes, nans = z.copy(), z.copy()
+    holes[100:140], nans[100:140] = np.inf, np.nan
+    holes[::9], nans[::9] = 0.0, np.nan  # 0 and inf are skipped like NaN, never read as depth
+    b = floor_height_features(holes)
+    assert np.isfinite(b).all() and np.array_equal(b, floor_height_features(nans))
+    assert b[1] > 0.1 and b[0] == 0.0  # still an up flight
+    assert not floor_height_features(np.full(64, np.nan)).any()
+    assert floor_relative_height(np.r_[np.full(60, np.nan), np.ones(4)]) is None
+    with pytest.raises(ValueError, match="16"):
+        floor_height_features(np.ones(8))
+
+
+def test_invariant_kind_has_no_sensor_block_and_drops_the_spike_descriptors() -> None:
+    down = column_profile(1.5, 25.0, "down", start_m=3.0)
+    f = profile_features(down, "invariant")
+    assert f.shape == (INVARIANT_LENGTH,)
+    assert np.array_equal(f, profile_features(down, "invariant", sensor="real"))
+    n_up = len(INVARIANT_UPWARD_INDEX)
+    assert n_up == UPWARD_LENGTH - STEP_LENGTH
+    assert np.allclose(f[:n_up], upward_features(down)[:n_up])
+    assert np.allclose(f[n_up:n_up + KNEE_LENGTH], knee_features(down))
+    assert np.allclose(f[n_up + KNEE_LENGTH:], floor_height_features(down))
+
+
+def test_quantisation_aware_spikes_count_edges_not_disparity_steps() -> None:
+    # The OAK-D's 1/8 px disparity (fx B = 33.1 px m: 0.0038 1/m per step) makes every row
+    # boundary of a floor a spike of the plain detector; discounting 3 steps removes them,
+    # while the occlusion edges of a down flight (lower treads hidden behind each nosing) stay.
+    fb = 441.25 * 0.075
+    step = 0.125 / fb
+    rng = np.random.default_rng(5)
+    floor = requantise_disparity(column_profile(1.5, 30.0), fb, noise_px=0.1, rng=rng)
+    down = requantise_disparity(column_profile(1.5, 30.0, "down", start_m=1.8), fb, noise_px=0.1,
+                                rng=rng)
+    assert step_features(floor)[0] > 5.0  # the quantisation's spikes
+    assert step_features(floor, inv_depth_step=step)[0] < 0.5
+    assert step_features(down, inv_depth_step=step)[0] > 1.0
+    # a smooth sensor (step 0) keeps the descriptors exactly
+    z = column_profile(1.5, 30.0, "down", start_m=1.8)
+    assert np.array_equal(step_features(z, inv_depth_step=0.0), step_features(z))
+
+
+def test_upward_knee_qs_is_upward_knee_on_the_real_camera_and_needs_the_step_on_the_oakd() -> None:
+    z = column_profile(1.5, 25.0, "down", start_m=3.0)
+    assert np.array_equal(profile_features(z, "upward_knee_qs", sensor="real"),
+                          upward_knee_features(z, sensor="real"))
+    f = profile_features(z, "upward_knee_qs", inv_depth_step=0.0038)
+    n_up = UPWARD_LENGTH - STEP_LENGTH
+    assert np.allclose(f[:n_up], upward_knee_features(z)[:n_up])
+    assert np.allclose(f[UPWARD_LENGTH:], knee_features(z))
+    with pytest.raises(ValueError, match="inv_depth_step"):
+        profile_features(z, "upward_knee_qs")
+
+
+def test_invariant_rs_keeps_the_spikes_on_the_real_camera_only() -> None:
+    z = column_profile(1.5, 30.0, "down", start_m=1.8)
+    real, oak = profile_features(z, "invariant_rs", sensor="real"), profile_features(z,
+                                                                                     "invariant_rs")
+    assert real.shape == oak.shape == (INVARIANT_LENGTH + STEP_LENGTH,)
+    assert np.array_equal(real[:INVARIANT_LENGTH], profile_features(z, "invariant"))
+    assert np.array_equal(oak[:INVARIANT_LENGTH], real[:INVARIANT_LENGTH])
+    assert np.array_equal(real[INVARIANT_LENGTH:], step_features(z))
+    assert real[INVARIANT_LENGTH] > 0.0 and not oak[INVARIANT_LENGTH:].any()

@@ -578,6 +578,32 @@ def test_upward_knee_model_zeroes_its_knee_block_on_the_real_camera(tmp_path: Pa
     assert with_col.features(prof)[-1] == 0.5 and with_col.features(prof, sensor="real")[-1] == 0
 
 
+def test_upward_knee_qs_model_carries_the_pipeline_sensors_disparity_step(tmp_path: Path) -> None:
+    # upward_knee_qs (session 13): the spikes of the pipeline's rows discount the OAK-D's
+    # disparity quantisation; the model stores the step it was trained with and classifies
+    # pipeline profiles with it; a model without it is refused, not silently run with 0.
+    from assistant.cli import main
+    from assistant.detect.profile import STEP_LENGTH, UPWARD_LENGTH
+
+    real, sim = _real_and_sim_dirs(tmp_path, n_sim=9)
+    model = tmp_path / "m.json"
+    assert main(["classifier", "train", "--data", str(real), "--data", str(sim), "--balance",
+                 "--features", "upward_knee_qs", "--stride", "3", "--out", str(model)]) == 0
+    clf = StairClassifier.load(model)
+    step = clf.meta["inv_depth_step"]
+    assert step == pytest.approx(cmd.oakd_inv_depth_step()) and 0.003 < step < 0.005
+    prof = cmd.load_profile_dir(sim)[0][1][0]
+    assert np.array_equal(clf.features(prof),
+                          cmd.profile_features(prof, "upward_knee_qs", inv_depth_step=step))
+    assert np.array_equal(clf.features(prof, sensor="real"),
+                          cmd.profile_features(prof, "upward_knee", sensor="real"))
+    assert clf.features(prof).size == UPWARD_LENGTH + 4 and STEP_LENGTH == 2
+    bare = dataclasses.replace(clf, meta={k: v for k, v in clf.meta.items()
+                                          if k != "inv_depth_step"})
+    with pytest.raises(ModelError, match="inv_depth_step"):
+        bare.features(prof)
+
+
 def test_cli_train_smoothed_copies_train_in_their_source_group_and_are_never_scored(
         tmp_path: Path) -> None:
     # --augment-smoothed: every simulated profile gets a smoothed copy, featurised as the real

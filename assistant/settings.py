@@ -402,8 +402,20 @@ class EscalatorThresholds:
                                  "local standard deviation (7x7) under this many gray levels "
                                  "are textureless (a balustrade panel, a plain wall): stereo "
                                  "cannot match them at any distance, so they are not a view "
-                                 "falling out of range (escalator.drop_beyond); 0 = off "
-                                 "(issue 5, session 13)")
+                                 "falling out of range (escalator.drop_beyond); 0 = off. "
+                                 "Session 13, 3.0: removes blind17 up 373 walking's wrong "
+                                 "'down' (its level entry's band is the left panel's "
+                                 "textureless face) but loses fresh down25 s+w, esc-down seed "
+                                 "866w and 1019w and gains 863w: -3 windows, off (issue 5)")
+    drop_rise_veto_m: float = _c(0.0, lo=0.0, hi=10.0,
+                                 doc="a drop band with too little valid depth is undetermined, "
+                                 "not a drop, when its valid points (>= 8) lie at a median "
+                                 "height more than this above the level region: what is seen "
+                                 "beyond rises (escalator.drop_beyond); 0 = off. Session 13, "
+                                 "0.1: removes blind17 up 373 walking's wrong 'down' (the "
+                                 "band's few valid points 0.1-0.3 m higher) but loses cache4 "
+                                 "down 9 walking; no other window of c4 f1 f2 b7 b8, seeds "
+                                 "850-889, 1012-1049 changes: off (issue 5)")
     drop_descending: bool = _c(True, doc="the drop test also takes regions descending less "
                                "steeply than a flight (level top steps and the first inclined "
                                "ones beyond in one region; issue 5)")

@@ -689,7 +689,8 @@ def incline_fit(var_d: float, cov_dh: float, var_h: float, min_rho: float = 0.5)
 def drop_beyond(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np.ndarray,
                 band_px: int, drop_m: float, stride_px: int = 4, reach: float = 1.3, *,
                 rays: FrameRays | None = None, gray: np.ndarray | None = None,
-                texture_std: float = 0.0) -> tuple[bool | None, float]:
+                texture_std: float = 0.0, rise_veto_m: float = 0.0
+                ) -> tuple[bool | None, float]:
     """Does a level surface end in a drop just beyond ``region``? (The top of a down flight or
     of a down escalator, whose level steps are seen before the incline, which falls away out
     of view.)
@@ -719,6 +720,12 @@ def drop_beyond(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np
     nothing about a view falling out of range. A lower floor out of range still shows its
     texture. (Ours, session 13: an up escalator's level entry seen past its left balustrade
     panel, whose textureless inner face filled the band, was classed "down".)
+
+    With ``rise_veto_m`` > 0, a band with too little valid depth whose valid points (at least 8)
+    lie at a median height more than ``rise_veto_m`` above the region is undetermined instead
+    of a drop: what is seen beyond rises (the edge of a balustrade panel, a wall), so the
+    missing depth is not a view falling away (ours, session 13; the same up escalator entry: its
+    band's few valid points were 0.1-0.3 m higher than the entry).
     """
     h_img, w_img = depth_m.shape[:2]
     if rays is None:
@@ -761,6 +768,9 @@ def drop_beyond(depth_m: np.ndarray, region: Box, K: np.ndarray, gravity_cam: np
     valid = count & ok_b
     n_valid = int(np.count_nonzero(valid))
     if n_valid < max(8, 0.4 * n_count):
+        if rise_veto_m > 0 and n_valid >= 8 \
+                and median1d(-down[valid] * z_b[valid]) - h_ref > rise_veto_m:
+            return None, float("nan")
         return True, float("nan")
     dh = median1d(-down[valid] * z_b[valid]) - h_ref
     return dh < -drop_m, dh

@@ -867,7 +867,8 @@ class EscalatorTracker:
             d, _ = drop_beyond(depth_m, tr.region, K, gravity_cam,
                                int(round(th.drop_band_px * pixel_scale(w, h))), th.drop_m,
                                rays=self._rays, gray=self._gray,
-                               texture_std=th.drop_texture_std)
+                               texture_std=th.drop_texture_std,
+                               rise_veto_m=th.drop_rise_veto_m)
             drop = bool(d)
             if drop and th.drop_handrail_veto and not tr.from_motion:
                 # beyond the top of a down flight nothing rises above its handrails; beyond

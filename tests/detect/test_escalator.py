@@ -483,6 +483,25 @@ def test_drop_beyond_does_not_read_a_textureless_panel_as_a_fall() -> None:
     assert got is False and abs(dh) < 0.05
 
 
+def test_drop_beyond_rise_veto_reads_a_rising_band_as_undetermined() -> None:
+    # Too little valid depth beyond the level region, and what little there is lies 0.5 m
+    # higher (the edge of a balustrade panel): with rise_veto_m it is not a drop; lower or
+    # level valid points keep the drop (session 13).
+    from assistant.detect.escalator import drop_beyond
+
+    region = (280, 170, 360, 220)
+    d, g = _level_then_drop(True)
+    higher, _ = _plane_depth(0.0, cam_h=1.1, pitch_deg=20.0)  # 0.5 m above the floor
+    d[120:170, 300:305] = higher[120:170, 300:305]  # 2 of the band's 11 sampled columns
+    assert drop_beyond(d, region, CAM.K, g, 50, 0.4)[0] is True  # off: a drop
+    assert drop_beyond(d, region, CAM.K, g, 50, 0.4, rise_veto_m=0.1)[0] is None
+    assert drop_beyond(d, region, CAM.K, g, 50, 0.4, rise_veto_m=0.6)[0] is True
+    lower, _ = _plane_depth(0.0, cam_h=2.6, pitch_deg=20.0)  # 1 m below: still a drop
+    d2, _ = _level_then_drop(True)
+    d2[120:170, 300:305] = lower[120:170, 300:305]
+    assert drop_beyond(d2, region, CAM.K, g, 50, 0.4, rise_veto_m=0.1)[0] is True
+
+
 def test_flight_slope_needs_the_share_of_valid_depth() -> None:
     # A box that has slid onto a textureless balustrade keeps a few valid points: with
     # min_valid its incline is undetermined instead of a line through those points.

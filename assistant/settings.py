@@ -325,6 +325,21 @@ class EscalatorThresholds:
     label_flights: bool = _c(False, doc="regions not inclined but labelled up / down by the "
                              "classifier are tested too (on: 23/32 escalator windows but wrong "
                              "directions on 5 down escalators, issue 5)")
+    slip_floor_px_s: float = _c(4.0, lo=0.0, hi=1000.0,
+                                doc="eq. 4's outlier cut (a KLT slip by one step period: "
+                                    "escalator.motion_test) drops a rate more than 3 MAD + "
+                                    "this from the window's median, px/s. A slip's rate error "
+                                    "is a step's image period per frame interval (a riser of "
+                                    "0.2 m, EN 115-1 5.3.2, at 8 m: > 100 px/s at 15 fps); the "
+                                    "old floor, 1.0, cut rates a few px/s off a steady belt's "
+                                    "near-equal rates (MAD near 0) and held verdicts back for "
+                                    "want of min_window_frames pairs. 4.0 = "
+                                    "motion_threshold_px_s: a deviation below it is no slip. "
+                                    "Session 13 (esc-recog) against 1.0: every window's outcome "
+                                    "the same on the five tuning sets (0/116 fixed) and on "
+                                    "seeds 1150-1169 (74/80, 0/40 fixed), verdicts one or two "
+                                    "frames earlier in 13 + 6 windows, one later (blind7 up61w "
+                                    "0.33 -> 0.40 s); fixd / fixd2 0/80 and 0/80, 0 wrong")
     min_t: float = _c(3.0, lo=0.0, hi=100.0,
                       doc="t statistic of the window's mean rate needed to call steps moving")
     min_t_walking: float = _c(4.5, lo=0.0, hi=100.0,
@@ -467,6 +482,23 @@ class EscalatorThresholds:
                        "session 11, on top of the shipped switches: every window of the five "
                        "tuning sets unchanged, the balustrade test fails at the up entries "
                        "missed)")
+    rail_up_treads: bool = _c(False, doc="with rail_flights but without rail_up, the \"up\" "
+                              "class is given to regions on tread lines only (a tread-line box "
+                              "was placed on the region: lines of a belt's length, "
+                              "tread_belt_min_m..tread_belt_max_m, EN 115-1 5.3.1 step width "
+                              "0.58-1.1 m); a floor beside the escalator, whose tile joints are "
+                              "longer, gets no \"up\" from the balustrade beside it and the "
+                              "incline beyond (rail_up's loss, escalator_s12_up_misses.txt). "
+                              "Off: session 13 (esc-recog), with rail_up_near_side, against "
+                              "main 4ff61a5: tuning sets 211 -> 213 of 232 (fresh2 up31 "
+                              "standing and walking at 0.60 s; fresh2 up33 s+w 0.53 -> 1.00 s), "
+                              "fixed 0/116; seeds 1150-1169 74/80 both; esc-up's seeds "
+                              "1016-1049 78 -> 77 of 84 (up1016w 1.27 -> 1.53 s, up1021w "
+                              "0.87 -> 1.40 s; on up1016w a static tread-line region gets \"up\" "
+                              "at 0.07 s and is tested on every frame with eq. 4 near 0, and "
+                              "the steps' own region starts 0.27 s later, 1.33 s, likely "
+                              "because the static region within match_px takes in their "
+                              "tread-line boxes; not fixed); 0 wrong everywhere")
     rail_up_near_side: bool = _c(False, doc="with rail_up, the \"up\" class looks for the "
                                  "balustrades beside the region at the near half of its "
                                  "horizontal distances only (escalator.rail_class "
@@ -609,7 +641,10 @@ class EscalatorThresholds:
                              "later). Off (session 9): alone, +4 of 232 windows on the five "
                              "tuning sets and +1 of 40 on the blind seeds 90-99, but a new "
                              "fixed flight called an escalator on cache4 (approach-down 11: "
-                             "2/36, over the 5 % bound); issue 5")
+                             "2/36, over the 5 % bound); issue 5. Session 13 (esc-recog), "
+                             "on main 4ff61a5: still no window gained on the five tuning sets "
+                             "(211/232), 19 verdicts a frame or two earlier, 5 later, and "
+                             "cache4 approach-down 11 called 'up' again (1/36)")
     measure_partial: bool = _c(False, doc="regions not yet a flight but with a kept frame "
                                "inclined like one or ending in a drop are measured too (after "
                                "the flights; their evidence is there when their class comes). "

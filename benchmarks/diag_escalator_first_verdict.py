@@ -40,7 +40,7 @@ th = st.thresholds.escalator
 
 def first_verdict(tr: EscalatorTracker, t, s, elapsed_ns: int, depth: np.ndarray) -> dict:
     """The evidence of region ``t`` (state ``s``) when first called moving."""
-    ev = _evidence(t)
+    ev = _evidence(t, tr.th.slip_floor_px_s)
     mt, rz = ev.motion, ev.rise_test
     src = ("treads" if t.from_treads else "edges" if t.from_edges else
            "motion" if t.from_motion else "inclines" if t.from_inclines else "cand")

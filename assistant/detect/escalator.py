@@ -1793,10 +1793,15 @@ class MotionTest:
     n: int
 
 
-def motion_test(rates_px_s: np.ndarray) -> MotionTest:
+def motion_test(rates_px_s: np.ndarray, slip_floor: float = 1.0) -> MotionTest:
     """Sequential test of eq. 4 over the frame pairs so far (:class:`MotionTest`): a running
     escalator gives rates of one sign well away from zero, fixed steps zero-mean noise, so the
-    t statistic grows like sqrt(n) for the first and stays O(1) for the second."""
+    t statistic grows like sqrt(n) for the first and stays O(1) for the second.
+
+    A rate is cut as a gross outlier (a KLT slip by one step period) when it lies more than
+    3 MAD + ``slip_floor`` (the rates' own unit) from the median. The floor keeps rates that
+    agree closely (a belt's steady motion gives near-equal rates, MAD near 0) from cutting a
+    rate that differs by a few px/s: such a rate is no slip (``th.slip_floor_px_s``)."""
     r = np.asarray(rates_px_s, dtype=np.float64)
     r = r[np.isfinite(r)]
     if r.size == 0:
@@ -1804,7 +1809,7 @@ def motion_test(rates_px_s: np.ndarray) -> MotionTest:
     med = median1d(r)
     dev = np.abs(r - med)
     mad = median1d(dev) * 1.4826
-    keep = dev <= 3.0 * mad + 1.0
+    keep = dev <= 3.0 * mad + slip_floor
     k = r[keep]
     mean = float(k.mean())
     se = float(k.std(ddof=1)) / math.sqrt(k.size) if k.size > 1 else float("inf")

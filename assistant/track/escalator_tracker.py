@@ -210,9 +210,11 @@ class _Evidence:
     incline: dict[float, MotionTest] = field(default_factory=dict)
 
 
-def _evidence(t: RegionTrack) -> _Evidence:
+def _evidence(t: RegionTrack, slip_floor_px_s: float = 1.0) -> _Evidence:
     """The tests of ``t``'s current window of rates (:class:`_Evidence`; ``t.rates`` must not be
-    empty), from ``t.evidence`` when its window is the same."""
+    empty), from ``t.evidence`` when its window is the same. ``slip_floor_px_s`` is the floor of
+    eq. 4's outlier cut (:func:`~assistant.detect.escalator.motion_test`,
+    ``th.slip_floor_px_s``); the tracker passes the same value for all its regions."""
     rates = t.rates
     ev = t.evidence
     if ev is not None:
@@ -223,7 +225,7 @@ def _evidence(t: RegionTrack) -> _Evidence:
     f = cols[1]
     walker = [x[6] for x in t.rates if math.isfinite(x[6])]
     ev = _Evidence((rates, len(rates), rates[0], rates[-1]), cols[0], cols[2], cols[3],
-                   cols[4], motion_test(cols[0]),
+                   cols[4], motion_test(cols[0], slip_floor_px_s),
                    float(np.nanmedian(f)) if np.isfinite(f).any() else float("nan"),
                    rise_test(cols[2]),
                    float(statistics.median(walker)) if walker else 0.0)
@@ -277,6 +279,8 @@ class RegionTrack:
     from_motion: bool = False
     # started by a set of tread lines (assistant.detect.tread_lines)
     from_treads: bool = False
+    # a tread-line box was placed on it at some frame (stays True once a candidate joins)
+    on_treads: bool = False
     candidate_frames: int = 0  # frames a staircase candidate was associated with it
     # (timestamp_ns, highest point beyond above the region m, points beyond lower than a drop)
     beyond: deque = field(default_factory=deque)
@@ -628,6 +632,7 @@ class EscalatorTracker:
                 tr, new = placed
                 if new:
                     tr.from_treads = True
+                tr.on_treads = True
                 if tr.track_id not in tested:
                     self._measure_surface(tr, depth_m, K, gravity_cam, ts)
         # A tested flight not detected this frame, moved with the walker's motion, stays
@@ -979,7 +984,9 @@ class EscalatorTracker:
         if len(got) != 1:
             return None
         cls, n = next(iter(got.items()))
-        if n < th.rail_min_frames or (cls == "up" and not th.rail_up):
+        if n < th.rail_min_frames or (cls == "up" and not th.rail_up
+                                      and not (th.rail_up_treads and t.on_treads)):
+            # "up" with rail_up_treads: only on tread lines (a floor beside has none)
             return None
         return cls
 
@@ -1021,7 +1028,7 @@ class EscalatorTracker:
         s_px = th.motion_threshold_px_s  # the returned rate is scaled to pass the eq. 4 test
         # the residual's error grows with the walker's own motion (depth errors times their
         # translation): the threshold grows with their median speed over the window
-        ev = _evidence(t)
+        ev = _evidence(t, self.th.slip_floor_px_s)
         rel = th.motion3d_walker_rel * ev.walker_mps
         if flight is None:
             if not th.motion3d_any_region:
@@ -1058,7 +1065,7 @@ class EscalatorTracker:
         b = t.slope()
         if not math.isfinite(b) or slope_class(b, th) is None:
             b = 0.0
-        v3 = _incline_test(_evidence(t), b)
+        v3 = _incline_test(_evidence(t, th.slip_floor_px_s), b)
         away = travel_direction(drate, flight)[0] == "away"
         return bool(v3.n >= th.min_window_frames and abs(v3.t) >= th.min_t
                     and abs(v3.rate_px_s) >= th.motion3d_min_mps
@@ -1076,7 +1083,7 @@ class EscalatorTracker:
         if n == 0:
             return EscalatorState(t.track_id, t.region, False, None, None, 0.0, float("nan"),
                                   float("nan"), 0, label, cand, flight, slope)
-        ev = _evidence(t)
+        ev = _evidence(t, self.th.slip_floor_px_s)
         r = ev.rate
         # Eq. 4 per frame pair, accumulated over the window as a sequential test: the mean rate
         # (KLT slips by one step period cut as outliers) must exceed the threshold with a t

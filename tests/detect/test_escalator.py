@@ -369,6 +369,41 @@ def test_motion_test_grows_with_consistent_evidence_only() -> None:
     assert slip.n == 5 and slip.rate_px_s == pytest.approx(0.5)
 
 
+def test_motion_test_cuts_slips_not_rates_a_few_px_s_off_a_steady_belt() -> None:
+    """A belt's steady rates agree to a fraction of a px/s (MAD near 0): with the old floor of
+    1 px/s a rate 4 px/s off was cut as a KLT slip; with th.slip_floor_px_s it is kept, and
+    a slip by a step period (hundreds of px/s) is still cut."""
+    from assistant.detect.escalator import motion_test
+
+    steady = np.array([-35.8, -35.8, -35.6, -31.7])
+    assert motion_test(steady, 1.0).n == 3
+    kept = motion_test(steady, TH.slip_floor_px_s)
+    assert kept.n == 4 and kept.rate_px_s == pytest.approx(steady.mean())
+    slip = motion_test(np.r_[steady, 250.0], TH.slip_floor_px_s)
+    assert slip.n == 4 and slip.rate_px_s < 0
+
+
+def test_tracker_eq4_window_keeps_a_steady_belts_rates() -> None:
+    """The tracker's eq. 4 test uses th.slip_floor_px_s: an up flight (inclined frames) with
+    four pairs of a steady belt's rates, one 4 px/s off the others, has its
+    min_window_frames pairs and is called moving up; with a floor of 1 px/s it is not yet."""
+    from collections import deque
+
+    from assistant.track.escalator_tracker import RegionTrack
+
+    def state(floor: float):
+        tr = EscalatorTracker(dataclasses.replace(TH, slip_floor_px_s=floor), CAM)
+        t = RegionTrack(0, (250, 150, 400, 200), 0)
+        t.slopes = deque((k, 0.6, "up") for k in range(4))
+        t.rates = deque((k, r, float("nan"), 0.2, 0.3, 0.2, 0.0)
+                        for k, r in enumerate((-35.8, -35.8, -35.6, -31.7)))
+        return tr._state(t, None)
+
+    s = state(TH.slip_floor_px_s)
+    assert s.flight == "up" and s.moving and s.direction == "up"
+    assert not state(1.0).moving
+
+
 def test_tracker_with_depth_and_gravity_tests_inclined_regions_only() -> None:
     # The steps scroll up (an escalator); the label is "none" (the SVM missed it): with depth
     # and gravity the region's incline makes it a flight all the same, and gives the class.
@@ -1177,6 +1212,24 @@ def test_tracker_rail_flights_give_a_level_entry_its_class() -> None:
             tr._measure_surface(t, depth, CAM.K, g, 0)
             want = kind if on and (kind == "down" or up) else None
             assert tr._flight_of(t) == want, (kind, on, up)
+
+
+
+def test_tracker_rail_up_treads_gives_up_to_tread_line_regions_only() -> None:
+    """With rail_up_treads (rail_up off) a level up entry gets "up" from rail_class only when a
+    tread-line box was placed on the region (on_treads); a region without tread lines (a
+    floor beside the escalator, a Hough candidate) does not; "down" is not affected."""
+    from assistant.track.escalator_tracker import RegionTrack
+
+    th = dataclasses.replace(TH, rail_flights=True, rail_up=False, rail_up_treads=True)
+    for kind in ("up", "down"):
+        depth, g, box = _entry_scene(kind)
+        for on_treads in (False, True):
+            tr = EscalatorTracker(th, CAM)
+            t = RegionTrack(0, box, 0, on_treads=on_treads)
+            tr._measure_surface(t, depth, CAM.K, g, 0)
+            want = kind if (kind == "down" or on_treads) else None
+            assert tr._flight_of(t) == want, (kind, on_treads)
 
 
 def test_a_region_carried_out_of_the_image_is_forgotten_not_kept_as_a_sliver() -> None:

@@ -9,7 +9,8 @@ Flow (see ``../shared/ARCHITECTURE.md``)::
     depth (given | from disparity | host BM/SGBM) -> sanitise: NaN for 0 / inf / out of range
     gravity (IMU filter, else ground plane, else the mount prior)
     edges (Harms et al. 2015, Sec. III A-C)        candidates + classifier (Munoz et al. 2016)
-    escalator check (Munoz et al. 2016, Sec. 3.2)   odometry (pose_world_cam)
+    odometry (pose_world_cam) -> escalator check (Munoz et al. 2016, Sec. 3.2; given the
+                                 odometry's result: ego_from_odometry)
     line map (Harms et al. 2015, Sec. III D)        stair model (Harms et al. 2015, Sec. III E)
     speech policy -> announcements
 
@@ -745,28 +746,10 @@ class Pipeline:
                                 cam, None if gravity is None else gravity.gravity_cam)
                 if got is not None:
                     candidates = got
-        esc = self.slots["escalator"]
-        free_moving: list[Any] = []
-        if not esc.available:
-            if candidates:
-                warnings.append(f"stage_absent: escalator ({esc.reason})")
-        elif gray is not None:
-            gyro_cam = (np.asarray([s.gyro_radps for s in frame.imu], dtype=np.float64)
-                        @ self.rig.R_cam_imu.T) if frame.imu else None
-            roll = roll_from_gravity(gravity.gravity_cam) if gravity is not None else 0.0
-            states = self._run("escalator", timings, warnings, idx, _call, esc.obj.update,
-                               gray, candidates, ts, gyro_cam, roll_rad=roll, depth_m=depth,
-                               gravity_cam=None if gravity is None else gravity.gravity_cam,
-                               edge_segments=self._prev_edges)
-            if states:
-                moved = {tuple(st.candidate.bbox_px): st.candidate for st in states
-                         if getattr(st, "candidate", None) is not None}
-                candidates = [moved.get(tuple(c.bbox_px), c) for c in candidates]
-                free_moving = [st for st in states if getattr(st, "moving", False)
-                               and getattr(st, "candidate", None) is None]
-
-        # ---- track
+        # ---- odometry (before the escalator check: with ego_from_odometry the tracker takes
+        # the walker's motion from it instead of fitting its own on the same image)
         pose = None
+        odo_result = None
         od = self.slots["odometry"]
         if not od.available:
             warnings.append(f"stage_absent: odometry ({od.reason})")
@@ -779,6 +762,8 @@ class Pipeline:
             if r is not None and getattr(r, "ok", True) is False:
                 warnings.append(f"odometry_predicted: frame {idx} pose predicted, not measured "
                                 f"({getattr(r, 'reason', '')})")
+            # an OdometryResult (the stage is imported at run time: duck-typed here)
+            odo_result = r if hasattr(r, "T_world_cam") and hasattr(r, "ok") else None
             if r is not None:
                 pose = getattr(r, "T_world_cam", getattr(r, "pose_world_cam", r))
                 if pose is not None:
@@ -786,6 +771,26 @@ class Pipeline:
                     if pose.shape != (4, 4) or not np.isfinite(pose).all():
                         warnings.append(f"no_pose: odometry returned no usable pose on frame {idx}")
                         pose = None
+        esc = self.slots["escalator"]
+        free_moving: list[Any] = []
+        if not esc.available:
+            if candidates:
+                warnings.append(f"stage_absent: escalator ({esc.reason})")
+        elif gray is not None:
+            gyro_cam = (np.asarray([s.gyro_radps for s in frame.imu], dtype=np.float64)
+                        @ self.rig.R_cam_imu.T) if frame.imu else None
+            roll = roll_from_gravity(gravity.gravity_cam) if gravity is not None else 0.0
+            states = self._run("escalator", timings, warnings, idx, _call, esc.obj.update,
+                               gray, candidates, ts, gyro_cam, roll_rad=roll, depth_m=depth,
+                               gravity_cam=None if gravity is None else gravity.gravity_cam,
+                               edge_segments=self._prev_edges, odometry=odo_result)
+            if states:
+                moved = {tuple(st.candidate.bbox_px): st.candidate for st in states
+                         if getattr(st, "candidate", None) is not None}
+                candidates = [moved.get(tuple(c.bbox_px), c) for c in candidates]
+                free_moving = [st for st in states if getattr(st, "moving", False)
+                               and getattr(st, "candidate", None) is None]
+
         edges: tuple[LineSegment3D, ...] = ()
         if edge_job is not None:
             edges, e_timings, e_warnings = edge_job.result()

@@ -311,6 +311,25 @@ class EscalatorThresholds:
                                "median (EPnP 0.052), translation 2.1 mm (3.9), max 27 mm (80), "
                                "0.26 ms (0.80). With all.toml: tuning sets 203/232 (202), but "
                                "cache4 approach-down 11 newly called once (session 11)")
+    ego_from_odometry: bool = _c(False, doc="the walker's motion of a frame pair is the visual "
+                                 "odometry's (the pipeline runs it first on the same gray image "
+                                 "and depth; EscalatorTracker.update(odometry=)): the relative "
+                                 "pose of its two measured poses, the static points its PnP "
+                                 "inliers, instead of the tracker's own static corners, KLT and "
+                                 "RANSAC EPnP. A pair whose odometry pose was predicted "
+                                 "(OdometryResult.ok False, on either frame), with fewer than "
+                                 "min_pnp_inliers inliers, or with motion_proposals falls back "
+                                 "to the tracker's own fit (EscalatorTracker.ego_source says "
+                                 "why). Off: session 13 (esc-odo), cache4, 1657 pairs with both "
+                                 "poses measured: translation error against the truth 0.85 mm "
+                                 "median (own fit 3.77), rotation 0.013 deg (0.050), the "
+                                 "tracker's own static corners' residual 0.25 px (0.28); but on "
+                                 "the tuning sets 210/232 (211: cache4 up14 walking 1.47 -> "
+                                 "1.53 s), fixed 1/116 (cache4 approach-down 11) and fixd2 "
+                                 "1/80 (approach-up 976), 0 wrong; 15-22 percent of the "
+                                 "measured pairs fall back (standing at an escalator the "
+                                 "odometry's PnP is gated out); bench_escalator CPU median B/A "
+                                 "0.90-1.00, busy frames 0.89-0.92 (odometry excluded)")
     translation_prior_m: float = _c(0.02, lo=1e-4, hi=1.0,
                                     doc="prior sigma of the walker's translation per frame "
                                         "around the previous one (gyro_t)")

@@ -10,6 +10,13 @@ least one region (the cost that matters when an escalator is in view); the overa
 depends on how many calls are busy ("busy" column), so compare it only between sides run on the
 same frames (``bench_candidates.py``' escalator row times busy frames only).
 
+The frames also go through the visual odometry first, as in the pipeline (which runs it before
+the escalator check on the same gray image and depth): each tracker that takes ``odometry=``
+gets that frame's ``OdometryResult`` (with ``ego_from_odometry`` it uses the odometry's motion
+instead of fitting its own). **The odometry's cost is not in the tracker's row**: the pipeline
+runs the odometry anyway, and ``bench_odometry.py`` times it (its CPU median on these frames
+is printed beside, for reference); ``bench_pipeline.py`` shows the two stages together.
+
 A last row times the tread-line region source alone
 (``tread_lines.tread_regions``, the detector the tracker runs with ``tread_candidates`` on every
 ``tread_every``-th frame) on the same frames: its cost is part of those frames.
@@ -50,6 +57,7 @@ from assistant.pipeline import roll_from_gravity  # noqa: E402
 from assistant.sensing.simulate import SimOptions, make_walk  # noqa: E402
 from assistant.settings import load_settings  # noqa: E402
 from assistant.track.escalator_tracker import EscalatorTracker  # noqa: E402
+from assistant.track.odometry import VisualOdometry  # noqa: E402
 
 # the modules the tracker runs, in import order: at --ab REV each is loaded as it was at REV
 # (a module REV does not have stays the working tree's)
@@ -97,6 +105,7 @@ def cached_items(path: Path, frames: int, cam, th_candidates, clf: StairClassifi
     (``find_candidates`` with the gravity's roll, labelled by ``clf``): (gray, candidates,
     timestamp_ns, gyro_cam, roll_rad, depth_m, gravity_cam)."""
     z = np.load(path)
+    z = {k: z[k] for k in ("gray", "depth", "gravity", "ts", "gyro")}
     items = []
     for k in range(min(frames, len(z["ts"]))):
         depth, grav = z["depth"][k].astype(np.float32), z["gravity"][k]
@@ -165,6 +174,24 @@ def main() -> int:
                     if fb.imu else None)
             items.append((fb.left, cs, fb.timestamp_ns, gyro, roll, fb.depth_m, ft.gravity_cam))
         frames.append((f"{scen}-{seed}-{'standing' if standing else 'walking'}", items))
+    # the pipeline's odometry on every window (run ahead: it does not depend on the tracker),
+    # timed apart: the pipeline runs it anyway (bench_odometry.py's row)
+    odo_of: dict[str, list] = {}
+    odo_cpu: list[float] = []
+    for name, items in frames:
+        vo = VisualOdometry(cam, th.odometry)
+        res_w = []
+        for i, (gray, _cs, ts, gyro, _roll, depth, grav) in enumerate(items):
+            g = np.asarray(gyro, float).reshape(-1, 3) if gyro is not None else np.zeros((0, 3))
+            c0 = time.thread_time()
+            res_w.append(vo.update(gray, np.asarray(depth, np.float32), ts,
+                                   gyro=[tuple(r) for r in g] if i else (), gravity_cam=grav))
+            if i > 0:
+                odo_cpu.append((time.thread_time() - c0) * 1e3)
+        odo_of[name] = res_w
+    takes_odometry = {k: "odometry" in inspect.signature(cls.update).parameters
+                      for k, cls in sides.items()}
+    ego_sources: dict[str, dict[str, int]] = {k: {} for k in sides}
     wall: dict[str, list[float]] = {k: [] for k in sides}
     cpu: dict[str, list[float]] = {k: [] for k in sides}
     busy: dict[str, list[bool]] = {k: [] for k in sides}
@@ -173,20 +200,25 @@ def main() -> int:
     takes_gravity = {k: "gravity_cam" in inspect.signature(cls.update).parameters
                      for k, cls in sides.items()}
     for _rep in range(args.repeats):
-        for _name, items in frames:
+        for name, items in frames:
             trackers = {k: cls(th_of.get(k, th.escalator), cam, st.rig.fps)
                         for k, cls in sides.items()}
             for i, (gray, cs, ts, gyro, roll, depth, grav) in enumerate(items):
                 order = names if i % 2 == 0 else names[::-1]
                 for k in order:
+                    extra: dict = {"gravity_cam": grav} if takes_gravity[k] else {}
+                    if takes_odometry[k]:
+                        extra["odometry"] = odo_of[name][i]
                     t0, c0 = time.perf_counter(), time.thread_time()
-                    extra = {"gravity_cam": grav} if takes_gravity[k] else {}
                     states = trackers[k].update(gray, cs, ts, gyro, roll_rad=roll, depth_m=depth,
                                                 **extra)
                     if i > 0:
                         wall[k].append((time.perf_counter() - t0) * 1e3)
                         cpu[k].append((time.thread_time() - c0) * 1e3)
                         busy[k].append(any(s.n_pairs > 0 for s in states))
+            for k, tr in trackers.items():
+                for src, n in getattr(tr, "ego_sources", {}).items():
+                    ego_sources[k][src] = ego_sources[k].get(src, 0) + n
     # the tread-line source alone, on the same frames (interleaved with nothing: its own row)
     tread_wall: list[float] = []
     tread_cpu: list[float] = []
@@ -201,7 +233,11 @@ def main() -> int:
                  "sequences": [n for n, _ in frames], "load_average": list(os.getloadavg()),
                  "cpu_count": os.cpu_count(), "sides": {},
                  "override_a": [str(p) for p in args.override_a or []],
-                 "override_b": [str(p) for p in args.override_b or []]}
+                 "override_b": [str(p) for p in args.override_b or []],
+                 "odometry_excluded": "the odometry's cost is not in the tracker rows: the "
+                                      "pipeline runs it anyway (bench_odometry.py times it)",
+                 "odometry_cpu_median_ms": float(np.median(odo_cpu)) if odo_cpu else None,
+                 "ego_sources": ego_sources}
     print(f"{'tracker':<22}{'wall med':>9}{'cpu med':>9}{'wall p90':>9}"
           f"{'busy wall':>10}{'busy cpu':>9}{'n':>5}{'busy':>5}")
     for k in names:
@@ -222,6 +258,12 @@ def main() -> int:
                             "every_nth_frame": int(th.escalator.tread_every)}
     print(f"{'tread_regions (alone)':<22}{np.median(tw):>9.2f}{np.median(tc):>9.2f}"
           f"{np.percentile(tw, 90):>9.2f}{'':>10}{'':>9}{tw.size:>5}")
+    print(f"odometry (not in the tracker rows: the pipeline runs it anyway, bench_odometry.py "
+          f"times it): CPU median {res['odometry_cpu_median_ms'] or float('nan'):.2f} ms "
+          "on these frames")
+    for k in names:
+        if ego_sources[k]:
+            print(f"{k}: walker's motion from {ego_sources[k]}")
     print(f"load average {res['load_average']}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=2) + "\n")

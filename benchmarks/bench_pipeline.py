@@ -24,7 +24,8 @@ Prints a table and writes ``benchmarks/results/pipeline.json``.
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_pipeline.py [--walk DIR] [--frames 150] [--skip-sgbm]
+    .venv/bin/python benchmarks/bench_pipeline.py [--walk DIR] [--frames 150] [--skip-sgbm] \
+        [--override X.toml]
 
 Without ``--walk`` the simulator's ``approach-up`` seed 1 walk is generated into
 ``out/bench/approach-up-1`` on first use.
@@ -178,10 +179,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skip-sgbm", action="store_true")
     ap.add_argument("--skip-runtime", action="store_true")
     ap.add_argument("--json", type=Path, default=RESULTS / "pipeline.json")
+    ap.add_argument("--override", type=Path, action="append", default=None,
+                    help="settings override TOML (e.g. [thresholds.escalator] switches)")
     args = ap.parse_args(argv)
 
     frames, rig = load_frames(args.walk, args.frames)
-    settings = load_settings(rig, "default")
+    settings = load_settings(rig, "default", overrides=args.override)
     cam = settings.rig.camera
     print(f"walk {args.walk}: {len(frames)} frames {cam.width}x{cam.height}, rig {rig.name}")
     out: dict = {"walk": str(args.walk), "width": cam.width, "height": cam.height,

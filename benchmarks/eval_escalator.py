@@ -8,7 +8,9 @@ For every walk, a window of ``--frames`` consecutive frames (2 s at 15 fps) is r
 * approach-up / approach-down (fixed flights): from 35 % of the walk, walking with head sway.
 
 Each frame goes through the pipeline's stages: ``find_candidates`` (true gravity roll), the
-profile SVM, and ``EscalatorTracker.update`` (with the frame's depth and gyro). The SVM used for
+profile SVM, the visual odometry (:func:`window_odometry`; the pipeline runs it before the
+escalator check) and ``EscalatorTracker.update`` (with the frame's depth, gyro and odometry
+result; the tracker uses the odometry's motion with ``ego_from_odometry``). The SVM used for
 a walk of seed s is trained on the simulated candidate profiles of the *other* seeds (files
 written by ``assistant classifier export-sim``, ``--profiles``), so no frame of the walk was
 seen in training.
@@ -38,6 +40,7 @@ import os
 import re
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +62,7 @@ from assistant.sensing.simulate import (  # noqa: E402
 from assistant.sensing.simulate.render import rasterize  # noqa: E402
 from assistant.settings import load_settings  # noqa: E402
 from assistant.track.escalator_tracker import EscalatorTracker  # noqa: E402
+from assistant.track.odometry import VisualOdometry  # noqa: E402
 from assistant.types import StairCandidate  # noqa: E402
 
 OPT = SimOptions(render_right=False, render_rgb=False)
@@ -128,6 +132,25 @@ def windows(scenario: str, seed: int, n: int, cache: Path | None) -> dict[str, d
             np.savez_compressed(cache / f"seq_{scenario}_{seed}_{kind}.npz", **arr)
         out[kind] = arr
     return out
+
+
+def window_odometry(z: dict, cam, th_odometry) -> tuple[list, list[float]]:
+    """The pipeline's visual odometry (``VisualOdometry.update``) on every frame of a window,
+    as the pipeline runs it before the escalator check: this frame's gray image, depth,
+    gravity and the frame's mean gyro rate (camera frame, the only IMU data a window keeps: no
+    accelerometer, so the odometry's velocity is the constant-velocity model). The odometry
+    does not depend on the tracker, so it is run ahead over the window. Returns the results
+    (one ``OdometryResult`` per frame) and the CPU time of each update, ms (not the tracker's:
+    the pipeline runs the odometry anyway, ``bench_odometry.py`` times it)."""
+    vo = VisualOdometry(cam, th_odometry)
+    out, cpu = [], []
+    for k in range(len(z["ts"])):
+        c0 = time.thread_time()
+        out.append(vo.update(z["gray"][k], z["depth"][k].astype(np.float32), int(z["ts"][k]),
+                             gyro=[tuple(float(x) for x in z["gyro"][k])] if k else (),
+                             gravity_cam=z["gravity"][k]))
+        cpu.append((time.thread_time() - c0) * 1e3)
+    return out, cpu
 
 
 def window_candidates(z: dict, cam, th_candidates, path: Path | None) -> list[list]:
@@ -231,6 +254,7 @@ def main() -> int:
             + [("approach-up", s) for s in args.fixed_seeds]
             + [("approach-down", s) for s in args.fixed_seeds])
     results, upd_ms, upd_cpu = [], [], []
+    ego_sources: Counter[str] = Counter()
     speed_of: dict[tuple[str, int], float] = {}
     for scen, seed in jobs:
         if scen.startswith("escalator"):
@@ -247,6 +271,7 @@ def main() -> int:
                 else args.cand_cache / f"cand_{scen}_{seed}_{kind}.npz")
             tr = EscalatorTracker(st.thresholds.escalator, cam, st.rig.fps,
                                   candidate_th=st.thresholds.candidates)
+            odo, _odo_cpu = window_odometry(z, cam, st.thresholds.odometry)
             first_ok = first_wrong = None
             moving_frames = 0
             prev_edges: tuple = ()
@@ -262,7 +287,8 @@ def main() -> int:
                 t1, c1 = time.perf_counter(), time.thread_time()
                 states = tr.update(gray, cands, int(z["ts"][k]), z["gyro"][k], roll_rad=roll,
                                    depth_m=depth, gravity_cam=grav,
-                                   edge_segments=edges if args.edges == "current" else prev_edges)
+                                   edge_segments=edges if args.edges == "current" else prev_edges,
+                                   odometry=odo[k])
                 prev_edges = edges
                 upd_ms.append((time.perf_counter() - t1) * 1e3)
                 upd_cpu.append((time.thread_time() - c1) * 1e3)
@@ -275,6 +301,7 @@ def main() -> int:
                         first_ok = el
                     if best.direction != truth and first_wrong is None:
                         first_wrong = [el, best.direction]
+            ego_sources.update(tr.ego_sources)
             r = {"scenario": scen, "seed": seed, "window": kind, "truth": truth,
                  "speed_mps": speed_of.get((scen, seed)),
                  "first_correct_s": first_ok, "first_wrong": first_wrong,
@@ -309,6 +336,8 @@ def main() -> int:
                "tuned_max_seed": tuned_max,
                "tracker_update_median_ms": float(np.median(upd_ms)) if upd_ms else None,
                "tracker_update_cpu_median_ms": float(np.median(upd_cpu)) if upd_cpu else None,
+               # where the tracker's walker motion came from, over the frames it was measured
+               "ego_sources": dict(ego_sources.most_common()),
                "load_average": list(os.getloadavg()),
                "targets": {"recognised": ">= 0.90", "fixed_false": "<= 0.05"}}
     print(json.dumps(summary, indent=1))

@@ -316,3 +316,33 @@ def test_warm_up_keeps_a_pause(settings: Settings) -> None:
     p.pause()
     p.warm_up()
     assert p.paused and p.process(make_frame(settings, 0)).warnings[0].startswith("paused")
+
+
+def test_odometry_runs_before_the_escalator_check_and_is_handed_to_it(
+        settings: Settings) -> None:
+    """The escalator tracker gets this frame's odometry result (``odometry=``; with
+    ``ego_from_odometry`` it takes the walker's motion from it): the odometry runs first."""
+    p = Pipeline(settings)
+    if not (p.slots["odometry"].available and p.slots["escalator"].available):
+        pytest.skip("odometry or escalator stage absent")
+    order: list[str] = []
+    seen: list[object] = []
+    vo_update, esc_update = p.slots["odometry"].obj.update, p.slots["escalator"].obj.update
+
+    def vo(*a, **k):
+        order.append("odometry")
+        r = vo_update(*a, **k)
+        seen.append(r)
+        return r
+
+    def esc(*a, odometry=None, **k):
+        order.append("escalator")
+        assert odometry is seen[-1]
+        return esc_update(*a, odometry=odometry, **k)
+
+    p.slots["odometry"].obj.update = vo
+    p.slots["escalator"].obj.update = esc
+    for i in range(3):
+        res = p.process(make_frame(settings, i))
+        assert "stage_failed" not in res.warning_codes()
+    assert order == ["odometry", "escalator"] * 3

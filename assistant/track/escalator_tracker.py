@@ -93,8 +93,9 @@ import statistics
 from collections import Counter, deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
+import cv2
 import numpy as np
 
 from assistant.detect.edge_candidates import drop_regions, edge_regions, incline_regions
@@ -104,6 +105,7 @@ from assistant.detect.escalator import (
     HeightGrid,
     MotionTest,
     StepDisplacement,
+    WalkerMotion,
     apply_motion,
     backproject,
     beyond_heights,
@@ -137,6 +139,9 @@ from assistant.detect.hough import pixel_scale
 from assistant.detect.tread_lines import tread_regions
 from assistant.settings import CandidateThresholds, EscalatorThresholds
 from assistant.types import CameraModel, LineSegment3D, StairCandidate
+
+if TYPE_CHECKING:
+    from assistant.track.odometry import OdometryResult
 
 
 @dataclass(frozen=True)
@@ -392,12 +397,22 @@ class EscalatorTracker:
         self._tread_boxes: list[Box] = []
         self._tread_skips = 0  # frames with the walker's motion measured (th.tread_carry)
         self._next_id = 0
+        # th.ego_from_odometry: the odometry result given with the previous frame, this frame
+        # pair's motion from it (motion, static points previous / current) or None, and why not
+        self._prev_odo: OdometryResult | None = None
+        self._odo_given: tuple[WalkerMotion, np.ndarray, np.ndarray] | None = None
+        self._odo_why = ""
+        # where the last measured walker's motion came from: "odometry", or "own (why not the
+        # odometry's)"; and how often each, over the frames the motion was measured
+        self.ego_source = "none"
+        self.ego_sources: Counter[str] = Counter()
 
     # ------------------------------------------------------------------ one frame
     def update(self, gray: np.ndarray, candidates: Sequence[StairCandidate], timestamp_ns: int,
                /, gyro_radps: object = None, *, roll_rad: float = 0.0,
                depth_m: np.ndarray | None = None, gravity_cam: np.ndarray | None = None,
                edge_segments: Sequence[LineSegment3D] = (),
+               odometry: OdometryResult | None = None,
                **also: object) -> list[EscalatorState]:
         """Advance by one frame.
 
@@ -424,6 +439,14 @@ class EscalatorTracker:
             ``th.edge_candidates`` they start regions where no candidate is
             (:func:`~assistant.detect.edge_candidates.edge_regions`), tested like the others
             once their surface is a flight.
+        odometry : OdometryResult, optional
+            This frame's visual odometry (:meth:`VisualOdometry.update
+            <assistant.track.odometry.VisualOdometry.update>` on the same gray image and depth;
+            the pipeline runs it first), given on every frame. With ``th.ego_from_odometry``
+            the walker's motion of the frame pair is its relative pose between the previous
+            frame's result and this one, and the static scene its PnP inliers
+            (:meth:`_odometry_motion`); a pair it cannot give falls back to the tracker's own
+            fit (:attr:`ego_source` says why).
 
         also
             Only ``timestamp_ns`` (the same value again, as the pipeline passes it) is accepted.
@@ -450,6 +473,7 @@ class EscalatorTracker:
         K = self.camera.K if self.camera is not None else None
         gyro = _mean_rate(gyro_radps)
         self._gray = gray  # this frame's image, for the drop test's texture (drop_texture_std)
+        self._odo_given, self._odo_why = self._odometry_motion(odometry, K)
         # 1. measure every live region between the previous frame and this one
         tested: set[int] = set()
         self.proposals = []
@@ -667,7 +691,44 @@ class EscalatorTracker:
         self.prev_gray = gray.copy()
         self.prev_depth = None if depth_m is None or depth_m.shape != gray.shape else depth_m
         self.prev_ns = ts
+        self._prev_odo = odometry
         return [self._state(t, cand_of_track.get(t.track_id)) for t in self.tracks]
+
+    def _odometry_motion(self, odometry: OdometryResult | None, K: np.ndarray | None
+                         ) -> tuple[tuple[WalkerMotion, np.ndarray, np.ndarray] | None, str]:
+        """The walker's motion of this frame pair from the visual odometry
+        (``th.ego_from_odometry``): the relative pose ``T_cur^-1 T_prev`` of the previous
+        frame's and this frame's camera poses (previous-camera points into the current camera,
+        the convention of :class:`~assistant.detect.escalator.WalkerMotion` "pnp"), with the
+        previous / current image positions of the odometry's PnP inliers ((N, 2) each) as the
+        static scene. Only when both poses were measured (``OdometryResult.ok``; a predicted
+        pose is the gyro and a constant velocity, not this pair's motion) and at least
+        ``th.min_pnp_inliers`` inliers were tracked into this frame. Returns (motion, points
+        previous, points current) or None with the reason."""
+        th = self.th
+        if not th.ego_from_odometry:
+            return None, "ego_from_odometry off"
+        if odometry is None:
+            return None, "no odometry result this frame"
+        prev = self._prev_odo
+        if prev is None:
+            return None, "no odometry result on the previous frame"
+        if not (prev.ok and odometry.ok):
+            return None, "odometry pose predicted, not measured"
+        if K is None or self.prev_depth is None:
+            return None, "no camera or previous depth"
+        inl = odometry.flow_inlier
+        if odometry.flow_prev_px is None or odometry.flow_cur_px is None or inl is None:
+            return None, "odometry tracked no features into this frame"
+        if int(np.count_nonzero(inl)) < th.min_pnp_inliers:
+            return None, "odometry has too few PnP inliers"
+        T = np.linalg.inv(np.asarray(odometry.T_world_cam, np.float64)) @ np.asarray(
+            prev.T_world_cam, np.float64)
+        rvec, _ = cv2.Rodrigues(T[:3, :3])
+        motion = WalkerMotion("pnp", rvec, T[:3, 3].reshape(3, 1).copy(),
+                              n_inliers=int(np.count_nonzero(inl)))
+        return ((motion, np.asarray(odometry.flow_prev_px, np.float64)[inl],
+                 np.asarray(odometry.flow_cur_px, np.float64)[inl]), "")
 
     def _measure_pair(self, tr: RegionTrack, gray: np.ndarray, motion, ts: int, dt: float,
                       roll_rad: float, K: np.ndarray | None, depth_m: np.ndarray | None,
@@ -779,6 +840,13 @@ class EscalatorTracker:
         for t in flights:
             if t.bbox is not None:
                 exclude.append(_widen(t.bbox, 0.25, w, h))
+        why = self._odo_why
+        if self._odo_given is not None:
+            if not propose:
+                return self._odometry_walker(self._odo_given, exclude, K, roll_rad, depth_m,
+                                             gravity_cam)
+            why = "motion proposals need the tracker's own corners"
+        self.ego_source = f"own ({why})"
         bg = self.bg_pts
         if bg is not None and len(bg):
             keep = np.ones(len(bg), bool)
@@ -841,6 +909,42 @@ class EscalatorTracker:
                     max_regions=th.max_regions - len(flights))
         self.bg_pts = b1[keep].astype(np.float32)
         self.last_ego = motion.kind
+        self.ego_sources[self.ego_source] += 1
+        return motion
+
+    def _odometry_walker(self, given: tuple[WalkerMotion, np.ndarray, np.ndarray],
+                         exclude: list[Box], K: np.ndarray | None, roll_rad: float,
+                         depth_m: np.ndarray | None, gravity_cam: np.ndarray | None
+                         ) -> WalkerMotion:
+        """:meth:`_walker_motion` with the odometry's motion and static points
+        (:meth:`_odometry_motion`) instead of the tracker's own corners, KLT and PnP: the same
+        state is kept (the translation, ``bg_displacement`` and ``bg_sigma_px`` of the static
+        points outside the ``exclude`` boxes that follow the motion within
+        ``3 th.ego_reproj_px``), and the tracker's own corners are dropped (a later frame the
+        odometry cannot give detects them anew)."""
+        th = self.th
+        motion, p0, p1 = given
+        assert K is not None and self.prev_depth is not None
+        s = pixel_scale(self.prev_depth.shape[1], self.prev_depth.shape[0])
+        X = backproject(p0, self.prev_depth, K)
+        pred = static_prediction(p0, motion, K, self.prev_depth, X_prev=X)
+        err = np.linalg.norm(pred - p1, axis=1)
+        keep = np.isfinite(err) & (err <= 3.0 * th.ego_reproj_px * s)
+        for u0, v0, u1, v1 in exclude:
+            keep &= ~((p0[:, 0] >= u0) & (p0[:, 0] < u1) & (p0[:, 1] >= v0) & (p0[:, 1] < v1))
+        self.last_t = np.asarray(motion.tvec, float).reshape(3)
+        self.prior_only = False
+        self.measured_t_m = float(np.linalg.norm(self.last_t))
+        if th.motion_sprt:
+            self.bg_sigma_px = static_sigma_px(pred[keep], p1[keep], roll_rad)
+        if depth_m is not None and gravity_cam is not None:
+            self.bg_displacement = step_displacement(
+                p0[keep], p1[keep], motion, K, self.prev_depth, depth_m, gravity_cam,
+                X_prev=X[keep])
+        self.bg_pts = None
+        self.last_ego = motion.kind
+        self.ego_source = "odometry"
+        self.ego_sources["odometry"] += 1
         return motion
 
     def _measure_surface(self, tr: RegionTrack, depth_m: np.ndarray, K: np.ndarray,

@@ -135,6 +135,14 @@ class OdometryResult:
         This frame became the keyframe.
     reason : str
         Why ``ok`` is False ("" otherwise).
+    flow_prev_px, flow_cur_px : ndarray, shape (N, 2), optional
+        The features tracked into this frame: their positions in the previous frame (where
+        the tracking started) and in this one, pixels; None on the first frame and when
+        nothing was tracked. The escalator check reads them (with ``flow_inlier``) as the
+        static scene of this frame pair instead of tracking corners of its own.
+    flow_inlier : ndarray, shape (N,) bool, optional
+        Which of them are inliers of this frame's PnP (all False when the pose was not
+        measured): the points that follow the walker's motion.
     """
 
     T_world_cam: np.ndarray
@@ -143,6 +151,9 @@ class OdometryResult:
     ok: bool
     keyframe: bool = False
     reason: str = ""
+    flow_prev_px: np.ndarray | None = None
+    flow_cur_px: np.ndarray | None = None
+    flow_inlier: np.ndarray | None = None
 
 
 def so3_exp(w: np.ndarray) -> np.ndarray:
@@ -729,6 +740,7 @@ class VisualOdometry:
             T_pred[2, 3] = T_prev[2, 3] + v_pred[2] * dt
         # ---- track features from the previous image
         n_track = 0
+        flow_prev = flow_cur = flow_inl = None  # this frame pair's tracked features
         ok, reason, n_inl, quality = False, "", 0, 0.0
         R_new = R_pred
         t_new = T_pred[:3, 3].copy()
@@ -738,6 +750,9 @@ class VisualOdometry:
             # track from the keyframe image (started at the previous positions): no
             # frame-to-frame accumulation of Lucas-Kanade error; forward-backward check
             guess = self._pts.copy()
+            # the previous frame's positions (calcOpticalFlowPyrLK overwrites ``guess`` with
+            # the tracked ones)
+            prev_pos = self._pts.reshape(-1, 2).copy()
             cur = gray
             if th.photometric_gain:
                 # auto-exposure changes the gain between the keyframe and this frame; LK
@@ -754,10 +769,13 @@ class VisualOdometry:
             p = nxt.reshape(-1, 2)
             keep = ((st.ravel() == 1) & (st2.ravel() == 1) & (fb < th.fb_max_px)
                     & (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h))
+            flow_prev = prev_pos[keep]
             self._pts = nxt[keep]
             self._kf_pts = self._kf_pts[keep]
             self._obj = self._obj[keep]  # type: ignore[index]
             n_track = int(keep.sum())
+            flow_cur = p[keep].copy()
+            flow_inl = np.zeros(n_track, bool)
         # ---- pose from the keyframe's 3D points
         if n_track >= th.min_features:
             T_wk = self._T_world_kf
@@ -808,6 +826,7 @@ class VisualOdometry:
                     t_ck = translation_given_rotation(obj[idx], img[idx], self.K, R_ck_f,
                                                       tvec.ravel())
                     t_new = T_wk[:3, 3] + T_wk[:3, :3] @ (-R_ck_f.T @ t_ck)  # type: ignore[index]
+                    flow_inl[idx] = True  # type: ignore[index]
                     # drop the outliers from the tracked set
                     self._pts = self._pts[idx]  # type: ignore[index]
                     self._kf_pts = self._kf_pts[idx]
@@ -890,4 +909,5 @@ class VisualOdometry:
             kf = True
         self._prev_gray = gray
         self._prev_ts = timestamp_ns
-        return OdometryResult(T_new.copy(), n_inl, quality, ok, kf, reason)
+        return OdometryResult(T_new.copy(), n_inl, quality, ok, kf, reason,
+                              flow_prev, flow_cur, flow_inl)

@@ -1351,3 +1351,96 @@ def test_surface_measurements_with_a_frames_rays_are_those_without() -> None:
         assert same(drop_beyond(d, region, CAM.K, g, 50, 0.4, rays=rays),
                     drop_beyond(d, region, CAM.K, g, 50, 0.4))
     assert frame_rays(CAM.K, np.zeros(3), CAM.width, CAM.height) is None
+
+
+def _odometry_frames(n: int, *, step_m: float = 0.001, predicted: tuple[int, ...] = ()
+                     ) -> list:
+    """OdometryResults of a camera moving ``step_m`` per frame along its x axis (pose measured
+    but on the ``predicted`` frames), with static points below the drop of
+    :func:`_level_then_drop` tracked in place (the synthetic frames do not move)."""
+    from assistant.track.odometry import OdometryResult
+
+    u, v = np.meshgrid(np.arange(20, W - 20, 25.0), np.arange(200, H - 20, 25.0))
+    pts = np.stack([u.ravel(), v.ravel()], axis=1)
+    pts = pts[(pts[:, 0] < STEPS[0] - 40) | (pts[:, 0] > STEPS[2] + 40)]
+    out = []
+    for k in range(n):
+        T = np.eye(4)
+        T[0, 3] = step_m * k
+        ok = k not in predicted
+        out.append(OdometryResult(T, len(pts) if ok else 0, 1.0 if ok else 0.0, ok,
+                                  flow_prev_px=pts.copy(), flow_cur_px=pts.copy(),
+                                  flow_inlier=np.full(len(pts), ok)))
+    return out
+
+
+def _run_with_odometry(th: EscalatorThresholds, odo: list | None, speed: float = 20.0
+                       ) -> tuple[EscalatorTracker, list]:
+    depth, g = _level_then_drop(True)
+    tr = EscalatorTracker(dataclasses.replace(th, incline_candidates=False, rise_check=False),
+                          CAM)
+    st: list = []
+    for k in range(20):
+        t = k / 15
+        st = tr.update(frame(speed * t), [candidate("none")], int(t * 1e9), np.zeros(3),
+                       depth_m=depth, gravity_cam=g, odometry=None if odo is None else odo[k])
+    return tr, st
+
+
+def test_tracker_takes_the_walkers_motion_from_the_odometry(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """With ``ego_from_odometry`` the frame pair's motion is the odometry's relative pose
+    (previous camera into the current one) and the tracker's own static corners, KLT and PnP
+    are not run; the steps are measured against that motion as against its own."""
+    import assistant.track.escalator_tracker as et
+
+    own_tr, own = _run_with_odometry(TH, None)
+    assert own[0].moving and own[0].direction == "up"
+
+    def never(*a: object, **kw: object) -> None:
+        raise AssertionError("the tracker's own fit ran although the odometry's motion was given")
+
+    monkeypatch.setattr(et, "walker_motion", never)
+    monkeypatch.setattr(et, "static_corners", never)
+    th = dataclasses.replace(TH, ego_from_odometry=True)
+    tr, st = _run_with_odometry(th, _odometry_frames(20))
+    assert tr.ego_source == "odometry" and set(tr.ego_sources) == {"odometry"}
+    # inv(T_cur) T_prev: the camera moved +1 mm along x, static points -1 mm in its frame
+    assert tr.last_t == pytest.approx([-0.001, 0.0, 0.0], abs=1e-9)
+    assert tr.bg_displacement is not None and tr.bg_displacement.n > 20
+    assert st[0].moving and st[0].direction == own[0].direction
+    assert st[0].n_pairs == own[0].n_pairs
+
+
+def test_tracker_falls_back_to_its_own_fit_where_the_odometry_predicted(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A predicted odometry pose (``ok`` False) is no measurement of the frame pair: that pair
+    and the next (whose previous pose was predicted) are fitted by the tracker itself, and
+    ``ego_source`` says why; without an odometry result (or with the switch off) the tracker
+    fits every pair itself, as before."""
+    import assistant.track.escalator_tracker as et
+
+    calls: list[int] = []
+    real = et.walker_motion
+
+    def counted(*a: object, **kw: object) -> object:
+        calls.append(1)
+        return real(*a, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(et, "walker_motion", counted)
+    th = dataclasses.replace(TH, ego_from_odometry=True)
+    tr, st = _run_with_odometry(th, _odometry_frames(20, predicted=(10,)))
+    assert tr.ego_sources["own (odometry pose predicted, not measured)"] == 2
+    assert len(calls) == 2 and tr.ego_sources["odometry"] >= 10
+    assert st[0].moving and st[0].direction == "up"
+    # no odometry given: the tracker's own fit on every measured pair
+    calls.clear()
+    tr, st_none = _run_with_odometry(th, None)
+    assert set(tr.ego_sources) == {"own (no odometry result this frame)"}
+    assert len(calls) == tr.ego_sources["own (no odometry result this frame)"] > 10
+    # the switch off: the odometry's results are ignored, the verdicts are the old path's
+    tr_off, st_off = _run_with_odometry(TH, _odometry_frames(20))
+    assert set(tr_off.ego_sources) == {"own (ego_from_odometry off)"}
+    assert [(s.moving, s.direction, s.n_pairs) for s in st_off] == \
+        [(s.moving, s.direction, s.n_pairs) for s in st_none]
+

@@ -277,3 +277,38 @@ def test_surdis_down_step_held_by_one_line_map_track(
     assert first - last >= 0.4
     b = res["ground_plane_pose"]["summary"]
     assert b["frames"] < s["frames"]
+
+
+def test_flow_gives_each_pairs_tracked_features_and_the_pnp_inliers() -> None:
+    """``flow_prev_px`` / ``flow_cur_px`` are the features tracked from the previous frame
+    into this one (the escalator check reads them as its static scene): a static point's
+    previous position is where the walker's true relative motion takes it from, and
+    ``flow_inlier`` marks exactly the PnP's ``n_inliers``."""
+    from assistant.detect.escalator import backproject
+
+    walk = _walk(n=6)
+    vo = VisualOdometry(CAM, OdometryThresholds(), initial_T_world_cam=walk[0][1])
+    prev = walk[0]
+    prev_depth = None
+    for k, (ts, T) in enumerate(walk):
+        gray, depth = render(T)
+        gyro = _gyro(prev[1], T, prev[0], ts) if ts > prev[0] else []
+        r = vo.update(gray, depth, ts, gyro=gyro)
+        if k == 0:
+            assert r.flow_prev_px is None and r.flow_inlier is None
+        else:
+            assert r.ok and r.flow_prev_px is not None and r.flow_cur_px is not None
+            n = len(r.flow_prev_px)
+            assert r.flow_cur_px.shape == (n, 2) and r.flow_inlier.shape == (n,)
+            assert int(r.flow_inlier.sum()) == r.n_inliers > 20
+            # the previous positions are in the previous frame: moved by the true relative
+            # pose they land where they were tracked to (the scene is static)
+            M = np.linalg.inv(T) @ prev[1]
+            inl = r.flow_inlier
+            X = backproject(r.flow_prev_px[inl], prev_depth, CAM.K)
+            have = np.isfinite(X).all(axis=1)
+            Xc = X[have] @ M[:3, :3].T + M[:3, 3]
+            uv = Xc[:, :2] / Xc[:, 2:] * [CAM.fx, CAM.fy] + [CAM.cx, CAM.cy]
+            err = np.linalg.norm(uv - r.flow_cur_px[inl][have], axis=1)
+            assert have.sum() > 20 and float(np.median(err)) < 0.5
+        prev, prev_depth = (ts, T), depth

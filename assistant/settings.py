@@ -329,7 +329,10 @@ class EscalatorThresholds:
                                  "1/80 (approach-up 976), 0 wrong; 15-22 percent of the "
                                  "measured pairs fall back (standing at an escalator the "
                                  "odometry's PnP is gated out); bench_escalator CPU median B/A "
-                                 "0.90-1.00, busy frames 0.89-0.92 (odometry excluded)")
+                                 "0.85 quiet (7.73 -> 6.59 ms), 0.90-1.00 under load, busy "
+                                 "frames 0.83-0.92 (odometry excluded); bench_pipeline, quiet: "
+                                 "escalator stage p50 8.2 -> 5.1 ms, odometry 13.0 -> 12.8, "
+                                 "0/150 dropped on both")
     translation_prior_m: float = _c(0.02, lo=1e-4, hi=1.0,
                                     doc="prior sigma of the walker's translation per frame "
                                         "around the previous one (gyro_t)")

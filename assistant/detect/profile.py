@@ -961,20 +961,17 @@ def profile_features(profile_m: np.ndarray, kind: FeatureKind = "shape", *,
         return structure_features(profile_m, max_m=max_m)
     if kind == "upward":
         return upward_features(profile_m, max_m=max_m)
+    if kind in ("upward_knee", "upward_knee_qs", "invariant_rs") \
+            and sensor not in ("pipeline", "real"):
+        raise ValueError(f"unknown sensor {sensor!r}; use 'pipeline' or 'real'")
     if kind == "upward_knee":
-        if sensor not in ("pipeline", "real"):
-            raise ValueError(f"unknown sensor {sensor!r}; use 'pipeline' or 'real'")
         return upward_knee_features(profile_m, max_m=max_m, sensor=sensor)
     if kind == "upward_knee_qs":
-        if sensor not in ("pipeline", "real"):
-            raise ValueError(f"unknown sensor {sensor!r}; use 'pipeline' or 'real'")
         return upward_knee_qs_features(profile_m, sensor=sensor, inv_depth_step=inv_depth_step,
                                        max_m=max_m)
     if kind == "invariant":
         return invariant_features(profile_m, max_m=max_m)
     if kind == "invariant_rs":
-        if sensor not in ("pipeline", "real"):
-            raise ValueError(f"unknown sensor {sensor!r}; use 'pipeline' or 'real'")
         return invariant_rs_features(profile_m, sensor=sensor, max_m=max_m)
     if kind == "geometry":
         d, h = geometry_curves(profile_m, rows_px=rows_px, cols_px=cols_px, fx=fx, fy=fy, cx=cx,

@@ -450,3 +450,14 @@ def test_invariant_rs_keeps_the_spikes_on_the_real_camera_only() -> None:
     assert np.array_equal(oak[:INVARIANT_LENGTH], real[:INVARIANT_LENGTH])
     assert np.array_equal(real[INVARIANT_LENGTH:], step_features(z))
     assert real[INVARIANT_LENGTH] > 0.0 and not oak[INVARIANT_LENGTH:].any()
+
+
+@pytest.mark.parametrize("kind", ["upward_knee", "upward_knee_qs", "invariant_rs"])
+def test_profile_features_rejects_an_unknown_sensor(kind: str) -> None:
+    # the sensor-dependent kinds name the bad sensor instead of computing the wrong block
+    from assistant.detect.profile import profile_features
+
+    p = np.linspace(1.0, 5.0, 200)
+    with pytest.raises(ValueError, match="unknown sensor 'oakd'"):
+        profile_features(p, kind, sensor="oakd", inv_depth_step=0.0038)
+    assert profile_features(p, kind, sensor="real").ndim == 1

@@ -371,15 +371,16 @@ def test_motion_test_grows_with_consistent_evidence_only() -> None:
 
 def test_motion_test_cuts_slips_not_rates_a_few_px_s_off_a_steady_belt() -> None:
     """A belt's steady rates agree to a fraction of a px/s (MAD near 0): with the old floor of
-    1 px/s a rate 4 px/s off was cut as a KLT slip; with th.slip_floor_px_s it is kept, and
-    a slip by a step period (hundreds of px/s) is still cut."""
+    1 px/s a rate 4 px/s off was cut as a KLT slip; with a floor of 4 px/s
+    (th.slip_floor_px_s's session-13 candidate) it is kept, and a slip by a step period (hundreds
+    of px/s) is still cut."""
     from assistant.detect.escalator import motion_test
 
     steady = np.array([-35.8, -35.8, -35.6, -31.7])
     assert motion_test(steady, 1.0).n == 3
-    kept = motion_test(steady, TH.slip_floor_px_s)
+    kept = motion_test(steady, 4.0)
     assert kept.n == 4 and kept.rate_px_s == pytest.approx(steady.mean())
-    slip = motion_test(np.r_[steady, 250.0], TH.slip_floor_px_s)
+    slip = motion_test(np.r_[steady, 250.0], 4.0)
     assert slip.n == 4 and slip.rate_px_s < 0
 
 
@@ -399,7 +400,7 @@ def test_tracker_eq4_window_keeps_a_steady_belts_rates() -> None:
                         for k, r in enumerate((-35.8, -35.8, -35.6, -31.7)))
         return tr._state(t, None)
 
-    s = state(TH.slip_floor_px_s)
+    s = state(4.0)
     assert s.flight == "up" and s.moving and s.direction == "up"
     assert not state(1.0).moving
 

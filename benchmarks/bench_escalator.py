@@ -49,6 +49,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from eval_escalator import run_odometry  # noqa: E402
 
 from assistant.detect.classifier import DEFAULT_MODEL_PATH, StairClassifier  # noqa: E402
 from assistant.detect.hough import find_candidates  # noqa: E402
@@ -57,7 +59,6 @@ from assistant.pipeline import roll_from_gravity  # noqa: E402
 from assistant.sensing.simulate import SimOptions, make_walk  # noqa: E402
 from assistant.settings import load_settings  # noqa: E402
 from assistant.track.escalator_tracker import EscalatorTracker  # noqa: E402
-from assistant.track.odometry import VisualOdometry  # noqa: E402
 
 # the modules the tracker runs, in import order: at --ab REV each is loaded as it was at REV
 # (a module REV does not have stays the working tree's)
@@ -179,16 +180,10 @@ def main() -> int:
     odo_of: dict[str, list] = {}
     odo_cpu: list[float] = []
     for name, items in frames:
-        vo = VisualOdometry(cam, th.odometry)
-        res_w = []
-        for i, (gray, _cs, ts, gyro, _roll, depth, grav) in enumerate(items):
-            g = np.asarray(gyro, float).reshape(-1, 3) if gyro is not None else np.zeros((0, 3))
-            c0 = time.thread_time()
-            res_w.append(vo.update(gray, np.asarray(depth, np.float32), ts,
-                                   gyro=[tuple(r) for r in g] if i else (), gravity_cam=grav))
-            if i > 0:
-                odo_cpu.append((time.thread_time() - c0) * 1e3)
-        odo_of[name] = res_w
+        odo_of[name], cpu_w = run_odometry(
+            ((gray, depth, ts, gyro, grav) for gray, _cs, ts, gyro, _roll, depth, grav in items),
+            cam, th.odometry)
+        odo_cpu.extend(cpu_w[1:])  # the first frame only starts the odometry
     takes_odometry = {k: "odometry" in inspect.signature(cls.update).parameters
                       for k, cls in sides.items()}
     ego_sources: dict[str, dict[str, int]] = {k: {} for k in sides}

@@ -134,23 +134,33 @@ def windows(scenario: str, seed: int, n: int, cache: Path | None) -> dict[str, d
     return out
 
 
-def window_odometry(z: dict, cam, th_odometry) -> tuple[list, list[float]]:
-    """The pipeline's visual odometry (``VisualOdometry.update``) on every frame of a window,
-    as the pipeline runs it before the escalator check: this frame's gray image, depth,
-    gravity and the frame's mean gyro rate (camera frame, the only IMU data a window keeps: no
-    accelerometer, so the odometry's velocity is the constant-velocity model). The odometry
-    does not depend on the tracker, so it is run ahead over the window. Returns the results
-    (one ``OdometryResult`` per frame) and the CPU time of each update, ms (not the tracker's:
-    the pipeline runs the odometry anyway, ``bench_odometry.py`` times it)."""
+def run_odometry(frames, cam, th_odometry) -> tuple[list, list[float]]:
+    """The pipeline's visual odometry (``VisualOdometry.update``) on a sequence of frames, as
+    the pipeline runs it before the escalator check.
+
+    ``frames`` yields (gray, depth_m, timestamp_ns, gyro, gravity_cam) per frame; gyro is the
+    camera-frame rate(s) since the previous frame ((3,) or (K, 3) rad/s, or None). The
+    odometry does not depend on the tracker, so it is run ahead. Returns the results (one
+    ``OdometryResult`` per frame) and the CPU time of each update, ms (not the tracker's: the
+    pipeline runs the odometry anyway, ``bench_odometry.py`` times it)."""
     vo = VisualOdometry(cam, th_odometry)
     out, cpu = [], []
-    for k in range(len(z["ts"])):
+    for k, (gray, depth, ts, gyro, grav) in enumerate(frames):
+        g = np.asarray(gyro, float).reshape(-1, 3) if gyro is not None else np.zeros((0, 3))
         c0 = time.thread_time()
-        out.append(vo.update(z["gray"][k], z["depth"][k].astype(np.float32), int(z["ts"][k]),
-                             gyro=[tuple(float(x) for x in z["gyro"][k])] if k else (),
-                             gravity_cam=z["gravity"][k]))
+        out.append(vo.update(gray, np.asarray(depth, np.float32), int(ts),
+                             gyro=[tuple(float(x) for x in r) for r in g] if k else (),
+                             gravity_cam=grav))
         cpu.append((time.thread_time() - c0) * 1e3)
     return out, cpu
+
+
+def window_odometry(z: dict, cam, th_odometry) -> tuple[list, list[float]]:
+    """:func:`run_odometry` on every frame of a window: its gray image, depth, gravity and the
+    frame's mean gyro rate (camera frame, the only IMU data a window keeps: no accelerometer,
+    so the odometry's velocity is the constant-velocity model)."""
+    return run_odometry(((z["gray"][k], z["depth"][k], z["ts"][k], z["gyro"][k], z["gravity"][k])
+                         for k in range(len(z["ts"]))), cam, th_odometry)
 
 
 def window_candidates(z: dict, cam, th_candidates, path: Path | None) -> list[list]:

@@ -329,6 +329,15 @@ def _cover(a: Box, b: Box) -> float:
     return iw * ih / max(small, 1)
 
 
+def _outside(pts: np.ndarray, boxes: Sequence[Box]) -> np.ndarray:
+    """Which of the (N, 2) image points (u, v) lie in none of ``boxes`` ((u0, v0, u1, v1),
+    half-open): a bool array (N,)."""
+    keep = np.ones(len(pts), bool)
+    for u0, v0, u1, v1 in boxes:
+        keep &= ~((pts[:, 0] >= u0) & (pts[:, 0] < u1) & (pts[:, 1] >= v0) & (pts[:, 1] < v1))
+    return keep
+
+
 def _mean_rate(gyro: object) -> np.ndarray | None:
     if gyro is None:
         return None
@@ -849,10 +858,7 @@ class EscalatorTracker:
         self.ego_source = f"own ({why})"
         bg = self.bg_pts
         if bg is not None and len(bg):
-            keep = np.ones(len(bg), bool)
-            for u0, v0, u1, v1 in exclude:
-                keep &= ~((bg[:, 0] >= u0) & (bg[:, 0] < u1) & (bg[:, 1] >= v0) & (bg[:, 1] < v1))
-            bg = bg[keep]
+            bg = bg[_outside(bg, exclude)]
         if bg is None or len(bg) < th.background_corners // 2:
             bg = static_corners(prev, exclude, th)
         guess = None
@@ -929,9 +935,7 @@ class EscalatorTracker:
         X = backproject(p0, self.prev_depth, K)
         pred = static_prediction(p0, motion, K, self.prev_depth, X_prev=X)
         err = np.linalg.norm(pred - p1, axis=1)
-        keep = np.isfinite(err) & (err <= 3.0 * th.ego_reproj_px * s)
-        for u0, v0, u1, v1 in exclude:
-            keep &= ~((p0[:, 0] >= u0) & (p0[:, 0] < u1) & (p0[:, 1] >= v0) & (p0[:, 1] < v1))
+        keep = np.isfinite(err) & (err <= 3.0 * th.ego_reproj_px * s) & _outside(p0, exclude)
         self.last_t = np.asarray(motion.tvec, float).reshape(3)
         self.prior_only = False
         self.measured_t_m = float(np.linalg.norm(self.last_t))

@@ -154,7 +154,8 @@ def main() -> int:
     sides: dict[str, type] = {}
     if args.ab:
         sides[f"A {args.ab}"] = tracker_at(args.ab)
-        if args.override_a:
+        if args.override_a or args.override_b:
+            # A's own overrides, or none: --override-b is the working tree's side only
             th_of[f"A {args.ab}"] = load_settings(overrides=args.override_a).thresholds.escalator
     sides["B working tree"] = EscalatorTracker
     frames = []

@@ -459,6 +459,19 @@ class EscalatorThresholds:
                                  "band's few valid points 0.1-0.3 m higher) but loses cache4 "
                                  "down 9 walking; no other window of c4 f1 f2 b7 b8, seeds "
                                  "850-889, 1012-1049 changes: off (issue 5)")
+    drop_fall_seen: bool = _c(False, doc="a level region ending in a drop is a down flight "
+                              "only once a kept frame saw the fall itself, not only missing "
+                              "depth beyond it: the drop band still a drop with its "
+                              "textureless pixels left out (drop_fall_texture_std: textured "
+                              "pixels without depth lie beyond the range, textureless ones "
+                              "have no depth at any distance), or beyond_min_low points "
+                              "beyond it lower than drop_m (escalator.beyond_heights, with "
+                              "drop_handrail_veto) (issue 5). MEASURED: see below")
+    drop_fall_texture_std: float = _c(3.0, lo=0.0, hi=255.0,
+                                      doc="with drop_fall_seen, band pixels whose gray image "
+                                      "has a local standard deviation (7x7) under this many "
+                                      "gray levels are textureless (as drop_texture_std); "
+                                      "0 = only the points lower than a drop count")
     drop_descending: bool = _c(True, doc="the drop test also takes regions descending less "
                                "steeply than a flight (level top steps and the first inclined "
                                "ones beyond in one region; issue 5)")

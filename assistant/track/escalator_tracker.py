@@ -289,6 +289,9 @@ class RegionTrack:
     candidate_frames: int = 0  # frames a staircase candidate was associated with it
     # (timestamp_ns, highest point beyond above the region m, points beyond lower than a drop)
     beyond: deque = field(default_factory=deque)
+    # (timestamp_ns, the fall itself seen) per kept level frame ending in a drop, with
+    # th.drop_fall_seen: the drop holds with the band's textureless pixels left out
+    falls: deque = field(default_factory=deque)
     # RailLook per kept rail_class look (a level region: the structure beside and beyond it)
     rails: deque = field(default_factory=deque)
     rail_looks: int = 0  # level frames measured (rail_class every th.rail_every-th)
@@ -559,6 +562,7 @@ class EscalatorTracker:
                 tr.slopes.clear()
                 tr.drops.clear()
                 tr.beyond.clear()
+                tr.falls.clear()
             # a candidate joins a region the tread lines started: from now on it is the
             # candidate's region (the Hough candidates' rules, tread_rise_confirm no more)
             tr.from_treads = False
@@ -694,7 +698,7 @@ class EscalatorTracker:
             while t.rates and ts - t.rates[0][0] > win_ns:
                 t.rates.popleft()
             # the surface history (inclines, drops, what lies beyond, rail classes)
-            for hist in (t.slopes, t.drops, t.beyond, t.rails):
+            for hist in (t.slopes, t.drops, t.beyond, t.rails, t.falls):
                 while hist and ts - hist[0][0] > slope_ns:
                     hist.popleft()
         self.prev_gray = gray.copy()
@@ -983,6 +987,15 @@ class EscalatorTracker:
                                texture_std=th.drop_texture_std,
                                rise_veto_m=th.drop_rise_veto_m)
             drop = bool(d)
+            if drop and th.drop_fall_seen and th.drop_fall_texture_std > 0:
+                # the fall itself: missing depth on textured pixels (stereo would match them
+                # within range, so they lie beyond it) or valid points lower than a drop;
+                # textureless pixels lack depth at any distance (a balustrade panel)
+                d_tex, _ = drop_beyond(depth_m, tr.region, K, gravity_cam,
+                                       int(round(th.drop_band_px * pixel_scale(w, h))),
+                                       th.drop_m, rays=self._rays, gray=self._gray,
+                                       texture_std=th.drop_fall_texture_std)
+                tr.falls.append((ts, bool(d_tex)))
             if drop and th.drop_handrail_veto and not tr.from_motion:
                 # beyond the top of a down flight nothing rises above its handrails; beyond
                 # the level entry of an up escalator its incline and balustrades do
@@ -1056,10 +1069,23 @@ class EscalatorTracker:
     def _drop_flight(self, t: RegionTrack) -> bool:
         """Whether the region's level frames ending in a drop make it a down flight
         (``drop_flights``: at least ``flight_share`` of its kept frames and two, nothing beyond
-        higher than a handrail)."""
+        higher than a handrail).
+
+        With ``drop_fall_seen`` a kept frame must also have seen the fall itself, not only
+        missing depth beyond the region: a band that still ends in a drop with its textureless
+        pixels left out (``falls``: textured pixels without depth lie beyond the depth range,
+        or its valid points lie lower than a drop), or ``beyond_min_low`` points beyond the
+        region lower than a drop (``beyond``). Missing depth on textureless pixels has no
+        distance: stereo matching fails there at any range (Hirschmueller 2008, Sec. 3.5).
+        Seen at an angle, an up escalator's level entry (its steps moving away, as at a down
+        escalator's top) and a down escalator's top both have the near balustrade panel's
+        textureless inner face beyond them; only the fall seen tells the down top."""
+        th = self.th
         n_drop = sum(bool(d) for _, d in t.drops)
-        return bool(self.th.drop_flights and n_drop >= max(2, self.th.flight_share * len(t.slopes))
-                    and not t.rises_above(self.th.handrail_max_m))
+        return bool(th.drop_flights and n_drop >= max(2, th.flight_share * len(t.slopes))
+                    and not t.rises_above(th.handrail_max_m)
+                    and (not th.drop_fall_seen or any(f for _, f in t.falls)
+                         or any(n_low >= th.beyond_min_low for _, _, n_low in t.beyond)))
 
     def _hidden_fall(self, t: RegionTrack, flight: str | None) -> bool:
         """Whether the region's class "down" rests on rail_class frames alone that did not see

@@ -1445,3 +1445,39 @@ def test_tracker_falls_back_to_its_own_fit_where_the_odometry_predicted(
     assert [(s.moving, s.direction, s.n_pairs) for s in st_off] == \
         [(s.moving, s.direction, s.n_pairs) for s in st_none]
 
+
+
+def test_a_drop_needs_the_fall_seen_with_drop_fall_seen() -> None:
+    from assistant.track.escalator_tracker import RegionTrack
+
+    # The level floor's band beyond has no depth (a drop for drop_beyond). With a textured
+    # image there (a lower floor out of the depth range) the fall is seen; with a textureless
+    # one (a balustrade panel's inner face seen at an angle beyond an up escalator's level
+    # entry, session 14) it is not, so with drop_fall_seen the region gets no down class.
+    region = (280, 170, 360, 220)
+    depth, g = _level_then_drop(True)
+    rng = np.random.default_rng(5)
+    textured = rng.integers(60, 200, (H, W)).astype(np.uint8)
+    plain = textured.copy()
+    plain[:176] = 120
+    for seen, image, expect in ((True, textured, "down"), (True, plain, None),
+                                (False, plain, "down")):
+        tr = EscalatorTracker(dataclasses.replace(TH, drop_fall_seen=seen), CAM)
+        tr._gray = image
+        t = RegionTrack(0, region, 0)
+        for k in range(4):
+            tr._measure_surface(t, depth, CAM.K, g, k * 66_666_667)
+        assert sum(d for _, d in t.drops) == 4  # missing depth beyond: a drop every frame
+        assert [f for _, f in t.falls] == ([image is textured] * 4 if seen else [])
+        assert tr._flight_of(t) == expect
+    # valid points beyond lower than a drop (a landing 2 m lower) are the fall seen, whatever
+    # the texture
+    low, _ = _plane_depth(0.0, cam_h=3.6, pitch_deg=20.0)
+    depth2 = depth.copy()
+    depth2[:170] = low[:170]
+    tr = EscalatorTracker(dataclasses.replace(TH, drop_fall_seen=True), CAM)
+    tr._gray = plain
+    t = RegionTrack(0, region, 0)
+    for k in range(4):
+        tr._measure_surface(t, depth2, CAM.K, g, k * 66_666_667)
+    assert tr._flight_of(t) == "down"

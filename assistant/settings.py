@@ -332,7 +332,13 @@ class EscalatorThresholds:
                                  "0.85 quiet (7.73 -> 6.59 ms), 0.90-1.00 under load, busy "
                                  "frames 0.83-0.92 (odometry excluded); bench_pipeline, quiet: "
                                  "escalator stage p50 8.2 -> 5.1 ms, odometry 13.0 -> 12.8, "
-                                 "0/150 dropped on both")
+                                 "0/150 dropped on both. Session 14 (esc-speed), on with "
+                                 "motion3d_quantum_px 0.125 and the odometry's static points "
+                                 "carried as the tracker's corners: tuning sets 210/232 (the "
+                                 "one left: cache4 up14 walking 1.47 -> 1.53 s, the eq. 4 "
+                                 "rate of an own-fit pair where the odometry lost its "
+                                 "keyframe's features cut as a slip), fixed 0/116, fixd 0/80, "
+                                 "fixd2 0/80, 0 wrong; stays off")
     translation_prior_m: float = _c(0.02, lo=1e-4, hi=1.0,
                                     doc="prior sigma of the walker's translation per frame "
                                         "around the previous one (gyro_t)")
@@ -659,6 +665,23 @@ class EscalatorThresholds:
     motion3d_min_frames: int = _c(8, lo=2, hi=1000,
                                   doc="frame pairs the 3D test needs (fixed flights walked "
                                       "towards gave |t| > 4 on their first 4 pairs); tuned")
+    motion3d_quantum_px: float = _c(0.0, lo=0.0, hi=4.0,
+                                    doc="the stereo's disparity step, px (the OAK-D's subpixel "
+                                        "mode: 3 bits, 0.125; 0 = off). With it the 3D test's "
+                                        "outlier cut (escalator.motion_test's floor, 1 m/s "
+                                        "without it) is at least one disparity step's depth "
+                                        "change per frame pair, z^2 step / (fx B) / dt at the "
+                                        "steps' median depth z (Chang et al. 1991): at 6 m 2.1 "
+                                        "m/s. A fixed flight walked towards at that range reads "
+                                        "its steps' away rate as the walker's speed when their "
+                                        "depth stays on one disparity step and the negative "
+                                        "remainder when it moves to the next: two modes, and a "
+                                        "3 MAD cut around the larger one kept it alone, a "
+                                        "strong false 'moving away' (fixd2 approach-up 976 "
+                                        "walking with ego_from_odometry, session 14). With "
+                                        "ego_from_odometry on it removes that call and every "
+                                        "other window's outcome is as without it (tuning sets "
+                                        "210/232, fixed 0/116, fixd / fixd2 0/80)")
     measure_unknown: bool = _c(False, doc="regions of unknown class (not inclined, no drop) are "
                                "measured too (their rates are there when their class comes; "
                                "tuning seeds 23 -> 26 of 32 escalator windows, extra seeds "

@@ -1135,7 +1135,8 @@ class FrameMotion:
     NaN when not computed), ``rise_m`` the median rise of the step features between the frames
     in the gravity frame (metres, + = up; :func:`step_rise`, NaN without both depths),
     ``away_m`` their median horizontal displacement away from the walker
-    (:func:`step_displacement`).
+    (:func:`step_displacement`), ``depth_m`` the median depth of those features in the
+    previous frame (metres, NaN without depth).
     """
 
     displacement_px: float
@@ -1144,6 +1145,7 @@ class FrameMotion:
     flow_px: float = float("nan")
     rise_m: float = float("nan")
     away_m: float = float("nan")
+    depth_m: float = float("nan")
 
 
 def background_corners(gray: np.ndarray, region: Box, th: EscalatorThresholds) -> np.ndarray:
@@ -1702,13 +1704,16 @@ def step_motion(prev: np.ndarray, cur: np.ndarray, region: Box, motion: WalkerMo
     disp, n = mean_vertical_displacement(guess[ok], p1[ok], None, roll_rad)
     if n < th.min_step_points:
         disp = float("nan")
-    rise = away = float("nan")
+    rise = away = z_med = float("nan")
     if (depth_cur is not None and gravity_cam is not None and depth_prev is not None
             and K is not None and motion.rigid and math.isfinite(disp)):
+        X_ok = None if X is None else X[inside][ok]
         d3 = step_displacement(pts[ok], p1[ok], motion, K, depth_prev, depth_cur, gravity_cam,
-                               X_prev=None if X is None else X[inside][ok])
+                               X_prev=X_ok)
         rise, away = d3.rise_m, d3.away_m
-    return FrameMotion(disp, n, motion.kind, rise_m=rise, away_m=away)
+        if X_ok is not None and len(X_ok):
+            z_med = median1d(X_ok[:, 2])
+    return FrameMotion(disp, n, motion.kind, rise_m=rise, away_m=away, depth_m=z_med)
 
 
 def midline_flow(prev: np.ndarray, cur: np.ndarray, region: Box, roll_rad: float = 0.0,

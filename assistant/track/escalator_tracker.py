@@ -210,6 +210,9 @@ class _Evidence:
     flow_px_s: float  # median Farneback rate (NaN: none)
     rise_test: MotionTest  # rise_test(rise)
     walker_mps: float  # median walker speed over the window (0: none)
+    # median depth change of one disparity step per second over the window, m/s (NaN: none;
+    # th.motion3d_quantum_px): the floor of the 3D test's outlier cut
+    quantum_mps: float = float("nan")
     rise_bg_test: MotionTest | None = None  # rise_test(rise_bg), when first asked for
     # motion_test(incline_velocity(away, rise_bg, slope)) by slope, when first asked for
     incline: dict[float, MotionTest] = field(default_factory=dict)
@@ -234,6 +237,9 @@ def _evidence(t: RegionTrack, slip_floor_px_s: float = 1.0) -> _Evidence:
                    float(np.nanmedian(f)) if np.isfinite(f).any() else float("nan"),
                    rise_test(cols[2]),
                    float(statistics.median(walker)) if walker else 0.0)
+    quantum = [x[8] for x in t.rates if len(x) > 8 and math.isfinite(x[8])]
+    if quantum:
+        ev.quantum_mps = float(statistics.median(quantum))
     t.evidence = ev
     return ev
 
@@ -242,7 +248,11 @@ def _incline_test(ev: _Evidence, slope: float) -> MotionTest:
     """motion_test of the steps' velocity along an incline of ``slope`` (cached in ``ev``)."""
     got = ev.incline.get(slope)
     if got is None:
-        got = ev.incline[slope] = motion_test(incline_velocity(ev.away, ev.rise_bg, slope))
+        # the outlier cut's floor: 1 m/s, or one disparity step's depth change per frame pair
+        # when larger (th.motion3d_quantum_px: two quantisation modes are no outliers)
+        floor = max(1.0, ev.quantum_mps) if math.isfinite(ev.quantum_mps) else 1.0
+        got = ev.incline[slope] = motion_test(incline_velocity(ev.away, ev.rise_bg, slope),
+                                              floor)
     return got
 
 
@@ -781,8 +791,14 @@ class EscalatorTracker:
         if bg3 is not None and math.isfinite(bg3.away_m):
             away3, rise3 = away3 - bg3.away_m, rise3 - bg3.rise_m
         walker = float(np.linalg.norm(motion.tvec)) / dt if motion.rigid else float("nan")
+        # the depth change of one disparity step at the steps' depth, per second (the 3D
+        # test's resolution, th.motion3d_quantum_px)
+        cam = self.camera
+        quantum = (fm.depth_m ** 2 * th.motion3d_quantum_px / (cam.fx * cam.baseline_m) / dt
+                   if th.motion3d_quantum_px > 0 and cam is not None and cam.baseline_m > 0
+                   else float("nan"))
         tr.rates.append((ts, fm.displacement_px / dt / s, flow / dt / s, fm.rise_m / dt,
-                         away3 / dt, rise3 / dt, walker, self.bg_sigma_px / dt / s))
+                         away3 / dt, rise3 / dt, walker, self.bg_sigma_px / dt / s, quantum))
         return True
 
     def _place_region(self, region: Box, ts: int, reach_px: float, cand_of_track: dict,
@@ -930,8 +946,11 @@ class EscalatorTracker:
         (:meth:`_odometry_motion`) instead of the tracker's own corners, KLT and PnP: the same
         state is kept (the translation, ``bg_displacement`` and ``bg_sigma_px`` of the static
         points outside the ``exclude`` boxes that follow the motion within
-        ``3 th.ego_reproj_px``), and the tracker's own corners are dropped (a later frame the
-        odometry cannot give detects them anew)."""
+        ``3 th.ego_reproj_px``). Those static points, in this frame, are the corners carried to
+        the next frame: a later pair the odometry cannot give (its pose predicted) tracks them
+        with the tracker's own KLT and EPnP, as it would its own corners that followed the
+        motion (PnP inliers that follow the measured motion are screened static points; fresh
+        unscreened corners there gave a noisier fit: cache4 up 14 walking, session 14)."""
         th = self.th
         motion, p0, p1 = given
         assert K is not None and self.prev_depth is not None
@@ -949,7 +968,7 @@ class EscalatorTracker:
             self.bg_displacement = step_displacement(
                 p0[keep], p1[keep], motion, K, self.prev_depth, depth_m, gravity_cam,
                 X_prev=X[keep])
-        self.bg_pts = None
+        self.bg_pts = p1[keep].astype(np.float32)
         self.last_ego = motion.kind
         self.ego_source = "odometry"
         self.ego_sources["odometry"] += 1

@@ -1215,7 +1215,6 @@ def test_tracker_rail_flights_give_a_level_entry_its_class() -> None:
             assert tr._flight_of(t) == want, (kind, on, up)
 
 
-
 def test_tracker_rail_up_treads_gives_up_to_tread_line_regions_only() -> None:
     """With rail_up_treads (rail_up off) a level up entry gets "up" from rail_class only when a
     tread-line box was placed on the region (on_treads); a region without tread lines (a
@@ -1446,7 +1445,6 @@ def test_tracker_falls_back_to_its_own_fit_where_the_odometry_predicted(
         [(s.moving, s.direction, s.n_pairs) for s in st_none]
 
 
-
 def test_a_drop_needs_the_fall_seen_with_drop_fall_seen() -> None:
     from assistant.track.escalator_tracker import RegionTrack
 
@@ -1481,3 +1479,37 @@ def test_a_drop_needs_the_fall_seen_with_drop_fall_seen() -> None:
     for k in range(4):
         tr._measure_surface(t, depth2, CAM.K, g, k * 66_666_667)
     assert tr._flight_of(t) == "down"
+
+
+def test_motion3d_quantum_floor_keeps_both_disparity_modes() -> None:
+    """A fixed flight walked towards at 6.2 m (1.1 m/s): its steps' depth either stays on one
+    disparity step (their away rate reads the walker's speed) or moves to the next (the
+    negative remainder), two modes. A 3 MAD cut around the larger mode keeps it alone and the
+    3D test calls a strong 'moving away'; with ``motion3d_quantum_px`` the cut's floor is one
+    disparity step's depth change per pair (2.1 m/s at 6.2 m), both modes stay and their mean
+    is no motion. Near (2.5 m, a step's change 0.35 m/s) the floor is the old 1 m/s, and a
+    belt's steady away rate is still found."""
+    from collections import deque
+
+    from assistant.track.escalator_tracker import RegionTrack
+
+    cam = dataclasses.replace(CAM, baseline_m=0.075)
+    dt = 1 / 15
+    rng = np.random.default_rng(5)
+    modes = [1.0, 1.0, -1.5, 1.0, 1.0, -1.5, 1.0, 1.0, -1.5, 1.0, 1.0]
+
+    def m3(away: list[float], z_m: float, quantum_px: float):
+        th = dataclasses.replace(TH, motion3d_quantum_px=quantum_px)
+        tr = EscalatorTracker(th, cam)
+        t = RegionTrack(0, (250, 150, 330, 220), 0)
+        q = z_m ** 2 * quantum_px / (cam.fx * cam.baseline_m) / dt
+        t.rates = deque((k, rng.normal(0, 2.0), math.nan, 0.0, a + rng.normal(0, 0.05),
+                         rng.normal(0, 0.02), 1.1, math.nan, q if quantum_px > 0 else math.nan)
+                        for k, a in enumerate(away))
+        t.slopes = deque((k, 0.5, "up") for k in range(len(away)))
+        return tr._motion3d(t, "up")[0]
+
+    assert m3(modes, 6.2, 0.0) is not None  # the cut keeps the larger mode alone: moving
+    assert m3(modes, 6.2, 0.125) is None  # both modes kept: no motion
+    steady = [0.8] * 11
+    assert m3(steady, 2.5, 0.125) == m3(steady, 2.5, 0.0) == "up"  # floor 1 m/s as before

@@ -681,7 +681,9 @@ class EscalatorThresholds:
                                         "walking with ego_from_odometry, session 14). With "
                                         "ego_from_odometry on it removes that call and every "
                                         "other window's outcome is as without it (tuning sets "
-                                        "210/232, fixed 0/116, fixd / fixd2 0/80)")
+                                        "210/232, fixed 0/116, fixd / fixd2 0/80). Alone (the "
+                                        "tracker's own walker motion): every first verdict on "
+                                        "the five tuning sets identical, fixd / fixd2 0/80")
     measure_unknown: bool = _c(False, doc="regions of unknown class (not inclined, no drop) are "
                                "measured too (their rates are there when their class comes; "
                                "tuning seeds 23 -> 26 of 32 escalator windows, extra seeds "

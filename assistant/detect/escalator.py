@@ -1136,7 +1136,7 @@ class FrameMotion:
     in the gravity frame (metres, + = up; :func:`step_rise`, NaN without both depths),
     ``away_m`` their median horizontal displacement away from the walker
     (:func:`step_displacement`), ``depth_m`` the median depth of those features in the
-    previous frame (metres, NaN without depth).
+    previous frame (metres; NaN without depth or with ``th.motion3d_quantum_px`` 0).
     """
 
     displacement_px: float
@@ -1711,8 +1711,8 @@ def step_motion(prev: np.ndarray, cur: np.ndarray, region: Box, motion: WalkerMo
         d3 = step_displacement(pts[ok], p1[ok], motion, K, depth_prev, depth_cur, gravity_cam,
                                X_prev=X_ok)
         rise, away = d3.rise_m, d3.away_m
-        if X_ok is not None and len(X_ok):
-            z_med = median1d(X_ok[:, 2])
+        if th.motion3d_quantum_px > 0 and X_ok is not None and len(X_ok):
+            z_med = median1d(X_ok[:, 2])  # only the 3D test's quantum floor reads it
     return FrameMotion(disp, n, motion.kind, rise_m=rise, away_m=away, depth_m=z_med)
 
 

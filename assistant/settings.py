@@ -591,6 +591,12 @@ class EscalatorThresholds:
                                 "of 60, standing down 53 -> 56, blind11 down314w lost (1.33 -> "
                                 "1.53 s), 0 wrong, fixed "
                                 "2/120 both (issue 5)")
+    rail_hidden_lateral: bool = _c(False, doc="with rail_hidden_fall, the hidden-fall "
+                                   "\"down\" also needs the region's own lateral band "
+                                   "(straight on beyond the entry, where an up escalator's "
+                                   "incline would rise) seen rail_entry_m past its far edge; "
+                                   "the view reaching that far beside it (the floor beside "
+                                   "the escalator) is not enough (ours, session 14)")
     rail_min_frames: int = _c(1, lo=1, hi=1000, doc="kept frames of one rail class (and none "
                               "of the other) that give it")
     rail_every: int = _c(1, lo=1, hi=1000, doc="a level region without a rail class is "

@@ -914,7 +914,7 @@ def height_grid(depth_m: np.ndarray, K: np.ndarray, gravity_cam: np.ndarray,
 def rail_class(grid: HeightGrid, region: Box, drop_m: float, handrail_m: float,
                min_points: int, entry_m: float, *, reach_m: float = 6.0,
                widen: float = 0.3, hidden_fall: bool = False,
-               up_near_side: bool = False) -> RailClass:
+               up_near_side: bool = False, hidden_lateral: bool = False) -> RailClass:
     """Which way a level escalator entry goes, from its 3D structure (ours; for the level steps
     at an escalator's ends, where the flight class of Munoz et al. 2016, Sec. 3.2, needs more
     than the region's own incline).
@@ -1064,6 +1064,16 @@ def rail_class(grid: HeightGrid, region: Box, drop_m: float, handrail_m: float,
         out = dataclasses.replace(out, fall_seen=False, seen_m=seen_m)
         if seen_m < entry_m:
             return out  # the view ends within a flat entry: an up incline beyond is unseen
+        if hidden_lateral:
+            # where an up escalator's incline would be: straight on beyond the entry, in the
+            # region's own lateral band. Nothing there higher than a handrail is evidence
+            # only when that band itself is seen past the flat entry (valid points); points
+            # beside it (the floor beside the escalator) say nothing about the belt
+            lat_b = grid.lat_m[rows(0, v0), cw]
+            band = valid_b & (db_b > d_far) & (lat_b >= lat_lo) & (lat_b <= lat_hi)
+            seen_lat = float(db_b[band].max()) - d_far if band.any() else 0.0
+            if seen_lat < entry_m:
+                return out
         flight = "down"
     else:
         return out

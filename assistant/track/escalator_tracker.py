@@ -1041,7 +1041,8 @@ class EscalatorTracker:
                     rc = rail_class(self._grid, tr.region, th.drop_m, th.handrail_max_m,
                                     th.beyond_min_low, th.rail_entry_m,
                                     hidden_fall=th.rail_hidden_fall,
-                                    up_near_side=th.rail_up_near_side)
+                                    up_near_side=th.rail_up_near_side,
+                                    hidden_lateral=th.rail_hidden_lateral)
                     flight, seen, n_high = rc.flight, rc.fall_seen, rc.n_high
                 tr.rails.append(RailLook(ts, flight, seen, n_high))
         return b, drop

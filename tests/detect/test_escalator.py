@@ -1004,7 +1004,11 @@ def _entry_scene(kind: str, edge_m: float = 5.0, pitch_deg: float = 20.0) -> tup
       no depth; galleries level with the walker's floor go on beside the escalator (|x| 0.7-3
       m) to 3 m beyond the edge; "hidden1": the same with the balustrade at x = -0.6 only;
       "hidden_near": the same with the galleries ending at the edge (the view beyond ends
-      within a flat entry).
+      within a flat entry); "hidden_far": "hidden" with the far side of the void, level with
+      the walker's floor, 2-4 m beyond the edge straight ahead (seen over the fall);
+    * "hidden_up": the foot of an up escalator whose incline and balustrades beyond
+      ``edge_m`` give no depth (textureless panels, a stereo failure), the galleries as in
+      "hidden": nothing beyond rises above a handrail because the rise is not seen.
 
     Returns (depth (H, W) float32, gravity (3,), the image box of the level steps 0.3-1.0 m
     before ``edge_m``).
@@ -1018,7 +1022,8 @@ def _entry_scene(kind: str, edge_m: float = 5.0, pitch_deg: float = 20.0) -> tup
     rx, ry, rz = ray @ side, ray @ fh, -(ray @ g)  # lateral, forward, up per unit depth
     t30 = math.tan(math.radians(30.0))
     hidden = kind.startswith("hidden")
-    sgn = {"down": -1.0, "up": 1.0, "bare": -1.0}.get("down" if hidden else kind, 0.0)
+    sgn = {"down": -1.0, "up": 1.0, "bare": -1.0}.get(
+        "up" if kind == "hidden_up" else "down" if hidden else kind, 0.0)
     best = np.full((H, W), np.inf)
 
     def take(t: np.ndarray, ok: np.ndarray) -> None:
@@ -1036,7 +1041,8 @@ def _entry_scene(kind: str, edge_m: float = 5.0, pitch_deg: float = 20.0) -> tup
         if kind in ("up", "down", "bare") or hidden:
             # the inclined steps between the balustrades: h = -1.6 + sgn t30 (y - edge)
             t = (-1.6 - sgn * t30 * edge_m) / (rz - sgn * t30 * ry)
-            take(t, (ry * t >= edge_m) & (np.abs(rx * t) < 0.6) & (ry * t < edge_m + 8.0))
+            take(t, (ry * t >= edge_m) & (np.abs(rx * t) < 0.6) & (ry * t < edge_m + 8.0)
+                 & (kind != "hidden_up"))
             rails = {"bare": (), "hidden1": (-0.6,)}.get(kind, (-0.6, 0.6))
             for x0 in rails:  # balustrades: planes x = +-0.6
                 t = x0 / rx
@@ -1048,6 +1054,9 @@ def _entry_scene(kind: str, edge_m: float = 5.0, pitch_deg: float = 20.0) -> tup
             t = -1.6 / rz
             y_end = edge_m if kind == "hidden_near" else edge_m + 3.0
             take(t, (ry * t < y_end) & (np.abs(rx * t) > 0.7) & (np.abs(rx * t) < 3.0))
+            if kind == "hidden_far":  # the far side of the void, straight ahead
+                take(t, (ry * t >= edge_m + 2.0) & (ry * t < edge_m + 4.0)
+                     & (np.abs(rx * t) < 3.0))
         if kind in ("down", "gallery", "bare"):
             t = (-5.6 if kind == "down" else -2.6) / rz  # the lower floor beyond
             take(t, ry * t >= edge_m)
@@ -1107,6 +1116,33 @@ def test_rail_class_hidden_fall_takes_a_down_top_whose_fall_is_not_seen() -> Non
     assert one.n_side >= TH.beyond_min_low  # enough for the classes that see the fall
     near = rc("hidden_near", True)  # the view ends within a flat entry
     assert near.flight is None and near.seen_m < TH.rail_entry_m
+    assert rc("down", True).flight == "down" and rc("down", True).fall_seen
+    assert rc("up", True).flight == "up"
+
+
+def test_rail_class_hidden_lateral_needs_the_belt_beyond_the_entry_seen() -> None:
+    """``hidden_lateral`` (ours, session 14): nothing higher than a handrail beyond a level
+    entry is evidence of a hidden down top only where an up escalator's incline would rise,
+    straight on beyond the entry in the region's own lateral band, is seen past a flat entry.
+    The foot of an up escalator whose incline gives no depth, with galleries beside it, is
+    "down" without it (the wrong direction) and unclassed with it; a down top whose band is
+    unseen (the fall hidden, nothing beyond) waits; one seen over its fall stays "down"."""
+    from assistant.detect.escalator import height_grid, rail_class
+
+    def rc(kind: str, lateral: bool):
+        depth, g, box = _entry_scene(kind)
+        grid = height_grid(depth, CAM.K, g)
+        assert grid is not None
+        return rail_class(grid, box, TH.drop_m, TH.handrail_max_m, TH.beyond_min_low,
+                          TH.rail_entry_m, hidden_fall=True, hidden_lateral=lateral)
+
+    assert rc("hidden_up", False).flight == "down"  # the failure this guards against
+    up = rc("hidden_up", True)
+    assert up.flight is None and up.n_high == 0
+    assert rc("hidden", True).flight is None
+    far = rc("hidden_far", True)
+    assert far.flight == "down" and not far.fall_seen
+    assert rc("hidden_far", False).flight == "down"
     assert rc("down", True).flight == "down" and rc("down", True).fall_seen
     assert rc("up", True).flight == "up"
 

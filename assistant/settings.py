@@ -596,7 +596,17 @@ class EscalatorThresholds:
                                    "(straight on beyond the entry, where an up escalator's "
                                    "incline would rise) seen rail_entry_m past its far edge; "
                                    "the view reaching that far beside it (the floor beside "
-                                   "the escalator) is not enough (ours, session 14)")
+                                   "the escalator) is not enough (ours, session 14). Off: "
+                                   "it removes the wrong \"down\" on blind22 up 428 walking "
+                                   "(an up escalator's foot at 5 m whose incline beyond gives "
+                                   "almost no depth: hidden-fall \"down\" at 0.80 s, never "
+                                   "corrected; with it \"up\" at 1.53 s), but on the fourteen "
+                                   "blind sets 508 -> 505 of 560 (blind9 down93w, blind11 "
+                                   "down311 s+w and blind16 down363w lost; blind17 "
+                                   "down372w gained), "
+                                   "walking down 120 -> 118 of 140; the five tuning sets "
+                                   "unchanged (211/232, four walking-down first verdicts move "
+                                   "0.07-0.27 s either way), fixed flights unchanged")
     rail_min_frames: int = _c(1, lo=1, hi=1000, doc="kept frames of one rail class (and none "
                               "of the other) that give it")
     rail_every: int = _c(1, lo=1, hi=1000, doc="a level region without a rail class is "

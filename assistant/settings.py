@@ -472,7 +472,20 @@ class EscalatorThresholds:
                               "pixels without depth lie beyond the range, textureless ones "
                               "have no depth at any distance), or beyond_min_low points "
                               "beyond it lower than drop_m (escalator.beyond_heights, with "
-                              "drop_handrail_veto) (issue 5). MEASURED: see below")
+                              "drop_handrail_veto) (issue 5). Off. Session 14 (esc-dir): "
+                              "removes the wrong 'down' of fresh seed escalator-up 1388 "
+                              "walking (approached at 23 deg past the left glass panel, whose "
+                              "textureless inner face fills the band: 'down' at 0.33 s, now "
+                              "the first call is 'up' at 1.93 s); no window of c4 f1 f2 b7 b8 "
+                              "changes (211/232), fixd / fixd2 0/80 and 0/80, esc-down seeds "
+                              "850-889 45 -> 46/60 (+863w), esc-up seeds 1012-1049 78/84 and "
+                              "esc-dir's angled seeds 1390-1448 69/92 unchanged, but esc-dir's "
+                              "seeds 1350-1389 141 -> 135/160: down 1354w, 1366 s+w, 1370w, "
+                              "1378 s+w lost (late or none): a down escalator's top seen from "
+                              "4-6 m has the same textureless band without depth (the far "
+                              "hall beyond the range, dark and plain) and no point lower "
+                              "than a drop, so the band alone cannot tell it from the panel "
+                              "(escalator_s14_escdir_fall_seen.json)")
     drop_fall_texture_std: float = _c(3.0, lo=0.0, hi=255.0,
                                       doc="with drop_fall_seen, band pixels whose gray image "
                                       "has a local standard deviation (7x7) under this many "

@@ -485,7 +485,12 @@ class EscalatorThresholds:
                               "4-6 m has the same textureless band without depth (the far "
                               "hall beyond the range, dark and plain) and no point lower "
                               "than a drop, so the band alone cannot tell it from the panel "
-                              "(escalator_s14_escdir_fall_seen.json)")
+                              "(escalator_s14_escdir_fall_seen.json). The lead's fourteen "
+                              "blind sets (seeds 90-99, 300-429): both wrong directions "
+                              "gone (blind17 up373w 'up' at 1.40 s, blind22 up428w at "
+                              "1.33 s), but 508 -> 503 of 560: walking up 119 -> 121, "
+                              "walking down 120 -> 116, standing down 134 -> 131 "
+                              "(escalator_s14_lead_fall_seen_b*.json)")
     drop_fall_texture_std: float = _c(3.0, lo=0.0, hi=255.0,
                                       doc="with drop_fall_seen, band pixels whose gray image "
                                       "has a local standard deviation (7x7) under this many "

@@ -473,6 +473,18 @@ def _level_then_drop(drop: bool) -> tuple[np.ndarray, np.ndarray]:
     return depth, g
 
 
+def _band_images(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Two gray images for the band above :func:`_level_then_drop`'s region: ``textured``
+    everywhere (a lower floor out of the depth range still shows its texture) and ``plain``,
+    the same with rows above 176 uniform (a balustrade panel fills the band and the 7 x 7
+    windows at its edge)."""
+    rng = np.random.default_rng(seed)
+    textured = rng.integers(60, 200, (H, W)).astype(np.uint8)
+    plain = textured.copy()
+    plain[:176] = 120
+    return textured, plain
+
+
 def test_drop_beyond_tells_the_top_of_a_down_flight_from_a_floor() -> None:
     from assistant.detect.escalator import drop_beyond
 
@@ -500,10 +512,7 @@ def test_drop_beyond_does_not_read_a_textureless_panel_as_a_fall() -> None:
 
     region = (280, 170, 360, 220)
     d, g = _level_then_drop(True)
-    rng = np.random.default_rng(3)
-    textured = rng.integers(60, 200, (H, W)).astype(np.uint8)
-    plain = textured.copy()
-    plain[:176] = 120  # a uniform panel fills the band (and the 7 x 7 windows at its edge)
+    textured, plain = _band_images(3)
     assert drop_beyond(d, region, CAM.K, g, 50, 0.4, gray=textured, texture_std=3.0)[0] is True
     assert drop_beyond(d, region, CAM.K, g, 50, 0.4, gray=plain, texture_std=3.0)[0] is None
     # off (texture_std 0) or without an image: as before, the missing depth is a drop
@@ -1490,10 +1499,7 @@ def test_a_drop_needs_the_fall_seen_with_drop_fall_seen() -> None:
     # entry, session 14) it is not, so with drop_fall_seen the region gets no down class.
     region = (280, 170, 360, 220)
     depth, g = _level_then_drop(True)
-    rng = np.random.default_rng(5)
-    textured = rng.integers(60, 200, (H, W)).astype(np.uint8)
-    plain = textured.copy()
-    plain[:176] = 120
+    textured, plain = _band_images(5)
     for seen, image, expect in ((True, textured, "down"), (True, plain, None),
                                 (False, plain, "down")):
         tr = EscalatorTracker(dataclasses.replace(TH, drop_fall_seen=seen), CAM)

@@ -577,13 +577,22 @@ INVARIANT_UPWARD_INDEX = tuple(range(UPWARD_LENGTH - STEP_LENGTH))
 INVARIANT_LENGTH = len(INVARIANT_UPWARD_INDEX) + KNEE_LENGTH + FLOOR_LENGTH
 
 
+def _invariant_parts(profile_m: np.ndarray, max_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`invariant_features` and the spike descriptors it leaves out (the last
+    ``STEP_LENGTH`` values of :func:`upward_features`, i.e. :func:`step_features`), from one
+    :func:`upward_features` call."""
+    up = upward_features(profile_m, max_m=max_m)
+    inv = np.concatenate([up[list(INVARIANT_UPWARD_INDEX)],
+                          knee_features(profile_m, max_m=max_m),
+                          floor_height_features(profile_m, max_m=max_m)])
+    return inv, up[UPWARD_LENGTH - STEP_LENGTH:]
+
+
 def invariant_features(profile_m: np.ndarray, max_m: float = 20.0) -> np.ndarray:
     """:func:`upward_features` without the spike descriptors, :func:`knee_features` and
     :func:`floor_height_features` (22 values, the same on every sensor; see the module
     docstring)."""
-    return np.concatenate([upward_features(profile_m, max_m=max_m)[list(INVARIANT_UPWARD_INDEX)],
-                           knee_features(profile_m, max_m=max_m),
-                           floor_height_features(profile_m, max_m=max_m)])
+    return _invariant_parts(profile_m, max_m)[0]
 
 
 def invariant_rs_features(profile_m: np.ndarray, sensor: Sensor = "pipeline",
@@ -594,9 +603,8 @@ def invariant_rs_features(profile_m: np.ndarray, sensor: Sensor = "pipeline",
     quantisation on the OAK-D, so they are the sensor-specific block (the source-only copy of
     Daume III, ACL 2007, Sec. 4), zero on ``sensor="pipeline"``, while every descriptor that
     reads the same on both sensors is shared."""
-    spikes = (step_features(profile_m, max_m=max_m) if sensor == "real"
-              else np.zeros(STEP_LENGTH))
-    return np.concatenate([invariant_features(profile_m, max_m=max_m), spikes])
+    inv, spikes = _invariant_parts(profile_m, max_m)
+    return np.concatenate([inv, spikes if sensor == "real" else np.zeros(STEP_LENGTH)])
 
 
 #: Rows of the box filter of :func:`smooth_inverse_depth` used to make the simulated OAK-D's

@@ -1048,6 +1048,7 @@ def rail_class(grid: HeightGrid, region: Box, drop_m: float, handrail_m: float,
     ra = rows(0, v1)
     hb = grid.h_m[ra, cw] - h_ref
     db = grid.d_m[ra, cw]
+    lb = grid.lat_m[ra, cw]
     valid = grid.z_m[ra, cw] <= z_reach  # z_m finite where h_m is
     hb_b, db_b, valid_b = hb[:r_b], db[:r_b], valid[:r_b]
     n_high = int(np.count_nonzero(valid_b & (hb_b > handrail_m)))
@@ -1069,7 +1070,7 @@ def rail_class(grid: HeightGrid, region: Box, drop_m: float, handrail_m: float,
             # region's own lateral band. Nothing there higher than a handrail is evidence
             # only when that band itself is seen past the flat entry (valid points); points
             # beside it (the floor beside the escalator) say nothing about the belt
-            lat_b = grid.lat_m[rows(0, v0), cw]
+            lat_b = lb[:r_b]
             band = valid_b & (db_b > d_far) & (lat_b >= lat_lo) & (lat_b <= lat_hi)
             seen_lat = float(db_b[band].max()) - d_far if band.any() else 0.0
             if seen_lat < entry_m:
@@ -1090,7 +1091,7 @@ def rail_class(grid: HeightGrid, region: Box, drop_m: float, handrail_m: float,
     if not out.fall_seen:
         # an entry lies between two balustrades: rail points on either side of its middle
         # (a floor beside the escalator has the balustrade on one side only)
-        lat_side = grid.lat_m[ra, cw][at][rail]
+        lat_side = lb[at][rail]
         lat_mid = median1d(lat_own)
         n_left = int(np.count_nonzero(lat_side < lat_mid))
         n_right = int(np.count_nonzero(lat_side > lat_mid))

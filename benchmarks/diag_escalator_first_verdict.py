@@ -21,9 +21,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from eval_escalator import window_candidates, window_odometry, windows  # noqa: E402
+from eval_escalator import (  # noqa: E402
+    track_frame,
+    window_candidates,
+    window_odometry,
+    windows,
+)
 
-from assistant.pipeline import roll_from_gravity  # noqa: E402
 from assistant.settings import load_settings  # noqa: E402
 from assistant.track.escalator_tracker import EscalatorTracker, _evidence  # noqa: E402
 
@@ -71,11 +75,7 @@ for scen in a.scen:
             first = None
             for k in range(len(z["ts"])):
                 ts = int(z["ts"][k])
-                grav = z["gravity"][k]
-                states = tr.update(z["gray"][k], cands[k], ts, z["gyro"][k],
-                                   roll_rad=roll_from_gravity(grav),
-                                   depth_m=z["depth"][k].astype(np.float32), gravity_cam=grav,
-                                   odometry=odo[k])
+                states = track_frame(tr, z, k, cands[k], odometry=odo[k])
                 for s, t in zip(states, tr.tracks, strict=True):
                     if s.moving and first is None:
                         first = first_verdict(tr, t, s, ts - int(z["ts"][0]), z["depth"][k])

@@ -29,7 +29,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from eval_escalator import OPT, window_candidates, windows  # noqa: E402
+from eval_escalator import (  # noqa: E402
+    OPT,
+    track_frame,
+    window_candidates,
+    window_odometry,
+    windows,
+)
 
 from assistant.detect.escalator import (  # noqa: E402
     flight_slope,
@@ -39,7 +45,6 @@ from assistant.detect.escalator import (  # noqa: E402
     rail_class,
     rise_test,
 )
-from assistant.pipeline import roll_from_gravity  # noqa: E402
 from assistant.sensing.simulate import make_walk  # noqa: E402
 from assistant.sensing.simulate.render import rasterize  # noqa: E402
 from assistant.settings import load_settings  # noqa: E402
@@ -92,6 +97,7 @@ for scen, seed, kind in todo:
     cands = window_candidates(z, cam, st.thresholds.candidates,
                               cpath if cpath.exists() else None)
     tr = EscalatorTracker(th, cam, st.rig.fps, candidate_th=st.thresholds.candidates)
+    odo, _ = window_odometry(z, cam, st.thresholds.odometry)  # the pipeline's path, as eval
     truth = {"escalator-up": "up", "escalator-down": "down"}.get(scen)
     frames = []
     for k in range(len(z["ts"])):
@@ -104,8 +110,7 @@ for scen, seed, kind in todo:
         zt = ras.depth()
         depth = z["depth"][k].astype(np.float32)
         grav = z["gravity"][k]
-        states = tr.update(z["gray"][k], cands[k], ts, z["gyro"][k],
-                           roll_rad=roll_from_gravity(grav), depth_m=depth, gravity_cam=grav)
+        states = track_frame(tr, z, k, cands[k], odometry=odo[k], depth_m=depth)
         el = (ts - int(z["ts"][0])) * 1e-9
         fr = {"k": k, "t": round(el, 3), "steps_px": int(mask.sum()),
               "steps_depth": float(np.nanmedian(zt[mask])) if mask.any() else None,

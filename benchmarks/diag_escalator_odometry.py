@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from eval_escalator import window_odometry  # noqa: E402
+from eval_escalator import track_frame, window_odometry  # noqa: E402
 
 import assistant.track.escalator_tracker as et  # noqa: E402
 from assistant.detect.escalator import (  # noqa: E402
@@ -42,7 +42,6 @@ from assistant.detect.escalator import (  # noqa: E402
     static_prediction,
     step_displacement,
 )
-from assistant.pipeline import roll_from_gravity  # noqa: E402
 from assistant.settings import load_settings  # noqa: E402
 
 
@@ -90,8 +89,7 @@ def main() -> int:
             for k in range(len(z["ts"])):
                 depth, grav = z["depth"][k].astype(np.float32), z["gravity"][k]
                 cap.clear()
-                tr.update(z["gray"][k], [], int(z["ts"][k]), z["gyro"][k],
-                          roll_rad=roll_from_gravity(grav), depth_m=depth, gravity_cam=grav)
+                track_frame(tr, z, k, [], depth_m=depth)  # the tracker's own fit alone
                 if k == 0 or "m" not in cap or not cap["m"].rigid:
                     continue
                 m, p0, p1, dp = cap["m"], cap["p0"], cap["p1"], cap["dprev"]

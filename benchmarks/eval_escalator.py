@@ -163,6 +163,21 @@ def window_odometry(z: dict, cam, th_odometry) -> tuple[list, list[float]]:
                          for k in range(len(z["ts"]))), cam, th_odometry)
 
 
+def track_frame(tr, z: dict, k: int, cands, *, odometry=None, depth_m=None,
+                edge_segments=()) -> list:
+    """Frame ``k`` of window ``z`` into the escalator tracker ``tr`` as the pipeline gives it:
+    the gray image, ``cands``, the timestamp, the frame's gyro, the roll from gravity, depth,
+    gravity, ``edge_segments`` and this frame's ``odometry`` result (the pipeline runs the
+    odometry first: :func:`window_odometry`; None for the tracker's own fit alone).
+    ``depth_m`` is the frame's depth as float32 when the caller has it already. Returns the
+    tracker's states."""
+    grav = z["gravity"][k]
+    depth = z["depth"][k].astype(np.float32) if depth_m is None else depth_m
+    return tr.update(z["gray"][k], cands, int(z["ts"][k]), z["gyro"][k],
+                     roll_rad=roll_from_gravity(grav), depth_m=depth, gravity_cam=grav,
+                     edge_segments=edge_segments, odometry=odometry)
+
+
 def window_candidates(z: dict, cam, th_candidates, path: Path | None) -> list[list]:
     """``find_candidates`` (true gravity roll) of every frame of a window, unlabelled; kept in
     ``path`` (NPZ: the candidates' arrays per frame) when given, and read from it when it
@@ -286,8 +301,7 @@ def main() -> int:
             moving_frames = 0
             prev_edges: tuple = ()
             for k in range(len(z["ts"])):
-                gray, depth, grav = z["gray"][k], z["depth"][k].astype(np.float32), z["gravity"][k]
-                roll = roll_from_gravity(grav)
+                depth, grav = z["depth"][k].astype(np.float32), z["gravity"][k]
                 edges: tuple = ()
                 if args.edges != "none":
                     edges = detect_edges(depth, grav, cam, st.thresholds.edges).segments
@@ -295,10 +309,9 @@ def main() -> int:
                 if clf is not None:
                     cands = [clf.classify(cc, cam, grav) for cc in cands]
                 t1, c1 = time.perf_counter(), time.thread_time()
-                states = tr.update(gray, cands, int(z["ts"][k]), z["gyro"][k], roll_rad=roll,
-                                   depth_m=depth, gravity_cam=grav,
-                                   edge_segments=edges if args.edges == "current" else prev_edges,
-                                   odometry=odo[k])
+                states = track_frame(
+                    tr, z, k, cands, odometry=odo[k], depth_m=depth,
+                    edge_segments=edges if args.edges == "current" else prev_edges)
                 prev_edges = edges
                 upd_ms.append((time.perf_counter() - t1) * 1e3)
                 upd_cpu.append((time.thread_time() - c1) * 1e3)

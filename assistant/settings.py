@@ -902,6 +902,19 @@ class OdometryThresholds:
                                             "metre from the keyframe")
     photometric_gain: bool = _c(True, doc="scale each image to the keyframe's mean gray level "
                                           "before Lucas-Kanade (auto-exposure changes)")
+    pairwise_rescue: bool = _c(True, doc="a frame whose keyframe-to-frame Lucas-Kanade track "
+                               "leaves fewer than min_features tracks the lost ones from the "
+                               "previous frame instead (same window, levels, forward-backward "
+                               "limit). Session 15 (esc-speed2): on cache4 escalator-up 14 "
+                               "walking the keyframe track lost 229 of 247 features in one "
+                               "frame (the near speckled floor deformed over two frames) while "
+                               "a frame-to-frame track kept them; with it that pose is measured, "
+                               "cache4's 3132 frame pairs have 2741 instead of 2725 measured "
+                               "(keyframes 1613 / 1622), relative-pose error against the truth "
+                               "unchanged (median 0.83 mm, p90 1.69 mm, 0.013 deg); "
+                               "eval_vo on 8 walks: translation 0.54 % mean both, heading 0.14 "
+                               "deg/10 m both (rescuing every lost track instead: heading 0.24, "
+                               "climb-up 1 0.01 -> 0.64)")
     gravity_max_deg: float = _c(10.0, lo=0.0, hi=180.0,
                                 doc="gravity disagreeing more than this is ignored")
     accel_velocity_gain: float = _c(0.5, lo=0.0, hi=1.0,

@@ -25,6 +25,15 @@ the gyro:
    Jin, Favaro & Soatto, "Real-time feature tracking and outlier rejection with changes in
    illumination", ICCV 2001): auto-exposure hunting (2-6 % per frame in the simulator) broke
    the brightness-constancy assumption and lost up to half of the tracks in one frame.
+   *Pairwise rescue* (``pairwise_rescue``): a frame whose keyframe track leaves fewer than
+   ``min_features`` tracks the lost features from the previous frame instead (the same
+   pyramidal Lucas-Kanade and forward-backward check between the two consecutive images;
+   the 3D points stay the keyframe's). Lucas-Kanade's translation-only patch model breaks
+   when a patch deforms too much between the keyframe and the frame: on a rendered escalator
+   approach (cache4 escalator-up 14 walking, frame 20) the near speckled floor's perspective
+   change over two frames lost 229 of 247 tracks while a one-frame track kept them. Only
+   then: frame-to-frame tracks carry their error on, and rescuing every lost track raised
+   the heading drift of climb-up seed 1 from 0.01 to 0.64 deg per 10 m.
 3. *Pose*: RANSAC PnP (``cv2.solvePnPRansac``) of the keyframe 3D points against their current
    image positions, started from the prediction (gyro rotation + constant velocity), then
    refined on the inliers with Levenberg-Marquardt (``cv2.solvePnPRefineLM``).
@@ -570,6 +579,28 @@ class VisualOdometry:
         self._kf_gray = gray
         self._kf_count = len(self._obj)
 
+    def _pair_track(self, gray: np.ndarray, prev_px: np.ndarray, lk: dict) -> np.ndarray:
+        """Frame-to-frame Lucas-Kanade (``th.pairwise_rescue``): the positions in ``gray`` of
+        features at ``prev_px`` (N, 2) in the previous image, started there, with the same
+        window, levels and forward-backward limit as the keyframe track. Returns (N, 2)
+        float32, NaN where either pass fails or the forward-backward error exceeds
+        ``fb_max_px``."""
+        prev = self._prev_gray
+        cur = gray
+        if self.th.photometric_gain:  # the same global gain, to the previous image's level
+            gain = float(cv2.mean(prev)[0]) / max(float(cv2.mean(gray)[0]), 1e-3)
+            cur = cv2.convertScaleAbs(gray, alpha=gain)
+        p0 = prev_px.reshape(-1, 1, 2).astype(np.float32)
+        nxt, st, _ = cv2.calcOpticalFlowPyrLK(prev, cur, p0, p0.copy(),
+                                              flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
+        back, st2, _ = cv2.calcOpticalFlowPyrLK(cur, prev, nxt, p0.copy(),
+                                                flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
+        fb = np.linalg.norm((back - p0).reshape(-1, 2), axis=1)
+        ok = (st.ravel() == 1) & (st2.ravel() == 1) & (fb < self.th.fb_max_px)
+        out = nxt.reshape(-1, 2).copy()
+        out[~ok] = np.nan
+        return out
+
     def _start(self, gray: np.ndarray, depth: np.ndarray, gravity_cam: np.ndarray | None,
                ts: int) -> OdometryResult:
         th = self.th
@@ -767,8 +798,20 @@ class VisualOdometry:
             fb = np.linalg.norm((back - self._kf_pts).reshape(-1, 2), axis=1)
             h, w = gray.shape
             p = nxt.reshape(-1, 2)
-            keep = ((st.ravel() == 1) & (st2.ravel() == 1) & (fb < th.fb_max_px)
-                    & (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h))
+            good = (st.ravel() == 1) & (st2.ravel() == 1) & (fb < th.fb_max_px)
+            if (th.pairwise_rescue and self._kf_gray is not self._prev_gray
+                    and int(good.sum()) < th.min_features):
+                # too few features left to measure the pose: the keyframe's patches no longer
+                # match (near, finely textured floor under forward motion: its perspective
+                # deformation over two or more frames breaks Lucas-Kanade's translation
+                # model). The lost ones are tracked from the previous frame instead, with
+                # their own forward-backward check; only then (frame-to-frame tracks carry
+                # their error on to the next frames: with every failed track rescued, climb-up
+                # seed 1's heading drift grew from 0.01 to 0.64 deg per 10 m)
+                lost = np.flatnonzero(~good)
+                p[lost] = self._pair_track(gray, prev_pos[lost], lk)
+                good[lost] = np.isfinite(p[lost, 0])
+            keep = (good & (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h))
             flow_prev = prev_pos[keep]
             self._pts = nxt[keep]
             self._kf_pts = self._kf_pts[keep]

@@ -312,3 +312,42 @@ def test_flow_gives_each_pairs_tracked_features_and_the_pnp_inliers() -> None:
             err = np.linalg.norm(uv - r.flow_cur_px[inl][have], axis=1)
             assert have.sum() > 20 and float(np.median(err)) < 0.5
         prev, prev_depth = (ts, T), depth
+
+
+def _project(T_from: np.ndarray, T_to: np.ndarray, uv: np.ndarray,
+             depth_from: np.ndarray) -> np.ndarray:
+    """Image positions in ``T_to`` of the pixels ``uv`` (N, 2) seen at ``T_from`` (static
+    scene, depth sampled at the nearest pixel)."""
+    ui = np.clip(np.rint(uv).astype(int), 0, [CAM.width - 1, CAM.height - 1])
+    z = depth_from[ui[:, 1], ui[:, 0]].astype(np.float64)
+    p = np.stack([(uv[:, 0] - CAM.cx) / CAM.fx * z, (uv[:, 1] - CAM.cy) / CAM.fy * z, z], 1)
+    M = np.linalg.inv(T_to) @ T_from
+    q = p @ M[:3, :3].T + M[:3, 3]
+    return np.stack([CAM.fx * q[:, 0] / q[:, 2] + CAM.cx, CAM.fy * q[:, 1] / q[:, 2] + CAM.cy], 1)
+
+
+@pytest.mark.parametrize("rescue", [False, True])
+def test_pairwise_rescue_tracks_what_the_keyframe_lost_from_the_previous_frame(
+        rescue: bool) -> None:
+    # 10 deg of roll per frame: two frames from the keyframe, Lucas-Kanade's translation model
+    # loses most of the keyframe's patches (20 deg of in-patch rotation), while one frame's
+    # 10 deg still tracks; with pairwise_rescue the lost ones are tracked from the previous
+    # frame, to their true positions
+    th = OdometryThresholds(min_features=80, pairwise_rescue=rescue)
+    poses = [pose(0.0, 0.05 * k, 1.6, 0.0, 25.0, 10.0 * k) for k in range(3)]
+    vo = VisualOdometry(CAM, th, initial_T_world_cam=poses[0])
+    prev = None
+    frames = [render(T) for T in poses]
+    for k, (T, (gray, depth)) in enumerate(zip(poses, frames, strict=True)):
+        ts = k * 66_666_667
+        r = vo.update(gray, depth, ts, gyro=_gyro(prev[1], T, prev[0], ts) if prev else [])
+        prev = (ts, T)
+    assert r.flow_cur_px is not None and r.flow_prev_px is not None
+    n = len(r.flow_cur_px)
+    if not rescue:
+        assert n < th.min_features and not r.ok and r.reason.startswith("only")
+        return
+    assert n >= 2 * th.min_features
+    truth = _project(poses[1], poses[2], r.flow_prev_px.astype(np.float64), frames[1][1])
+    err = np.linalg.norm(r.flow_cur_px - truth, axis=1)
+    assert float(np.median(err)) < 0.5, float(np.median(err))

@@ -311,7 +311,7 @@ class EscalatorThresholds:
                                "median (EPnP 0.052), translation 2.1 mm (3.9), max 27 mm (80), "
                                "0.26 ms (0.80). With all.toml: tuning sets 203/232 (202), but "
                                "cache4 approach-down 11 newly called once (session 11)")
-    ego_from_odometry: bool = _c(False, doc="the walker's motion of a frame pair is the visual "
+    ego_from_odometry: bool = _c(True, doc="the walker's motion of a frame pair is the visual "
                                  "odometry's (the pipeline runs it first on the same gray image "
                                  "and depth; EscalatorTracker.update(odometry=)): the relative "
                                  "pose of its two measured poses, the static points its PnP "
@@ -338,7 +338,18 @@ class EscalatorThresholds:
                                  "one left: cache4 up14 walking 1.47 -> 1.53 s, the eq. 4 "
                                  "rate of an own-fit pair where the odometry lost its "
                                  "keyframe's features cut as a slip), fixed 0/116, fixd 0/80, "
-                                 "fixd2 0/80, 0 wrong; stays off")
+                                 "fixd2 0/80, 0 wrong; stays off. Session 15 (esc-speed2): "
+                                 "ON, with motion3d_quantum_px 0.125, since the odometry's "
+                                 "pairwise_rescue measures that pair (its keyframe track had "
+                                 "lost 229 of 247 features on the near speckled floor): tuning "
+                                 "sets 211/232 with every window's outcome as with it off "
+                                 "(c4 63/72, f1 38, f2 37, b7 33, b8 40), fixed 0/116, fixd / "
+                                 "fixd2 0/80, 0 wrong; bench_escalator --ab f13bbe3 (load "
+                                 "2.5): CPU median 8.57 -> 7.46 ms (0.87), busy 9.14 -> 7.89 "
+                                 "(96 of 178 measured pairs from the odometry, 82 own fits: "
+                                 "its pose predicted); bench_pipeline approach-up 1, 150 "
+                                 "frames, loaded: escalator stage p50 14.9 -> 9.7 ms, "
+                                 "odometry 29.2 / 31.4 (the same code, load)")
     translation_prior_m: float = _c(0.02, lo=1e-4, hi=1.0,
                                     doc="prior sigma of the walker's translation per frame "
                                         "around the previous one (gyro_t)")
@@ -699,7 +710,7 @@ class EscalatorThresholds:
     motion3d_min_frames: int = _c(8, lo=2, hi=1000,
                                   doc="frame pairs the 3D test needs (fixed flights walked "
                                       "towards gave |t| > 4 on their first 4 pairs); tuned")
-    motion3d_quantum_px: float = _c(0.0, lo=0.0, hi=4.0,
+    motion3d_quantum_px: float = _c(0.125, lo=0.0, hi=4.0,
                                     doc="the stereo's disparity step, px (the OAK-D's subpixel "
                                         "mode: 3 bits, 0.125; 0 = off). With it the 3D test's "
                                         "outlier cut (escalator.motion_test's floor, 1 m/s "
@@ -717,7 +728,9 @@ class EscalatorThresholds:
                                         "other window's outcome is as without it (tuning sets "
                                         "210/232, fixed 0/116, fixd / fixd2 0/80). Alone (the "
                                         "tracker's own walker motion): every first verdict on "
-                                        "the five tuning sets identical, fixd / fixd2 0/80")
+                                        "the five tuning sets identical, fixd / fixd2 0/80. "
+                                        "On since session 15 with ego_from_odometry (see "
+                                        "there)")
     measure_unknown: bool = _c(False, doc="regions of unknown class (not inclined, no drop) are "
                                "measured too (their rates are there when their class comes; "
                                "tuning seeds 23 -> 26 of 32 escalator windows, extra seeds "

@@ -1484,7 +1484,8 @@ def test_tracker_falls_back_to_its_own_fit_where_the_odometry_predicted(
     assert set(tr.ego_sources) == {"own (no odometry result this frame)"}
     assert len(calls) == tr.ego_sources["own (no odometry result this frame)"] > 10
     # the switch off: the odometry's results are ignored, the verdicts are the old path's
-    tr_off, st_off = _run_with_odometry(TH, _odometry_frames(20))
+    tr_off, st_off = _run_with_odometry(dataclasses.replace(TH, ego_from_odometry=False),
+                                        _odometry_frames(20))
     assert set(tr_off.ego_sources) == {"own (ego_from_odometry off)"}
     assert [(s.moving, s.direction, s.n_pairs) for s in st_off] == \
         [(s.moving, s.direction, s.n_pairs) for s in st_none]

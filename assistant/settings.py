@@ -350,6 +350,18 @@ class EscalatorThresholds:
                                  "its pose predicted); bench_pipeline approach-up 1, 150 "
                                  "frames, loaded: escalator stage p50 14.9 -> 9.7 ms, "
                                  "odometry 29.2 / 31.4 (the same code, load)")
+    ego_odometry_tracks: bool = _c(True, doc="with ego_from_odometry, a frame pair whose "
+                                   "odometry pose was predicted (its PnP gated out, e.g. "
+                                   "standing before a running escalator) fits the tracker's own "
+                                   "walker motion (RANSAC EPnP) to the odometry's features "
+                                   "tracked into this frame, outside the flights, instead of "
+                                   "its own static corners and KLT. Session 15 (esc-speed2), on "
+                                   "main 8e8ec11: tuning sets 211/232 with every window's "
+                                   "outcome as without it (12 first verdicts move, mean 0.475 "
+                                   "-> 0.482 s), fixed 0/116, fixd / fixd2 0/80, 0 wrong; "
+                                   "bench_escalator --ab 8e8ec11 (load 2.0): CPU median 8.01 "
+                                   "-> 7.60 ms (0.95), busy 8.59 -> 7.63 (0.89); all 82 of the "
+                                   "own fits there run on the odometry's tracks")
     translation_prior_m: float = _c(0.02, lo=1e-4, hi=1.0,
                                     doc="prior sigma of the walker's translation per frame "
                                         "around the previous one (gyro_t)")

@@ -423,6 +423,7 @@ class EscalatorTracker:
         # pair's motion from it (motion, static points previous / current) or None, and why not
         self._prev_odo: OdometryResult | None = None
         self._odo_given: tuple[WalkerMotion, np.ndarray, np.ndarray] | None = None
+        self._odo_now: OdometryResult | None = None  # this frame's (th.ego_odometry_tracks)
         self._odo_why = ""
         # where the last measured walker's motion came from: "odometry", or "own (why not the
         # odometry's)"; and how often each, over the frames the motion was measured
@@ -496,6 +497,7 @@ class EscalatorTracker:
         gyro = _mean_rate(gyro_radps)
         self._gray = gray  # this frame's image, for the drop test's texture (drop_texture_std)
         self._odo_given, self._odo_why = self._odometry_motion(odometry, K)
+        self._odo_now = odometry  # th.ego_odometry_tracks: its tracks when its pose is not
         # 1. measure every live region between the previous frame and this one
         tested: set[int] = set()
         self.proposals = []
@@ -876,25 +878,42 @@ class EscalatorTracker:
                                              gravity_cam)
             why = "motion proposals need the tracker's own corners"
         self.ego_source = f"own ({why})"
-        bg = self.bg_pts
-        if bg is not None and len(bg):
-            bg = bg[_outside(bg, exclude)]
-        if bg is None or len(bg) < th.background_corners // 2:
-            bg = static_corners(prev, exclude, th)
-        guess = None
-        # with proposals, dense probe corners are tracked in the same KLT call (one image
-        # pyramid for both sets; escalator.probe_points)
-        probe = (probe_points(prev, th, self.prev_depth, exclude)
-                 if (propose and th.probe_corners > 0 and K is not None
-                     and self.prev_depth is not None) else np.zeros((0, 2), np.float32))
-        n_bg = len(bg)
-        pts = np.concatenate([bg.astype(np.float32), probe]) if len(probe) else bg
-        if gyro is not None and K is not None and dt > 0 and len(pts):
-            guess = apply_motion(pts, gyro_homography(K, gyro, dt))
-        b1, ok = klt(prev, gray, pts, th, guess=guess, fb=False,
-                     levels=None if guess is None else min(2, th.klt_levels))
-        r0, r1, rok = pts[n_bg:], b1[n_bg:], ok[n_bg:]
-        b1, ok = b1[:n_bg], ok[:n_bg]
+        odo = self._odo_now
+        if (th.ego_odometry_tracks and th.ego_from_odometry and not propose and odo is not None
+                and odo.flow_prev_px is not None and odo.flow_cur_px is not None
+                and len(odo.flow_prev_px) > 0):
+            # the odometry's pose of this pair is not measured, but its features were tracked
+            # into this frame (Lucas-Kanade from its keyframe, forward-backward checked): those
+            # outside the flights are the static corners of the tracker's own fit, in place of
+            # its own corners and KLT
+            f0 = np.asarray(odo.flow_prev_px, np.float32).reshape(-1, 2)
+            f1 = np.asarray(odo.flow_cur_px, np.float32).reshape(-1, 2)
+            out = _outside(f0, exclude)
+            bg, b1 = f0[out], f1[out]
+            ok = np.ones(len(bg), bool)
+            r0 = r1 = np.zeros((0, 2), np.float32)
+            rok = np.zeros(0, bool)
+            self.ego_source = f"own on the odometry's tracks ({why})"
+        else:
+            bg = self.bg_pts
+            if bg is not None and len(bg):
+                bg = bg[_outside(bg, exclude)]
+            if bg is None or len(bg) < th.background_corners // 2:
+                bg = static_corners(prev, exclude, th)
+            guess = None
+            # with proposals, dense probe corners are tracked in the same KLT call (one image
+            # pyramid for both sets; escalator.probe_points)
+            probe = (probe_points(prev, th, self.prev_depth, exclude)
+                     if (propose and th.probe_corners > 0 and K is not None
+                         and self.prev_depth is not None) else np.zeros((0, 2), np.float32))
+            n_bg = len(bg)
+            pts = np.concatenate([bg.astype(np.float32), probe]) if len(probe) else bg
+            if gyro is not None and K is not None and dt > 0 and len(pts):
+                guess = apply_motion(pts, gyro_homography(K, gyro, dt))
+            b1, ok = klt(prev, gray, pts, th, guess=guess, fb=False,
+                         levels=None if guess is None else min(2, th.klt_levels))
+            r0, r1, rok = pts[n_bg:], b1[n_bg:], ok[n_bg:]
+            b1, ok = b1[:n_bg], ok[:n_bg]
         prior = None if self.last_t is None else th.prior_decay * self.last_t
         # the tracked static corners' 3D points, made once for the fit, their static
         # prediction and their own 3D displacement

@@ -1473,7 +1473,7 @@ def test_tracker_falls_back_to_its_own_fit_where_the_odometry_predicted(
         return real(*a, **kw)  # type: ignore[arg-type]
 
     monkeypatch.setattr(et, "walker_motion", counted)
-    th = dataclasses.replace(TH, ego_from_odometry=True)
+    th = dataclasses.replace(TH, ego_from_odometry=True, ego_odometry_tracks=False)
     tr, st = _run_with_odometry(th, _odometry_frames(20, predicted=(10,)))
     assert tr.ego_sources["own (odometry pose predicted, not measured)"] == 2
     assert len(calls) == 2 and tr.ego_sources["odometry"] >= 10
@@ -1522,6 +1522,47 @@ def test_a_drop_needs_the_fall_seen_with_drop_fall_seen() -> None:
     for k in range(4):
         tr._measure_surface(t, depth2, CAM.K, g, k * 66_666_667)
     assert tr._flight_of(t) == "down"
+
+
+def test_own_fit_on_the_odometry_tracks_where_its_pose_was_predicted(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """With ``ego_odometry_tracks`` a pair whose odometry pose was predicted is fitted by the
+    tracker's own RANSAC EPnP on the odometry's tracked features outside the flights (no own
+    corners, no own KLT), and the verdict is the same."""
+    import assistant.track.escalator_tracker as et
+
+    def never(*a: object, **kw: object) -> None:
+        raise AssertionError("the tracker's own corners / KLT ran although the odometry's "
+                             "tracks were given")
+
+    fits: list[np.ndarray] = []
+    real = et.walker_motion
+
+    def recording(bg_prev: np.ndarray, bg_cur: np.ndarray, *a: object, **kw: object) -> object:
+        fits.append(np.asarray(bg_prev).copy())
+        return real(bg_prev, bg_cur, *a, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(et, "walker_motion", recording)
+    monkeypatch.setattr(et, "static_corners", never)
+    monkeypatch.setattr(et, "klt", never)
+    odo = _odometry_frames(20, predicted=(10,))
+    th = dataclasses.replace(TH, ego_from_odometry=True, ego_odometry_tracks=True)
+    tr, st = _run_with_odometry(th, odo)
+    key = "own on the odometry's tracks (odometry pose predicted, not measured)"
+    assert tr.ego_sources[key] == 2 and len(fits) == 2
+    # the fit's static points: the odometry's features, none inside the flight's corridor
+    pts = odo[10].flow_prev_px
+    assert 0 < len(fits[0]) <= len(pts)
+    assert {tuple(p) for p in fits[0]} <= {tuple(np.float32(p)) for p in pts}
+    assert st[0].moving and st[0].direction == "up"
+    # off: the tracker's own KLT on those pairs
+    import assistant.detect.escalator as esc
+
+    monkeypatch.setattr(et, "klt", esc.klt)
+    tr_off, st_off = _run_with_odometry(dataclasses.replace(th, ego_odometry_tracks=False), odo)
+    assert tr_off.ego_sources["own (odometry pose predicted, not measured)"] == 2
+    assert key not in tr_off.ego_sources
+    assert st_off[0].moving and st_off[0].direction == "up"
 
 
 def test_motion3d_quantum_floor_keeps_both_disparity_modes() -> None:

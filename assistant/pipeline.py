@@ -220,7 +220,9 @@ def recognition_from(candidates: list[StairCandidate] | tuple[StairCandidate, ..
     scene: Munoz et al. 2016, Sec. 3.2), whatever its SVM class, since the SVM often calls an
     escalator's steps "none"; otherwise the best-scoring labelled candidate. The verdict holds
     ``label`` / ``score`` and, where the escalator check ran, ``moving`` / ``motion``. None when
-    no candidate is labelled or moving.
+    no candidate is labelled or moving. A moving verdict whose direction revised the opposite
+    one (``StairCandidate.motion_corrected``, ``EscalatorState.corrected``) also carries
+    ``corrected`` = True.
 
     ``moving_regions`` are escalator-tracker states found moving on a frame where no Hough
     candidate covers them (the tracker carries a tested region along with the walker's motion):
@@ -230,14 +232,20 @@ def recognition_from(candidates: list[StairCandidate] | tuple[StairCandidate, ..
     moving = [c for c in candidates if c.moving is True]
     if moving:
         best = max(moving, key=lambda c: c.score)
-        return {"label": best.label, "score": float(best.score), "moving": True,
-                "motion": best.motion}
+        rec = {"label": best.label, "score": float(best.score), "moving": True,
+               "motion": best.motion}
+        if best.motion_corrected:
+            rec["corrected"] = True
+        return rec
     free = [st for st in moving_regions if getattr(st, "moving", False)
             and getattr(st, "direction", None) in ("up", "down")]
     if free:
         st = max(free, key=lambda x: float(getattr(x, "confidence", 0.0)))
-        return {"label": st.direction, "score": float(getattr(st, "confidence", 0.0)),
-                "moving": True, "motion": getattr(st, "motion", None)}
+        rec = {"label": st.direction, "score": float(getattr(st, "confidence", 0.0)),
+               "moving": True, "motion": getattr(st, "motion", None)}
+        if getattr(st, "corrected", False):
+            rec["corrected"] = True
+        return rec
     labelled = [c for c in candidates if c.label is not None]
     if not labelled:
         return None

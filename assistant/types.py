@@ -218,6 +218,9 @@ class StairCandidate:
     ``label`` is set by the classifier ("up" | "down" | "none"), with ``score`` in [0, 1];
     ``class_probs`` its calibrated posterior over ("up", "down", "none") (for the temporal
     filter, assistant/track/recognition_filter.py).
+    ``moving`` / ``motion`` are the escalator check's verdict (travel direction "up" / "down");
+    ``motion_corrected`` is True when that direction revised the opposite one the check gave
+    the same steps before (``EscalatorState.corrected``).
     """
 
     lines_px: np.ndarray
@@ -229,6 +232,7 @@ class StairCandidate:
     moving: bool | None = None
     motion: str | None = None
     class_probs: tuple[float, ...] | None = None
+    motion_corrected: bool = False
 
 
 @dataclass(frozen=True)

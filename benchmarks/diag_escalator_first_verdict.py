@@ -54,7 +54,7 @@ def first_verdict(tr: EscalatorTracker, t, s, elapsed_ns: int, depth: np.ndarray
     return dict(t_s=round(elapsed_ns * 1e-9, 2), id=t.track_id, box=[u0, v0, u1, v1],
                 dir=s.direction, flight=s.flight, src=src, cf=t.candidate_frames,
                 slope=round(float(b), 2) if math.isfinite(b) else None,
-                drops=sum(bool(d) for _, d in t.drops), rails=[r.flight for r in t.rails][-3:],
+                drops=sum(bool(d) for _, d, _ in t.drops), rails=[r.flight for r in t.rails][-3:],
                 eq4=dict(n=mt.n, t=round(float(mt.t), 2), rate=round(float(mt.rate_px_s), 1),
                          agree=round(float(mt.agree), 2)),
                 rise=dict(n=rz.n, t=round(float(rz.t), 2), mps=round(float(rz.rate_px_s), 3)),

@@ -132,7 +132,7 @@ for scen, seed, kind in todo:
                  "treads": t.from_treads, "cf": t.candidate_frames,
                  "nslopes": len(t.slopes),
                  "slopecls": [c for _, _, c in t.slopes],
-                 "drops": sum(bool(d) for _, d in t.drops),
+                 "drops": sum(bool(d) for _, d, _ in t.drops),
                  "rails": [r.flight for r in t.rails],
                  "v3": v3(t), "rise": rz(t),
                  "region_depth": float(np.nanmedian(depth[v0:v1, u0:u1])) if sub.size else None}

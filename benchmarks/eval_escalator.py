@@ -298,6 +298,10 @@ def main() -> int:
                                   candidate_th=st.thresholds.candidates)
             odo, _odo_cpu = window_odometry(z, cam, st.thresholds.odometry)
             first_ok = first_wrong = None
+            # the tracker revising a region's direction (EscalatorState.corrected): when, to
+            # what, and whether the window's called direction ends right after a wrong one
+            corrected: list = []
+            last_dir = None
             moving_frames = 0
             prev_edges: tuple = ()
             for k in range(len(z["ts"])):
@@ -324,14 +328,26 @@ def main() -> int:
                         first_ok = el
                     if best.direction != truth and first_wrong is None:
                         first_wrong = [el, best.direction]
+                    last_dir = best.direction
+                for s in states:
+                    if s.moving and s.corrected and not any(c[1] == s.track_id for c in corrected):
+                        corrected.append([el, s.track_id, s.direction])
             ego_sources.update(tr.ego_sources)
             r = {"scenario": scen, "seed": seed, "window": kind, "truth": truth,
                  "speed_mps": speed_of.get((scen, seed)),
                  "first_correct_s": first_ok, "first_wrong": first_wrong,
                  "moving_frames": moving_frames, "frames": int(len(z["ts"])),
+                 # the first correction of a direction called wrong before it (s), None if none
+                 "corrected_s": next((c[0] for c in corrected if first_wrong is not None
+                                      and c[0] >= first_wrong[0] and c[2] == truth), None),
+                 # corrections (time s, region, new direction) and those to a wrong direction
+                 "corrections": corrected,
+                 "wrong_corrections": sum(c[2] != truth for c in corrected),
+                 "ends_right": last_dir == truth if first_wrong is not None else None,
                  "in_view_frames": int(np.sum(z["labels"] != "none"))}
             results.append(r)
             print(f"{scen:15s} seed {seed} {kind:9s} correct@{first_ok} wrong@{first_wrong} "
+                  f"corrected@{r['corrected_s']} bad_corr {r['wrong_corrections']} "
                   f"moving {moving_frames}/{len(z['ts'])} ({time.time() - t0:.0f} s)", flush=True)
     tuned_max = dict(zip(("escalator-up", "escalator-down", "fixed"), args.tuned_max,
                          strict=True))
@@ -345,6 +361,11 @@ def main() -> int:
         fixed = [r for r in rows if not r["truth"]]
         out = {"escalator_recognised_1_5s": [len(ok), len(esc)],
                "wrong_direction": sum(r["first_wrong"] is not None for r in esc),
+               # wrong-direction windows whose direction was corrected to the right one, and
+               # corrections anywhere to a wrong direction (fixed flights: any correction)
+               "wrong_corrected": sum(r["first_wrong"] is not None
+                                      and r.get("corrected_s") is not None for r in esc),
+               "corrected_to_wrong": sum(r.get("wrong_corrections", 0) for r in rows),
                "fixed_called_escalator": [sum(r["moving_frames"] > 0 for r in fixed),
                                           len(fixed)]}
         for kind in ("walking", "standing"):

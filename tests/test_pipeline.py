@@ -243,6 +243,9 @@ def test_recognition_verdict_from_candidates() -> None:
     assert r is not None and r["moving"] is True and r["motion"] == "down"
     assert pl.recognition_from([cand("up", 0.7, False)]) == {
         "label": "up", "score": 0.7, "moving": False, "motion": None}
+    # a direction the escalator check revised says so (the stair model withdraws the other)
+    fixed_dir = dataclasses.replace(cand("none", 0.4, True, "up"), motion_corrected=True)
+    assert pl.recognition_from([fixed_dir])["corrected"] is True
     # a region the tracker carried along (no Hough candidate this frame) found moving
     from types import SimpleNamespace as Ns
 

@@ -26,6 +26,12 @@ system news.
   ``distance_hysteresis_m``; an escalator's only ``repeat_interval_s`` after it was said).
   Danger messages ignore the per-topic switches: a user cannot switch off the warning that
   prevents a fall.
+- Correction: an escalator said to go one way (``escalator_up`` / ``escalator_down``) that is
+  now reported going the other (the escalator check revised a direction that rested on missing
+  depth, ``EscalatorState.corrected``) is said again at once as a correction --
+  ``"correction: escalator going up, 3 metres"`` -- at danger priority with ``interrupt=True``,
+  inside any repeat or rate interval: a walker told the wrong direction of moving steps may
+  step onto them the wrong way (ours, session 15).
 - Meaningful change: a staircase is announced when first seen, again when its distance crosses a
   mark of ``distance_marks_m`` (3 / 2 / 1 m) towards the walker (with hysteresis so jitter around
   a mark does not repeat it), again when its step count changes (not in minimal verbosity), and as
@@ -97,6 +103,8 @@ _CONFIRMATIONS = ("paused", "resumed", "stopping")
 #: topics said at every change: a countdown is only said at its marks, and the queue keeps only
 #: the newest pending one, so a rate limit would only lose steps
 _UNGAPPED = ("steps_left",)
+#: the kinds of an escalator, by direction: a change from one to the other is a correction
+_ESCALATOR_KINDS = ("escalator_up", "escalator_down")
 
 
 @dataclass(frozen=True)
@@ -140,12 +148,14 @@ class StairMemory:
     on_stairs: bool = False
     steps_left_said: int | None = None
     left_ns: int | None = None
+    kind_said: str | None = None  # the kind the last description gave (escalator direction)
 
     def said(self, s: Staircase, now_ns: int) -> None:
-        """Record that ``s`` was just described: when, and the count (and its completeness)
-        the description gave."""
+        """Record that ``s`` was just described: when, the count (and its completeness) and
+        the kind the description gave."""
         self.announced, self.last_said_ns = True, now_ns
         self.n_steps, self.count_complete = s.n_steps, s.count_complete
+        self.kind_said = s.kind
 
 
 @dataclass
@@ -514,7 +524,21 @@ class SpeechPolicy:
         # within left_flight_guard_s (the walker turning back to it after that is news)
         ahead = [s for s in ahead if not self._just_left(mem.stairs[s.id], now)]
 
-        # 3. danger: any descending flight or escalator within reach
+        # 3. corrections: an escalator said to go one way now goes the other (the escalator
+        # check revised a direction that rested on missing depth): said at once, whatever was
+        # said when, at danger priority (a walker may step onto moving steps the wrong way)
+        for s in ahead:
+            m = mem.stairs[s.id]
+            if (s.kind in _ESCALATOR_KINDS and m.kind_said in _ESCALATOR_KINDS
+                    and s.kind != m.kind_said):
+                text = tpl.phrase(lang, "correction", what=self.describe(s))
+                self._emit(out, now, "escalator", DANGER, text, interrupt=True)
+                m.said(s, now)
+                if is_danger(s, th.danger_distance_m):
+                    m.danger_said, m.danger_ns = True, now
+                m.band = max(m.band, distance_band(s.first_step_distance_m, self.marks_m))
+
+        # 4. danger: any descending flight or escalator within reach
         for s in ahead:
             m = mem.stairs[s.id]
             d = s.first_step_distance_m
@@ -534,7 +558,7 @@ class SpeechPolicy:
                 m.said(s, now)
                 m.band = max(m.band, distance_band(d, self.marks_m))
 
-        # 4. the nearest staircase ahead (when not on a flight): meaningful changes only
+        # 5. the nearest staircase ahead (when not on a flight): meaningful changes only
         if ahead and not on:
             s = ahead[0]
             m = mem.stairs[s.id]
@@ -560,7 +584,7 @@ class SpeechPolicy:
                 m.said(s, now)
                 m.band = max(m.band, band)
 
-        # 5. forget what has not been seen for a while
+        # 6. forget what has not been seen for a while
         for sid in [k for k, m in mem.stairs.items()
                     if k not in seen and not m.on_stairs
                     and now - m.last_seen_ns > th.forget_after_s * 1e9]:

@@ -14,10 +14,14 @@ drop just beyond is the top of a down flight, ``drop_flights``) and its eq. 4 ra
 ``window_s``. A tested region is moved with the walker's motion every frame and, while its
 surface is still a flight, kept without a new candidate (``propagate_regions``: the Hough
 stage finds far steps only now and then); a region found moving keeps its flight class while
-it moves (it slides onto the level steps at the escalator's ends). A region so carried across
-the image border keeps only its clipped box; once less than ``min_inside_frac`` of a region's
-height is left inside the image it is forgotten (a sliver thinner than the KLT window measures
-whatever lies around it: fixed flights were called escalators on such slivers).
+it moves (it slides onto the level steps at the escalator's ends), except that with
+``direction_correction`` a class that rested on missing depth (a hidden fall, a drop band
+without depth) is revised while the region moves once direct evidence contradicts it (a point
+beyond higher than a handrail, the region's incline): the state is then
+``corrected``, and the revised class is kept over any later missing-depth frame. A region so
+carried across the image border keeps only its clipped box; once less than ``min_inside_frac``
+of a region's height is left inside the image it is forgotten (a sliver thinner than the KLT
+window measures whatever lies around it: fixed flights were called escalators on such slivers).
 A region is called moving by a sequential test on those rates. With ``motion_sprt`` (off by
 default: on blind seeds it made a wrong direction) it is Wald's sequential probability ratio test
 (:func:`~assistant.detect.escalator.sprt_test`): each pair's rate is weighed against the eq. 4
@@ -177,6 +181,11 @@ class EscalatorState:
         when the surface is not inclined like a flight.
     slope : float
         That incline, height over horizontal distance (NaN when not measured).
+    corrected : bool
+        True while the region moves with a direction that revised the opposite one it was
+        first found moving with (``direction_correction``: a class that rested on missing depth,
+        contradicted by direct evidence seen later); the announcement layer says it as a
+        correction.
     """
 
     track_id: int
@@ -192,6 +201,7 @@ class EscalatorState:
     candidate: StairCandidate | None = None
     flight: str | None = None
     slope: float = float("nan")
+    corrected: bool = False
 
 
 @dataclass
@@ -285,7 +295,16 @@ class RegionTrack:
     bbox: Box | None = None  # last associated candidate's box (the flight's extent)
     flight_moving: str | None = None  # the flight class when it was first found moving
     direction_moving: str | None = None  # the travel direction when it was first found moving
-    drops: deque = field(default_factory=deque)  # (timestamp_ns, level surface ends in a drop)
+    # the flight class when first found moving rested on missing depth (a hidden fall, a drop
+    # band without depth: th.direction_correction may revise it on direct evidence)
+    flight_missing: bool = False
+    # the class direct evidence gave over a missing-depth one (th.direction_correction): kept
+    # over any later missing-depth class of the region
+    flight_revised: str | None = None
+    corrected_ns: int | None = None  # when the direction was last revised (None: never)
+    # (timestamp_ns, level surface ends in a drop, the band's valid points measured the fall:
+    # False when the drop rests on the band's missing depth alone)
+    drops: deque = field(default_factory=deque)
     from_edges: bool = False  # started by an edge region (its surface history is the edges')
     # started by an inclined region of the depth map (its flight class is from those
     # inclines, even once a candidate joins it)
@@ -1019,7 +1038,7 @@ class EscalatorTracker:
                 -math.tan(math.radians(th.incline_min_deg if th.drop_descending
                                        else th.level_max_deg)) \
                 <= b <= math.tan(math.radians(th.level_max_deg)):
-            d, _ = drop_beyond(depth_m, tr.region, K, gravity_cam,
+            d, dh = drop_beyond(depth_m, tr.region, K, gravity_cam,
                                int(round(th.drop_band_px * pixel_scale(w, h))), th.drop_m,
                                rays=self._rays, gray=self._gray,
                                texture_std=th.drop_texture_std,
@@ -1039,7 +1058,7 @@ class EscalatorTracker:
                 # the level entry of an up escalator its incline and balustrades do
                 hi, n_low = beyond_heights(depth_m, tr.region, K, gravity_cam, th.drop_m)
                 tr.beyond.append((ts, hi, n_low))
-            tr.drops.append((ts, drop))
+            tr.drops.append((ts, drop, drop and d is not None and math.isfinite(dh)))
         if (th.rail_flights and not inclined and not tr.from_motion and math.isfinite(b)
                 and -math.tan(math.radians(th.incline_min_deg if th.rail_descending
                                            else th.level_max_deg))
@@ -1077,6 +1096,11 @@ class EscalatorTracker:
             # a flight found moving stays the flight it was while it keeps moving (the region
             # slides onto the flat steps at the escalator's ends)
             return t.flight_moving
+        if t.flight_revised is not None:
+            # direct evidence revised a missing-depth class (th.direction_correction): no later
+            # missing-depth frame brings it back; only the region's own incline overrides it
+            inc = self._incline_class(t)
+            return inc if inc is not None else t.flight_revised
         if t.from_motion and self.th.probe_corners > 0:
             # a region proposed by its corners' motion lies on moving steps seen level (the
             # top of a down escalator, whose incline falls away out of view; the level entry
@@ -1120,7 +1144,7 @@ class EscalatorTracker:
         escalator's top) and a down escalator's top both have the near balustrade panel's
         textureless inner face beyond them; only the fall seen tells the down top."""
         th = self.th
-        n_drop = sum(bool(d) for _, d in t.drops)
+        n_drop = sum(bool(d) for _, d, _ in t.drops)
         return bool(th.drop_flights and n_drop >= max(2, th.flight_share * len(t.slopes))
                     and not t.rises_above(th.handrail_max_m)
                     and (not th.drop_fall_seen or any(f for _, f in t.falls)
@@ -1171,16 +1195,66 @@ class EscalatorTracker:
         n_incl = sum(c is not None for _, _, c in t.slopes)
         return n_incl > 0 and n_incl >= self.th.flight_share * len(t.slopes)
 
+    def _incline_class(self, t: RegionTrack) -> str | None:
+        """The majority class of the region's inclined frames when its class comes from them
+        (:meth:`_inclined_flight`), else None."""
+        if not self._inclined_flight(t):
+            return None
+        cls = Counter(c for _, _, c in t.slopes)
+        return "up" if cls["up"] >= cls["down"] else "down"
+
+    def _missing_basis(self, t: RegionTrack, flight: str | None) -> bool:
+        """Whether the region's class ``flight`` rests on missing depth alone: "down" from
+        level frames, not from its incline, either from rail_class frames that did not see the
+        fall (:meth:`_hidden_fall`) or from a drop band (:meth:`_drop_flight`) whose valid
+        points never measured the fall (the band's missing depth read as the view falling out
+        of range) with no ``beyond_min_low`` points beyond lower than a drop. Missing depth on
+        textureless pixels has no distance: stereo fails on them at any range (Hirschmueller
+        2008, Sec. 3.5), so such a class is weaker than what is measured later."""
+        if flight != "down" or t.flight_revised is not None or self._inclined_flight(t) \
+                or (t.from_motion and self.th.probe_corners > 0):
+            return False
+        if self._drop_flight(t):
+            return not (any(seen for _, d, seen in t.drops if d)
+                        or any(n_low >= self.th.beyond_min_low for _, _, n_low in t.beyond))
+        return self._hidden_fall(t, flight)
+
+    def _direct_class(self, t: RegionTrack, flight: str) -> str | None:
+        """The class direct evidence now gives a moving region whose class ``flight`` rested
+        on missing depth (:meth:`_missing_basis`), when it contradicts it; else None
+        (``th.direction_correction``). Direct evidence, in order:
+
+        - the region inclined like a flight (:meth:`_incline_class`), the other class;
+        - for "down", a kept frame with a point beyond the region higher than
+          ``handrail_max_m`` above it (``beyond``, or a rail_class look's ``n_high``): nothing
+          beyond the top of a down escalator rises above its handrails, while beyond the level
+          entry of an up one its incline and balustrades do (EN 115-1, 5.6), so the moving
+          level steps are an up escalator's foot: "up".
+
+        The steps' rise over the window is no such evidence here: a missing-depth class is one
+        of level steps, which move horizontally and neither rise nor sink (as
+        ``tread_level_confirm_3d`` says); on fresh2 down 26 walking and down 33 the level top
+        steps of down escalators read a rise at t 2.7-2.8 (``rise_min_t`` 2.5), which would
+        have revised a right "down" into a wrong "up" (session 15).
+        """
+        th = self.th
+        inc = self._incline_class(t)
+        if inc is not None and inc != flight:
+            return inc
+        if flight == "down" and (t.rises_above(th.handrail_max_m) or self._hidden_vetoed(t)):
+            return "up"
+        return None
+
     def _partial(self, t: RegionTrack) -> bool:
         """Whether the region had a frame inclined like a flight or ending in a drop (kept
         frames), whatever its class."""
-        return any(c is not None for _, _, c in t.slopes) or any(bool(d) for _, d in t.drops)
+        return any(c is not None for _, _, c in t.slopes) or any(bool(d) for _, d, _ in t.drops)
 
     def _support(self, t: RegionTrack) -> int:
         """How strongly the region looks like a flight: inclined frames and level frames ending
         in a drop first (x 1000), then classifier up / down labels."""
         n_incl = sum(c is not None for _, _, c in t.slopes)
-        n_drop = sum(bool(d) for _, d in t.drops)
+        n_drop = sum(bool(d) for _, d, _ in t.drops)
         n_rail = sum(r.flight is not None for r in t.rails)
         return 1000 * (n_incl + n_drop + n_rail) + t.labels["up"] + t.labels["down"]
 
@@ -1291,6 +1365,20 @@ class EscalatorTracker:
                       and abs(mean) > thr and abs(mt.t) >= min_t
                       and frac >= th.sign_consistency and flow_ok)
         rise = ev.rise_test
+        corrected_now = False
+        if (th.direction_correction and t.moving and t.flight_missing and flight is not None
+                and math.isfinite(mean)):
+            # the class the region was found moving with rested on missing depth: direct
+            # evidence seen since (its incline, a point beyond higher than a handrail)
+            # revises it while it moves, and the direction with it (ours)
+            new = self._direct_class(t, flight)
+            if new is not None and new != flight:
+                flight = new
+                t.flight_moving = new
+                t.flight_revised = new
+                t.flight_missing = False
+                t.corrected_ns = self.prev_ns
+                corrected_now = True
         # Ours (depth-aware extension of eq. 4): the steps' own 3D velocity along the flight's
         # incline is positive evidence too; it does not vanish when they move along the line
         # of sight, where eq. 4 does (a down escalator seen from its top). A region whose
@@ -1343,6 +1431,8 @@ class EscalatorTracker:
             # steps: its steps' own 3D velocity along the flight must agree with eq. 4
             moving = False
         d_now = travel_direction(drate, flight)[1] if moving else None
+        if corrected_now and moving:
+            t.direction_moving = d_now  # the revised direction is the one held from now on
         if moving and t.moving and t.direction_moving is not None \
                 and d_now != t.direction_moving:
             # a verdict held by the hysteresis ends when its direction turns (the region slid
@@ -1351,19 +1441,23 @@ class EscalatorTracker:
         if moving and not t.moving:
             t.flight_moving = flight
             t.direction_moving = d_now
+            t.flight_missing = bool(th.direction_correction and self._missing_basis(t, flight))
         elif not moving:
             t.flight_moving = None
             t.direction_moving = None
+            t.flight_missing = False
         t.moving = bool(moving)
         strength = 1.0 - math.exp(-abs(drate) / max(th.motion_threshold_px_s, 1e-9))
         coverage = min(1.0, n / max(th.min_window_frames, 1))
         conf = float(strength * frac * coverage) if moving else float(
             (1.0 - strength) * coverage)
         motion, direction = travel_direction(drate, flight) if moving else (None, None)
+        corrected = bool(moving and t.flight_revised is not None and flight == t.flight_revised)
         if cand is not None:
-            cand = dataclasses.replace(cand, moving=bool(moving), motion=direction)
+            cand = dataclasses.replace(cand, moving=bool(moving), motion=direction,
+                                       motion_corrected=corrected)
         return EscalatorState(t.track_id, t.region, bool(moving), direction, motion, conf, mean,
-                              flow, n, label, cand, flight, slope)
+                              flow, n, label, cand, flight, slope, corrected)
 
 
 def annotate(candidates: Sequence[StairCandidate], states: Sequence[EscalatorState]

@@ -1398,6 +1398,16 @@ class _KindEvidence:
         moving, motion = recognition.get("moving"), recognition.get("motion")
         label = recognition.get("label")
         if moving is True and motion in ("up", "down"):
+            if recognition.get("corrected"):
+                # the escalator check revised the direction it gave before (that one rested on
+                # missing depth, EscalatorState.corrected): its earlier verdicts saw the steps
+                # move, in the direction now revised, so their weight goes to the new one
+                if motion == "up":
+                    self.escalator_up += self.escalator_down
+                    self.escalator_down = 0.0
+                else:
+                    self.escalator_down += self.escalator_up
+                    self.escalator_up = 0.0
             if motion == "up":
                 self.escalator_up += 1.0
             else:
@@ -1442,7 +1452,9 @@ class StairModel:
       reaches ``kind_min_evidence`` and moving-escalator evidence outweighs "not moving", the
       staircase is reported as ``escalator_up`` / ``escalator_down``, with
       ``confidences["kind"]`` from the balance of the evidence (the other direction and
-      frames without motion lower it). The SVM direction (up / down / none) still adjusts
+      frames without motion lower it). A verdict the escalator check marks ``corrected`` (it
+      revised the direction it gave the same steps before) moves the evidence of the other
+      direction to its own. The SVM direction (up / down / none) still adjusts
       the direction confidence frame by frame (:func:`apply_recognition`).
     - *Flights left behind.* A flight the walker was on and has left at its end (its steps
       all passed, or its direction flipped: the one just climbed now lies "down" behind them)

@@ -967,7 +967,7 @@ def test_a_drop_with_something_higher_than_a_handrail_beyond_is_no_down_flight()
         t = RegionTrack(0, region, 0)
         for k in range(4):
             tr._measure_surface(t, depth, CAM.K, g, k * 66_666_667)
-        assert sum(d for _, d in t.drops) == 4  # drop_beyond sees a drop every frame
+        assert sum(d for _, d, _ in t.drops) == 4  # drop_beyond sees a drop every frame
         assert tr._flight_of(t) == expect
 
 
@@ -1319,7 +1319,7 @@ def test_tread_regions_on_level_steps_are_confirmed_by_their_3d_velocity() -> No
             t.slopes = deque((k, -0.6, "down") for k in range(10))
         else:
             t.slopes = deque((k, 0.0, None) for k in range(10))
-            t.drops = deque((k, True) for k in range(10))  # level, a drop beyond: "down"
+            t.drops = deque((k, True, False) for k in range(10))  # level, a drop beyond: "down"
         return tr._state(t, None)
 
     assert state(0.45, False).flight == "down"
@@ -1508,7 +1508,7 @@ def test_a_drop_needs_the_fall_seen_with_drop_fall_seen() -> None:
         t = RegionTrack(0, region, 0)
         for k in range(4):
             tr._measure_surface(t, depth, CAM.K, g, k * 66_666_667)
-        assert sum(d for _, d in t.drops) == 4  # missing depth beyond: a drop every frame
+        assert sum(d for _, d, _ in t.drops) == 4  # missing depth beyond: a drop every frame
         assert [f for _, f in t.falls] == ([image is textured] * 4 if seen else [])
         assert tr._flight_of(t) == expect
     # valid points beyond lower than a drop (a landing 2 m lower) are the fall seen, whatever
@@ -1597,3 +1597,102 @@ def test_motion3d_quantum_floor_keeps_both_disparity_modes() -> None:
     assert m3(modes, 6.2, 0.125) is None  # both modes kept: no motion
     steady = [0.8] * 11
     assert m3(steady, 2.5, 0.125) == m3(steady, 2.5, 0.0) == "up"  # floor 1 m/s as before
+
+
+def _latched_region(rails=(), drops=(), beyond=(), rates=None):
+    """A level region (RegionTrack) with ten frame pairs of level steps moving away
+    (:func:`level_steps_rates`) and the given rail_class looks, drop frames and heights beyond."""
+    from collections import deque
+
+    from assistant.track.escalator_tracker import RegionTrack
+
+    t = RegionTrack(0, (250, 150, 400, 200), 0)
+    t.rates = level_steps_rates(0.45, seed=3) if rates is None else rates
+    t.slopes = deque((k, 0.0, None) for k in range(10))
+    t.rails, t.drops, t.beyond = deque(rails), deque(drops), deque(beyond)
+    return t
+
+
+def test_tracker_corrects_a_hidden_fall_direction_once_the_rise_beyond_is_seen() -> None:
+    """blind22 up 428 walking (session 14): the foot of an up escalator whose incline and
+    panels beyond give no depth is a hidden-fall "down" (ray-cast "hidden_up"), its level
+    steps move away, so it is called "escalator going down"; a later look sees the incline
+    rise beyond it (ray-cast "up": points higher than a handrail). With
+    ``direction_correction`` the moving region's class, and its direction, are revised to
+    "up" and the state says it is a correction; without it the wrong "down" is held while the
+    region moves. A later look that again sees nothing beyond (missing depth) never brings
+    the "down" back."""
+    from assistant.detect.escalator import height_grid, rail_class
+    from assistant.track.escalator_tracker import RailLook
+
+    def look(kind: str, k: int) -> RailLook:
+        depth, g, box = _entry_scene(kind)
+        grid = height_grid(depth, CAM.K, g)
+        assert grid is not None
+        rc = rail_class(grid, box, TH.drop_m, TH.handrail_max_m, TH.beyond_min_low,
+                        TH.rail_entry_m, hidden_fall=True)
+        return RailLook(k, rc.flight, rc.fall_seen, rc.n_high)
+
+    hidden, seen = look("hidden_up", 0), look("up", 1)
+    assert hidden.flight == "down" and not hidden.fall_seen and hidden.n_high == 0
+    assert seen.n_high > 0  # the incline beyond rises higher than a handrail
+    for on in (True, False):
+        th = dataclasses.replace(TH, rail_flights=True, rail_hidden_fall=True,
+                                 direction_correction=on)
+        tr = EscalatorTracker(th, CAM)
+        t = _latched_region(rails=[hidden._replace(timestamp_ns=k) for k in range(4)])
+        first = tr._state(t, None)
+        assert first.moving and first.direction == "down" and not first.corrected
+        t.rails.append(seen._replace(timestamp_ns=4))
+        later = tr._state(t, None)
+        assert later.moving
+        if not on:
+            assert later.direction == "down" and not later.corrected  # latched (the bug)
+            continue
+        assert later.direction == "up" and later.flight == "up" and later.corrected
+        # the look that saw the rise leaves the kept frames; missing depth again: still "up"
+        t.rails.clear()
+        t.rails.extend(hidden._replace(timestamp_ns=k) for k in range(5, 9))
+        again = tr._state(t, None)
+        assert again.moving and again.direction == "up" and again.corrected
+        # and after the verdict ended, the region is called "up" again, never "down"
+        t.moving = False
+        t.flight_moving = t.direction_moving = None
+        assert tr._state(t, None).direction == "up"
+
+
+def test_tracker_corrects_only_a_drop_class_that_rested_on_missing_depth() -> None:
+    """A level region classed "down" by a drop band without valid depth (blind17 up 373
+    walking: an up escalator's entry seen past a balustrade panel whose textureless face fills
+    the band) is revised to "up" once a point beyond rises higher than a handrail; one whose
+    band measured the fall (valid points lower than a drop) is direct evidence and is never
+    revised. A rise read on level steps revises nothing: they neither rise nor sink (fresh2
+    down 33: the level top steps of a down escalator read a rise at t 2.8, and an "up" then
+    would have been a wrong correction)."""
+    th = dataclasses.replace(TH, direction_correction=True, drop_flights=True,
+                             rise_check=True)
+    low = [(k, 0.3, 0) for k in range(4)]
+    for measured in (False, True):
+        tr = EscalatorTracker(th, CAM)
+        t = _latched_region(drops=[(k, True, measured) for k in range(4)], beyond=low)
+        first = tr._state(t, None)
+        assert first.moving and first.direction == "down"
+        t.beyond.append((4, 1.4, 0))  # the incline beyond, 1.4 m above the region
+        later = tr._state(t, None)
+        if measured:
+            # the fall was measured: the class is direct, the point beyond does not revise it
+            # (here the region then has no drop class either, so the verdict holds as it was)
+            assert not later.corrected and later.direction in ("down", None)
+        else:
+            assert later.moving and later.direction == "up" and later.corrected
+    # a rise read on the level steps (rise_check's test passed): not revised
+    rng = np.random.default_rng(5)
+    from collections import deque
+    rising = deque((k, -15.0 + rng.normal(0, 1.5), float("nan"), 0.2 + rng.normal(0, 0.03),
+                    0.45 + rng.normal(0, 0.15), rng.normal(0, 0.05), 1.2) for k in range(10))
+    tr = EscalatorTracker(th, CAM)
+    t = _latched_region(drops=[(k, True, False) for k in range(4)], beyond=low)
+    assert tr._state(t, None).direction == "down"
+    t.rates = rising
+    got = tr._state(t, None)
+    assert got.direction != "up" and not got.corrected

@@ -377,3 +377,35 @@ def test_an_escalator_danger_is_not_repeated_within_the_repeat_interval() -> Non
             ts = [a.timestamp_ns / S for a in said]
             gaps = [b - a for a, b in zip(ts[:-1], ts[1:], strict=True)]
             assert all(g >= th.repeat_interval_s for g in gaps), gaps
+
+
+def test_a_corrected_escalator_direction_is_said_at_once() -> None:
+    """An escalator said to go down that is now reported going up (the escalator check revised
+    a direction that rested on missing depth) is said again at once as a correction, at
+    danger priority and interrupting, inside the rate and repeat intervals; the same
+    escalator still going the way it was said is not repeated, and a fixed flight that
+    becomes an escalator is no correction."""
+    p = policy()
+    frames = [(0.0, (stair(4.2, kind="escalator_down", direction="up"),)),
+              (0.3, (stair(4.0, kind="escalator_down", direction="up"),)),
+              (0.6, (stair(3.8, kind="escalator_up", direction="up"),)),
+              (0.9, (stair(3.6, kind="escalator_up", direction="up"),))]
+    out = run(p, frames)
+    assert [a.text for a in out] == ["escalator going down, 4 metres",
+                                     "correction: escalator going up, 4 metres"]
+    fix = out[1]
+    assert fix.priority == DANGER and fix.interrupt and fix.timestamp_ns == int(0.6 * S)
+    # a correction within the danger distance also stands for the danger message
+    p = policy()
+    out = run(p, [(0.0, (stair(1.2, kind="escalator_down", direction="up"),)),
+                  (0.2, (stair(1.1, kind="escalator_up", direction="up"),)),
+                  (0.4, (stair(1.0, kind="escalator_up", direction="up"),))])
+    assert [a.text for a in out] == ["careful, escalator going down, 1 metre",
+                                     "correction: escalator going up, 1 metre"]
+    # fixed stairs later recognised as an escalator: no "correction"
+    out = run(policy(), [(0.0, (stair(4.2, kind="fixed", direction="up"),)),
+                         (0.3, (stair(4.0, kind="escalator_up", direction="up"),))])
+    assert not any(a.text.startswith("correction") for a in out)
+    # German has the words too
+    out = run(policy(language="de"), frames)
+    assert out[-1].text.startswith("Korrektur: Rolltreppe aufwärts")

@@ -987,3 +987,24 @@ def test_shallow_drop_at_the_foot_of_a_flight_down_is_no_step() -> None:
     assert fit_staircases(tracks + [deep], T, TH)[0].n_steps == 6
     off = dataclasses.replace(TH, young_drop_check=False)
     assert fit_staircases(tracks + [extra], T, off)[0].n_steps == 6
+
+
+def test_a_corrected_escalator_direction_withdraws_the_earlier_verdicts() -> None:
+    """The escalator check said "down" for several frames, then revised it to "up" (that
+    "down" rested on missing depth: ``recognition["corrected"]``). The earlier verdicts saw
+    the steps move in the direction now revised: their weight goes to "up", so the very frame
+    of the correction reports the escalator going up (never "fixed" in between); without the
+    flag the evidence "down" built up still outweighs it."""
+    edges = make_stair(n=6, y0=3.0)
+    down = {"label": "none", "score": 0.5, "moving": True, "motion": "down"}
+    for flag, want in ((True, "escalator_up"), (False, "escalator_down")):
+        model = StairModel(TH)
+        for f in range(6):
+            got = model.update(perfect_tracks(edges), camera_pose(0.1 * f), recognition=down)
+        assert got[0].kind == "escalator_down"
+        rec = dict(down, motion="up")
+        if flag:
+            rec["corrected"] = True
+        for f in range(6, 8):
+            got = model.update(perfect_tracks(edges), camera_pose(0.1 * f), recognition=rec)
+            assert got[0].kind == want, (flag, f, got[0].kind)

@@ -5,10 +5,13 @@ calls ``moving`` (with a travel direction) and a region found moving without a c
 walk on which no state is ever called moving can therefore get no escalator from it. For every
 frame of each walk given, this runs ``find_candidates`` (roll from the gravity) and then one
 ``EscalatorTracker`` per settings side, all on the same frames and called as the pipeline calls
-it (gray, candidates, timestamp, the frame's gyro in the camera frame, roll, depth, gravity),
-and counts the frames with a moving state and the moving runs (a run: consecutive moving
-frames of one region). The gravity is the walk's true gravity where the truth has it (the
-simulator's walks), else the nominal gravity of the rig's mount (``nominal_gravity_cam``).
+it (gray, candidates, timestamp, the frame's gyro in the camera frame, roll, depth, gravity,
+and the frame's visual odometry result: one ``VisualOdometry`` per side, run first on the same
+gray image, depth, IMU samples and gravity as the pipeline runs it; with ``ego_from_odometry``
+the tracker takes the walker's motion from it), and counts the frames with a moving state
+and the moving runs (a run: consecutive moving frames of one region). The gravity is the
+walk's true gravity where the truth has it (the simulator's walks), else the nominal gravity
+of the rig's mount (``nominal_gravity_cam``).
 
 Usage::
 
@@ -34,6 +37,7 @@ from assistant.pipeline import nominal_gravity_cam, roll_from_gravity  # noqa: E
 from assistant.sensing.walk import WalkReader  # noqa: E402
 from assistant.settings import load_settings  # noqa: E402
 from assistant.track.escalator_tracker import EscalatorTracker  # noqa: E402
+from assistant.track.odometry import VisualOdometry  # noqa: E402
 
 
 def main() -> int:
@@ -60,6 +64,7 @@ def main() -> int:
         cam = st0.rig.camera
         trackers = {k: EscalatorTracker(s.thresholds.escalator, cam, s.rig.fps)
                     for k, s in sets.items()}
+        odos = {k: VisualOdometry(cam, s.thresholds.odometry) for k, s in sets.items()}
         moving = {k: 0 for k in sets}
         runs = {k: 0 for k in sets}
         dirs: dict[str, dict[str, int]] = {k: {} for k in sets}
@@ -80,8 +85,10 @@ def main() -> int:
             gyro = (np.asarray([s.gyro_radps for s in fb.imu], dtype=np.float64)
                     @ st0.rig.R_cam_imu.T) if fb.imu else None
             for k, tr in trackers.items():
+                odo = odos[k].update(fb.left, fb.depth_m, fb.timestamp_ns, imu=tuple(fb.imu),
+                                     R_cam_imu=st0.rig.R_cam_imu, gravity_cam=grav)
                 states = tr.update(fb.left, cands, fb.timestamp_ns, gyro, roll_rad=roll,
-                                   depth_m=fb.depth_m, gravity_cam=grav)
+                                   depth_m=fb.depth_m, gravity_cam=grav, odometry=odo)
                 mv = {s.track_id for s in states if s.moving}
                 if mv:
                     moving[k] += 1

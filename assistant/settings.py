@@ -784,7 +784,10 @@ class EscalatorThresholds:
                                     "point beyond higher than a handrail) and up 1451 walking "
                                     "(drop band: 'down' at 0.40 s, 'up' at 1.87 s, the "
                                     "region's incline); seeds 1350-1448 and 1450-1469 "
-                                    "otherwise unchanged (escalator_s15_latch_*.json)")
+                                    "otherwise unchanged. Measured on f13bbe3's defaults and "
+                                    "again on 8e8ec11's (ego_from_odometry on: the same, up "
+                                    "1388w corrected at 1.53 s) and on f3d3e62 "
+                                    "(escalator_s15_latch_*.json)")
     measure_onset: bool = _c(False, doc="a region whose flight class comes with this frame is "
                              "measured on this frame pair too (its first evidence is not a frame "
                              "later). Off (session 9): alone, +4 of 232 windows on the five "

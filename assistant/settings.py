@@ -311,7 +311,7 @@ class EscalatorThresholds:
                                "median (EPnP 0.052), translation 2.1 mm (3.9), max 27 mm (80), "
                                "0.26 ms (0.80). With all.toml: tuning sets 203/232 (202), but "
                                "cache4 approach-down 11 newly called once (session 11)")
-    ego_from_odometry: bool = _c(True, doc="the walker's motion of a frame pair is the visual "
+    ego_from_odometry: bool = _c(False, doc="the walker's motion of a frame pair is the visual "
                                  "odometry's (the pipeline runs it first on the same gray image "
                                  "and depth; EscalatorTracker.update(odometry=)): the relative "
                                  "pose of its two measured poses, the static points its PnP "
@@ -349,7 +349,17 @@ class EscalatorThresholds:
                                  "(96 of 178 measured pairs from the odometry, 82 own fits: "
                                  "its pose predicted); bench_pipeline approach-up 1, 150 "
                                  "frames, loaded: escalator stage p50 14.9 -> 9.7 ms, "
-                                 "odometry 29.2 / 31.4 (the same code, load)")
+                                 "odometry 29.2 / 31.4 (the same code, load). Switched OFF "
+                                 "again by the lead (session 15) on the blind sets: on main "
+                                 "8e8ec11, 12 of 16 sets, 422 -> 424/480 but a NEW wrong "
+                                 "direction, blind16 escalator-down 363 standing called 'up' "
+                                 "at 0.27 s (right at 1.07 s): head sway in the first four "
+                                 "pairs leaves the down flight's steps +25..+41 px/s and a 3D "
+                                 "rise of 0.7 m/s with either walker motion, and with the "
+                                 "odometry's (lower walker-speed floor) the tests pass; and "
+                                 "check_escalator_walks' fixed descend walk 22 -> 28 moving "
+                                 "frames (esc-speed2). Off, main f3d3e62 gives that window "
+                                 "and every blind window the session-start outcome")
     ego_odometry_tracks: bool = _c(True, doc="with ego_from_odometry, a frame pair whose "
                                    "odometry pose was predicted (its PnP gated out, e.g. "
                                    "standing before a running escalator) fits the tracker's own "
@@ -741,8 +751,11 @@ class EscalatorThresholds:
                                         "210/232, fixed 0/116, fixd / fixd2 0/80). Alone (the "
                                         "tracker's own walker motion): every first verdict on "
                                         "the five tuning sets identical, fixd / fixd2 0/80. "
-                                        "On since session 15 with ego_from_odometry (see "
-                                        "there)")
+                                        "On since session 15; ego_from_odometry was "
+                                        "switched off again the same session (see there), "
+                                        "so it acts alone: on 16 blind sets with it on and "
+                                        "ego_from_odometry off, the lead's check of the "
+                                        "shipped defaults")
     measure_unknown: bool = _c(False, doc="regions of unknown class (not inclined, no drop) are "
                                "measured too (their rates are there when their class comes; "
                                "tuning seeds 23 -> 26 of 32 escalator windows, extra seeds "

@@ -358,8 +358,9 @@ class EscalatorThresholds:
                                  "rise of 0.7 m/s with either walker motion, and with the "
                                  "odometry's (lower walker-speed floor) the tests pass; and "
                                  "check_escalator_walks' fixed descend walk 22 -> 28 moving "
-                                 "frames (esc-speed2). Off, main f3d3e62 gives that window "
-                                 "and every blind window the session-start outcome")
+                                 "frames (esc-speed2); esc-latch's fixed approach-up 1353 "
+                                 "walking called moving. Off, that blind16 window has its "
+                                 "session-start outcome (no wrong call)")
     ego_odometry_tracks: bool = _c(True, doc="with ego_from_odometry, a frame pair whose "
                                    "odometry pose was predicted (its PnP gated out, e.g. "
                                    "standing before a running escalator) fits the tracker's own "
@@ -732,7 +733,7 @@ class EscalatorThresholds:
     motion3d_min_frames: int = _c(8, lo=2, hi=1000,
                                   doc="frame pairs the 3D test needs (fixed flights walked "
                                       "towards gave |t| > 4 on their first 4 pairs); tuned")
-    motion3d_quantum_px: float = _c(0.125, lo=0.0, hi=4.0,
+    motion3d_quantum_px: float = _c(0.0, lo=0.0, hi=4.0,
                                     doc="the stereo's disparity step, px (the OAK-D's subpixel "
                                         "mode: 3 bits, 0.125; 0 = off). With it the 3D test's "
                                         "outlier cut (escalator.motion_test's floor, 1 m/s "
@@ -751,11 +752,13 @@ class EscalatorThresholds:
                                         "210/232, fixed 0/116, fixd / fixd2 0/80). Alone (the "
                                         "tracker's own walker motion): every first verdict on "
                                         "the five tuning sets identical, fixd / fixd2 0/80. "
-                                        "On since session 15; ego_from_odometry was "
-                                        "switched off again the same session (see there), "
-                                        "so it acts alone: on 16 blind sets with it on and "
-                                        "ego_from_odometry off, the lead's check of the "
-                                        "shipped defaults")
+                                        "On for part of session 15 with ego_from_odometry; "
+                                        "off again (0.0) with it (lead): alone, at 0.125, "
+                                        "on 16 blind sets 574 -> 572/640, blind13 "
+                                        "escalator-down 338 standing and walking 0.87 -> "
+                                        "1.73 s (traced: 0.0 gives 0.87 s), no wrong "
+                                        "direction, fixed 2 -> 1/320 (blind14 approach-up "
+                                        "345 walking no longer called)")
     measure_unknown: bool = _c(False, doc="regions of unknown class (not inclined, no drop) are "
                                "measured too (their rates are there when their class comes; "
                                "tuning seeds 23 -> 26 of 32 escalator windows, extra seeds "

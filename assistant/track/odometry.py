@@ -579,27 +579,26 @@ class VisualOdometry:
         self._kf_gray = gray
         self._kf_count = len(self._obj)
 
-    def _pair_track(self, gray: np.ndarray, prev_px: np.ndarray, lk: dict) -> np.ndarray:
-        """Frame-to-frame Lucas-Kanade (``th.pairwise_rescue``): the positions in ``gray`` of
-        features at ``prev_px`` (N, 2) in the previous image, started there, with the same
-        window, levels and forward-backward limit as the keyframe track. Returns (N, 2)
-        float32, NaN where either pass fails or the forward-backward error exceeds
-        ``fb_max_px``."""
-        prev = self._prev_gray
+    def _track_fb(self, ref: np.ndarray, gray: np.ndarray, ref_pts: np.ndarray,
+                  guess: np.ndarray, lk: dict) -> tuple[np.ndarray, np.ndarray]:
+        """Pyramidal Lucas-Kanade of features at ``ref_pts`` (N, 1, 2) float32 in the image
+        ``ref`` into ``gray``, started at ``guess`` (overwritten), with the forward-backward
+        check: ``gray`` first brought to ``ref``'s mean level (``th.photometric_gain``).
+        Returns the tracked positions (N, 1, 2) float32 and a (N,) mask of the features both
+        passes found with a forward-backward error under ``fb_max_px``. The one tracking
+        step of the keyframe track and of the pairwise rescue."""
         cur = gray
-        if self.th.photometric_gain:  # the same global gain, to the previous image's level
-            gain = float(cv2.mean(prev)[0]) / max(float(cv2.mean(gray)[0]), 1e-3)
+        if self.th.photometric_gain:
+            # auto-exposure changes the gain between the two images; LK assumes constant
+            # brightness, so bring this image to the reference's level
+            gain = float(cv2.mean(ref)[0]) / max(float(cv2.mean(gray)[0]), 1e-3)
             cur = cv2.convertScaleAbs(gray, alpha=gain)
-        p0 = prev_px.reshape(-1, 1, 2).astype(np.float32)
-        nxt, st, _ = cv2.calcOpticalFlowPyrLK(prev, cur, p0, p0.copy(),
+        nxt, st, _ = cv2.calcOpticalFlowPyrLK(ref, cur, ref_pts, guess,
                                               flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
-        back, st2, _ = cv2.calcOpticalFlowPyrLK(cur, prev, nxt, p0.copy(),
+        back, st2, _ = cv2.calcOpticalFlowPyrLK(cur, ref, nxt, ref_pts.copy(),
                                                 flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
-        fb = np.linalg.norm((back - p0).reshape(-1, 2), axis=1)
-        ok = (st.ravel() == 1) & (st2.ravel() == 1) & (fb < self.th.fb_max_px)
-        out = nxt.reshape(-1, 2).copy()
-        out[~ok] = np.nan
-        return out
+        fb = np.linalg.norm((back - ref_pts).reshape(-1, 2), axis=1)
+        return nxt, (st.ravel() == 1) & (st2.ravel() == 1) & (fb < self.th.fb_max_px)
 
     def _start(self, gray: np.ndarray, depth: np.ndarray, gravity_cam: np.ndarray | None,
                ts: int) -> OdometryResult:
@@ -784,21 +783,9 @@ class VisualOdometry:
             # the previous frame's positions (calcOpticalFlowPyrLK overwrites ``guess`` with
             # the tracked ones)
             prev_pos = self._pts.reshape(-1, 2).copy()
-            cur = gray
-            if th.photometric_gain:
-                # auto-exposure changes the gain between the keyframe and this frame; LK
-                # assumes constant brightness, so bring this image to the keyframe's level
-                gain = float(cv2.mean(self._kf_gray)[0]) / max(float(cv2.mean(gray)[0]), 1e-3)
-                cur = cv2.convertScaleAbs(gray, alpha=gain)
-            nxt, st, _ = cv2.calcOpticalFlowPyrLK(self._kf_gray, cur, self._kf_pts, guess,
-                                                  flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
-            back, st2, _ = cv2.calcOpticalFlowPyrLK(cur, self._kf_gray, nxt,
-                                                    self._kf_pts.copy(),
-                                                    flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
-            fb = np.linalg.norm((back - self._kf_pts).reshape(-1, 2), axis=1)
+            nxt, good = self._track_fb(self._kf_gray, gray, self._kf_pts, guess, lk)
             h, w = gray.shape
             p = nxt.reshape(-1, 2)
-            good = (st.ravel() == 1) & (st2.ravel() == 1) & (fb < th.fb_max_px)
             if (th.pairwise_rescue and self._kf_gray is not self._prev_gray
                     and int(good.sum()) < th.min_features):
                 # too few features left to measure the pose: the keyframe's patches no longer
@@ -809,8 +796,10 @@ class VisualOdometry:
                 # their error on to the next frames: with every failed track rescued, climb-up
                 # seed 1's heading drift grew from 0.01 to 0.64 deg per 10 m)
                 lost = np.flatnonzero(~good)
-                p[lost] = self._pair_track(gray, prev_pos[lost], lk)
-                good[lost] = np.isfinite(p[lost, 0])
+                p0 = prev_pos[lost].reshape(-1, 1, 2).astype(np.float32)
+                p_pair, good_pair = self._track_fb(self._prev_gray, gray, p0, p0.copy(), lk)
+                p[lost] = p_pair.reshape(-1, 2)
+                good[lost] = good_pair
             keep = (good & (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h))
             flow_prev = prev_pos[keep]
             self._pts = nxt[keep]

@@ -301,7 +301,6 @@ class RegionTrack:
     # the class direct evidence gave over a missing-depth one (th.direction_correction): kept
     # over any later missing-depth class of the region
     flight_revised: str | None = None
-    corrected_ns: int | None = None  # when the direction was last revised (None: never)
     # (timestamp_ns, level surface ends in a drop, the band's valid points measured the fall:
     # False when the drop rests on the band's missing depth alone)
     drops: deque = field(default_factory=deque)
@@ -1114,10 +1113,9 @@ class EscalatorTracker:
                 return "down"
             return None
         if t.slopes:
-            cls = Counter(c for _, _, c in t.slopes)
-            n_incl = cls["up"] + cls["down"]
-            if n_incl > 0 and n_incl >= self.th.flight_share * len(t.slopes):
-                return "up" if cls["up"] >= cls["down"] else "down"
+            inc = self._incline_class(t)
+            if inc is not None:
+                return inc
             if self._drop_flight(t):
                 # level steps that end in a drop: the top of a down flight
                 return "down"
@@ -1377,7 +1375,6 @@ class EscalatorTracker:
                 t.flight_moving = new
                 t.flight_revised = new
                 t.flight_missing = False
-                t.corrected_ns = self.prev_ns
                 corrected_now = True
         # Ours (depth-aware extension of eq. 4): the steps' own 3D velocity along the flight's
         # incline is positive evidence too; it does not vanish when they move along the line

@@ -775,6 +775,22 @@ class EscalatorThresholds:
                                      "last measured translation was at most this, m/frame (a "
                                      "kerb walked towards was called moving on the decaying "
                                      "prior, issue 5); 10 = always")
+    prior_evidence_max_age_s: float = _c(1e9, lo=0.0, hi=1e9, doc="and only when that "
+                                         "measurement is at most this old, s (the pipeline "
+                                         "never resets the tracker: the last measured "
+                                         "translation may be from long before)")
+    prior_evidence_unmeasured: bool = _c(True, doc="a prior-alone frame pair is evidence "
+                                         "also when the walker's translation was never "
+                                         "measured since the tracker's reset (or not within "
+                                         "prior_evidence_max_age_s): the walker taken as "
+                                         "standing. Until session 15 it was (the last measured "
+                                         "translation started at 0): blind25 approach-down 450 "
+                                         "walking, a fixed down flight whose candidates' step "
+                                         "lines spanned the image so that no static corner was "
+                                         "left outside the flights' corridors, was called "
+                                         "'escalator going up' at 1.80 s on four prior-alone "
+                                         "pairs of zero translation while the walker walked on "
+                                         "(session 16)")
     motion3d_veto: bool = _c(False, doc="a region eq. 4 calls moving one way and the 3D "
                              "test the other is not moving (issue 5)")
     direction_correction: bool = _c(True, doc="a moving region whose flight class rested on "

@@ -82,7 +82,8 @@ candidate joins it) is called moving only when the steps' rise agrees (``incline
 A frame pair whose walker translation is the prior alone (``gyro_t`` with fewer static corners
 than ``min_background_points``: the prior decays while the walker walks on, so static surfaces
 seem to come towards them) is evidence only for a walker last measured standing
-(``prior_evidence_max_m``). With ``motion3d_veto`` (off) eq. 4 and the 3D test calling opposite
+(``prior_evidence_max_m``), recently (``prior_evidence_max_age_s``): a walker never measured is
+not known to stand. With ``motion3d_veto`` (off) eq. 4 and the 3D test calling opposite
 directions withdraw the verdict.
 
 State is explicit (filterpy style): ``tracks`` and ``prev_gray`` are plain attributes; ``reset()``
@@ -415,7 +416,11 @@ class EscalatorTracker:
         self.last_t: np.ndarray | None = None  # last rigid translation of the walker, m/frame
         # |translation| of the last frame pair whose translation the static corners measured
         # (not the prior alone), m/frame
-        self.measured_t_m = 0.0
+        # (NaN: never measured since reset, so no standing walker to lean on;
+        # th.prior_evidence_unmeasured) and when, ns
+        self.measured_t_m = float("nan")
+        self.measured_ns: int | None = None
+        self._now_ns: int | None = None  # this frame's timestamp (update), ns
         self.prior_only = False  # this frame pair's translation is the prior alone
         # the static corners' own 3D displacement in the last frame pair (translation error)
         self.bg_displacement: StepDisplacement | None = None
@@ -513,6 +518,7 @@ class EscalatorTracker:
             dt = 1.0 / self.fps
         K = self.camera.K if self.camera is not None else None
         gyro = _mean_rate(gyro_radps)
+        self._now_ns = ts
         self._gray = gray  # this frame's image, for the drop test's texture (drop_texture_std)
         self._odo_given, self._odo_why = self._odometry_motion(odometry, K)
         self._odo_now = odometry  # th.ego_odometry_tracks: its tracks when its pose is not
@@ -773,6 +779,23 @@ class EscalatorTracker:
         return ((motion, np.asarray(odometry.flow_prev_px, np.float64)[inl],
                  np.asarray(odometry.flow_cur_px, np.float64)[inl]), "")
 
+    def _prior_evidence(self, ts: int) -> bool:
+        """Whether a frame pair whose walker translation is the prior alone
+        (:attr:`prior_only`) is evidence: only for a walker last *measured* standing
+        (``|t| <= th.prior_evidence_max_m`` per frame), measured at most
+        ``th.prior_evidence_max_age_s`` before ``ts``. A walker never measured since
+        :meth:`reset` is not known to stand (unless ``th.prior_evidence_unmeasured``): with
+        no static corner to measure them (e.g. every corner inside the flights' corridors),
+        a walker walking towards a fixed flight makes its steps move in the image as an
+        escalator's would (blind25 approach-down 450 walking was called "escalator going up"
+        on four such pairs, session 16)."""
+        th = self.th
+        if self.measured_ns is None or not math.isfinite(self.measured_t_m):
+            return th.prior_evidence_unmeasured
+        if (ts - self.measured_ns) * 1e-9 > th.prior_evidence_max_age_s:
+            return th.prior_evidence_unmeasured
+        return self.measured_t_m <= th.prior_evidence_max_m
+
     def _measure_pair(self, tr: RegionTrack, gray: np.ndarray, motion, ts: int, dt: float,
                       roll_rad: float, K: np.ndarray | None, depth_m: np.ndarray | None,
                       gravity_cam: np.ndarray | None) -> bool:
@@ -800,7 +823,7 @@ class EscalatorTracker:
         # towards zero while the walker walks on: the static scene then seems to
         # move towards them. Such a pair is evidence only for a walker who was
         # last measured standing (th.prior_evidence_max_m).
-        prior_ok = not (self.prior_only and self.measured_t_m > th.prior_evidence_max_m)
+        prior_ok = not self.prior_only or self._prior_evidence(ts)
         if not (math.isfinite(fm.displacement_px) and prior_ok
                 and (motion.rigid or not rigid_needed)):
             return False
@@ -945,6 +968,7 @@ class EscalatorTracker:
                            and motion.n_inliers < th.min_background_points)
         if motion.rigid and not self.prior_only:
             self.measured_t_m = float(np.linalg.norm(self.last_t))
+            self.measured_ns = self._now_ns
         keep = ok.copy()
         if motion.rigid or motion.kind == "affine":
             # corners that do not follow the walker's motion (on moving steps, or mis-tracked)
@@ -999,6 +1023,7 @@ class EscalatorTracker:
         self.last_t = np.asarray(motion.tvec, float).reshape(3)
         self.prior_only = False
         self.measured_t_m = float(np.linalg.norm(self.last_t))
+        self.measured_ns = self._now_ns
         if th.motion_sprt:
             self.bg_sigma_px = static_sigma_px(pred[keep], p1[keep], roll_rad)
         if depth_m is not None and gravity_cam is not None:

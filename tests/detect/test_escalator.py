@@ -872,6 +872,49 @@ def test_tracker_prior_only_translation_of_a_walking_walker_is_no_evidence(
             assert st[0].moving and st[0].direction == "up"
 
 
+def test_tracker_prior_only_translation_of_a_never_measured_walker_is_no_evidence(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # Session 16 (blind25 approach-down 450 walking): a fixed down flight's candidate lines
+    # spanned the image, no static corner was left outside the flights' corridors, and from
+    # the first frame pair on the walker's translation was the prior alone (zero): the fixed
+    # flight was called an escalator going up. A walker never measured, or measured standing
+    # too long ago, is not known to stand.
+    import assistant.track.escalator_tracker as et
+    from assistant.detect.escalator import WalkerMotion
+
+    depth, g = _level_then_drop(True)
+    # (measured standing pairs before the prior-alone ones, unmeasured evidence, max age s)
+    # (one measured pair and one prior-alone pair within 0.1 s are two pairs, fewer than
+    # eq. 4's min_window_frames)
+    cases = ((0, False, 1.0, False), (0, True, 1.0, True), (1, False, 1e9, True),
+             (1, False, 0.1, False), (1, True, 0.1, True))
+    for n_measured, unmeasured, max_age, moves in cases:
+        calls = {"n": 0}
+
+        def fake(bg_prev: np.ndarray, bg_cur: np.ndarray, th: EscalatorThresholds,
+                 calls: dict = calls, n_measured: int = n_measured,
+                 **kw: object) -> WalkerMotion:
+            calls["n"] += 1
+            if calls["n"] <= n_measured:  # measured standing
+                return WalkerMotion("pnp", np.zeros((3, 1)), np.zeros((3, 1)), n_inliers=40)
+            return WalkerMotion("gyro_t", np.zeros((3, 1)), np.zeros((3, 1)), n_inliers=0)
+
+        monkeypatch.setattr(et, "walker_motion", fake)
+        th = dataclasses.replace(TH, incline_candidates=False, rise_check=False,
+                                 prior_evidence_unmeasured=unmeasured,
+                                 prior_evidence_max_age_s=max_age)
+        tr = EscalatorTracker(th, CAM)
+        st = []
+        for k in range(20):
+            t = k / 15
+            st = tr.update(frame(20.0 * t), [candidate("none")], int(t * 1e9), np.zeros(3),
+                           depth_m=depth, gravity_cam=g)
+        assert st[0].flight == "down"
+        assert st[0].moving is moves, (n_measured, unmeasured, max_age)
+        if moves:
+            assert st[0].direction == "up"
+
+
 def test_beyond_heights_tells_a_down_top_from_an_up_foot() -> None:
     from assistant.detect.escalator import beyond_heights
 

@@ -791,6 +791,28 @@ class EscalatorThresholds:
                                          "'escalator going up' at 1.80 s on four prior-alone "
                                          "pairs of zero translation while the walker walked on "
                                          "(session 16)")
+    evidence_max_rotation_dps: float = _c(0.0, lo=0.0, hi=10000.0,
+                                          doc="a frame pair whose head rotation rate (the "
+                                              "gyro's, deg/s; else the walker's motion's) is "
+                                              "above this is no evidence for a region not yet "
+                                              "moving (0 = off; ours, session 16, issue 5). "
+                                              "The residual of removing the walker's motion "
+                                              "grows with the rotation removed (fx |w| dt px "
+                                              "per frame): on seeds 1700-1744, 3029 pairs with "
+                                              "ego_from_odometry, eq. 4 minus eq. 4 with the "
+                                              "true motion, median 0.63 px/s below 10 deg/s, "
+                                              "2.4 above 90, and the share of pairs whose "
+                                              "error exceeds motion_threshold_px_s 9 percent "
+                                              "below 20 deg/s, 15-38 percent above 40 (3D: "
+                                              "error over motion3d_min_mps 7-11 -> 15-27 "
+                                              "percent). 60 with ego_from_odometry (session "
+                                              "16, esc-ego): tuning sets 211/232 with every "
+                                              "window's outcome as shipped, 0 wrong, fixed "
+                                              "0/116, fixd 0/80, fixd2 1/80 (approach-up 976 "
+                                              "walking: ego_from_odometry's known disparity-"
+                                              "mode call, not a turn); seeds 1700-1744 63/70 "
+                                              "as with ego_from_odometry alone (shipped 65), "
+                                              "standing first verdicts 0.1-0.4 s later")
     motion3d_veto: bool = _c(False, doc="a region eq. 4 calls moving one way and the 3D "
                              "test the other is not moving (issue 5)")
     direction_correction: bool = _c(True, doc="a moving region whose flight class rested on "

@@ -448,6 +448,7 @@ class EscalatorTracker:
         self._odo_given: tuple[WalkerMotion, np.ndarray, np.ndarray] | None = None
         self._odo_now: OdometryResult | None = None  # this frame's (th.ego_odometry_tracks)
         self._odo_why = ""
+        self._rot_dps = float("nan")  # this frame pair's gyro rate, deg/s (update)
         # where the last measured walker's motion came from: "odometry", or "own (why not the
         # odometry's)"; and how often each, over the frames the motion was measured
         self.ego_source = "none"
@@ -522,6 +523,11 @@ class EscalatorTracker:
         self._gray = gray  # this frame's image, for the drop test's texture (drop_texture_std)
         self._odo_given, self._odo_why = self._odometry_motion(odometry, K)
         self._odo_now = odometry  # th.ego_odometry_tracks: its tracks when its pose is not
+        # the head's rotation rate of this frame pair from the gyro, deg/s (NaN: no gyro), for
+        # th.evidence_max_rotation_dps: measured by the IMU, whatever source the walker's
+        # motion comes from
+        self._rot_dps = (math.degrees(float(np.linalg.norm(gyro))) if gyro is not None
+                         else float("nan"))
         # 1. measure every live region between the previous frame and this one
         tested: set[int] = set()
         self.proposals = []
@@ -803,6 +809,16 @@ class EscalatorTracker:
         ``gray`` with the walker's ``motion`` removed; the pair's rates are appended to
         ``tr.rates`` when it is evidence (True), else nothing is (False)."""
         th = self.th
+        if th.evidence_max_rotation_dps > 0 and not tr.moving \
+                and self._rotation_dps(motion, dt) > th.evidence_max_rotation_dps:
+            # The head turns fast: removing the walker's motion moves a step feature's static
+            # prediction by fx |w| dt pixels, and the removal's relative error (the estimated
+            # rotation's, and its trade against the translation for points at other depths
+            # than the static ones) leaves a residual that grows with it, larger than the
+            # escalator's own motion. Such a pair is no evidence for a first verdict, from
+            # either motion source (the rate is the gyro's); a region already moving keeps
+            # its hysteresis on it.
+            return False
         h, w = gray.shape
         s = pixel_scale(w, h)
         fm = step_motion(self.prev_gray, gray, tr.region, motion, th,
@@ -843,6 +859,17 @@ class EscalatorTracker:
         tr.rates.append((ts, fm.displacement_px / dt / s, flow / dt / s, fm.rise_m / dt,
                          away3 / dt, rise3 / dt, walker, self.bg_sigma_px / dt / s, quantum))
         return True
+
+    def _rotation_dps(self, motion: WalkerMotion, dt: float) -> float:
+        """The head's rotation rate of this frame pair, deg/s: the gyro's mean rate (set by
+        :meth:`update`), else the rigid walker ``motion``'s rotation over ``dt``; 0 when
+        neither is known."""
+        rot = self._rot_dps
+        if math.isfinite(rot):
+            return rot
+        if motion.rigid and dt > 0:
+            return math.degrees(float(np.linalg.norm(motion.rvec))) / dt
+        return 0.0
 
     def _place_region(self, region: Box, ts: int, reach_px: float, cand_of_track: dict,
                       proposed: set[int], tested: set[int], *, avoid_proposed: bool = False,

@@ -1739,3 +1739,44 @@ def test_tracker_corrects_only_a_drop_class_that_rested_on_missing_depth() -> No
     t.rates = rising
     got = tr._state(t, None)
     assert got.direction != "up" and not got.corrected
+
+
+def test_a_fast_head_turn_is_no_evidence_for_a_first_verdict_from_either_motion_source() -> None:
+    """With ``evidence_max_rotation_dps`` a frame pair whose gyro rate is above it adds no rate
+    to a region not yet moving (the residual of removing a fast turn swamps the steps' motion),
+    whatever the walker's motion came from: the odometry's pose here has no rotation, the gyro
+    says the head turned. Once the region moves, such a pair is measured again (hysteresis)."""
+    depth, g = _level_then_drop(True)
+    fast = np.array([0.0, math.radians(100.0), 0.0])  # 100 deg/s yaw
+
+    def run(th: EscalatorThresholds, turn: set[int]) -> list:
+        tr = EscalatorTracker(dataclasses.replace(th, incline_candidates=False, rise_check=False,
+                                                  ego_from_odometry=True), CAM)
+        odo = _odometry_frames(20)
+        out = []
+        for k in range(20):
+            t = k / 15
+            st = tr.update(frame(20.0 * t), [candidate("none")], int(t * 1e9),
+                           fast if k in turn else np.zeros(3), depth_m=depth, gravity_cam=g,
+                           odometry=odo[k])
+            out.append(st[0])
+        assert set(tr.ego_sources) == {"odometry"}
+        return out
+
+    first = {1, 2, 3, 4, 5}
+    base = run(TH, first)
+    k0 = next(k for k, s in enumerate(base) if s.moving)
+    assert k0 <= max(first)  # off: called on the turning pairs, which are evidence like any other
+    gated = run(dataclasses.replace(TH, evidence_max_rotation_dps=60.0), first)
+    k1 = next(k for k, s in enumerate(gated) if s.moving)
+    # the first verdict needs min_window_frames pairs after the turn (frames 6.. are calm)
+    assert k1 == max(first) + TH.min_window_frames
+    assert gated[k1].direction == base[k0].direction == "up"
+    assert all(s.n_pairs == 0 for s in gated[:max(first) + 1])
+    # a turn while the region moves: still measured, the verdict held
+    later = run(dataclasses.replace(TH, evidence_max_rotation_dps=60.0), {12, 13})
+    assert all(s.moving for s in later[k0:])
+    assert later[13].n_pairs > later[11].n_pairs
+    # below the bound the pairs are evidence
+    slow = run(dataclasses.replace(TH, evidence_max_rotation_dps=120.0), first)
+    assert next(k for k, s in enumerate(slow) if s.moving) == k0

@@ -775,11 +775,11 @@ class EscalatorThresholds:
                                      "last measured translation was at most this, m/frame (a "
                                      "kerb walked towards was called moving on the decaying "
                                      "prior, issue 5); 10 = always")
-    prior_evidence_max_age_s: float = _c(1e9, lo=0.0, hi=1e9, doc="and only when that "
+    prior_evidence_max_age_s: float = _c(1.0, lo=0.0, hi=1e9, doc="and only when that "
                                          "measurement is at most this old, s (the pipeline "
                                          "never resets the tracker: the last measured "
                                          "translation may be from long before)")
-    prior_evidence_unmeasured: bool = _c(True, doc="a prior-alone frame pair is evidence "
+    prior_evidence_unmeasured: bool = _c(False, doc="a prior-alone frame pair is evidence "
                                          "also when the walker's translation was never "
                                          "measured since the tracker's reset (or not within "
                                          "prior_evidence_max_age_s): the walker taken as "
@@ -790,7 +790,11 @@ class EscalatorThresholds:
                                          "left outside the flights' corridors, was called "
                                          "'escalator going up' at 1.80 s on four prior-alone "
                                          "pairs of zero translation while the walker walked on "
-                                         "(session 16)")
+                                         "(session 16). Off (with max age 1 s): that window "
+                                         "not called; every other window of the 17 blind sets "
+                                         "(1020), the 5 tuning sets (348) and fixd / fixd2 "
+                                         "(0/80, 0/80) identical (first verdict, wrong call, "
+                                         "moving frames)")
     evidence_max_rotation_dps: float = _c(0.0, lo=0.0, hi=10000.0,
                                           doc="a frame pair whose head rotation rate (the "
                                               "gyro's, deg/s; else the walker's motion's) is "

@@ -795,6 +795,19 @@ class EscalatorThresholds:
                                          "(1020), the 5 tuning sets (348) and fixd / fixd2 "
                                          "(0/80, 0/80) identical (first verdict, wrong call, "
                                          "moving frames)")
+    evidence_max_speed_mps: float = _c(0.0, lo=0.0, hi=100.0,
+                                       doc="a frame pair whose steps' measured 3D speed "
+                                           "(away and rise, relative to the static corners' "
+                                           "own displacement) is above this is no evidence "
+                                           "for a region not yet moving (0 = off; ours, "
+                                           "session 16, issue 5): no escalator runs faster "
+                                           "than 0.75 m/s (EN 115-1), so such a pair's "
+                                           "measurement is wrong. blind16 escalator-down 363 "
+                                           "standing with ego_from_odometry: the pairs that "
+                                           "called it 'up' at 0.27 s measured the down "
+                                           "flight's steps coming up towards the walker at "
+                                           "1.42 and 1.76 m/s (head sway of 9-33 deg/s, under "
+                                           "evidence_max_rotation_dps 60)")
     evidence_max_rotation_dps: float = _c(0.0, lo=0.0, hi=10000.0,
                                           doc="a frame pair whose head rotation rate (the "
                                               "gyro's, deg/s; else the walker's motion's) is "

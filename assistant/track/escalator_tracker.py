@@ -849,6 +849,15 @@ class EscalatorTracker:
         away3, rise3 = fm.away_m, fm.rise_m
         if bg3 is not None and math.isfinite(bg3.away_m):
             away3, rise3 = away3 - bg3.away_m, rise3 - bg3.rise_m
+        if (th.evidence_max_speed_mps > 0 and not tr.moving and math.isfinite(away3)
+                and math.isfinite(rise3)
+                and math.hypot(away3, rise3) / dt > th.evidence_max_speed_mps):
+            # The steps' measured 3D motion (relative to the static scene) is faster than
+            # any escalator runs (EN 115-1: nominal speed at most 0.75 m/s): the pair's
+            # measurement is wrong (the walker's motion removed badly, steps mis-tracked),
+            # not an escalator's motion. No evidence for a first verdict; a region already
+            # moving keeps its hysteresis on it.
+            return False
         walker = float(np.linalg.norm(motion.tvec)) / dt if motion.rigid else float("nan")
         # the depth change of one disparity step at the steps' depth, per second (the 3D
         # test's resolution, th.motion3d_quantum_px)

@@ -1780,3 +1780,53 @@ def test_a_fast_head_turn_is_no_evidence_for_a_first_verdict_from_either_motion_
     # below the bound the pairs are evidence
     slow = run(dataclasses.replace(TH, evidence_max_rotation_dps=120.0), first)
     assert next(k for k, s in enumerate(slow) if s.moving) == k0
+
+
+def test_steps_measured_faster_than_any_escalator_are_no_evidence_for_a_first_verdict(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """With ``evidence_max_speed_mps`` a frame pair whose steps' 3D motion (away and rise) is
+    faster than any escalator runs is a wrong measurement (session 16: head sway left a down
+    flight's steps "coming up" at 1.4-1.8 m/s): it adds no rate to a region not yet moving.
+    Once the region moves, such a pair is measured again (hysteresis)."""
+    import assistant.track.escalator_tracker as et
+
+    depth, g = _level_then_drop(True)
+    real = et.step_motion
+
+    def run(th: EscalatorThresholds, fast: set[int]) -> list:
+        k_now = {"k": 0}
+
+        def fake(*a: object, **kw: object) -> object:
+            fm = real(*a, **kw)  # type: ignore[arg-type]
+            if k_now["k"] in fast:  # 0.10 m towards and 0.06 m up in 1/15 s: 1.75 m/s
+                return dataclasses.replace(fm, away_m=-0.10, rise_m=0.06)
+            return dataclasses.replace(fm, away_m=-0.01, rise_m=0.006)  # 0.17 m/s
+
+        monkeypatch.setattr(et, "step_motion", fake)
+        tr = EscalatorTracker(dataclasses.replace(th, incline_candidates=False,
+                                                  rise_check=False), CAM)
+        out = []
+        for k in range(20):
+            k_now["k"] = k
+            t = k / 15
+            st = tr.update(frame(20.0 * t), [candidate("none")], int(t * 1e9), np.zeros(3),
+                           depth_m=depth, gravity_cam=g)
+            out.append(st[0])
+        return out
+
+    first = {1, 2, 3, 4, 5}
+    base = run(TH, first)
+    k0 = next(k for k, s in enumerate(base) if s.moving)
+    assert k0 <= max(first)  # off: the fast pairs are evidence like any other
+    gated = run(dataclasses.replace(TH, evidence_max_speed_mps=1.25), first)
+    k1 = next(k for k, s in enumerate(gated) if s.moving)
+    assert all(s.n_pairs == 0 for s in gated[:max(first) + 1])
+    assert k1 == max(first) + TH.min_window_frames
+    assert gated[k1].direction == base[k0].direction
+    # fast pairs while the region moves: still measured, the verdict held
+    later = run(dataclasses.replace(TH, evidence_max_speed_mps=1.25), {12, 13})
+    assert all(s.moving for s in later[k0:])
+    assert later[13].n_pairs > later[11].n_pairs
+    # under the bound (1.75 m/s < 2.0) the pairs are evidence
+    slow = run(dataclasses.replace(TH, evidence_max_speed_mps=2.0), first)
+    assert next(k for k, s in enumerate(slow) if s.moving) == k0

@@ -35,7 +35,11 @@ sign agreement of ``sign_consistency``. Once moving, a region stays so while the
 stays above half that threshold (hysteresis). With ``measure_onset`` a region whose class
 comes with this frame is measured on this frame pair already (its box moved back by the
 walker's motion), not a frame later; with ``measure_partial`` (off: cost) regions with a
-frame inclined like a flight or ending in a drop are measured before their class comes.
+frame inclined like a flight or ending in a drop are measured before their class comes;
+with ``measure_history_pairs`` a region whose class comes with this frame has this frame pair
+and that many earlier ones measured at once on the kept last frames (its box moved back with
+each pair's walker motion), so that its evidence is there when the class comes (the 3D test
+that calls a region moving on its own counts only the live pairs unless ``history_3d``).
 With depth, frame pairs whose walker motion is not rigid (an image-plane fallback that
 ignores the parallax of walking) are not evidence.
 With depth on both frames each frame pair also gives the step features' rise in the gravity
@@ -316,6 +320,10 @@ class RegionTrack:
     # a tread-line box was placed on it at some frame (stays True once a candidate joins)
     on_treads: bool = False
     candidate_frames: int = 0  # frames a staircase candidate was associated with it
+    # its earlier frame pairs were measured when its class came (th.measure_history_pairs)
+    history_measured: bool = False
+    # the timestamp of the newest pair so measured (None: none)
+    history_ns: int | None = None
     # (timestamp_ns, highest point beyond above the region m, points beyond lower than a drop)
     beyond: deque = field(default_factory=deque)
     # (timestamp_ns, the fall itself seen) per kept level frame ending in a drop, with
@@ -342,6 +350,17 @@ class RegionTrack:
     def center(self) -> tuple[float, float]:
         u0, v0, u1, v1 = self.region
         return (u0 + u1) / 2.0, (v0 + v1) / 2.0
+
+
+def _moved_back(box: Box, motion: WalkerMotion, width: int, height: int,
+                K: np.ndarray | None, depth_prev: np.ndarray | None) -> Box:
+    """``box`` of the current frame moved back to the previous one: shifted by minus the shift
+    :func:`~assistant.detect.escalator.propagate_region` gives it forward with the walker's
+    ``motion`` (the first-order inverse), clipped to the image."""
+    ahead = propagate_region(box, motion, width, height, K, depth_prev)
+    du, dv = ahead[0] - box[0], ahead[1] - box[1]
+    return (max(0, box[0] - du), max(0, box[1] - dv), min(width, box[2] - du),
+            min(height, box[3] - dv))
 
 
 def _widen(box: Box, frac: float, width: int, height: int) -> Box:
@@ -378,6 +397,28 @@ def _mean_rate(gyro: object) -> np.ndarray | None:
         return None
     g = g.reshape(-1, 3)
     return g.mean(axis=0)
+
+
+class _PastFrame(NamedTuple):
+    """One earlier frame kept for ``th.measure_history_pairs``: its image (H, W) uint8, depth
+    (H, W) metres or None, gravity (3,) in the camera frame or None, timestamp, the mean gyro
+    rate (3,) rad/s of the frame pair that ends at it (None without a gyro) and the camera roll
+    (rad)."""
+
+    gray: np.ndarray
+    depth_m: np.ndarray | None
+    gravity_cam: np.ndarray | None
+    timestamp_ns: int
+    gyro: np.ndarray | None
+    roll_rad: float
+
+
+# the tracker's state that the walker's motion of one frame pair reads and writes
+# (_walker_motion, _measure_pair): swapped for an earlier pair by _measure_history
+_PAIR_STATE = ("prev_gray", "prev_depth", "bg_pts", "last_t", "measured_t_m", "prior_only",
+               "bg_displacement", "bg_sigma_px", "last_ego", "ego_source", "ego_sources",
+               "proposals", "_odo_given", "_odo_now", "_odo_why", "measured_ns", "_now_ns",
+               "_rot_dps")
 
 
 class EscalatorTracker:
@@ -442,6 +483,9 @@ class EscalatorTracker:
         self._tread_boxes: list[Box] = []
         self._tread_skips = 0  # frames with the walker's motion measured (th.tread_carry)
         self._next_id = 0
+        # th.measure_history_pairs: the last frames (oldest first; the newest is the previous
+        # frame), consecutive and of one image size
+        self._history: deque[_PastFrame] = deque()
         # th.ego_from_odometry: the odometry result given with the previous frame, this frame
         # pair's motion from it (motion, static points previous / current) or None, and why not
         self._prev_odo: OdometryResult | None = None
@@ -651,10 +695,7 @@ class EscalatorTracker:
             for tr in onset:
                 assert motion is not None
                 box = tr.region
-                ahead = propagate_region(box, motion, w, h, K, self.prev_depth)
-                du, dv = ahead[0] - box[0], ahead[1] - box[1]
-                tr.region = (max(0, box[0] - du), max(0, box[1] - dv),
-                             min(w, box[2] - du), min(h, box[3] - dv))
+                tr.region = _moved_back(box, motion, w, h, K, self.prev_depth)
                 self._measure_pair(tr, gray, motion, ts, dt, roll_rad, K,
                                    depth_m if have_depth else None,
                                    gravity_cam if have_depth else None)
@@ -724,6 +765,19 @@ class EscalatorTracker:
                               and tr.rails[-1].flight)
                     if slope_class(b, th) is not None or drop or railed:
                         tr.last_seen_ns = ts
+        # A region whose flight class came with this frame and that has no rates yet (the
+        # tread-line and Hough stages find far steps late, and a region is measured only once
+        # it is a flight) has this frame pair and up to th.measure_history_pairs earlier ones
+        # measured now, on the kept frames: its evidence is then there when its class comes,
+        # as if it had been measured from those frames on. The verdict still needs every gate.
+        if th.measure_history_pairs > 0 and paired and have_depth:
+            fresh = [t for t in self.tracks if t.track_id not in tested and not t.rates
+                     and not t.history_measured and self._flight_of(t) is not None]
+            fresh.sort(key=lambda t: -self._support(t))
+            for tr in fresh[:max(0, th.max_regions - len(tested))]:
+                self._measure_history(tr, gray, motion, ts, dt, roll_rad, K, gyro, depth_m,
+                                      gravity_cam)
+                tested.add(tr.track_id)
         # 3. forget old regions, regions carried out of view, and old rates
         keep_ns = int(th.keep_s * 1e9)
         self.tracks = [t for t in self.tracks if ts - t.last_seen_ns <= keep_ns]
@@ -745,6 +799,14 @@ class EscalatorTracker:
                     hist.popleft()
         self.prev_gray = gray.copy()
         self.prev_depth = None if depth_m is None or depth_m.shape != gray.shape else depth_m
+        if th.measure_history_pairs > 0:
+            if not paired:
+                self._history.clear()  # not consecutive with the kept frames
+            self._history.append(_PastFrame(self.prev_gray, self.prev_depth,
+                                            gravity_cam if have_depth else None, ts, gyro,
+                                            float(roll_rad)))
+            while len(self._history) > th.measure_history_pairs + 1:
+                self._history.popleft()
         self.prev_ns = ts
         self._prev_odo = odometry
         return [self._state(t, cand_of_track.get(t.track_id)) for t in self.tracks]
@@ -879,6 +941,80 @@ class EscalatorTracker:
         if motion.rigid and dt > 0:
             return math.degrees(float(np.linalg.norm(motion.rvec))) / dt
         return 0.0
+
+    def _measure_history(self, tr: RegionTrack, gray: np.ndarray, motion: WalkerMotion | None,
+                         ts: int, dt: float, roll_rad: float, K: np.ndarray | None,
+                         gyro: np.ndarray | None, depth_m: np.ndarray,
+                         gravity_cam: np.ndarray) -> int:
+        """Eq. 4 (and the steps' 3D motion) of a region whose flight class came with this
+        frame, on this frame pair and on up to ``th.measure_history_pairs`` earlier ones
+        (ours; the evidence of Munoz et al. 2016, Sec. 3.2, eq. 4, from the frames before the
+        region was a flight): the region's box is moved back pair by pair with each pair's
+        walker motion (as ``th.measure_onset`` moves it back one pair) and measured by the
+        same :meth:`_measure_pair` as a live pair. This pair's walker ``motion`` is the one
+        measured this frame; when none was (no flight to test), it and each earlier pair's
+        are fitted on that pair's own static corners (outside this region's corridor) by the
+        same :meth:`_walker_motion`, the tracker's walker-motion state (:data:`_PAIR_STATE`)
+        being that pair's for the while and restored after: the live frame pairs that follow
+        are measured exactly as without history. The measured pairs' rates go to
+        ``tr.rates`` oldest first (``tr.rates`` is empty before). Earlier pairs stop where the
+        box moved back leaves the image (less than ``min_inside_frac`` of its height) or the
+        frames are not consecutive. Without ``th.history_3d`` these pairs count for eq. 4, the
+        rise check and the 3D confirmations, but not for the 3D test that calls a region moving
+        on its own (:meth:`_motion3d`, ``tr.history_ns``): a verdict from them needs eq. 4.
+        Returns the number of pairs that were evidence."""
+        th = self.th
+        h, w = gray.shape
+        s = pixel_scale(w, h)
+        min_h = th.min_inside_frac * th.region_h_px * s
+        tr.history_measured = True
+        box_now = tr.region
+        # the pairs to measure, newest first: (previous image, its depth, image, depth,
+        # gravity, timestamp, gyro, roll); this frame's first
+        frames = list(self._history)  # oldest first; the newest is the previous frame
+        pairs = [(self.prev_gray, self.prev_depth, gray, depth_m, gravity_cam, ts, gyro,
+                  roll_rad, dt)]
+        for j in range(len(frames) - 1, max(0, len(frames) - 1 - th.measure_history_pairs), -1):
+            a, b = frames[j - 1], frames[j]
+            dt_ab = (b.timestamp_ns - a.timestamp_ns) * 1e-9
+            if (dt_ab <= 0 or a.depth_m is None or b.depth_m is None
+                    or b.gravity_cam is None):
+                break
+            pairs.append((a.gray, a.depth_m, b.gray, b.depth_m, b.gravity_cam, b.timestamp_ns,
+                          b.gyro, b.roll_rad, dt_ab))
+        got: list[tuple] = []  # newest first
+        box = box_now
+        saved = {k: getattr(self, k) for k in _PAIR_STATE}
+        try:
+            self.ego_sources = Counter(saved["ego_sources"])  # not counted: restored below
+            for i, (g0, d0, g1, d1, grav, t1, gy, roll, dt_p) in enumerate(pairs):
+                self.prev_gray, self.prev_depth = g0, d0
+                self._now_ns = t1
+                self._rot_dps = (math.degrees(float(np.linalg.norm(gy))) if gy is not None
+                                 else float("nan"))
+                m = motion if i == 0 else None
+                if m is None:
+                    # the pair as the live pair: its previous frame, no carried corners, no
+                    # translation prior, no odometry (its result is this frame's)
+                    self.bg_pts, self.last_t = None, None
+                    self._odo_given, self._odo_now = None, None
+                    self._odo_why = "an earlier frame pair (measure_history_pairs)"
+                    tr.region = box  # the corridor left out of the static corners
+                    m = self._walker_motion(g1, [tr], K, gy, dt_p, roll, False, d1, grav)
+                box = _moved_back(box, m, w, h, K, d0)
+                if box[3] - box[1] < min_h:
+                    break  # the box moved back has left the image
+                tr.region = box
+                if self._measure_pair(tr, g1, m, t1, dt_p, roll, K, d1, grav):
+                    got.append(tr.rates.pop())
+        finally:
+            for k, v in saved.items():
+                setattr(self, k, v)
+            tr.region = box_now
+        tr.rates.extend(reversed(got))
+        if got:
+            tr.history_ns = got[0][0]
+        return len(got)
 
     def _place_region(self, region: Box, ts: int, reach_px: float, cand_of_track: dict,
                       proposed: set[int], tested: set[int], *, avoid_proposed: bool = False,
@@ -1246,6 +1382,18 @@ class EscalatorTracker:
             return None
         return cls
 
+    def _class_frames(self, t: RegionTrack, flight: str | None) -> int:
+        """How many kept frames measured the class ``flight``: inclined frames of that class,
+        level frames ending in a drop (a down class), rail looks giving it, and, for a class
+        from labels alone, the candidates labelled so."""
+        if flight is None:
+            return 0
+        n = sum(c == flight for _, _, c in t.slopes)
+        n += sum(r.flight == flight for r in t.rails)
+        if flight == "down":
+            n += sum(bool(d) for _, d, _ in t.drops)
+        return n if n else int(t.labels[flight])
+
     def _inclined_flight(self, t: RegionTrack) -> bool:
         """Whether the region's flight class comes from its inclined frames (not from level
         frames ending in a drop, nor from labels)."""
@@ -1329,6 +1477,15 @@ class EscalatorTracker:
         ``motion3d_any_region``) the same on its rise alone (``motion3d_min_rise_mps``: rising
         steps are an up escalator, sinking ones a down one). Else (None, NaN)."""
         th = self.th
+        if (not th.history_3d and t.history_ns is not None and t.rates
+                and t.rates[0][0] <= t.history_ns):
+            # pairs measured on the kept frames when the class came (th.measure_history_pairs)
+            # are the farthest views of the steps, where the 3D residual's error (growing with
+            # depth squared) is largest: this test, which calls a region moving on its own,
+            # counts the live pairs only
+            hist = t.history_ns
+            t = dataclasses.replace(t, rates=deque(x for x in t.rates if x[0] > hist),
+                                    evidence=None)
         if not th.motion3d or len(t.rates) < max(th.min_window_frames, th.motion3d_min_frames):
             return None, float("nan")
         s_px = th.motion_threshold_px_s  # the returned rate is scaled to pass the eq. 4 test
@@ -1487,6 +1644,15 @@ class EscalatorTracker:
                 and not self._confirmed_3d(t, drate, flight)):
             # a region its corners' motion proposed (ours), or a tread-line region on level
             # steps: its steps' own 3D velocity along the flight must agree with eq. 4
+            moving = False
+        if (moving and not t.moving and t.history_ns is not None and t.rates
+                and t.rates[0][0] <= t.history_ns
+                and self._class_frames(t, flight) < th.history_min_class_frames):
+            # the window holds pairs measured on the kept frames when the class came
+            # (th.measure_history_pairs): the verdict could come on the class's first frame,
+            # so the class must rest on th.history_min_class_frames kept frames first (a
+            # one-frame incline of the level entry of an up escalator read "down": fresh seed
+            # 1613 walking)
             moving = False
         d_now = travel_direction(drate, flight)[1] if moving else None
         if corrected_now and moving:

@@ -829,7 +829,16 @@ class EscalatorThresholds:
                                               "walking: ego_from_odometry's known disparity-"
                                               "mode call, not a turn); seeds 1700-1744 63/70 "
                                               "as with ego_from_odometry alone (shipped 65), "
-                                              "standing first verdicts 0.1-0.4 s later")
+                                              "seeds 1745-1786 68/82 as with it alone (shipped "
+                                              "66), 0 wrong on both; standing first verdicts "
+                                              "0.1-0.4 s later in 21 of 72 windows (mean 0.45 "
+                                              "-> 0.55 s), walking unchanged; with "
+                                              "motion3d_quantum_px 0.125 too: fixd2 0/80, the "
+                                              "fresh seeds the same; suite walks descend 22 -> "
+                                              "28 moving frames (as with ego_from_odometry "
+                                              "alone); bench_escalator CPU median against "
+                                              "ego_from_odometry alone 1.00 (load 4), against "
+                                              "main 0.83-0.87 (escalator_s16_ego_*.json)")
     motion3d_veto: bool = _c(False, doc="a region eq. 4 calls moving one way and the 3D "
                              "test the other is not moving (issue 5)")
     direction_correction: bool = _c(True, doc="a moving region whose flight class rested on "

@@ -808,6 +808,17 @@ class EscalatorThresholds:
                                            "flight's steps coming up towards the walker at "
                                            "1.42 and 1.76 m/s (head sway of 9-33 deg/s, under "
                                            "evidence_max_rotation_dps 60)")
+    evidence_max_rise_mps: float = _c(0.0, lo=0.0, hi=100.0,
+                                      doc="a frame pair whose steps' measured rise or sink "
+                                          "(relative to the static corners) is faster than "
+                                          "this, m/s, is no evidence for a region not yet "
+                                          "moving (0 = off; ours, session 16, issue 5): an "
+                                          "escalator's steps rise at most 0.75 sin 30 deg = "
+                                          "0.375 m/s (EN 115-1), plus the 3D test's noise "
+                                          "(motion3d_min_mps 0.15). evidence_max_speed_mps "
+                                          "1.25 with ego_from_odometry lost down escalators "
+                                          "seen far (blind8 down 89, blind13 down 337 / 338: "
+                                          "the along-ray speed of far steps is noise)")
     evidence_max_rotation_dps: float = _c(0.0, lo=0.0, hi=10000.0,
                                           doc="a frame pair whose head rotation rate (the "
                                               "gyro's, deg/s; else the walker's motion's) is "

@@ -920,6 +920,14 @@ class EscalatorTracker:
             # not an escalator's motion. No evidence for a first verdict; a region already
             # moving keeps its hysteresis on it.
             return False
+        if (th.evidence_max_rise_mps > 0 and not tr.moving and math.isfinite(rise3)
+                and abs(rise3) / dt > th.evidence_max_rise_mps):
+            # Nor does any escalator's step rise or sink faster than v sin(incline): 0.75 m/s
+            # at 30 deg (EN 115-1; 0.5 m/s at 35 deg) is 0.375 m/s. The vertical is the 3D
+            # component stereo measures best for a camera looking ahead (its depth noise
+            # lies along the ray, mostly horizontal); the along-ray component is not
+            # bounded here, since it grows with the depth squared.
+            return False
         walker = float(np.linalg.norm(motion.tvec)) / dt if motion.rigid else float("nan")
         # the depth change of one disparity step at the steps' depth, per second (the 3D
         # test's resolution, th.motion3d_quantum_px)

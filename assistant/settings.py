@@ -914,6 +914,14 @@ class EscalatorThresholds:
                                        "a one-frame incline of an up escalator's level entry "
                                        "read 'down' was called a down escalator on the frame "
                                        "its class came (fresh seed 1613 walking, session 16)")
+    history_missing_waits: bool = _c(True, doc="with measure_history_pairs, a region whose "
+                                     "class rests on missing depth (a hidden fall, a drop "
+                                     "band that never measured the fall: the weak classes "
+                                     "direction_correction revises) gets no verdict while "
+                                     "its window holds history pairs: it waits for live "
+                                     "pairs as without them. Without it (lead, session 16, "
+                                     "blind22 up 424 walking): the level entry of an up "
+                                     "escalator called 'down' at 0.27 s, corrected at 0.33 s")
     history_3d: bool = _c(False, doc="the pairs measure_history_pairs measures count for "
                           "the 3D test that calls a region moving on its own (motion3d) too; "
                           "off: for eq. 4, the rise check and the 3D confirmations only, the "

@@ -1655,12 +1655,16 @@ class EscalatorTracker:
             moving = False
         if (moving and not t.moving and t.history_ns is not None and t.rates
                 and t.rates[0][0] <= t.history_ns
-                and self._class_frames(t, flight) < th.history_min_class_frames):
+                and (self._class_frames(t, flight) < th.history_min_class_frames
+                     or (th.history_missing_waits and self._missing_basis(t, flight)))):
             # the window holds pairs measured on the kept frames when the class came
             # (th.measure_history_pairs): the verdict could come on the class's first frame,
             # so the class must rest on th.history_min_class_frames kept frames first (a
             # one-frame incline of the level entry of an up escalator read "down": fresh seed
-            # 1613 walking)
+            # 1613 walking); and a class that rests on missing depth (_missing_basis) gets no
+            # head start from those pairs at all (th.history_missing_waits): it waits for a
+            # window of live pairs, as without them, so that what is seen later can still
+            # revise it before it is said
             moving = False
         d_now = travel_direction(drate, flight)[1] if moving else None
         if corrected_now and moving:

@@ -1838,3 +1838,77 @@ def test_steps_measured_faster_than_any_escalator_are_no_evidence_for_a_first_ve
     # under the bound the pairs are evidence
     slow = run(dataclasses.replace(TH, **{gate: above}), first)
     assert next(k for k, s in enumerate(slow) if s.moving) == k0
+
+
+def test_tracker_measures_a_new_flights_earlier_frame_pairs_with_measure_history_pairs() -> None:
+    """An up escalator whose candidate (and so its region) first comes at frame 8, its class
+    at once (the incline): without history its first pair is the next frame's and the verdict
+    needs min_window_frames pairs; with ``measure_history_pairs`` 3 this pair and the three
+    before are measured on the kept frames when the class comes (timestamps oldest first), so
+    the verdict can come on that frame. Fixed steps (no scroll) are never called moving, and a
+    region already measured is not measured again. With ``history_min_class_frames`` 2 the
+    verdict waits for the class's second frame."""
+    up_depth, g = _plane_depth(0.6, pitch_deg=10.0)
+    k0 = 8
+
+    def run(pairs: int, speed_px_s: float, min_class: int = 1) -> tuple[list, EscalatorTracker]:
+        tr = EscalatorTracker(dataclasses.replace(TH, measure_history_pairs=pairs,
+                                                  history_min_class_frames=min_class), CAM)
+        out = []
+        for k in range(k0 + 6):
+            t = k / 15
+            st = tr.update(frame(-speed_px_s * t), [candidate("none")] if k >= k0 else [],
+                           int(t * 1e9), np.zeros(3), depth_m=up_depth, gravity_cam=g)
+            out.append(st[0] if st else None)
+        return out, tr
+
+    off, _ = run(0, 30.0)
+    assert off[k0] is not None and off[k0].flight == "up" and off[k0].n_pairs == 0
+    first_off = next(k for k, s in enumerate(off) if s is not None and s.moving)
+    assert first_off >= k0 + TH.min_window_frames
+    on, tr = run(3, 30.0)
+    assert on[k0] is not None and on[k0].n_pairs == 4
+    first_on = next(k for k, s in enumerate(on) if s is not None and s.moving)
+    assert first_on == k0 and on[first_on].direction == "up"
+    ts = [x[0] for x in tr.tracks[0].rates]
+    assert ts == sorted(ts) and ts[0] == int((k0 - 3) / 15 * 1e9)
+    assert tr.tracks[0].history_measured and len(tr._history) == 4
+    # afterwards one pair per frame, as without history
+    assert [s.n_pairs for s in on[k0:k0 + 4]] == [4, 5, 6, 7]
+    # the class must rest on two kept frames first: the verdict a frame later
+    two, _ = run(3, 30.0, min_class=2)
+    assert not two[k0].moving and two[k0].n_pairs == 4
+    assert two[k0 + 1].moving and two[k0 + 1].direction == "up"
+    fixed, _ = run(3, 0.0)
+    assert not any(s is not None and s.moving for s in fixed)
+    assert fixed[k0] is not None and fixed[k0].n_pairs == 4
+
+
+def test_history_pairs_do_not_call_a_region_moving_by_the_3d_test_alone() -> None:
+    """A down flight with ten pairs whose 3D velocity says moving down the incline and whose
+    eq. 4 rate is ~0: as live pairs the 3D test calls it moving; when the first six were
+    measured on the kept frames (``history_ns``), without ``history_3d`` the 3D test counts
+    only the four live ones (fewer than motion3d_min_frames) and it is not moving yet."""
+    from collections import deque
+
+    from assistant.track.escalator_tracker import RegionTrack
+
+    assert TH.motion3d and TH.motion3d_min_frames > 4
+
+    def state(history_ns: int | None, history_3d: bool):
+        tr = EscalatorTracker(dataclasses.replace(TH, history_3d=history_3d), CAM)
+        t = RegionTrack(0, (250, 150, 400, 200), 0)
+        rng = np.random.default_rng(1)
+        a = math.radians(30.0)
+        rise = [-0.5 * math.sin(a) + rng.normal(0, 0.08) for _ in range(10)]
+        t.rates = deque((k, rng.normal(0, 2.0), float("nan"), rise[k],
+                         0.5 * math.cos(a) + rng.normal(0, 0.15), rise[k], 0.0)
+                        for k in range(10))
+        t.slopes = deque((k, -math.tan(a), "down") for k in range(10))
+        t.history_ns = history_ns
+        return tr._state(t, None)
+
+    assert state(None, False).moving and state(None, False).direction == "down"
+    assert not state(5, False).moving
+    assert state(5, True).moving
+    assert state(-1, False).moving  # the history pairs have left the window

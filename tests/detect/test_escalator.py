@@ -1912,3 +1912,36 @@ def test_history_pairs_do_not_call_a_region_moving_by_the_3d_test_alone() -> Non
     assert not state(5, False).moving
     assert state(5, True).moving
     assert state(-1, False).moving  # the history pairs have left the window
+
+
+def test_history_pairs_give_no_head_start_to_a_class_resting_on_missing_depth() -> None:
+    """A class that rests on missing depth (a hidden fall, a drop band that never measured the
+    fall) is the weak class a later look may revise (session 16, blind22 up 424 walking: the
+    level entry of an up escalator, called "down" at 0.27 s on history pairs). With
+    ``history_missing_waits`` such a region gets no verdict while its window holds history
+    pairs; with the history pairs gone from the window, or with a class from direct evidence,
+    the verdict is as before."""
+    from collections import deque
+
+    from assistant.track.escalator_tracker import RegionTrack
+
+    def state(history_ns: int | None, missing: bool, waits: bool):
+        tr = EscalatorTracker(dataclasses.replace(TH, history_3d=True,
+                                                  history_missing_waits=waits), CAM)
+        tr._missing_basis = lambda t, flight: missing  # type: ignore[method-assign]
+        t = RegionTrack(0, (250, 150, 400, 200), 0)
+        rng = np.random.default_rng(1)
+        a = math.radians(30.0)
+        rise = [-0.5 * math.sin(a) + rng.normal(0, 0.08) for _ in range(10)]
+        t.rates = deque((k, rng.normal(0, 2.0), float("nan"), rise[k],
+                         0.5 * math.cos(a) + rng.normal(0, 0.15), rise[k], 0.0)
+                        for k in range(10))
+        t.slopes = deque((k, -math.tan(a), "down") for k in range(10))
+        t.history_ns = history_ns
+        return tr._state(t, None)
+
+    assert state(5, False, True).moving  # direct evidence: history pairs count
+    assert not state(5, True, True).moving  # weak class: waits for live pairs
+    assert state(5, True, False).moving  # the guard off
+    assert state(-1, True, True).moving  # the history pairs have left the window
+    assert state(None, True, True).moving  # no history pairs at all

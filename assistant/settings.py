@@ -888,7 +888,7 @@ class EscalatorThresholds:
                              "on main 4ff61a5: still no window gained on the five tuning sets "
                              "(211/232), 19 verdicts a frame or two earlier, 5 later, and "
                              "cache4 approach-down 11 called 'up' again (1/36)")
-    measure_history_pairs: int = _c(0, lo=0, hi=14, doc="a region whose flight class comes "
+    measure_history_pairs: int = _c(3, lo=0, hi=14, doc="a region whose flight class comes "
                                     "with this frame and that has no rates yet has this frame "
                                     "pair and up to this many earlier ones measured at once "
                                     "(the last frames kept; its box moved back with each "
@@ -905,7 +905,17 @@ class EscalatorThresholds:
                                     "fixed 0/30 (escalator_s16_early_history_pairs.json). "
                                     "bench_escalator CPU median +0.15-0.23 ms (5.48 -> 5.71, "
                                     "load 5): the onset frames pay 2-4 extra walker fits "
-                                    "(issue 5)")
+                                    "(issue 5). ON since session 16 (lead), with "
+                                    "history_missing_waits: the 18 blind sets b9-b26 (720 "
+                                    "escalator windows) 646 -> 656 = 91.1 %, wrong directions "
+                                    "3 -> 1 (blind17 up 373 walking's 'down' now comes after "
+                                    "the right 'up'), fixed 2/360 -> 2/360 (blind13 approach-up "
+                                    "336 no longer, blind24 approach-up 448 walking newly "
+                                    "called 'down' at 0.60 s), blind11 down 319 s+w 1.40 -> "
+                                    "1.93 s; tuning sets 211 -> 211/232 (c4 up 6 walking "
+                                    "gained, c4 down 9 walking 0.47 -> 1.73 s lost: "
+                                    "history_missing_waits), 0 wrong, fixed 0/116; fixd / "
+                                    "fixd2 0/80, 0/80")
     history_min_class_frames: int = _c(2, lo=1, hi=100, doc="while a region's window holds "
                                        "pairs measure_history_pairs measured, its first verdict "
                                        "needs its flight class measured on at least this many "

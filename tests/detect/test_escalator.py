@@ -900,9 +900,10 @@ def test_tracker_prior_only_translation_of_a_never_measured_walker_is_no_evidenc
             return WalkerMotion("gyro_t", np.zeros((3, 1)), np.zeros((3, 1)), n_inliers=0)
 
         monkeypatch.setattr(et, "walker_motion", fake)
+        # (no history pairs: the fake counts the walker-motion fits, one per live pair)
         th = dataclasses.replace(TH, incline_candidates=False, rise_check=False,
                                  prior_evidence_unmeasured=unmeasured,
-                                 prior_evidence_max_age_s=max_age)
+                                 prior_evidence_max_age_s=max_age, measure_history_pairs=0)
         tr = EscalatorTracker(th, CAM)
         st = []
         for k in range(20):
@@ -1465,8 +1466,9 @@ def _odometry_frames(n: int, *, step_m: float = 0.001, predicted: tuple[int, ...
 def _run_with_odometry(th: EscalatorThresholds, odo: list | None, speed: float = 20.0
                        ) -> tuple[EscalatorTracker, list]:
     depth, g = _level_then_drop(True)
-    tr = EscalatorTracker(dataclasses.replace(th, incline_candidates=False, rise_check=False),
-                          CAM)
+    # (no history pairs: they are fitted on the tracker's own corners, which these tests count)
+    tr = EscalatorTracker(dataclasses.replace(th, incline_candidates=False, rise_check=False,
+                                              measure_history_pairs=0), CAM)
     st: list = []
     for k in range(20):
         t = k / 15
@@ -1750,8 +1752,11 @@ def test_a_fast_head_turn_is_no_evidence_for_a_first_verdict_from_either_motion_
     fast = np.array([0.0, math.radians(100.0), 0.0])  # 100 deg/s yaw
 
     def run(th: EscalatorThresholds, turn: set[int]) -> list:
+        # (no history pairs: they are fitted on the tracker's own corners; the test counts
+        # the odometry's fits and the pairs from the first frame on)
         tr = EscalatorTracker(dataclasses.replace(th, incline_candidates=False, rise_check=False,
-                                                  ego_from_odometry=True), CAM)
+                                                  ego_from_odometry=True,
+                                                  measure_history_pairs=0), CAM)
         odo = _odometry_frames(20)
         out = []
         for k in range(20):
@@ -1811,8 +1816,10 @@ def test_steps_measured_faster_than_any_escalator_are_no_evidence_for_a_first_ve
             return dataclasses.replace(fm, away_m=-0.01, rise_m=0.006)  # 0.17 m/s
 
         monkeypatch.setattr(et, "step_motion", fake)
+        # (no history pairs: the test counts the pairs from the first frame on)
         tr = EscalatorTracker(dataclasses.replace(th, incline_candidates=False,
-                                                  rise_check=False), CAM)
+                                                  rise_check=False, measure_history_pairs=0),
+                              CAM)
         out = []
         for k in range(20):
             k_now["k"] = k

@@ -1891,29 +1891,35 @@ def test_tracker_measures_a_new_flights_earlier_frame_pairs_with_measure_history
     assert fixed[k0] is not None and fixed[k0].n_pairs == 4
 
 
+def _descending_track(history_ns: int | None):
+    """A down flight's region with ten pairs whose 3D velocity says moving down the incline at
+    0.5 m/s and whose eq. 4 rate is ~0; ``history_ns`` as measure_history_pairs sets it."""
+    from collections import deque
+
+    from assistant.track.escalator_tracker import RegionTrack
+
+    t = RegionTrack(0, (250, 150, 400, 200), 0)
+    rng = np.random.default_rng(1)
+    a = math.radians(30.0)
+    rise = [-0.5 * math.sin(a) + rng.normal(0, 0.08) for _ in range(10)]
+    t.rates = deque((k, rng.normal(0, 2.0), float("nan"), rise[k],
+                     0.5 * math.cos(a) + rng.normal(0, 0.15), rise[k], 0.0)
+                    for k in range(10))
+    t.slopes = deque((k, -math.tan(a), "down") for k in range(10))
+    t.history_ns = history_ns
+    return t
+
+
 def test_history_pairs_do_not_call_a_region_moving_by_the_3d_test_alone() -> None:
     """A down flight with ten pairs whose 3D velocity says moving down the incline and whose
     eq. 4 rate is ~0: as live pairs the 3D test calls it moving; when the first six were
     measured on the kept frames (``history_ns``), without ``history_3d`` the 3D test counts
     only the four live ones (fewer than motion3d_min_frames) and it is not moving yet."""
-    from collections import deque
-
-    from assistant.track.escalator_tracker import RegionTrack
-
     assert TH.motion3d and TH.motion3d_min_frames > 4
 
     def state(history_ns: int | None, history_3d: bool):
         tr = EscalatorTracker(dataclasses.replace(TH, history_3d=history_3d), CAM)
-        t = RegionTrack(0, (250, 150, 400, 200), 0)
-        rng = np.random.default_rng(1)
-        a = math.radians(30.0)
-        rise = [-0.5 * math.sin(a) + rng.normal(0, 0.08) for _ in range(10)]
-        t.rates = deque((k, rng.normal(0, 2.0), float("nan"), rise[k],
-                         0.5 * math.cos(a) + rng.normal(0, 0.15), rise[k], 0.0)
-                        for k in range(10))
-        t.slopes = deque((k, -math.tan(a), "down") for k in range(10))
-        t.history_ns = history_ns
-        return tr._state(t, None)
+        return tr._state(_descending_track(history_ns), None)
 
     assert state(None, False).moving and state(None, False).direction == "down"
     assert not state(5, False).moving
@@ -1928,24 +1934,11 @@ def test_history_pairs_give_no_head_start_to_a_class_resting_on_missing_depth() 
     ``history_missing_waits`` such a region gets no verdict while its window holds history
     pairs; with the history pairs gone from the window, or with a class from direct evidence,
     the verdict is as before."""
-    from collections import deque
-
-    from assistant.track.escalator_tracker import RegionTrack
-
     def state(history_ns: int | None, missing: bool, waits: bool):
         tr = EscalatorTracker(dataclasses.replace(TH, history_3d=True,
                                                   history_missing_waits=waits), CAM)
         tr._missing_basis = lambda t, flight: missing  # type: ignore[method-assign]
-        t = RegionTrack(0, (250, 150, 400, 200), 0)
-        rng = np.random.default_rng(1)
-        a = math.radians(30.0)
-        rise = [-0.5 * math.sin(a) + rng.normal(0, 0.08) for _ in range(10)]
-        t.rates = deque((k, rng.normal(0, 2.0), float("nan"), rise[k],
-                         0.5 * math.cos(a) + rng.normal(0, 0.15), rise[k], 0.0)
-                        for k in range(10))
-        t.slopes = deque((k, -math.tan(a), "down") for k in range(10))
-        t.history_ns = history_ns
-        return tr._state(t, None)
+        return tr._state(_descending_track(history_ns), None)
 
     assert state(5, False, True).moving  # direct evidence: history pairs count
     assert not state(5, True, True).moving  # weak class: waits for live pairs

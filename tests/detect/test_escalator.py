@@ -831,6 +831,40 @@ def test_tracker_measures_unknown_regions_but_never_calls_them_moving() -> None:
         assert (st[0].n_pairs > 0) is measure
 
 
+def _kerb_walked_towards(monkeypatch: pytest.MonkeyPatch, th: EscalatorThresholds,
+                         n_measured: int, measured_tz_m: float, prior_inliers: int):
+    """The last state of a static kerb (a level surface ending in a drop: a "down flight")
+    drifting down the image for 20 frames, as when walked towards, with the walker's motion
+    faked: the first ``n_measured`` fits measured (PnP, ``measured_tz_m`` per frame along the
+    optical axis), every later one the prior alone (``gyro_t`` on ``prior_inliers`` corners,
+    zero translation). No history pairs: the fake counts one fit per live pair."""
+    import assistant.track.escalator_tracker as et
+    from assistant.detect.escalator import WalkerMotion
+
+    depth, g = _level_then_drop(True)
+    calls = {"n": 0}
+
+    def fake(bg_prev: np.ndarray, bg_cur: np.ndarray, th: EscalatorThresholds,
+             **kw: object) -> WalkerMotion:
+        calls["n"] += 1
+        if calls["n"] <= n_measured:
+            return WalkerMotion("pnp", np.zeros((3, 1)),
+                                np.array([[0.0], [0.0], [measured_tz_m]]), n_inliers=40)
+        return WalkerMotion("gyro_t", np.zeros((3, 1)), np.zeros((3, 1)),
+                            n_inliers=prior_inliers)
+
+    monkeypatch.setattr(et, "walker_motion", fake)
+    # (the synthetic band's 3D motion is not a floor's: the rise check is off here)
+    tr = EscalatorTracker(dataclasses.replace(th, incline_candidates=False, rise_check=False,
+                                              measure_history_pairs=0), CAM)
+    st = []
+    for k in range(20):
+        t = k / 15
+        st = tr.update(frame(20.0 * t), [candidate("none")], int(t * 1e9), np.zeros(3),
+                       depth_m=depth, gravity_cam=g)
+    return st[0]
+
+
 def test_tracker_prior_only_translation_of_a_walking_walker_is_no_evidence(
         monkeypatch: pytest.MonkeyPatch) -> None:
     # Session 7 (mixed walk, 107.3 s): walking towards a kerb (a level surface ending in a
@@ -838,38 +872,15 @@ def test_tracker_prior_only_translation_of_a_walking_walker_is_no_evidence(
     # the walker's translation was the decaying prior; the static kerb then seemed to move
     # towards the walker, and the tracker called it an up escalator. Those frame pairs are no
     # evidence for a walker last measured walking; for one last measured standing they are.
-    import assistant.track.escalator_tracker as et
-    from assistant.detect.escalator import WalkerMotion
-
-    depth, g = _level_then_drop(True)
     for walking, prior_max in ((True, TH.prior_evidence_max_m), (True, 10.0), (False, None)):
-        calls = {"n": 0}
-
-        def fake(bg_prev: np.ndarray, bg_cur: np.ndarray, th: EscalatorThresholds,
-                 calls: dict = calls, walking: bool = walking, **kw: object) -> WalkerMotion:
-            calls["n"] += 1
-            if calls["n"] <= 2:  # measured: walking 7 cm per frame, or standing
-                return WalkerMotion("pnp", np.zeros((3, 1)),
-                                    np.array([[0.0], [0.0], [-0.07 if walking else 0.0]]),
-                                    n_inliers=40)
-            return WalkerMotion("gyro_t", np.zeros((3, 1)), np.zeros((3, 1)), n_inliers=2)
-
-        monkeypatch.setattr(et, "walker_motion", fake)
         th = TH if prior_max is None else dataclasses.replace(TH, prior_evidence_max_m=prior_max)
-        # (the synthetic band's 3D motion is not a floor's: the rise check is off here)
-        tr = EscalatorTracker(dataclasses.replace(th, incline_candidates=False, rise_check=False),
-                              CAM)
-        st = []
-        for k in range(20):
-            t = k / 15
-            # the static kerb drifting down the image (towards) as the walker walks on
-            st = tr.update(frame(20.0 * t), [candidate("none")], int(t * 1e9), np.zeros(3),
-                           depth_m=depth, gravity_cam=g)
-        assert st[0].flight == "down"
+        # measured: walking 7 cm per frame, or standing
+        st = _kerb_walked_towards(monkeypatch, th, 2, -0.07 if walking else 0.0, 2)
+        assert st.flight == "down"
         if walking and prior_max == TH.prior_evidence_max_m:
-            assert not st[0].moving
+            assert not st.moving
         else:  # the old behaviour (prior always evidence), or a walker standing: moving
-            assert st[0].moving and st[0].direction == "up"
+            assert st.moving and st.direction == "up"
 
 
 def test_tracker_prior_only_translation_of_a_never_measured_walker_is_no_evidence(
@@ -879,41 +890,19 @@ def test_tracker_prior_only_translation_of_a_never_measured_walker_is_no_evidenc
     # the first frame pair on the walker's translation was the prior alone (zero): the fixed
     # flight was called an escalator going up. A walker never measured, or measured standing
     # too long ago, is not known to stand.
-    import assistant.track.escalator_tracker as et
-    from assistant.detect.escalator import WalkerMotion
-
-    depth, g = _level_then_drop(True)
     # (measured standing pairs before the prior-alone ones, unmeasured evidence, max age s)
     # (one measured pair and one prior-alone pair within 0.1 s are two pairs, fewer than
     # eq. 4's min_window_frames)
     cases = ((0, False, 1.0, False), (0, True, 1.0, True), (1, False, 1e9, True),
              (1, False, 0.1, False), (1, True, 0.1, True))
     for n_measured, unmeasured, max_age, moves in cases:
-        calls = {"n": 0}
-
-        def fake(bg_prev: np.ndarray, bg_cur: np.ndarray, th: EscalatorThresholds,
-                 calls: dict = calls, n_measured: int = n_measured,
-                 **kw: object) -> WalkerMotion:
-            calls["n"] += 1
-            if calls["n"] <= n_measured:  # measured standing
-                return WalkerMotion("pnp", np.zeros((3, 1)), np.zeros((3, 1)), n_inliers=40)
-            return WalkerMotion("gyro_t", np.zeros((3, 1)), np.zeros((3, 1)), n_inliers=0)
-
-        monkeypatch.setattr(et, "walker_motion", fake)
-        # (no history pairs: the fake counts the walker-motion fits, one per live pair)
-        th = dataclasses.replace(TH, incline_candidates=False, rise_check=False,
-                                 prior_evidence_unmeasured=unmeasured,
-                                 prior_evidence_max_age_s=max_age, measure_history_pairs=0)
-        tr = EscalatorTracker(th, CAM)
-        st = []
-        for k in range(20):
-            t = k / 15
-            st = tr.update(frame(20.0 * t), [candidate("none")], int(t * 1e9), np.zeros(3),
-                           depth_m=depth, gravity_cam=g)
-        assert st[0].flight == "down"
-        assert st[0].moving is moves, (n_measured, unmeasured, max_age)
+        th = dataclasses.replace(TH, prior_evidence_unmeasured=unmeasured,
+                                 prior_evidence_max_age_s=max_age)
+        st = _kerb_walked_towards(monkeypatch, th, n_measured, 0.0, 0)
+        assert st.flight == "down"
+        assert st.moving is moves, (n_measured, unmeasured, max_age)
         if moves:
-            assert st[0].direction == "up"
+            assert st.direction == "up"
 
 
 def test_beyond_heights_tells_a_down_top_from_an_up_foot() -> None:

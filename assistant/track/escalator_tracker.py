@@ -351,6 +351,13 @@ class RegionTrack:
         u0, v0, u1, v1 = self.region
         return (u0 + u1) / 2.0, (v0 + v1) / 2.0
 
+    @property
+    def holds_history(self) -> bool:
+        """Whether its window of rates still holds pairs measured on the kept frames when
+        its class came (``th.measure_history_pairs``, :attr:`history_ns`)."""
+        return (self.history_ns is not None and bool(self.rates)
+                and self.rates[0][0] <= self.history_ns)
+
 
 def _moved_back(box: Box, motion: WalkerMotion, width: int, height: int,
                 K: np.ndarray | None, depth_prev: np.ndarray | None) -> Box:
@@ -397,6 +404,11 @@ def _mean_rate(gyro: object) -> np.ndarray | None:
         return None
     g = g.reshape(-1, 3)
     return g.mean(axis=0)
+
+
+def _rate_dps(gyro: np.ndarray | None) -> float:
+    """The magnitude of a mean gyro rate (3,) rad/s in deg/s; NaN without a gyro."""
+    return math.degrees(float(np.linalg.norm(gyro))) if gyro is not None else float("nan")
 
 
 class _PastFrame(NamedTuple):
@@ -570,8 +582,7 @@ class EscalatorTracker:
         # the head's rotation rate of this frame pair from the gyro, deg/s (NaN: no gyro), for
         # th.evidence_max_rotation_dps: measured by the IMU, whatever source the walker's
         # motion comes from
-        self._rot_dps = (math.degrees(float(np.linalg.norm(gyro))) if gyro is not None
-                         else float("nan"))
+        self._rot_dps = _rate_dps(gyro)
         # 1. measure every live region between the previous frame and this one
         tested: set[int] = set()
         self.proposals = []
@@ -998,8 +1009,7 @@ class EscalatorTracker:
             for i, (g0, d0, g1, d1, grav, t1, gy, roll, dt_p) in enumerate(pairs):
                 self.prev_gray, self.prev_depth = g0, d0
                 self._now_ns = t1
-                self._rot_dps = (math.degrees(float(np.linalg.norm(gy))) if gy is not None
-                                 else float("nan"))
+                self._rot_dps = _rate_dps(gy)
                 m = motion if i == 0 else None
                 if m is None:
                     # the pair as the live pair: its previous frame, no carried corners, no
@@ -1485,8 +1495,7 @@ class EscalatorTracker:
         ``motion3d_any_region``) the same on its rise alone (``motion3d_min_rise_mps``: rising
         steps are an up escalator, sinking ones a down one). Else (None, NaN)."""
         th = self.th
-        if (not th.history_3d and t.history_ns is not None and t.rates
-                and t.rates[0][0] <= t.history_ns):
+        if not th.history_3d and t.holds_history:
             # pairs measured on the kept frames when the class came (th.measure_history_pairs)
             # are the farthest views of the steps, where the 3D residual's error (growing with
             # depth squared) is largest: this test, which calls a region moving on its own,
@@ -1653,8 +1662,7 @@ class EscalatorTracker:
             # a region its corners' motion proposed (ours), or a tread-line region on level
             # steps: its steps' own 3D velocity along the flight must agree with eq. 4
             moving = False
-        if (moving and not t.moving and t.history_ns is not None and t.rates
-                and t.rates[0][0] <= t.history_ns
+        if (moving and not t.moving and t.holds_history
                 and (self._class_frames(t, flight) < th.history_min_class_frames
                      or (th.history_missing_waits and self._missing_basis(t, flight)))):
             # the window holds pairs measured on the kept frames when the class came

@@ -932,6 +932,18 @@ class EscalatorThresholds:
                                      "pairs as without them. Without it (lead, session 16, "
                                      "blind22 up 424 walking): the level entry of an up "
                                      "escalator called 'down' at 0.27 s, corrected at 0.33 s")
+    history_missing_live: int = _c(0, lo=0, hi=100, doc="with history_missing_waits, how "
+                                   "long a region whose class rests on missing depth waits: "
+                                   "0 = while its window holds history pairs; n > 0 = until "
+                                   "n live pairs (measured after the history) are in its "
+                                   "window, as many as a first verdict without history needs "
+                                   "at n = min_window_frames")
+    history_pnp_only: bool = _c(False, doc="with measure_history_pairs, an earlier frame "
+                                "pair (one whose walker motion the history fits itself) is "
+                                "measured only when that motion is a PnP fit (kind 'pnp'); "
+                                "a pair whose fit fell back to the gyro rotation with a "
+                                "translation fitted on its few corners ('gyro_t': no carried "
+                                "corners and no translation prior there) ends the history")
     history_3d: bool = _c(False, doc="the pairs measure_history_pairs measures count for "
                           "the 3D test that calls a region moving on its own (motion3d) too; "
                           "off: for eq. 4, the rise check and the 3D confirmations only, the "

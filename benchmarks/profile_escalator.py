@@ -41,6 +41,8 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--top", type=int, default=45, help="rows of the profile to print")
+    ap.add_argument("--sort", default="cumulative", choices=("cumulative", "tottime"),
+                    help="order of the rows")
     args = ap.parse_args()
     st = load_settings(overrides=args.override)
     cam, th = st.rig.camera, st.thresholds
@@ -62,7 +64,7 @@ def main() -> int:
                 tracker.update(gray, cands, ts, gyro, roll_rad=roll, depth_m=depth,
                                gravity_cam=grav)
     prof.disable()
-    pstats.Stats(prof).sort_stats("cumulative").print_stats(args.top)
+    pstats.Stats(prof).sort_stats(args.sort).print_stats(args.top)
     return 0
 
 

@@ -1019,6 +1019,8 @@ class EscalatorTracker:
                     self._odo_why = "an earlier frame pair (measure_history_pairs)"
                     tr.region = box  # the corridor left out of the static corners
                     m = self._walker_motion(g1, [tr], K, gy, dt_p, roll, False, d1, grav)
+                    if th.history_pnp_only and m.kind != "pnp":
+                        break  # no rigid fit of its own corners: neither evidence nor a box
                 box = _moved_back(box, m, w, h, K, d0)
                 if box[3] - box[1] < min_h:
                     break  # the box moved back has left the image
@@ -1664,7 +1666,10 @@ class EscalatorTracker:
             moving = False
         if (moving and not t.moving and t.holds_history
                 and (self._class_frames(t, flight) < th.history_min_class_frames
-                     or (th.history_missing_waits and self._missing_basis(t, flight)))):
+                     or (th.history_missing_waits and self._missing_basis(t, flight)
+                         and (th.history_missing_live <= 0
+                              or sum(x[0] > t.history_ns for x in t.rates)
+                              < th.history_missing_live)))):
             # the window holds pairs measured on the kept frames when the class came
             # (th.measure_history_pairs): the verdict could come on the class's first frame,
             # so the class must rest on th.history_min_class_frames kept frames first (a

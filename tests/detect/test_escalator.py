@@ -1934,3 +1934,57 @@ def test_history_pairs_give_no_head_start_to_a_class_resting_on_missing_depth() 
     assert state(5, True, False).moving  # the guard off
     assert state(-1, True, True).moving  # the history pairs have left the window
     assert state(None, True, True).moving  # no history pairs at all
+
+
+def test_history_pnp_only_measures_no_history_pair_on_a_gyro_translation_fit(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The up escalator of the history test, with every walker-motion fit the gyro's rotation
+    with a fitted translation ("gyro_t": what an earlier pair's few corners gave on blind24
+    approach-up 448 walking, a fixed flight then called moving at 0.60 s, session 16). With
+    ``history_pnp_only`` no history pair is measured on such a fit: the region's first pairs
+    are the live ones, one per frame, and its verdict needs min_window_frames of them, as
+    without history. Off, the four pairs are measured at once as with PnP fits."""
+    import assistant.track.escalator_tracker as et
+    from assistant.detect.escalator import WalkerMotion
+
+    def gyro_t(bg_prev, bg_cur, th, **kw):  # type: ignore[no-untyped-def]
+        return WalkerMotion("gyro_t", np.zeros(3), np.zeros(3), n_inliers=len(bg_prev))
+
+    monkeypatch.setattr(et, "walker_motion", gyro_t)
+    up_depth, g = _plane_depth(0.6, pitch_deg=10.0)
+    k0 = 8
+
+    def run(pnp_only: bool) -> list:
+        tr = EscalatorTracker(dataclasses.replace(TH, measure_history_pairs=3,
+                                                  history_min_class_frames=1,
+                                                  history_pnp_only=pnp_only), CAM)
+        out = []
+        for k in range(k0 + 6):
+            t = k / 15
+            st = tr.update(frame(-30.0 * t), [candidate("none")] if k >= k0 else [],
+                           int(t * 1e9), np.zeros(3), depth_m=up_depth, gravity_cam=g)
+            out.append(st[0] if st else None)
+        return out
+
+    off = run(False)
+    assert off[k0].n_pairs == 4 and off[k0].moving and off[k0].direction == "up"
+    on = run(True)
+    assert on[k0] is not None and on[k0].flight == "up" and on[k0].n_pairs == 0
+    assert [s.n_pairs for s in on[k0 + 1:k0 + 5]] == [1, 2, 3, 4]
+    first_on = next(k for k, s in enumerate(on) if s is not None and s.moving)
+    assert first_on >= k0 + TH.min_window_frames and on[first_on].direction == "up"
+
+
+def test_history_missing_live_lets_a_weak_class_wait_for_live_pairs_only() -> None:
+    """With ``history_missing_live`` n, a class resting on missing depth waits not for its
+    history pairs to leave the window but for n live pairs after them: the track holds ten
+    pairs, the six oldest history (``history_ns`` 5), so four live ones."""
+    def state(live: int):
+        tr = EscalatorTracker(dataclasses.replace(TH, history_3d=True, history_missing_waits=True,
+                                                  history_missing_live=live), CAM)
+        tr._missing_basis = lambda t, flight: True  # type: ignore[method-assign]
+        return tr._state(_descending_track(5), None)
+
+    assert not state(0).moving  # the session-16 hold: the history is still in the window
+    assert state(4).moving and state(4).direction == "down"  # four live pairs are there
+    assert not state(5).moving  # a fifth is not yet

@@ -34,6 +34,12 @@ noise), featurised as the *pipeline's* sensor (knee block on), in its sequence's
 ``--quantised-weight`` times the real rows', never scored. Every run also reports
 ``oakd_transfer``: each held-out sequence requantised the same way and classified by its
 fold's model as the pipeline would (sensor "pipeline"): how real stairs seen by the OAK-D fare.
+``--sensor-norm none balanced`` (session 17) lets the inner CV also choose how the features are
+standardised before the SVM's own scaler: ``none`` (one scaler over both sensors, as before) or
+``balanced``, each sensor's rows (the real set's and the ``--also-train`` rows) by its own
+class-balanced moments (:func:`~assistant.detect.classifier.standardise_by_sensor`, diagonal
+moment matching), fitted on the fold's training side; the held-out real rows get the real
+training rows' moments and the ``oakd_transfer`` rows the pipeline sensor's.
 
 Session 7: the temporal filter. In each fold, the chosen model's softmax temperature is fitted
 on *out-of-fold* decision values of the training side (grouped folds as the inner CV,
@@ -76,6 +82,7 @@ from assistant.commands.classifier import (
 )
 from assistant.detect.classifier import (
     CV_SPLITS,
+    SENSOR_NORMS,
     StairClassifier,
     calibration_weights,
     confusion_matrix,
@@ -84,6 +91,7 @@ from assistant.detect.classifier import (
     report,
     select_hyperparameters,
     softmax_probabilities,
+    standardise_by_sensor,
 )
 from assistant.track.recognition_filter import forward_filter, switch_probability
 
@@ -179,6 +187,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quantised-weight", type=float, default=1.0,
                     help="total weight of the --augment-quantised copies relative to the real "
                          "rows' (default 1)")
+    ap.add_argument("--sensor-norm", choices=SENSOR_NORMS, nargs="+", default=["none"],
+                    help="how the features are standardised before the SVM's own scaler "
+                         "(session 17): 'none' (as before) or 'balanced' (each sensor's rows, "
+                         "real set and --also-train, by its own class-balanced moments fitted "
+                         "on the fold's training side, standardise_by_sensor); several: chosen "
+                         "by the inner CV with the rest. The held-out real rows get the real "
+                         "training rows' moments, the oakd_transfer rows the pipeline's")
     ap.add_argument("--filter-rate", type=float, default=0.77,
                     help="class switching rate of the temporal filter, per second (the "
                          "pipeline's default, RecognitionFilterThresholds.switch_rate_per_s)")
@@ -190,6 +205,9 @@ def main(argv: list[str] | None = None) -> int:
                          "(NPZ)")
     ap.add_argument("--json", type=Path, required=True)
     args = ap.parse_args(argv)
+    if "balanced" in args.sensor_norm and not args.also_train:
+        ap.error("--sensor-norm balanced needs --also-train (the pipeline sensor's rows give "
+                 "the moments of the oakd_transfer rows)")
     lams: list[float | None] = ([None] if args.sensor_column is None
                                 else list(dict.fromkeys(args.sensor_column)))
     t0 = time.time()
@@ -248,10 +266,14 @@ def main(argv: list[str] | None = None) -> int:
         scores = {}
         for k in args.kinds:
             f, fe = feats[k]
-            F = np.vstack([f[tr], fe] + ([fqs[k][tr]] if nq else []))
+            F_raw = np.vstack([f[tr], fe] + ([fqs[k][tr]] if nq else []))
             real_only = args.inner_scope == "real"
             best_k = None
-            for ew in args.extra_weight:
+            for sn, ew in [(a, b) for a in args.sensor_norm for b in args.extra_weight]:
+                # the moments come from the fold's training side only (labels included)
+                F, mom = ((F_raw, None) if sn == "none" else
+                          standardise_by_sensor(F_raw, Y, oak.astype(int),
+                                                np.ones(len(Y), bool)))
                 w = np.where(src == 1, w0 * ew, w0)  # the copies (src 2) keep augment_weight
                 for lam in lams:
                     # the sensor column (0 real, lambda simulated), not standardised
@@ -270,34 +292,37 @@ def main(argv: list[str] | None = None) -> int:
                         split=args.inner_split, class_score=args.class_score)
                     s = max(r["balanced_accuracy"] for r in table)
                     key = f"{k} x{ew:g}" if len(args.extra_weight) > 1 else k
+                    key += "" if len(args.sensor_norm) == 1 else f" norm {sn}"
                     key += "" if lam is None or len(lams) == 1 else f" sensor {lam:g}"
                     scores[key] = s
                     if best_k is None or s > best_k[0]:
-                        best_k = (s, c, gam, ew, w, lam)
+                        best_k = (s, c, gam, ew, w, lam, sn, F, mom)
             assert best_k is not None
-            s, c, gam, ew, w, lam = best_k
+            s, c, gam, ew, w, lam, sn, F, mom = best_k
             nu = 0 if lam is None else 1
             Fl = F if lam is None else np.column_stack([F, lam * oak])
             # Every kind is also fitted and applied, for the per-kind (not nested) figures.
             clf_k = StairClassifier.fit(Fl, Y, C=c, gamma=gam, feature_kind=k,  # type: ignore[arg-type]
                                         sample_weight=w, n_unscaled=nu)
             fte = feats[k][0][te]  # the held-out real rows: the real camera's sensor value, 0
+            fq = fqs[k][te]  # the held-out sequence through the OAK-D model, as the pipeline
+            if mom is not None:
+                fte = (fte - mom[0][0]) / mom[0][1]
+                fq = (fq - mom[1][0]) / mom[1][1]
             dec_kind[k] = clf_k.decision_function(
                 fte if lam is None else np.column_stack([fte, np.zeros(len(fte))]))
             pred_kind[k][te] = np.argmax(dec_kind[k], axis=1)
-            fq = fqs[k][te]  # the held-out sequence through the OAK-D model, as the pipeline
             pred_q_kind[k][te] = np.argmax(clf_k.decision_function(
                 fq if lam is None else np.column_stack([fq, np.full(len(fq), lam)])), axis=1)
             if best is None or s > best[0]:
-                best = (s, k, c, gam, ew, w, lam)
+                best = (s, k, c, gam, ew, w, lam, sn, F)
         assert best is not None
-        _, k, c, gam, ew, w, lam = best
+        _, k, c, gam, ew, w, lam, sn, F = best
         nu = 0 if lam is None else 1
         pred[te] = pred_kind[k][te]
         pred_q[te] = pred_q_kind[k][te]
         dec[te] = dec_kind[k]
         # calibration: the temperature from out-of-fold decisions of the training side only
-        F = np.vstack([feats[k][0][tr], feats[k][1]] + ([fqs[k][tr]] if nq else []))
         if lam is not None:
             F = np.column_stack([F, lam * oak])
         oof = out_of_fold_decisions(F, Y, G, C=c, gamma=gam, n_splits=max(args.inner, 2),
@@ -310,7 +335,8 @@ def main(argv: list[str] | None = None) -> int:
         h = switch_probability(args.filter_rate, 1.0 / args.filter_fps)
         fpred = np.argmax(forward_filter(probs[te], h), axis=1)
         folds.append({"file": seqs[int(held)][0], "chosen_kind": k, "C": c, "gamma": gam,
-                      "extra_weight": ew, "sensor_column": lam, "temperature": temp,
+                      "extra_weight": ew, "sensor_column": lam, "sensor_norm": sn,
+                      "temperature": temp,
                       "filtered_accuracy": float(np.mean(fpred == y[te])),
                       "inner_balanced_accuracy": scores,
                       "accuracy": float(np.mean(pred[te] == y[te])),
@@ -319,7 +345,7 @@ def main(argv: list[str] | None = None) -> int:
                       "accuracy_per_kind": {kk: float(np.mean(pred_kind[kk][te] == y[te]))
                                             for kk in args.kinds}})
         print(f"{seqs[int(held)][0]:>16}: kind {k:9s} C={c:g} gamma={gam:.4g} x{ew:g} "
-              f"sensor {lam} "
+              f"sensor {lam} norm {sn} "
               f"accuracy {folds[-1]['accuracy']:.3f} filtered {folds[-1]['filtered_accuracy']:.3f} "
               f"T={temp:.3g}  inner {scores}", flush=True)
     rep = report(confusion_matrix(y, pred), NAMES)
@@ -364,6 +390,7 @@ def main(argv: list[str] | None = None) -> int:
     rep.update({"mode": "leave-one-sequence-out; feature kind and (C, gamma) chosen by grouped "
                         "CV inside each fold", "kinds": args.kinds,
                 "extra_weights": args.extra_weight, "sensor_columns": args.sensor_column,
+                "sensor_norms": args.sensor_norm,
                 "train_stride": args.stride,
                 "extra_stride": args.stride if args.extra_stride is None else args.extra_stride,
                 "inner_cv": ("LeaveOneGroupOut" if args.inner <= 0 else

@@ -467,6 +467,103 @@ def worst_class_accuracy(cm: np.ndarray) -> float:
     return float(np.min(np.diag(cm)[ok] / rows[ok]))
 
 
+#: Per-sensor standardisations of :func:`sensor_moments` (session 17): ``"none"`` (one scaler
+#: over all rows, as before) or ``"balanced"`` (each sensor's class-balanced moments).
+SENSOR_NORMS: tuple[str, ...] = ("none", "balanced")
+
+
+def sensor_moments(features: np.ndarray, y: np.ndarray, n_classes: int = len(LABELS)
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Class-balanced location and scale of one sensor's feature columns (session 17).
+
+    The location is the mean of the per-class means and the scale the square root of the mean
+    of the per-class variances (the pooled within-class standard deviation, every class
+    weighted equally), over the classes present. Standardising each sensor's rows by its own
+    moments is first- and second-order (diagonal) moment matching between the sensors, the
+    diagonal case of CORAL (Sun, Feng, Saenko, "Return of frustratingly easy domain
+    adaptation", AAAI 2016, Sec. 3, eq. 1: align the source's second-order statistics to the
+    target's), made per class-balanced statistics so that the sensors' different class
+    shares (the simulated candidates hold 7 % "down", the real set 26 %) do not move the
+    location. Why it matters here: the spike rate of :func:`~assistant.detect.profile.step_features`
+    reads 25-28 per 100 rows on the OAK-D's quantised disparity and 0.5-2 on the real set's
+    smooth depth, so one scaler over both sensors makes that column a sensor indicator whose
+    within-real spread (flat 0.55, stairs 1.5) shrinks to under 0.1 standard deviations.
+
+    Parameters
+    ----------
+    features : ndarray (n, d)
+        One sensor's training rows.
+    y : ndarray (n,) int
+        Their labels (indices into :data:`LABELS`).
+    n_classes : int
+        Number of classes.
+
+    Returns
+    -------
+    location, scale : ndarray (d,) each
+        A column constant within every class gets scale 1 (and the constant's class-balanced
+        mean as location), so a block that is zero on a sensor (the knee block of
+        ``upward_knee`` on the real set) stays zero.
+
+    Raises
+    ------
+    ValueError
+        If ``features`` has no rows or ``y`` does not match it.
+    """
+    x = np.asarray(features, dtype=np.float64)
+    y = np.asarray(y, int)
+    if x.ndim != 2 or x.shape[0] == 0 or y.shape != (x.shape[0],):
+        raise ValueError(f"sensor_moments needs (n, d) features with n >= 1 and (n,) labels; "
+                         f"got {x.shape} and {y.shape}")
+    present = [k for k in range(n_classes) if np.any(y == k)]
+    loc = np.mean([x[y == k].mean(axis=0) for k in present], axis=0)
+    var = np.mean([x[y == k].var(axis=0) for k in present], axis=0)
+    scale = np.sqrt(var)
+    return loc, np.where(scale > 1e-9, scale, 1.0)
+
+
+def standardise_by_sensor(features: np.ndarray, y: np.ndarray, sensor: np.ndarray,
+                          fit_rows: np.ndarray) -> tuple[np.ndarray, dict[int, tuple]]:
+    """Each sensor's rows standardised by its own :func:`sensor_moments`, fitted on
+    ``fit_rows`` of that sensor only (session 17).
+
+    Parameters
+    ----------
+    features : ndarray (n, d)
+    y : ndarray (n,) int
+        Labels; only those of ``fit_rows`` are used.
+    sensor : ndarray (n,) int
+        The sensor of every row (e.g. 0 real profile set, 1 the pipeline's OAK-D).
+    fit_rows : ndarray (n,) bool
+        The rows whose moments are fitted (the training side; never a held-out row).
+
+    Returns
+    -------
+    standardised features (n, d), and ``{sensor: (location, scale)}`` to apply to new rows of
+    that sensor as ``(x - location) / scale``.
+
+    Raises
+    ------
+    ValueError
+        If a sensor present in ``sensor`` has no row in ``fit_rows``.
+    """
+    x = np.asarray(features, dtype=np.float64)
+    sensor = np.asarray(sensor, int)
+    fit_rows = np.asarray(fit_rows, bool)
+    out = np.empty_like(x)
+    moments: dict[int, tuple] = {}
+    for s in np.unique(sensor):
+        rows = sensor == s
+        fit = rows & fit_rows
+        if not fit.any():
+            raise ValueError(f"sensor {int(s)} has no row to fit its moments on; every sensor "
+                             "to be standardised needs training rows")
+        loc, scale = sensor_moments(x[fit], np.asarray(y)[fit])
+        out[rows] = (x[rows] - loc) / scale
+        moments[int(s)] = (loc, scale)
+    return out, moments
+
+
 def _predict_idx(clf: StairClassifier, f: np.ndarray) -> np.ndarray:
     return np.argmax(clf.decision_function(f), axis=1)
 

@@ -21,6 +21,8 @@ from assistant.detect.classifier import (
     rbf_kernel,
     report,
     select_hyperparameters,
+    sensor_moments,
+    standardise_by_sensor,
     worst_class_accuracy,
 )
 from assistant.errors import ImportFormatError, ModelError
@@ -656,3 +658,70 @@ def test_requantised_copies_are_the_oakd_view_of_each_file_and_reproducible(
     want = requantise_disparity(seqs[0][1][0], cmd.oakd_fx_baseline_px_m(), noise_px=0.1,
                                 rng=np.random.default_rng(611))
     assert np.array_equal(a[0][1][0], want, equal_nan=True)
+
+
+def test_sensor_moments_are_class_balanced_and_keep_a_zero_block_zero() -> None:
+    rng = np.random.default_rng(3)
+    # class 0: 900 rows around 0, class 1: 100 rows around 10; within-class sd 1 and 3
+    y = np.repeat([0, 1], [900, 100])
+    x = np.column_stack([np.where(y == 0, 0.0, 10.0) + rng.normal(0, 1, y.size)
+                         * np.where(y == 0, 1.0, 3.0), np.zeros(y.size)])
+    loc, scale = sensor_moments(x, y)
+    # the pooled mean would be ~1.0; the class-balanced location is the classes' midpoint
+    assert loc[0] == pytest.approx(5.0, abs=0.3)
+    assert scale[0] == pytest.approx(np.sqrt((1.0 + 9.0) / 2), rel=0.1)
+    assert loc[1] == 0.0 and scale[1] == 1.0  # a block that is zero on a sensor stays zero
+    with pytest.raises(ValueError, match="n >= 1"):
+        sensor_moments(np.zeros((0, 2)), np.zeros(0, int))
+
+
+def test_standardise_by_sensor_fits_each_sensor_on_its_training_rows_only() -> None:
+    rng = np.random.default_rng(4)
+    n = 300
+    y = rng.integers(0, 3, n)
+    sensor = np.repeat([0, 1], n // 2)
+    # the two sensors read the same scene on different scales (offset 25, 10x spread)
+    x = (y[:, None] + rng.normal(0, 0.3, (n, 2))) * np.where(sensor == 1, 10.0, 1.0)[:, None]
+    x[sensor == 1] += 25.0
+    fit = np.ones(n, bool)
+    fit[:20] = False  # "held out" rows of sensor 0
+    out, mom = standardise_by_sensor(x, y, sensor, fit)
+    for s in (0, 1):
+        loc, scale = sensor_moments(x[(sensor == s) & fit], y[(sensor == s) & fit])
+        np.testing.assert_allclose(mom[s][0], loc)
+        np.testing.assert_allclose(out[sensor == s], (x[sensor == s] - loc) / scale)
+    # after it, the sensors' class means agree (they differ by 25 and a factor 10 before)
+    for k in range(3):
+        a, b = out[(sensor == 0) & (y == k)].mean(0), out[(sensor == 1) & (y == k)].mean(0)
+        np.testing.assert_allclose(a, b, atol=0.25)
+    # the rows outside fit_rows never move the moments
+    x2 = x.copy()
+    x2[:20] = 1e6
+    _, mom2 = standardise_by_sensor(x2, y, sensor, fit)
+    np.testing.assert_allclose(mom2[0][0], mom[0][0])
+    with pytest.raises(ValueError, match="sensor 1 has no row"):
+        standardise_by_sensor(x, y, sensor, sensor == 0)
+
+
+def test_nested_selection_chooses_the_sensor_norm_inside_each_fold(tmp_path: Path) -> None:
+    from benchmarks import eval_classifier_selection as ev
+
+    real, sim = _real_and_sim_dirs(tmp_path, 6)
+    out = tmp_path / "nested.json"
+    assert ev.main(["--data", str(real), "--also-train", str(sim), "--kinds", "upward",
+                    "--stride", "1", "--inner", "2", "--cv-score", "domains",
+                    "--sensor-norm", "none", "balanced", "--json", str(out)]) == 0
+    rep = json.loads(out.read_text())
+    assert rep["sensor_norms"] == ["none", "balanced"]
+    assert len(rep["per_sequence"]) == 6
+    for fold in rep["per_sequence"]:
+        assert fold["sensor_norm"] in ("none", "balanced")
+        keys = fold["inner_balanced_accuracy"]
+        assert {"upward norm none", "upward norm balanced"} <= set(keys)
+        # the chosen norm is the inner CV's best (ties go to the first, "none")
+        best = max(keys.values())
+        assert keys[f"upward norm {fold['sensor_norm']}"] == best
+        assert fold["sensor_norm"] == "balanced" or keys["upward norm none"] == best
+    with pytest.raises(SystemExit):
+        ev.main(["--data", str(real), "--kinds", "upward", "--sensor-norm", "balanced",
+                 "--json", str(out)])

@@ -86,8 +86,8 @@ from assistant.types import CameraModel, StaircaseTruth
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "stair-profiles"
 NAMES = ("up", "down", "flat")
-FEATURE_CHOICES = ("structure", "upward", "upward_knee", "upward_knee_qs", "invariant",
-                   "invariant_rs", "steps", "shape", "raw")
+FEATURE_CHOICES = ("structure", "upward", "upward_knee", "upward_knee_dk", "upward_knee_qs",
+                   "invariant", "invariant_rs", "steps", "shape", "raw")
 SENSORS = ("pipeline", "real")
 
 

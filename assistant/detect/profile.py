@@ -59,6 +59,13 @@ provides both:
     a *sensor-specific* block (the target-only copy of the feature augmentation of Daume III,
     "Frustratingly easy domain adaptation", ACL 2007, Sec. 4): measured on the pipeline's
     sensor, zero on the real profile set's (``profile_features(..., sensor="real")``).
+``upward_knee_dk`` (session 17)
+    ``upward_knee`` with the knee block measured on *both* sensors, each in its own columns: the
+    full feature augmentation of Daume III (ACL 2007, Sec. 4, the source- and target-specific
+    copies) for that block: ``upward`` (shared), then the knee block of the pipeline's sensor
+    (zero on the real set's camera), then the knee block of the real set's camera (zero on the
+    pipeline's). The real sensor's knee then informs the real rows without being read on the
+    simulated rows' scale (the shared knee block cost 1.4-2.8 points in session 9).
 ``invariant`` (session 13)
     Only descriptors that read the same on the real profile set's smooth depth and on the
     OAK-D's quantised disparity, with no sensor-specific block: ``upward`` without its two
@@ -90,7 +97,7 @@ from typing import Literal
 import numpy as np
 
 FeatureKind = Literal["raw", "shape", "steps", "structure", "upward", "upward_knee",
-                      "upward_knee_qs", "invariant", "invariant_rs", "geometry"]
+                      "upward_knee_dk", "upward_knee_qs", "invariant", "invariant_rs", "geometry"]
 #: Sensors a profile can come from: the pipeline's (the OAK-D, and its simulation) or the
 #: camera of the real profile set (``../shared/data/stair-profiles``).
 Sensor = Literal["pipeline", "real"]
@@ -410,6 +417,25 @@ def upward_knee_features(profile_m: np.ndarray, max_m: float = 20.0,
     knee = (knee_features(profile_m, max_m=max_m) if sensor == "pipeline"
             else np.zeros(KNEE_LENGTH))
     return np.concatenate([upward_features(profile_m, max_m=max_m), knee])
+
+
+def upward_knee_dk_features(profile_m: np.ndarray, max_m: float = 20.0,
+                            sensor: Sensor = "pipeline") -> np.ndarray:
+    """:func:`upward_features`, then the knee block (:func:`knee_features`) of the pipeline's
+    sensor, then that of the real profile set's camera (18 values; the block of the other
+    sensor is zero, see the module docstring).
+
+    Raises
+    ------
+    ValueError
+        If ``sensor`` is not ``"pipeline"`` or ``"real"``.
+    """
+    if sensor not in ("pipeline", "real"):
+        raise ValueError(f"unknown sensor {sensor!r}; use 'pipeline' or 'real'")
+    knee = knee_features(profile_m, max_m=max_m)
+    zero = np.zeros(KNEE_LENGTH)
+    blocks = (knee, zero) if sensor == "pipeline" else (zero, knee)
+    return np.concatenate([upward_features(profile_m, max_m=max_m), *blocks])
 
 
 def upward_knee_qs_features(profile_m: np.ndarray, *, sensor: Sensor,
@@ -926,14 +952,15 @@ def profile_features(profile_m: np.ndarray, kind: FeatureKind = "shape", *,
     ----------
     profile_m : ndarray (N,)
         Depth along the midpoint line in metres, top of the image first; inf / 0 / NaN invalid.
-    kind : {"raw", "shape", "steps", "structure", "upward", "upward_knee", "upward_knee_qs",
-            "invariant", "invariant_rs", "geometry"}
+    kind : {"raw", "shape", "steps", "structure", "upward", "upward_knee", "upward_knee_dk",
+            "upward_knee_qs", "invariant", "invariant_rs", "geometry"}
         ``raw`` is the paper's feature (:func:`raw_features`), ``shape`` the scale-free
         descriptors (:func:`shape_features`), ``steps`` those plus the step-edge descriptors
         (:func:`steps_features`), ``structure`` ``steps`` without the reach quantiles
         (:func:`structure_features`), ``upward`` ``structure`` without the downward jump
         (:func:`upward_features`), ``upward_knee`` that plus the knee descriptors
-        (:func:`upward_knee_features`), ``upward_knee_qs`` that with quantisation-aware spikes
+        (:func:`upward_knee_features`), ``upward_knee_dk`` that with a knee block per sensor
+        (:func:`upward_knee_dk_features`), ``upward_knee_qs`` that with quantisation-aware spikes
         (:func:`upward_knee_qs_features`), ``invariant`` the sensor-free one
         (:func:`invariant_features`), ``invariant_rs`` that with the spikes as a block of the
         real set's camera (:func:`invariant_rs_features`), ``geometry`` the gravity-frame one
@@ -949,8 +976,9 @@ def profile_features(profile_m: np.ndarray, kind: FeatureKind = "shape", *,
     max_m : float
         Far limit of valid depth.
     sensor : {"pipeline", "real"}
-        The camera the profile comes from; only ``upward_knee`` and ``upward_knee_qs`` depend on
-        it (their knee block is zero on the real profile set's camera).
+        The camera the profile comes from; only ``upward_knee``, ``upward_knee_dk``,
+        ``upward_knee_qs`` and ``invariant_rs`` depend on it (a block is zero on the other
+        sensor).
     inv_depth_step : float, optional
         The pipeline sensor's inverse-depth resolution (1/m), needed by ``upward_knee_qs`` on
         ``sensor="pipeline"`` (:func:`upward_knee_qs_features`).
@@ -969,11 +997,13 @@ def profile_features(profile_m: np.ndarray, kind: FeatureKind = "shape", *,
         return structure_features(profile_m, max_m=max_m)
     if kind == "upward":
         return upward_features(profile_m, max_m=max_m)
-    if kind in ("upward_knee", "upward_knee_qs", "invariant_rs") \
+    if kind in ("upward_knee", "upward_knee_dk", "upward_knee_qs", "invariant_rs") \
             and sensor not in ("pipeline", "real"):
         raise ValueError(f"unknown sensor {sensor!r}; use 'pipeline' or 'real'")
     if kind == "upward_knee":
         return upward_knee_features(profile_m, max_m=max_m, sensor=sensor)
+    if kind == "upward_knee_dk":
+        return upward_knee_dk_features(profile_m, max_m=max_m, sensor=sensor)
     if kind == "upward_knee_qs":
         return upward_knee_qs_features(profile_m, sensor=sensor, inv_depth_step=inv_depth_step,
                                        max_m=max_m)
@@ -987,5 +1017,6 @@ def profile_features(profile_m: np.ndarray, kind: FeatureKind = "shape", *,
                                max_m=max_m)
         return geometry_features(d, h)
     raise ValueError(f"unknown feature kind {kind!r}; use 'raw', 'shape', 'steps', "
-                     "'structure', 'upward', 'upward_knee', 'upward_knee_qs', 'invariant', "
+                     "'structure', 'upward', 'upward_knee', 'upward_knee_dk', 'upward_knee_qs', "
+                     "'invariant', "
                      "'invariant_rs' or 'geometry'")

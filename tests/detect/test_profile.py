@@ -287,6 +287,20 @@ def test_upward_knee_is_upward_plus_a_knee_block_zero_on_the_real_camera() -> No
         profile_features(down, "upward_knee", sensor="zed")  # type: ignore[arg-type]
 
 
+def test_upward_knee_dk_puts_each_sensors_knee_block_in_its_own_columns() -> None:
+    down = column_profile(1.5, 25.0, "down", start_m=3.0)
+    n = UPWARD_LENGTH + KNEE_LENGTH
+    p = profile_features(down, "upward_knee_dk")
+    r = profile_features(down, "upward_knee_dk", sensor="real")
+    assert p.shape == r.shape == (UPWARD_LENGTH + 2 * KNEE_LENGTH,)
+    assert np.allclose(p[:n], profile_features(down, "upward_knee"))  # pipeline: as upward_knee
+    assert not p[n:].any() and not r[UPWARD_LENGTH:n].any()
+    assert np.allclose(r[:UPWARD_LENGTH], upward_features(down))
+    assert np.allclose(r[n:], knee_features(down)) and knee_features(down).any()
+    with pytest.raises(ValueError, match="sensor"):
+        profile_features(down, "upward_knee_dk", sensor="zed")  # type: ignore[arg-type]
+
+
 def test_smooth_inverse_depth_keeps_planes_and_removes_disparity_quantisation() -> None:
     # A floor seen by the centre column: inverse depth linear in the row, so the box filter
     # leaves it unchanged away from the ends.

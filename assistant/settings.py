@@ -953,8 +953,8 @@ class EscalatorThresholds:
                                 "Off (session 17, lead): on the 18 blind sets b9-b26 656 -> "
                                 "654/720 (blind20 up 401 and blind22 up 420 walking later than "
                                 "1.5 s), first right calls 54 later and 9 earlier on all "
-                                "24 sets, fixed 2/360 -> 1/360 (blind24 approach-up 448 walking, called 'down' "
-                                "at 0.60 s, no longer), tuning sets 211 -> 211/232, blind27 32 "
+                                "24 sets, fixed 2/360 -> 1/360 (blind24 approach-up 448 "
+                                "walking, called 'down' at 0.60 s, no longer), tuning sets 211 -> 211/232, blind27 32 "
                                 "-> 32/40, fixd / fixd2 0/80, 0/80: the gyro_t history pairs "
                                 "carry an escalator's evidence far more often than a false one "
                                 "(escalator_s17_lead_history_pnp_only.json)")

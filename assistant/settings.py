@@ -941,9 +941,10 @@ class EscalatorThresholds:
                                    "on cache4 and blind11 / 17 / 22 / 26, 207 -> 208/232 (cache4 "
                                    "down 9 and 14 walking, blind11 down 319 s+w gained) but "
                                    "wrong directions 1 -> 3: blind17 up 373 walking 'down' at "
-                                   "0.87 s before any right call, and the blind22 / blind26 "
-                                   "ones of session 16 back (escalator_s17_lead_history_"
-                                   "missing_live4.json)")
+                                   "0.87 s before any right call, blind22 up 428 and blind26 "
+                                   "up 466 walking 'down' at 0.73 / 0.87 s before their right "
+                                   "'up' (down escalators there: 9 first verdicts 0.07-0.73 s "
+                                   "earlier; escalator_s17_lead_history_missing_live4.json)")
     history_pnp_only: bool = _c(False, doc="with measure_history_pairs, an earlier frame pair "
                                 "(one whose walker motion the history fits itself) is measured "
                                 "only when that motion is a PnP fit (kind 'pnp'); a pair whose "

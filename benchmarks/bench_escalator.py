@@ -117,6 +117,21 @@ def cached_items(path: Path, frames: int, cam, th_candidates, clf: StairClassifi
     return items
 
 
+def cached_windows(cache: Path, frames: int, cam, th_candidates, clf: StairClassifier
+                   ) -> list[list]:
+    """:func:`cached_items` of every window of :data:`WINDOWS` rendered in ``cache``
+    (``eval_escalator.py --cache DIR``); FileNotFoundError naming the first one missing and how
+    to render it."""
+    seqs = []
+    for scen, seed, kind in WINDOWS:
+        path = cache / f"seq_{scen}_{seed}_{kind}.npz"
+        if not path.exists():
+            raise FileNotFoundError(f"{path} is missing; render it with "
+                                    f"benchmarks/eval_escalator.py --render-only --cache {cache}")
+        seqs.append(cached_items(path, frames, cam, th_candidates, clf))
+    return seqs
+
+
 def sequence(scenario: str, seed: int, n: int, standing: bool) -> list:
     """``n`` frames of a walk from the first frame with a staircase in range (walking) or the
     first such frame where the walker stands still (standing)."""

@@ -38,7 +38,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bench_escalator import WINDOWS, cached_items  # noqa: E402
+from bench_escalator import WINDOWS, cached_windows  # noqa: E402
 
 import assistant.track.escalator_tracker as et  # noqa: E402
 from assistant.detect.classifier import DEFAULT_MODEL_PATH, StairClassifier  # noqa: E402
@@ -77,14 +77,11 @@ def main() -> int:
     st = load_settings(overrides=args.override)
     cam, th = st.rig.camera, st.thresholds
     clf = StairClassifier.load(DEFAULT_MODEL_PATH)
-    seqs = []
-    for scen, seed, kind in WINDOWS:
-        path = args.cache / f"seq_{scen}_{seed}_{kind}.npz"
-        if not path.exists():
-            print(f"error: {path} is missing; render it with benchmarks/eval_escalator.py "
-                  f"--render-only --cache {args.cache}", file=sys.stderr)
-            return 2
-        seqs.append(cached_items(path, args.frames, cam, th.candidates, clf))
+    try:
+        seqs = cached_windows(args.cache, args.frames, cam, th.candidates, clf)
+    except FileNotFoundError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     acc: dict[str, float] = {}
     cls = et.EscalatorTracker
     saved = {n: getattr(cls, n) for n in METHODS}

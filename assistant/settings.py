@@ -943,7 +943,7 @@ class EscalatorThresholds:
                                    "wrong directions 1 -> 3: blind17 up 373 walking 'down' at "
                                    "0.87 s before any right call, blind22 up 428 and blind26 "
                                    "up 466 walking 'down' at 0.73 / 0.87 s before their right "
-                                   "'up' (down escalators there: 9 first verdicts 0.07-0.73 s "
+                                   "'up' (down escalators there: 10 first verdicts 0.07-0.73 s "
                                    "earlier; escalator_s17_lead_history_missing_live4.json)")
     history_pnp_only: bool = _c(False, doc="with measure_history_pairs, an earlier frame pair "
                                 "(one whose walker motion the history fits itself) is measured "

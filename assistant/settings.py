@@ -915,7 +915,12 @@ class EscalatorThresholds:
                                     "1.93 s; tuning sets 211 -> 211/232 (c4 up 6 walking "
                                     "gained, c4 down 9 walking 0.47 -> 1.73 s lost: "
                                     "history_missing_waits), 0 wrong, fixed 0/116; fixd / "
-                                    "fixd2 0/80, 0/80")
+                                    "fixd2 0/80, 0/80. 5 (session 17, lead): 20 blind sets "
+                                    "723 -> 725/800, 34 first right calls earlier and 6 later, "
+                                    "wrong 1, fixed 2/400, tuning sets 211/232, but fixd "
+                                    "approach-down 917 walking (a fixed down flight walked "
+                                    "towards with head sway) called 'escalator going up' at "
+                                    "1.67 s: kept at 3 (escalator_s17_lead_history_pairs5.json)")
     history_min_class_frames: int = _c(2, lo=1, hi=100, doc="while a region's window holds "
                                        "pairs measure_history_pairs measured, its first verdict "
                                        "needs its flight class measured on at least this many "

@@ -1025,6 +1025,11 @@ class EscalatorThresholds:
                                     "comes from its inclines (as edge_rise_confirm; without: "
                                     "fresh2 1 wrong direction, 1 fixed flight; ended by a "
                                     "candidate joining: a false call on crossing-s1)")
+    cand_rise_confirm: bool = _c(False, doc="a candidate's region whose flight class comes "
+                                 "from its inclines is called moving only when the steps' "
+                                 "rise agrees with its direction (as incline_rise_confirm for "
+                                 "the regions the inclines start): the steps of an escalator "
+                                 "running along its incline rise or sink at v sin(incline)")
     tread_candidates: bool = _c(True, doc="regions are also started on sets of tread lines "
                                 "found at full resolution with a metric length limit "
                                 "(assistant/detect/tread_lines.py: an escalator seen from 4-6 m, "

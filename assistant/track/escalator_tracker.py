@@ -1647,6 +1647,8 @@ class EscalatorTracker:
         confirm = ((t.from_edges and th.edge_rise_confirm)
                    or (t.from_treads and th.tread_rise_confirm and not level_treads)
                    or (t.from_inclines and th.incline_rise_confirm
+                       and self._inclined_flight(t))
+                   or (th.cand_rise_confirm and t.candidate_frames > 0
                        and self._inclined_flight(t)))
         if moving and not t.moving and confirm and not (
                 rise.n >= th.min_window_frames and abs(rise.t) >= th.rise_min_t

@@ -1988,3 +1988,35 @@ def test_history_missing_live_lets_a_weak_class_wait_for_live_pairs_only() -> No
     assert not state(0).moving  # the session-16 hold: the history is still in the window
     assert state(4).moving and state(4).direction == "down"  # four live pairs are there
     assert not state(5).moving  # a fifth is not yet
+
+
+def test_cand_rise_confirm_needs_the_steps_rise_for_a_candidates_inclined_flight() -> None:
+    """A candidate's region on a down flight (inclined frames) whose eq. 4 rate says the steps
+    move away at 30 px/s: without ``cand_rise_confirm`` it is moving whatever its steps' rise;
+    with it, only when they also sink (a down escalator's steps sink at v sin(incline)), not
+    when they stay level (a fixed flight's eq. 4 residual while walking towards it)."""
+    from collections import deque
+
+    from assistant.track.escalator_tracker import RegionTrack
+
+    def track(rise_mps: float) -> RegionTrack:
+        t = RegionTrack(0, (250, 150, 400, 200), 0)
+        t.candidate_frames = 5
+        rng = np.random.default_rng(2)
+        a = math.radians(30.0)
+        t.slopes = deque((k, -math.tan(a), "down") for k in range(10))
+        rows = []
+        for k in range(10):
+            rise = rise_mps + rng.normal(0, 0.02)
+            rows.append((k, -30.0 + rng.normal(0, 2.0), float("nan"), rise, 0.0, rise, 0.0))
+        t.rates = deque(rows)
+        return t
+
+    def state(rise_mps: float, confirm: bool):
+        tr = EscalatorTracker(dataclasses.replace(TH, cand_rise_confirm=confirm), CAM)
+        return tr._state(track(rise_mps), None)
+
+    assert state(0.0, False).moving
+    assert not state(0.0, True).moving  # level steps: no rise to confirm eq. 4
+    sinking = state(-0.25, True)
+    assert sinking.moving and sinking.direction == state(-0.25, False).direction == "down"

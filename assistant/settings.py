@@ -1029,7 +1029,13 @@ class EscalatorThresholds:
                                  "from its inclines is called moving only when the steps' "
                                  "rise agrees with its direction (as incline_rise_confirm for "
                                  "the regions the inclines start): the steps of an escalator "
-                                 "running along its incline rise or sink at v sin(incline)")
+                                 "running along its incline rise or sink at v sin(incline)"
+                                 ". Off (session 17, lead): on the 22 blind sets b9-b30 every "
+                                 "fixed-flight call is gone (3 -> 0/440; blind14, blind24, "
+                                 "blind30) but 790 -> 777/880 recognised and 193 first right "
+                                 "calls later, none earlier (the rise needs its own t over "
+                                 "the window); tuning sets 211 -> 208/232 "
+                                 "(escalator_s17_lead_cand_rise_confirm.json)")
     tread_candidates: bool = _c(True, doc="regions are also started on sets of tread lines "
                                 "found at full resolution with a metric length limit "
                                 "(assistant/detect/tread_lines.py: an escalator seen from 4-6 m, "

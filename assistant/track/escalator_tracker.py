@@ -358,6 +358,12 @@ class RegionTrack:
         return (self.history_ns is not None and bool(self.rates)
                 and self.rates[0][0] <= self.history_ns)
 
+    def live_rates(self) -> deque:
+        """Its rates measured after the history pairs (:attr:`history_ns`; all of them when it
+        has none)."""
+        hist = self.history_ns
+        return self.rates if hist is None else deque(x for x in self.rates if x[0] > hist)
+
 
 def _moved_back(box: Box, motion: WalkerMotion, width: int, height: int,
                 K: np.ndarray | None, depth_prev: np.ndarray | None) -> Box:
@@ -1414,6 +1420,25 @@ class EscalatorTracker:
             n += sum(bool(d) for _, d, _ in t.drops)
         return n if n else int(t.labels[flight])
 
+    def _history_holds(self, t: RegionTrack, flight: str | None) -> bool:
+        """Whether a first verdict of ``t`` (class ``flight``) waits because its window holds
+        pairs measured on the kept frames when the class came (``th.measure_history_pairs``):
+        the verdict could come on the class's first frame, so the class must rest on
+        ``th.history_min_class_frames`` kept frames first (a one-frame incline of the level
+        entry of an up escalator read "down": fresh seed 1613 walking); and a class that rests
+        on missing depth (:meth:`_missing_basis`) gets no head start from those pairs
+        (``th.history_missing_waits``): it waits while they are in its window, or with
+        ``th.history_missing_live`` n until n live pairs are, so that what is seen later can
+        still revise it before it is said."""
+        th = self.th
+        if not t.holds_history:
+            return False
+        if self._class_frames(t, flight) < th.history_min_class_frames:
+            return True
+        if not (th.history_missing_waits and self._missing_basis(t, flight)):
+            return False
+        return th.history_missing_live <= 0 or len(t.live_rates()) < th.history_missing_live
+
     def _inclined_flight(self, t: RegionTrack) -> bool:
         """Whether the region's flight class comes from its inclined frames (not from level
         frames ending in a drop, nor from labels)."""
@@ -1502,9 +1527,7 @@ class EscalatorTracker:
             # are the farthest views of the steps, where the 3D residual's error (growing with
             # depth squared) is largest: this test, which calls a region moving on its own,
             # counts the live pairs only
-            hist = t.history_ns
-            t = dataclasses.replace(t, rates=deque(x for x in t.rates if x[0] > hist),
-                                    evidence=None)
+            t = dataclasses.replace(t, rates=t.live_rates(), evidence=None)
         if not th.motion3d or len(t.rates) < max(th.min_window_frames, th.motion3d_min_frames):
             return None, float("nan")
         s_px = th.motion_threshold_px_s  # the returned rate is scaled to pass the eq. 4 test
@@ -1666,20 +1689,7 @@ class EscalatorTracker:
             # a region its corners' motion proposed (ours), or a tread-line region on level
             # steps: its steps' own 3D velocity along the flight must agree with eq. 4
             moving = False
-        if (moving and not t.moving and t.holds_history
-                and (self._class_frames(t, flight) < th.history_min_class_frames
-                     or (th.history_missing_waits and self._missing_basis(t, flight)
-                         and (th.history_missing_live <= 0
-                              or sum(x[0] > t.history_ns for x in t.rates)
-                              < th.history_missing_live)))):
-            # the window holds pairs measured on the kept frames when the class came
-            # (th.measure_history_pairs): the verdict could come on the class's first frame,
-            # so the class must rest on th.history_min_class_frames kept frames first (a
-            # one-frame incline of the level entry of an up escalator read "down": fresh seed
-            # 1613 walking); and a class that rests on missing depth (_missing_basis) gets no
-            # head start from those pairs at all (th.history_missing_waits): it waits for a
-            # window of live pairs, as without them, so that what is seen later can still
-            # revise it before it is said
+        if moving and not t.moving and self._history_holds(t, flight):
             moving = False
         d_now = travel_direction(drate, flight)[1] if moving else None
         if corrected_now and moving:

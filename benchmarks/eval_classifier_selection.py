@@ -269,11 +269,14 @@ def main(argv: list[str] | None = None) -> int:
             F_raw = np.vstack([f[tr], fe] + ([fqs[k][tr]] if nq else []))
             real_only = args.inner_scope == "real"
             best_k = None
+            # the moments come from the fold's training side only (labels included); once per
+            # norm, whatever the extra weight
+            normed = {sn: ((F_raw, None) if sn == "none" else
+                           standardise_by_sensor(F_raw, Y, oak.astype(int),
+                                                 np.ones(len(Y), bool)))
+                      for sn in args.sensor_norm}
             for sn, ew in [(a, b) for a in args.sensor_norm for b in args.extra_weight]:
-                # the moments come from the fold's training side only (labels included)
-                F, mom = ((F_raw, None) if sn == "none" else
-                          standardise_by_sensor(F_raw, Y, oak.astype(int),
-                                                np.ones(len(Y), bool)))
+                F, mom = normed[sn]
                 w = np.where(src == 1, w0 * ew, w0)  # the copies (src 2) keep augment_weight
                 for lam in lams:
                     # the sensor column (0 real, lambda simulated), not standardised

@@ -1844,19 +1844,11 @@ def test_tracker_measures_a_new_flights_earlier_frame_pairs_with_measure_history
     the verdict can come on that frame. Fixed steps (no scroll) are never called moving, and a
     region already measured is not measured again. With ``history_min_class_frames`` 2 the
     verdict waits for the class's second frame."""
-    up_depth, g = _plane_depth(0.6, pitch_deg=10.0)
-    k0 = 8
+    k0 = _ONSET_FRAME
 
     def run(pairs: int, speed_px_s: float, min_class: int = 1) -> tuple[list, EscalatorTracker]:
-        tr = EscalatorTracker(dataclasses.replace(TH, measure_history_pairs=pairs,
-                                                  history_min_class_frames=min_class), CAM)
-        out = []
-        for k in range(k0 + 6):
-            t = k / 15
-            st = tr.update(frame(-speed_px_s * t), [candidate("none")] if k >= k0 else [],
-                           int(t * 1e9), np.zeros(3), depth_m=up_depth, gravity_cam=g)
-            out.append(st[0] if st else None)
-        return out, tr
+        return _up_flight_from_onset(dataclasses.replace(
+            TH, measure_history_pairs=pairs, history_min_class_frames=min_class), speed_px_s)
 
     off, _ = run(0, 30.0)
     assert off[k0] is not None and off[k0].flight == "up" and off[k0].n_pairs == 0
@@ -1878,6 +1870,25 @@ def test_tracker_measures_a_new_flights_earlier_frame_pairs_with_measure_history
     fixed, _ = run(3, 0.0)
     assert not any(s is not None and s.moving for s in fixed)
     assert fixed[k0] is not None and fixed[k0].n_pairs == 4
+
+
+_ONSET_FRAME = 8  # the frame the candidate of _up_flight_from_onset comes
+
+
+def _up_flight_from_onset(th: EscalatorThresholds, speed_px_s: float
+                          ) -> tuple[list, EscalatorTracker]:
+    """An up flight (plane depth, slope 0.6) whose steps scroll at ``speed_px_s`` (0: fixed),
+    its candidate from frame ``_ONSET_FRAME`` on, 6 frames after it: the first state of every
+    frame (None before the candidate) and the tracker."""
+    up_depth, g = _plane_depth(0.6, pitch_deg=10.0)
+    tr = EscalatorTracker(th, CAM)
+    out = []
+    for k in range(_ONSET_FRAME + 6):
+        t = k / 15
+        st = tr.update(frame(-speed_px_s * t), [candidate("none")] if k >= _ONSET_FRAME else [],
+                       int(t * 1e9), np.zeros(3), depth_m=up_depth, gravity_cam=g)
+        out.append(st[0] if st else None)
+    return out, tr
 
 
 def _descending_track(history_ns: int | None):
@@ -1951,20 +1962,12 @@ def test_history_pnp_only_measures_no_history_pair_on_a_gyro_translation_fit(
         return WalkerMotion("gyro_t", np.zeros(3), np.zeros(3), n_inliers=len(bg_prev))
 
     monkeypatch.setattr(et, "walker_motion", gyro_t)
-    up_depth, g = _plane_depth(0.6, pitch_deg=10.0)
-    k0 = 8
+    k0 = _ONSET_FRAME
 
     def run(pnp_only: bool) -> list:
-        tr = EscalatorTracker(dataclasses.replace(TH, measure_history_pairs=3,
-                                                  history_min_class_frames=1,
-                                                  history_pnp_only=pnp_only), CAM)
-        out = []
-        for k in range(k0 + 6):
-            t = k / 15
-            st = tr.update(frame(-30.0 * t), [candidate("none")] if k >= k0 else [],
-                           int(t * 1e9), np.zeros(3), depth_m=up_depth, gravity_cam=g)
-            out.append(st[0] if st else None)
-        return out
+        return _up_flight_from_onset(dataclasses.replace(
+            TH, measure_history_pairs=3, history_min_class_frames=1,
+            history_pnp_only=pnp_only), 30.0)[0]
 
     off = run(False)
     assert off[k0].n_pairs == 4 and off[k0].moving and off[k0].direction == "up"
